@@ -1,0 +1,161 @@
+"""Recording and playing bags on a live ROS 2 graph (rclpy). Messages stay serialised end to end:
+recording takes raw CDR bytes from DDS and playing publishes them as they are, so nothing is decoded."""
+from __future__ import annotations
+
+import importlib
+import time
+
+import rclpy
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from lprf.errors import LprfError
+
+from .msgdef import split_type
+from .storage import BagReader, BagWriter
+
+
+def message_class(type_name: str):
+    package, name = split_type(type_name)
+    try:
+        return getattr(importlib.import_module(f"{package}.msg"), name)
+    except (ImportError, AttributeError):
+        raise LprfError(f"message type {type_name} is not installed here; install its package "
+                        "(or build the workspace) and source tools/env.sh") from None
+
+
+def _qos_dict(qos: QoSProfile) -> dict:
+    return {"history": int(qos.history), "depth": int(qos.depth), "reliability": int(qos.reliability),
+            "durability": int(qos.durability)}
+
+
+class Recorder(Node):
+    """Subscribes to the wanted topics as their publishers appear, matching their QoS, and writes every
+    message with its receive time (log time) and source time (publish time)."""
+
+    def __init__(self, writer: BagWriter, topics=None, depth: int = 100):
+        super().__init__("lprf_bag_recorder")
+        self.writer = writer
+        self.wanted = set(topics) if topics else None
+        self.depth = depth
+        self._subs = {}
+        self.create_timer(0.1, self.discover)
+        self.discover()
+
+    def discover(self):
+        for name, types in self.get_topic_names_and_types():
+            if name in self._subs or (self.wanted is not None and name not in self.wanted):
+                continue
+            if self.wanted is None and name in ("/rosout", "/parameter_events"):
+                continue
+            publishers = self.get_publishers_info_by_topic(name)
+            if not publishers:
+                continue
+            # Best effort if any publisher is, so that every publisher matches; transient local only if all are.
+            best_effort = any(p.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for p in publishers)
+            latched = all(p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in publishers)
+            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self.depth,
+                             reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+            self.writer.add_topic(name, types[0], _qos_dict(publishers[0].qos_profile))
+            self._subs[name] = self.create_subscription(message_class(types[0]), name,
+                                                        lambda data, info, topic=name: self._on_message(topic, data, info),
+                                                        qos, raw=True)
+            self.get_logger().info(f"recording {name} ({types[0]})")
+
+    def _on_message(self, topic, data, info):
+        self.writer.write(topic, data, int(info["received_timestamp"]), int(info["source_timestamp"]))
+
+
+class Player(Node):
+    """Publishes a bag's messages: with their original timing scaled by `rate`, or (`drain`) each as soon
+    as every subscriber has acknowledged the previous one, which loses nothing on reliable subscriptions."""
+
+    def __init__(self, reader: BagReader, topics=None, rate: float = 1.0, drain: bool = False, loop: bool = False,
+                 wait_for_subscribers: int = 0, subscriber_timeout: float = 10.0):
+        super().__init__("lprf_bag_player")
+        self.reader, self.rate, self.drain, self.loop = reader, rate, drain, loop
+        self.topics = list(topics) if topics else sorted(reader.topics)
+        unknown = sorted(set(self.topics) - set(reader.topics))
+        if unknown:
+            raise LprfError(f"the bag has no topic {', '.join(unknown)}; its topics: {', '.join(sorted(reader.topics))}")
+        qos = QoSProfile(history=HistoryPolicy.KEEP_ALL if drain else HistoryPolicy.KEEP_LAST, depth=100,
+                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+        self.publishers_ = {t: self.create_publisher(message_class(reader.topics[t].type), t, qos) for t in self.topics}
+        self.wait_for_subscribers = wait_for_subscribers
+        self.subscriber_timeout = subscriber_timeout
+        self.published = {t: 0 for t in self.topics}
+
+    def _await_subscribers(self):
+        deadline = time.monotonic() + self.subscriber_timeout
+        while any(p.get_subscription_count() < self.wait_for_subscribers for p in self.publishers_.values()):
+            if time.monotonic() > deadline:
+                missing = [t for t, p in self.publishers_.items() if p.get_subscription_count() < self.wait_for_subscribers]
+                raise LprfError(f"no {self.wait_for_subscribers} subscriber(s) on {', '.join(missing)} within "
+                                f"{self.subscriber_timeout:.0f} s; start them first or drop --wait-for-subscribers")
+            rclpy.spin_once(self, timeout_sec=0.05)
+
+    def play(self):
+        self._await_subscribers()
+        while True:
+            self._play_once()
+            if not self.loop:
+                break
+        if self.drain:
+            for p in self.publishers_.values():
+                p.wait_for_all_acked(Duration(seconds=30))
+
+    def _play_once(self):
+        start_wall = time.monotonic()
+        first = None
+        for msg in self.reader.messages(self.topics):
+            if first is None:
+                first = msg.log_time
+            if self.drain:
+                self.publishers_[msg.topic].wait_for_all_acked(Duration(seconds=30))
+            elif self.rate > 0:
+                due = start_wall + (msg.log_time - first) / 1e9 / self.rate
+                delay = due - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)  # keeping the recorded timing is the point here
+            self.publishers_[msg.topic].publish(msg.data)
+            self.published[msg.topic] += 1
+
+
+def record(out, topics=None, duration: float | None = None, max_messages: int | None = None, compression="none"):
+    """Records until SIGINT, `duration` seconds or `max_messages` messages; returns the writer's topics."""
+    rclpy.init()
+    writer = BagWriter(out, compression=compression)
+    node = Recorder(writer, topics)
+    end = None if duration is None else time.monotonic() + duration
+    try:
+        while rclpy.ok():
+            rclpy.spin_once(node, timeout_sec=0.1)
+            if end is not None and time.monotonic() >= end:
+                break
+            if max_messages is not None and writer.message_count >= max_messages:
+                break
+    except KeyboardInterrupt:
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+        writer.close()
+    return writer
+
+
+def play(path, topics=None, rate=1.0, drain=False, loop=False, wait_for_subscribers=0):
+    reader = BagReader(path)
+    rclpy.init()
+    try:
+        node = Player(reader, topics, rate, drain, loop, wait_for_subscribers)
+        try:
+            node.play()
+        except KeyboardInterrupt:
+            pass
+        published = dict(node.published)
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+    return reader, published
