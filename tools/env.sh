@@ -18,6 +18,8 @@ export _ROS_WHEELS_BOOTSTRAP_COMPLETE=1
 export AMENT_PREFIX_PATH="$_lprf_ifaces:$LPRF_VENV"
 export CMAKE_PREFIX_PATH="$_lprf_ifaces:$LPRF_VENV"
 export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
+# DDS discovery stays on this machine unless the user widens it (SUBNET beside a robot; see README).
+export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 # The Python packages run from their sources; the interfaces from the colcon install space.
 _lprf_py="$_lprf_ifaces/lib/python3.11/site-packages"
 for _p in lprf lprf_camera lprf_table lprf_tracker lprf_calibration lprf_reconstruction; do

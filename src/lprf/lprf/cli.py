@@ -8,8 +8,8 @@ import sys
 
 from lprf.errors import LprfError
 
-# Modules that contribute subcommands: each has register(subparsers).
-COMMAND_MODULES = ("lprf_camera.cli", "lprf.bag.cli")
+# Modules that contribute subcommands: each has register(subparsers); groups first, then their extensions.
+COMMAND_MODULES = ("lprf.bag.cli", "lprf_camera.cli")
 
 
 def build_parser() -> argparse.ArgumentParser:

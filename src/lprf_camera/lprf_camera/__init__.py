@@ -1,0 +1,1 @@
+"""Camera node backends and the virtual LPRF (lprf_camera.sim)."""

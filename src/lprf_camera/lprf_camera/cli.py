@@ -46,6 +46,17 @@ def register(sub):
     params = simsub.add_parser("params", help="list the rig parameters and their defaults")
     params.set_defaults(handler=run_params)
 
+    from lprf.bag.cli import GROUPS
+    to_bag = GROUPS["bag"].add_parser(
+        "from-folder", help="write an image folder (with manifest.yaml) as a bag",
+        description="Writes /lprf/image_raw and /lprf/camera_info (and /lprf/sim/truth, the simulator's ground "
+                    "truth as JSON, where the folder has it) with the manifest's stamps.")
+    to_bag.add_argument("folder")
+    to_bag.add_argument("--out", required=True, help="bag folder to create")
+    to_bag.add_argument("--compression", choices=("none", "zstd", "lz4"), default="zstd")
+    to_bag.add_argument("--start", type=float, default=1.0e9, help="stamp of the first frame, seconds since the epoch")
+    to_bag.set_defaults(handler=run_folder_to_bag)
+
 
 def run_params(args):
     rig = Rig()
@@ -149,3 +160,38 @@ def _write_png(path: Path, image: np.ndarray):
         if not cv2.imwrite(str(tmp) + ".png", image):
             raise LprfError(f"could not write {path}")
         Path(str(tmp) + ".png").replace(tmp)
+
+
+def run_folder_to_bag(args):
+    import json
+
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import String
+
+    from lprf.bag import BagWriter
+
+    from .manifest import read_manifest
+    from .ros_convert import camera_info_msg, image_msg, stamp_from_seconds
+
+    folder = Path(args.folder)
+    manifest = read_manifest(folder)
+    with BagWriter(args.out, compression=args.compression) as bag:
+        bag.add_topic("/lprf/image_raw", "sensor_msgs/msg/Image")
+        bag.add_topic("/lprf/camera_info", "sensor_msgs/msg/CameraInfo")
+        for i, frame in enumerate(manifest.frames):
+            image = cv2.imread(str(folder / frame.image), cv2.IMREAD_UNCHANGED)
+            if image is None:
+                raise LprfError(f"{folder / frame.image} is not a readable image")
+            encoding = "mono8" if image.ndim == 2 else "rgb8"
+            if image.ndim == 3:
+                image = cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+            t = args.start + (frame.stamp if frame.stamp is not None else i / 14.0)
+            stamp = stamp_from_seconds(t)
+            ns = int(round(t * 1e9))
+            bag.write("/lprf/image_raw", serialize_message(image_msg(image, encoding, stamp)), ns)
+            if frame.truth:
+                truth = json.loads((folder / frame.truth).read_text())
+                bag.write("/lprf/camera_info", serialize_message(camera_info_msg(truth["camera"], stamp)), ns)
+                bag.add_topic("/lprf/sim/truth", "std_msgs/msg/String")
+                bag.write("/lprf/sim/truth", serialize_message(String(data=json.dumps(truth))), ns)
+    print(f"wrote {bag.message_count} message(s) from {len(manifest.frames)} frame(s) into {args.out}")

@@ -1,7 +1,6 @@
 """`lprf bag record | play | info`."""
 from __future__ import annotations
 
-import signal
 from pathlib import Path
 
 from lprf.errors import LprfError
@@ -39,6 +38,11 @@ def register(sub):
                       help="start only when every played topic has N subscribers")
     play.set_defaults(handler=run_play)
 
+    cmp = bagsub.add_parser("compare", help="check that bag B holds the same messages as bag A, per topic")
+    cmp.add_argument("a")
+    cmp.add_argument("b")
+    cmp.set_defaults(handler=run_compare)
+
     info = bagsub.add_parser("info", help="what a bag holds")
     info.add_argument("bag")
     info.set_defaults(handler=run_info)
@@ -48,7 +52,6 @@ def run_record(args):
     from .ros import record
     if Path(args.out).exists():
         raise LprfError(f"{args.out} exists already; choose another output folder or remove it")
-    signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
     writer = record(args.out, args.topics or None, args.duration, args.max_messages, args.compression)
     print(f"recorded {writer.message_count} message(s) into {args.out}")
     for t in writer.topics.values():
@@ -84,3 +87,13 @@ def run_info(args):
     print("topics:")
     for t in sorted(reader.topics.values(), key=lambda t: t.name):
         print(f"  {t.name:40s} {t.type:36s} {t.message_count:8d}")
+
+
+def run_compare(args):
+    from .ros import compare
+    result = compare(args.a, args.b)
+    print(f"{'topic':40s} {'A':>8s} {'B':>8s}  same")
+    for topic, (na, nb, same) in result.items():
+        print(f"{topic:40s} {na:8d} {nb:8d}  {'yes' if same else 'NO'}")
+    if not all(same for _, _, same in result.values()):
+        raise LprfError(f"{args.b} differs from {args.a}")

@@ -3,10 +3,13 @@ recording takes raw CDR bytes from DDS and playing publishes them as they are, s
 from __future__ import annotations
 
 import importlib
+import os
 import time
+from pathlib import Path
 
 import rclpy
 from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -102,29 +105,29 @@ class Player(Node):
             self._play_once()
             if not self.loop:
                 break
-        if self.drain:
-            for p in self.publishers_.values():
-                p.wait_for_all_acked(Duration(seconds=30))
+        # Exiting with samples still in flight would lose them: wait until every subscriber has them.
+        for p in self.publishers_.values():
+            p.wait_for_all_acked(Duration(seconds=30))
 
     def _play_once(self):
-        start_wall = time.monotonic()
-        first = None
+        start_wall = first = None
         for msg in self.reader.messages(self.topics):
-            if first is None:
-                first = msg.log_time
             if self.drain:
                 self.publishers_[msg.topic].wait_for_all_acked(Duration(seconds=30))
-            elif self.rate > 0:
+            elif start_wall is not None:
                 due = start_wall + (msg.log_time - first) / 1e9 / self.rate
                 delay = due - time.monotonic()
                 if delay > 0:
                     time.sleep(delay)  # keeping the recorded timing is the point here
             self.publishers_[msg.topic].publish(msg.data)
             self.published[msg.topic] += 1
+            if start_wall is None:
+                # The clock starts after the first publish, which pays the transport's one-off set-up.
+                start_wall, first = time.monotonic(), msg.log_time
 
 
 def record(out, topics=None, duration: float | None = None, max_messages: int | None = None, compression="none"):
-    """Records until SIGINT, `duration` seconds or `max_messages` messages; returns the writer's topics."""
+    """Records until SIGINT/SIGTERM, `duration` seconds or `max_messages` messages; returns the writer."""
     rclpy.init()
     writer = BagWriter(out, compression=compression)
     node = Recorder(writer, topics)
@@ -136,7 +139,7 @@ def record(out, topics=None, duration: float | None = None, max_messages: int | 
                 break
             if max_messages is not None and writer.message_count >= max_messages:
                 break
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         node.destroy_node()
@@ -147,15 +150,32 @@ def record(out, topics=None, duration: float | None = None, max_messages: int | 
 
 def play(path, topics=None, rate=1.0, drain=False, loop=False, wait_for_subscribers=0):
     reader = BagReader(path)
+    if drain and "FASTRTPS_DEFAULT_PROFILES_FILE" not in os.environ:
+        os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(Path(__file__).with_name("fastdds_player_profile.xml"))
     rclpy.init()
     try:
         node = Player(reader, topics, rate, drain, loop, wait_for_subscribers)
         try:
             node.play()
-        except KeyboardInterrupt:
+        except (KeyboardInterrupt, ExternalShutdownException):
             pass
         published = dict(node.published)
         node.destroy_node()
     finally:
         rclpy.try_shutdown()
     return reader, published
+
+
+def compare(path_a, path_b) -> dict:
+    """Per topic of bag A: (count in A, count in B, whether B holds the same messages in the same order).
+    Messages are compared decoded, since DDS may pad the same message's CDR bytes differently."""
+    from rclpy.serialization import deserialize_message
+
+    a, b = BagReader(path_a), BagReader(path_b)
+    out = {}
+    for topic, info in sorted(a.topics.items()):
+        cls = message_class(info.type)
+        ma = [deserialize_message(m.data, cls) for m in a.messages([topic])]
+        mb = [deserialize_message(m.data, cls) for m in b.messages([topic])] if topic in b.topics else []
+        out[topic] = (len(ma), len(mb), ma == mb)
+    return out

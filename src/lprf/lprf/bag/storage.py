@@ -5,6 +5,7 @@ the final name is always a complete bag."""
 from __future__ import annotations
 
 import shutil
+import struct
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -12,12 +13,15 @@ import yaml
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader, make_reader
 from mcap.writer import CompressionType, Writer
+from zstandard import ZstdError
 
 from lprf.errors import LprfError
 
 from .msgdef import schema_text, split_type
 
 METADATA = "metadata.yaml"
+# What the MCAP reader raises on a corrupt or truncated file (lz4 raises RuntimeError).
+READ_ERRORS = (McapError, ValueError, EOFError, OSError, KeyError, AssertionError, struct.error, ZstdError, RuntimeError)
 # The QoS rosbag2 records when none is known: reliable, volatile, keep last.
 DEFAULT_QOS = {"history": 1, "depth": 10, "reliability": 1, "durability": 2}
 _INFINITE = {"sec": 2147483647, "nsec": 4294967295}
@@ -148,7 +152,7 @@ class BagReader:
             with open(file, "rb") as f:
                 try:
                     summary = make_reader(f).get_summary()
-                except (McapError, ValueError, EOFError, OSError, KeyError, AssertionError):
+                except READ_ERRORS:
                     summary = None
             if summary is None:
                 # No summary (truncated or written without one): stream the whole file to count.
@@ -173,7 +177,7 @@ class BagReader:
                     count += 1
                     yield BagMessage(channel.topic, schema.name if schema else "", message.data,
                                      message.log_time, message.publish_time)
-            except (McapError, ValueError, EOFError, OSError, KeyError, AssertionError) as exc:
+            except READ_ERRORS as exc:
                 readable = f.tell() if not f.closed else 0
                 raise BagError(f"{file} is corrupt or truncated ({type(exc).__name__}: {exc}); "
                                f"{count} message(s) in the first {readable} of {size} bytes were readable") from None

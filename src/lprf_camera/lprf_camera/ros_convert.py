@@ -1,0 +1,46 @@
+"""Conversions between numpy images / simulator ground truth and ROS messages (sensor_msgs)."""
+from __future__ import annotations
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from sensor_msgs.msg import CameraInfo, Image
+
+ENCODINGS = {"mono8": 1, "rgb8": 3, "bgr8": 3, "bayer_rggb8": 1}
+OPTICAL_FRAME = "lprf_camera_optical_frame"
+
+
+def stamp_from_seconds(seconds: float) -> Time:
+    ns = int(round(seconds * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def image_msg(image: np.ndarray, encoding: str, stamp: Time, frame_id: str = OPTICAL_FRAME) -> Image:
+    channels = ENCODINGS[encoding]
+    if image.dtype != np.uint8 or image.ndim != (3 if channels == 3 else 2):
+        raise ValueError(f"{encoding} needs a uint8 array of {'HxWx3' if channels == 3 else 'HxW'}, got {image.dtype} {image.shape}")
+    msg = Image()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    msg.height, msg.width = image.shape[:2]
+    msg.encoding = encoding
+    msg.is_bigendian = 0
+    msg.step = msg.width * channels
+    msg.data = np.ascontiguousarray(image).tobytes()
+    return msg
+
+
+def camera_info_msg(camera: dict, stamp: Time, frame_id: str = OPTICAL_FRAME) -> CameraInfo:
+    """From the simulator's truth['camera'] (or a calibration with the same keys)."""
+    msg = CameraInfo()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    msg.width, msg.height = int(camera["width"]), int(camera["height"])
+    msg.distortion_model = camera.get("distortion_model", "plumb_bob")
+    msg.d = [float(x) for x in camera["distortion_coefficients"]]
+    k = np.asarray(camera["camera_matrix"], float)
+    msg.k = k.ravel().tolist()
+    msg.r = np.eye(3).ravel().tolist()
+    p = np.zeros((3, 4))
+    p[:, :3] = k
+    msg.p = p.ravel().tolist()
+    return msg

@@ -1,0 +1,1 @@
+"""Triangulation, scans, export and precision evaluation. Filled by the reconstruction issue."""

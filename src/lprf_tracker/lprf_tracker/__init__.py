@@ -1,0 +1,1 @@
+"""Sub-pixel laser line tracker: the core detect() and the tracker node. Filled by the tracker issue."""

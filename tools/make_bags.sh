@@ -1,0 +1,10 @@
+#!/usr/bin/env bash
+# Regenerates the committed bags in bags/ from the virtual LPRF (deterministic: fixed seeds).
+set -euo pipefail
+root="$(cd "$(dirname "$0")/.." && pwd)"
+tmp="$(mktemp -d)"
+trap 'rm -rf "$tmp"' EXIT
+# A 360-degree scan of the thesis cube, 12 cuts, frames binned to 648x486, realistic noise and speckle.
+"$root/lprf" sim render cube --out "$tmp/cube" --angles 0:360:30 --scale 0.25 --set laser.speckle_contrast=0.3
+rm -rf "$root/bags/sim_cube_scan"
+"$root/lprf" bag from-folder "$tmp/cube" --out "$root/bags/sim_cube_scan" --compression zstd
