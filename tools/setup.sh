@@ -36,11 +36,12 @@ source "$root/tools/env.sh"
 stamp="$root/install/lprf_interfaces/.lprf-sources.sha256"
 src_hash="$(find src/lprf_interfaces -type f | sort | xargs sha256sum | sha256sum | cut -d' ' -f1)"
 if [ "$(cat "$stamp" 2>/dev/null)" != "$src_hash" ]; then
-  step "building lprf_interfaces with colcon (first time: about two minutes)"
+  step "building lprf_interfaces with colcon (first time: about a minute)"
+  mkdir -p log
   colcon --log-base log build --packages-select lprf_interfaces \
     --event-handlers console_cohesion- summary+ \
     --cmake-args -DPython3_EXECUTABLE="$venv/bin/python" -DBUILD_TESTING=OFF > log/colcon-interfaces.txt 2>&1 \
-    || { mkdir -p log; cat log/colcon-interfaces.txt >&2; echo "setup: colcon build of lprf_interfaces failed (log/colcon-interfaces.txt)" >&2; exit 1; }
+    || { cat log/colcon-interfaces.txt >&2; echo "setup: colcon build of lprf_interfaces failed (log/colcon-interfaces.txt)" >&2; exit 1; }
   echo "$src_hash" > "$stamp"
 fi
 step "environment ready"

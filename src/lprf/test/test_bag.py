@@ -137,3 +137,28 @@ def test_record_keeps_up_with_5mp_at_14fps(tmp_path, processes):
     assert player.wait(120) == 0, player.stderr.read()
     assert recorder.wait(60) == 0, recorder.stderr.read()
     _same_messages(source, out)
+
+
+def test_committed_bag_replays_into_the_graph(tmp_path, processes):
+    out = tmp_path / "recorded"
+    total = BagReader(COMMITTED_BAG).message_count
+    recorder = processes.lprf("bag", "record", "-o", str(out), "--max-messages", str(total))  # every topic
+    player = processes.lprf("bag", "play", str(COMMITTED_BAG), "--drain", "--wait-for-subscribers", "1")
+    assert player.wait(120) == 0, player.stderr.read()
+    assert recorder.wait(60) == 0, recorder.stderr.read()
+    _same_messages(COMMITTED_BAG, out)
+
+
+def test_topic_filter_and_loop(tmp_path, processes):
+    source = make_bag(tmp_path / "source", frames=4)
+    out = tmp_path / "recorded"
+    recorder = processes.lprf("bag", "record", "/note", "/cam/image", "-o", str(out), "--max-messages", "12")
+    player = processes.lprf("bag", "play", str(source), "--topics", "/note", "--loop", "--drain",
+                            "--wait-for-subscribers", "1")
+    assert recorder.wait(60) == 0, recorder.stderr.read()
+    player.terminate()
+    assert player.wait(30) == 0  # SIGTERM ends a looping player cleanly
+    reader = BagReader(out)
+    assert set(reader.topics) == {"/note"}  # /cam/image was never published
+    notes = [deserialize_message(m.data, String).data for m in reader.messages()]
+    assert notes == [f"frame {i % 4}" for i in range(12)]

@@ -185,7 +185,8 @@ def test_noise_speckle_saturation_and_formats():
 def test_other_geometry_any_rig():
     """Another LPRF: a small camera close to the object, tilted axis, laser from the other side."""
     rig = Rig(width=1280, height=960, focal_length_mm=6.0, pixel_pitch_um=3.75, k1=0.02, k2=0.0).with_overrides(
-        {"camera_placement.distance": 0.35, "laser.azimuth_deg": -28, "axis.tilt_x_deg": 1.5, "table_radius": 0.1})
+        {"camera_placement.distance": 0.35, "laser.azimuth_deg": -28, "axis.tilt_x_deg": 1.5, "axis.offset_y": 0.01,
+         "table_radius": 0.1})
     frame = Renderer(rig).render(scenes.ballbar_scene(distance=0.06, radius=0.01, table_radius=0.1), 0.5)
     xyz = np.array(frame.truth["line"]["xyz"])
     pose = frame.truth["objects"]
@@ -213,3 +214,20 @@ def test_unknown_parameter_and_object_outside_view():
         Rig().with_overrides({"laser.wavelength": 650})
     with pytest.raises(SimParameterError, match="outside the camera's view"):
         Renderer(Rig().scaled(0.1)).render(scenes.cube_scene(x=2.0), 0.0)
+
+
+def test_axis_pose_in_truth_follows_the_rig():
+    """The axis reported in the truth is where the rendered table turns: table points at two angles are
+    the same points rotated about that axis (Rodrigues, independent of the renderer's frames)."""
+    rig = Rig().scaled(0.1).with_overrides({"axis.offset_x": 0.02, "axis.offset_y": -0.015, "axis.tilt_x_deg": 2.0,
+                                            "axis.tilt_y_deg": -1.0})
+    renderer = Renderer(rig)
+    a, b = (renderer.render(scenes.cube_scene(), ang, noise=False).truth for ang in (0.0, 0.7))
+    point, direction = np.array(a["table_axis"]["point"]), np.array(a["table_axis"]["direction"])
+    pose_a, pose_b = np.array(a["objects"]["cube"]), np.array(b["objects"]["cube"])
+    corner = np.array([0.075, 0.075, 0.05, 1.0])
+    pa, pb = (pose_a @ corner)[:3], (pose_b @ corner)[:3]
+    rotated = scenes.rodrigues(direction, 0.7) @ (pa - point) + point
+    assert np.allclose(rotated, pb, atol=1e-12)
+    assert np.degrees(np.arccos(direction @ np.array(Renderer(Rig().scaled(0.1)).axis_in_camera[1]))) == pytest.approx(
+        np.degrees(np.arccos(np.cos(np.radians(2.0)) * np.cos(np.radians(1.0)))), abs=1e-9)

@@ -100,18 +100,23 @@ class Player(Node):
             rclpy.spin_once(self, timeout_sec=0.05)
 
     def play(self):
-        self._await_subscribers()
-        while True:
-            self._play_once()
-            if not self.loop:
-                break
-        # Exiting with samples still in flight would lose them: wait until every subscriber has them.
-        for p in self.publishers_.values():
-            p.wait_for_all_acked(Duration(seconds=30))
+        try:
+            self._await_subscribers()
+            while self._play_once() and self.loop:
+                pass
+            # Exiting with samples still in flight would lose them: wait until every subscriber has them.
+            for p in self.publishers_.values():
+                p.wait_for_all_acked(Duration(seconds=30))
+        except RuntimeError:  # rclpy's RCLError: the context was shut down by SIGINT/SIGTERM mid-call
+            if self.context.ok():
+                raise
 
-    def _play_once(self):
+    def _play_once(self) -> bool:
+        """Plays the bag once; False when interrupted by a shutdown."""
         start_wall = first = None
         for msg in self.reader.messages(self.topics):
+            if not self.context.ok():
+                return False
             if self.drain:
                 self.publishers_[msg.topic].wait_for_all_acked(Duration(seconds=30))
             elif start_wall is not None:
@@ -124,6 +129,7 @@ class Player(Node):
             if start_wall is None:
                 # The clock starts after the first publish, which pays the transport's one-off set-up.
                 start_wall, first = time.monotonic(), msg.log_time
+        return True
 
 
 def record(out, topics=None, duration: float | None = None, max_messages: int | None = None, compression="none"):

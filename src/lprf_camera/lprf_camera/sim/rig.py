@@ -25,9 +25,12 @@ class CameraPlacement:
 
 @dataclass
 class AxisPlacement:
-    """The table axis relative to its nominal pose (vertical through the look-at point): tilts about the
-    table frame's x and y axes, for rigs whose axis is not perfectly aligned."""
+    """The table axis relative to its nominal pose (vertical through the look-at point): shifted by
+    `offset_x`, `offset_y` (m) and tilted about the rig frame's x and y axes, for rigs whose table is not
+    where the camera looks or whose axis is not perfectly vertical."""
 
+    offset_x: float = 0.0
+    offset_y: float = 0.0
     tilt_x_deg: float = 0.0
     tilt_y_deg: float = 0.0
 
@@ -115,9 +118,10 @@ class Rig:
         return m
 
     def rig_from_table(self) -> np.ndarray:
-        """The physical table frame (z along the real axis) may be tilted against the nominal one."""
+        """The physical table frame (z along the real axis) may be shifted and tilted against the nominal one."""
         m = np.eye(4)
         m[:3, :3] = rot_x(np.radians(self.axis.tilt_x_deg)) @ rot_y(np.radians(self.axis.tilt_y_deg))
+        m[:3, 3] = [self.axis.offset_x, self.axis.offset_y, 0.0]
         return m
 
     def laser_source_and_plane(self):
