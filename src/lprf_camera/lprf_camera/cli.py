@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 
 from lprf.errors import LprfError
-from lprf.fileio import atomic_path, write_json
+from lprf.fileio import write_bytes, write_json
 
 from .manifest import Manifest, ManifestFrame
 from .sim import Renderer, Rig, scene as scenes
@@ -153,13 +153,13 @@ def run_render(args):
 
 
 def _write_png(path: Path, image: np.ndarray):
-    """PNG in the image's channel order as rendered (RGB), stored as OpenCV expects (BGR)."""
+    """PNG of the rendered image (RGB for colour), stored in OpenCV's channel order (BGR)."""
     if image.ndim == 3:
         image = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
-    with atomic_path(path) as tmp:
-        if not cv2.imwrite(str(tmp) + ".png", image):
-            raise LprfError(f"could not write {path}")
-        Path(str(tmp) + ".png").replace(tmp)
+    ok, data = cv2.imencode(".png", image)
+    if not ok:
+        raise LprfError(f"could not encode {path} as PNG")
+    write_bytes(path, data.tobytes())
 
 
 def run_folder_to_bag(args):

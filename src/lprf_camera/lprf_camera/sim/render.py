@@ -229,7 +229,6 @@ class Renderer:
         u (distorted image coordinates, at the row's pixel centre v) and the 3D point. Found by bracketing
         the sign change of the distance to the plane between neighbouring pixel centres on one surface,
         then bisection on the continuous ray to machine precision."""
-        cam = self.camera
         same = (key[:, 1:] == key[:, :-1]) & (key[:, 1:] >= 0)
         change = same & (np.sign(dist[:, 1:]) != np.sign(dist[:, :-1]))
         rows, cols = np.nonzero(change)

@@ -5,6 +5,8 @@ table (it then turns with the table angle) or fixed in the camera frame. Units a
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
+from itertools import combinations
 
 import numpy as np
 
@@ -135,7 +137,6 @@ class ConvexPolyhedron:
 
     def vertices(self) -> np.ndarray:
         """The polyhedron's vertices (intersections of three planes that satisfy all half-spaces)."""
-        from itertools import combinations
         found = []
         for a, b, c in combinations(range(len(self.offsets)), 3):
             m = self.normals[[a, b, c]]
@@ -205,6 +206,7 @@ class HeightField:
             gy += g * (da * s + dl * c)
         return h, gx, gy
 
+    @cached_property
     def max_slope(self) -> float:
         xs, ys = np.meshgrid(np.linspace(-self.half_x, self.half_x, 400), np.linspace(-self.half_y, self.half_y, 400))
         _, gx, gy = self._height_and_gradient(xs, ys)
@@ -222,10 +224,7 @@ class HeightField:
             return hit
         oo, dd = o[idx], d[idx]
         norm = np.linalg.norm(dd, axis=1)
-        slope = getattr(self, "_slope", None)
-        if slope is None:
-            slope = self._slope = self.max_slope()
-        rate = slope * np.hypot(dd[:, 0], dd[:, 1]) + np.abs(dd[:, 2])  # max decrease of (z - h) per unit t
+        rate = self.max_slope * np.hypot(dd[:, 0], dd[:, 1]) + np.abs(dd[:, 2])  # max decrease of (z - h) per unit t
         t = entry[idx].copy()
         alive = np.ones(len(idx), bool)
         for _ in range(400):
