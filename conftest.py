@@ -58,3 +58,26 @@ def processes(ros_env):
     procs = Processes(ros_env)
     yield procs
     procs.stop_all()
+
+
+@pytest.fixture
+def ros_node(ros_env):
+    """An rclpy node in the test process, on the test's domain, spun by a background executor."""
+    import threading
+
+    import rclpy
+    from rclpy.executors import MultiThreadedExecutor
+    os.environ["ROS_DOMAIN_ID"] = ros_env["ROS_DOMAIN_ID"]
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node(f"lprf_test_{os.getpid()}", context=context)
+    executor = MultiThreadedExecutor(num_threads=2, context=context)
+    executor.add_node(node)
+    thread = threading.Thread(target=executor.spin, daemon=True)
+    thread.start()
+    yield node
+    executor.shutdown()
+    node.destroy_node()
+    rclpy.shutdown(context=context)
+    thread.join(5)
