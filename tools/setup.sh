@@ -17,7 +17,14 @@ if [ ! -x "$venv/bin/python" ] || [ "$(cat "$venv/.requirements.sha256" 2>/dev/n
   step "creating $venv and installing requirements.txt (first time: a few minutes)"
   [ -x "$venv/bin/python" ] || "$python" -m venv "$venv"
   # pip itself runs without the ROS bootstrap re-exec.
-  _ROS_WHEELS_BOOTSTRAP_COMPLETE=1 "$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r requirements.txt
+  required="$(mktemp)"
+  grep -v '# optional$' requirements.txt > "$required"
+  _ROS_WHEELS_BOOTSTRAP_COMPLETE=1 "$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r "$required"
+  rm -f "$required"
+  grep '# optional$' requirements.txt | sed 's/ *# optional$//' | while read -r extra; do
+    _ROS_WHEELS_BOOTSTRAP_COMPLETE=1 "$venv/bin/python" -m pip install --quiet --disable-pip-version-check "$extra" \
+      || step "warning: the optional $extra could not be installed; what needs it will say so"
+  done
   echo "$req_hash" > "$venv/.requirements.sha256"
 fi
 

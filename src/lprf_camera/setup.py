@@ -17,5 +17,5 @@ setup(
     maintainer_email="lprf@example.org",
     description="Camera node and the virtual LPRF (simulator with ground truth).",
     license="Apache-2.0",
-    entry_points={"console_scripts": []},
+    entry_points={"console_scripts": ["camera_node = lprf_camera.node:main"]},
 )

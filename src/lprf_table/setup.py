@@ -17,5 +17,5 @@ setup(
     maintainer_email="lprf@example.org",
     description="Rotary table node and drivers (PiKRON MARS 8 over serial).",
     license="Apache-2.0",
-    entry_points={"console_scripts": []},
+    entry_points={"console_scripts": ["table_node = lprf_table.node:main"]},
 )

@@ -1,0 +1,339 @@
+"""Camera backends behind one small interface: OpenCV devices, Basler cameras (pypylon), image folders
+and the virtual LPRF. Pure Python/numpy; the node (lprf_camera.node) only converts to messages."""
+from __future__ import annotations
+
+import abc
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from lprf.errors import LprfError
+
+PIXEL_FORMATS = ("mono8", "rgb8", "bgr8", "bayer_rggb8")
+
+
+class CameraError(LprfError):
+    """The camera cannot deliver (missing, disconnected, misconfigured); the message says why."""
+
+
+@dataclass
+class Settings:
+    pixel_format: str = "mono8"
+    laser_channel: bool = False       # publish a colour camera's red channel (the laser's) as mono8
+    frame_rate: float = 14.0
+    exposure_us: float = 0.0          # 0: leave the camera's setting
+    gain_db: float = -1.0             # < 0: leave the camera's setting
+    roi: tuple = ()                   # (x, y, width, height) or empty: the whole sensor
+
+
+@dataclass
+class Frame:
+    image: np.ndarray
+    encoding: str
+    stamp: float | None = None        # seconds, from the camera's clock when it has one
+    table_angle: float | None = None  # rad, when the source knows it (folders, the simulator)
+    laser_on: bool | None = None
+
+
+class CameraBackend(abc.ABC):
+    def __init__(self, settings: Settings):
+        if settings.pixel_format not in PIXEL_FORMATS:
+            raise CameraError(f"pixel_format '{settings.pixel_format}' is not supported; use one of {', '.join(PIXEL_FORMATS)}")
+        self.settings = settings
+        self.laser_on = True
+
+    @abc.abstractmethod
+    def open(self) -> str:
+        """Opens the source; returns a description. Raises CameraError."""
+
+    @abc.abstractmethod
+    def grab(self) -> Frame | None:
+        """The next frame (blocking up to about one frame period); None when none came in time."""
+
+    def close(self):
+        pass
+
+    def set_laser(self, on: bool):
+        """Backends that can show the scene without the laser (folders with laser-off images, the
+        simulator) obey; a real rig switches the laser by its own line (lprf_camera.laser)."""
+        self.laser_on = on
+
+    def set_table_angle(self, angle: float):
+        """The table's current angle (only the simulator needs it)."""
+
+    # Conversions shared by every backend: BGR/grey from OpenCV-like sources to the requested format.
+    def convert(self, image: np.ndarray) -> tuple:
+        s = self.settings
+        if s.roi:
+            x, y, w, h = s.roi
+            if x < 0 or y < 0 or w <= 0 or h <= 0 or y + h > image.shape[0] or x + w > image.shape[1]:
+                raise CameraError(f"roi {tuple(s.roi)} does not fit the {image.shape[1]}x{image.shape[0]} image")
+            image = image[y:y + h, x:x + w]
+        if image.ndim == 2:
+            if s.pixel_format in ("mono8", "bayer_rggb8"):
+                return np.ascontiguousarray(image), s.pixel_format
+            return cv2.cvtColor(image, cv2.COLOR_GRAY2RGB if s.pixel_format == "rgb8" else cv2.COLOR_GRAY2BGR), s.pixel_format
+        if s.laser_channel:
+            return np.ascontiguousarray(image[..., 2]), "mono8"  # OpenCV's BGR: index 2 is red
+        if s.pixel_format == "mono8":
+            return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), "mono8"
+        if s.pixel_format == "rgb8":
+            return cv2.cvtColor(image, cv2.COLOR_BGR2RGB), "rgb8"
+        if s.pixel_format == "bgr8":
+            return np.ascontiguousarray(image), "bgr8"
+        raise CameraError("bayer_rggb8 needs a raw Bayer source (a Basler camera or the simulator)")
+
+
+class Pacer:
+    """Releases frames at a fixed rate (for sources that have no rate of their own)."""
+
+    def __init__(self, rate: float):
+        self.period = 1.0 / rate
+        self.next = time.monotonic()
+
+    def wait(self):
+        delay = self.next - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)  # the frame rate is the point of pacing
+        self.next = max(self.next + self.period, time.monotonic() - self.period)
+
+
+class OpenCVBackend(CameraBackend):
+    """cv2.VideoCapture: a V4L2 device index or path, a video file, a GStreamer pipeline or RTSP URL."""
+
+    def __init__(self, settings: Settings, device: str):
+        super().__init__(settings)
+        self.device = device
+        self.capture = None
+
+    def open(self):
+        source = int(self.device) if str(self.device).isdigit() else self.device
+        capture = cv2.VideoCapture(source)
+        if not capture.isOpened():
+            raise CameraError(f"OpenCV cannot open '{self.device}'; give a device index (0), a path (/dev/video0), "
+                              "a video file or a stream URL")
+        s = self.settings
+        if s.frame_rate:
+            capture.set(cv2.CAP_PROP_FPS, s.frame_rate)
+        if s.exposure_us > 0:
+            capture.set(cv2.CAP_PROP_EXPOSURE, s.exposure_us)
+        if s.gain_db >= 0:
+            capture.set(cv2.CAP_PROP_GAIN, s.gain_db)
+        self.capture = capture
+        self._is_file = Path(str(self.device)).is_file()
+        self._pacer = Pacer(s.frame_rate) if self._is_file else None
+        return f"OpenCV {self.device} ({capture.getBackendName()})"
+
+    def grab(self):
+        if self._pacer:
+            self._pacer.wait()
+        ok, image = self.capture.read()
+        if not ok:
+            if self._is_file:
+                raise CameraError(f"end of video file {self.device}")
+            raise CameraError(f"OpenCV device {self.device} delivered no frame (disconnected?)")
+        image, encoding = self.convert(image)
+        ms = self.capture.get(cv2.CAP_PROP_POS_MSEC)
+        return Frame(image, encoding, stamp=None if self._is_file or ms <= 0 else None)
+
+    def close(self):
+        if self.capture is not None:
+            self.capture.release()
+            self.capture = None
+
+
+class FolderBackend(CameraBackend):
+    """An image folder with a manifest.yaml (lprf_camera.manifest): each frame with its stamp, table
+    angle and laser state; laser off serves a frame's laser_off image."""
+
+    def __init__(self, settings: Settings, folder: str, loop: bool = True):
+        super().__init__(settings)
+        self.folder, self.loop = Path(folder), loop
+        self.index = 0
+
+    def open(self):
+        from .manifest import read_manifest
+        self.manifest = read_manifest(self.folder)
+        self._pacer = Pacer(self.settings.frame_rate)
+        self._cache = {}
+        self.index = 0
+        self._loops = 0
+        return f"folder {self.folder} ({len(self.manifest.frames)} frames)"
+
+    def _load(self, name):
+        image = self._cache.get(name)
+        if image is None:
+            image = cv2.imread(str(self.folder / name), cv2.IMREAD_UNCHANGED)
+            if image is None:
+                raise CameraError(f"{self.folder / name} is not a readable image")
+            self._cache[name] = image  # a folder is replayed again and again: decode once
+        return image
+
+    def grab(self):
+        frames = self.manifest.frames
+        if self.index >= len(frames):
+            if not self.loop:
+                raise CameraError(f"the folder {self.folder} has been played to its end (loop is off)")
+            self.index = 0
+            self._loops += 1
+        entry = frames[self.index]
+        self.index += 1
+        self._pacer.wait()
+        name = entry.image if self.laser_on or not entry.laser_off else entry.laser_off
+        image, encoding = self.convert(self._load(name))
+        period = len(frames) / self.settings.frame_rate
+        stamp = None if entry.stamp is None else entry.stamp + self._loops * period
+        angle = None if entry.table_angle_deg is None else np.radians(entry.table_angle_deg)
+        laser = entry.laser if (self.laser_on or not entry.laser_off) else False
+        return Frame(image, encoding, stamp, angle, laser)
+
+
+class SimBackend(CameraBackend):
+    """The virtual LPRF: renders the scene at the current table angle. Rendered frames are cached by
+    angle and laser state, so a table standing still costs nothing."""
+
+    def __init__(self, settings: Settings, scene: str = "cube", scale: float = 0.25, overrides: dict | None = None,
+                 noise: bool = True):
+        super().__init__(settings)
+        self.scene_name, self.scale, self.overrides, self.noise = scene, scale, overrides or {}, noise
+        self.angle = 0.0
+        self.sequence = 0
+
+    def open(self):
+        from .sim import Renderer, Rig, scene as scenes
+        builders = {"cube": scenes.cube_scene, "table": scenes.table_scene, "ballbar": scenes.ballbar_scene,
+                    "cloth": scenes.cloth_scene, "board_on_table": scenes.board_on_table_scene}
+        if self.scene_name not in builders:
+            raise CameraError(f"sim scene '{self.scene_name}' is unknown; use one of {', '.join(builders)}")
+        fmt = "bayer_rggb8" if self.settings.pixel_format == "bayer_rggb8" else \
+            "mono8" if self.settings.pixel_format == "mono8" or self.settings.laser_channel else "rgb8"
+        rig = Rig().with_overrides({**self.overrides, "sensor.pixel_format": fmt})
+        if self.scale != 1.0:
+            rig = rig.scaled(self.scale)
+        self.renderer = Renderer(rig)
+        self.scene = builders[self.scene_name]()
+        self._pacer = Pacer(self.settings.frame_rate)
+        self._cache = {}
+        cam = self.renderer.camera
+        return f"virtual LPRF, scene {self.scene_name}, {cam.width}x{cam.height}"
+
+    def set_table_angle(self, angle):
+        self.angle = float(angle)
+
+    def grab(self):
+        self._pacer.wait()
+        angle, laser = self.angle, self.laser_on
+        key = (round(angle, 6), laser)
+        frame = self._cache.get(key)
+        if frame is None:
+            rendered = self.renderer.render(self.scene, angle, laser_on=laser, seed=len(self._cache), noise=self.noise)
+            image = rendered.image
+            if image.ndim == 3:  # the simulator renders RGB
+                image = image if self.settings.pixel_format == "rgb8" else image[..., ::-1].copy()
+            frame = Frame(image, "bayer_rggb8" if image.ndim == 2 and self.settings.pixel_format == "bayer_rggb8"
+                          else ("mono8" if image.ndim == 2 else self.settings.pixel_format), None, angle, laser)
+            if len(self._cache) > 64:
+                self._cache.clear()
+            self._cache[key] = frame
+        return frame
+
+    def camera_info(self) -> dict:
+        """The simulator knows its exact calibration."""
+        cam = self.renderer.camera
+        return {"width": cam.width, "height": cam.height, "camera_matrix": cam.matrix.tolist(),
+                "distortion_model": "plumb_bob", "distortion_coefficients": cam.distortion.tolist()}
+
+
+class PylonBackend(CameraBackend):
+    """Basler cameras through pypylon (an optional extra: pip install pypylon). With PYLON_CAMEMU=N set,
+    pylon offers N emulated cameras, which need no hardware."""
+
+    def __init__(self, settings: Settings, serial: str = ""):
+        super().__init__(settings)
+        self.serial = serial
+        self.camera = None
+
+    def open(self):
+        try:
+            from pypylon import genicam, pylon
+        except ImportError:
+            raise CameraError("the pylon backend needs pypylon: pip install pypylon (in .venv)") from None
+        self._pylon, self._genicam = pylon, genicam
+        factory = pylon.TlFactory.GetInstance()
+        devices = factory.EnumerateDevices()
+        if self.serial:
+            devices = [d for d in devices if d.GetSerialNumber() == self.serial]
+        if not devices:
+            raise CameraError(f"no Basler camera{' with serial ' + self.serial if self.serial else ''} found; "
+                              "check the USB cable (or set PYLON_CAMEMU=1 for an emulated camera)")
+        try:
+            camera = pylon.InstantCamera(factory.CreateDevice(devices[0]))
+            camera.Open()
+            self._configure(camera)
+            camera.StartGrabbing(pylon.GrabStrategy_LatestImageOnly)
+        except genicam.GenericException as exc:
+            raise CameraError(f"pylon could not open the camera: {exc}") from None
+        self.camera = camera
+        self._converter = None
+        return f"Basler {devices[0].GetModelName()} {devices[0].GetSerialNumber()}"
+
+    def _configure(self, camera):
+        s = self.settings
+        nodes = camera.GetNodeMap()
+
+        def set_node(name, value):
+            node = nodes.GetNode(name)
+            if node is not None and self._genicam.IsWritable(node):
+                node.SetValue(value)
+
+        if s.pixel_format in ("mono8", "bayer_rggb8"):
+            set_node("PixelFormat", "Mono8" if s.pixel_format == "mono8" else "BayerRG8")
+        if s.exposure_us > 0:
+            set_node("ExposureTime", float(s.exposure_us))
+        if s.gain_db >= 0:
+            set_node("Gain", float(s.gain_db))
+        set_node("AcquisitionFrameRateEnable", True)
+        set_node("AcquisitionFrameRate", float(s.frame_rate))
+        if s.roi:
+            x, y, w, h = s.roi
+            set_node("Width", int(w))
+            set_node("Height", int(h))
+            set_node("OffsetX", int(x))
+            set_node("OffsetY", int(y))
+
+    def grab(self):
+        pylon = self._pylon
+        try:
+            result = self.camera.RetrieveResult(int(3000 / self.settings.frame_rate) + 100, pylon.TimeoutHandling_Return)
+        except self._genicam.GenericException as exc:
+            raise CameraError(f"the Basler camera stopped delivering: {exc}") from None
+        if result is None or not result.IsValid():
+            if self.camera.IsCameraDeviceRemoved():
+                raise CameraError("the Basler camera was disconnected")
+            return None
+        try:
+            if not result.GrabSucceeded():
+                return None
+            image = result.GetArray()
+            stamp = result.GetTimeStamp() * 1e-9  # camera clock ticks (ns on USB3 cameras)
+        finally:
+            result.Release()
+        if image.ndim == 2 and self.settings.pixel_format in ("mono8", "bayer_rggb8"):
+            return Frame(np.ascontiguousarray(image), self.settings.pixel_format, stamp)
+        converted, encoding = self.convert(image)
+        return Frame(converted, encoding, stamp)
+
+    def close(self):
+        if self.camera is not None:
+            try:
+                self.camera.StopGrabbing()
+                self.camera.Close()
+            except self._genicam.GenericException:
+                pass
+            self.camera = None
+
+
+BACKENDS = ("opencv", "pylon", "folder", "sim")

@@ -1,0 +1,302 @@
+"""The camera node: publishes sensor_msgs/Image on /lprf/image_raw and CameraInfo on /lprf/camera_info
+(sensor-data QoS) from one of the backends; serves Capture and the laser switch; reconnects by itself;
+drops and counts malformed frames. Thin: the backends live in lprf_camera.backends."""
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from lprf_interfaces.msg import TableState
+from lprf_interfaces.srv import Capture
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from sensor_msgs.msg import CameraInfo, Image
+from std_srvs.srv import SetBool
+
+from lprf.camera_yaml import read_camera_yaml
+from lprf.errors import LprfError
+
+from .backends import (BACKENDS, PIXEL_FORMATS, CameraError, FolderBackend, OpenCVBackend, PylonBackend, Settings,
+                       SimBackend)
+from .laser import LaserSwitch
+from .ros_convert import ENCODINGS, OPTICAL_FRAME, camera_info_msg, image_msg, stamp_from_seconds
+
+
+def make_backend(node) -> object:
+    g = lambda name: node.get_parameter(name).value  # noqa: E731
+    roi = [int(v) for v in g("roi")]
+    if len(roi) != 4:
+        raise CameraError(f"roi {roi} must be [x, y, width, height] ([0, 0, 0, 0]: the whole sensor)")
+    settings = Settings(pixel_format=g("pixel_format"), laser_channel=g("laser_channel"), frame_rate=g("frame_rate"),
+                        exposure_us=g("exposure_us"), gain_db=g("gain_db"),
+                        roi=tuple(roi) if roi[2] > 0 and roi[3] > 0 else ())
+    kind = g("backend")
+    if kind == "opencv":
+        return OpenCVBackend(settings, g("device"))
+    if kind == "pylon":
+        return PylonBackend(settings, g("device"))
+    if kind == "folder":
+        if not g("folder"):
+            raise CameraError("the folder backend needs the parameter folder:=DIR (a folder with manifest.yaml)")
+        return FolderBackend(settings, g("folder"), g("loop"))
+    if kind == "sim":
+        items = [item for item in g("sim_set") if item]
+        bad = [item for item in items if "=" not in item]
+        if bad:
+            raise CameraError(f"sim_set entries must be NAME=VALUE (e.g. laser.sigma=0.0003), not {bad}")
+        overrides = dict(item.split("=", 1) for item in items)
+        return SimBackend(settings, g("sim_scene"), g("sim_scale"), overrides, g("sim_noise"))
+    raise CameraError(f"unknown backend '{kind}'; choose one of: {', '.join(BACKENDS)}")
+
+
+class CameraNode(Node):
+    def __init__(self):
+        super().__init__("lprf_camera")
+        d = ParameterDescriptor
+        self.declare_parameter("backend", "sim", d(description=f"image source: {', '.join(BACKENDS)}"))
+        self.declare_parameter("device", "0", d(description="opencv: index, path, file or URL; pylon: serial (empty: first)"))
+        self.declare_parameter("folder", "", d(description="folder backend: a folder with manifest.yaml"))
+        self.declare_parameter("loop", True, d(description="folder backend: start again at the end"))
+        self.declare_parameter("frame_rate", 14.0, d(description="frames per second",
+                               floating_point_range=[FloatingPointRange(from_value=0.1, to_value=1000.0)]))
+        self.declare_parameter("exposure_us", 0.0, d(description="exposure time, us (0: the camera's setting)",
+                               floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e7)]))
+        self.declare_parameter("gain_db", -1.0, d(description="gain, dB (negative: the camera's setting)",
+                               floating_point_range=[FloatingPointRange(from_value=-1.0, to_value=48.0)]))
+        self.declare_parameter("roi", [0, 0, 0, 0], d(description="[x, y, width, height]; width 0: the whole sensor"))
+        self.declare_parameter("pixel_format", "mono8", d(description=f"one of {', '.join(PIXEL_FORMATS)}"))
+        self.declare_parameter("laser_channel", False, d(description="publish a colour camera's red channel as mono8"))
+        self.declare_parameter("frame_id", OPTICAL_FRAME, d(description="frame of the images"))
+        self.declare_parameter("qos_depth", 5, d(description="sensor-data QoS depth",
+                               integer_range=[IntegerRange(from_value=1, to_value=1000, step=1)]))
+        self.declare_parameter("calibration_file", "", d(description="camera_calibration_parsers YAML; empty: uncalibrated"))
+        self.declare_parameter("laser_switch", "", d(description="'', file:PATH or serial:PORT:ON_LINE:OFF_LINE"))
+        self.declare_parameter("reconnect_period_s", 1.0, d(description="retry period while the camera is missing"))
+        self.declare_parameter("sim_scene", "cube", d(description="sim backend: cube, table, ballbar, cloth, board_on_table"))
+        self.declare_parameter("sim_scale", 0.25, d(description="sim backend: sensor binning factor (1: 2592x1944)",
+                               floating_point_range=[FloatingPointRange(from_value=0.05, to_value=1.0)]))
+        self.declare_parameter("sim_noise", True, d(description="sim backend: shot and read noise"))
+        self.declare_parameter("sim_set", [""], d(description="sim backend: rig overrides NAME=VALUE (empty entries ignored)"))
+        self.frame_id = self.get_parameter("frame_id").value
+        self.backend = make_backend(self)
+        self.laser = LaserSwitch(self.get_parameter("laser_switch").value)
+        path = self.get_parameter("calibration_file").value
+        # Without a file, CameraInfo is marked uncalibrated (the simulator fills in its exact model).
+        self.info = read_camera_yaml(path) if path else None
+
+        depth = self.get_parameter("qos_depth").value
+        qos = QoSProfile(history=qos_profile_sensor_data.history, depth=depth,
+                         reliability=qos_profile_sensor_data.reliability, durability=qos_profile_sensor_data.durability)
+        self.image_pub = self.create_publisher(Image, "/lprf/image_raw", qos)
+        self.info_pub = self.create_publisher(CameraInfo, "/lprf/camera_info", qos)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        group = ReentrantCallbackGroup()
+        self.create_service(Capture, "/lprf/camera/capture", self._capture, callback_group=group)
+        self.create_service(SetBool, "/lprf/camera/set_laser", self._set_laser, callback_group=group)
+        self.create_subscription(TableState, "/lprf/table/state", lambda m: self.backend.set_table_angle(m.angle), 10,
+                                 callback_group=group)
+        self.create_timer(1.0, self._publish_diagnostics, callback_group=group)
+
+        self.counts = {"frames": 0, "published": 0, "dropped_malformed": 0, "errors": 0, "reconnects": 0}
+        self.description, self.status_text, self.connected = "", "starting", False
+        self.sequence = 0
+        self._shape = None
+        self._rate_window = []
+        self._latest = None
+        self._frame_cond = threading.Condition()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._grab_loop, name="camera-grab", daemon=True)
+        self._thread.start()
+
+    # ---- grabbing ---------------------------------------------------------------------------------
+    def _grab_loop(self):
+        try:
+            self._grab_frames()
+        except RuntimeError:  # rclpy's RCLError once SIGINT/SIGTERM has shut the context down
+            if self.context.ok():
+                raise
+
+    def _grab_frames(self):
+        period = self.get_parameter("reconnect_period_s").value
+        while not self._stop.is_set() and self.context.ok():
+            if not self.connected:
+                try:
+                    self.description = self.backend.open()
+                    if self.info is None and isinstance(self.backend, SimBackend):
+                        self.info = self.backend.camera_info()
+                    if self.counts["frames"] or self.status_text.startswith("disconnected"):
+                        self.counts["reconnects"] += 1
+                    self.connected, self.status_text = True, "streaming"
+                    self.get_logger().info(f"streaming from {self.description}")
+                except LprfError as exc:  # a missing camera, or a folder whose manifest is broken
+                    self._fault(f"disconnected: {exc}")
+                    self._stop.wait(period)
+                    continue
+            try:
+                frame = self.backend.grab()
+            except LprfError as exc:
+                self.backend.close()
+                self.connected = False
+                self._fault(f"disconnected: {exc}")
+                continue
+            if frame is None:
+                continue
+            self._handle(frame)
+
+    def _fault(self, text):
+        if text != self.status_text:
+            self.get_logger().error(text)
+            self.counts["errors"] += 1
+        self.status_text = text
+
+    def _valid(self, frame) -> str:
+        image = frame.image
+        channels = ENCODINGS.get(frame.encoding)
+        if channels is None:
+            return f"unsupported encoding {frame.encoding}"
+        if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.size == 0:
+            return "not a non-empty uint8 image"
+        if image.ndim != (3 if channels == 3 else 2) or (channels == 3 and image.shape[2] != 3):
+            return f"shape {image.shape} does not match {frame.encoding}"
+        if self._shape is not None and image.shape != self._shape:
+            return f"size {image.shape} differs from the stream's {self._shape}"
+        return ""
+
+    def _handle(self, frame):
+        problem = self._valid(frame)
+        if problem:
+            self.counts["dropped_malformed"] += 1
+            self.get_logger().warn(f"dropped a malformed frame: {problem}", throttle_duration_sec=5.0)
+            return
+        self._shape = frame.image.shape
+        self.sequence += 1
+        self.counts["frames"] += 1
+        now = time.monotonic()
+        self._rate_window = [t for t in self._rate_window if now - t < 2.0] + [now]
+        stamp = stamp_from_seconds(frame.stamp + self._stamp_offset(frame.stamp)) if frame.stamp is not None \
+            else self.get_clock().now().to_msg()
+        with self._frame_cond:
+            self._latest = (frame, stamp, self.sequence)
+            self._frame_cond.notify_all()
+        # Lazy: no conversion or copy when nobody listens.
+        if self.image_pub.get_subscription_count() > 0:
+            self.image_pub.publish(image_msg(frame.image, frame.encoding, stamp, self.frame_id))
+            self.counts["published"] += 1
+        if self.info_pub.get_subscription_count() > 0:
+            self.info_pub.publish(self._info_msg(frame, stamp))
+
+    def _stamp_offset(self, camera_stamp):
+        """Camera clocks start anywhere: map the first camera stamp to the node's clock, keep their spacing."""
+        if not hasattr(self, "_clock_offset"):
+            self._clock_offset = self.get_clock().now().nanoseconds * 1e-9 - camera_stamp
+        return self._clock_offset
+
+    def _info_msg(self, frame, stamp):
+        h, w = frame.image.shape[:2]
+        if self.info is None:
+            msg = CameraInfo(width=w, height=h)  # uncalibrated: K all zeros, as camera_info_manager does
+            msg.header.stamp, msg.header.frame_id = stamp, self.frame_id
+            return msg
+        return camera_info_msg(self.info, stamp, self.frame_id)
+
+    # ---- services ---------------------------------------------------------------------------------
+    def _next_frame(self, timeout=5.0):
+        with self._frame_cond:
+            seen = self._latest[2] if self._latest else 0
+            if not self._frame_cond.wait_for(lambda: self._latest and self._latest[2] > seen, timeout):
+                return None
+            return self._latest
+
+    def _switch_laser(self, on):
+        self.laser.set(on)
+        self.backend.set_laser(on)
+
+    def _capture(self, request, response):
+        try:
+            if request.laser not in (0, 1, 2, 3):
+                response.message = "laser must be LASER_UNCHANGED (0), LASER_ON (1), LASER_OFF (2) or LASER_OFF_ON_PAIR (3)"
+                return response
+            if request.laser == Capture.Request.LASER_OFF_ON_PAIR:
+                self._switch_laser(False)
+                self._next_frame()  # a frame exposed during the switch may mix both states
+                off = self._next_frame()
+                self._switch_laser(True)
+                self._next_frame()
+                on = self._next_frame()
+                if off is None or on is None:
+                    response.message = f"no frame within 5 s ({self.status_text})"
+                    return response
+                response.laser_off_image = image_msg(off[0].image, off[0].encoding, off[1], self.frame_id)
+                chosen = on
+            else:
+                if request.laser in (1, 2):
+                    self._switch_laser(request.laser == 1)
+                    self._next_frame()
+                chosen = self._next_frame()
+                if chosen is None:
+                    response.message = f"no frame within 5 s ({self.status_text})"
+                    return response
+            frame, stamp, _ = chosen
+            response.image = image_msg(frame.image, frame.encoding, stamp, self.frame_id)
+            response.table_angle_valid = frame.table_angle is not None
+            response.table_angle = float(frame.table_angle or 0.0)
+            response.success, response.message = True, "captured"
+        except LprfError as exc:
+            response.success, response.message = False, str(exc)
+        return response
+
+    def _set_laser(self, request, response):
+        try:
+            self._switch_laser(request.data)
+            response.success, response.message = True, f"laser {'on' if request.data else 'off'}"
+        except LprfError as exc:
+            response.success, response.message = False, str(exc)
+        return response
+
+    def _publish_diagnostics(self):
+        status = DiagnosticStatus(name="lprf_camera: camera", hardware_id=self.description or self.backend.__class__.__name__)
+        status.level = DiagnosticStatus.OK if self.connected else DiagnosticStatus.ERROR
+        status.message = self.status_text
+        window = self._rate_window
+        rate = (len(window) - 1) / (window[-1] - window[0]) if len(window) > 1 and window[-1] > window[0] else 0.0
+        status.values = [KeyValue(key="frame rate", value=f"{rate:.1f}")] + \
+            [KeyValue(key=k, value=str(v)) for k, v in self.counts.items()]
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(msg)
+
+    def destroy_node(self):
+        self._stop.set()
+        self._thread.join(5)
+        self.backend.close()
+        super().destroy_node()
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    try:
+        node = CameraNode()
+    except LprfError as exc:
+        print(f"lprf_camera: error: {exc}")
+        rclpy.try_shutdown()
+        return 2
+    executor = MultiThreadedExecutor(num_threads=3)
+    executor.add_node(node)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
