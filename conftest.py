@@ -66,13 +66,14 @@ def ros_node(ros_env):
     import threading
 
     import rclpy
-    from rclpy.executors import MultiThreadedExecutor
+    from rclpy.executors import SingleThreadedExecutor
     os.environ["ROS_DOMAIN_ID"] = ros_env["ROS_DOMAIN_ID"]
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     context = rclpy.Context()
     rclpy.init(context=context)
     node = rclpy.create_node(f"lprf_test_{os.getpid()}", context=context)
-    executor = MultiThreadedExecutor(num_threads=2, context=context)
+    # One thread: rclpy's multi-threaded executor costs more CPU than it saves on two cores.
+    executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     thread = threading.Thread(target=executor.spin, daemon=True)
     thread.start()

@@ -18,6 +18,8 @@ export _ROS_WHEELS_BOOTSTRAP_COMPLETE=1
 export AMENT_PREFIX_PATH="$_lprf_ifaces:$LPRF_VENV"
 export CMAKE_PREFIX_PATH="$_lprf_ifaces:$LPRF_VENV"
 export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
+# Fast DDS: shared memory large enough for 5 MP images, quick acknowledgements (see the file).
+export FASTRTPS_DEFAULT_PROFILES_FILE="${FASTRTPS_DEFAULT_PROFILES_FILE:-$LPRF_ROOT/src/lprf/lprf/fastdds_profiles.xml}"
 # DDS discovery stays on this machine unless the user widens it (SUBNET beside a robot; see README).
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 # The Python packages run from their sources; the interfaces from the colcon install space.

@@ -49,7 +49,7 @@ def test_python_packages_build_with_plain_colcon(tmp_path):
     assert (install / "lprf/lib/lprf/lprf").is_file()
     site = install / "lprf_camera/lib/python3.11/site-packages"
     assert (site / "lprf_camera/sim/render.py").is_file()
-    assert (install / "lprf/lib/python3.11/site-packages/lprf/bag/fastdds_player_profile.xml").is_file()
+    assert (install / "lprf/lib/python3.11/site-packages/lprf/fastdds_profiles.xml").is_file()
 
 
 def test_repository_wrapper_runs_the_cli():

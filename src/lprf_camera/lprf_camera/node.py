@@ -275,6 +275,7 @@ class CameraNode(Node):
         self._stop.set()
         self._thread.join(5)
         self.backend.close()
+        self.get_logger().info("summary: " + ", ".join(f"{k} {v}" for k, v in self.counts.items()))
         super().destroy_node()
 
 

@@ -170,6 +170,7 @@ class TableNode(Node):
             status.level, status.message = DiagnosticStatus.ERROR, self.state.fault_text
         status.values = [KeyValue(key=k, value=str(v)) for k, v in (
             ("controller", self.version), ("port", self.port), ("homed", self.state.homed),
+            ("state rate", f"{self.rate:.0f} Hz"),
             ("reconnects", self.reconnects), ("errors", self.backend.errors),
             ("garbage lines", self.backend.garbage_lines), ("last error", self.backend.last_error))]
         msg = DiagnosticArray(status=[status])

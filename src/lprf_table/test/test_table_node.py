@@ -102,9 +102,9 @@ def rig(tmp_path, processes, ros_node):
     joints = Watch(ros_node, JointState, "/lprf/table/joint_states")
     assert state.wait_for(lambda s: s.fault_code == 0, 30), "the table node did not connect"
     yield sim, node_proc, state, joints, ros_node
-    sim.close()
     node_proc.terminate()
     node_proc.wait(10)
+    sim.close()
     print(node_proc.stderr.read())  # shown by pytest when the test failed
 
 
@@ -123,11 +123,13 @@ def test_home_move_90_and_state(rig):
     j = joints.wait_for(lambda j: abs(j.position[0] - math.pi / 2) < 1e-3, 5)
     assert j.name == ["lprf_table_joint"]
     # At least 50 Hz of state while moving, by the states' own stamps during a relative move of 90 degrees.
-    moving = []
-    state.on_message = lambda m: moving.append(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9) if m.moving else None
+    seen = []
+    state.on_message = lambda m: seen.append((m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.moving))
     handle = send_goal(action, RotateTable.Goal(mode=RotateTable.Goal.RELATIVE, angle=math.pi / 2))
     assert result_of(handle).result.success
-    state.on_message = None
+    # States arrive in order: once one after the motion says it has ended, every moving one has been seen.
+    assert state.wait_for(lambda s: not s.moving and any(m for _, m in seen), 5)
+    moving = [t for t, m in seen if m]
     assert len(moving) > 10
     rate = (len(moving) - 1) / (moving[-1] - moving[0])
     assert rate >= 50, rate

@@ -156,8 +156,8 @@ def record(out, topics=None, duration: float | None = None, max_messages: int | 
 
 def play(path, topics=None, rate=1.0, drain=False, loop=False, wait_for_subscribers=0):
     reader = BagReader(path)
-    if drain and "FASTRTPS_DEFAULT_PROFILES_FILE" not in os.environ:
-        os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(Path(__file__).with_name("fastdds_player_profile.xml"))
+    if drain and "FASTRTPS_DEFAULT_PROFILES_FILE" not in os.environ:  # set by tools/env.sh; see the file
+        os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(Path(__file__).parents[1] / "fastdds_profiles.xml")
     rclpy.init()
     try:
         node = Player(reader, topics, rate, drain, loop, wait_for_subscribers)
