@@ -42,7 +42,7 @@ def record_run(source, frames, extra, env):
     rec = subprocess.Popen([sys.executable, "-m", "lprf.cli", "bag", "record", "/lprf/image_raw", "-o", str(out),
                             "--max-messages", str(frames), "--duration", "120"], env=env,
                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-    play = subprocess.run([sys.executable, "-m", "lprf.cli", "bag", "play", str(source), "--wait-for-subscribers", "1",
+    subprocess.run([sys.executable, "-m", "lprf.cli", "bag", "play", str(source), "--wait-for-subscribers", "1",
                            *extra], env=env, capture_output=True, text=True)
     rec.wait(180)
     from lprf.bag import BagReader

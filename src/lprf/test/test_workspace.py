@@ -1,7 +1,5 @@
 """The workspace itself: the interfaces import, the Python packages build with plain colcon, and the
 command line answers bad input with a clear message rather than a traceback."""
-import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path

@@ -1,7 +1,6 @@
 """`lprf sim ...`: the virtual LPRF from the command line."""
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import cv2

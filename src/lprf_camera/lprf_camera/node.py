@@ -7,13 +7,11 @@ import threading
 import time
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from lprf_interfaces.msg import TableState
 from lprf_interfaces.srv import Capture
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
@@ -21,6 +19,7 @@ from std_srvs.srv import SetBool
 
 from lprf.camera_yaml import read_camera_yaml
 from lprf.errors import LprfError
+from lprf.node_main import run_node
 
 from .backends import (BACKENDS, PIXEL_FORMATS, CameraError, FolderBackend, OpenCVBackend, PylonBackend, Settings,
                        SimBackend)
@@ -280,23 +279,7 @@ class CameraNode(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    try:
-        node = CameraNode()
-    except LprfError as exc:
-        print(f"lprf_camera: error: {exc}")
-        rclpy.try_shutdown()
-        return 2
-    executor = MultiThreadedExecutor(num_threads=3)
-    executor.add_node(node)
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(CameraNode, "lprf_camera", threads=3, args=args)
 
 
 if __name__ == "__main__":

@@ -1,10 +1,7 @@
 """The camera node in its own process over DDS: folder, sim, opencv and pylon backends, Capture, laser
 switching, malformed frames, missing devices."""
-import json
-import os
 import threading
 import time
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -180,7 +177,7 @@ def test_folder_manifest_naming_missing_files(processes, ros_node, tmp_path):
 
 def test_pylon_backend_with_pylon_camera_emulation(processes, ros_node, ros_env):
     try:
-        import pypylon  # noqa: F401
+        import pypylon  # noqa: F401  (only: can it be imported here?)
     except ImportError:
         pytest.skip("pypylon could not be installed here, so the pylon backend cannot be exercised")
     processes.env = dict(ros_env, PYLON_CAMEMU="1")

@@ -9,17 +9,17 @@ import threading
 import time
 from pathlib import Path
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from lprf_interfaces.action import RotateTable
 from lprf_interfaces.msg import TableState
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.action import ActionServer, CancelResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
+
+from lprf.node_main import run_node
 
 from .backend import FAULT_DISCONNECTED, FAULT_NONE, FAULT_STALL, TableError
 from .mars8 import Mars8Backend
@@ -283,23 +283,7 @@ class TableNode(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    try:
-        node = TableNode()
-    except TableError as exc:
-        print(f"lprf_table: error: {exc}")
-        rclpy.try_shutdown()
-        return 2
-    executor = MultiThreadedExecutor(num_threads=4)
-    executor.add_node(node)
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(TableNode, "lprf_table", threads=4, args=args)
 
 
 if __name__ == "__main__":

@@ -114,7 +114,6 @@ def test_home_move_90_and_state(rig):
     assert home.success, home.message
     assert state.wait_for(lambda s: s.homed and abs(s.angle) < 1e-9, 5)
     action = ActionClient(node, RotateTable, "/lprf/table/rotate")
-    feedback = []
     handle = send_goal(action, RotateTable.Goal(mode=RotateTable.Goal.ABSOLUTE, angle=math.pi / 2))
     res = result_of(handle).result
     assert res.success and abs(res.final_angle - math.pi / 2) < 2 * math.pi / 10000

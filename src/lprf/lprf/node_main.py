@@ -1,0 +1,28 @@
+"""How every lprf node process runs: a configuration error is one clear line and exit code 2 (no
+traceback); SIGINT/SIGTERM end it cleanly."""
+from __future__ import annotations
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+
+from lprf.errors import LprfError
+
+
+def run_node(node_class, name: str, threads: int = 3, args=None) -> int:
+    rclpy.init(args=args)
+    try:
+        node = node_class()
+    except LprfError as exc:
+        print(f"{name}: error: {exc}")
+        rclpy.try_shutdown()
+        return 2
+    executor = MultiThreadedExecutor(num_threads=threads)
+    executor.add_node(node)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
