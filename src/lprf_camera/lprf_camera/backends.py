@@ -136,8 +136,7 @@ class OpenCVBackend(CameraBackend):
                 raise CameraError(f"end of video file {self.device}")
             raise CameraError(f"OpenCV device {self.device} delivered no frame (disconnected?)")
         image, encoding = self.convert(image)
-        ms = self.capture.get(cv2.CAP_PROP_POS_MSEC)
-        return Frame(image, encoding, stamp=None if self._is_file or ms <= 0 else None)
+        return Frame(image, encoding)  # VideoCapture has no portable capture clock: the node stamps on arrival
 
     def close(self):
         if self.capture is not None:
