@@ -32,7 +32,7 @@ lprf bag play "$out/recorded" --drain --wait-for-subscribers 1 > "$out/play2.log
 wait "${pids[-1]}"
 
 echo "== summary"
-lprf bag info "$out/recorded" | sed -n '1,5p'
+lprf bag info "$out/recorded"
 echo "-- rendered vs recorded"
 lprf bag compare "$out/rendered" "$out/recorded"
 echo "-- recorded vs replayed"
