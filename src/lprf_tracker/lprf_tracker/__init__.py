@@ -1,1 +1,4 @@
-"""Sub-pixel laser line tracker: the core detect() and the tracker node. Filled by the tracker issue."""
+"""Sub-pixel laser line tracker: `detect(image, config)` (pure numpy) and the tracker node."""
+from .core import LinePoints, TrackerConfig, TrackerError, detect
+
+__all__ = ["LinePoints", "TrackerConfig", "TrackerError", "detect"]

@@ -1,0 +1,143 @@
+"""Benchmark of the laser line tracker (issue 4) against two peers on the same frames: the centre of mass
+with a threshold and a window around the peak (as Horus, the Ciclop scanner's software, does) and a plain
+3-point parabola. Frames are built analytically (lprf_tracker.synthetic), independent of the simulator.
+
+    source tools/env.sh && python bench/bench_tracker.py [--plot out/pixel_locking.png]
+
+Speed: one core (numpy's argmax and reductions are single-threaded). Accuracy: RMS and bias against the
+true centres, and RMS over the Cramer-Rao lower bound for the same width, amplitude and noise."""
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy import ndimage
+
+from lprf_tracker import TrackerConfig, detect
+from lprf_tracker.synthetic import crlb_position, line_frame
+
+
+def centre_of_mass(img, threshold=30, half=7):
+    """Horus-style: pixels below the threshold dropped, centroid of a window around each row's peak."""
+    data = np.where(img >= threshold, img, 0).astype(np.float32)
+    peak = np.argmax(data, axis=1)
+    cols = np.arange(img.shape[1])[None, :]
+    mask = np.abs(cols - peak[:, None]) <= half
+    weights = data * mask
+    total = weights.sum(1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return (weights * cols).sum(1) / total, total > 0
+
+
+def three_point_parabola(img):
+    peak = np.clip(np.argmax(img, axis=1), 1, img.shape[1] - 2)
+    r = np.arange(img.shape[0])
+    left, mid, right = (img[r, peak + k].astype(np.float32) for k in (-1, 0, 1))
+    denom = left - 2 * mid + right
+    with np.errstate(invalid="ignore", divide="ignore"):
+        shift = 0.5 * (left - right) / denom
+    ok = (denom < 0) & (np.abs(shift) <= 1)
+    return peak + np.where(ok, shift, 0.0), mid > 0
+
+
+def lprf(img, sigma):
+    r = detect(img, TrackerConfig(window=2 * int(np.ceil(2.5 * sigma)) + 1))
+    return r.u, r.valid
+
+
+METHODS = {"lprf (log-parabola LSQ)": lprf, "centre of mass (Horus)": lambda img, s: centre_of_mass(img),
+           "3-point parabola": lambda img, s: three_point_parabola(img)}
+
+
+def speckled(img, centres, sigma, contrast, seed):
+    """Multiplicative, spatially correlated speckle on the laser light (not on the background)."""
+    rng = np.random.default_rng(seed)
+    f = ndimage.gaussian_filter(rng.standard_normal(img.shape), 1.5) + 1j * ndimage.gaussian_filter(rng.standard_normal(img.shape), 1.5)
+    s = np.abs(f) ** 2
+    s /= s.mean()
+    laser = img.astype(np.float64) - 5.0
+    return np.clip(np.rint(5.0 + laser * ((1 - contrast) + contrast * s)), 0, 255).astype(np.uint8)
+
+
+def timing(shape, repeats):
+    h, w = shape
+    img = line_frame(h, w, w / 2 + np.linspace(0, 30, h) + 0.3, 2.0, 150.0, noise=2.0)
+    out = {}
+    for name, method in METHODS.items():
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            method(img, 2.0)
+            times.append((time.perf_counter() - t0) * 1000)
+        out[name] = (min(times), float(np.median(times)))
+    out["baseline: numpy row argmax"] = (lambda t: (min(t), float(np.median(t))))(
+        [(lambda t0: (np.argmax(img, axis=1), (time.perf_counter() - t0) * 1000)[1])(time.perf_counter()) for _ in range(repeats)])
+    return out
+
+
+def accuracy(sigma, amplitude, noise, speckle, rows=2000, seed=1):
+    rng = np.random.default_rng(seed)
+    centres = 300 + rng.uniform(0, 1, rows)
+    img = line_frame(rows, 640, centres, sigma, amplitude, noise=noise, seed=seed)
+    if speckle:
+        img = speckled(img, centres, sigma, speckle, seed)
+    bound = np.mean([crlb_position(sigma, amplitude, np.hypot(noise, 1 / np.sqrt(12)), p) for p in np.linspace(0, 1, 11)])
+    out = {}
+    for name, method in METHODS.items():
+        u, ok = method(img, sigma)
+        e = (u - centres)[ok & np.isfinite(u)]
+        out[name] = (float(np.sqrt(np.mean(e ** 2))), float(np.mean(e)), float(np.sqrt(np.mean(e ** 2)) / bound), ok.mean())
+    return out
+
+
+def pixel_locking(sigma=1.0, amplitude=180.0):
+    phases = np.linspace(-0.5, 0.5, 101)
+    img = line_frame(len(phases), 200, 100 + phases, sigma, amplitude, noise=0.0)
+    return phases, {name: method(img, sigma)[0] - (100 + phases) for name, method in METHODS.items()}
+
+
+def main():
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--repeats", type=int, default=30)
+    parser.add_argument("--plot", default="out/pixel_locking.png")
+    args = parser.parse_args()
+
+    print("Speed (ms per frame, one core)")
+    print(f"{'method':30s} {'frame':>10s} {'min':>8s} {'median':>8s} {'frames/s':>9s}")
+    for shape in ((1944, 2592), (480, 640)):
+        for name, (lo, med) in timing(shape, args.repeats).items():
+            print(f"{name:30s} {shape[1]:>4d}x{shape[0]:<5d} {lo:8.2f} {med:8.2f} {1000 / med:9.0f}")
+
+    print("\nAccuracy (2000 rows per case, random sub-pixel phase; CRLB for the width, amplitude and noise)")
+    print(f"{'sigma':>5s} {'peak':>5s} {'noise':>5s} {'speckle':>7s}  {'method':30s} {'RMS px':>8s} {'bias px':>8s} {'RMS/CRLB':>9s}")
+    for sigma in (1.0, 2.0, 4.0):
+        for amplitude in (60.0, 150.0, 240.0, 400.0):
+            for noise, speckle in ((1.0, 0.0), (3.0, 0.0), (1.0, 0.5)):
+                for name, (rms, bias, ratio, found) in accuracy(sigma, amplitude, noise, speckle).items():
+                    print(f"{sigma:5.1f} {amplitude:5.0f} {noise:5.1f} {speckle:7.1f}  {name:30s} {rms:8.4f} {bias:+8.4f} {ratio:9.2f}")
+
+    phases, bias = pixel_locking()
+    print("\nPixel locking (noise-free, sigma 1 px): the largest |bias| over sub-pixel phase")
+    for name, b in bias.items():
+        print(f"{name:30s} {np.nanmax(np.abs(b)):8.4f} px")
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, b in bias.items():
+        ax.plot(phases, b, label=name)
+    ax.set_xlabel("sub-pixel phase of the true centre (px)")
+    ax.set_ylabel("bias (px)")
+    ax.set_title("Pixel locking, sigma = 1 px, noise-free")
+    ax.grid(True)
+    ax.legend()
+    Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(args.plot, dpi=100)
+    print(f"plot: {args.plot}")
+
+
+if __name__ == "__main__":
+    main()
