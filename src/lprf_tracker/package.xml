@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>lprf</exec_depend>
+  <exec_depend>lprf_camera</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>lprf_interfaces</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>

@@ -44,3 +44,19 @@ def camera_info_msg(camera: dict, stamp: Time, frame_id: str = OPTICAL_FRAME) ->
     p[:, :3] = k
     msg.p = p.ravel().tolist()
     return msg
+
+
+def image_array(msg: Image) -> np.ndarray:
+    """sensor_msgs/Image -> numpy view (HxW or HxWx3 uint8); ValueError says what is wrong with the message."""
+    channels = ENCODINGS.get(msg.encoding)
+    if channels is None:
+        raise ValueError(f"unsupported encoding '{msg.encoding}' (supported: {', '.join(ENCODINGS)})")
+    if msg.height == 0 or msg.width == 0:
+        raise ValueError("empty image (width or height 0)")
+    if msg.step < msg.width * channels:
+        raise ValueError(f"step {msg.step} is shorter than a row of {msg.width} x {channels} bytes")
+    data = np.frombuffer(msg.data, np.uint8)
+    if data.size < msg.step * msg.height:
+        raise ValueError(f"{data.size} data bytes for {msg.height} rows of step {msg.step}")
+    rows = data[:msg.step * msg.height].reshape(msg.height, msg.step)[:, :msg.width * channels]
+    return rows.reshape(msg.height, msg.width, channels) if channels == 3 else rows

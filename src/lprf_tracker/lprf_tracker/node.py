@@ -1,0 +1,114 @@
+"""The tracker node: /lprf/image_raw -> lprf_interfaces/LaserLine on /lprf/laser_line, and an overlay on
+/lprf/tracker/debug_image only while someone subscribes. Parameters are live-reconfigurable and checked."""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from lprf_interfaces.msg import LaserLine, TableState
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import CameraInfo, Image
+
+from lprf.node_main import run_node
+from lprf_camera.ros_convert import image_array, image_msg
+
+from .core import TrackerConfig, TrackerError, detect
+
+PARAMETERS = ("scan", "window", "min_peak", "min_snr", "saturation", "reflections", "channel")
+
+
+class TrackerNode(Node):
+    def __init__(self):
+        super().__init__("lprf_tracker")
+        d = TrackerConfig()
+        self.declare_parameter("scan", d.scan, ParameterDescriptor(description="rows (line runs vertically) or columns"))
+        self.declare_parameter("window", d.window, ParameterDescriptor(
+            description="fit window, px (odd)", integer_range=[IntegerRange(from_value=3, to_value=101, step=2)]))
+        self.declare_parameter("min_peak", d.min_peak, ParameterDescriptor(description="minimum peak above background, DN"))
+        self.declare_parameter("min_snr", d.min_snr, ParameterDescriptor(description="minimum peak in noise sigmas"))
+        self.declare_parameter("saturation", d.saturation, ParameterDescriptor(description="saturated from this DN"))
+        self.declare_parameter("reflections", d.reflections, ParameterDescriptor(description="strongest or consistent"))
+        self.declare_parameter("channel", d.channel, ParameterDescriptor(description="auto, gray, red or bayer_rggb"))
+        self.declare_parameter("undistort", True, ParameterDescriptor(
+            description="undistort the points with the camera model from /lprf/camera_info when it is calibrated"))
+        self.config = self._config_from({n: self.get_parameter(n).value for n in PARAMETERS})
+        self.add_on_set_parameters_callback(self._on_parameters)
+        self.camera = None
+        self.table_angle = None
+        self.sequence = 0
+        self.dropped = 0
+        self.line_pub = self.create_publisher(LaserLine, "/lprf/laser_line", qos_profile_sensor_data)
+        self.debug_pub = self.create_publisher(Image, "/lprf/tracker/debug_image", qos_profile_sensor_data)
+        self.create_subscription(Image, "/lprf/image_raw", self._on_image, qos_profile_sensor_data)
+        self.create_subscription(CameraInfo, "/lprf/camera_info", self._on_info, qos_profile_sensor_data)
+        self.create_subscription(TableState, "/lprf/table/state", self._on_table, 10)
+
+    def _config_from(self, values) -> TrackerConfig:
+        config = TrackerConfig(**{k: values[k] for k in PARAMETERS})
+        config.validate((max(config.window, 8), max(config.window, 8)))
+        return config
+
+    def _on_parameters(self, params):
+        values = {n: self.get_parameter(n).value for n in PARAMETERS}
+        values.update({p.name: p.value for p in params if p.name in PARAMETERS})
+        try:
+            self.config = self._config_from(values)
+        except (TrackerError, TypeError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _on_info(self, msg):
+        k = np.array(msg.k, float).reshape(3, 3)
+        self.camera = (k, np.array(msg.d, float)) if k[0, 0] > 0 else None
+
+    def _on_table(self, msg):
+        self.table_angle = msg.angle
+
+    def _on_image(self, msg):
+        try:
+            image = image_array(msg)
+            config = self.config
+            if msg.encoding == "bayer_rggb8" and config.channel == "auto":
+                config = TrackerConfig(**{**vars(config), "channel": "bayer_rggb"})
+            if msg.encoding == "bgr8" and config.channel in ("auto", "red"):
+                image = image[..., ::-1]
+            points = detect(image, config).found()
+        except (ValueError, TrackerError) as exc:
+            self.dropped += 1
+            self.get_logger().warn(f"image dropped: {exc}", throttle_duration_sec=5.0)
+            return
+        self.sequence += 1
+        out = LaserLine(image_width=msg.width, image_height=msg.height, frame_sequence=self.sequence)
+        out.header = msg.header
+        out.scan_direction = LaserLine.SCAN_ROWS if config.scan == "rows" else LaserLine.SCAN_COLUMNS
+        u, v = points.u, points.v
+        if self.get_parameter("undistort").value and self.camera is not None and len(u):
+            k, dist = self.camera
+            und = cv2.undistortPoints(np.stack([u, v], 1).reshape(-1, 1, 2), k, dist, P=k)[:, 0]
+            u, v = und[:, 0], und[:, 1]
+            out.undistorted = True
+        out.u, out.v = u.astype(np.float32).tolist(), v.astype(np.float32).tolist()
+        out.peak_intensity = points.peak.astype(np.float32).tolist()
+        out.width = points.width.astype(np.float32).tolist()
+        out.quality = points.quality.astype(np.float32).tolist()
+        if self.table_angle is not None:
+            out.table_angle_valid, out.table_angle = True, float(self.table_angle)
+        self.line_pub.publish(out)
+        if self.debug_pub.get_subscription_count() > 0:
+            self.debug_pub.publish(self._overlay(image, points, msg.header))
+
+    def _overlay(self, image, points, header):
+        canvas = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR) if image.ndim == 2 else np.ascontiguousarray(image[..., ::-1])
+        cols = np.clip(np.rint(points.u).astype(int), 0, canvas.shape[1] - 1)
+        rows = np.clip(np.rint(points.v).astype(int), 0, canvas.shape[0] - 1)
+        canvas[rows, cols] = (0, 255, 0)
+        return image_msg(canvas, "bgr8", header.stamp, header.frame_id)
+
+
+def main(args=None):
+    return run_node(TrackerNode, "lprf_tracker", threads=2, args=args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,119 @@
+"""The tracker node in the graph: the committed bag replayed into it over DDS, checked against the bag's
+ground truth; live parameters; bad frames."""
+import json
+import threading
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from lprf_interfaces.msg import LaserLine
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import Image
+
+from lprf.bag import BagReader
+
+ROOT = Path(__file__).resolve().parents[3]
+BAG = ROOT / "bags" / "sim_cube_scan"
+
+
+class Lines:
+    def __init__(self, node):
+        self.msgs = []
+        self.cond = threading.Condition()
+        node.create_subscription(LaserLine, "/lprf/laser_line", self._on, qos_profile_sensor_data)
+
+    def _on(self, msg):
+        with self.cond:
+            self.msgs.append(msg)
+            self.cond.notify_all()
+
+    def wait(self, n, timeout=60):
+        with self.cond:
+            assert self.cond.wait_for(lambda: len(self.msgs) >= n, timeout), f"{len(self.msgs)} lines only"
+            return list(self.msgs)
+
+
+def truths():
+    from rclpy.serialization import deserialize_message
+    from std_msgs.msg import String
+    return {json.loads(deserialize_message(m.data, String).data)["table_angle_rad"]: json.loads(
+        deserialize_message(m.data, String).data) for m in BagReader(BAG).messages(["/lprf/sim/truth"])}
+
+
+@pytest.mark.parametrize("undistort", [False, True])
+def test_replayed_bag_lines_match_the_ground_truth(processes, ros_node, undistort):
+    processes.start("-m", "lprf_tracker.node", "--ros-args", "-p", f"undistort:={str(undistort).lower()}")
+    lines = Lines(ros_node)
+    # Wait until the tracker listens, then replay images and camera info (best effort: as a camera would).
+    player = processes.lprf("bag", "play", str(BAG), "--topics", "/lprf/camera_info", "/lprf/image_raw", "--rate", "2",
+                            "--wait-for-subscribers", "1")
+    assert player.wait(120) == 0, player.stderr.read()
+    msgs = lines.wait(8)  # of 12: best effort, the first lines may go out before the test's subscription matched
+    truth = list(truths().values())
+    errors = []
+    for msg in msgs:
+        assert msg.image_width == 648 and msg.image_height == 486 and msg.scan_direction == LaserLine.SCAN_ROWS
+        assert msg.undistorted or not undistort or msg.frame_sequence == 1  # once camera_info has arrived
+        u, v = np.array(msg.u), np.array(msg.v)
+        if len(u) == 0:
+            continue
+        best = None
+        for t in truth:  # the frame whose truth this line belongs to
+            tu, tv = np.array(t["line"]["u"]), np.array(t["line"]["v"])
+            if msg.undistorted:
+                cam = t["camera"]
+                und = cv2.undistortPoints(np.stack([tu, tv], 1).reshape(-1, 1, 2), np.array(cam["camera_matrix"]),
+                                          np.array(cam["distortion_coefficients"]), P=np.array(cam["camera_matrix"]))[:, 0]
+                tu, tv = und[:, 0], und[:, 1]
+            rows = np.rint(v).astype(int) if not msg.undistorted else None
+            if rows is None:
+                # undistorted rows are no longer integers: match each truth point to the nearest tracked one
+                d = np.abs(tv[:, None] - v[None, :])
+                nearest = np.argmin(d, axis=1)
+                err = np.abs(u[nearest] - tu)[d[np.arange(len(tv)), nearest] < 0.6]
+            else:
+                lookup = dict(zip(np.rint(tv).astype(int), tu))
+                err = np.array([abs(uu - lookup[r]) for uu, r in zip(u, rows) if r in lookup])
+            if len(err) and (best is None or np.median(err) < np.median(best)):
+                best = err
+        errors.append(np.median(best))
+    assert len(errors) >= 8
+    assert np.median(errors) < 0.15, errors
+
+
+def test_live_parameters_are_checked(processes, ros_node):
+    processes.start("-m", "lprf_tracker.node")
+    client = ros_node.create_client(SetParameters, "/lprf_tracker/set_parameters")
+    assert client.wait_for_service(timeout_sec=30)
+
+    def set_window(value):
+        req = SetParameters.Request(parameters=[Parameter(name="window", value=ParameterValue(
+            type=ParameterType.PARAMETER_INTEGER, integer_value=value))])
+        future = client.call_async(req)
+        done = threading.Event()
+        future.add_done_callback(lambda _: done.set())
+        assert done.wait(20)
+        return future.result().results[0]
+
+    assert not set_window(4).successful  # even: refused by the descriptor's range step
+    assert set_window(11).successful
+
+
+def test_black_and_malformed_frames(processes, ros_node):
+    proc = processes.start("-m", "lprf_tracker.node")
+    lines = Lines(ros_node)
+    pub = ros_node.create_publisher(Image, "/lprf/image_raw", qos_profile_sensor_data)
+    bad = Image(width=64, height=48, encoding="mono8", step=10, data=bytes(480))  # step shorter than a row
+    black = Image(width=64, height=48, encoding="mono8", step=64, data=bytes(64 * 48))
+    for _ in range(200):
+        pub.publish(bad)
+        pub.publish(black)
+        with lines.cond:
+            if lines.cond.wait_for(lambda: len(lines.msgs) > 0, 0.1):
+                break
+    msg = lines.wait(1)[0]
+    assert len(msg.u) == 0 and msg.image_width == 64
+    assert proc.poll() is None
