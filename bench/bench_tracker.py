@@ -92,6 +92,44 @@ def accuracy(sigma, amplitude, noise, speckle, rows=2000, seed=1):
     return out
 
 
+def virtual_lprf_accuracy(scale=0.5):
+    """The same measures on virtual LPRF frames (table scene, one line per row) against their ground truth.
+    The CRLB takes the truth's line width and peak, and the sensor's read, shot and quantisation noise."""
+    from lprf_camera.sim import Renderer, Rig, scene as scenes
+    base = Rig().scaled(scale).with_overrides({"sensor.optics_blur_px": 0.0, "sensor.ambient_dn": 20})
+    probe = Renderer(base).render(scenes.table_scene(), 0.0, noise=False).truth["line"]
+    px_per_sheet_sigma = np.median(probe["sigma_px"]) / base.laser.sigma
+    rows = []
+    for sigma_px in (1.0, 2.0, 4.0):
+        for peak in (60.0, 150.0, 240.0):
+            for read, speckle in ((0.8, 0.0), (3.0, 0.0), (0.8, 0.5)):
+                rig = base.with_overrides({"laser.sigma": sigma_px / px_per_sheet_sigma, "sensor.read_noise_dn": read,
+                                           "laser.speckle_contrast": speckle})
+                # peak_dn is for a white surface facing the diode; scale it to the table's albedo and incidence.
+                first = Renderer(rig).render(scenes.table_scene(), 0.0, noise=False).truth["line"]
+                rig = rig.with_overrides({"laser.peak_dn": rig.laser.peak_dn * peak / np.median(first["laser_dn"])})
+                frame = Renderer(rig).render(scenes.table_scene(), 0.0, seed=int(sigma_px * 100 + peak + read))
+                truth = frame.truth["line"]
+                v = np.array(truth["v"], int)
+                gain = rig.sensor.electrons_per_dn
+                r = detect(frame.image, TrackerConfig(window=2 * int(np.ceil(2.5 * sigma_px)) + 1, shot_noise=1 / gain))
+                ok = r.valid[v]
+                e = r.u[v][ok] - np.array(truth["u"])[ok]
+                amp = float(np.median(truth["laser_dn"]))
+                background = 20 * 0.6 + rig.sensor.black_level_dn  # the table under ambient light
+                # The bound of each row, for its own width, peak and sub-pixel phase (the line's brightness
+                # varies along it); RMS/CRLB = sqrt(mean((error / bound)^2)).
+                bounds = np.array([crlb_position(w, a, np.hypot(read, 1 / np.sqrt(12)), u % 1.0,
+                                                 electrons_per_dn=gain, background=background)
+                                   for w, a, u in zip(np.array(truth["sigma_px"])[ok], np.array(truth["laser_dn"])[ok],
+                                                      np.array(truth["u"])[ok])])
+                rms = float(np.sqrt(np.mean(e ** 2)))
+                ratio = float(np.sqrt(np.mean((e / bounds) ** 2)))
+                rows.append((float(np.median(truth["sigma_px"])), amp, read, speckle, rms, float(np.mean(e)), ratio,
+                             ok.mean()))
+    return rows
+
+
 def pixel_locking(sigma=1.0, amplitude=180.0):
     phases = np.linspace(-0.5, 0.5, 101)
     img = line_frame(len(phases), 200, 100 + phases, sigma, amplitude, noise=0.0)
@@ -117,6 +155,11 @@ def main():
             for noise, speckle in ((1.0, 0.0), (3.0, 0.0), (1.0, 0.5)):
                 for name, (rms, bias, ratio, found) in accuracy(sigma, amplitude, noise, speckle).items():
                     print(f"{sigma:5.1f} {amplitude:5.0f} {noise:5.1f} {speckle:7.1f}  {name:30s} {rms:8.4f} {bias:+8.4f} {ratio:9.2f}")
+
+    print("\nAccuracy on virtual LPRF frames (1296x972, table top, ground truth per row; lprf's detect)")
+    print(f"{'sigma':>6s} {'peak':>6s} {'read':>5s} {'speckle':>7s} {'RMS px':>8s} {'bias px':>8s} {'RMS/CRLB':>9s} {'found':>6s}")
+    for sigma, amp, read, speckle, rms, bias_, ratio, found in virtual_lprf_accuracy():
+        print(f"{sigma:6.2f} {amp:6.0f} {read:5.1f} {speckle:7.1f} {rms:8.4f} {bias_:+8.4f} {ratio:9.2f} {found:6.2f}")
 
     phases, bias = pixel_locking()
     print("\nPixel locking (noise-free, sigma 1 px): the largest |bias| over sub-pixel phase")

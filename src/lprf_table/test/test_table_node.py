@@ -1,14 +1,18 @@
 """The table node in its own process, over DDS, against the MARS 8 simulator on a pty."""
 import json
 import math
+import os
 import subprocess
 import threading
 import time
+
+import rclpy
 
 import pytest
 from lprf_interfaces.action import RotateTable
 from lprf_interfaces.msg import TableState
 from rclpy.action import ActionClient
+from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
@@ -49,23 +53,32 @@ def call(client, request, timeout=20):
     return future.result()
 
 
-def send_goal(action, goal, timeout=20):
-    assert action.wait_for_server(timeout_sec=20)
-    future = action.send_goal_async(goal)
-    done = threading.Event()
-    future.add_done_callback(lambda _: done.set())
-    assert done.wait(timeout)
-    handle = future.result()
-    assert handle.accepted
-    return handle
+class Actions:
+    """The RotateTable client on a node of its own, driven from the test thread: rclpy's action client is
+    not safe to call from one thread while another executor spins it."""
 
+    def __init__(self, ros_node):
+        self.node = rclpy.create_node(f"lprf_test_actions_{os.getpid()}", context=ros_node.context)
+        self.executor = SingleThreadedExecutor(context=ros_node.context)
+        self.executor.add_node(self.node)
+        self.client = ActionClient(self.node, RotateTable, "/lprf/table/rotate")
+        assert self.client.wait_for_server(timeout_sec=20)
 
-def result_of(handle, timeout=60):
-    future = handle.get_result_async()
-    done = threading.Event()
-    future.add_done_callback(lambda _: done.set())
-    assert done.wait(timeout), "no action result"
-    return future.result()
+    def _wait(self, future, timeout):
+        self.executor.spin_until_future_complete(future, timeout_sec=timeout)
+        assert future.done(), "no answer from the action server"
+        return future.result()
+
+    def send(self, goal, timeout=20):
+        handle = self._wait(self.client.send_goal_async(goal), timeout)
+        assert handle.accepted
+        return handle
+
+    def result(self, handle, timeout=60):
+        return self._wait(handle.get_result_async(), timeout).result
+
+    def cancel(self, handle, timeout=10):
+        return self._wait(handle.cancel_goal_async(), timeout)
 
 
 class SimProcess:
@@ -113,9 +126,9 @@ def test_home_move_90_and_state(rig):
     home = call(node.create_client(Trigger, "/lprf/table/home"), Trigger.Request())
     assert home.success, home.message
     assert state.wait_for(lambda s: s.homed and abs(s.angle) < 1e-9, 5)
-    action = ActionClient(node, RotateTable, "/lprf/table/rotate")
-    handle = send_goal(action, RotateTable.Goal(mode=RotateTable.Goal.ABSOLUTE, angle=math.pi / 2))
-    res = result_of(handle).result
+    actions = Actions(node)
+    handle = actions.send(RotateTable.Goal(mode=RotateTable.Goal.ABSOLUTE, angle=math.pi / 2))
+    res = actions.result(handle)
     assert res.success and abs(res.final_angle - math.pi / 2) < 2 * math.pi / 10000
     s = state.wait_for(lambda s: not s.moving and abs(s.angle - math.pi / 2) < 1e-3, 5)
     assert s is not None
@@ -124,8 +137,8 @@ def test_home_move_90_and_state(rig):
     # At least 50 Hz of state while moving, by the states' own stamps during a relative move of 90 degrees.
     seen = []
     state.on_message = lambda m: seen.append((m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.moving))
-    handle = send_goal(action, RotateTable.Goal(mode=RotateTable.Goal.RELATIVE, angle=math.pi / 2))
-    assert result_of(handle).result.success
+    handle = actions.send(RotateTable.Goal(mode=RotateTable.Goal.RELATIVE, angle=math.pi / 2))
+    assert actions.result(handle).success
     # States arrive in order: once one after the motion says it has ended, every moving one has been seen.
     assert state.wait_for(lambda s: not s.moving and any(m for _, m in seen), 5)
     moving = [t for t, m in seen if m]
@@ -136,14 +149,11 @@ def test_home_move_90_and_state(rig):
 
 def test_cancel_stops_the_table(rig):
     sim, proc, state, joints, node = rig
-    action = ActionClient(node, RotateTable, "/lprf/table/rotate")
-    handle = send_goal(action, RotateTable.Goal(mode=RotateTable.Goal.RELATIVE, angle=4 * math.pi))
+    actions = Actions(node)
+    handle = actions.send(RotateTable.Goal(mode=RotateTable.Goal.RELATIVE, angle=4 * math.pi))
     assert state.wait_for(lambda s: s.moving and s.angle > 0.3, 10)
-    cancel = handle.cancel_goal_async()
-    done = threading.Event()
-    cancel.add_done_callback(lambda _: done.set())
-    assert done.wait(10)
-    res = result_of(handle).result
+    actions.cancel(handle)
+    res = actions.result(handle)
     assert not res.success and "cancel" in res.message
     assert "STOP:" in sim.received
     stopped = state.wait_for(lambda s: not s.moving, 5)
@@ -155,27 +165,27 @@ def test_cancel_stops_the_table(rig):
 
 def test_unplug_mid_move_aborts_and_reconnects(rig):
     sim, proc, state, joints, node = rig
-    action = ActionClient(node, RotateTable, "/lprf/table/rotate")
-    handle = send_goal(action, RotateTable.Goal(mode=RotateTable.Goal.RELATIVE, angle=4 * math.pi))
+    actions = Actions(node)
+    handle = actions.send(RotateTable.Goal(mode=RotateTable.Goal.RELATIVE, angle=4 * math.pi))
     assert state.wait_for(lambda s: s.moving, 10)
     t0 = time.monotonic()
     sim.inject("unplug")
     s = state.wait_for(lambda s: s.fault_code == TableState.FAULT_DISCONNECTED, 2)
     assert s is not None and time.monotonic() - t0 < 0.5, "the fault took longer than 0.5 s to show"
-    res = result_of(handle).result
+    res = actions.result(handle)
     assert not res.success and "disconnected" in res.message
     sim.inject("replug")
     assert state.wait_for(lambda s: s.fault_code == 0, 10), "no reconnection"
     assert proc.poll() is None  # same process: no restart
-    handle = send_goal(action, RotateTable.Goal(mode=RotateTable.Goal.ABSOLUTE, angle=0.5))
-    assert result_of(handle).result.success
+    handle = actions.send(RotateTable.Goal(mode=RotateTable.Goal.ABSOLUTE, angle=0.5))
+    assert actions.result(handle).success
 
 
 def test_target_out_of_range_is_refused_with_the_range(rig):
     sim, proc, state, joints, node = rig
-    action = ActionClient(node, RotateTable, "/lprf/table/rotate")
-    handle = send_goal(action, RotateTable.Goal(mode=RotateTable.Goal.ABSOLUTE, angle=math.radians(1000)))
-    res = result_of(handle).result
+    actions = Actions(node)
+    handle = actions.send(RotateTable.Goal(mode=RotateTable.Goal.ABSOLUTE, angle=math.radians(1000)))
+    res = actions.result(handle)
     assert not res.success and "outside the allowed range" in res.message and "720.0" in res.message
     assert proc.poll() is None
 

@@ -3,8 +3,9 @@
 Per row: the peak is the brightest pixel (the centre of a run of equal maxima: a saturated plateau); the
 cross-section of the line is close to a Gaussian, whose logarithm is a parabola, so a parabola fitted by
 least squares to the logarithm of the intensities around the peak gives the line's position at its extreme,
-x = -b / 2a. Saturated pixels are left out of the fit; each point is weighted by its intensity squared (the
-variance of log I is sigma_noise^2 / I^2), which brings the estimate close to the Cramer-Rao bound."""
+x = -b / 2a. Saturated pixels are left out of the fit; each point is weighted by the inverse variance of its
+logarithm, I^2 / var(I) (read noise, plus shot noise where `shot_noise` is set), which brings the estimate
+close to the Cramer-Rao bound."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -26,6 +27,7 @@ class TrackerConfig:
     min_snr: float = 5.0               # ... or below this many noise sigmas above the row's background
     saturation: int = 255              # this value and above are saturated
     reflections: str = "strongest"     # strongest | consistent (the peak agreeing with the neighbouring rows)
+    shot_noise: float = 0.0            # variance per DN of signal (1 / electrons per DN); 0: read noise only
     roi: tuple = ()                    # (first, last) rows (or columns) to search; empty: all
     channel: str = "auto"              # auto | gray | red | bayer_rggb (red plane of an RGGB mosaic)
 
@@ -161,7 +163,9 @@ def detect(image: np.ndarray, config: TrackerConfig | None = None, laser_off: np
 
     usable = (~saturated) & (signal > 0.5)
     logs = np.log(np.maximum(signal, 0.5))
-    weights = np.where(usable, signal * signal, 0.0)
+    # Least squares on log I: each point weighted by the inverse variance of its logarithm, I^2 / var(I).
+    variance = noise * noise + config.shot_noise * np.maximum(win, 0.0)
+    weights = np.where(usable, signal * signal / variance, 0.0)
     x = np.broadcast_to(offsets.astype(np.float32), win.shape)
     x0, a = parabola_vertex(x, logs, weights)
     fitted = np.isfinite(x0) & (a < 0) & (np.abs(x0) <= half) & (usable.sum(1) >= 3)

@@ -23,12 +23,15 @@ def line_frame(height: int, width: int, centres: np.ndarray, sigma: float, ampli
     return np.clip(np.rint(img), 0, 255).astype(np.uint8)
 
 
-def crlb_position(sigma: float, amplitude: float, noise: float, phase: float = 0.0, half_width: int = 20) -> float:
-    """Cramer-Rao lower bound (standard deviation, px) of the centre of a pixel-integrated Gaussian profile
-    under white Gaussian noise of standard deviation `noise`: 1 / sqrt(sum_k (d f_k / d mu)^2 / noise^2)."""
+def crlb_position(sigma: float, amplitude: float, noise: float, phase: float = 0.0, half_width: int = 20,
+                  electrons_per_dn: float = np.inf, background: float = 0.0) -> float:
+    """Cramer-Rao lower bound (standard deviation, px) of the centre of a pixel-integrated Gaussian profile,
+    1 / sqrt(sum_k (d f_k / d mu)^2 / var_k), with per-pixel variance var_k = noise^2 + (background + f_k) /
+    electrons_per_dn (read noise plus shot noise; infinite electrons per DN: read noise alone)."""
     x = np.arange(-half_width, half_width + 1, dtype=np.float64)
     s = np.sqrt(2.0) * sigma
     # d/dmu of the pixel mean: amplitude * (g(x - 0.5 - mu) - g(x + 0.5 - mu)), g the unit-peak Gaussian.
     g = lambda t: np.exp(-(t / s) ** 2)  # noqa: E731
     derivative = amplitude * (g(x - 0.5 - phase) - g(x + 0.5 - phase))
-    return float(noise / np.sqrt(np.sum(derivative ** 2)))
+    variance = noise ** 2 + (background + gaussian_profile(x, phase, sigma, amplitude)) / electrons_per_dn
+    return float(1.0 / np.sqrt(np.sum(derivative ** 2 / variance)))

@@ -2,6 +2,7 @@
 ground truth; live parameters; bad frames."""
 import json
 import threading
+import time
 from pathlib import Path
 
 import cv2
@@ -47,7 +48,11 @@ def truths():
 def test_replayed_bag_lines_match_the_ground_truth(processes, ros_node, undistort):
     processes.start("-m", "lprf_tracker.node", "--ros-args", "-p", f"undistort:={str(undistort).lower()}")
     lines = Lines(ros_node)
-    # Wait until the tracker listens, then replay images and camera info (best effort: as a camera would).
+    # Best effort, as from a camera: start only once the tracker's lines reach this test's subscription.
+    deadline = time.monotonic() + 60
+    while ros_node.count_publishers("/lprf/laser_line") == 0:
+        assert time.monotonic() < deadline, "the tracker never came up"
+        time.sleep(0.05)  # graph discovery offers no event to wait on in rclpy
     player = processes.lprf("bag", "play", str(BAG), "--topics", "/lprf/camera_info", "/lprf/image_raw", "--rate", "2",
                             "--wait-for-subscribers", "1")
     assert player.wait(120) == 0, player.stderr.read()
