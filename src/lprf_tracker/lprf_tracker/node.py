@@ -38,7 +38,8 @@ class TrackerNode(Node):
         self.table_angle = None
         self.sequence = 0
         self.dropped = 0
-        self.line_pub = self.create_publisher(LaserLine, "/lprf/laser_line", qos_profile_sensor_data)
+        # Lines are small and every one is a cut of the scan: reliable (best-effort subscribers match too).
+        self.line_pub = self.create_publisher(LaserLine, "/lprf/laser_line", 50)
         self.debug_pub = self.create_publisher(Image, "/lprf/tracker/debug_image", qos_profile_sensor_data)
         self.create_subscription(Image, "/lprf/image_raw", self._on_image, qos_profile_sensor_data)
         self.create_subscription(CameraInfo, "/lprf/camera_info", self._on_info, qos_profile_sensor_data)

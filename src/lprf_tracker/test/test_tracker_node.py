@@ -24,7 +24,7 @@ class Lines:
     def __init__(self, node):
         self.msgs = []
         self.cond = threading.Condition()
-        node.create_subscription(LaserLine, "/lprf/laser_line", self._on, qos_profile_sensor_data)
+        node.create_subscription(LaserLine, "/lprf/laser_line", self._on, 50)
 
     def _on(self, msg):
         with self.cond:
@@ -53,10 +53,10 @@ def test_replayed_bag_lines_match_the_ground_truth(processes, ros_node, undistor
     while ros_node.count_publishers("/lprf/laser_line") == 0:
         assert time.monotonic() < deadline, "the tracker never came up"
         time.sleep(0.05)  # graph discovery offers no event to wait on in rclpy
-    player = processes.lprf("bag", "play", str(BAG), "--topics", "/lprf/camera_info", "/lprf/image_raw", "--rate", "2",
+    player = processes.lprf("bag", "play", str(BAG), "--topics", "/lprf/camera_info", "/lprf/image_raw",
                             "--wait-for-subscribers", "1")
     assert player.wait(120) == 0, player.stderr.read()
-    msgs = lines.wait(8)  # of 12: best effort, the first lines may go out before the test's subscription matched
+    msgs = lines.wait(8)  # of 12: images travel best effort (sensor-data QoS), as from a camera
     truth = list(truths().values())
     errors = []
     for msg in msgs:
