@@ -122,3 +122,30 @@ def test_black_and_malformed_frames(processes, ros_node):
     msg = lines.wait(1)[0]
     assert len(msg.u) == 0 and msg.image_width == 64
     assert proc.poll() is None
+
+
+def test_debug_image_only_for_subscribers(processes, ros_node):
+    from lprf_tracker.synthetic import line_frame
+    processes.start("-m", "lprf_tracker.node")
+    frames = []
+    got = threading.Event()
+    lines = Lines(ros_node)
+    pub = ros_node.create_publisher(Image, "/lprf/image_raw", qos_profile_sensor_data)
+    img = line_frame(48, 64, np.full(48, 30.4), 1.5, 150.0)
+    msg = Image(width=64, height=48, encoding="mono8", step=64, data=img.tobytes())
+    for _ in range(100):  # no debug subscriber yet: lines only
+        pub.publish(msg)
+        with lines.cond:
+            if lines.cond.wait_for(lambda: len(lines.msgs) > 0, 0.1):
+                break
+    assert abs(np.median(lines.wait(1)[0].u) - 30.4) < 0.05
+    ros_node.create_subscription(Image, "/lprf/tracker/debug_image", lambda m: (frames.append(m), got.set()),
+                                 qos_profile_sensor_data)
+    for _ in range(200):
+        pub.publish(msg)
+        if got.wait(0.1):
+            break
+    overlay = frames[0]
+    assert overlay.encoding == "bgr8" and overlay.width == 64
+    pixels = np.frombuffer(bytes(overlay.data), np.uint8).reshape(48, 64, 3)
+    assert np.all(pixels[:, 30] == (0, 255, 0))  # the tracked points drawn in green
