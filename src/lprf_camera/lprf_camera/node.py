@@ -104,7 +104,7 @@ class CameraNode(Node):
 
         self.counts = {"frames": 0, "published": 0, "dropped_malformed": 0, "errors": 0, "reconnects": 0}
         self.description, self.status_text, self.connected = "", "starting", False
-        self.sequence = 0
+        self._clock_offset = None  # camera clock -> node clock, fixed at the first camera stamp
         self._shape = None
         self._rate_window = []
         self._latest = None
@@ -174,14 +174,13 @@ class CameraNode(Node):
             self.get_logger().warn(f"dropped a malformed frame: {problem}", throttle_duration_sec=5.0)
             return
         self._shape = frame.image.shape
-        self.sequence += 1
         self.counts["frames"] += 1
         now = time.monotonic()
         self._rate_window = [t for t in self._rate_window if now - t < 2.0] + [now]
         stamp = stamp_from_seconds(frame.stamp + self._stamp_offset(frame.stamp)) if frame.stamp is not None \
             else self.get_clock().now().to_msg()
         with self._frame_cond:
-            self._latest = (frame, stamp, self.sequence)
+            self._latest = (frame, stamp, self.counts["frames"])
             self._frame_cond.notify_all()
         # Lazy: no conversion or copy when nobody listens.
         if self.image_pub.get_subscription_count() > 0:
@@ -192,7 +191,7 @@ class CameraNode(Node):
 
     def _stamp_offset(self, camera_stamp):
         """Camera clocks start anywhere: map the first camera stamp to the node's clock, keep their spacing."""
-        if not hasattr(self, "_clock_offset"):
+        if self._clock_offset is None:
             self._clock_offset = self.get_clock().now().nanoseconds * 1e-9 - camera_stamp
         return self._clock_offset
 

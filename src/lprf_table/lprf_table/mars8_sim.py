@@ -263,9 +263,12 @@ class Mars8Simulator:
 
     def _fail_waits(self):
         for a in self.axes.values():
-            if a.wait_reply:
-                a.wait_reply = False
-                self._reply("FAIL!")
+            self._fail_wait(a)
+
+    def _fail_wait(self, axis):
+        if axis.wait_reply:
+            axis.wait_reply = False
+            self._reply("FAIL!")
 
     def _finish_wait(self, axis_name, axis):
         if axis.wait_reply:
@@ -281,9 +284,7 @@ class Mars8Simulator:
                 a.stall_since = a.stall_since or time.monotonic()
                 if time.monotonic() - a.stall_since > 0.5:
                     a.error, a.moving = True, False
-                    if a.wait_reply:
-                        a.wait_reply = False
-                        self._reply("FAIL!")
+                    self._fail_wait(a)
                 continue
             to_go = a.target - a.position
             direction = 1.0 if to_go > 0 else -1.0

@@ -72,7 +72,6 @@ class TableNode(Node):
         self.state.fault_text = "not connected yet"
         self.version = ""
         self.reconnects = 0
-        self._last_counts = None
         self._last_time = None
         self._last_attempt = 0.0
         self._motion_lock = threading.Lock()
@@ -101,8 +100,7 @@ class TableNode(Node):
             self._last_attempt = time.monotonic()
             try:
                 self.version = self.backend.connect()
-                cps = self.counts_per_rev / (2 * math.pi)
-                self.backend.set_speed(self.speed * cps, self.accel * cps)
+                self._set_speed(self.speed)
             except TableError as exc:
                 self._set_fault(exc.code, str(exc))
                 return
@@ -116,6 +114,11 @@ class TableNode(Node):
         if code != FAULT_NONE and (code, text) != (self.state.fault_code, self.state.fault_text):
             self.get_logger().error(text)
         self.state.fault_code, self.state.fault_text = code, text
+
+    def _set_speed(self, speed):
+        """Speed (rad/s) and the configured acceleration, in encoder counts for the controller."""
+        counts_per_rad = self.counts_per_rev / (2 * math.pi)
+        self.backend.set_speed(speed * counts_per_rad, self.accel * counts_per_rad)
 
     def counts_to_angle(self, counts):
         return counts * 2 * math.pi / self.counts_per_rev
@@ -143,9 +146,9 @@ class TableNode(Node):
             try:
                 counts = self.backend.position()
                 angle = self.counts_to_angle(counts)
-                if self._last_counts is not None and now > self._last_time:
+                if self._last_time is not None and now > self._last_time:
                     self.state.velocity = (angle - self.state.angle) / (now - self._last_time)
-                self._last_counts, self._last_time = counts, now
+                self._last_time = now
                 self.state.angle = angle
                 if self.state.fault_code not in (FAULT_NONE, FAULT_STALL):
                     self._set_fault(FAULT_NONE, "")
@@ -232,8 +235,7 @@ class TableNode(Node):
             result.message = "speed must be 0 (the configured speed) or a positive rad/s"
         else:
             if goal.speed > 0:
-                cps = self.counts_per_rev / (2 * math.pi)
-                self.backend.set_speed(goal.speed * cps, self.accel * cps)
+                self._set_speed(goal.speed)
 
             def feedback(angle):
                 handle.publish_feedback(RotateTable.Feedback(angle=angle, remaining=target - angle))
@@ -242,8 +244,7 @@ class TableNode(Node):
             ok, message = self._run_motion(lambda: self.backend.move_to(counts), target, feedback,
                                            lambda: handle.is_cancel_requested)
             if goal.speed > 0:
-                cps = self.counts_per_rev / (2 * math.pi)
-                self.backend.set_speed(self.speed * cps, self.accel * cps)
+                self._set_speed(self.speed)
             result.success, result.message = ok, message
             result.final_angle = self.counts_to_angle(self.backend.position()) if self.backend.connected else self.state.angle
             if ok:

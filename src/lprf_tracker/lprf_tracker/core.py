@@ -95,8 +95,7 @@ def noise_sigma(plane: np.ndarray) -> float:
     pixel pairs (about 10,000 for 5 MP: the line covers too few of them to matter)."""
     step_r = max(1, plane.shape[0] // 100)
     step_c = max(2, plane.shape[1] // 50) | 1
-    sample = np.stack([plane[::step_r, 0:-1:step_c], plane[::step_r, 1::step_c]], axis=-1).astype(np.int16)
-    diff = (sample[..., 1] - sample[..., 0])[:, :, None]
+    diff = plane[::step_r, 1::step_c].astype(np.int16) - plane[::step_r, 0:-1:step_c]
     mad = np.median(np.abs(diff - np.median(diff)))
     return max(1.4826 * mad / np.sqrt(2.0), 0.5)
 
