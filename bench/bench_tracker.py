@@ -113,8 +113,19 @@ def virtual_lprf_accuracy(scale=0.5):
                 v = np.array(truth["v"], int)
                 gain = rig.sensor.electrons_per_dn
                 r = detect(frame.image, TrackerConfig(window=2 * int(np.ceil(2.5 * sigma_px)) + 1, shot_noise=1 / gain))
-                ok = r.valid[v]
-                e = r.u[v][ok] - np.array(truth["u"])[ok]
+                # Rows whose profile reaches the table's rim are cut, not Gaussian: the bound does not apply.
+                whole = np.array(truth["edge_clearance_px"]) > 3 * np.array(truth["sigma_px"]) + 1
+                # The bound is for unsaturated profiles: rows whose noise-free peak comes within 3 noise sigmas
+                # of 255 are counted apart (the tracker leaves their clipped pixels out of the fit).
+                centre = np.rint(truth["u"]).astype(int)
+                peak_dn = np.max([frame.radiance[v, np.clip(centre + k, 0, frame.radiance.shape[1] - 1)] for k in (-1, 0, 1)], axis=0)
+                unsaturated = peak_dn + 3 * np.sqrt(read ** 2 + peak_dn / gain) < 255
+                error = r.u[v] - np.array(truth["u"])
+                clipped = r.valid[v] & whole & ~unsaturated
+                rms_saturated = float(np.sqrt(np.mean(error[clipped] ** 2))) if clipped.any() else float("nan")
+                whole &= unsaturated
+                ok = r.valid[v] & whole
+                e = error[ok]
                 amp = float(np.median(truth["laser_dn"]))
                 background = 20 * 0.6 + rig.sensor.black_level_dn  # the table under ambient light
                 # The bound of each row, for its own width, peak and sub-pixel phase (the line's brightness
@@ -126,7 +137,7 @@ def virtual_lprf_accuracy(scale=0.5):
                 rms = float(np.sqrt(np.mean(e ** 2)))
                 ratio = float(np.sqrt(np.mean((e / bounds) ** 2)))
                 rows.append((float(np.median(truth["sigma_px"])), amp, read, speckle, rms, float(np.mean(e)), ratio,
-                             ok.mean()))
+                             ok.sum() / whole.sum(), int((~whole).sum()), int((~unsaturated).sum()), rms_saturated))
     return rows
 
 
@@ -157,9 +168,12 @@ def main():
                     print(f"{sigma:5.1f} {amplitude:5.0f} {noise:5.1f} {speckle:7.1f}  {name:30s} {rms:8.4f} {bias:+8.4f} {ratio:9.2f}")
 
     print("\nAccuracy on virtual LPRF frames (1296x972, table top, ground truth per row; lprf's detect)")
-    print(f"{'sigma':>6s} {'peak':>6s} {'read':>5s} {'speckle':>7s} {'RMS px':>8s} {'bias px':>8s} {'RMS/CRLB':>9s} {'found':>6s}")
-    for sigma, amp, read, speckle, rms, bias_, ratio, found in virtual_lprf_accuracy():
-        print(f"{sigma:6.2f} {amp:6.0f} {read:5.1f} {speckle:7.1f} {rms:8.4f} {bias_:+8.4f} {ratio:9.2f} {found:6.2f}")
+    print("('out': rows left out because their profile reaches the table's rim within 3 sigma + 1 px or its noise-free\n"
+          " peak is within 3 noise sigmas of 255, 'sat' of them -- the bound is for whole, unsaturated profiles; the\n"
+          " saturated rows' own RMS is the last column)")
+    print(f"{'sigma':>6s} {'peak':>6s} {'read':>5s} {'speckle':>7s} {'RMS px':>8s} {'bias px':>8s} {'RMS/CRLB':>9s} {'found':>6s} {'out':>4s} {'sat':>4s} {'RMS sat':>8s}")
+    for sigma, amp, read, speckle, rms, bias_, ratio, found, out, sat, rms_sat in virtual_lprf_accuracy():
+        print(f"{sigma:6.2f} {amp:6.0f} {read:5.1f} {speckle:7.1f} {rms:8.4f} {bias_:+8.4f} {ratio:9.2f} {found:6.2f} {out:4d} {sat:4d} {rms_sat:8.4f}")
 
     phases, bias = pixel_locking()
     print("\nPixel locking (noise-free, sigma 1 px): the largest |bias| over sub-pixel phase")

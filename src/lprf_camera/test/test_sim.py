@@ -3,6 +3,7 @@
 import cv2
 import numpy as np
 import pytest
+from scipy import ndimage
 from hypothesis import given, settings, strategies as st
 
 from lprf_camera.sim import PinholeCamera, Renderer, Rig, SimParameterError, scene as scenes
@@ -231,3 +232,18 @@ def test_axis_pose_in_truth_follows_the_rig():
     assert np.allclose(rotated, pb, atol=1e-12)
     assert np.degrees(np.arccos(direction @ np.array(Renderer(Rig().scaled(0.1)).axis_in_camera[1]))) == pytest.approx(
         np.degrees(np.arccos(np.cos(np.radians(2.0)) * np.cos(np.radians(1.0)))), abs=1e-9)
+
+
+def test_edge_clearance_is_the_distance_to_the_table_rim():
+    """The truth's edge_clearance_px: for the table scene, the distance from the line point to where the
+    table's projected rim (or the image border) is, checked against the rim found in a laser-off render."""
+    rig = quiet_rig(0.25)
+    renderer = Renderer(rig.with_overrides({"sensor.ambient_dn": 100}))
+    scene = scenes.table_scene()
+    line = renderer.render(scene, 0.0, noise=False).truth["line"]
+    lit = renderer.render(scene, 0.0, laser_on=False, noise=False).radiance > 50
+    rim = np.argwhere(lit ^ ndimage.binary_erosion(lit, border_value=0))
+    for u, v, clearance in zip(line["u"], line["v"], line["edge_clearance_px"]):
+        nearest = np.min(np.hypot(rim[:, 1] - u, rim[:, 0] - v))
+        assert abs(clearance - nearest) < 1.5, (u, v, clearance, nearest)
+    assert min(line["edge_clearance_px"]) < 3 < max(line["edge_clearance_px"])

@@ -249,13 +249,26 @@ class Renderer:
         # the rate of change of plane distance per pixel, widened by the lens blur.
         rate = np.abs(dist[rows, cols + 1] - dist[rows, cols])
         keep = (lit_dn > 0) & np.isfinite(hit.t)
+        clearance = self._edge_clearance(key, rows, u)
         names = np.array(scene.names(), dtype=object)
         return {
             "v": v[keep].tolist(), "u": u[keep].tolist(), "xyz": points[keep].tolist(),
             "object": names[index[keep]].tolist(), "face": hit.face[keep].tolist(),
             "laser_dn": lit_dn[keep].tolist(),
             "sigma_px": np.hypot(self.rig.laser.sigma / np.maximum(rate[keep], 1e-15), self.rig.sensor.optics_blur_px).tolist(),
+            "edge_clearance_px": clearance[keep].tolist(),
         }
+
+    @staticmethod
+    def _edge_clearance(key, rows, u):
+        """The distance (px) from (u, v) to the nearest pixel centre where the surface changes or the image
+        ends: a profile closer to an edge than a few widths is cut, not a whole Gaussian."""
+        boundary = np.ones(key.shape, bool)
+        inner = key[1:-1, 1:-1]
+        boundary[1:-1, 1:-1] = ((inner != key[:-2, 1:-1]) | (inner != key[2:, 1:-1])
+                                | (inner != key[1:-1, :-2]) | (inner != key[1:-1, 2:]))
+        distance = ndimage.distance_transform_edt(~boundary)
+        return distance[rows, np.clip(np.rint(u).astype(int), 0, key.shape[1] - 1)]
 
     def _surface_at(self, scene, poses, u, v):
         dirs = self.camera.pixel_rays(np.stack([u, v], axis=1))
