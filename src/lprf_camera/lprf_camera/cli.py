@@ -138,11 +138,11 @@ def run_render(args):
                               laser=args.laser != "off", truth=f"{stem}.truth.json")
         if args.laser == "pair":
             off = renderer.render(scene, np.radians(angle), laser_on=False, seed=args.seed + 2 * i + 1, noise=not args.no_noise)
-            _write_png(out / f"{stem}_off.png", off.image)
+            write_png(out / f"{stem}_off.png", off.image)
             frame.laser_off = f"{stem}_off.png"
         shot = renderer.render(scene, np.radians(angle), laser_on=args.laser != "off", seed=args.seed + 2 * i,
                                noise=not args.no_noise)
-        _write_png(out / frame.image, shot.image)
+        write_png(out / frame.image, shot.image)
         write_json(out / frame.truth, shot.truth)
         manifest.frames.append(frame)
         points = len(shot.truth.get("line", {}).get("u", []))
@@ -151,7 +151,7 @@ def run_render(args):
     print(f"wrote {len(angles)} frame(s) and {path}")
 
 
-def _write_png(path: Path, image: np.ndarray):
+def write_png(path: Path, image: np.ndarray):
     """PNG of the rendered image (RGB for colour), stored in OpenCV's channel order (BGR)."""
     if image.ndim == 3:
         image = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)

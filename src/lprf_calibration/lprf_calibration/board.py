@@ -1,0 +1,132 @@
+"""The calibration board: a chessboard counted in squares (the thesis: 8 x 7 squares of 35 mm, i.e. 7 x 6
+inner corners), its corners in the board frame and their detection in an image.
+
+Board frame (thesis Sec. 3.4): origin at the first inner corner, x along a row of inner corners, y down the
+columns, z perpendicular to the board, away from the camera that sees its face. Detection returns the inner
+corners in one canonical order: the square inside the first four corners is dark. With an odd number of
+squares in total (cols + rows odd) that fixes the board's 180-degree ambiguity, which the table-axis step
+needs (every view must report the same corner first)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from lprf.errors import LprfError
+
+
+class CalibrationError(LprfError):
+    pass
+
+
+@dataclass(frozen=True)
+class Board:
+    cols: int = 8            # squares along x
+    rows: int = 7            # squares along y
+    square_mm: float = 35.0
+
+    def __post_init__(self):
+        if self.cols < 3 or self.rows < 3:
+            raise CalibrationError(f"board {self.cols}x{self.rows} squares: a chessboard needs at least 3x3 squares "
+                                   "(counts are squares, not inner corners)")
+        if not self.square_mm > 0:
+            raise CalibrationError(f"board square {self.square_mm} mm: the square size must be positive")
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "Board":
+        try:
+            return cls(int(data["cols"]), int(data["rows"]), float(data["square_mm"]))
+        except (KeyError, TypeError, ValueError):
+            raise CalibrationError(f"board {data!r}: give cols, rows (squares) and square_mm, e.g. "
+                                   "{cols: 8, rows: 7, square_mm: 35}") from None
+
+    @property
+    def inner(self) -> tuple:
+        """Inner corners (per row, per column): what OpenCV calls the pattern size."""
+        return self.cols - 1, self.rows - 1
+
+    @property
+    def unambiguous(self) -> bool:
+        return (self.cols + self.rows) % 2 == 1
+
+    def object_points(self) -> np.ndarray:
+        """Inner corners in the board frame (metres), row by row."""
+        ic, ir = self.inner
+        gx, gy = np.meshgrid(np.arange(ic), np.arange(ir))
+        s = self.square_mm / 1000.0
+        return np.stack([gx.ravel() * s, gy.ravel() * s, np.zeros(ic * ir)], axis=1)
+
+    def outline(self, corners: np.ndarray) -> np.ndarray:
+        """The four outer inner corners, in order around the board (image or board coordinates)."""
+        ic, ir = self.inner
+        return corners[[0, ic - 1, ic * ir - 1, ic * (ir - 1)]]
+
+    def describe(self) -> str:
+        return f"{self.cols}x{self.rows} squares of {self.square_mm:g} mm ({self.inner[0]}x{self.inner[1]} inner corners)"
+
+
+def to_gray(image: np.ndarray) -> np.ndarray:
+    if image.ndim == 3:
+        return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    if image.dtype != np.uint8:
+        raise CalibrationError(f"images must be 8-bit (got {image.dtype})")
+    return image
+
+
+DETECTION_SIZE = 800   # px: larger images are searched at this size, then refined at full resolution
+
+
+def detection_scale(gray: np.ndarray) -> float:
+    return min(1.0, DETECTION_SIZE / max(gray.shape))
+
+
+def find_corners(image: np.ndarray, board: Board) -> np.ndarray | None:
+    """Sub-pixel inner corners (N x 2, canonical order) or None where the whole board is not found.
+    The classic detector first, the sector-based one as the fallback (robust to blur and to a laser line
+    across the board), both on the image reduced to DETECTION_SIZE (a failing search at 5 MP takes
+    seconds); then cornerSubPix at full resolution with a window of about a quarter of the corner spacing
+    (measured on the virtual LPRF: 0.045 px RMS, against 0.25 px for the sector-based detector's own
+    sub-pixel step)."""
+    gray = to_gray(image)
+    scale = detection_scale(gray)
+    small = gray if scale == 1.0 else cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+    found, corners = cv2.findChessboardCorners(small, board.inner, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
+    if not found:
+        found, corners = cv2.findChessboardCornersSB(small, board.inner, flags=cv2.CALIB_CB_NORMALIZE_IMAGE)
+        if not found:
+            return None
+    # A pixel centre x in the reduced image is at (x + 0.5) / scale - 0.5 in the full one.
+    corners = ((corners.reshape(-1, 2) + 0.5) / scale - 0.5).astype(np.float32)
+    ic, _ = board.inner
+    spacing = np.min(np.linalg.norm(corners[1:ic] - corners[:ic - 1], axis=1))
+    half = int(np.clip(spacing / 4, 3, 25))
+    corners = cv2.cornerSubPix(gray, corners.reshape(-1, 1, 2), (half, half), (-1, -1),
+                               (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-4))
+    return _canonical(gray, corners.reshape(-1, 2).astype(np.float64), board)
+
+
+def edge_width_px(image: np.ndarray, board: Board, corners: np.ndarray) -> float:
+    """The board's mean edge width (px at full resolution, ~2-3 for a sharp image), by OpenCV's chessboard
+    sharpness measure on the reduced image."""
+    gray = to_gray(image)
+    scale = detection_scale(gray)
+    small = gray if scale == 1.0 else cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+    small_corners = ((corners + 0.5) * scale - 0.5).astype(np.float32)
+    return float(cv2.estimateChessboardSharpness(small, board.inner, small_corners)[0][0] / scale)
+
+
+def _canonical(gray, corners, board):
+    ic, _ = board.inner
+    first = corners[[0, 1, ic, ic + 1]].mean(axis=0)
+    second = corners[[1, 2, ic + 1, ic + 2]].mean(axis=0)
+    if _sample(gray, first) > _sample(gray, second):
+        corners = corners[::-1].copy()
+    return corners
+
+
+def _sample(gray, point):
+    x, y = int(round(point[0])), int(round(point[1]))
+    h, w = gray.shape
+    patch = gray[max(y - 1, 0):min(y + 2, h), max(x - 1, 0):min(x + 2, w)]
+    return float(patch.mean()) if patch.size else 0.0

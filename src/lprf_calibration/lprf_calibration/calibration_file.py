@@ -1,0 +1,77 @@
+"""The calibration file: one YAML whose camera part is in the camera_calibration_parsers format (so other
+ROS tools read it) and whose `lprf:` part holds the laser plane, the table axis, the calibrated region,
+their uncertainties and the date. Written atomically: a reader sees the old file or the new one."""
+from __future__ import annotations
+
+import datetime
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from lprf.camera_yaml import read_camera_yaml, write_camera_yaml
+
+from .board import CalibrationError
+
+FORMAT_VERSION = 1
+
+
+@dataclass
+class Calibration:
+    camera: dict                        # the camera_calibration_parsers part
+    lprf: dict = field(default_factory=dict)
+
+    @property
+    def camera_matrix(self) -> np.ndarray:
+        return np.asarray(self.camera["camera_matrix"], float)
+
+    @property
+    def distortion(self) -> np.ndarray:
+        return np.asarray(self.camera["distortion_coefficients"], float)
+
+    @property
+    def laser_plane(self):
+        """(unit normal, d in metres) in the camera optical frame, or None before the laser step."""
+        plane = self.lprf.get("laser_plane")
+        return None if not plane else (np.asarray(plane["normal"], float), float(plane["d_m"]))
+
+    @property
+    def table_axis(self):
+        """(point on the table top, unit direction up) in the camera optical frame, or None."""
+        axis = self.lprf.get("table_axis")
+        return None if not axis else (np.asarray(axis["point_m"], float), np.asarray(axis["direction"], float))
+
+    def update(self, section: str, values: dict):
+        self.lprf[section] = values
+        self.lprf["version"] = FORMAT_VERSION
+        self.lprf.setdefault("dates", {})[section] = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+
+    def write(self, path):
+        write_camera_yaml(path, self.camera, {"lprf": _plain(self.lprf)})
+
+
+def read_calibration(path, need=()) -> Calibration:
+    """Reads a calibration file; `need` names the lprf sections that must be there (laser_plane, table_axis)."""
+    camera = read_camera_yaml(path)
+    extra = camera.pop("extra")
+    lprf = extra.get("lprf") or {}
+    if not isinstance(lprf, dict):
+        raise CalibrationError(f"{path}: the `lprf:` section is not a mapping")
+    missing = [n for n in need if n not in lprf]
+    if missing:
+        steps = {"laser_plane": "lprf calibrate laser", "table_axis": "lprf calibrate table"}
+        raise CalibrationError(f"{path} has no {', '.join(missing)} yet; run " + " and ".join(steps[m] for m in missing)
+                               + " first")
+    return Calibration(camera, lprf)
+
+
+def _plain(value):
+    """numpy values to plain YAML types."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _plain(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
