@@ -128,8 +128,7 @@ def view_coverage(corners: np.ndarray, board: Board, image_size) -> tuple:
     w, h = image_size
     outline = board.outline(corners)
     x, y = outline.mean(axis=0) / [w, h]
-    area = 0.5 * abs(np.cross(outline[1] - outline[0], outline[3] - outline[0]) +
-                     np.cross(outline[3] - outline[2], outline[1] - outline[2]))
+    area = cv2.contourArea(outline.astype(np.float32))
     size = np.sqrt(area / (w * h))
     a, b = outline[0] - outline[1], outline[2] - outline[1]
     angle = np.arccos(np.clip(a @ b / (np.linalg.norm(a) * np.linalg.norm(b)), -1, 1))
@@ -285,7 +284,7 @@ def calibrate_laser_plane(viewset: ViewSet, camera_matrix, distortion, tracker: 
             warnings.append(f"{view.name}: only {len(pts)} laser point(s) on the board's white squares; pose left out "
                             "(is the laser line on the board, and the laser on in this image?)")
             continue
-        pose_points[view.name] = pts
+        pose_points[f"{view.name}" if view.name not in pose_points else f"{view.name} ({len(used) + 1})"] = pts
         used.append(view)
     if len(used) < 2:
         raise CalibrationError(f"{len(used)} usable laser pose(s) in {viewset.folder}; the laser plane needs at least 2 "

@@ -1,0 +1,104 @@
+"""Calibration accuracy against the virtual LPRF's ground truth and the wall time of each step.
+
+Renders (once, cached under --data) a calibration session on the default rig at full resolution
+(2592x1944, realistic noise and speckle): 20 camera views, laser-off/on pairs at 4 board poses, 12 table
+angles; then runs the three steps as `lprf calibrate` does. Baseline in the same run: OpenCV's
+findChessboardCornersSB + calibrateCamera on the same camera views (the detector the thesis's successors
+would reach for), its time and its intrinsic errors."""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from lprf_calibration import geometry as geo, steps
+from lprf_camera.calibration_set import render_calibration_set
+from lprf_camera.sim import Rig
+
+
+def truth_of(folder):
+    first = sorted(Path(folder).glob("*.truth.json"))[0]
+    return json.loads(first.read_text())
+
+
+def main():
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--data", default="out/bench_calibration", help="cache folder for the rendered session")
+    parser.add_argument("--scale", type=float, default=1.0, help="sensor binning (1: the default 5 MP rig)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="rig override (repeatable)")
+    args = parser.parse_args()
+    overrides = {"laser.speckle_contrast": 0.3}
+    overrides.update(dict(item.split("=", 1) for item in args.set))
+    rig = Rig().with_overrides(overrides)
+    if args.scale != 1.0:
+        rig = rig.scaled(args.scale)
+    key = hashlib.sha1(json.dumps(sorted(overrides.items())).encode()).hexdigest()[:8]
+    data = Path(args.data) / f"{rig.width}x{rig.height}_seed{args.seed}_{key}"
+    if not (data / "table" / "manifest.yaml").exists():
+        print(f"rendering the calibration session into {data} (once) ...")
+        render_calibration_set(rig, data, seed=args.seed, log=lambda m: None)
+
+    times = {}
+    t = time.perf_counter()
+    cam = steps.calibrate_camera(steps.load_views(data / "camera"))
+    times["camera (20 views)"] = time.perf_counter() - t
+    t = time.perf_counter()
+    laser = steps.calibrate_laser_plane(steps.load_views(data / "laser"), cam.camera_matrix, cam.distortion)
+    times["laser plane (4 pairs)"] = time.perf_counter() - t
+    t = time.perf_counter()
+    axis = steps.calibrate_table_axis(steps.load_views(data / "table", need_angles=True), cam.camera_matrix, cam.distortion)
+    times["table axis (12 views)"] = time.perf_counter() - t
+
+    truth = truth_of(data / "camera")["camera"]
+    k_true = np.array(truth["camera_matrix"])
+    plane = truth_of(data / "laser")["laser_plane"]
+    n_true, d_true = np.array(plane["normal"]), plane["d"]
+    if n_true @ laser.normal < 0:
+        n_true, d_true = -n_true, -d_true
+    ax = truth_of(data / "table")["table_axis"]
+    p_true, a_true = np.array(ax["point"]), np.array(ax["direction"])
+
+    # Baseline: OpenCV's sector-based detector with its own sub-pixel step, then calibrateCamera.
+    board = cam.board
+    t = time.perf_counter()
+    corners = []
+    for view in cam.views:
+        ok, c = cv2.findChessboardCornersSB(view.image, board.inner, flags=cv2.CALIB_CB_ACCURACY | cv2.CALIB_CB_NORMALIZE_IMAGE)
+        if ok:
+            corners.append(c.astype(np.float32))
+    _, k_base, _, _, _ = cv2.calibrateCamera([board.object_points().astype(np.float32)] * len(corners), corners,
+                                             cam.image_size, None, None)
+    baseline_time = time.perf_counter() - t
+
+    def intrinsics(k):
+        return ((k[0, 0] / k_true[0, 0] - 1) * 100, (k[1, 1] / k_true[1, 1] - 1) * 100, k[0, 2] - k_true[0, 2], k[1, 2] - k_true[1, 2])
+
+    print(f"\nCalibration on the virtual LPRF, {rig.width}x{rig.height}, speckle 0.3 (errors against ground truth)")
+    print(f"{'quantity':36s} {'error':>12s} {'target':>10s}")
+    fx, fy, cx, cy = intrinsics(cam.camera_matrix)
+    rows = [("fx (%)", fx, 0.1), ("fy (%)", fy, 0.1), ("cx (px)", cx, 1.0), ("cy (px)", cy, 1.0),
+            ("laser plane normal (deg)", geo.angle_between_deg(n_true, laser.normal), 0.05),
+            ("laser plane distance to camera (mm)", (abs(laser.d) - abs(d_true)) * 1000, 0.1),
+            ("axis direction (deg)", geo.angle_between_deg(a_true, axis.direction), 0.05),
+            ("axis position at the table top (mm)", float(geo.point_line_distance(axis.point, p_true, a_true)[0] * 1000), 0.1)]
+    for name, err, target in rows:
+        print(f"{name:36s} {err:+12.4f} {target:10.2f}  {'ok' if abs(err) <= target else 'MISSED'}")
+    bfx, bfy, bcx, bcy = intrinsics(k_base)
+    print(f"{'baseline SB detector: fx fy (%)':36s} {bfx:+.4f} {bfy:+.4f}; cx cy (px) {bcx:+.3f} {bcy:+.3f}")
+    print(f"\nreported: reprojection RMS {cam.rms_px:.3f} px, plane fit RMS {laser.fit_rms_mm:.4f} mm, normal std "
+          f"{laser.normal_std_deg:.4f} deg, distance std {laser.distance_std_mm:.4f} mm, axis residual {axis.residual_mm:.4f} mm")
+    print(f"\n{'step':36s} {'wall s':>8s}")
+    for name, seconds in times.items():
+        print(f"{name:36s} {seconds:8.2f}")
+    print(f"{'total':36s} {sum(times.values()):8.2f}")
+    print(f"{'baseline: SB detector + calibrateCamera':36s} {baseline_time:8.2f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,203 @@
+"""The three calibration steps and `lprf calibrate` on a rendered calibration session, against the
+virtual LPRF's ground truth; and every kind of bad input: a clear error, a non-zero exit, nothing written."""
+import json
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+
+from lprf.camera_yaml import read_camera_yaml
+from lprf.cli import main as lprf_main
+from lprf_calibration import geometry as geo, steps
+from lprf_calibration.calibration_file import read_calibration
+from lprf_camera.calibration_set import render_calibration_set
+from lprf_camera.sim import Rig
+
+
+@pytest.fixture(scope="session")
+def session(tmp_path_factory):
+    """Half-resolution default rig (1296x972), noise and speckle: 20 camera views, 4 laser pairs, 8 angles."""
+    out = tmp_path_factory.mktemp("calset")
+    rig = Rig().scaled(0.5).with_overrides({"laser.speckle_contrast": 0.3})
+    render_calibration_set(rig, out, table_angles=range(0, 360, 45), seed=7, log=lambda m: None)
+    return out
+
+
+def truth(folder):
+    return json.loads(sorted(folder.glob("*.truth.json"))[0].read_text())
+
+
+@pytest.fixture(scope="session")
+def calibrated(session):
+    cam = steps.calibrate_camera(steps.load_views(session / "camera"))
+    laser = steps.calibrate_laser_plane(steps.load_views(session / "laser"), cam.camera_matrix, cam.distortion)
+    axis = steps.calibrate_table_axis(steps.load_views(session / "table", need_angles=True), cam.camera_matrix,
+                                      cam.distortion)
+    return cam, laser, axis
+
+
+def test_corners_are_found_in_the_canonical_order(session):
+    from lprf_calibration.board import Board, find_corners
+    import cv2
+    for folder in ("camera", "table"):
+        for path in sorted((session / folder).glob("*_00[0-3].png")):
+            image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+            t = json.loads(path.with_suffix(".truth.json").read_text())["board"]
+            corners = find_corners(image, Board(t["cols"], t["rows"], t["square_m"] * 1000))
+            if corners is not None:
+                assert np.max(np.linalg.norm(corners - np.array(t["image_points"]), axis=1)) < 0.25, path.name
+
+
+def test_intrinsics_within_the_targets(session, calibrated):
+    cam, _, _ = calibrated
+    k_true = np.array(truth(session / "camera")["camera"]["camera_matrix"])
+    k = cam.camera_matrix
+    assert abs(k[0, 0] / k_true[0, 0] - 1) < 0.001 and abs(k[1, 1] / k_true[1, 1] - 1) < 0.001
+    assert np.all(np.abs(k[:2, 2] - k_true[:2, 2]) < 1.0)
+    assert cam.rms_px < 0.15
+    assert len(cam.views) >= 15 and all(0 <= c <= 1 for c in cam.coverage)
+    region = cam.region
+    assert 0 <= region["rows"][0] < region["rows"][1] <= 972 and region["image_fraction"] > 0.5
+
+
+def test_laser_plane_within_the_targets(session, calibrated):
+    _, laser, _ = calibrated
+    plane = truth(session / "laser")["laser_plane"]
+    n_true, d_true = np.array(plane["normal"]), plane["d"]
+    assert geo.angle_between_deg(n_true, laser.normal) < 0.05
+    # The 5 MP target is 0.1 mm; this half-resolution rig has twice the pixel footprint (the benchmark
+    # checks the default rig).
+    assert abs(abs(laser.d) - abs(d_true)) * 1000 < 0.2
+    assert laser.fit_rms_mm < 0.1 and laser.normal_std_deg < 0.05 and len(laser.pose_points) == 4
+
+
+def test_table_axis_within_the_targets(session, calibrated):
+    _, _, axis = calibrated
+    t = truth(session / "table")["table_axis"]
+    p_true, a_true = np.array(t["point"]), np.array(t["direction"])
+    assert geo.angle_between_deg(a_true, axis.direction) < 0.05
+    assert a_true @ axis.direction > 0                      # pointing up out of the table, as the truth does
+    assert geo.point_line_distance(axis.point, p_true, a_true)[0] * 1000 < 0.2   # (see the laser test)
+    assert np.max(np.abs(axis.recovered_deg - axis.commanded_deg)) < 0.05
+    assert axis.circle["centre_to_axis_mm"] < 0.2 and axis.residual_mm < 0.1
+
+
+def test_cli_writes_a_ros_readable_file_and_reports(session, tmp_path, capsys):
+    out = tmp_path / "calib.yaml"
+    assert lprf_main(["calibrate", "camera", str(session / "camera"), "--out", str(out)]) == 0
+    assert lprf_main(["calibrate", "laser", str(session / "laser"), "--calibration", str(out), "--out", str(out)]) == 0
+    assert lprf_main(["calibrate", "table", str(session / "table"), "--calibration", str(out), "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "reprojection RMS" in text and "fit RMS" in text and "circle check" in text
+    camera = read_camera_yaml(out)                         # the camera_calibration_parsers part
+    assert camera["width"] == 1296 and camera["distortion_model"] == "plumb_bob"
+    assert set(yaml.safe_load(out.read_text())) >= {"image_width", "image_height", "camera_name", "camera_matrix",
+                                                    "distortion_model", "distortion_coefficients",
+                                                    "rectification_matrix", "projection_matrix", "lprf"}
+    cal = read_calibration(out, need=("laser_plane", "table_axis"))
+    assert cal.laser_plane is not None and cal.table_axis is not None
+    assert set(cal.lprf["dates"]) >= {"camera", "laser_plane", "table_axis"} and "calibrated_region" in cal.lprf
+    for step in ("camera", "laser", "table"):
+        png = out.with_suffix(f".{step}.png")
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def copy_folder(src, dst, frames=None, edit=None):
+    shutil.copytree(src, dst)
+    manifest = yaml.safe_load((dst / "manifest.yaml").read_text())
+    if frames is not None:
+        manifest["frames"] = [manifest["frames"][i] for i in frames]
+    if edit:
+        edit(manifest)
+    (dst / "manifest.yaml").write_text(yaml.safe_dump(manifest))
+    return dst
+
+
+def run_cli(args):
+    return subprocess.run([sys.executable, "-m", "lprf.cli", *map(str, args)], capture_output=True, text=True, timeout=120)
+
+
+def expect_error(args, out, *words):
+    result = run_cli(args)
+    assert result.returncode == 2, result.stderr
+    assert "Traceback" not in result.stderr
+    for word in words:
+        assert word in result.stderr, result.stderr
+    assert not out.exists()
+    return result.stderr
+
+
+def test_bad_camera_data(session, tmp_path):
+    out = tmp_path / "c.yaml"
+    few = copy_folder(session / "camera", tmp_path / "few", frames=[0, 1, 2])
+    expect_error(["calibrate", "camera", few, "--out", out], out, "needs at least 6")
+    missing = copy_folder(session / "camera", tmp_path / "missing")
+    (missing / "camera_004.png").unlink()
+    expect_error(["calibrate", "camera", missing, "--out", out], out, "camera_004.png")
+    mixed = copy_folder(session / "camera", tmp_path / "mixed")
+    shutil.copy(session / "table" / "table_000.png", mixed / "camera_005.png")
+    import cv2
+    small = cv2.resize(cv2.imread(str(mixed / "camera_005.png")), (640, 480))
+    cv2.imwrite(str(mixed / "camera_005.png"), small)
+    expect_error(["calibrate", "camera", mixed, "--out", out], out, "640x480", "one camera mode")
+    expect_error(["calibrate", "camera", tmp_path / "nowhere", "--out", out], out, "not a folder")
+    expect_error(["calibrate", "camera", session / "camera", "--out", out, "--board", "8x7"], out, "COLSxROWSxSQUARE_MM")
+
+
+def test_views_without_a_board_are_skipped_and_named(session, tmp_path):
+    import cv2
+    folder = copy_folder(session / "camera", tmp_path / "blank")
+    cv2.imwrite(str(folder / "camera_003.png"), np.full((972, 1296), 128, np.uint8))
+    cal = steps.calibrate_camera(steps.load_views(folder))
+    assert "camera_003.png" in cal.skipped and any("camera_003.png" in w for w in cal.warnings)
+
+
+@pytest.fixture(scope="session")
+def camera_file(session, tmp_path_factory):
+    out = tmp_path_factory.mktemp("cam") / "camera.yaml"
+    assert lprf_main(["calibrate", "camera", str(session / "camera"), "--out", str(out)]) == 0
+    return out
+
+
+def test_bad_laser_data(session, camera_file, tmp_path):
+    out = tmp_path / "l.yaml"
+    one = copy_folder(session / "laser", tmp_path / "one", frames=[0])
+    expect_error(["calibrate", "laser", one, "--calibration", camera_file, "--out", out], out, "at least 2")
+    same = copy_folder(session / "laser", tmp_path / "same", frames=[1, 1, 1])
+    expect_error(["calibrate", "laser", same, "--calibration", camera_file, "--out", out], out, "parallel")
+    expect_error(["calibrate", "laser", session / "laser", "--calibration", tmp_path / "none.yaml", "--out", out], out,
+                 "does not exist")
+
+
+def test_bad_table_data(session, camera_file, tmp_path):
+    out = tmp_path / "t.yaml"
+
+    def drop_angle(manifest):
+        del manifest["frames"][2]["table_angle_deg"]
+    no_angle = copy_folder(session / "table", tmp_path / "noangle", edit=drop_angle)
+    expect_error(["calibrate", "table", no_angle, "--calibration", camera_file, "--out", out], out, "table_angle_deg")
+
+    def same_angle(manifest):
+        for frame in manifest["frames"]:
+            frame["table_angle_deg"] = 10.0
+    still = copy_folder(session / "table", tmp_path / "still", frames=[0, 1, 2], edit=same_angle)
+    expect_error(["calibrate", "table", still, "--calibration", camera_file, "--out", out], out, "rotate the table")
+
+    def symmetric(manifest):
+        manifest["board"] = {"cols": 12, "rows": 8, "square_mm": 15}
+    sym = copy_folder(session / "table", tmp_path / "sym", edit=symmetric)
+    expect_error(["calibrate", "table", sym, "--calibration", camera_file, "--out", out], out, "180 degrees")
+    expect_error(["calibrate", "table", session / "table", "--calibration", camera_file, "--out", out, "--board", "12x9xfoo"],
+                 out, "COLSxROWSxSQUARE_MM")
+
+
+def test_a_failed_step_leaves_the_existing_file_untouched(session, camera_file, tmp_path):
+    target = tmp_path / "calib.yaml"
+    shutil.copy(camera_file, target)
+    before = target.read_bytes()
+    one = copy_folder(session / "laser", tmp_path / "one", frames=[0])
+    result = run_cli(["calibrate", "laser", one, "--calibration", target, "--out", target])
+    assert result.returncode == 2 and target.read_bytes() == before
