@@ -45,6 +45,13 @@ class TrackerConfig:
             raise TrackerError("min_peak and min_snr must not be negative")
 
 
+def roi_from_region(region: dict, scan: str) -> tuple:
+    """The search range (first, last) for cropping to a calibrated region (`rows` and `columns` spans, px,
+    as the calibration stores them): the rows it covers when scanning rows, else its columns."""
+    span = region["rows"] if scan == "rows" else region["columns"]
+    return int(np.ceil(span[0])), int(np.floor(span[1]))
+
+
 @dataclass
 class LinePoints:
     """One entry per searched row (or column); `valid` says where a line was found."""

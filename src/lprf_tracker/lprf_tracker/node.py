@@ -13,7 +13,10 @@ from sensor_msgs.msg import CameraInfo, Image
 from lprf.node_main import run_node
 from lprf_camera.ros_convert import image_array, image_msg
 
-from .core import TrackerConfig, TrackerError, detect
+from lprf.camera_yaml import read_camera_yaml
+from lprf.errors import LprfError
+
+from .core import TrackerConfig, TrackerError, detect, roi_from_region
 
 PARAMETERS = ("scan", "window", "min_peak", "min_snr", "saturation", "reflections", "channel")
 
@@ -32,7 +35,13 @@ class TrackerNode(Node):
         self.declare_parameter("channel", d.channel, ParameterDescriptor(description="auto, gray, red or bayer_rggb"))
         self.declare_parameter("undistort", True, ParameterDescriptor(
             description="undistort the points with the camera model from /lprf/camera_info when it is calibrated"))
+        self.declare_parameter("calibration_file", "", ParameterDescriptor(
+            description="lprf calibration YAML: its calibrated region (for cropping) and camera model (for "
+                        "undistortion until a calibrated CameraInfo arrives); empty: none"))
+        self.declare_parameter("crop_to_calibrated_region", False, ParameterDescriptor(
+            description="search only the rows (or columns) covered by the calibration corners"))
         self.config = self._config_from({n: self.get_parameter(n).value for n in PARAMETERS})
+        self.calibration = load_calibration(self.get_parameter("calibration_file").value)
         self.add_on_set_parameters_callback(self._on_parameters)
         self.camera = None
         self.table_angle = None
@@ -54,10 +63,24 @@ class TrackerNode(Node):
         values = {n: self.get_parameter(n).value for n in PARAMETERS}
         values.update({p.name: p.value for p in params if p.name in PARAMETERS})
         try:
-            self.config = self._config_from(values)
-        except (TrackerError, TypeError) as exc:
+            config = self._config_from(values)
+            calibration = self.calibration
+            for p in params:
+                if p.name == "calibration_file":
+                    calibration = load_calibration(p.value)
+        except (LprfError, TypeError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
+        self.config, self.calibration = config, calibration
         return SetParametersResult(successful=True)
+
+    def _search_config(self, config) -> TrackerConfig:
+        if not self.get_parameter("crop_to_calibrated_region").value:
+            return config
+        if self.calibration is None or not self.calibration[2]:
+            self.get_logger().warn("crop_to_calibrated_region is set but calibration_file gives no calibrated region; "
+                                   "searching the whole image", throttle_duration_sec=10.0)
+            return config
+        return TrackerConfig(**{**vars(config), "roi": roi_from_region(self.calibration[2], config.scan)})
 
     def _on_info(self, msg):
         k = np.array(msg.k, float).reshape(3, 3)
@@ -72,6 +95,7 @@ class TrackerNode(Node):
             config = self.config
             if msg.encoding == "bayer_rggb8" and config.channel == "auto":
                 config = TrackerConfig(**{**vars(config), "channel": "bayer_rggb"})
+            config = self._search_config(config)
             if msg.encoding == "bgr8" and config.channel in ("auto", "red"):
                 image = image[..., ::-1]
             points = detect(image, config).found()
@@ -84,8 +108,9 @@ class TrackerNode(Node):
         out.header = msg.header
         out.scan_direction = LaserLine.SCAN_ROWS if config.scan == "rows" else LaserLine.SCAN_COLUMNS
         u, v = points.u, points.v
-        if self.get_parameter("undistort").value and self.camera is not None and len(u):
-            k, dist = self.camera
+        camera = self.camera or (self.calibration[:2] if self.calibration else None)
+        if self.get_parameter("undistort").value and camera is not None and len(u):
+            k, dist = camera
             und = cv2.undistortPoints(np.stack([u, v], 1).reshape(-1, 1, 2), k, dist, P=k)[:, 0]
             u, v = und[:, 0], und[:, 1]
             out.undistorted = True
@@ -105,6 +130,15 @@ class TrackerNode(Node):
         rows = np.clip(np.rint(points.v).astype(int), 0, canvas.shape[0] - 1)
         canvas[rows, cols] = (0, 255, 0)
         return image_msg(canvas, "bgr8", header.stamp, header.frame_id)
+
+
+def load_calibration(path: str):
+    """(camera matrix, distortion, calibrated region or None) from an lprf calibration file; None for ''."""
+    if not path:
+        return None
+    data = read_camera_yaml(path)
+    region = (data["extra"].get("lprf") or {}).get("calibrated_region")
+    return np.array(data["camera_matrix"], float), np.array(data["distortion_coefficients"], float), region
 
 
 def main(args=None):

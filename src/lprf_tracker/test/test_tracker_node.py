@@ -149,3 +149,26 @@ def test_debug_image_only_for_subscribers(processes, ros_node):
     assert overlay.encoding == "bgr8" and overlay.width == 64
     pixels = np.frombuffer(bytes(overlay.data), np.uint8).reshape(48, 64, 3)
     assert np.all(pixels[:, 30] == (0, 255, 0))  # the tracked points drawn in green
+
+
+def test_cropping_to_the_calibrated_region(processes, ros_node, tmp_path):
+    """With a calibration file and crop_to_calibrated_region, only the rows its corners covered are searched."""
+    from lprf.camera_yaml import write_camera_yaml
+    from lprf_tracker.synthetic import line_frame
+    calib = tmp_path / "calib.yaml"
+    k = [[100.0, 0, 32], [0, 100.0, 24], [0, 0, 1]]
+    write_camera_yaml(calib, {"width": 64, "height": 48, "camera_matrix": k, "distortion_coefficients": [0.0] * 5},
+                      {"lprf": {"calibrated_region": {"rows": [10.4, 30.6], "columns": [5.0, 60.0]}}})
+    processes.start("-m", "lprf_tracker.node", "--ros-args", "-p", f"calibration_file:={calib}",
+                    "-p", "crop_to_calibrated_region:=true", "-p", "undistort:=false")
+    lines = Lines(ros_node)
+    pub = ros_node.create_publisher(Image, "/lprf/image_raw", qos_profile_sensor_data)
+    img = line_frame(48, 64, np.full(48, 30.4), 1.5, 150.0)
+    msg = Image(width=64, height=48, encoding="mono8", step=64, data=img.tobytes())
+    for _ in range(100):
+        pub.publish(msg)
+        with lines.cond:
+            if lines.cond.wait_for(lambda: len(lines.msgs) > 0, 0.1):
+                break
+    v = np.array(lines.wait(1)[0].v)
+    assert v.min() == 11 and v.max() == 30 and len(v) == 20
