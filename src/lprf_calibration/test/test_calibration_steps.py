@@ -13,17 +13,6 @@ from lprf.camera_yaml import read_camera_yaml
 from lprf.cli import main as lprf_main
 from lprf_calibration import geometry as geo, steps
 from lprf_calibration.calibration_file import read_calibration
-from lprf_camera.calibration_set import render_calibration_set
-from lprf_camera.sim import Rig
-
-
-@pytest.fixture(scope="session")
-def session(tmp_path_factory):
-    """Half-resolution default rig (1296x972), noise and speckle: 20 camera views, 4 laser pairs, 8 angles."""
-    out = tmp_path_factory.mktemp("calset")
-    rig = Rig().scaled(0.5).with_overrides({"laser.speckle_contrast": 0.3})
-    render_calibration_set(rig, out, table_angles=range(0, 360, 45), seed=7, log=lambda m: None)
-    return out
 
 
 def truth(folder):
@@ -153,13 +142,6 @@ def test_views_without_a_board_are_skipped_and_named(session, tmp_path):
     cv2.imwrite(str(folder / "camera_003.png"), np.full((972, 1296), 128, np.uint8))
     cal = steps.calibrate_camera(steps.load_views(folder))
     assert "camera_003.png" in cal.skipped and any("camera_003.png" in w for w in cal.warnings)
-
-
-@pytest.fixture(scope="session")
-def camera_file(session, tmp_path_factory):
-    out = tmp_path_factory.mktemp("cam") / "camera.yaml"
-    assert lprf_main(["calibrate", "camera", str(session / "camera"), "--out", str(out)]) == 0
-    return out
 
 
 def test_bad_laser_data(session, camera_file, tmp_path):

@@ -5,6 +5,8 @@ import time
 
 import cv2
 import numpy as np
+
+from lprf.testing import call
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from lprf_interfaces.msg import TableState
@@ -33,16 +35,6 @@ class Collect:
         with self._cond:
             assert self._cond.wait_for(lambda: predicate(self.msgs), timeout), f"{len(self.msgs)} message(s) only"
             return list(self.msgs)
-
-
-def call(node, srv_type, name, request, timeout=30):
-    client = node.create_client(srv_type, name)
-    assert client.wait_for_service(timeout_sec=30), f"no service {name}"
-    future = client.call_async(request)
-    done = threading.Event()
-    future.add_done_callback(lambda _: done.set())
-    assert done.wait(timeout), f"no reply from {name}"
-    return future.result()
 
 
 def as_array(msg):

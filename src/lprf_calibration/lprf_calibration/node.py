@@ -1,0 +1,252 @@
+"""The calibration node: services that run the three calibration steps on a folder of frames or on the
+frames collected from the camera node, keep the result, publish it as parameters and save / load it.
+
+Collection: `/lprf/calibration/collect_{camera,laser,table}` (std_srvs/Trigger) call the camera node's
+Capture (a laser-off/on pair for the laser step; the table angle for the table step) and store the frame
+in `session_dir/<step>/` with a manifest, so a collected session is an ordinary folder that `lprf calibrate`
+reads too. Each camera frame's reply tells the board coverage (x, y, size, skew) so far."""
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+
+import numpy as np
+from lprf_interfaces.srv import (Capture, CalibrateCamera, CalibrateLaserPlane, CalibrateTableAxis, LoadCalibration,
+                                 SaveCalibration)
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from std_srvs.srv import Trigger
+
+from lprf.errors import LprfError
+from lprf.node_main import run_node
+from lprf_camera.manifest import MANIFEST_NAME, Manifest, ManifestFrame, read_manifest
+from lprf_camera.ros_convert import image_array
+
+from . import steps
+from .board import Board, find_corners
+from .calibration_file import Calibration, read_calibration
+
+STEP_FOLDERS = ("camera", "laser", "table")
+
+
+class CalibrationNode(Node):
+    def __init__(self):
+        super().__init__("lprf_calibration")
+        d = ParameterDescriptor
+        self.declare_parameter("board_cols", 8, d(description="board squares along x (not inner corners)"))
+        self.declare_parameter("board_rows", 7, d(description="board squares along y"))
+        self.declare_parameter("square_mm", 35.0, d(description="board square size, mm"))
+        self.declare_parameter("session_dir", "lprf_calibration_session", d(description="where collected frames go"))
+        self.declare_parameter("calibration_file", "", d(description="calibration YAML to load at start; empty: none"))
+        for name in ("result.fx", "result.fy", "result.cx", "result.cy", "result.rms_px",
+                     "result.laser_plane_fit_rms_mm", "result.axis_residual_mm"):
+            self.declare_parameter(name, 0.0, d(description="calibration result (read only)", read_only=True))
+        for name in ("result.laser_plane", "result.axis_point", "result.axis_direction"):
+            self.declare_parameter(name, [0.0], d(description="calibration result (read only)", read_only=True))
+        self.calibration: Calibration | None = None
+        self._lock = threading.Lock()
+        path = self.get_parameter("calibration_file").value
+        if path:
+            self._apply(read_calibration(path))
+        work = MutuallyExclusiveCallbackGroup()  # one calibration at a time
+        self.capture = self.create_client(Capture, "/lprf/camera/capture", callback_group=ReentrantCallbackGroup())
+        self.create_service(CalibrateCamera, "/lprf/calibration/calibrate_camera", self._camera, callback_group=work)
+        self.create_service(CalibrateLaserPlane, "/lprf/calibration/calibrate_laser_plane", self._laser, callback_group=work)
+        self.create_service(CalibrateTableAxis, "/lprf/calibration/calibrate_table_axis", self._table, callback_group=work)
+        self.create_service(SaveCalibration, "/lprf/calibration/save", self._save, callback_group=work)
+        self.create_service(LoadCalibration, "/lprf/calibration/load", self._load, callback_group=work)
+        for step in STEP_FOLDERS:
+            self.create_service(Trigger, f"/lprf/calibration/collect_{step}",
+                                lambda req, res, step=step: self._collect(step, res), callback_group=work)
+
+    # ---- helpers --------------------------------------------------------------------------------------
+    def _board(self, request) -> Board | None:
+        """The request's board, the node's parameters when the request gives 0 values."""
+        if request.pattern not in ("", "chessboard"):
+            raise LprfError(f"pattern '{request.pattern}': only chessboard is supported here")
+        cols = request.board_cols or self.get_parameter("board_cols").value
+        rows = request.board_rows or self.get_parameter("board_rows").value
+        square = request.square_mm or self.get_parameter("square_mm").value
+        return Board(int(cols), int(rows), float(square))
+
+    def _folder(self, request, step) -> Path:
+        return Path(request.source_dir) if request.source_dir else Path(self.get_parameter("session_dir").value) / step
+
+    def _need_camera(self):
+        if self.calibration is None:
+            raise LprfError("no camera calibration yet: call /lprf/calibration/calibrate_camera or /lprf/calibration/load first")
+        return self.calibration
+
+    def _apply(self, calibration: Calibration):
+        self.calibration = calibration
+        k = calibration.camera_matrix
+        values = {"result.fx": k[0, 0], "result.fy": k[1, 1], "result.cx": k[0, 2], "result.cy": k[1, 2],
+                  "result.rms_px": calibration.lprf.get("camera", {}).get("rms_reprojection_px", 0.0)}
+        if calibration.laser_plane:
+            n, dist = calibration.laser_plane
+            values["result.laser_plane"] = [*n.tolist(), dist]
+            values["result.laser_plane_fit_rms_mm"] = calibration.lprf["laser_plane"]["fit_rms_mm"]
+        if calibration.table_axis:
+            p, a = calibration.table_axis
+            values["result.axis_point"], values["result.axis_direction"] = p.tolist(), a.tolist()
+            values["result.axis_residual_mm"] = calibration.lprf["table_axis"]["residual_mm"]
+        # Read-only parameters are set from inside the node only.
+        self.set_parameters([Parameter(name, value=[float(x) for x in v] if isinstance(v, list) else float(v))
+                             for name, v in values.items()])
+
+    # ---- services ---------------------------------------------------------------------------------------
+    def _camera(self, request, response):
+        try:
+            result = steps.calibrate_camera(steps.load_views(self._folder(request, "camera"), self._board(request)))
+        except LprfError as exc:
+            response.success, response.message = False, str(exc)
+            return response
+        calibration = Calibration(result.camera_dict())
+        if self.calibration is not None:
+            calibration.lprf = {k: v for k, v in self.calibration.lprf.items() if k not in ("laser_plane", "table_axis")}
+        calibration.update("camera", steps.camera_section(result))
+        calibration.update("calibrated_region", result.region)
+        self._apply(calibration)
+        k = result.camera_matrix
+        response.success, response.message = True, steps.camera_summary(result)
+        response.camera_info.width, response.camera_info.height = result.image_size
+        response.camera_info.k = k.ravel().tolist()
+        response.camera_info.d = result.distortion.tolist()
+        response.camera_info.distortion_model = "plumb_bob"
+        response.camera_info.r = np.eye(3).ravel().tolist()
+        response.camera_info.p = np.hstack([k, np.zeros((3, 1))]).ravel().tolist()
+        response.rms_reprojection_px = result.rms_px
+        response.per_image_error_px = list(result.per_image_px.values())
+        response.images_used = list(result.per_image_px)
+        response.images_skipped = result.skipped
+        response.warnings = result.warnings
+        response.coverage = list(result.coverage)
+        return response
+
+    def _laser(self, request, response):
+        try:
+            calibration = self._need_camera()
+            result = steps.calibrate_laser_plane(steps.load_views(self._folder(request, "laser"), self._board(request)),
+                                                 calibration.camera_matrix, calibration.distortion)
+        except LprfError as exc:
+            response.success, response.message = False, str(exc)
+            return response
+        calibration.update("laser_plane", steps.laser_section(result))
+        self._apply(calibration)
+        response.success, response.message = True, steps.laser_summary(result)
+        response.plane = [*result.normal.tolist(), result.d]
+        response.fit_rms_mm, response.normal_std_deg = result.fit_rms_mm, result.normal_std_deg
+        response.distance_std_mm, response.poses_used = result.distance_std_mm, len(result.pose_points)
+        response.warnings = result.warnings
+        return response
+
+    def _table(self, request, response):
+        try:
+            if len(request.capture_angles_deg):
+                raise LprfError("capture_angles_deg (moving the table while collecting) is not supported by this "
+                                "service yet; collect with /lprf/calibration/collect_table at each angle, then call "
+                                "with empty capture_angles_deg")
+            calibration = self._need_camera()
+            result = steps.calibrate_table_axis(steps.load_views(self._folder(request, "table"), self._board(request),
+                                                                 need_angles=True),
+                                                calibration.camera_matrix, calibration.distortion)
+        except LprfError as exc:
+            response.success, response.message = False, str(exc)
+            return response
+        calibration.update("table_axis", steps.table_section(result))
+        self._apply(calibration)
+        response.success, response.message = True, steps.table_summary(result)
+        response.axis_point.x, response.axis_point.y, response.axis_point.z = result.point.tolist()
+        response.axis_direction.x, response.axis_direction.y, response.axis_direction.z = result.direction.tolist()
+        response.residual_mm = result.residual_mm
+        response.commanded_angles_deg = result.commanded_deg.tolist()
+        response.recovered_angles_deg = result.recovered_deg.tolist()
+        response.warnings = result.warnings
+        return response
+
+    def _save(self, request, response):
+        try:
+            if not request.path:
+                raise LprfError("give the path of the YAML file to write")
+            self._need_camera().write(request.path)
+        except (LprfError, OSError) as exc:
+            response.success, response.message = False, str(exc)
+            return response
+        response.success, response.path, response.message = True, request.path, f"wrote {request.path}"
+        return response
+
+    def _load(self, request, response):
+        try:
+            self._apply(read_calibration(request.path))
+        except LprfError as exc:
+            response.success, response.message = False, str(exc)
+            return response
+        response.success, response.message = True, f"loaded {request.path}"
+        return response
+
+    def _collect(self, step, response):
+        """One frame from the camera node into session_dir/<step>/."""
+        if not self.capture.wait_for_service(timeout_sec=2.0):
+            response.success, response.message = False, "the camera node's /lprf/camera/capture is not available"
+            return response
+        request = Capture.Request(laser=Capture.Request.LASER_OFF_ON_PAIR if step == "laser" else Capture.Request.LASER_OFF)
+        done = threading.Event()
+        future = self.capture.call_async(request)
+        future.add_done_callback(lambda _: done.set())
+        if not done.wait(30.0) or future.result() is None or not future.result().success:
+            reason = future.result().message if future.done() and future.result() else "no reply within 30 s"
+            response.success, response.message = False, f"capture failed: {reason}"
+            return response
+        reply = future.result()
+        if step == "table" and not reply.table_angle_valid:
+            response.success, response.message = False, "the table angle is unknown (is the table node running?)"
+            return response
+        try:
+            response.message = self._store(step, reply)
+        except LprfError as exc:
+            response.success, response.message = False, str(exc)
+            return response
+        response.success = True
+        return response
+
+    def _store(self, step, reply) -> str:
+        import cv2
+        from lprf.fileio import write_bytes
+        folder = Path(self.get_parameter("session_dir").value) / step
+        folder.mkdir(parents=True, exist_ok=True)
+        board = Board(self.get_parameter("board_cols").value, self.get_parameter("board_rows").value,
+                      self.get_parameter("square_mm").value)
+        manifest = read_manifest(folder) if (folder / MANIFEST_NAME).exists() else Manifest(board=vars(board))
+        stem = f"{step}_{len(manifest.frames):03d}"
+        frame = ManifestFrame(image=f"{stem}.png", laser=step == "laser")
+        image = image_array(reply.image)
+        for name, img in ((frame.image, image), (f"{stem}_off.png", image_array(reply.laser_off_image) if step == "laser" else None)):
+            if img is None:
+                continue
+            write_bytes(folder / name, cv2.imencode(".png", img)[1].tobytes())
+        if step == "laser":
+            frame.laser_off = f"{stem}_off.png"
+        if step == "table":
+            frame.table_angle_deg = float(np.degrees(reply.table_angle))
+        manifest.frames.append(frame)
+        manifest.write(folder)
+        corners = find_corners(image if step != "laser" else image_array(reply.laser_off_image), board)
+        found = "board found" if corners is not None else "NO board found in this frame"
+        message = f"{stem}: {found}; {len(manifest.frames)} frame(s) in {folder}"
+        if step == "camera":
+            views = steps.load_views(folder, board)
+            usable = steps.detect_boards(views, [])
+            cov = steps.coverage(usable, board, views.image_size)
+            message += ("; coverage x {:.0%} y {:.0%} size {:.0%} skew {:.0%}".format(*cov)
+                        + ("; enough" if min(cov) >= 0.9 and len(usable) >= steps.RECOMMENDED_CAMERA_VIEWS else ""))
+        return message
+
+
+def main(args=None):
+    return run_node(CalibrationNode, "lprf_calibration", threads=3, args=args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

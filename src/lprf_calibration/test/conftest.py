@@ -1,0 +1,24 @@
+"""A rendered calibration session shared by the calibration tests (rendered once per test run)."""
+import pytest
+
+from lprf.cli import main as lprf_main
+from lprf_camera.calibration_set import render_calibration_set
+from lprf_camera.sim import Rig
+
+
+@pytest.fixture(scope="session")
+def session(tmp_path_factory):
+    """Half-resolution default rig (1296x972), noise and speckle: 20 camera views, 4 laser pairs, 8 angles."""
+    out = tmp_path_factory.mktemp("calset")
+    rig = Rig().scaled(0.5).with_overrides({"laser.speckle_contrast": 0.3})
+    render_calibration_set(rig, out, table_angles=range(0, 360, 45), seed=7, log=lambda m: None)
+    return out
+
+
+@pytest.fixture(scope="session")
+def camera_file(session, tmp_path_factory):
+    out = tmp_path_factory.mktemp("cam") / "camera.yaml"
+    assert lprf_main(["calibrate", "camera", str(session / "camera"), "--out", str(out)]) == 0
+    return out
+
+
