@@ -47,13 +47,13 @@ def main():
     times = {}
     t = time.perf_counter()
     cam = steps.calibrate_camera(steps.load_views(data / "camera"))
-    times["camera (20 views)"] = time.perf_counter() - t
+    times[f"camera ({len(cam.views)} views used)"] = time.perf_counter() - t
     t = time.perf_counter()
     laser = steps.calibrate_laser_plane(steps.load_views(data / "laser"), cam.camera_matrix, cam.distortion)
-    times["laser plane (4 pairs)"] = time.perf_counter() - t
+    times[f"laser plane ({len(laser.pose_points)} pairs)"] = time.perf_counter() - t
     t = time.perf_counter()
     axis = steps.calibrate_table_axis(steps.load_views(data / "table", need_angles=True), cam.camera_matrix, cam.distortion)
-    times["table axis (12 views)"] = time.perf_counter() - t
+    times[f"table axis ({len(axis.views)} views)"] = time.perf_counter() - t
 
     truth = truth_of(data / "camera")["camera"]
     k_true = np.array(truth["camera_matrix"])

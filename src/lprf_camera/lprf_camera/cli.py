@@ -42,6 +42,20 @@ def register(sub):
                         help="board scene: DISTANCE_M,TILT_X_DEG,TILT_Y_DEG in front of the camera")
     render.add_argument("--place", default="0,0,0", help="objects on the table: X_M,Y_M,YAW_DEG")
     render.set_defaults(handler=run_render)
+    calset = simsub.add_parser(
+        "calibration-set", help="render a calibration session: camera/, laser/ and table/ folders",
+        description="Renders the three folders `lprf calibrate camera|laser|table` reads (manifest.yaml, images, "
+                    "ground truth): board views for the intrinsics, laser-off/on pairs of the board across the laser "
+                    "plane, the board lying on the table at several angles.")
+    calset.add_argument("--out", required=True, help="output folder")
+    calset.add_argument("--scale", type=float, default=1.0, help="bin the sensor by this factor (0.5: 1296x972)")
+    calset.add_argument("--board", default="12x9x0.015", help="COLSxROWSxSQUARE_M (squares); default 12x9x0.015")
+    calset.add_argument("--camera-views", type=int, default=20)
+    calset.add_argument("--laser-poses", type=int, default=4)
+    calset.add_argument("--angles", default="0:360:30", help="table angles, degrees (as for render)")
+    calset.add_argument("--seed", type=int, default=0)
+    calset.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="override a rig parameter")
+    calset.set_defaults(handler=run_calibration_set)
     params = simsub.add_parser("params", help="list the rig parameters and their defaults")
     params.set_defaults(handler=run_params)
 
@@ -149,6 +163,21 @@ def run_render(args):
         print(f"{frame.image}: angle {angle:7.2f} deg, laser {'on' if frame.laser else 'off'}, {points} true line points")
     path = manifest.write(out)
     print(f"wrote {len(angles)} frame(s) and {path}")
+
+
+def run_calibration_set(args):
+    from .calibration_set import render_calibration_set
+    rig = Rig().with_overrides(parse_overrides(args.set))
+    if args.scale != 1.0:
+        if not (0.05 <= args.scale <= 1.0):
+            raise LprfError(f"--scale {args.scale}: use a factor between 0.05 and 1")
+        rig = rig.scaled(args.scale)
+    cols, rows, square = _floats(args.board, 3, "--board")
+    if args.camera_views < 1 or args.laser_poses < 1:
+        raise LprfError("--camera-views and --laser-poses must be at least 1")
+    folders = render_calibration_set(rig, args.out, (int(cols), int(rows), square), args.camera_views, args.laser_poses,
+                                     parse_angles(args.angles), args.seed, log=print)
+    print("wrote " + ", ".join(str(f) for f in folders.values()))
 
 
 def write_png(path: Path, image: np.ndarray):
