@@ -46,7 +46,6 @@ class CalibrationNode(Node):
         for name in ("result.laser_plane", "result.axis_point", "result.axis_direction"):
             self.declare_parameter(name, [0.0], d(description="calibration result (read only)", read_only=True))
         self.calibration: Calibration | None = None
-        self._lock = threading.Lock()
         path = self.get_parameter("calibration_file").value
         if path:
             self._apply(read_calibration(path))
