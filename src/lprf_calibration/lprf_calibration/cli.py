@@ -7,10 +7,6 @@ from pathlib import Path
 
 from lprf.errors import LprfError
 
-from . import report, steps
-from .board import Board
-from .calibration_file import Calibration, read_calibration
-
 
 def register(sub):
     cal = sub.add_parser("calibrate", help="calibrate camera, laser plane and table axis from image folders")
@@ -32,6 +28,7 @@ def register(sub):
 
 
 def parse_board(text):
+    from .board import Board
     if text is None:
         return None
     try:
@@ -42,6 +39,9 @@ def parse_board(text):
 
 
 def run(args):
+    # The step modules load OpenCV and the tracker: only for this command, not for every `lprf` start.
+    from . import report, steps
+    from .calibration_file import Calibration, read_calibration
     board = parse_board(args.board)
     out = Path(args.out)
     if not out.parent.is_dir():
