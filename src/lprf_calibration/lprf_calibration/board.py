@@ -117,9 +117,13 @@ def edge_width_px(image: np.ndarray, board: Board, corners: np.ndarray) -> float
 
 
 def _canonical(gray, corners, board):
-    ic, _ = board.inner
+    ic, ir = board.inner
+    if ic < 3 and ir < 3:   # one square inside the corners: no neighbour to compare with
+        return corners
     first = corners[[0, 1, ic, ic + 1]].mean(axis=0)
-    second = corners[[1, 2, ic + 1, ic + 2]].mean(axis=0)
+    # The neighbouring square, of the other colour: to the right, or below on a board one square wide inside.
+    step = 1 if ic >= 3 else ic
+    second = corners[[step, step + 1, ic + step, ic + step + 1]].mean(axis=0)
     if _sample(gray, first) > _sample(gray, second):
         corners = corners[::-1].copy()
     return corners

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 from lprf_interfaces.srv import (Capture, CalibrateCamera, CalibrateLaserPlane, CalibrateTableAxis, LoadCalibration,
                                  SaveCalibration)
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -42,10 +42,13 @@ class CalibrationNode(Node):
         self.declare_parameter("calibration_file", "", d(description="calibration YAML to load at start; empty: none"))
         for name in ("result.fx", "result.fy", "result.cx", "result.cy", "result.rms_px",
                      "result.laser_plane_fit_rms_mm", "result.axis_residual_mm"):
-            self.declare_parameter(name, 0.0, d(description="calibration result (read only)", read_only=True))
+            self.declare_parameter(name, 0.0, d(description="calibration result (set by the node; changes refused)"))
         for name in ("result.laser_plane", "result.axis_point", "result.axis_direction"):
-            self.declare_parameter(name, [0.0], d(description="calibration result (read only)", read_only=True))
+            self.declare_parameter(name, [0.0], d(description="calibration result (set by the node; changes refused)"))
         self.calibration: Calibration | None = None
+        # rclpy refuses read-only parameters even to their own node, so results are guarded by a callback instead.
+        self._publishing_results = False
+        self.add_on_set_parameters_callback(self._guard_results)
         path = self.get_parameter("calibration_file").value
         if path:
             self._apply(read_calibration(path))
@@ -78,6 +81,12 @@ class CalibrationNode(Node):
             raise LprfError("no camera calibration yet: call /lprf/calibration/calibrate_camera or /lprf/calibration/load first")
         return self.calibration
 
+    def _guard_results(self, params):
+        if not self._publishing_results and any(p.name.startswith("result.") for p in params):
+            return SetParametersResult(successful=False, reason="result.* parameters are set by the calibration; "
+                                       "call a calibrate service or /lprf/calibration/load")
+        return SetParametersResult(successful=True)
+
     def _apply(self, calibration: Calibration):
         self.calibration = calibration
         k = calibration.camera_matrix
@@ -91,9 +100,15 @@ class CalibrationNode(Node):
             p, a = calibration.table_axis
             values["result.axis_point"], values["result.axis_direction"] = p.tolist(), a.tolist()
             values["result.axis_residual_mm"] = calibration.lprf["table_axis"]["residual_mm"]
-        # Read-only parameters are set from inside the node only.
-        self.set_parameters([Parameter(name, value=[float(x) for x in v] if isinstance(v, list) else float(v))
-                             for name, v in values.items()])
+        self._publishing_results = True
+        try:
+            results = self.set_parameters([Parameter(name, value=[float(x) for x in v] if isinstance(v, list) else float(v))
+                                           for name, v in values.items()])
+        finally:
+            self._publishing_results = False
+        failed = [r.reason for r in results if not r.successful]
+        if failed:
+            self.get_logger().error("could not publish the results as parameters: " + "; ".join(failed))
 
     # ---- services ---------------------------------------------------------------------------------------
     def _camera(self, request, response):

@@ -38,6 +38,12 @@ def test_services_calibrate_save_and_load(session, processes, ros_node, tmp_path
     assert axis.success, axis.message
     a = np.array([axis.axis_direction.x, axis.axis_direction.y, axis.axis_direction.z])
     assert geo.angle_between_deg(a, np.array(truth(session / "table")["table_axis"]["direction"])) < 0.05
+    from rcl_interfaces.srv import GetParameters
+    params = call(ros_node, GetParameters, "/lprf_calibration/get_parameters",
+                  GetParameters.Request(names=["result.fx", "result.axis_direction"])).values
+    assert abs(params[0].double_value / k_true[0, 0] - 1) < 0.001
+    assert geo.angle_between_deg(np.array(params[1].double_array_value),
+                                 np.array(truth(session / "table")["table_axis"]["direction"])) < 0.05
     out = tmp_path / "calib.yaml"
     saved = call(ros_node, SaveCalibration, "/lprf/calibration/save", SaveCalibration.Request(path=str(out)))
     assert saved.success and read_calibration(out, need=("laser_plane", "table_axis")).laser_plane is not None
