@@ -25,6 +25,19 @@ def register(sub):
         p.add_argument("--board", help="COLSxROWSxSQUARE_MM (squares), overriding the manifest's board, e.g. 8x7x35")
         p.add_argument("--report", help="PNG report path (default: beside --out, <out>.<step>.png)")
         p.set_defaults(handler=run, step=name)
+    every = calsub.add_parser(
+        "all", help="the three steps and their joint refinement, from the three folders of a session",
+        description="Runs the camera, laser and table steps, then one least-squares refinement of the intrinsics, "
+                    "every board pose, the laser plane and the table axis over all observations at once, reporting "
+                    "each parameter's standard deviation. The refined values are written; the step-wise ones are "
+                    "kept under lprf.joint_refinement.stepwise.")
+    every.add_argument("camera_dir")
+    every.add_argument("laser_dir")
+    every.add_argument("table_dir")
+    every.add_argument("--out", required=True, help="calibration YAML to write")
+    every.add_argument("--board", help="COLSxROWSxSQUARE_MM (squares), overriding the manifests' boards")
+    every.add_argument("--report-dir", help="folder for the PNG reports (default: beside --out)")
+    every.set_defaults(handler=run_all)
 
 
 def parse_board(text):
@@ -71,6 +84,45 @@ def run(args):
     calibration.write(out)
     draw(result, report_path)
     print(f"wrote {out} and {report_path}")
+
+
+def run_all(args):
+    from . import refine, report, steps
+    from .calibration_file import Calibration
+    board = parse_board(args.board)
+    out = Path(args.out)
+    if not out.parent.is_dir():
+        raise LprfError(f"--out {out}: the folder {out.parent} does not exist")
+    camera = steps.calibrate_camera(steps.load_views(args.camera_dir, board))
+    k, dist = camera.camera_matrix, camera.distortion
+    laser_views = steps.load_views(args.laser_dir, board)
+    table_views = steps.load_views(args.table_dir, board, need_angles=True)
+    for folder, views in ((args.laser_dir, laser_views), (args.table_dir, table_views)):
+        if views.image_size != camera.image_size:
+            raise LprfError(f"the images in {folder} are {views.image_size[0]}x{views.image_size[1]} but the camera "
+                            f"views are {camera.image_size[0]}x{camera.image_size[1]}; use one camera mode")
+    if not laser_views.board == table_views.board == camera.board:
+        raise LprfError("the joint refinement needs one board in all three folders; the manifests name different "
+                        "boards (give --board, or refine folders taken with the same board)")
+    laser = steps.calibrate_laser_plane(laser_views, k, dist)
+    table = steps.calibrate_table_axis(table_views, k, dist)
+    joint = refine.refine(camera, laser, table, camera.board)
+    calibration = Calibration(camera.camera_dict())
+    calibration.update("camera", steps.camera_section(camera))
+    calibration.update("calibrated_region", camera.region)
+    calibration.update("laser_plane", steps.laser_section(laser))
+    calibration.update("table_axis", steps.table_section(table))
+    refine.apply_joint(calibration, joint, camera)
+    for text in (steps.camera_summary(camera), steps.laser_summary(laser), steps.table_summary(table),
+                 refine.joint_summary(joint)):
+        print(text)
+    calibration.write(out)
+    reports = Path(args.report_dir) if args.report_dir else out.parent
+    reports.mkdir(parents=True, exist_ok=True)
+    for name, draw, result in (("camera", report.camera_report, camera), ("laser", report.laser_report, laser),
+                               ("table", report.table_report, table)):
+        draw(result, reports / f"{out.stem}.{name}.png")
+    print(f"wrote {out} and its reports in {reports}")
 
 
 def _check_size(views, calibration, args):

@@ -24,7 +24,7 @@ from lprf.node_main import run_node
 from lprf_camera.manifest import MANIFEST_NAME, Manifest, ManifestFrame, read_manifest
 from lprf_camera.ros_convert import image_array
 
-from . import steps
+from . import refine, steps
 from .board import Board, find_corners
 from .calibration_file import Calibration, read_calibration
 
@@ -40,12 +40,16 @@ class CalibrationNode(Node):
         self.declare_parameter("square_mm", 35.0, d(description="board square size, mm"))
         self.declare_parameter("session_dir", "lprf_calibration_session", d(description="where collected frames go"))
         self.declare_parameter("calibration_file", "", d(description="calibration YAML to load at start; empty: none"))
+        self.declare_parameter("joint_refinement", True, d(
+            description="after the table-axis step, refine intrinsics, poses, plane and axis together when this node "
+                        "ran the camera and laser steps on the same board"))
         for name in ("result.fx", "result.fy", "result.cx", "result.cy", "result.rms_px",
                      "result.laser_plane_fit_rms_mm", "result.axis_residual_mm"):
             self.declare_parameter(name, 0.0, d(description="calibration result (set by the node; changes refused)"))
         for name in ("result.laser_plane", "result.axis_point", "result.axis_direction"):
             self.declare_parameter(name, [0.0], d(description="calibration result (set by the node; changes refused)"))
         self.calibration: Calibration | None = None
+        self.step_results = {}   # this session's step-wise results, for the joint refinement
         # rclpy refuses read-only parameters even to their own node, so results are guarded by a callback instead.
         self._publishing_results = False
         self.add_on_set_parameters_callback(self._guard_results)
@@ -122,6 +126,7 @@ class CalibrationNode(Node):
             calibration.lprf = {k: v for k, v in self.calibration.lprf.items() if k not in ("laser_plane", "table_axis")}
         calibration.update("camera", steps.camera_section(result))
         calibration.update("calibrated_region", result.region)
+        self.step_results = {"camera": result}
         self._apply(calibration)
         k = result.camera_matrix
         response.success, response.message = True, steps.camera_summary(result)
@@ -148,6 +153,7 @@ class CalibrationNode(Node):
             response.success, response.message = False, str(exc)
             return response
         calibration.update("laser_plane", steps.laser_section(result))
+        self.step_results["laser"] = result
         self._apply(calibration)
         response.success, response.message = True, steps.laser_summary(result)
         response.plane = [*result.normal.tolist(), result.d]
@@ -170,14 +176,26 @@ class CalibrationNode(Node):
             response.success, response.message = False, str(exc)
             return response
         calibration.update("table_axis", steps.table_section(result))
+        response.message = steps.table_summary(result)
+        point, direction = result.point, result.direction
+        camera, laser = self.step_results.get("camera"), self.step_results.get("laser")
+        if self.get_parameter("joint_refinement").value and camera and laser and camera.board == laser.board == result.board:
+            try:
+                joint = refine.refine(camera, laser, result, camera.board)
+            except LprfError as exc:
+                response.warnings = [f"joint refinement skipped: {exc}"]
+            else:
+                refine.apply_joint(calibration, joint, camera)
+                point, direction = joint.axis_point, joint.axis_direction
+                response.message += "\n" + refine.joint_summary(joint)
         self._apply(calibration)
-        response.success, response.message = True, steps.table_summary(result)
-        response.axis_point.x, response.axis_point.y, response.axis_point.z = result.point.tolist()
-        response.axis_direction.x, response.axis_direction.y, response.axis_direction.z = result.direction.tolist()
+        response.success = True
+        response.axis_point.x, response.axis_point.y, response.axis_point.z = point.tolist()
+        response.axis_direction.x, response.axis_direction.y, response.axis_direction.z = direction.tolist()
         response.residual_mm = result.residual_mm
         response.commanded_angles_deg = result.commanded_deg.tolist()
         response.recovered_angles_deg = result.recovered_deg.tolist()
-        response.warnings = result.warnings
+        response.warnings = list(response.warnings) + result.warnings
         return response
 
     def _save(self, request, response):

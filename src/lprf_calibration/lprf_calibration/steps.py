@@ -33,6 +33,7 @@ class View:
     corners: np.ndarray | None = None
     rotation: np.ndarray | None = None   # board -> camera
     translation: np.ndarray | None = None
+    laser_uv: np.ndarray | None = None   # the laser points kept on the board (laser step)
 
 
 @dataclass
@@ -228,6 +229,7 @@ class LaserPlaneCalibration:
     pose_points: dict              # view name -> points used
     skipped: list
     warnings: list
+    board: Board | None = None
 
     @property
     def residuals_mm(self) -> np.ndarray:
@@ -245,14 +247,14 @@ def line_scan_direction(image, laser_off) -> str:
 
 
 def laser_points_on_board(view: View, board: Board, camera_matrix, distortion, tracker: TrackerConfig | None = None):
-    """The laser line on one board pose as 3D points in the camera frame (eq. 3.4 with the board plane),
-    kept where the board is white and at least three line widths from a square's edge (an albedo step
-    inside the profile moves its centre, physically so)."""
+    """The laser line on one board pose as 3D points in the camera frame (eq. 3.4 with the board plane) and
+    their image points, kept where the board is white and at least three line widths from a square's edge
+    (an albedo step inside the profile moves its centre, physically so)."""
     config = tracker or TrackerConfig(window=9)
     config = TrackerConfig(**{**vars(config), "scan": line_scan_direction(view.image, view.laser_off)})
     line = detect(view.image, config, laser_off=view.laser_off).found()
     if len(line.u) == 0:
-        return np.zeros((0, 3))
+        return np.zeros((0, 3)), np.zeros((0, 2))
     uv = np.column_stack([line.u, line.v])
     n, d = geo.board_plane(view.rotation, view.translation)
     points = geo.intersect_rays_with_plane(geo.rays(uv, camera_matrix, distortion), n, d)
@@ -268,7 +270,7 @@ def laser_points_on_board(view: View, board: Board, camera_matrix, distortion, t
     to_edge = np.minimum(np.abs(board_xy[:, 0] - np.round(board_xy[:, 0] / s) * s),
                          np.abs(board_xy[:, 1] - np.round(board_xy[:, 1] / s) * s))
     keep = inside & white & (to_edge > width_mm)
-    return points[keep]
+    return points[keep], uv[keep]
 
 
 def calibrate_laser_plane(viewset: ViewSet, camera_matrix, distortion, tracker: TrackerConfig | None = None) -> LaserPlaneCalibration:
@@ -279,7 +281,7 @@ def calibrate_laser_plane(viewset: ViewSet, camera_matrix, distortion, tracker: 
     pose_points, used = {}, []
     for view in views:
         solve_pose(view, viewset.board, camera_matrix, distortion)
-        pts = laser_points_on_board(view, viewset.board, camera_matrix, distortion, tracker)
+        pts, view.laser_uv = laser_points_on_board(view, viewset.board, camera_matrix, distortion, tracker)
         if len(pts) < MIN_LASER_POINTS_PER_POSE:
             warnings.append(f"{view.name}: only {len(pts)} laser point(s) on the board's white squares; pose left out "
                             "(is the laser line on the board, and the laser on in this image?)")
@@ -315,7 +317,7 @@ def calibrate_laser_plane(viewset: ViewSet, camera_matrix, distortion, tracker: 
     distance_std = float(np.sqrt(sigma ** 2 / len(points) + centre @ cov_n @ centre))
     return LaserPlaneCalibration(n, d, float(np.sqrt(np.mean(residual ** 2)) * 1000.0), float(np.degrees(normal_std)),
                                  distance_std * 1000.0, points, pose_of_point, used, pose_points,
-                                 list(viewset.skipped), warnings)
+                                 list(viewset.skipped), warnings, viewset.board)
 
 
 # ---- table axis ---------------------------------------------------------------------------------------
@@ -331,6 +333,7 @@ class TableAxisCalibration:
     views: list
     skipped: list
     warnings: list
+    board: Board | None = None
 
 
 def camera_frame_motion(r_i, t_i, r_j, t_j):
@@ -399,7 +402,7 @@ def calibrate_table_axis(viewset: ViewSet, camera_matrix, distortion) -> TableAx
         warnings.append(f"the table views span only {np.degrees(span):.0f} deg; 180 deg or more determine the axis "
                         "position much better")
     return TableAxisCalibration(point, direction, (plane_n, plane_d), float(np.sqrt(np.mean(np.concatenate(residuals) ** 2)) * 1000),
-                                commanded, recovered, circle, views, list(viewset.skipped), warnings)
+                                commanded, recovered, circle, views, list(viewset.skipped), warnings, viewset.board)
 
 
 def _wrap_deg(a):

@@ -36,6 +36,7 @@ def test_services_calibrate_save_and_load(session, processes, ros_node, tmp_path
     axis = call(ros_node, CalibrateTableAxis, "/lprf/calibration/calibrate_table_axis",
                 CalibrateTableAxis.Request(source_dir=str(session / "table")), timeout=120)
     assert axis.success, axis.message
+    assert "joint refinement" in axis.message    # this node ran all three steps on one board
     a = np.array([axis.axis_direction.x, axis.axis_direction.y, axis.axis_direction.z])
     assert geo.angle_between_deg(a, np.array(truth(session / "table")["table_axis"]["direction"])) < 0.05
     from rcl_interfaces.srv import GetParameters

@@ -74,6 +74,43 @@ def test_table_axis_within_the_targets(session, calibrated):
     assert axis.circle["centre_to_axis_mm"] < 0.2 and axis.residual_mm < 0.1
 
 
+def test_joint_refinement_within_the_targets_with_consistent_uncertainties(session, calibrated):
+    from lprf_calibration.refine import refine
+    cam, laser, axis = calibrated
+    joint = refine(cam, laser, axis, cam.board)
+    k_true = np.array(truth(session / "camera")["camera"]["camera_matrix"])
+    plane = truth(session / "laser")["laser_plane"]
+    t = truth(session / "table")["table_axis"]
+    p_true, a_true = np.array(t["point"]), np.array(t["direction"])
+    k = joint.camera_matrix
+    errors = {"fx": k[0, 0] - k_true[0, 0], "fy": k[1, 1] - k_true[1, 1], "cx": k[0, 2] - k_true[0, 2],
+              "cy": k[1, 2] - k_true[1, 2]}
+    assert abs(errors["fx"] / k_true[0, 0]) < 0.001 and abs(errors["fy"] / k_true[1, 1]) < 0.001
+    assert abs(errors["cx"]) < 1.0 and abs(errors["cy"]) < 1.0
+    assert geo.angle_between_deg(np.array(plane["normal"]), joint.plane_normal) < 0.05
+    assert abs(abs(joint.plane_d) - abs(plane["d"])) * 1000 < 0.2          # half resolution: see the laser test
+    assert geo.angle_between_deg(a_true, joint.axis_direction) < 0.05
+    assert geo.point_line_distance(joint.axis_point, p_true, a_true)[0] * 1000 < 0.2
+    # The reported standard deviations are honest: the true errors are within four of them.
+    for name, err in errors.items():
+        assert abs(err) < 4 * joint.std[name] + 1e-6, (name, err, joint.std[name])
+    assert joint.rms_corner_px < 0.1 and joint.rms_laser_px < 0.5
+
+
+def test_cli_all_steps_and_the_joint_refinement(session, tmp_path, capsys):
+    out = tmp_path / "all.yaml"
+    assert lprf_main(["calibrate", "all", str(session / "camera"), str(session / "laser"), str(session / "table"),
+                      "--out", str(out)]) == 0
+    assert "joint refinement" in capsys.readouterr().out
+    cal = read_calibration(out, need=("laser_plane", "table_axis"))
+    assert set(cal.lprf["joint_refinement"]["std"]) >= {"fx", "plane_normal_deg", "axis_position_mm"}
+    assert "stepwise" in cal.lprf["joint_refinement"]
+    a_true = np.array(truth(session / "table")["table_axis"]["direction"])
+    assert geo.angle_between_deg(a_true, cal.table_axis[1]) < 0.05
+    for step in ("camera", "laser", "table"):
+        assert (tmp_path / f"all.{step}.png").exists()
+
+
 def test_cli_writes_a_ros_readable_file_and_reports(session, tmp_path, capsys):
     out = tmp_path / "calib.yaml"
     assert lprf_main(["calibrate", "camera", str(session / "camera"), "--out", str(out)]) == 0

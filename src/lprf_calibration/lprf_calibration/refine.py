@@ -1,0 +1,225 @@
+"""Joint refinement (beyond the thesis): one least-squares adjustment of the intrinsics and distortion, every
+board pose, the laser plane and the table axis over all observations at once, starting from the step-wise
+estimates:
+
+- the corners of every view (camera, laser and table sets) reprojected, px;
+- every laser point (its ray through the current camera model, met with its board's current plane) off
+  the laser plane, scaled to px by how far the plane distance moves per pixel of the line;
+- the table views' boards tied together: view i is view 0's board turned about the axis by its angle
+  (angles free: the encoder is not assumed perfect).
+
+Parameter standard deviations come from the covariance s^2 (J^T J)^-1 at the solution."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.sparse import lil_matrix
+
+from . import geometry as geo
+from .board import CalibrationError
+
+MAX_EVALUATIONS = 30
+VERBOSE = 0
+INTRINSICS = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
+
+
+@dataclass
+class JointCalibration:
+    camera_matrix: np.ndarray
+    distortion: np.ndarray
+    plane_normal: np.ndarray
+    plane_d: float
+    axis_point: np.ndarray
+    axis_direction: np.ndarray
+    table_plane: tuple
+    angles_deg: np.ndarray
+    rms_corner_px: float
+    rms_laser_px: float
+    std: dict                  # one-sigma uncertainties: fx..k3 (px / unitless), plane normal (deg), plane d (mm),
+                               # axis direction (deg), axis position (mm)
+    iterations: int
+
+
+def _tangent_basis(v):
+    """Two unit vectors perpendicular to v (and to each other)."""
+    helper = np.eye(3)[int(np.argmin(np.abs(v)))]
+    e1 = np.cross(v, helper)
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(v, e1)
+
+
+def refine(camera, laser, table, board) -> JointCalibration:
+    """`camera`, `laser`, `table`: the step-wise results (their views carry corners and poses)."""
+    cam_views, laser_views, table_views = camera.views, laser.views, table.views
+    if not table_views or not laser_views:
+        raise CalibrationError("the joint refinement needs the camera, laser and table steps' data")
+    obj = board.object_points()
+    n0, d0 = laser.normal, laser.d
+    a0, p0 = table.direction, table.point
+    ne1, ne2 = _tangent_basis(n0)
+    ae1, ae2 = _tangent_basis(a0)
+    free_views = cam_views + laser_views
+    n_int, n_free, n_tab = 9, 6 * len(free_views), len(table_views)
+    # x = [intrinsics | free poses | plane (2 tilt, d) | axis (2 tilt, 2 shift) | table view-0 pose | angles 1..]
+    i_free, i_plane = n_int, n_int + n_free
+    i_axis = i_plane + 3
+    i_t0 = i_axis + 4
+    i_ang = i_t0 + 6
+    k = camera.camera_matrix
+    x0 = np.concatenate([[k[0, 0], k[1, 1], k[0, 2], k[1, 2]], camera.distortion,
+                         *[np.r_[cv2.Rodrigues(v.rotation)[0].ravel(), v.translation] for v in free_views],
+                         [0.0, 0.0, d0], [0.0, 0.0, 0.0, 0.0],
+                         cv2.Rodrigues(table_views[0].rotation)[0].ravel(), table_views[0].translation,
+                         np.radians(table.recovered_deg[1:])])
+    laser_uv = [v.laser_uv for v in laser_views]
+
+    def unpack(x):
+        kk = np.array([[x[0], 0, x[2]], [0, x[1], x[3]], [0, 0, 1.0]])
+        dist = x[4:9]
+        poses = [(cv2.Rodrigues(x[i_free + 6 * j:i_free + 6 * j + 3])[0], x[i_free + 6 * j + 3:i_free + 6 * j + 6])
+                 for j in range(len(free_views))]
+        n = n0 + x[i_plane] * ne1 + x[i_plane + 1] * ne2
+        n /= np.linalg.norm(n)
+        a = a0 + x[i_axis] * ae1 + x[i_axis + 1] * ae2
+        a /= np.linalg.norm(a)
+        p = p0 + x[i_axis + 2] * ae1 + x[i_axis + 3] * ae2
+        r0, t0 = cv2.Rodrigues(x[i_t0:i_t0 + 3])[0], x[i_t0 + 3:i_t0 + 6]
+        angles = np.r_[0.0, x[i_ang:]]
+        table_poses = []
+        for theta in angles:
+            rot, shift = geo.axis_rotation(a, p, theta)
+            table_poses.append((rot @ r0, rot @ t0 + shift))
+        return kk, dist, poses, (n, x[i_plane + 2]), (a, p), table_poses, angles
+
+    def corner_residuals(kk, dist, poses, views):
+        out = []
+        for (r, t), v in zip(poses, views):
+            uv = cv2.projectPoints(obj, cv2.Rodrigues(r)[0], t, kk, dist)[0].reshape(-1, 2)
+            out.append((uv - v.corners).ravel())
+        return out
+
+    def laser_distances(kk, dist, poses, plane):
+        n, d = plane
+        out = []
+        for (r, t), uv in zip(poses[len(cam_views):], laser_uv):
+            bn, bd = geo.board_plane(r, t)
+            pts = geo.intersect_rays_with_plane(geo.rays(uv, kk, dist), bn, bd)
+            out.append(pts @ n + d)
+        return out
+
+    # How far the plane distance moves per pixel along the line's cross-section, for the px-like weight.
+    kk, dist, poses, plane, _, _, _ = unpack(x0)
+    base = laser_distances(kk, dist, poses, plane)
+    shifted = []
+    for (r, t), uv in zip(poses[len(cam_views):], laser_uv):
+        bn, bd = geo.board_plane(r, t)
+        pts = geo.intersect_rays_with_plane(geo.rays(uv + [1.0, 0.0], kk, dist), bn, bd)
+        shifted.append(pts @ plane[0] + plane[1])
+    per_px = [np.maximum(np.abs(s - b), 1e-9) for s, b in zip(shifted, base)]
+    # Each kind of observation weighted by its own noise (maximum likelihood): a laser line on a speckled
+    # board is ten times noisier than a chessboard corner, and must not pull the intrinsics.
+    sigma_corner = _robust_sigma(np.concatenate(corner_residuals(kk, dist, poses, free_views)))
+    sigma_laser = _robust_sigma(np.concatenate([b / w for b, w in zip(base, per_px)]))
+
+    def residuals(x):
+        kk, dist, poses, plane, _, table_poses, _ = unpack(x)
+        parts = corner_residuals(kk, dist, poses, free_views)
+        parts += corner_residuals(kk, dist, table_poses, table_views)
+        corners = np.concatenate(parts) / sigma_corner
+        laser_px = [r / w for r, w in zip(laser_distances(kk, dist, poses, plane), per_px)]
+        return np.concatenate([corners, np.concatenate(laser_px) / sigma_laser])
+
+    # Which parameters each residual depends on: finite differences can then perturb many at once.
+    n_corner = 2 * len(obj)
+    rows = n_corner * (len(free_views) + n_tab) + sum(len(u) for u in laser_uv)
+    sparsity = lil_matrix((rows, len(x0)), dtype=int)
+    sparsity[:, :n_int] = 1
+    row = 0
+    for j in range(len(free_views)):
+        sparsity[row:row + n_corner, i_free + 6 * j:i_free + 6 * j + 6] = 1
+        row += n_corner
+    for j in range(n_tab):
+        sparsity[row:row + n_corner, i_axis:i_ang] = 1
+        if j > 0:
+            sparsity[row:row + n_corner, i_ang + j - 1] = 1
+        row += n_corner
+    for j, uv in enumerate(laser_uv):
+        view = len(cam_views) + j
+        sparsity[row:row + len(uv), i_free + 6 * view:i_free + 6 * view + 6] = 1
+        sparsity[row:row + len(uv), i_plane:i_plane + 3] = 1
+        row += len(uv)
+    solution = least_squares(residuals, x0, jac_sparsity=sparsity, method="trf", x_scale="jac", max_nfev=MAX_EVALUATIONS,
+                             xtol=1e-10, ftol=1e-5, verbose=VERBOSE)
+    kk, dist, poses, (n, d), (a, p), table_poses, angles = unpack(solution.x)
+    res = solution.fun
+    n_corner_rows = n_corner * (len(free_views) + n_tab)
+    dof = max(len(res) - len(x0), 1)
+    sigma2 = float(res @ res) / dof
+    jac = solution.jac.toarray() if hasattr(solution.jac, "toarray") else solution.jac
+    try:
+        cov = sigma2 * np.linalg.pinv(jac.T @ jac)
+    except np.linalg.LinAlgError:
+        cov = np.full((len(x0), len(x0)), np.nan)
+    sd = np.sqrt(np.clip(np.diag(cov), 0, None))
+    std = dict(zip(INTRINSICS, sd[:9].tolist()))
+    std["plane_normal_deg"] = float(np.degrees(np.hypot(sd[i_plane], sd[i_plane + 1])))
+    std["plane_d_mm"] = float(sd[i_plane + 2] * 1000)
+    std["axis_direction_deg"] = float(np.degrees(np.hypot(sd[i_axis], sd[i_axis + 1])))
+    std["axis_position_mm"] = float(np.hypot(sd[i_axis + 2], sd[i_axis + 3]) * 1000)
+    if n @ n0 < 0:
+        n, d = -n, -d
+    # The axis point where it meets the table-top plane (the boards' faces), as in the step-wise estimate.
+    normals = np.array([-r[:, 2] for r, _ in table_poses])
+    plane_n = normals.mean(axis=0)
+    plane_n /= np.linalg.norm(plane_n)
+    plane_d = -float(np.mean([plane_n @ t for _, t in table_poses]))
+    point = p - a * (plane_n @ p + plane_d) / (plane_n @ a)
+    angles_deg = table.commanded_deg + geo_wrap(np.degrees(angles) - table.commanded_deg)
+    return JointCalibration(kk, np.asarray(dist), n, float(d), point, a, (plane_n, plane_d), angles_deg,
+                            float(np.sqrt(np.mean(res[:n_corner_rows] ** 2)) * sigma_corner),
+                            float(np.sqrt(np.mean(res[n_corner_rows:] ** 2)) * sigma_laser), std, int(solution.nfev))
+
+
+def _robust_sigma(values):
+    return float(max(1.4826 * np.median(np.abs(values - np.median(values))), 1e-6))
+
+
+def geo_wrap(a):
+    return (a + 180.0) % 360.0 - 180.0
+
+
+def apply_joint(calibration, joint: JointCalibration, camera_result):
+    """Replaces the step-wise camera model, plane and axis of a Calibration with the jointly refined ones,
+    keeping the step-wise values and the uncertainties beside them."""
+    stepwise = {"camera_matrix": calibration.camera["camera_matrix"],
+                "distortion_coefficients": calibration.camera["distortion_coefficients"],
+                "laser_plane": {k: calibration.lprf["laser_plane"][k] for k in ("normal", "d_m")},
+                "table_axis": {k: calibration.lprf["table_axis"][k] for k in ("point_m", "direction")}}
+    k = joint.camera_matrix
+    calibration.camera.update(camera_result.camera_dict(calibration.camera.get("camera_name", "lprf_camera")))
+    calibration.camera["camera_matrix"] = k.tolist()
+    calibration.camera["distortion_coefficients"] = joint.distortion.tolist()
+    calibration.camera["projection_matrix"] = np.hstack([k, np.zeros((3, 1))]).tolist()
+    calibration.lprf["laser_plane"].update({"normal": joint.plane_normal.tolist(), "d_m": joint.plane_d,
+                                            "normal_std_deg": joint.std["plane_normal_deg"],
+                                            "distance_std_mm": joint.std["plane_d_mm"]})
+    n, d = joint.table_plane
+    calibration.lprf["table_axis"].update({"point_m": joint.axis_point.tolist(), "direction": joint.axis_direction.tolist(),
+                                           "table_plane": {"normal": n.tolist(), "d_m": d},
+                                           "recovered_deg": joint.angles_deg.tolist()})
+    calibration.update("joint_refinement", {"rms_corner_px": joint.rms_corner_px, "rms_laser_px": joint.rms_laser_px,
+                                            "std": joint.std, "evaluations": joint.iterations, "stepwise": stepwise})
+
+
+def joint_summary(joint: JointCalibration) -> str:
+    k, s = joint.camera_matrix, joint.std
+    return "\n".join([
+        "joint refinement (intrinsics, poses, laser plane and table axis together):",
+        f"  fx {k[0, 0]:.2f} +- {s['fx']:.2f}  fy {k[1, 1]:.2f} +- {s['fy']:.2f}  cx {k[0, 2]:.2f} +- {s['cx']:.2f}  "
+        f"cy {k[1, 2]:.2f} +- {s['cy']:.2f} px",
+        f"  laser plane normal +- {s['plane_normal_deg']:.4f} deg, distance +- {s['plane_d_mm']:.4f} mm",
+        f"  axis direction +- {s['axis_direction_deg']:.4f} deg, position +- {s['axis_position_mm']:.4f} mm",
+        f"  residuals: corners {joint.rms_corner_px:.3f} px, laser points {joint.rms_laser_px:.3f} px"])
