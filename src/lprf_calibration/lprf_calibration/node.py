@@ -4,25 +4,31 @@ frames collected from the camera node, keep the result, publish it as parameters
 Collection: `/lprf/calibration/collect_{camera,laser,table}` (std_srvs/Trigger) call the camera node's
 Capture (a laser-off/on pair for the laser step; the table angle for the table step) and store the frame
 in `session_dir/<step>/` with a manifest, so a collected session is an ordinary folder that `lprf calibrate`
-reads too. Each camera frame's reply tells the board coverage (x, y, size, skew) so far."""
+reads too. Each camera frame's reply tells the board coverage (x, y, size, skew) so far. The table step can
+turn the table itself (RotateTable) through `capture_angles_deg`. New camera models go to the camera node
+by its set_camera_info service."""
 from __future__ import annotations
 
 import threading
 from pathlib import Path
 
 import numpy as np
+from builtin_interfaces.msg import Time
+from lprf_interfaces.action import RotateTable
 from lprf_interfaces.srv import (Capture, CalibrateCamera, CalibrateLaserPlane, CalibrateTableAxis, LoadCalibration,
                                  SaveCalibration)
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.action import ActionClient
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from sensor_msgs.srv import SetCameraInfo
 from std_srvs.srv import Trigger
 
 from lprf.errors import LprfError
 from lprf.node_main import run_node
 from lprf_camera.manifest import MANIFEST_NAME, Manifest, ManifestFrame, read_manifest
-from lprf_camera.ros_convert import image_array
+from lprf_camera.ros_convert import camera_info_msg, image_array
 
 from . import refine, steps
 from .board import Board, find_corners
@@ -57,7 +63,10 @@ class CalibrationNode(Node):
         if path:
             self._apply(read_calibration(path))
         work = MutuallyExclusiveCallbackGroup()  # one calibration at a time
-        self.capture = self.create_client(Capture, "/lprf/camera/capture", callback_group=ReentrantCallbackGroup())
+        clients = ReentrantCallbackGroup()
+        self.capture = self.create_client(Capture, "/lprf/camera/capture", callback_group=clients)
+        self.set_camera_info = self.create_client(SetCameraInfo, "/lprf/camera/set_camera_info", callback_group=clients)
+        self.rotate = ActionClient(self, RotateTable, "/lprf/table/rotate", callback_group=clients)
         self.create_service(CalibrateCamera, "/lprf/calibration/calibrate_camera", self._camera, callback_group=work)
         self.create_service(CalibrateLaserPlane, "/lprf/calibration/calibrate_laser_plane", self._laser, callback_group=work)
         self.create_service(CalibrateTableAxis, "/lprf/calibration/calibrate_table_axis", self._table, callback_group=work)
@@ -90,6 +99,26 @@ class CalibrationNode(Node):
             return SetParametersResult(successful=False, reason="result.* parameters are set by the calibration; "
                                        "call a calibrate service or /lprf/calibration/load")
         return SetParametersResult(successful=True)
+
+    def _call(self, client, request, timeout):
+        """A service call from inside a service callback (the client is in its own callback group);
+        returns (reply or None, reason)."""
+        if not client.wait_for_service(timeout_sec=2.0):
+            return None, f"{client.srv_name} is not available"
+        done = threading.Event()
+        future = client.call_async(request)
+        future.add_done_callback(lambda _: done.set())
+        if not done.wait(timeout) or future.result() is None:
+            return None, f"no reply from {client.srv_name} within {timeout:g} s"
+        return future.result(), ""
+
+    def _push_camera_info(self) -> str:
+        """Sends the camera model to the running camera node, so its CameraInfo carries it from now on."""
+        reply, reason = self._call(self.set_camera_info, SetCameraInfo.Request(
+            camera_info=camera_info_msg(self.calibration.camera, Time())), 10.0)
+        if reply is None or not reply.success:
+            return f"CameraInfo NOT updated: {reason or reply.status_message}"
+        return "CameraInfo of the camera node updated"
 
     def _apply(self, calibration: Calibration):
         self.calibration = calibration
@@ -129,7 +158,7 @@ class CalibrationNode(Node):
         self.step_results = {"camera": result}
         self._apply(calibration)
         k = result.camera_matrix
-        response.success, response.message = True, steps.camera_summary(result)
+        response.success, response.message = True, steps.camera_summary(result) + "\n" + self._push_camera_info()
         response.camera_info.width, response.camera_info.height = result.image_size
         response.camera_info.k = k.ravel().tolist()
         response.camera_info.d = result.distortion.tolist()
@@ -164,20 +193,17 @@ class CalibrationNode(Node):
 
     def _table(self, request, response):
         try:
-            if len(request.capture_angles_deg):
-                raise LprfError("capture_angles_deg (moving the table while collecting) is not supported by this "
-                                "service yet; collect with /lprf/calibration/collect_table at each angle, then call "
-                                "with empty capture_angles_deg")
             calibration = self._need_camera()
-            result = steps.calibrate_table_axis(steps.load_views(self._folder(request, "table"), self._board(request),
-                                                                 need_angles=True),
+            folder = (self._collect_at_angles(list(request.capture_angles_deg)) if len(request.capture_angles_deg)
+                      else self._folder(request, "table"))
+            result = steps.calibrate_table_axis(steps.load_views(folder, self._board(request), need_angles=True),
                                                 calibration.camera_matrix, calibration.distortion)
         except LprfError as exc:
             response.success, response.message = False, str(exc)
             return response
         calibration.update("table_axis", steps.table_section(result))
         response.message = steps.table_summary(result)
-        point, direction = result.point, result.direction
+        point, direction, refined = result.point, result.direction, False
         camera, laser = self.step_results.get("camera"), self.step_results.get("laser")
         if self.get_parameter("joint_refinement").value and camera and laser and camera.board == laser.board == result.board:
             try:
@@ -186,9 +212,11 @@ class CalibrationNode(Node):
                 response.warnings = [f"joint refinement skipped: {exc}"]
             else:
                 refine.apply_joint(calibration, joint, camera)
-                point, direction = joint.axis_point, joint.axis_direction
+                point, direction, refined = joint.axis_point, joint.axis_direction, True
                 response.message += "\n" + refine.joint_summary(joint)
         self._apply(calibration)
+        if refined:  # the camera model changed
+            response.message += "\n" + self._push_camera_info()
         response.success = True
         response.axis_point.x, response.axis_point.y, response.axis_point.z = point.tolist()
         response.axis_direction.x, response.axis_direction.y, response.axis_direction.z = direction.tolist()
@@ -215,23 +243,48 @@ class CalibrationNode(Node):
         except LprfError as exc:
             response.success, response.message = False, str(exc)
             return response
-        response.success, response.message = True, f"loaded {request.path}"
+        response.success, response.message = True, f"loaded {request.path}; {self._push_camera_info()}"
         return response
+
+    def _collect_at_angles(self, angles_deg) -> Path:
+        """Turns the table to each angle (RotateTable) and captures a laser-off frame there, into a new
+        session folder (earlier collections are kept)."""
+        import datetime
+        if len(angles_deg) < 3:
+            raise LprfError(f"capture_angles_deg has {len(angles_deg)} angle(s); give at least 3 (better 8+), spread "
+                            "over 90 degrees or more")
+        if not self.rotate.wait_for_server(timeout_sec=5.0):
+            raise LprfError("the table node's /lprf/table/rotate action is not available; start lprf_table")
+        stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%S")
+        folder = Path(self.get_parameter("session_dir").value) / f"table_{stamp}"
+        for angle in angles_deg:
+            goal = RotateTable.Goal(mode=RotateTable.Goal.ABSOLUTE, angle=float(np.radians(angle)))
+            handle = self._wait_future(self.rotate.send_goal_async(goal), 10.0, "the table did not accept the goal")
+            if not handle.accepted:
+                raise LprfError(f"the table refused to turn to {angle:g} deg")
+            outcome = self._wait_future(handle.get_result_async(), 120.0, f"the table did not reach {angle:g} deg")
+            if not outcome.result.success:
+                raise LprfError(f"turning the table to {angle:g} deg failed: {outcome.result.message}")
+            reply, reason = self._call(self.capture, Capture.Request(laser=Capture.Request.LASER_OFF), 30.0)
+            if reply is None or not reply.success or not reply.table_angle_valid:
+                raise LprfError(f"capture at {angle:g} deg failed: {reason or reply.message or 'no table angle'}")
+            self._store("table", reply, folder)
+        return folder
+
+    def _wait_future(self, future, timeout, failure):
+        done = threading.Event()
+        future.add_done_callback(lambda _: done.set())
+        if not done.wait(timeout) or future.result() is None:
+            raise LprfError(f"{failure} within {timeout:g} s")
+        return future.result()
 
     def _collect(self, step, response):
         """One frame from the camera node into session_dir/<step>/."""
-        if not self.capture.wait_for_service(timeout_sec=2.0):
-            response.success, response.message = False, "the camera node's /lprf/camera/capture is not available"
-            return response
         request = Capture.Request(laser=Capture.Request.LASER_OFF_ON_PAIR if step == "laser" else Capture.Request.LASER_OFF)
-        done = threading.Event()
-        future = self.capture.call_async(request)
-        future.add_done_callback(lambda _: done.set())
-        if not done.wait(30.0) or future.result() is None or not future.result().success:
-            reason = future.result().message if future.done() and future.result() else "no reply within 30 s"
-            response.success, response.message = False, f"capture failed: {reason}"
+        reply, reason = self._call(self.capture, request, 30.0)
+        if reply is None or not reply.success:
+            response.success, response.message = False, f"capture failed: {reason or reply.message}"
             return response
-        reply = future.result()
         if step == "table" and not reply.table_angle_valid:
             response.success, response.message = False, "the table angle is unknown (is the table node running?)"
             return response
@@ -243,10 +296,10 @@ class CalibrationNode(Node):
         response.success = True
         return response
 
-    def _store(self, step, reply) -> str:
+    def _store(self, step, reply, folder: Path | None = None) -> str:
         import cv2
         from lprf.fileio import write_bytes
-        folder = Path(self.get_parameter("session_dir").value) / step
+        folder = folder or Path(self.get_parameter("session_dir").value) / step
         folder.mkdir(parents=True, exist_ok=True)
         board = Board(self.get_parameter("board_cols").value, self.get_parameter("board_rows").value,
                       self.get_parameter("square_mm").value)

@@ -68,3 +68,50 @@ def test_collecting_frames_from_the_camera_node(session, processes, ros_node, tm
     assert len(manifest["frames"]) == 3 and manifest["board"]["cols"] == 12
     table = call(ros_node, Trigger, "/lprf/calibration/collect_table", Trigger.Request(), timeout=60)
     assert not table.success and "table angle" in table.message   # no table node running
+
+
+def test_table_axis_collected_by_turning_the_table(processes, ros_node, tmp_path):
+    """The whole live path: the calibration node turns the table node (MARS 8 simulator on a pty) through
+    the angles, captures from the camera node (virtual LPRF, board lying on the table) at each, calibrates
+    the axis; loading a calibration pushes the camera model to the camera node's CameraInfo."""
+    from sensor_msgs.msg import CameraInfo
+    from rclpy.qos import qos_profile_sensor_data
+    from lprf.camera_yaml import write_camera_yaml
+    from lprf_camera.sim import Renderer, Rig
+    renderer = Renderer(Rig().scaled(0.25))
+    camera = renderer.camera
+    # The camera step is tested above; here the camera model is the simulator's own.
+    calib = tmp_path / "camera.yaml"
+    write_camera_yaml(calib, {"width": camera.width, "height": camera.height, "camera_matrix": camera.matrix.tolist(),
+                              "distortion_coefficients": camera.distortion.tolist()})
+    processes.start("-m", "lprf_table.node", "--ros-args", "-p", "port:=sim", "-p", "speed_deg_s:=360.0",
+                    "-p", "acceleration_deg_s2:=1440.0")
+    processes.start("-m", "lprf_camera.node", "--ros-args", "-p", "backend:=sim", "-p", "sim_scene:=board_on_table",
+                    "-p", "sim_scale:=0.25", "-p", "frame_rate:=4.0")
+    processes.start("-m", "lprf_calibration.node", "--ros-args", "-p", "board_cols:=12", "-p", "board_rows:=9",
+                    "-p", "square_mm:=15.0", "-p", f"session_dir:={tmp_path / 'session'}")
+    infos = []
+    ros_node.create_subscription(CameraInfo, "/lprf/camera_info", infos.append, qos_profile_sensor_data)
+    loaded = call(ros_node, LoadCalibration, "/lprf/calibration/load", LoadCalibration.Request(path=str(calib)), timeout=60)
+    assert loaded.success and "CameraInfo of the camera node updated" in loaded.message, loaded.message
+    few = call(ros_node, CalibrateTableAxis, "/lprf/calibration/calibrate_table_axis",
+               CalibrateTableAxis.Request(capture_angles_deg=[0.0, 90.0]), timeout=60)
+    assert not few.success and "at least 3" in few.message
+    angles = [0.0, 60.0, 120.0, 180.0, 240.0, 300.0]
+    axis = call(ros_node, CalibrateTableAxis, "/lprf/calibration/calibrate_table_axis",
+                CalibrateTableAxis.Request(capture_angles_deg=angles), timeout=240)
+    assert axis.success, axis.message
+    point_true, direction_true = renderer.axis_in_camera
+    a = np.array([axis.axis_direction.x, axis.axis_direction.y, axis.axis_direction.z])
+    p = np.array([axis.axis_point.x, axis.axis_point.y, axis.axis_point.z])
+    # A quarter-resolution camera (648x486): four times the 5 MP pixel footprint.
+    assert geo.angle_between_deg(a, direction_true) < 0.1
+    assert geo.point_line_distance(p, point_true, direction_true)[0] * 1000 < 0.4
+    # Commanded = what the table's encoder reported at each capture (within its resolution of the request).
+    wrapped = (np.array(axis.commanded_angles_deg) - angles + 180) % 360 - 180
+    assert np.max(np.abs(wrapped)) < 0.05
+    assert np.max(np.abs(np.array(axis.recovered_angles_deg) - axis.commanded_angles_deg)) < 0.1
+    folders = list((tmp_path / "session").glob("table_*"))
+    assert len(folders) == 1 and len(yaml.safe_load((folders[0] / "manifest.yaml").read_text())["frames"]) == 6
+    calibrated = [m for m in list(infos) if m.k[0] > 0]
+    assert calibrated and abs(calibrated[-1].k[0] - camera.matrix[0, 0]) < 1e-6

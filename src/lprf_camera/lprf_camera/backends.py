@@ -204,7 +204,7 @@ class SimBackend(CameraBackend):
     def open(self):
         from .sim import Renderer, Rig, scene as scenes
         builders = {"cube": scenes.cube_scene, "table": scenes.table_scene, "ballbar": scenes.ballbar_scene,
-                    "cloth": scenes.cloth_scene, "board_on_table": scenes.board_on_table_scene}
+                    "cloth": scenes.cloth_scene, "board_on_table": scenes.centred_board_on_table_scene}
         if self.scene_name not in builders:
             raise CameraError(f"sim scene '{self.scene_name}' is unknown; use one of {', '.join(builders)}")
         fmt = "bayer_rggb8" if self.settings.pixel_format == "bayer_rggb8" else \

@@ -114,10 +114,7 @@ def render_calibration_set(rig, out, board=(12, 9, 0.015), camera_views=20, lase
 
     folder = out / "table"
     folder.mkdir(parents=True, exist_ok=True)
-    ic, ir = spec.cols - 1, spec.rows - 1
-    # The board lies face up, its centre on the axis (board x along table x, board y along table -y).
-    scene = scenes.board_on_table_scene(-(ic - 1) / 2 * spec.square, (ir - 1) / 2 * spec.square, 0.0,
-                                        spec.cols, spec.rows, spec.square, table_radius=rig.table_radius)
+    scene = scenes.centred_board_on_table_scene(spec.cols, spec.rows, spec.square, rig.table_radius)
     manifest = Manifest(board=manifest_board)
     for i, angle in enumerate(table_angles):
         frame = shoot(folder, f"table_{i:03d}", scene, angle=float(angle))

@@ -15,6 +15,7 @@ from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.srv import SetCameraInfo
 from std_srvs.srv import SetBool
 
 from lprf.camera_yaml import read_camera_yaml
@@ -24,7 +25,7 @@ from lprf.node_main import run_node
 from .backends import (BACKENDS, PIXEL_FORMATS, CameraError, FolderBackend, OpenCVBackend, PylonBackend, Settings,
                        SimBackend)
 from .laser import LaserSwitch
-from .ros_convert import ENCODINGS, OPTICAL_FRAME, camera_info_msg, image_msg, stamp_from_seconds
+from .ros_convert import ENCODINGS, OPTICAL_FRAME, camera_info_dict, camera_info_msg, image_msg, stamp_from_seconds
 
 
 def make_backend(node) -> object:
@@ -77,7 +78,8 @@ class CameraNode(Node):
         self.declare_parameter("calibration_file", "", d(description="camera_calibration_parsers YAML; empty: uncalibrated"))
         self.declare_parameter("laser_switch", "", d(description="'', file:PATH or serial:PORT:ON_LINE:OFF_LINE"))
         self.declare_parameter("reconnect_period_s", 1.0, d(description="retry period while the camera is missing"))
-        self.declare_parameter("sim_scene", "cube", d(description="sim backend: cube, table, ballbar, cloth, board_on_table"))
+        self.declare_parameter("sim_scene", "cube", d(description="sim backend: cube, table, ballbar, cloth, board_on_table "
+                                                                        "(a 12x9-square, 15 mm board centred on the axis)"))
         self.declare_parameter("sim_scale", 0.25, d(description="sim backend: sensor binning factor (1: 2592x1944)",
                                floating_point_range=[FloatingPointRange(from_value=0.05, to_value=1.0)]))
         self.declare_parameter("sim_noise", True, d(description="sim backend: shot and read noise"))
@@ -98,6 +100,8 @@ class CameraNode(Node):
         group = ReentrantCallbackGroup()
         self.create_service(Capture, "/lprf/camera/capture", self._capture, callback_group=group)
         self.create_service(SetBool, "/lprf/camera/set_laser", self._set_laser, callback_group=group)
+        # camera_info_manager's convention: calibration tools push a new model to the running camera.
+        self.create_service(SetCameraInfo, "/lprf/camera/set_camera_info", self._set_camera_info, callback_group=group)
         self.create_subscription(TableState, "/lprf/table/state", lambda m: self.backend.set_table_angle(m.angle), 10,
                                  callback_group=group)
         self.create_timer(1.0, self._publish_diagnostics, callback_group=group)
@@ -255,6 +259,22 @@ class CameraNode(Node):
             response.success, response.message = True, f"laser {'on' if request.data else 'off'}"
         except LprfError as exc:
             response.success, response.message = False, str(exc)
+        return response
+
+    def _set_camera_info(self, request, response):
+        """A new camera model for the published CameraInfo (in memory; the calibration file is the record)."""
+        info = request.camera_info
+        k = np.reshape(info.k, (3, 3)) if len(info.k) == 9 else np.zeros((3, 3))
+        shape = self._shape
+        if not (k[0, 0] > 0 and k[1, 1] > 0):
+            response.success, response.status_message = False, "camera_info.k needs positive focal lengths (k[0], k[4])"
+        elif shape is not None and (info.width, info.height) != (shape[1], shape[0]):
+            response.success, response.status_message = False, (
+                f"camera_info is for {info.width}x{info.height} but the camera streams {shape[1]}x{shape[0]}; "
+                "calibrate at the streaming resolution")
+        else:
+            self.info = camera_info_dict(info)
+            response.success, response.status_message = True, "camera model updated"
         return response
 
     def _publish_diagnostics(self):

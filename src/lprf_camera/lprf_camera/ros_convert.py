@@ -46,6 +46,12 @@ def camera_info_msg(camera: dict, stamp: Time, frame_id: str = OPTICAL_FRAME) ->
     return msg
 
 
+def camera_info_dict(msg: CameraInfo) -> dict:
+    """The inverse of camera_info_msg: the camera model a CameraInfo carries, in the calibration-file keys."""
+    return {"width": int(msg.width), "height": int(msg.height), "camera_matrix": np.reshape(msg.k, (3, 3)).tolist(),
+            "distortion_model": msg.distortion_model or "plumb_bob", "distortion_coefficients": [float(x) for x in msg.d]}
+
+
 def image_array(msg: Image) -> np.ndarray:
     """sensor_msgs/Image -> numpy view (HxW or HxWx3 uint8); ValueError says what is wrong with the message."""
     channels = ENCODINGS.get(msg.encoding)

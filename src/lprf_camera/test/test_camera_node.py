@@ -178,3 +178,22 @@ def test_pylon_backend_with_pylon_camera_emulation(processes, ros_node, ros_env)
     images = Collect(ros_node, Image, "/lprf/image_raw")
     msgs = images.wait(lambda m: len(m) >= 3)
     assert msgs[0].encoding == "mono8" and msgs[0].width > 0 and msgs[0].height > 0
+
+
+def test_set_camera_info_checks_and_replaces_the_model(folder, processes, ros_node):
+    from sensor_msgs.srv import SetCameraInfo
+    processes.start("-m", "lprf_camera.node", "--ros-args", "-p", "backend:=folder", "-p", f"folder:={folder}",
+                    "-p", "frame_rate:=20.0")
+    infos = Collect(ros_node, CameraInfo, "/lprf/camera_info")
+    assert infos.wait()[0].k[0] == 0          # uncalibrated until a model arrives
+    k = [120.0, 0, 31.5, 0, 121.0, 23.5, 0, 0, 1]
+    wrong = call(ros_node, SetCameraInfo, "/lprf/camera/set_camera_info",
+                 SetCameraInfo.Request(camera_info=CameraInfo(width=640, height=480, k=k, d=[0.0] * 5)))
+    assert not wrong.success and "64x48" in wrong.status_message
+    zero = call(ros_node, SetCameraInfo, "/lprf/camera/set_camera_info",
+                SetCameraInfo.Request(camera_info=CameraInfo(width=64, height=48)))
+    assert not zero.success and "focal" in zero.status_message
+    ok = call(ros_node, SetCameraInfo, "/lprf/camera/set_camera_info",
+              SetCameraInfo.Request(camera_info=CameraInfo(width=64, height=48, k=k, d=[0.01] * 5)))
+    assert ok.success
+    assert infos.wait(lambda m: m[-1].k[0] == 120.0)[-1].k[4] == 121.0

@@ -341,6 +341,14 @@ def board_on_table_scene(x=0.0, y=0.0, yaw=0.0, cols=8, rows=7, square=0.035, th
     return Scene([SceneObject("board", rect, pose), SceneObject("table", Disk(table_radius))], spec)
 
 
+def centred_board_on_table_scene(cols=12, rows=9, square=0.015, table_radius=0.175) -> Scene:
+    """A calibration board lying face up with the centre of its inner corners on the table axis (board x
+    along table x, board y along table -y), so that it stays in view at every table angle."""
+    ic, ir = cols - 1, rows - 1
+    return board_on_table_scene(-(ic - 1) / 2 * square, (ir - 1) / 2 * square, 0.0, cols, rows, square,
+                                table_radius=table_radius)
+
+
 def table_scene(table_radius=0.175, albedo=0.6) -> Scene:
     return Scene([SceneObject("table", Disk(table_radius, albedo))])
 
