@@ -56,7 +56,7 @@ def main():
     axis = steps.calibrate_table_axis(steps.load_views(data / "table", need_angles=True), cam.camera_matrix, cam.distortion)
     times[f"table axis ({len(axis.views)} views)"] = time.perf_counter() - t
     t = time.perf_counter()
-    joint = refine(cam, laser, axis, cam.board)
+    joint = refine(cam, laser, axis)
     times["joint refinement"] = time.perf_counter() - t
 
     truth = truth_of(data / "camera")["camera"]

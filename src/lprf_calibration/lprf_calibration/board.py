@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from lprf.charuco import DEFAULT_DICTIONARY, charuco_board
 from lprf.errors import LprfError
 
 
@@ -20,11 +21,17 @@ class CalibrationError(LprfError):
     pass
 
 
+PATTERNS = ("chessboard", "charuco")
+
+
 @dataclass(frozen=True)
 class Board:
     cols: int = 8            # squares along x
     rows: int = 7            # squares along y
     square_mm: float = 35.0
+    pattern: str = "chessboard"
+    marker_mm: float = 0.0   # ChArUco: the markers' side
+    dictionary: str = DEFAULT_DICTIONARY
 
     def __post_init__(self):
         if self.cols < 3 or self.rows < 3:
@@ -32,14 +39,38 @@ class Board:
                                    "(counts are squares, not inner corners)")
         if not self.square_mm > 0:
             raise CalibrationError(f"board square {self.square_mm} mm: the square size must be positive")
+        if self.pattern not in PATTERNS:
+            raise CalibrationError(f"board pattern '{self.pattern}': use one of {', '.join(PATTERNS)}")
+        if self.charuco:
+            self.charuco_board()   # checks the marker size and the dictionary
 
     @classmethod
     def from_dict(cls, data: dict) -> "Board":
         try:
-            return cls(int(data["cols"]), int(data["rows"]), float(data["square_mm"]))
+            pattern = str(data.get("pattern", "chessboard"))
+            marker = float(data["marker_mm"]) if pattern == "charuco" else 0.0
+            return cls(int(data["cols"]), int(data["rows"]), float(data["square_mm"]), pattern, marker,
+                       str(data.get("dictionary", DEFAULT_DICTIONARY)))
         except (KeyError, TypeError, ValueError):
             raise CalibrationError(f"board {data!r}: give cols, rows (squares) and square_mm, e.g. "
-                                   "{cols: 8, rows: 7, square_mm: 35}") from None
+                                   "{cols: 8, rows: 7, square_mm: 35}; a ChArUco board also pattern: charuco, "
+                                   "marker_mm and optionally dictionary") from None
+
+    def to_dict(self) -> dict:
+        data = {"cols": self.cols, "rows": self.rows, "square_mm": self.square_mm}
+        if self.charuco:
+            data.update(pattern="charuco", marker_mm=self.marker_mm, dictionary=self.dictionary)
+        return data
+
+    @property
+    def charuco(self) -> bool:
+        return self.pattern == "charuco"
+
+    def charuco_board(self):
+        try:
+            return charuco_board(self.cols, self.rows, self.square_mm / 1000.0, self.marker_mm / 1000.0, self.dictionary)
+        except LprfError as exc:
+            raise CalibrationError(str(exc)) from None
 
     @property
     def inner(self) -> tuple:
@@ -48,7 +79,13 @@ class Board:
 
     @property
     def unambiguous(self) -> bool:
-        return (self.cols + self.rows) % 2 == 1
+        """Whether every view tells the board's corners apart: ChArUco markers always do; a chessboard
+        only with an odd total of squares."""
+        return self.charuco or (self.cols + self.rows) % 2 == 1
+
+    @property
+    def corner_count(self) -> int:
+        return self.inner[0] * self.inner[1]
 
     def object_points(self) -> np.ndarray:
         """Inner corners in the board frame (metres), row by row."""
@@ -63,7 +100,8 @@ class Board:
         return corners[[0, ic - 1, ic * ir - 1, ic * (ir - 1)]]
 
     def describe(self) -> str:
-        return f"{self.cols}x{self.rows} squares of {self.square_mm:g} mm ({self.inner[0]}x{self.inner[1]} inner corners)"
+        kind = f" ChArUco ({self.marker_mm:g} mm {self.dictionary} markers)" if self.charuco else ""
+        return f"{self.cols}x{self.rows} squares of {self.square_mm:g} mm{kind} ({self.inner[0]}x{self.inner[1]} inner corners)"
 
 
 def to_gray(image: np.ndarray) -> np.ndarray:
@@ -81,14 +119,23 @@ def detection_scale(gray: np.ndarray) -> float:
     return min(1.0, DETECTION_SIZE / max(gray.shape))
 
 
-def find_corners(image: np.ndarray, board: Board) -> np.ndarray | None:
-    """Sub-pixel inner corners (N x 2, canonical order) or None where the whole board is not found.
+MIN_CHARUCO_CORNERS = 12
+
+
+def find_corners(image: np.ndarray, board: Board):
+    """(corners N x 2, ids N): the inner corners found and their indices in Board.object_points(), or None.
+    A ChArUco board may be partly out of view (at least MIN_CHARUCO_CORNERS corners); a chessboard must
+    be found whole.
+
+    Chessboards: sub-pixel inner corners in canonical order.
     The classic detector first, the sector-based one as the fallback (robust to blur and to a laser line
     across the board), both on the image reduced to DETECTION_SIZE (a failing search at 5 MP takes
     seconds); then cornerSubPix at full resolution with a window of about a quarter of the corner spacing
     (measured on the virtual LPRF: 0.045 px RMS, against 0.25 px for the sector-based detector's own
     sub-pixel step)."""
     gray = to_gray(image)
+    if board.charuco:
+        return _find_charuco(gray, board)
     scale = detection_scale(gray)
     small = gray if scale == 1.0 else cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
     found, corners = cv2.findChessboardCorners(small, board.inner, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
@@ -100,10 +147,29 @@ def find_corners(image: np.ndarray, board: Board) -> np.ndarray | None:
     corners = ((corners.reshape(-1, 2) + 0.5) / scale - 0.5).astype(np.float32)
     ic, _ = board.inner
     spacing = np.min(np.linalg.norm(corners[1:ic] - corners[:ic - 1], axis=1))
-    half = int(np.clip(spacing / 4, 3, 25))
-    corners = cv2.cornerSubPix(gray, corners.reshape(-1, 1, 2), (half, half), (-1, -1),
+    return _canonical(gray, _subpixel(gray, corners, spacing / 4), board), np.arange(board.corner_count)
+
+
+def _find_charuco(gray, board):
+    """OpenCV's ChArUco detector (markers, then the chessboard corners between them, sub-pixel refined)."""
+    detector = cv2.aruco.CharucoDetector(board.charuco_board())
+    corners, ids, _, _ = detector.detectBoard(gray)
+    if ids is None or len(ids) < MIN_CHARUCO_CORNERS:
+        return None
+    order = np.argsort(ids.ravel())
+    corners = corners.reshape(-1, 2)[order].astype(np.float32)
+    # ChArUco corners are chessboard corners: cornerSubPix sharpens them too, with its window kept inside
+    # the white border between the corner and the nearest markers (a marker edge in the window biases it; measured: 0.70 px RMS from the detector, 0.10 px after).
+    spacing = np.sqrt(cv2.contourArea(cv2.convexHull(corners)) / max(len(corners) - 1, 1))
+    border = (board.square_mm - board.marker_mm) / (2 * board.square_mm) * spacing
+    return _subpixel(gray, corners, min(spacing / 4, 0.45 * border)), ids.ravel()[order].astype(int)
+
+
+def _subpixel(gray, corners, half_window):
+    half = int(np.clip(half_window, 2, 25))
+    refined = cv2.cornerSubPix(gray, corners.reshape(-1, 1, 2).astype(np.float32), (half, half), (-1, -1),
                                (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-4))
-    return _canonical(gray, corners.reshape(-1, 2).astype(np.float64), board)
+    return refined.reshape(-1, 2).astype(np.float64)
 
 
 def edge_width_px(image: np.ndarray, board: Board, corners: np.ndarray) -> float:

@@ -101,12 +101,9 @@ def run_all(args):
         if views.image_size != camera.image_size:
             raise LprfError(f"the images in {folder} are {views.image_size[0]}x{views.image_size[1]} but the camera "
                             f"views are {camera.image_size[0]}x{camera.image_size[1]}; use one camera mode")
-    if not laser_views.board == table_views.board == camera.board:
-        raise LprfError("the joint refinement needs one board in all three folders; the manifests name different "
-                        "boards (give --board, or refine folders taken with the same board)")
     laser = steps.calibrate_laser_plane(laser_views, k, dist)
     table = steps.calibrate_table_axis(table_views, k, dist)
-    joint = refine.refine(camera, laser, table, camera.board)
+    joint = refine.refine(camera, laser, table)
     calibration = Calibration(camera.camera_dict())
     calibration.update("camera", steps.camera_section(camera))
     calibration.update("calibrated_region", camera.region)

@@ -44,6 +44,9 @@ class CalibrationNode(Node):
         self.declare_parameter("board_cols", 8, d(description="board squares along x (not inner corners)"))
         self.declare_parameter("board_rows", 7, d(description="board squares along y"))
         self.declare_parameter("square_mm", 35.0, d(description="board square size, mm"))
+        self.declare_parameter("pattern", "chessboard", d(description="chessboard or charuco"))
+        self.declare_parameter("marker_mm", 0.0, d(description="ChArUco marker side, mm"))
+        self.declare_parameter("dictionary", "DICT_5X5_100", d(description="ChArUco ArUco dictionary"))
         self.declare_parameter("session_dir", "lprf_calibration_session", d(description="where collected frames go"))
         self.declare_parameter("calibration_file", "", d(description="calibration YAML to load at start; empty: none"))
         self.declare_parameter("joint_refinement", True, d(
@@ -77,14 +80,19 @@ class CalibrationNode(Node):
                                 lambda req, res, step=step: self._collect(step, res), callback_group=work)
 
     # ---- helpers --------------------------------------------------------------------------------------
-    def _board(self, request) -> Board | None:
-        """The request's board, the node's parameters when the request gives 0 values."""
-        if request.pattern not in ("", "chessboard"):
-            raise LprfError(f"pattern '{request.pattern}': only chessboard is supported here")
-        cols = request.board_cols or self.get_parameter("board_cols").value
-        rows = request.board_rows or self.get_parameter("board_rows").value
-        square = request.square_mm or self.get_parameter("square_mm").value
-        return Board(int(cols), int(rows), float(square))
+    def _board(self, request, folder: Path) -> Board | None:
+        """The request's board where it names one (0 values: the node's parameters); else the folder
+        manifest's board (None); else the node's parameters."""
+        explicit = request.pattern or request.board_cols or request.board_rows or request.square_mm
+        if not explicit and (folder / MANIFEST_NAME).is_file() and read_manifest(folder).board:
+            return None
+        return self._parameter_board(request)
+
+    def _parameter_board(self, request=None) -> Board:
+        def pick(field, default=0):
+            return getattr(request, field, default) or self.get_parameter(field).value
+        return Board(int(pick("board_cols")), int(pick("board_rows")), float(pick("square_mm")), pick("pattern", ""),
+                     self.get_parameter("marker_mm").value, self.get_parameter("dictionary").value)
 
     def _folder(self, request, step) -> Path:
         return Path(request.source_dir) if request.source_dir else Path(self.get_parameter("session_dir").value) / step
@@ -146,7 +154,8 @@ class CalibrationNode(Node):
     # ---- services ---------------------------------------------------------------------------------------
     def _camera(self, request, response):
         try:
-            result = steps.calibrate_camera(steps.load_views(self._folder(request, "camera"), self._board(request)))
+            folder = self._folder(request, "camera")
+            result = steps.calibrate_camera(steps.load_views(folder, self._board(request, folder)))
         except LprfError as exc:
             response.success, response.message = False, str(exc)
             return response
@@ -176,7 +185,8 @@ class CalibrationNode(Node):
     def _laser(self, request, response):
         try:
             calibration = self._need_camera()
-            result = steps.calibrate_laser_plane(steps.load_views(self._folder(request, "laser"), self._board(request)),
+            folder = self._folder(request, "laser")
+            result = steps.calibrate_laser_plane(steps.load_views(folder, self._board(request, folder)),
                                                  calibration.camera_matrix, calibration.distortion)
         except LprfError as exc:
             response.success, response.message = False, str(exc)
@@ -196,7 +206,7 @@ class CalibrationNode(Node):
             calibration = self._need_camera()
             folder = (self._collect_at_angles(list(request.capture_angles_deg)) if len(request.capture_angles_deg)
                       else self._folder(request, "table"))
-            result = steps.calibrate_table_axis(steps.load_views(folder, self._board(request), need_angles=True),
+            result = steps.calibrate_table_axis(steps.load_views(folder, self._board(request, folder), need_angles=True),
                                                 calibration.camera_matrix, calibration.distortion)
         except LprfError as exc:
             response.success, response.message = False, str(exc)
@@ -205,9 +215,9 @@ class CalibrationNode(Node):
         response.message = steps.table_summary(result)
         point, direction, refined = result.point, result.direction, False
         camera, laser = self.step_results.get("camera"), self.step_results.get("laser")
-        if self.get_parameter("joint_refinement").value and camera and laser and camera.board == laser.board == result.board:
+        if self.get_parameter("joint_refinement").value and camera and laser:
             try:
-                joint = refine.refine(camera, laser, result, camera.board)
+                joint = refine.refine(camera, laser, result)
             except LprfError as exc:
                 response.warnings = [f"joint refinement skipped: {exc}"]
             else:
@@ -301,9 +311,8 @@ class CalibrationNode(Node):
         from lprf.fileio import write_bytes
         folder = folder or Path(self.get_parameter("session_dir").value) / step
         folder.mkdir(parents=True, exist_ok=True)
-        board = Board(self.get_parameter("board_cols").value, self.get_parameter("board_rows").value,
-                      self.get_parameter("square_mm").value)
-        manifest = read_manifest(folder) if (folder / MANIFEST_NAME).exists() else Manifest(board=vars(board))
+        board = self._parameter_board()
+        manifest = read_manifest(folder) if (folder / MANIFEST_NAME).exists() else Manifest(board=board.to_dict())
         stem = f"{step}_{len(manifest.frames):03d}"
         frame = ManifestFrame(image=f"{stem}.png", laser=step == "laser")
         image = image_array(reply.image)

@@ -51,12 +51,12 @@ def _tangent_basis(v):
     return e1, np.cross(v, e1)
 
 
-def refine(camera, laser, table, board) -> JointCalibration:
-    """`camera`, `laser`, `table`: the step-wise results (their views carry corners and poses)."""
+def refine(camera, laser, table) -> JointCalibration:
+    """`camera`, `laser`, `table`: the step-wise results (their views carry corners, ids and poses; each
+    set may use its own board)."""
     cam_views, laser_views, table_views = camera.views, laser.views, table.views
     if not table_views or not laser_views:
         raise CalibrationError("the joint refinement needs the camera, laser and table steps' data")
-    obj = board.object_points()
     n0, d0 = laser.normal, laser.d
     a0, p0 = table.direction, table.point
     ne1, ne2 = _tangent_basis(n0)
@@ -94,10 +94,13 @@ def refine(camera, laser, table, board) -> JointCalibration:
             table_poses.append((rot @ r0, rot @ t0 + shift))
         return kk, dist, poses, (n, x[i_plane + 2]), (a, p), table_poses, angles
 
+    objects = {id(v): board.object_points()[v.ids] for views, board in
+               ((cam_views, camera.board), (laser_views, laser.board), (table_views, table.board)) for v in views}
+
     def corner_residuals(kk, dist, poses, views):
         out = []
         for (r, t), v in zip(poses, views):
-            uv = cv2.projectPoints(obj, cv2.Rodrigues(r)[0], t, kk, dist)[0].reshape(-1, 2)
+            uv = cv2.projectPoints(objects[id(v)], cv2.Rodrigues(r)[0], t, kk, dist)[0].reshape(-1, 2)
             out.append((uv - v.corners).ravel())
         return out
 
@@ -133,19 +136,21 @@ def refine(camera, laser, table, board) -> JointCalibration:
         return np.concatenate([corners, np.concatenate(laser_px) / sigma_laser])
 
     # Which parameters each residual depends on: finite differences can then perturb many at once.
-    n_corner = 2 * len(obj)
-    rows = n_corner * (len(free_views) + n_tab) + sum(len(u) for u in laser_uv)
+    corner_rows = [2 * len(v.ids) for v in free_views + table_views]
+    n_corner_rows = sum(corner_rows)
+    rows = n_corner_rows + sum(len(u) for u in laser_uv)
     sparsity = lil_matrix((rows, len(x0)), dtype=int)
     sparsity[:, :n_int] = 1
     row = 0
     for j in range(len(free_views)):
-        sparsity[row:row + n_corner, i_free + 6 * j:i_free + 6 * j + 6] = 1
-        row += n_corner
+        sparsity[row:row + corner_rows[j], i_free + 6 * j:i_free + 6 * j + 6] = 1
+        row += corner_rows[j]
     for j in range(n_tab):
-        sparsity[row:row + n_corner, i_axis:i_ang] = 1
+        count = corner_rows[len(free_views) + j]
+        sparsity[row:row + count, i_axis:i_ang] = 1
         if j > 0:
-            sparsity[row:row + n_corner, i_ang + j - 1] = 1
-        row += n_corner
+            sparsity[row:row + count, i_ang + j - 1] = 1
+        row += count
     for j, uv in enumerate(laser_uv):
         view = len(cam_views) + j
         sparsity[row:row + len(uv), i_free + 6 * view:i_free + 6 * view + 6] = 1
@@ -155,7 +160,6 @@ def refine(camera, laser, table, board) -> JointCalibration:
                              xtol=1e-10, ftol=1e-5, verbose=VERBOSE)
     kk, dist, poses, (n, d), (a, p), table_poses, angles = unpack(solution.x)
     res = solution.fun
-    n_corner_rows = n_corner * (len(free_views) + n_tab)
     dof = max(len(res) - len(x0), 1)
     sigma2 = float(res @ res) / dof
     jac = solution.jac.toarray() if hasattr(solution.jac, "toarray") else solution.jac

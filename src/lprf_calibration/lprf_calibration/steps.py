@@ -30,7 +30,8 @@ class View:
     image: np.ndarray
     laser_off: np.ndarray | None = None
     table_angle_deg: float | None = None
-    corners: np.ndarray | None = None
+    corners: np.ndarray | None = None    # the inner corners found (N x 2) ...
+    ids: np.ndarray | None = None        # ... and their indices in Board.object_points()
     rotation: np.ndarray | None = None   # board -> camera
     translation: np.ndarray | None = None
     laser_uv: np.ndarray | None = None   # the laser points kept on the board (laser step)
@@ -88,10 +89,11 @@ def detect_boards(viewset: ViewSet, warnings: list) -> list:
     skipped and named in a warning."""
     found = []
     for view in viewset.views:
-        view.corners = find_corners(view.laser_off if view.laser_off is not None else view.image, viewset.board)
-        if view.corners is None:
+        detection = find_corners(view.laser_off if view.laser_off is not None else view.image, viewset.board)
+        if detection is None:
             viewset.skipped.append(view.name)
         else:
+            view.corners, view.ids = detection
             found.append(view)
     if viewset.skipped:
         warnings.append(f"no {viewset.board.describe()} board found in {len(viewset.skipped)} image(s), skipped: "
@@ -123,11 +125,14 @@ class CameraCalibration:
                 "projection_matrix": np.hstack([k, np.zeros((3, 1))]).tolist()}
 
 
-def view_coverage(corners: np.ndarray, board: Board, image_size) -> tuple:
+def view_coverage(view: View, board: Board, image_size) -> tuple:
     """ROS camera_calibration's measures of one view: x, y of the board's centre (0..1), its size
-    (sqrt of its area over the image's) and skew (how far the corner angle is from 90 degrees)."""
+    (sqrt of its area over the image's) and skew (how far the corner angle is from 90 degrees). The board's
+    outline comes from the homography of the corners found, so partial (ChArUco) views count too."""
     w, h = image_size
-    outline = board.outline(corners)
+    plane = board.object_points()[:, :2]
+    homography = cv2.findHomography(plane[view.ids], view.corners)[0]
+    outline = cv2.perspectiveTransform(board.outline(plane).reshape(-1, 1, 2), homography).reshape(-1, 2)
     x, y = outline.mean(axis=0) / [w, h]
     area = cv2.contourArea(outline.astype(np.float32))
     size = np.sqrt(area / (w * h))
@@ -141,7 +146,7 @@ def coverage(views, board, image_size) -> tuple:
     """Per measure, the span covered by the views over the span that counts as enough, capped at 1."""
     if not views:
         return (0.0, 0.0, 0.0, 0.0)
-    measures = np.array([view_coverage(v.corners, board, image_size) for v in views])
+    measures = np.array([view_coverage(v, board, image_size) for v in views])
     span = measures.max(axis=0) - measures.min(axis=0)
     return tuple(float(min(1.0, s / r)) for s, r in zip(span, COVERAGE_RANGES))
 
@@ -166,7 +171,7 @@ def calibrate_camera(viewset: ViewSet) -> CameraCalibration:
                                "varied distances, tilts and image positions")
     obj = viewset.board.object_points().astype(np.float32)
     rms, k, dist, rvecs, tvecs, std_intr, _, per_view = cv2.calibrateCameraExtended(
-        [obj] * len(views), [v.corners.astype(np.float32) for v in views], viewset.image_size, None, None,
+        [obj[v.ids] for v in views], [v.corners.astype(np.float32) for v in views], viewset.image_size, None, None,
         criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12))
     for view, rvec, tvec in zip(views, rvecs, tvecs):
         view.rotation, view.translation = cv2.Rodrigues(rvec)[0], tvec.ravel()
@@ -193,22 +198,23 @@ def _weak_data_warnings(views, viewset, cov, warnings):
         warnings.append("weak coverage of the image by the board (" + ", ".join(weak) + "): move the board to the "
                         "image edges and corners, nearer and farther, and tilt it")
     w, h = viewset.image_size
-    small = [v.name for v in views if view_coverage(v.corners, viewset.board, (w, h))[2] < 0.15]
+    small = [v.name for v in views if view_coverage(v, viewset.board, (w, h))[2] < 0.15]
     if small:
         warnings.append(f"the board is small in {len(small)} image(s) ({', '.join(small[:5])}): bring it closer")
     # Edges widen with the board's tilt too; a view is blurred when its edges are much wider than the others'.
-    widths = np.array([edge_width_px(v.image, viewset.board, v.corners) for v in views])
-    limit = max(5.0, 1.6 * float(np.median(widths)))
-    blurred = [f"{v.name} ({w:.1f} px)" for v, w in zip(views, widths) if w > limit]
+    whole = [v for v in views if len(v.ids) == viewset.board.corner_count and not viewset.board.charuco]
+    widths = np.array([edge_width_px(v.image, viewset.board, v.corners) for v in whole])
+    limit = max(5.0, 1.6 * float(np.median(widths))) if len(widths) else 0.0
+    blurred = [f"{v.name} ({w:.1f} px)" for v, w in zip(whole, widths) if w > limit]
     if blurred:
         warnings.append("blurred board in " + ", ".join(blurred[:5]) + ": focus, or hold the board still")
 
 
 def solve_pose(view: View, board: Board, camera_matrix, distortion):
-    ok, rvec, tvec = cv2.solvePnP(board.object_points(), view.corners, camera_matrix, distortion,
-                                  flags=cv2.SOLVEPNP_IPPE)
+    obj = board.object_points()[view.ids]
+    ok, rvec, tvec = cv2.solvePnP(obj, view.corners, camera_matrix, distortion, flags=cv2.SOLVEPNP_IPPE)
     if ok:
-        rvec, tvec = cv2.solvePnPRefineLM(board.object_points(), view.corners, camera_matrix, distortion, rvec, tvec,
+        rvec, tvec = cv2.solvePnPRefineLM(obj, view.corners, camera_matrix, distortion, rvec, tvec,
                                           criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12))
     if not ok:
         raise CalibrationError(f"{view.name}: the board's pose could not be solved (PnP)")
@@ -276,6 +282,9 @@ def laser_points_on_board(view: View, board: Board, camera_matrix, distortion, t
 def calibrate_laser_plane(viewset: ViewSet, camera_matrix, distortion, tracker: TrackerConfig | None = None) -> LaserPlaneCalibration:
     """Thesis Sec. 3.4: per pose the board's pose by PnP, its plane, the traced line back-projected onto it
     (eq. 3.4); one total-least-squares plane through the points of all poses."""
+    if viewset.board.charuco:
+        raise CalibrationError(f"{viewset.folder}: the laser step needs a plain chessboard (pattern: chessboard); "
+                               "ChArUco markers in the white squares break up the laser line's profile")
     warnings = []
     views = detect_boards(viewset, warnings)
     pose_points, used = {}, []
@@ -412,7 +421,7 @@ def _wrap_deg(a):
 # ---- what each step stores and prints -----------------------------------------------------------------
 def camera_section(cal: CameraCalibration) -> dict:
     names = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
-    return {"board": vars(cal.board), "rms_reprojection_px": cal.rms_px, "per_image_px": cal.per_image_px,
+    return {"board": cal.board.to_dict(), "rms_reprojection_px": cal.rms_px, "per_image_px": cal.per_image_px,
             "intrinsic_std": dict(zip(names, cal.intrinsic_std.tolist())),
             "coverage": dict(zip(("x", "y", "size", "skew"), cal.coverage)), "images_used": len(cal.views),
             "images_skipped": cal.skipped, "warnings": cal.warnings}

@@ -35,8 +35,9 @@ def test_corners_are_found_in_the_canonical_order(session):
         for path in sorted((session / folder).glob("*_00[0-3].png")):
             image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
             t = json.loads(path.with_suffix(".truth.json").read_text())["board"]
-            corners = find_corners(image, Board(t["cols"], t["rows"], t["square_m"] * 1000))
-            if corners is not None:
+            detection = find_corners(image, Board(t["cols"], t["rows"], t["square_m"] * 1000))
+            if detection is not None:
+                corners = detection[0]
                 assert np.max(np.linalg.norm(corners - np.array(t["image_points"]), axis=1)) < 0.25, path.name
 
 
@@ -77,7 +78,7 @@ def test_table_axis_within_the_targets(session, calibrated):
 def test_joint_refinement_within_the_targets_with_consistent_uncertainties(session, calibrated):
     from lprf_calibration.refine import refine
     cam, laser, axis = calibrated
-    joint = refine(cam, laser, axis, cam.board)
+    joint = refine(cam, laser, axis)
     k_true = np.array(truth(session / "camera")["camera"]["camera_matrix"])
     plane = truth(session / "laser")["laser_plane"]
     t = truth(session / "table")["table_axis"]
@@ -220,3 +221,47 @@ def test_a_failed_step_leaves_the_existing_file_untouched(session, camera_file, 
     one = copy_folder(session / "laser", tmp_path / "one", frames=[0])
     result = run_cli(["calibrate", "laser", one, "--calibration", target, "--out", target])
     assert result.returncode == 2 and target.read_bytes() == before
+
+
+def test_charuco_boards_partly_in_view(charuco_session):
+    """ChArUco corners are found in views where the board is cut by the image border and agree with the
+    truth; the camera and axis steps use such views; the laser step refuses ChArUco with the reason."""
+    import cv2
+    from lprf_calibration.board import Board, find_corners
+    board = Board(12, 9, 15, "charuco", 11)
+    errors, partial = [], 0
+    for path in sorted((charuco_session / "camera").glob("camera_*.png")):
+        t = json.loads(path.with_suffix(".truth.json").read_text())["board"]
+        detection = find_corners(cv2.imread(str(path), cv2.IMREAD_GRAYSCALE), board)
+        if detection is None:
+            continue
+        corners, ids = detection
+        partial += len(ids) < board.corner_count
+        errors.append(np.linalg.norm(corners - np.array(t["image_points"])[ids], axis=1))
+    errors = np.concatenate(errors)
+    assert partial >= 3 and np.sqrt(np.mean(errors ** 2)) < 0.2 and np.percentile(errors, 99) < 0.6
+    cam = steps.calibrate_camera(steps.load_views(charuco_session / "camera"))
+    assert cam.coverage[0] == 1.0 and cam.coverage[1] == 1.0
+    assert sum(len(v.ids) < board.corner_count for v in cam.views) >= 3   # partial views are used
+    k_true = np.array(truth(charuco_session / "camera")["camera"]["camera_matrix"])
+    assert abs(cam.camera_matrix[0, 0] / k_true[0, 0] - 1) < 0.001
+    axis = steps.calibrate_table_axis(steps.load_views(charuco_session / "table", need_angles=True), cam.camera_matrix,
+                                      cam.distortion)
+    a_true = np.array(truth(charuco_session / "table")["table_axis"]["direction"])
+    assert geo.angle_between_deg(a_true, axis.direction) < 0.1
+    with pytest.raises(Exception, match="plain chessboard"):
+        steps.calibrate_laser_plane(steps.load_views(charuco_session / "table"), cam.camera_matrix, cam.distortion)
+
+
+def test_board_definitions_are_checked():
+    from lprf_calibration.board import Board, CalibrationError
+    for kwargs, words in ((dict(cols=2, rows=7), "at least 3x3"), (dict(square_mm=0), "positive"),
+                          (dict(pattern="circles"), "chessboard, charuco"),
+                          (dict(pattern="charuco", marker_mm=40), "smaller than the square"),
+                          (dict(pattern="charuco", marker_mm=20, dictionary="DICT_NOPE"), "unknown"),
+                          (dict(cols=30, rows=30, pattern="charuco", marker_mm=20, dictionary="DICT_4X4_50"), "markers")):
+        with pytest.raises(CalibrationError, match=words):
+            Board(**{"cols": 8, "rows": 7, "square_mm": 35, **kwargs})
+    assert Board.from_dict({"cols": 8, "rows": 7, "square_mm": 35, "pattern": "charuco", "marker_mm": 26}).unambiguous
+    with pytest.raises(CalibrationError, match="marker_mm"):
+        Board.from_dict({"cols": 8, "rows": 7, "square_mm": 35, "pattern": "charuco"})

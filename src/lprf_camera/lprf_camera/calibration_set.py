@@ -24,16 +24,20 @@ def _board_pose(rotation, centre_in_camera, board):
     return scenes.pose_matrix(rotation, np.asarray(centre_in_camera) - rotation @ centre_b)
 
 
-def _corners_in_view(renderer, pose, board, margin=8.0):
+def _corners_in_view(renderer, pose, board, margin=8.0, fraction=1.0):
+    """Whether all corners (or at least `fraction` of them) project into the image."""
     pts = (pose[:3, :3] @ board.object_points().T).T + pose[:3, 3]
     if np.any(pts[:, 2] <= 0):
         return False
     uv = renderer.camera.project(pts)
     cam = renderer.camera
-    return bool(np.all((uv >= margin) & (uv <= [cam.width - 1 - margin, cam.height - 1 - margin])))
+    inside = np.all((uv >= margin) & (uv <= [cam.width - 1 - margin, cam.height - 1 - margin]), axis=1)
+    return bool(inside.mean() >= fraction)
 
 
-def camera_poses(renderer, board, count, rng, distance=(0.30, 0.55), max_tilt_deg=50.0):
+def camera_poses(renderer, board, count, rng, distance=(0.30, 0.55), max_tilt_deg=50.0, partial=False):
+    """Boards at random distances, tilts and image positions; `partial` (ChArUco) lets up to half the
+    board fall outside the image and aims at the whole image, corners and edges included."""
     cam = renderer.camera
     poses, tries = [], 0
     while len(poses) < count:
@@ -41,13 +45,14 @@ def camera_poses(renderer, board, count, rng, distance=(0.30, 0.55), max_tilt_de
         if tries > 200 * count:
             raise LprfError("could not place the board in view for the camera set; use a smaller board (--board)")
         z = rng.uniform(*distance)
-        u, v = rng.uniform(0.1, 0.9) * cam.width, rng.uniform(0.1, 0.9) * cam.height
+        reach = (0.0, 1.0) if partial else (0.1, 0.9)
+        u, v = rng.uniform(*reach) * cam.width, rng.uniform(*reach) * cam.height
         ray = np.linalg.solve(cam.matrix, [u, v, 1.0])
         tx, ty = np.radians(rng.uniform(-max_tilt_deg, max_tilt_deg, 2))
         roll = np.radians(rng.uniform(-20, 20))
         rotation = scenes.rot_x(tx) @ scenes.rot_y(ty) @ scenes.rot_z(roll)
         pose = _board_pose(rotation, ray * z, board)
-        if _corners_in_view(renderer, pose, board):
+        if _corners_in_view(renderer, pose, board, fraction=0.5 if partial else 1.0):
             poses.append(pose)
     return poses
 
@@ -72,8 +77,10 @@ def laser_poses(renderer, board, count, rng):
 
 
 def render_calibration_set(rig, out, board=(12, 9, 0.015), camera_views=20, laser_poses_count=4,
-                           table_angles=tuple(range(0, 360, 30)), seed=0, noise=True, log=print):
-    """Renders camera/, laser/ and table/ under `out`; returns the three folders."""
+                           table_angles=tuple(range(0, 360, 30)), seed=0, noise=True, log=print, charuco_marker=0.0):
+    """Renders camera/, laser/ and table/ under `out`; returns the three folders. With a ChArUco marker
+    size (m) the camera and table boards are ChArUco boards, partly out of view where they fall so; the
+    laser board stays a chessboard (markers in the white squares would disturb the line)."""
     from .cli import write_png
     from lprf.fileio import write_json
 
@@ -81,6 +88,7 @@ def render_calibration_set(rig, out, board=(12, 9, 0.015), camera_views=20, lase
     cols, rows, square = board
     spec = scenes.BoardSpec("board", int(cols), int(rows), float(square))
     manifest_board = {"cols": int(cols), "rows": int(rows), "square_mm": float(square) * 1000}
+    charuco_board = dict(manifest_board, pattern="charuco", marker_mm=charuco_marker * 1000)
     rng = np.random.default_rng(seed)
     out = Path(out)
     folders = {}
@@ -98,24 +106,23 @@ def render_calibration_set(rig, out, board=(12, 9, 0.015), camera_views=20, lase
         write_json(folder / frame.truth, shot.truth)
         return frame
 
-    def board_in_front(pose):
-        return scenes.board_scene(pose, spec.cols, spec.rows, spec.square)
-
-    for name, poses, pair in (("camera", camera_poses(renderer, spec, camera_views, rng), False),
-                              ("laser", laser_poses(renderer, spec, laser_poses_count, rng), True)):
+    for name, poses, pair, marker in (
+            ("camera", camera_poses(renderer, spec, camera_views, rng, partial=bool(charuco_marker)), False, charuco_marker),
+            ("laser", laser_poses(renderer, spec, laser_poses_count, rng), True, 0.0)):
         folder = out / name
         folder.mkdir(parents=True, exist_ok=True)
-        manifest = Manifest(board=manifest_board)
+        manifest = Manifest(board=charuco_board if marker else manifest_board)
         for i, pose in enumerate(poses):
-            manifest.frames.append(shoot(folder, f"{name}_{i:03d}", board_in_front(pose), pair=pair))
+            scene = scenes.board_scene(pose, spec.cols, spec.rows, spec.square, marker=marker)
+            manifest.frames.append(shoot(folder, f"{name}_{i:03d}", scene, pair=pair))
             log(f"{name}: {i + 1}/{len(poses)}")
         manifest.write(folder)
         folders[name] = folder
 
     folder = out / "table"
     folder.mkdir(parents=True, exist_ok=True)
-    scene = scenes.centred_board_on_table_scene(spec.cols, spec.rows, spec.square, rig.table_radius)
-    manifest = Manifest(board=manifest_board)
+    scene = scenes.centred_board_on_table_scene(spec.cols, spec.rows, spec.square, rig.table_radius, charuco_marker)
+    manifest = Manifest(board=charuco_board if charuco_marker else manifest_board)
     for i, angle in enumerate(table_angles):
         frame = shoot(folder, f"table_{i:03d}", scene, angle=float(angle))
         frame.table_angle_deg = float(angle)

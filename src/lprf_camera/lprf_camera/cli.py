@@ -50,6 +50,8 @@ def register(sub):
     calset.add_argument("--out", required=True, help="output folder")
     calset.add_argument("--scale", type=float, default=1.0, help="bin the sensor by this factor (0.5: 1296x972)")
     calset.add_argument("--board", default="12x9x0.015", help="COLSxROWSxSQUARE_M (squares); default 12x9x0.015")
+    calset.add_argument("--charuco-marker", type=float, default=0.0,
+                        help="marker side (m) for ChArUco camera and table boards (partial views allowed); 0: chessboards")
     calset.add_argument("--camera-views", type=int, default=20)
     calset.add_argument("--laser-poses", type=int, default=4)
     calset.add_argument("--angles", default="0:360:30", help="table angles, degrees (as for render)")
@@ -176,7 +178,7 @@ def run_calibration_set(args):
     if args.camera_views < 1 or args.laser_poses < 1:
         raise LprfError("--camera-views and --laser-poses must be at least 1")
     folders = render_calibration_set(rig, args.out, (int(cols), int(rows), square), args.camera_views, args.laser_poses,
-                                     parse_angles(args.angles), args.seed, log=print)
+                                     parse_angles(args.angles), args.seed, log=print, charuco_marker=args.charuco_marker)
     print("wrote " + ", ".join(str(f) for f in folders.values()))
 
 

@@ -300,6 +300,7 @@ class Renderer:
             pts = obj @ board_pose[:3, :3].T + board_pose[:3, 3]
             uv = cam.project(pts)
             truth["board"] = {"cols": scene.board.cols, "rows": scene.board.rows, "square_m": scene.board.square,
+                              "marker_m": scene.board.marker,
                               "pose": board_pose.tolist(), "object_points": obj.tolist(), "image_points": uv.tolist(),
                               "all_corners_in_view": bool(np.all((uv >= 0) & (uv <= [cam.width - 1, cam.height - 1])))}
         return truth

@@ -86,6 +86,30 @@ class Checker:
         return np.where(is_black, self.black, self.white), texture
 
 
+class CharucoTexture:
+    """A ChArUco board's texture (OpenCV's drawing, PIXELS_PER_SQUARE per square), in the chessboard's
+    frame: first inner corner at (0, 0), squares over x in [-square, (cols-1) square]; white margin outside."""
+
+    PIXELS_PER_SQUARE = 120
+
+    def __init__(self, cols, rows, square, marker, dictionary, black=0.05, white=0.85):
+        from lprf.charuco import charuco_board
+        self.cols, self.rows, self.square, self.black, self.white = cols, rows, square, black, white
+        n = self.PIXELS_PER_SQUARE
+        board = charuco_board(cols, rows, square, marker, dictionary)
+        self.image = board.generateImage((cols * n, rows * n), marginSize=0, borderBits=1) > 127
+
+    def albedo_at(self, x: np.ndarray, y: np.ndarray):
+        n = self.PIXELS_PER_SQUARE
+        i = np.floor((x / self.square + 1) * n).astype(np.int64)
+        j = np.floor((y / self.square + 1) * n).astype(np.int64)
+        inside = (i >= 0) & (i < self.cols * n) & (j >= 0) & (j < self.rows * n)
+        white = np.ones(len(x), bool)
+        white[inside] = self.image[j[inside], i[inside]]
+        texture = np.where(inside, 1 + white, 0).astype(np.int32)
+        return np.where(white, self.white, self.black), texture
+
+
 @dataclass
 class Disk:
     """A planar disk z = 0 of the given radius (the table top)."""
@@ -279,6 +303,7 @@ class BoardSpec:
     cols: int
     rows: int
     square: float
+    marker: float = 0.0        # ChArUco marker size (m); 0: a plain chessboard
 
     def object_points(self) -> np.ndarray:
         """Inner corners in the board frame, row by row, as cv2.findChessboardCorners orders them."""
@@ -311,42 +336,45 @@ def rot_z(a):
 
 # ---- the standard scenes -------------------------------------------------------------------------
 
-def chessboard_object(cols=8, rows=7, square=0.035, margin=None, name="board") -> tuple:
-    """A chessboard rectangle (with a white margin of one square by default) and its spec."""
+def chessboard_object(cols=8, rows=7, square=0.035, margin=None, name="board", marker=0.0,
+                      dictionary="DICT_5X5_100") -> tuple:
+    """A chessboard rectangle (with a white margin of one square by default) and its spec; with a marker
+    size, a ChArUco board (ArUco markers in the white squares)."""
     if cols < 3 or rows < 3 or square <= 0:
         raise SimParameterError(f"chessboard {cols}x{rows} squares of {square} m: need at least 3x3 squares "
                                 "and a positive square size")
     margin = square if margin is None else margin
-    checker = Checker(cols, rows, square)
+    checker = CharucoTexture(cols, rows, square, marker, dictionary) if marker else Checker(cols, rows, square)
     rect = Rectangle(-square - margin, (cols - 1) * square + margin, -square - margin, (rows - 1) * square + margin,
                      checker.white, checker)
-    return rect, BoardSpec(name, cols, rows, square)
+    return rect, BoardSpec(name, cols, rows, square, marker)
 
 
-def board_scene(pose_in_camera: np.ndarray, cols=8, rows=7, square=0.035, table_radius=None) -> Scene:
-    """A chessboard held at any pose in the camera frame (board frame: origin at the first inner corner,
-    z away from the camera when the board faces it)."""
-    rect, spec = chessboard_object(cols, rows, square)
+def board_scene(pose_in_camera: np.ndarray, cols=8, rows=7, square=0.035, table_radius=None, marker=0.0) -> Scene:
+    """A chessboard (ChArUco with a marker size) held at any pose in the camera frame (board frame: origin
+    at the first inner corner, z away from the camera when the board faces it)."""
+    rect, spec = chessboard_object(cols, rows, square, marker=marker)
     objects = [SceneObject("board", rect, pose_in_camera, on_table=False)]
     if table_radius:
         objects.append(SceneObject("table", Disk(table_radius)))
     return Scene(objects, spec)
 
 
-def board_on_table_scene(x=0.0, y=0.0, yaw=0.0, cols=8, rows=7, square=0.035, thickness=0.003, table_radius=0.175) -> Scene:
+def board_on_table_scene(x=0.0, y=0.0, yaw=0.0, cols=8, rows=7, square=0.035, thickness=0.003, table_radius=0.175,
+                         marker=0.0) -> Scene:
     """A chessboard lying face up on the table, turning with it. Its z axis points down into the table
     (away from a camera looking from above), matching the board frame of a board facing the camera."""
-    rect, spec = chessboard_object(cols, rows, square)
+    rect, spec = chessboard_object(cols, rows, square, marker=marker)
     pose = pose_matrix(rot_z(yaw) @ rot_x(np.pi), [x, y, thickness])
     return Scene([SceneObject("board", rect, pose), SceneObject("table", Disk(table_radius))], spec)
 
 
-def centred_board_on_table_scene(cols=12, rows=9, square=0.015, table_radius=0.175) -> Scene:
+def centred_board_on_table_scene(cols=12, rows=9, square=0.015, table_radius=0.175, marker=0.0) -> Scene:
     """A calibration board lying face up with the centre of its inner corners on the table axis (board x
     along table x, board y along table -y), so that it stays in view at every table angle."""
     ic, ir = cols - 1, rows - 1
     return board_on_table_scene(-(ic - 1) / 2 * square, (ir - 1) / 2 * square, 0.0, cols, rows, square,
-                                table_radius=table_radius)
+                                table_radius=table_radius, marker=marker)
 
 
 def table_scene(table_radius=0.175, albedo=0.6) -> Scene:
