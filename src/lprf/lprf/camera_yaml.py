@@ -32,6 +32,8 @@ def read_camera_yaml(path) -> dict:
         data = yaml.safe_load(path.read_text())
     except FileNotFoundError:
         raise LprfError(f"calibration file {path} does not exist") from None
+    except OSError as exc:
+        raise LprfError(f"calibration file {path} cannot be read: {exc.strerror}") from None
     except yaml.YAMLError as exc:
         raise LprfError(f"{path} is not valid YAML: {exc}") from None
     if not isinstance(data, dict):

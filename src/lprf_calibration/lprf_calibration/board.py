@@ -105,11 +105,10 @@ class Board:
 
 
 def to_gray(image: np.ndarray) -> np.ndarray:
-    if image.ndim == 3:
-        return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    """Mono of an 8-bit mono or RGB image (the calibration's images are RGB, as the tracker expects)."""
     if image.dtype != np.uint8:
         raise CalibrationError(f"images must be 8-bit (got {image.dtype})")
-    return image
+    return cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) if image.ndim == 3 else image
 
 
 DETECTION_SIZE = 800   # px: larger images are searched at this size, then refined at full resolution
@@ -130,7 +129,7 @@ def find_corners(image: np.ndarray, board: Board):
     Chessboards: sub-pixel inner corners in canonical order.
     The classic detector first, the sector-based one as the fallback (robust to blur and to a laser line
     across the board), both on the image reduced to DETECTION_SIZE (a failing search at 5 MP takes
-    seconds); then cornerSubPix at full resolution with a window of about a quarter of the corner spacing
+    seconds); then cornerSubPix at full resolution with a window of about half the corner spacing
     (measured on the virtual LPRF: 0.045 px RMS, against 0.25 px for the sector-based detector's own
     sub-pixel step)."""
     gray = to_gray(image)
@@ -155,6 +154,8 @@ def _find_charuco(gray, board):
     detector = cv2.aruco.CharucoDetector(board.charuco_board())
     corners, ids, _, _ = detector.detectBoard(gray)
     if ids is None or len(ids) < MIN_CHARUCO_CORNERS:
+        return None
+    if cv2.contourArea(cv2.convexHull(corners.reshape(-1, 1, 2))) < 1.0:   # all on one line: no pose from them
         return None
     order = np.argsort(ids.ravel())
     corners = corners.reshape(-1, 2)[order].astype(np.float32)

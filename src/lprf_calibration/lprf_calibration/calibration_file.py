@@ -56,12 +56,29 @@ def read_calibration(path, need=()) -> Calibration:
     lprf = extra.get("lprf") or {}
     if not isinstance(lprf, dict):
         raise CalibrationError(f"{path}: the `lprf:` section is not a mapping")
+    _check_sections(path, lprf)
     missing = [n for n in need if n not in lprf]
     if missing:
         steps = {"laser_plane": "lprf calibrate laser", "table_axis": "lprf calibrate table"}
         raise CalibrationError(f"{path} has no {', '.join(missing)} yet; run " + " and ".join(steps[m] for m in missing)
                                + " first")
     return Calibration(camera, lprf)
+
+
+def _check_sections(path, lprf: dict):
+    """The lprf sections hold what their readers take; a hand-edited file is refused with what is wrong."""
+    shapes = {"laser_plane": {"normal": 3, "d_m": 1}, "table_axis": {"point_m": 3, "direction": 3}}
+    for section, fields in shapes.items():
+        if section not in lprf:
+            continue
+        for name, size in fields.items():
+            try:
+                value = np.asarray(lprf[section][name], dtype=float)
+            except (KeyError, TypeError, ValueError):
+                raise CalibrationError(f"{path}: lprf.{section}.{name} is missing or not numeric; re-run the "
+                                       f"{section.replace('_', ' ')} step") from None
+            if value.size != size or not np.all(np.isfinite(value)):
+                raise CalibrationError(f"{path}: lprf.{section}.{name} needs {size} finite number(s)")
 
 
 def _plain(value):

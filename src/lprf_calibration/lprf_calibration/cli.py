@@ -71,7 +71,7 @@ def run(args):
     else:
         calibration = read_calibration(args.calibration)
         views = steps.load_views(args.dir, board, need_angles=args.step == "table")
-        _check_size(views, calibration, args)
+        steps.check_image_size(views, (calibration.camera["width"], calibration.camera["height"]))
         if args.step == "laser":
             result = steps.calibrate_laser_plane(views, calibration.camera_matrix, calibration.distortion)
             calibration.update("laser_plane", steps.laser_section(result))
@@ -97,10 +97,8 @@ def run_all(args):
     k, dist = camera.camera_matrix, camera.distortion
     laser_views = steps.load_views(args.laser_dir, board)
     table_views = steps.load_views(args.table_dir, board, need_angles=True)
-    for folder, views in ((args.laser_dir, laser_views), (args.table_dir, table_views)):
-        if views.image_size != camera.image_size:
-            raise LprfError(f"the images in {folder} are {views.image_size[0]}x{views.image_size[1]} but the camera "
-                            f"views are {camera.image_size[0]}x{camera.image_size[1]}; use one camera mode")
+    for views in (laser_views, table_views):
+        steps.check_image_size(views, camera.image_size)
     laser = steps.calibrate_laser_plane(laser_views, k, dist)
     table = steps.calibrate_table_axis(table_views, k, dist)
     joint = refine.refine(camera, laser, table)
@@ -121,9 +119,3 @@ def run_all(args):
         draw(result, reports / f"{out.stem}.{name}.png")
     print(f"wrote {out} and its reports in {reports}")
 
-
-def _check_size(views, calibration, args):
-    size = (calibration.camera["width"], calibration.camera["height"])
-    if views.image_size != size:
-        raise LprfError(f"the images in {args.dir} are {views.image_size[0]}x{views.image_size[1]} but {args.calibration} "
-                        f"was calibrated at {size[0]}x{size[1]}; use images of the same camera mode")

@@ -38,14 +38,15 @@ def intersect_rays_with_plane(ray_directions: np.ndarray, normal: np.ndarray, d:
 def fit_plane(points: np.ndarray) -> tuple:
     """Total-least-squares plane through 3D points (Sec. 3.4: the laser plane as the approximation of the
     traced points): the normal is the right singular vector of the centred points with the smallest singular
-    value. Returns (n, d, singular values); n points away from the origin's side (d < 0)."""
+    value. Returns (n, d, singular values, principal directions as rows); n points away from the origin's
+    side (d < 0)."""
     centre = points.mean(axis=0)
     _, s, vt = np.linalg.svd(points - centre, full_matrices=False)
     n = vt[2]
     d = -float(n @ centre)
     if d > 0:
         n, d = -n, -d
-    return n, d, s
+    return n, d, s, vt
 
 
 def relative_motion(r1, t1, r2, t2) -> tuple:
@@ -85,10 +86,15 @@ def axis_rotation(direction: np.ndarray, point: np.ndarray, angle: float) -> tup
     return r, point - r @ point
 
 
+def wrap_deg(a):
+    """Angles (deg) to [-180, 180)."""
+    return (np.asarray(a) + 180.0) % 360.0 - 180.0
+
+
 def fit_circle_3d(points: np.ndarray) -> tuple:
     """A circle through 3D points: their TLS plane, then an algebraic (Kasa) circle in it.
     Returns (centre, plane normal, radius, RMS radial residual)."""
-    n, _, _ = fit_plane(points)
+    n = fit_plane(points)[0]
     centre0 = points.mean(axis=0)
     e1 = np.cross(n, [1.0, 0.0, 0.0])
     if np.linalg.norm(e1) < 0.1:

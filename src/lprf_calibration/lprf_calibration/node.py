@@ -51,7 +51,7 @@ class CalibrationNode(Node):
         self.declare_parameter("calibration_file", "", d(description="calibration YAML to load at start; empty: none"))
         self.declare_parameter("joint_refinement", True, d(
             description="after the table-axis step, refine intrinsics, poses, plane and axis together when this node "
-                        "ran the camera and laser steps on the same board"))
+                        "ran the camera and laser steps in this session"))
         for name in ("result.fx", "result.fy", "result.cx", "result.cy", "result.rms_px",
                      "result.laser_plane_fit_rms_mm", "result.axis_residual_mm"):
             self.declare_parameter(name, 0.0, d(description="calibration result (set by the node; changes refused)"))
@@ -132,15 +132,15 @@ class CalibrationNode(Node):
         self.calibration = calibration
         k = calibration.camera_matrix
         values = {"result.fx": k[0, 0], "result.fy": k[1, 1], "result.cx": k[0, 2], "result.cy": k[1, 2],
-                  "result.rms_px": calibration.lprf.get("camera", {}).get("rms_reprojection_px", 0.0)}
+                  "result.rms_px": float(calibration.lprf.get("camera", {}).get("rms_reprojection_px", 0.0))}
         if calibration.laser_plane:
             n, dist = calibration.laser_plane
             values["result.laser_plane"] = [*n.tolist(), dist]
-            values["result.laser_plane_fit_rms_mm"] = calibration.lprf["laser_plane"]["fit_rms_mm"]
+            values["result.laser_plane_fit_rms_mm"] = float(calibration.lprf["laser_plane"].get("fit_rms_mm", 0.0))
         if calibration.table_axis:
             p, a = calibration.table_axis
             values["result.axis_point"], values["result.axis_direction"] = p.tolist(), a.tolist()
-            values["result.axis_residual_mm"] = calibration.lprf["table_axis"]["residual_mm"]
+            values["result.axis_residual_mm"] = float(calibration.lprf["table_axis"].get("residual_mm", 0.0))
         self._publishing_results = True
         try:
             results = self.set_parameters([Parameter(name, value=[float(x) for x in v] if isinstance(v, list) else float(v))
@@ -186,8 +186,9 @@ class CalibrationNode(Node):
         try:
             calibration = self._need_camera()
             folder = self._folder(request, "laser")
-            result = steps.calibrate_laser_plane(steps.load_views(folder, self._board(request, folder)),
-                                                 calibration.camera_matrix, calibration.distortion)
+            views = steps.load_views(folder, self._board(request, folder))
+            steps.check_image_size(views, (calibration.camera["width"], calibration.camera["height"]))
+            result = steps.calibrate_laser_plane(views, calibration.camera_matrix, calibration.distortion)
         except LprfError as exc:
             response.success, response.message = False, str(exc)
             return response
@@ -206,8 +207,9 @@ class CalibrationNode(Node):
             calibration = self._need_camera()
             folder = (self._collect_at_angles(list(request.capture_angles_deg)) if len(request.capture_angles_deg)
                       else self._folder(request, "table"))
-            result = steps.calibrate_table_axis(steps.load_views(folder, self._board(request, folder), need_angles=True),
-                                                calibration.camera_matrix, calibration.distortion)
+            views = steps.load_views(folder, self._board(request, folder), need_angles=True)
+            steps.check_image_size(views, (calibration.camera["width"], calibration.camera["height"]))
+            result = steps.calibrate_table_axis(views, calibration.camera_matrix, calibration.distortion)
         except LprfError as exc:
             response.success, response.message = False, str(exc)
             return response
@@ -250,6 +252,7 @@ class CalibrationNode(Node):
     def _load(self, request, response):
         try:
             self._apply(read_calibration(request.path))
+            self.step_results = {}   # a loaded calibration's views are not this session's
         except LprfError as exc:
             response.success, response.message = False, str(exc)
             return response
@@ -300,7 +303,7 @@ class CalibrationNode(Node):
             return response
         try:
             response.message = self._store(step, reply)
-        except LprfError as exc:
+        except (LprfError, ValueError) as exc:   # ValueError: a malformed image from the camera
             response.success, response.message = False, str(exc)
             return response
         response.success = True
@@ -319,6 +322,9 @@ class CalibrationNode(Node):
         for name, img in ((frame.image, image), (f"{stem}_off.png", image_array(reply.laser_off_image) if step == "laser" else None)):
             if img is None:
                 continue
+            # PNGs hold colour in OpenCV's BGR order; the folder reader turns it back into RGB.
+            if img.ndim == 3 and reply.image.encoding == "rgb8":
+                img = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
             write_bytes(folder / name, cv2.imencode(".png", img)[1].tobytes())
         if step == "laser":
             frame.laser_off = f"{stem}_off.png"

@@ -40,7 +40,8 @@ class JointCalibration:
     rms_laser_px: float
     std: dict                  # one-sigma uncertainties: fx..k3 (px / unitless), plane normal (deg), plane d (mm),
                                # axis direction (deg), axis position (mm)
-    iterations: int
+    evaluations: int
+    converged: bool            # False: stopped at MAX_EVALUATIONS (the estimate is still the best found)
 
 
 def _tangent_basis(v):
@@ -117,9 +118,10 @@ def refine(camera, laser, table) -> JointCalibration:
     kk, dist, poses, plane, _, _, _ = unpack(x0)
     base = laser_distances(kk, dist, poses, plane)
     shifted = []
-    for (r, t), uv in zip(poses[len(cam_views):], laser_uv):
+    for (r, t), uv, view in zip(poses[len(cam_views):], laser_uv, laser_views):
+        across = [1.0, 0.0] if view.laser_scan == "rows" else [0.0, 1.0]   # the tracker's error is across the line
         bn, bd = geo.board_plane(r, t)
-        pts = geo.intersect_rays_with_plane(geo.rays(uv + [1.0, 0.0], kk, dist), bn, bd)
+        pts = geo.intersect_rays_with_plane(geo.rays(uv + across, kk, dist), bn, bd)
         shifted.append(pts @ plane[0] + plane[1])
     per_px = [np.maximum(np.abs(s - b), 1e-9) for s, b in zip(shifted, base)]
     # Each kind of observation weighted by its own noise (maximum likelihood): a laser line on a speckled
@@ -173,26 +175,22 @@ def refine(camera, laser, table) -> JointCalibration:
     std["plane_d_mm"] = float(sd[i_plane + 2] * 1000)
     std["axis_direction_deg"] = float(np.degrees(np.hypot(sd[i_axis], sd[i_axis + 1])))
     std["axis_position_mm"] = float(np.hypot(sd[i_axis + 2], sd[i_axis + 3]) * 1000)
-    if n @ n0 < 0:
-        n, d = -n, -d
     # The axis point where it meets the table-top plane (the boards' faces), as in the step-wise estimate.
     normals = np.array([-r[:, 2] for r, _ in table_poses])
     plane_n = normals.mean(axis=0)
     plane_n /= np.linalg.norm(plane_n)
     plane_d = -float(np.mean([plane_n @ t for _, t in table_poses]))
     point = p - a * (plane_n @ p + plane_d) / (plane_n @ a)
-    angles_deg = table.commanded_deg + geo_wrap(np.degrees(angles) - table.commanded_deg)
+    angles_deg = table.commanded_deg + geo.wrap_deg(np.degrees(angles) - table.commanded_deg)
+    corner_xy = res[:n_corner_rows].reshape(-1, 2) * sigma_corner
     return JointCalibration(kk, np.asarray(dist), n, float(d), point, a, (plane_n, plane_d), angles_deg,
-                            float(np.sqrt(np.mean(res[:n_corner_rows] ** 2)) * sigma_corner),
-                            float(np.sqrt(np.mean(res[n_corner_rows:] ** 2)) * sigma_laser), std, int(solution.nfev))
+                            float(np.sqrt(np.mean(np.sum(corner_xy ** 2, axis=1)))),   # per point, as OpenCV's RMS
+                            float(np.sqrt(np.mean(res[n_corner_rows:] ** 2)) * sigma_laser), std, int(solution.nfev),
+                            solution.status > 0)
 
 
 def _robust_sigma(values):
     return float(max(1.4826 * np.median(np.abs(values - np.median(values))), 1e-6))
-
-
-def geo_wrap(a):
-    return (a + 180.0) % 360.0 - 180.0
 
 
 def apply_joint(calibration, joint: JointCalibration, camera_result):
@@ -215,7 +213,8 @@ def apply_joint(calibration, joint: JointCalibration, camera_result):
                                            "table_plane": {"normal": n.tolist(), "d_m": d},
                                            "recovered_deg": joint.angles_deg.tolist()})
     calibration.update("joint_refinement", {"rms_corner_px": joint.rms_corner_px, "rms_laser_px": joint.rms_laser_px,
-                                            "std": joint.std, "evaluations": joint.iterations, "stepwise": stepwise})
+                                            "std": joint.std, "evaluations": joint.evaluations, "converged": joint.converged,
+                                            "stepwise": stepwise})
 
 
 def joint_summary(joint: JointCalibration) -> str:
@@ -226,4 +225,5 @@ def joint_summary(joint: JointCalibration) -> str:
         f"cy {k[1, 2]:.2f} +- {s['cy']:.2f} px",
         f"  laser plane normal +- {s['plane_normal_deg']:.4f} deg, distance +- {s['plane_d_mm']:.4f} mm",
         f"  axis direction +- {s['axis_direction_deg']:.4f} deg, position +- {s['axis_position_mm']:.4f} mm",
-        f"  residuals: corners {joint.rms_corner_px:.3f} px, laser points {joint.rms_laser_px:.3f} px"])
+        f"  residuals: corners {joint.rms_corner_px:.3f} px, laser points {joint.rms_laser_px:.3f} px"]
+        + ([] if joint.converged else [f"  warning: stopped after {joint.evaluations} evaluations before converging"]))

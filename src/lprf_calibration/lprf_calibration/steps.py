@@ -34,7 +34,8 @@ class View:
     ids: np.ndarray | None = None        # ... and their indices in Board.object_points()
     rotation: np.ndarray | None = None   # board -> camera
     translation: np.ndarray | None = None
-    laser_uv: np.ndarray | None = None   # the laser points kept on the board (laser step)
+    laser_uv: np.ndarray | None = None   # the laser points kept on the board (laser step) ...
+    laser_scan: str = "rows"             # ... and the tracker's scan direction for them
 
 
 @dataclass
@@ -75,13 +76,27 @@ def load_views(folder, board: Board | None = None, need_angles=False) -> ViewSet
     return ViewSet(folder, board, views, size)
 
 
+def check_image_size(viewset: ViewSet, calibrated_size: tuple):
+    """The later steps need images of the size the camera was calibrated at."""
+    if viewset.image_size != tuple(calibrated_size):
+        raise CalibrationError(f"the images in {viewset.folder} are {viewset.image_size[0]}x{viewset.image_size[1]} but "
+                               f"the camera was calibrated at {calibrated_size[0]}x{calibrated_size[1]}; use images of "
+                               "the same camera mode")
+
+
 def _read(path: Path) -> np.ndarray:
+    """An 8-bit mono image, or RGB (OpenCV reads colour as BGR; the tracker's red channel is channel 0)."""
     image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if image is None:
         raise CalibrationError(f"{path} is not a readable image")
     if image.dtype != np.uint8:
         raise CalibrationError(f"{path}: {image.dtype} images are not supported; use 8-bit images")
-    return image
+    channels = 1 if image.ndim == 2 else image.shape[2]
+    if channels == 1:
+        return image.reshape(image.shape[:2])
+    if channels in (3, 4):
+        return cv2.cvtColor(image, cv2.COLOR_BGR2RGB if channels == 3 else cv2.COLOR_BGRA2RGB)
+    raise CalibrationError(f"{path} has {channels} channels; use mono or colour (RGB) images")
 
 
 def detect_boards(viewset: ViewSet, warnings: list) -> list:
@@ -132,7 +147,10 @@ def view_coverage(view: View, board: Board, image_size) -> tuple:
     w, h = image_size
     plane = board.object_points()[:, :2]
     homography = cv2.findHomography(plane[view.ids], view.corners)[0]
-    outline = cv2.perspectiveTransform(board.outline(plane).reshape(-1, 1, 2), homography).reshape(-1, 2)
+    if homography is None:   # degenerate corners (find_corners refuses collinear ones): measure what was found
+        outline = view.corners[[0, 0, -1, -1]]
+    else:
+        outline = cv2.perspectiveTransform(board.outline(plane).reshape(-1, 1, 2), homography).reshape(-1, 2)
     x, y = outline.mean(axis=0) / [w, h]
     area = cv2.contourArea(outline.astype(np.float32))
     size = np.sqrt(area / (w * h))
@@ -170,9 +188,16 @@ def calibrate_camera(viewset: ViewSet) -> CameraCalibration:
                                f"calibration needs at least {MIN_CAMERA_VIEWS} (better {RECOMMENDED_CAMERA_VIEWS}+) at "
                                "varied distances, tilts and image positions")
     obj = viewset.board.object_points().astype(np.float32)
-    rms, k, dist, rvecs, tvecs, std_intr, _, per_view = cv2.calibrateCameraExtended(
-        [obj[v.ids] for v in views], [v.corners.astype(np.float32) for v in views], viewset.image_size, None, None,
-        criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12))
+    try:
+        rms, k, dist, rvecs, tvecs, std_intr, _, per_view = cv2.calibrateCameraExtended(
+            [obj[v.ids] for v in views], [v.corners.astype(np.float32) for v in views], viewset.image_size, None, None,
+            criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12))
+    except cv2.error as exc:
+        raise CalibrationError(f"OpenCV's calibration failed on these views ({exc.err}); take views with the board "
+                               "tilted and at different positions") from None
+    if not np.all(np.isfinite(k)) or k[0, 0] <= 0 or k[1, 1] <= 0:
+        raise CalibrationError("the calibration did not converge to a valid camera (non-finite or negative focal "
+                               "length); the views do not constrain it: tilt the board more, cover the image")
     for view, rvec, tvec in zip(views, rvecs, tvecs):
         view.rotation, view.translation = cv2.Rodrigues(rvec)[0], tvec.ravel()
     dist = dist.ravel()[:5]
@@ -202,8 +227,9 @@ def _weak_data_warnings(views, viewset, cov, warnings):
     if small:
         warnings.append(f"the board is small in {len(small)} image(s) ({', '.join(small[:5])}): bring it closer")
     # Edges widen with the board's tilt too; a view is blurred when its edges are much wider than the others'.
-    whole = [v for v in views if len(v.ids) == viewset.board.corner_count and not viewset.board.charuco]
-    widths = np.array([edge_width_px(v.image, viewset.board, v.corners) for v in whole])
+    whole = [v for v in views if not viewset.board.charuco]
+    widths = np.array([edge_width_px(v.laser_off if v.laser_off is not None else v.image, viewset.board, v.corners)
+                       for v in whole])
     limit = max(5.0, 1.6 * float(np.median(widths))) if len(widths) else 0.0
     blurred = [f"{v.name} ({w:.1f} px)" for v, w in zip(whole, widths) if w > limit]
     if blurred:
@@ -212,12 +238,16 @@ def _weak_data_warnings(views, viewset, cov, warnings):
 
 def solve_pose(view: View, board: Board, camera_matrix, distortion):
     obj = board.object_points()[view.ids]
-    ok, rvec, tvec = cv2.solvePnP(obj, view.corners, camera_matrix, distortion, flags=cv2.SOLVEPNP_IPPE)
-    if ok:
-        rvec, tvec = cv2.solvePnPRefineLM(obj, view.corners, camera_matrix, distortion, rvec, tvec,
-                                          criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12))
-    if not ok:
-        raise CalibrationError(f"{view.name}: the board's pose could not be solved (PnP)")
+    try:
+        ok, rvec, tvec = cv2.solvePnP(obj, view.corners, camera_matrix, distortion, flags=cv2.SOLVEPNP_IPPE)
+        if ok:
+            rvec, tvec = cv2.solvePnPRefineLM(obj, view.corners, camera_matrix, distortion, rvec, tvec,
+                                              criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12))
+    except cv2.error:
+        ok = False
+    if not ok or not (np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec))):
+        raise CalibrationError(f"{view.name}: the board's pose could not be solved (PnP); the corners found do not "
+                               "span the board (leave the view out, or show more of the board)")
     view.rotation, view.translation = cv2.Rodrigues(rvec)[0], tvec.ravel()
 
 
@@ -254,10 +284,11 @@ def line_scan_direction(image, laser_off) -> str:
 
 def laser_points_on_board(view: View, board: Board, camera_matrix, distortion, tracker: TrackerConfig | None = None):
     """The laser line on one board pose as 3D points in the camera frame (eq. 3.4 with the board plane) and
-    their image points, kept where the board is white and at least three line widths from a square's edge
-    (an albedo step inside the profile moves its centre, physically so)."""
+    their image points, kept where the board is white and at least three line sigmas (in mm on the board)
+    from a square's edge (an albedo step inside the profile moves its centre, physically so)."""
     config = tracker or TrackerConfig(window=9)
-    config = TrackerConfig(**{**vars(config), "scan": line_scan_direction(view.image, view.laser_off)})
+    view.laser_scan = line_scan_direction(view.image, view.laser_off)
+    config = TrackerConfig(**{**vars(config), "scan": view.laser_scan})
     line = detect(view.image, config, laser_off=view.laser_off).found()
     if len(line.u) == 0:
         return np.zeros((0, 3)), np.zeros((0, 2))
@@ -272,11 +303,23 @@ def laser_points_on_board(view: View, board: Board, camera_matrix, distortion, t
     inside = np.all(np.isfinite(board_xy), axis=1) & (board_xy[:, 0] > -s) & (board_xy[:, 0] < ic * s) \
         & (board_xy[:, 1] > -s) & (board_xy[:, 1] < ir * s)
     i, j = np.floor(board_xy[:, 0] / s) + 1, np.floor(board_xy[:, 1] / s) + 1
-    white = (i + j) % 2 == 1
+    white = (i + j) % 2 == (0 if _first_square_is_white(view, board, camera_matrix, distortion) else 1)
     to_edge = np.minimum(np.abs(board_xy[:, 0] - np.round(board_xy[:, 0] / s) * s),
                          np.abs(board_xy[:, 1] - np.round(board_xy[:, 1] / s) * s))
     keep = inside & white & (to_edge > width_mm)
     return points[keep], uv[keep]
+
+
+def _first_square_is_white(view, board, camera_matrix, distortion) -> bool:
+    """Whether the square inside the first four corners is the light one (canonical order makes it dark
+    on boards with an odd total of squares; on others the image decides)."""
+    s = board.square_mm / 1000.0
+    centres = np.array([[0.5 * s, 0.5 * s, 0.0], [1.5 * s, 0.5 * s, 0.0]])
+    uv = cv2.projectPoints(centres, cv2.Rodrigues(view.rotation)[0], view.translation, camera_matrix, distortion)[0]
+    gray = to_gray(view.laser_off if view.laser_off is not None else view.image)
+    h, w = gray.shape
+    values = [gray[int(np.clip(round(v), 0, h - 1)), int(np.clip(round(u), 0, w - 1))] for u, v in uv.reshape(-1, 2)]
+    return values[0] > values[1]
 
 
 def calibrate_laser_plane(viewset: ViewSet, camera_matrix, distortion, tracker: TrackerConfig | None = None) -> LaserPlaneCalibration:
@@ -308,7 +351,7 @@ def calibrate_laser_plane(viewset: ViewSet, camera_matrix, distortion, tracker: 
                                f"(lines at least {MIN_LINE_ANGLE_DEG:g} deg apart, better 20+)")
     points = np.vstack(list(pose_points.values()))
     pose_of_point = np.concatenate([[k] * len(p) for k, p in enumerate(pose_points.values())])
-    n, d, s = geo.fit_plane(points)
+    n, d, s, vt = geo.fit_plane(points)
     spread_mm = s[1] / np.sqrt(len(points)) * 1000.0
     if spread_mm < MIN_PLANE_SPREAD_MM:
         raise CalibrationError(f"the laser points are nearly collinear (spread {spread_mm:.2f} mm across their line): "
@@ -321,7 +364,6 @@ def calibrate_laser_plane(viewset: ViewSet, camera_matrix, distortion, tracker: 
     # TLS normal covariance: sigma^2 / s_k^2 along each in-plane principal direction.
     normal_std = sigma / s[1]
     centre = points.mean(axis=0)
-    vt = np.linalg.svd(points - centre, full_matrices=False)[2]
     cov_n = sigma ** 2 * (np.outer(vt[0], vt[0]) / s[0] ** 2 + np.outer(vt[1], vt[1]) / s[1] ** 2)
     distance_std = float(np.sqrt(sigma ** 2 / len(points) + centre @ cov_n @ centre))
     return LaserPlaneCalibration(n, d, float(np.sqrt(np.mean(residual ** 2)) * 1000.0), float(np.degrees(normal_std)),
@@ -400,12 +442,10 @@ def calibrate_table_axis(viewset: ViewSet, camera_matrix, distortion) -> TableAx
     commanded = _wrap_deg(angles - angles[0])
     recovered = commanded + _wrap_deg(recovered - commanded)
     origins = np.array([v.translation for v in views])
-    circle = {}
-    if len(views) >= 3:
-        centre, normal, radius, rms = geo.fit_circle_3d(origins)
-        circle = {"centre_to_axis_mm": float(geo.point_line_distance(centre, point, direction)[0] * 1000),
-                  "normal_to_axis_deg": geo.angle_between_deg(normal, direction),
-                  "radius_mm": radius * 1000, "rms_mm": rms * 1000}
+    centre, normal, radius, rms = geo.fit_circle_3d(origins)
+    circle = {"centre_to_axis_mm": float(geo.point_line_distance(centre, point, direction)[0] * 1000),
+              "normal_to_axis_deg": geo.angle_between_deg(normal, direction),
+              "radius_mm": radius * 1000, "rms_mm": rms * 1000}
     span = np.ptp(np.unwrap(np.radians(angles)))
     if np.degrees(span) < 90:
         warnings.append(f"the table views span only {np.degrees(span):.0f} deg; 180 deg or more determine the axis "
@@ -414,8 +454,7 @@ def calibrate_table_axis(viewset: ViewSet, camera_matrix, distortion) -> TableAx
                                 commanded, recovered, circle, views, list(viewset.skipped), warnings, viewset.board)
 
 
-def _wrap_deg(a):
-    return (a + 180.0) % 360.0 - 180.0
+_wrap_deg = geo.wrap_deg
 
 
 # ---- what each step stores and prints -----------------------------------------------------------------

@@ -13,6 +13,8 @@ from lprf.camera_yaml import read_camera_yaml
 from lprf.cli import main as lprf_main
 from lprf_calibration import geometry as geo, steps
 from lprf_calibration.calibration_file import read_calibration
+from lprf_camera.calibration_set import render_calibration_set
+from lprf_camera.sim import Rig
 
 
 def truth(folder):
@@ -265,3 +267,29 @@ def test_board_definitions_are_checked():
     assert Board.from_dict({"cols": 8, "rows": 7, "square_mm": 35, "pattern": "charuco", "marker_mm": 26}).unambiguous
     with pytest.raises(CalibrationError, match="marker_mm"):
         Board.from_dict({"cols": 8, "rows": 7, "square_mm": 35, "pattern": "charuco"})
+
+
+def test_colour_laser_frames_use_the_red_channel(session, calibrated, tmp_path):
+    """An RGB camera (laser red, some green crosstalk): the laser step traces the red channel of the colour
+    PNGs, which OpenCV stores as BGR, and finds the plane as well as from mono frames."""
+    cam = calibrated[0]
+    rig = Rig().scaled(0.5).with_overrides({"sensor.pixel_format": "rgb8"})
+    render_calibration_set(rig, tmp_path, camera_views=0, laser_poses_count=3, table_angles=(), seed=11,
+                           log=lambda m: None)
+    views = steps.load_views(tmp_path / "laser")
+    assert views.views[0].image.ndim == 3
+    laser = steps.calibrate_laser_plane(views, cam.camera_matrix, cam.distortion)
+    plane = truth(tmp_path / "laser")["laser_plane"]
+    assert geo.angle_between_deg(np.array(plane["normal"]), laser.normal) < 0.05
+    assert abs(abs(laser.d) - abs(plane["d"])) * 1000 < 0.2
+
+
+def test_a_hand_edited_calibration_is_refused_with_the_reason(camera_file, session, tmp_path):
+    data = yaml.safe_load(camera_file.read_text())
+    data["lprf"]["laser_plane"] = {"normal": "up", "d_m": -0.3}
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump(data))
+    out = tmp_path / "t.yaml"
+    expect_error(["calibrate", "table", session / "table", "--calibration", bad, "--out", out], out,
+                 "lprf.laser_plane.normal")
+    expect_error(["calibrate", "table", session / "table", "--calibration", tmp_path, "--out", out], out, "cannot be read")

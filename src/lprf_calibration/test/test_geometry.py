@@ -44,7 +44,7 @@ def test_fit_plane_recovers_the_plane(normal, offset, noise, seed):
     rng = np.random.default_rng(seed)
     basis = np.linalg.svd(normal[None, :])[2][1:]
     pts = offset * normal + rng.uniform(-0.2, 0.2, (200, 2)) @ basis + rng.normal(0, noise, (200, 1)) * normal
-    n, d, _ = geo.fit_plane(pts)
+    n, d, _, _ = geo.fit_plane(pts)
     # Five standard deviations of the TLS estimate: noise / (RMS spread * sqrt(N)) for the normal.
     normal_std = noise / (0.4 / np.sqrt(12) * np.sqrt(len(pts)))
     assert geo.angle_between_deg(n, normal) < 1e-6 + 5 * np.degrees(normal_std)
