@@ -20,6 +20,7 @@ from scipy.sparse import lil_matrix
 
 from . import geometry as geo
 from .board import CalibrationError
+from .steps import board_x_at_zero
 
 MAX_EVALUATIONS = 30
 VERBOSE = 0
@@ -35,6 +36,7 @@ class JointCalibration:
     axis_point: np.ndarray
     axis_direction: np.ndarray
     table_plane: tuple
+    x_axis: np.ndarray         # the board's x axis at table angle 0 (camera frame)
     angles_deg: np.ndarray
     rms_corner_px: float
     rms_laser_px: float
@@ -183,7 +185,8 @@ def refine(camera, laser, table) -> JointCalibration:
     point = p - a * (plane_n @ p + plane_d) / (plane_n @ a)
     angles_deg = table.commanded_deg + geo.wrap_deg(np.degrees(angles) - table.commanded_deg)
     corner_xy = res[:n_corner_rows].reshape(-1, 2) * sigma_corner
-    return JointCalibration(kk, np.asarray(dist), n, float(d), point, a, (plane_n, plane_d), angles_deg,
+    x_axis = board_x_at_zero(table_poses[0][0], a, table.first_angle_deg)
+    return JointCalibration(kk, np.asarray(dist), n, float(d), point, a, (plane_n, plane_d), x_axis, angles_deg,
                             float(np.sqrt(np.mean(np.sum(corner_xy ** 2, axis=1)))),   # per point, as OpenCV's RMS
                             float(np.sqrt(np.mean(res[n_corner_rows:] ** 2)) * sigma_laser), std, int(solution.nfev),
                             solution.status > 0)
@@ -210,6 +213,7 @@ def apply_joint(calibration, joint: JointCalibration, camera_result):
                                             "distance_std_mm": joint.std["plane_d_mm"]})
     n, d = joint.table_plane
     calibration.lprf["table_axis"].update({"point_m": joint.axis_point.tolist(), "direction": joint.axis_direction.tolist(),
+                                           "x_axis_at_zero": joint.x_axis.tolist(),
                                            "table_plane": {"normal": n.tolist(), "d_m": d},
                                            "recovered_deg": joint.angles_deg.tolist()})
     calibration.update("joint_refinement", {"rms_corner_px": joint.rms_corner_px, "rms_laser_px": joint.rms_laser_px,

@@ -381,10 +381,12 @@ class TableAxisCalibration:
     commanded_deg: np.ndarray
     recovered_deg: np.ndarray
     circle: dict                   # cross-check: circle through the board origins
+    x_axis: np.ndarray             # the board's x axis at table angle 0 (camera frame, perpendicular to the axis)
     views: list
     skipped: list
     warnings: list
     board: Board | None = None
+    first_angle_deg: float = 0.0   # the table angle of the first view (commanded and recovered are relative to it)
 
 
 def camera_frame_motion(r_i, t_i, r_j, t_j):
@@ -450,8 +452,19 @@ def calibrate_table_axis(viewset: ViewSet, camera_matrix, distortion) -> TableAx
     if np.degrees(span) < 90:
         warnings.append(f"the table views span only {np.degrees(span):.0f} deg; 180 deg or more determine the axis "
                         "position much better")
+    x_axis = board_x_at_zero(first.rotation, direction, angles[0])
     return TableAxisCalibration(point, direction, (plane_n, plane_d), float(np.sqrt(np.mean(np.concatenate(residuals) ** 2)) * 1000),
-                                commanded, recovered, circle, views, list(viewset.skipped), warnings, viewset.board)
+                                commanded, recovered, circle, x_axis, views, list(viewset.skipped), warnings,
+                                viewset.board, float(angles[0]))
+
+
+def board_x_at_zero(rotation, direction, angle_deg) -> np.ndarray:
+    """The board's x axis (camera frame) turned back from table angle `angle_deg` to 0 and made
+    perpendicular to the axis: the table frame's x axis (the reconstruction's object frame)."""
+    back, _ = geo.axis_rotation(direction, np.zeros(3), -np.radians(angle_deg))
+    x = back @ rotation[:, 0]
+    x = x - (x @ direction) * direction
+    return x / np.linalg.norm(x)
 
 
 _wrap_deg = geo.wrap_deg
@@ -502,7 +515,7 @@ def table_section(cal: TableAxisCalibration) -> dict:
     return {"point_m": cal.point.tolist(), "direction": cal.direction.tolist(),
             "table_plane": {"normal": n.tolist(), "d_m": d}, "residual_mm": cal.residual_mm,
             "commanded_deg": cal.commanded_deg.tolist(), "recovered_deg": cal.recovered_deg.tolist(),
-            "circle_check": cal.circle, "images_skipped": cal.skipped, "warnings": cal.warnings}
+            "x_axis_at_zero": cal.x_axis.tolist(), "circle_check": cal.circle, "images_skipped": cal.skipped, "warnings": cal.warnings}
 
 
 def table_summary(cal: TableAxisCalibration) -> str:

@@ -75,6 +75,9 @@ def test_table_axis_within_the_targets(session, calibrated):
     assert geo.point_line_distance(axis.point, p_true, a_true)[0] * 1000 < 0.2   # (see the laser test)
     assert np.max(np.abs(axis.recovered_deg - axis.commanded_deg)) < 0.05
     assert axis.circle["centre_to_axis_mm"] < 0.2 and axis.residual_mm < 0.1
+    # The table frame's x axis (the board's x at table angle 0) is the simulated table's x axis.
+    x_true = np.array(truth(session / "table")["camera_from_table"])[:3, 0]
+    assert geo.angle_between_deg(x_true, axis.x_axis) < 0.05 and x_true @ axis.x_axis > 0
 
 
 def test_joint_refinement_within_the_targets_with_consistent_uncertainties(session, calibrated):
@@ -94,6 +97,7 @@ def test_joint_refinement_within_the_targets_with_consistent_uncertainties(sessi
     assert abs(abs(joint.plane_d) - abs(plane["d"])) * 1000 < 0.2          # half resolution: see the laser test
     assert geo.angle_between_deg(a_true, joint.axis_direction) < 0.05
     assert geo.point_line_distance(joint.axis_point, p_true, a_true)[0] * 1000 < 0.2
+    assert geo.angle_between_deg(np.array(truth(session / "table")["camera_from_table"])[:3, 0], joint.x_axis) < 0.05
     # The reported standard deviations are honest: the true errors are within four of them.
     for name, err in errors.items():
         assert abs(err) < 4 * joint.std[name] + 1e-6, (name, err, joint.std[name])
