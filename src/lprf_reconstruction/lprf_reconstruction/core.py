@@ -1,0 +1,88 @@
+"""Reconstruction (thesis Secs. 3.3 and 3.6): tracked line points -> viewing rays -> the laser plane
+(eq. 3.4) -> 3D points in the camera optical frame; each cut turned back by its table angle about the
+calibrated axis into the table (object) frame `lprf_table`: origin where the axis meets the table top (the
+board's face in the axis step, less the board's thickness), z up along the axis, x the board's x axis at
+table angle 0."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from lprf.errors import LprfError
+from lprf_calibration import geometry as geo
+from lprf_calibration.calibration_file import Calibration
+
+TABLE_FRAME = "lprf_table"
+CAMERA_FRAME = "lprf_camera_optical_frame"
+
+
+class ReconstructionError(LprfError):
+    pass
+
+
+@dataclass
+class Model:
+    camera_matrix: np.ndarray
+    distortion: np.ndarray
+    image_size: tuple                 # (width, height) the camera was calibrated at
+    plane_normal: np.ndarray
+    plane_d: float
+    axis_point: np.ndarray | None     # on the table top (camera frame, m)
+    axis_direction: np.ndarray | None
+    table_rotation: np.ndarray | None  # rows: the table frame's axes in camera coordinates
+
+    @classmethod
+    def from_calibration(cls, calibration: Calibration, board_thickness_mm: float = 0.0) -> "Model":
+        if calibration.laser_plane is None:
+            raise ReconstructionError("the calibration has no laser plane: run the laser step "
+                                      "(lprf calibrate laser, or /lprf/calibration/calibrate_laser_plane) first")
+        if not 0.0 <= board_thickness_mm < 100.0:
+            raise ReconstructionError(f"board thickness {board_thickness_mm} mm: give 0 to 100 mm")
+        n, d = calibration.laser_plane
+        size = (int(calibration.camera["width"]), int(calibration.camera["height"]))
+        point = direction = rotation = None
+        if calibration.table_axis is not None:
+            point, direction = calibration.table_axis
+            x = calibration.lprf["table_axis"].get("x_axis_at_zero")
+            if x is None:
+                raise ReconstructionError("the calibration's table axis has no x_axis_at_zero (an older file); "
+                                          "re-run the table step")
+            x = np.asarray(x, float)
+            point = point - direction * board_thickness_mm / 1000.0
+            rotation = np.stack([x, np.cross(direction, x), direction])
+        return cls(calibration.camera_matrix, calibration.distortion, size, n, d, point, direction, rotation)
+
+    @property
+    def has_table(self) -> bool:
+        return self.table_rotation is not None
+
+
+def triangulate(model: Model, u: np.ndarray, v: np.ndarray, undistorted: bool = False) -> np.ndarray:
+    """Camera-plane triangulation (eq. 3.4): the points (N x 3, camera optical frame, m) where the rays of
+    the image points meet the laser plane; rays nearly parallel to the plane give NaN. `undistorted`: the
+    points were already undistorted with the camera model (pixel coordinates of the ideal pinhole)."""
+    uv = np.column_stack([np.asarray(u, float), np.asarray(v, float)])
+    if undistorted:
+        rays = np.column_stack([uv, np.ones(len(uv))]) @ np.linalg.inv(model.camera_matrix).T
+    else:
+        rays = geo.rays(uv, model.camera_matrix, model.distortion)
+    return geo.intersect_rays_with_plane(rays, model.plane_normal, model.plane_d)
+
+
+def to_table(model: Model, points: np.ndarray, angle: float) -> np.ndarray:
+    """Camera-frame points of a cut taken at table angle `angle` (rad) in the table frame: turned back by
+    -angle about the axis (thesis Sec. 3.6, the rotation L about a line through a point; the thesis prints its
+    translation with misplaced parentheses, here t = p - R p), then expressed in the table's axes."""
+    if not model.has_table:
+        raise ReconstructionError("the calibration has no table axis: run the table step first, or keep cuts in "
+                                  "the camera frame")
+    rotation, shift = geo.axis_rotation(model.axis_direction, model.axis_point, -angle)
+    at_zero = points @ rotation.T + shift
+    return (at_zero - model.axis_point) @ model.table_rotation.T
+
+
+def check_image_size(model: Model, width: int, height: int):
+    if (width, height) != model.image_size:
+        raise ReconstructionError(f"a {width}x{height} line cannot be triangulated with a calibration made at "
+                                  f"{model.image_size[0]}x{model.image_size[1]}; calibrate at this resolution")
