@@ -8,6 +8,10 @@
   <license>Apache-2.0</license>
 
   <exec_depend>lprf</exec_depend>
+  <exec_depend>lprf_camera</exec_depend>
+  <exec_depend>lprf_tracker</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>lprf_interfaces</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>

@@ -61,8 +61,8 @@ def load_views(folder, board: Board | None = None, need_angles=False) -> ViewSet
         if need_angles and frame.table_angle_deg is None:
             raise CalibrationError(f"{folder}: frame {frame.image} has no table_angle_deg; the table-axis step needs "
                                    "the commanded angle of every frame")
-        image = _read(folder / frame.image)
-        off = _read(folder / frame.laser_off) if frame.laser_off else None
+        image = read_image(folder / frame.image)
+        off = read_image(folder / frame.laser_off) if frame.laser_off else None
         for name, img in ((frame.image, image), (frame.laser_off, off)):
             if img is None:
                 continue
@@ -84,7 +84,7 @@ def check_image_size(viewset: ViewSet, calibrated_size: tuple):
                                "the same camera mode")
 
 
-def _read(path: Path) -> np.ndarray:
+def read_image(path: Path) -> np.ndarray:
     """An 8-bit mono image, or RGB (OpenCV reads colour as BGR; the tracker's red channel is channel 0)."""
     image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if image is None:

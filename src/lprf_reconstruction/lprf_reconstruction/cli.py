@@ -1,0 +1,133 @@
+"""`lprf reconstruct DIR --calibration calib.yaml --out scan.ply` (offline, on an image folder) and
+`lprf view scan.ply --out scan.png`."""
+from __future__ import annotations
+
+import datetime
+import time
+from pathlib import Path
+
+import numpy as np
+
+from lprf.errors import LprfError
+
+
+def register(sub):
+    rec = sub.add_parser("reconstruct", help="triangulate an image folder into a point cloud (PLY)",
+                         description="Tracks the laser line in every frame of DIR (manifest.yaml; laser_off images "
+                                     "are subtracted), triangulates it with the calibration's laser plane and turns "
+                                     "each cut by its table_angle_deg into the table frame. Writes a binary PLY "
+                                     "(x, y, z in metres, intensity, angle in rad) and <out>.json with the metadata.")
+    rec.add_argument("dir")
+    rec.add_argument("--calibration", required=True)
+    rec.add_argument("--out", required=True, help="PLY to write")
+    rec.add_argument("--frame", choices=("table", "camera"), default="table",
+                     help="table: the object frame lprf_table (needs the table axis and per-frame angles); "
+                          "camera: lprf_camera_optical_frame")
+    rec.add_argument("--board-thickness-mm", type=float, default=0.0,
+                     help="thickness of the board used in the axis step: the table top lies this far below it")
+    rec.add_argument("--crop", action="store_true", help="track only the rows the calibration corners covered")
+    rec.add_argument("--window", type=int, default=9, help="tracker fit window, px (odd)")
+    rec.add_argument("--min-peak", type=float, default=20.0,
+                     help="tracker: least line peak above the row's background, DN; without laser-off frames raise it "
+                          "above the brightest ambient-lit edges")
+    rec.set_defaults(handler=run_reconstruct)
+    view = sub.add_parser("view", help="render a PLY point cloud to a PNG picture")
+    view.add_argument("ply")
+    view.add_argument("--out", required=True, help="PNG to write")
+    view.add_argument("--max-points", type=int, default=200_000, help="subsample to at most this many points")
+    view.set_defaults(handler=run_view)
+
+
+def run_reconstruct(args):
+    from lprf_calibration.calibration_file import read_calibration
+    from lprf_calibration.steps import read_image
+    from lprf_camera.manifest import read_manifest
+    from lprf_tracker import TrackerConfig, detect
+    from lprf_tracker.core import roi_from_region
+
+    from .core import CAMERA_FRAME, TABLE_FRAME, Model, check_image_size, to_table, triangulate
+    from .ply import write_scan
+
+    calibration = read_calibration(args.calibration, need=("laser_plane",) + (("table_axis",) if args.frame == "table" else ()))
+    model = Model.from_calibration(calibration, args.board_thickness_mm)
+    folder = Path(args.dir)
+    manifest = read_manifest(folder)
+    if args.frame == "table":
+        missing = [f.image for f in manifest.frames if f.table_angle_deg is None]
+        if missing:
+            raise LprfError(f"{len(missing)} frame(s) have no table_angle_deg (first: {missing[0]}); the table frame "
+                            "needs each cut's angle, or use --frame camera")
+    angles = [f.table_angle_deg for f in manifest.frames if f.table_angle_deg is not None]
+    if any(b < a for a, b in zip(angles, angles[1:])):
+        print("warning: the table angles are not in increasing order; each cut uses its own angle, as given")
+    config = TrackerConfig(window=args.window, min_peak=args.min_peak)
+    region = calibration.lprf.get("calibrated_region")
+    if args.crop:
+        if not region:
+            raise LprfError(f"--crop: {args.calibration} has no calibrated region (run the camera step)")
+        config = TrackerConfig(window=args.window, min_peak=args.min_peak, roi=roi_from_region(region, config.scan))
+    config.validate((model.image_size[1], model.image_size[0]))
+    started = time.perf_counter()
+    parts, cuts = [], 0
+    for frame in manifest.frames:
+        image = read_image(folder / frame.image)
+        check_image_size(model, image.shape[1], image.shape[0])
+        off = read_image(folder / frame.laser_off) if frame.laser_off else None
+        line = detect(image, config, laser_off=off).found()
+        points = triangulate(model, line.u, line.v)
+        angle = np.radians(frame.table_angle_deg or 0.0)
+        if args.frame == "table":
+            points = to_table(model, points, angle)
+        ok = np.all(np.isfinite(points), axis=1)
+        parts.append((points[ok], line.peak[ok], np.full(ok.sum(), angle)))
+        cuts += 1
+    points = np.vstack([p for p, _, _ in parts]) if parts else np.zeros((0, 3))
+    intensity = np.concatenate([i for _, i, _ in parts]) if parts else np.zeros(0)
+    angle = np.concatenate([a for _, _, a in parts]) if parts else np.zeros(0)
+    metadata = {"frame_id": TABLE_FRAME if args.frame == "table" else CAMERA_FRAME, "source": str(folder),
+                "calibration": str(Path(args.calibration).resolve()), "calibration_data": calibration.lprf,
+                "cuts": cuts, "points": int(len(points)), "angles_deg": angles,
+                "board_thickness_mm": args.board_thickness_mm, "cropped": bool(args.crop),
+                "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
+    write_scan(args.out, points, intensity, angle, metadata)
+    print(f"{cuts} cut(s), {len(points)} points in {time.perf_counter() - started:.1f} s; wrote {args.out} and "
+          f"{args.out}.json ({metadata['frame_id']})")
+
+
+def run_view(args):
+    import io
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from lprf.fileio import write_bytes
+
+    from .ply import read_ply
+
+    if args.max_points < 1:
+        raise LprfError("--max-points must be at least 1")
+    cloud = read_ply(args.ply)
+    if not {"x", "y", "z"} <= set(cloud):
+        raise LprfError(f"{args.ply} has no x, y, z fields")
+    xyz = np.column_stack([cloud["x"], cloud["y"], cloud["z"]]) * 1000.0
+    if len(xyz) == 0:
+        raise LprfError(f"{args.ply} holds no points")
+    if len(xyz) > args.max_points:
+        xyz = xyz[np.random.default_rng(0).choice(len(xyz), args.max_points, replace=False)]
+    fig = plt.figure(figsize=(8, 7))
+    ax = fig.add_subplot(projection="3d")
+    ax.scatter(xyz[:, 0], xyz[:, 1], xyz[:, 2], c=xyz[:, 2], s=0.3, cmap="viridis")
+    span = np.ptp(xyz, axis=0).max() / 2
+    centre = (xyz.max(axis=0) + xyz.min(axis=0)) / 2
+    for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):
+        setter(c - span, c + span)
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    ax.set_zlabel("z (mm)")
+    ax.set_title(f"{Path(args.ply).name}: {len(cloud['x'])} points")
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=100)
+    plt.close(fig)
+    write_bytes(args.out, buffer.getvalue())
+    print(f"wrote {args.out}")

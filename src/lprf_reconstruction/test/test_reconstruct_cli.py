@@ -1,0 +1,79 @@
+"""`lprf reconstruct` and `lprf view` on a rendered 360-degree cube scan, against the true surface."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from lprf.cli import main as lprf_main
+from lprf_calibration.calibration_file import Calibration
+from lprf_camera.sim import scene as scenes
+from lprf_reconstruction.ply import read_ply
+
+YAW, X, Y = 0.3, 0.01, -0.02
+
+
+@pytest.fixture(scope="module")
+def scan(tmp_path_factory):
+    """12 cuts of the thesis cube at 648x486 with noise (no speckle), laser-off/on pairs, and the simulator's
+    exact calibration (this tests the reconstruction, not the calibration)."""
+    out = tmp_path_factory.mktemp("cube")
+    assert lprf_main(["sim", "render", "cube", "--out", str(out), "--angles", "0:360:30", "--scale", "0.25",
+                      "--place", f"{X},{Y},{np.degrees(YAW)}", "--laser", "pair"]) == 0
+    truth = json.loads((out / "frame_0000.truth.json").read_text())
+    cam, table, plane = truth["camera"], np.array(truth["camera_from_table"]), truth["laser_plane"]
+    Calibration({"width": cam["width"], "height": cam["height"], "camera_matrix": cam["camera_matrix"],
+                 "distortion_coefficients": cam["distortion_coefficients"]},
+                {"laser_plane": {"normal": plane["normal"], "d_m": plane["d"]},
+                 "table_axis": {"point_m": table[:3, 3].tolist(), "direction": table[:3, 2].tolist(),
+                                "x_axis_at_zero": table[:3, 0].tolist()}}).write(out / "calib.yaml")
+    return out
+
+
+def surface_distance(points):
+    """Distance (m) to the nearer of the table top (z = 0) and the cube (its faces' planes, table frame)."""
+    cube = scenes.frustum_cube()
+    pose = scenes.pose_matrix(scenes.rot_z(YAW), [X, Y, 0.0])
+    local = (points - pose[:3, 3]) @ pose[:3, :3]
+    to_cube = np.abs(np.max(local @ cube.normals.T - cube.offsets, axis=1))
+    return np.minimum(np.abs(points[:, 2]), to_cube)
+
+
+def test_reconstructed_scan_lies_on_the_true_surface(scan, tmp_path, capsys):
+    out = tmp_path / "scan.ply"
+    assert lprf_main(["reconstruct", str(scan), "--calibration", str(scan / "calib.yaml"), "--out", str(out)]) == 0
+    assert "12 cut(s)" in capsys.readouterr().out
+    cloud = read_ply(out)
+    points = np.column_stack([cloud["x"], cloud["y"], cloud["z"]])
+    assert len(points) > 3000 and set(cloud) == {"x", "y", "z", "intensity", "angle"}
+    distance = surface_distance(points) * 1000
+    assert np.sqrt(np.mean(distance ** 2)) < 0.1, np.sqrt(np.mean(distance ** 2))
+    assert np.mean(distance > 0.5) < 0.01    # edges and the line's ends
+    meta = json.loads(out.with_suffix(".ply.json").read_text())
+    assert meta["frame_id"] == "lprf_table" and meta["cuts"] == 12 and meta["points"] == len(points)
+    png = tmp_path / "scan.png"
+    assert lprf_main(["view", str(out), "--out", str(png)]) == 0
+    assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+def run(*args):
+    return subprocess.run([sys.executable, "-m", "lprf.cli", *map(str, args)], capture_output=True, text=True, timeout=120)
+
+
+def test_bad_reconstruction_input(scan, tmp_path):
+    out = tmp_path / "scan.ply"
+    from lprf_calibration.calibration_file import read_calibration
+    camera_only = tmp_path / "camera.yaml"
+    full = read_calibration(scan / "calib.yaml")
+    Calibration(full.camera, {}).write(camera_only)
+    cases = [(["reconstruct", scan, "--calibration", camera_only, "--out", out], "laser"),
+             (["reconstruct", scan, "--calibration", tmp_path / "none.yaml", "--out", out], "does not exist"),
+             (["reconstruct", tmp_path, "--calibration", scan / "calib.yaml", "--out", out], "manifest.yaml"),
+             (["reconstruct", scan, "--calibration", scan / "calib.yaml", "--out", out, "--crop"], "calibrated region"),
+             (["reconstruct", scan, "--calibration", scan / "calib.yaml", "--out", out, "--window", "4"], "odd"),
+             (["view", tmp_path / "none.ply", "--out", tmp_path / "x.png"], "cannot be read")]
+    for args, words in cases:
+        result = run(*args)
+        assert result.returncode == 2 and words in result.stderr and "Traceback" not in result.stderr, result.stderr
+    assert not out.exists()
