@@ -86,3 +86,35 @@ def check_image_size(model: Model, width: int, height: int):
     if (width, height) != model.image_size:
         raise ReconstructionError(f"a {width}x{height} line cannot be triangulated with a calibration made at "
                                   f"{model.image_size[0]}x{model.image_size[1]}; calibrate at this resolution")
+
+
+def angle_at(stamps: np.ndarray, angles: np.ndarray, t: float, max_gap: float = 0.1):
+    """The table angle at time t, interpolated between the table states around it (continuous rotation;
+    angles unwrapped first), or None when t is outside the states or farther than max_gap s from them."""
+    stamps, angles = np.asarray(stamps, float), np.unwrap(np.asarray(angles, float))
+    if len(stamps) == 0 or t < stamps[0] - max_gap or t > stamps[-1] + max_gap:
+        return None
+    k = np.searchsorted(stamps, t)
+    neighbours = stamps[max(k - 1, 0):k + 1]
+    if np.min(np.abs(neighbours - t)) > max_gap:
+        return None
+    return float(np.interp(t, stamps, angles))
+
+
+def cloud_array(points: np.ndarray, intensity: np.ndarray, angle: float) -> np.ndarray:
+    """The packed point records of a PointCloud2 (x, y, z, intensity, angle; float32, little endian)."""
+    out = np.empty(len(points), dtype=CLOUD_DTYPE)
+    out["x"], out["y"], out["z"] = points[:, 0], points[:, 1], points[:, 2]
+    out["intensity"], out["angle"] = intensity, angle
+    return out
+
+
+CLOUD_DTYPE = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("intensity", "<f4"), ("angle", "<f4")])
+
+
+def quaternion_matrix(q) -> np.ndarray:
+    """Rotation matrix of a unit quaternion (x, y, z, w), as ROS writes them."""
+    x, y, z, w = np.asarray(q, float) / np.linalg.norm(q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
