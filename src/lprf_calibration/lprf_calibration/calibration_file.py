@@ -40,6 +40,17 @@ class Calibration:
         axis = self.lprf.get("table_axis")
         return None if not axis else (np.asarray(axis["point_m"], float), np.asarray(axis["direction"], float))
 
+    @classmethod
+    def from_sim_truth(cls, truth: dict) -> "Calibration":
+        """The virtual LPRF's exact model (a frame's ground truth) as a calibration: for testing what comes
+        after the calibration, and as the reference the calibration is measured against."""
+        cam, table, plane = truth["camera"], np.array(truth["camera_from_table"]), truth["laser_plane"]
+        return cls({"width": cam["width"], "height": cam["height"], "camera_matrix": cam["camera_matrix"],
+                    "distortion_coefficients": cam["distortion_coefficients"]},
+                   {"laser_plane": {"normal": plane["normal"], "d_m": plane["d"]},
+                    "table_axis": {"point_m": table[:3, 3].tolist(), "direction": table[:3, 2].tolist(),
+                                   "x_axis_at_zero": table[:3, 0].tolist()}})
+
     def update(self, section: str, values: dict):
         self.lprf[section] = values
         self.lprf["version"] = FORMAT_VERSION

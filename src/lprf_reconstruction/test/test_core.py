@@ -11,15 +11,8 @@ from lprf_reconstruction.core import Model, ReconstructionError, check_image_siz
 
 
 def truth_calibration(truth) -> Calibration:
-    """A calibration holding the simulator's exact model (the reconstruction under test, not the calibration)."""
-    cam = truth["camera"]
-    table = np.array(truth["camera_from_table"])
-    plane = truth["laser_plane"]
-    return Calibration({"width": cam["width"], "height": cam["height"], "camera_matrix": cam["camera_matrix"],
-                        "distortion_coefficients": cam["distortion_coefficients"]},
-                       {"laser_plane": {"normal": plane["normal"], "d_m": plane["d"]},
-                        "table_axis": {"point_m": table[:3, 3].tolist(), "direction": table[:3, 2].tolist(),
-                                       "x_axis_at_zero": table[:3, 0].tolist()}})
+    """The simulator's exact model (this tests the reconstruction, not the calibration)."""
+    return Calibration.from_sim_truth(truth)
 
 
 @pytest.fixture(scope="module")

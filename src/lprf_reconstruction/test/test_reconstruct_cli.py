@@ -21,13 +21,7 @@ def scan(tmp_path_factory):
     out = tmp_path_factory.mktemp("cube")
     assert lprf_main(["sim", "render", "cube", "--out", str(out), "--angles", "0:360:30", "--scale", "0.25",
                       "--place", f"{X},{Y},{np.degrees(YAW)}", "--laser", "pair"]) == 0
-    truth = json.loads((out / "frame_0000.truth.json").read_text())
-    cam, table, plane = truth["camera"], np.array(truth["camera_from_table"]), truth["laser_plane"]
-    Calibration({"width": cam["width"], "height": cam["height"], "camera_matrix": cam["camera_matrix"],
-                 "distortion_coefficients": cam["distortion_coefficients"]},
-                {"laser_plane": {"normal": plane["normal"], "d_m": plane["d"]},
-                 "table_axis": {"point_m": table[:3, 3].tolist(), "direction": table[:3, 2].tolist(),
-                                "x_axis_at_zero": table[:3, 0].tolist()}}).write(out / "calib.yaml")
+    Calibration.from_sim_truth(json.loads((out / "frame_0000.truth.json").read_text())).write(out / "calib.yaml")
     return out
 
 

@@ -1,6 +1,5 @@
 """The reconstruction node in its own process over DDS: LaserLines of rendered frames in, PointCloud2 cuts
 out, checked against the frames' true surface points in the camera, table and a custom output frame."""
-import json
 import threading
 
 import numpy as np
@@ -18,12 +17,7 @@ from lprf_reconstruction.core import CLOUD_DTYPE, quaternion_matrix
 def frame_and_calibration(tmp_path_factory):
     out = tmp_path_factory.mktemp("rec")
     truth = Renderer(Rig().scaled(0.25)).render(scenes.cube_scene(0.3), np.radians(40), noise=False).truth
-    cam, table, plane = truth["camera"], np.array(truth["camera_from_table"]), truth["laser_plane"]
-    Calibration({"width": cam["width"], "height": cam["height"], "camera_matrix": cam["camera_matrix"],
-                 "distortion_coefficients": cam["distortion_coefficients"]},
-                {"laser_plane": {"normal": plane["normal"], "d_m": plane["d"]},
-                 "table_axis": {"point_m": table[:3, 3].tolist(), "direction": table[:3, 2].tolist(),
-                                "x_axis_at_zero": table[:3, 0].tolist()}}).write(out / "calib.yaml")
+    Calibration.from_sim_truth(truth).write(out / "calib.yaml")
     return truth, out / "calib.yaml"
 
 
