@@ -30,6 +30,10 @@ def register(sub):
     rec.add_argument("--min-peak", type=float, default=20.0,
                      help="tracker: least line peak above the row's background, DN; without laser-off frames raise it "
                           "above the brightest ambient-lit edges")
+    rec.add_argument("--volume", metavar="RADIUS_MM,HEIGHT_MM",
+                     help="table frame: keep only points inside this cylinder about the axis (the scanning volume)")
+    rec.add_argument("--remove-table", type=float, metavar="MM",
+                     help="table frame: drop points within this distance of the table top")
     rec.set_defaults(handler=run_reconstruct)
     view = sub.add_parser("view", help="render a PLY point cloud to a PNG picture")
     view.add_argument("ply")
@@ -45,7 +49,8 @@ def run_reconstruct(args):
     from lprf_tracker import TrackerConfig, detect
     from lprf_tracker.core import roi_from_region
 
-    from .core import CAMERA_FRAME, TABLE_FRAME, Model, check_image_size, to_table, triangulate
+    from .core import (CAMERA_FRAME, TABLE_FRAME, Model, check_image_size, in_scan_volume, off_table_top, to_table,
+                       triangulate)
     from .ply import write_scan
 
     calibration = read_calibration(args.calibration, need=("laser_plane",) + (("table_axis",) if args.frame == "table" else ()))
@@ -67,6 +72,11 @@ def run_reconstruct(args):
             raise LprfError(f"--crop: {args.calibration} has no calibrated region (run the camera step)")
         config = TrackerConfig(window=args.window, min_peak=args.min_peak, roi=roi_from_region(region, config.scan))
     config.validate((model.image_size[1], model.image_size[0]))
+    volume = _volume(args.volume) if args.volume else None
+    if (volume or args.remove_table is not None) and args.frame != "table":
+        raise LprfError("--volume and --remove-table work in the table frame; drop --frame camera")
+    if args.remove_table is not None and args.remove_table < 0:
+        raise LprfError("--remove-table takes a distance in mm >= 0")
     started = time.perf_counter()
     parts, cuts = [], 0
     for frame in manifest.frames:
@@ -79,6 +89,10 @@ def run_reconstruct(args):
         if args.frame == "table":
             points = to_table(model, points, angle)
         ok = np.all(np.isfinite(points), axis=1)
+        if volume:
+            ok &= in_scan_volume(points, *volume)
+        if args.remove_table is not None:
+            ok &= off_table_top(points, args.remove_table / 1000.0)
         parts.append((points[ok], line.peak[ok], np.full(ok.sum(), angle)))
         cuts += 1
     points = np.vstack([p for p, _, _ in parts]) if parts else np.zeros((0, 3))
@@ -88,10 +102,21 @@ def run_reconstruct(args):
                 "calibration": str(Path(args.calibration).resolve()), "calibration_data": calibration.lprf,
                 "cuts": cuts, "points": int(len(points)), "angles_deg": angles,
                 "board_thickness_mm": args.board_thickness_mm, "cropped": bool(args.crop),
+                "scan_volume_mm": args.volume, "table_removed_mm": args.remove_table,
                 "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
     write_scan(args.out, points, intensity, angle, metadata)
     print(f"{cuts} cut(s), {len(points)} points in {time.perf_counter() - started:.1f} s; wrote {args.out} and "
           f"{args.out}.json ({metadata['frame_id']})")
+
+
+def _volume(text):
+    try:
+        radius, height = (float(x) for x in text.split(","))
+    except ValueError:
+        raise LprfError(f"--volume '{text}': give RADIUS_MM,HEIGHT_MM, e.g. 150,150") from None
+    if radius <= 0 or height <= 0:
+        raise LprfError(f"--volume '{text}': radius and height must be positive")
+    return radius / 1000.0, height / 1000.0
 
 
 def run_view(args):

@@ -118,3 +118,14 @@ def quaternion_matrix(q) -> np.ndarray:
     return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
                      [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def in_scan_volume(points: np.ndarray, radius: float, height: float) -> np.ndarray:
+    """Mask of table-frame points inside the cylinder of the scanning volume (radius about the axis, from
+    the table top up to height, m)."""
+    return (np.hypot(points[:, 0], points[:, 1]) <= radius) & (points[:, 2] >= -1e-3) & (points[:, 2] <= height)
+
+
+def off_table_top(points: np.ndarray, tolerance: float) -> np.ndarray:
+    """Mask of table-frame points farther than tolerance (m) from the table top z = 0."""
+    return np.abs(points[:, 2]) > tolerance

@@ -51,6 +51,21 @@ def test_reconstructed_scan_lies_on_the_true_surface(scan, tmp_path, capsys):
     assert png.read_bytes()[:4] == b"\x89PNG"
 
 
+def test_scan_volume_and_table_top_filters(scan, tmp_path):
+    out = tmp_path / "cube.ply"
+    assert lprf_main(["reconstruct", str(scan), "--calibration", str(scan / "calib.yaml"), "--out", str(out),
+                      "--volume", "90,100", "--remove-table", "1.0"]) == 0
+    cloud = read_ply(out)
+    points = np.column_stack([cloud["x"], cloud["y"], cloud["z"]])
+    assert len(points) > 1000
+    assert np.all(np.hypot(points[:, 0], points[:, 1]) <= 0.090) and np.all(points[:, 2] > 0.001)
+    # What is left is the cube: within 0.5 mm of its faces.
+    cube = scenes.frustum_cube()
+    pose = scenes.pose_matrix(scenes.rot_z(YAW), [X, Y, 0.0])
+    local = (points - pose[:3, 3]) @ pose[:3, :3]
+    assert np.mean(np.abs(np.max(local @ cube.normals.T - cube.offsets, axis=1)) < 0.0005) > 0.99
+
+
 def run(*args):
     return subprocess.run([sys.executable, "-m", "lprf.cli", *map(str, args)], capture_output=True, text=True, timeout=120)
 
@@ -66,6 +81,9 @@ def test_bad_reconstruction_input(scan, tmp_path):
              (["reconstruct", tmp_path, "--calibration", scan / "calib.yaml", "--out", out], "manifest.yaml"),
              (["reconstruct", scan, "--calibration", scan / "calib.yaml", "--out", out, "--crop"], "calibrated region"),
              (["reconstruct", scan, "--calibration", scan / "calib.yaml", "--out", out, "--window", "4"], "odd"),
+             (["reconstruct", scan, "--calibration", scan / "calib.yaml", "--out", out, "--volume", "90"], "RADIUS_MM"),
+             (["reconstruct", scan, "--calibration", scan / "calib.yaml", "--out", out, "--volume", "90,100",
+               "--frame", "camera"], "table frame"),
              (["view", tmp_path / "none.ply", "--out", tmp_path / "x.png"], "cannot be read")]
     for args, words in cases:
         result = run(*args)
