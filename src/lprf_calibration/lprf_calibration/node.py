@@ -35,6 +35,8 @@ from .board import Board, find_corners
 from .calibration_file import Calibration, read_calibration
 
 STEP_FOLDERS = ("camera", "laser", "table")
+SETTLE_ATTEMPTS = 5
+SETTLED_DEG = 0.05   # a captured frame's table angle within this of where the table stopped
 
 
 class CalibrationNode(Node):
@@ -278,11 +280,22 @@ class CalibrationNode(Node):
             outcome = self._wait_future(handle.get_result_async(), 120.0, f"the table did not reach {angle:g} deg")
             if not outcome.result.success:
                 raise LprfError(f"turning the table to {angle:g} deg failed: {outcome.result.message}")
+            self._store("table", self._capture_at_rest(angle, outcome.result.final_angle), folder)
+        return folder
+
+    def _capture_at_rest(self, angle, final_angle):
+        """A laser-off frame taken with the table at its final angle: a frame begun while the table still
+        moved (or before the camera heard it stop) carries another angle and is taken again, as is a missed one."""
+        problem = ""
+        for _ in range(SETTLE_ATTEMPTS):   # a missed frame or one begun before the table stopped is taken again
             reply, reason = self._call(self.capture, Capture.Request(laser=Capture.Request.LASER_OFF), 30.0)
             if reply is None or not reply.success or not reply.table_angle_valid:
-                raise LprfError(f"capture at {angle:g} deg failed: {reason or reply.message or 'no table angle'}")
-            self._store("table", reply, folder)
-        return folder
+                problem = reason or reply.message or "the frame has no table angle (is the table node running?)"
+            elif abs(np.degrees(np.angle(np.exp(1j * (reply.table_angle - final_angle))))) > SETTLED_DEG:
+                problem = f"the frames showed the table at {np.degrees(reply.table_angle):.2f} deg, not at rest"
+            else:
+                return reply
+        raise LprfError(f"capture at {angle:g} deg failed {SETTLE_ATTEMPTS} times: {problem}")
 
     def _wait_future(self, future, timeout, failure):
         done = threading.Event()

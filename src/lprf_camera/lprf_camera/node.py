@@ -55,6 +55,9 @@ def make_backend(node) -> object:
     raise CameraError(f"unknown backend '{kind}'; choose one of: {', '.join(BACKENDS)}")
 
 
+CAPTURE_TIMEOUT_S = 5.0
+
+
 class CameraNode(Node):
     def __init__(self):
         super().__init__("lprf_camera")
@@ -111,6 +114,7 @@ class CameraNode(Node):
         self._clock_offset = None  # camera clock -> node clock, fixed at the first camera stamp
         self._shape = None
         self._rate_window = []
+        self._frame_interval = 0.0   # between the last two frames: a slow source (the simulator) sets the waits
         self._latest = None
         self._frame_cond = threading.Condition()
         self._stop = threading.Event()
@@ -180,6 +184,8 @@ class CameraNode(Node):
         self._shape = frame.image.shape
         self.counts["frames"] += 1
         now = time.monotonic()
+        if self._rate_window:
+            self._frame_interval = now - self._rate_window[-1]
         self._rate_window = [t for t in self._rate_window if now - t < 2.0] + [now]
         stamp = stamp_from_seconds(frame.stamp + self._stamp_offset(frame.stamp)) if frame.stamp is not None \
             else self.get_clock().now().to_msg()
@@ -208,7 +214,12 @@ class CameraNode(Node):
         return camera_info_msg(self.info, stamp, self.frame_id)
 
     # ---- services ---------------------------------------------------------------------------------
-    def _next_frame(self, timeout=5.0):
+    def _capture_timeout(self) -> float:
+        """How long a capture waits for a new frame: 5 s, or three frame intervals of a slower source."""
+        return max(CAPTURE_TIMEOUT_S, 3.0 * self._frame_interval)
+
+    def _next_frame(self):
+        timeout = self._capture_timeout()
         with self._frame_cond:
             seen = self._latest[2] if self._latest else 0
             if not self._frame_cond.wait_for(lambda: self._latest and self._latest[2] > seen, timeout):
@@ -232,7 +243,7 @@ class CameraNode(Node):
                 self._next_frame()
                 on = self._next_frame()
                 if off is None or on is None:
-                    response.message = f"no frame within 5 s ({self.status_text})"
+                    response.message = f"no frame within {self._capture_timeout():.1f} s ({self.status_text})"
                     return response
                 response.laser_off_image = image_msg(off[0].image, off[0].encoding, off[1], self.frame_id)
                 chosen = on
@@ -242,7 +253,7 @@ class CameraNode(Node):
                     self._next_frame()
                 chosen = self._next_frame()
                 if chosen is None:
-                    response.message = f"no frame within 5 s ({self.status_text})"
+                    response.message = f"no frame within {self._capture_timeout():.1f} s ({self.status_text})"
                     return response
             frame, stamp, _ = chosen
             response.image = image_msg(frame.image, frame.encoding, stamp, self.frame_id)
