@@ -191,12 +191,13 @@ def _canonical(gray, corners, board):
     # The neighbouring square, of the other colour: to the right, or below on a board one square wide inside.
     step = 1 if ic >= 3 else ic
     second = corners[[step, step + 1, ic + step, ic + step + 1]].mean(axis=0)
-    if _sample(gray, first) > _sample(gray, second):
+    if sample_gray(gray, first) > sample_gray(gray, second):
         corners = corners[::-1].copy()
     return corners
 
 
-def _sample(gray, point):
+def sample_gray(gray, point) -> float:
+    """The mean of the 3x3 pixels around an image point (0 outside the image)."""
     x, y = int(round(point[0])), int(round(point[1]))
     h, w = gray.shape
     patch = gray[max(y - 1, 0):min(y + 2, h), max(x - 1, 0):min(x + 2, w)]

@@ -91,16 +91,20 @@ def wrap_deg(a):
     return (np.asarray(a) + 180.0) % 360.0 - 180.0
 
 
+def perpendicular_basis(v: np.ndarray) -> tuple:
+    """Two unit vectors perpendicular to the unit vector v and to each other."""
+    helper = np.eye(3)[int(np.argmin(np.abs(v)))]
+    e1 = np.cross(v, helper)
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(v, e1)
+
+
 def fit_circle_3d(points: np.ndarray) -> tuple:
     """A circle through 3D points: their TLS plane, then an algebraic (Kasa) circle in it.
     Returns (centre, plane normal, radius, RMS radial residual)."""
     n = fit_plane(points)[0]
     centre0 = points.mean(axis=0)
-    e1 = np.cross(n, [1.0, 0.0, 0.0])
-    if np.linalg.norm(e1) < 0.1:
-        e1 = np.cross(n, [0.0, 1.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(n, e1)
+    e1, e2 = perpendicular_basis(n)
     q = np.column_stack([(points - centre0) @ e1, (points - centre0) @ e2])
     a = np.column_stack([2 * q, np.ones(len(q))])
     sol, *_ = np.linalg.lstsq(a, (q ** 2).sum(axis=1), rcond=None)

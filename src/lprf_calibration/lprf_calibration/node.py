@@ -99,6 +99,12 @@ class CalibrationNode(Node):
     def _folder(self, request, step) -> Path:
         return Path(request.source_dir) if request.source_dir else Path(self.get_parameter("session_dir").value) / step
 
+    def _views(self, request, folder: Path, calibration: Calibration, need_angles=False):
+        """The frames of a laser or table step, of the size the camera was calibrated at."""
+        views = steps.load_views(folder, self._board(request, folder), need_angles=need_angles)
+        steps.check_image_size(views, (calibration.camera["width"], calibration.camera["height"]))
+        return views
+
     def _need_camera(self):
         if self.calibration is None:
             raise LprfError("no camera calibration yet: call /lprf/calibration/calibrate_camera or /lprf/calibration/load first")
@@ -187,9 +193,7 @@ class CalibrationNode(Node):
     def _laser(self, request, response):
         try:
             calibration = self._need_camera()
-            folder = self._folder(request, "laser")
-            views = steps.load_views(folder, self._board(request, folder))
-            steps.check_image_size(views, (calibration.camera["width"], calibration.camera["height"]))
+            views = self._views(request, self._folder(request, "laser"), calibration)
             result = steps.calibrate_laser_plane(views, calibration.camera_matrix, calibration.distortion)
         except LprfError as exc:
             response.success, response.message = False, str(exc)
@@ -209,8 +213,7 @@ class CalibrationNode(Node):
             calibration = self._need_camera()
             folder = (self._collect_at_angles(list(request.capture_angles_deg)) if len(request.capture_angles_deg)
                       else self._folder(request, "table"))
-            views = steps.load_views(folder, self._board(request, folder), need_angles=True)
-            steps.check_image_size(views, (calibration.camera["width"], calibration.camera["height"]))
+            views = self._views(request, folder, calibration, need_angles=True)
             result = steps.calibrate_table_axis(views, calibration.camera_matrix, calibration.distortion)
         except LprfError as exc:
             response.success, response.message = False, str(exc)

@@ -46,14 +46,6 @@ class JointCalibration:
     converged: bool            # False: stopped at MAX_EVALUATIONS (the estimate is still the best found)
 
 
-def _tangent_basis(v):
-    """Two unit vectors perpendicular to v (and to each other)."""
-    helper = np.eye(3)[int(np.argmin(np.abs(v)))]
-    e1 = np.cross(v, helper)
-    e1 /= np.linalg.norm(e1)
-    return e1, np.cross(v, e1)
-
-
 def refine(camera, laser, table) -> JointCalibration:
     """`camera`, `laser`, `table`: the step-wise results (their views carry corners, ids and poses; each
     set may use its own board)."""
@@ -62,8 +54,8 @@ def refine(camera, laser, table) -> JointCalibration:
         raise CalibrationError("the joint refinement needs the camera, laser and table steps' data")
     n0, d0 = laser.normal, laser.d
     a0, p0 = table.direction, table.point
-    ne1, ne2 = _tangent_basis(n0)
-    ae1, ae2 = _tangent_basis(a0)
+    ne1, ne2 = geo.perpendicular_basis(n0)
+    ae1, ae2 = geo.perpendicular_basis(a0)
     free_views = cam_views + laser_views
     n_int, n_free, n_tab = 9, 6 * len(free_views), len(table_views)
     # x = [intrinsics | free poses | plane (2 tilt, d) | axis (2 tilt, 2 shift) | table view-0 pose | angles 1..]

@@ -76,9 +76,7 @@ def table_report(cal, path):
     angles.set_ylabel("recovered - commanded (deg)")
     angles.grid(True)
     a = cal.direction
-    e1 = np.cross(a, [1.0, 0, 0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(a, e1)
+    e1, e2 = geo.perpendicular_basis(a)
     origins = np.array([v.translation for v in cal.views]) - cal.point
     circle.plot(origins @ e1 * 1000, origins @ e2 * 1000, "o", label="board origins")
     radius = np.mean(geo.point_line_distance(origins, np.zeros(3), a)) * 1000

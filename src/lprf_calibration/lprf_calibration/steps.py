@@ -13,7 +13,7 @@ from lprf_camera.manifest import read_manifest
 from lprf_tracker import TrackerConfig, detect
 
 from . import geometry as geo
-from .board import Board, CalibrationError, edge_width_px, find_corners, to_gray
+from .board import Board, CalibrationError, edge_width_px, find_corners, sample_gray, to_gray
 
 MIN_CAMERA_VIEWS = 6          # 9 intrinsic parameters + 6 per view: fewer views leave the distortion unstable
 RECOMMENDED_CAMERA_VIEWS = 12
@@ -317,9 +317,8 @@ def _first_square_is_white(view, board, camera_matrix, distortion) -> bool:
     centres = np.array([[0.5 * s, 0.5 * s, 0.0], [1.5 * s, 0.5 * s, 0.0]])
     uv = cv2.projectPoints(centres, cv2.Rodrigues(view.rotation)[0], view.translation, camera_matrix, distortion)[0]
     gray = to_gray(view.laser_off if view.laser_off is not None else view.image)
-    h, w = gray.shape
-    values = [gray[int(np.clip(round(v), 0, h - 1)), int(np.clip(round(u), 0, w - 1))] for u, v in uv.reshape(-1, 2)]
-    return values[0] > values[1]
+    first, second = (sample_gray(gray, p) for p in uv.reshape(-1, 2))
+    return first > second
 
 
 def calibrate_laser_plane(viewset: ViewSet, camera_matrix, distortion, tracker: TrackerConfig | None = None) -> LaserPlaneCalibration:

@@ -7,6 +7,7 @@
 - table/: the board lying on the table, centred on the axis, at several table angles, laser off."""
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import numpy as np
@@ -93,14 +94,16 @@ def render_calibration_set(rig, out, board=(12, 9, 0.015), camera_views=20, lase
     out = Path(out)
     folders = {}
 
-    def shoot(folder, stem, scene, angle=0.0, pair=False, laser=False, count=[0]):
-        count[0] += 1
+    shots = itertools.count(1)   # every frame its own noise seeds
+
+    def shoot(folder, stem, scene, angle=0.0, pair=False, laser=False):
+        k = next(shots)
         frame = ManifestFrame(image=f"{stem}.png", truth=f"{stem}.truth.json", laser=laser or pair)
         if pair:
-            off = renderer.render(scene, np.radians(angle), laser_on=False, seed=seed * 1000 + 2 * count[0], noise=noise)
+            off = renderer.render(scene, np.radians(angle), laser_on=False, seed=seed * 1000 + 2 * k, noise=noise)
             write_png(folder / f"{stem}_off.png", off.image)
             frame.laser_off = f"{stem}_off.png"
-        shot = renderer.render(scene, np.radians(angle), laser_on=laser or pair, seed=seed * 1000 + 2 * count[0] + 1,
+        shot = renderer.render(scene, np.radians(angle), laser_on=laser or pair, seed=seed * 1000 + 2 * k + 1,
                                noise=noise)
         write_png(folder / frame.image, shot.image)
         write_json(folder / frame.truth, shot.truth)

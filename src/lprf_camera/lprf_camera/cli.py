@@ -135,13 +135,18 @@ def build_scene(args):
     return scenes.table_scene()
 
 
-def run_render(args):
+def rig_from_args(args) -> Rig:
+    """The rig of `--set` overrides binned by `--scale`."""
     rig = Rig().with_overrides(parse_overrides(args.set))
     if args.scale != 1.0:
         if not (0.05 <= args.scale <= 1.0):
             raise LprfError(f"--scale {args.scale}: use a factor between 0.05 and 1")
         rig = rig.scaled(args.scale)
-    renderer = Renderer(rig)
+    return rig
+
+
+def run_render(args):
+    renderer = Renderer(rig_from_args(args))
     scene = build_scene(args)
     angles = parse_angles(args.angles)
     out = Path(args.out)
@@ -169,11 +174,7 @@ def run_render(args):
 
 def run_calibration_set(args):
     from .calibration_set import render_calibration_set
-    rig = Rig().with_overrides(parse_overrides(args.set))
-    if args.scale != 1.0:
-        if not (0.05 <= args.scale <= 1.0):
-            raise LprfError(f"--scale {args.scale}: use a factor between 0.05 and 1")
-        rig = rig.scaled(args.scale)
+    rig = rig_from_args(args)
     cols, rows, square = _floats(args.board, 3, "--board")
     if args.camera_views < 1 or args.laser_poses < 1:
         raise LprfError("--camera-views and --laser-poses must be at least 1")

@@ -65,12 +65,12 @@ def run_reconstruct(args):
     angles = [f.table_angle_deg for f in manifest.frames if f.table_angle_deg is not None]
     if any(b < a for a, b in zip(angles, angles[1:])):
         print("warning: the table angles are not in increasing order; each cut uses its own angle, as given")
-    config = TrackerConfig(window=args.window, min_peak=args.min_peak)
     region = calibration.lprf.get("calibrated_region")
+    if args.crop and not region:
+        raise LprfError(f"--crop: {args.calibration} has no calibrated region (run the camera step)")
+    config = TrackerConfig(window=args.window, min_peak=args.min_peak)
     if args.crop:
-        if not region:
-            raise LprfError(f"--crop: {args.calibration} has no calibrated region (run the camera step)")
-        config = TrackerConfig(window=args.window, min_peak=args.min_peak, roi=roi_from_region(region, config.scan))
+        config.roi = roi_from_region(region, config.scan)
     config.validate((model.image_size[1], model.image_size[0]))
     volume = _volume(args.volume) if args.volume else None
     if (volume or args.remove_table is not None) and args.frame != "table":
