@@ -16,6 +16,7 @@ from lprf_camera.sim import Renderer, Rig
 from lprf_reconstruction.core import Model, cloud_array, to_table, triangulate
 from lprf_reconstruction.node import cloud_msg
 from lprf_reconstruction.ply import write_scan
+from lprf_reconstruction.scan import ScanCloud
 
 
 def model():
@@ -64,12 +65,13 @@ def main():
     for cuts in (1000,):
         with tempfile.TemporaryDirectory() as tmp:
             t = time.perf_counter()
-            parts = [to_table(m, triangulate(m, u, v), a) for a in np.linspace(0, 2 * np.pi, cuts, endpoint=False)]
-            cloud = np.vstack(parts)
-            write_scan(Path(tmp) / "scan.ply", cloud, np.full(len(cloud), 150.0), np.zeros(len(cloud)), {"cuts": cuts})
+            cloud = ScanCloud("lprf_table")
+            for a in np.linspace(0, 2 * np.pi, cuts, endpoint=False):
+                cloud.add(cloud_array(to_table(m, triangulate(m, u, v), a), peak, a), a)
+            write_scan(Path(tmp) / "scan.ply", cloud.records(), cloud.metadata())
             seconds = time.perf_counter() - t
             size = (Path(tmp) / "scan.ply").stat().st_size
-        print(f"{cuts} cuts x {rows} points ({len(cloud) / 1e6:.2f} M) assembled + PLY written: {seconds:.2f} s, "
+        print(f"{cuts} cuts x {rows} points ({cloud.points / 1e6:.2f} M) assembled + PLY written: {seconds:.2f} s, "
               f"{size / 1e6:.0f} MB; peak RSS so far {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")
 
 

@@ -3,6 +3,7 @@ and the virtual LPRF. Pure Python/numpy; the node (lprf_camera.node) only conver
 from __future__ import annotations
 
 import abc
+import dataclasses
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -11,6 +12,8 @@ import cv2
 import numpy as np
 
 from lprf.errors import LprfError
+
+MAX_EXTRAPOLATION_S = 0.2
 
 PIXEL_FORMATS = ("mono8", "rgb8", "bgr8", "bayer_rggb8")
 
@@ -61,8 +64,12 @@ class CameraBackend(abc.ABC):
         simulator) obey; a real rig switches the laser by its own line (lprf_camera.laser)."""
         self.laser_on = on
 
-    def set_table_angle(self, angle: float):
-        """The table's current angle (only the simulator needs it)."""
+    # Frame stamps in seconds of the system clock (the node's clock) need no mapping to it.
+    stamps_on_system_clock = False
+
+    def set_table_state(self, angle: float, velocity: float, stamp: float):
+        """The table's latest state: angle (rad), velocity (rad/s) at stamp (s, system clock). Only the
+        simulator needs it."""
 
     # Conversions shared by every backend: BGR/grey from OpenCV-like sources to the requested format.
     def convert(self, image: np.ndarray) -> tuple:
@@ -198,7 +205,7 @@ class SimBackend(CameraBackend):
                  noise: bool = True):
         super().__init__(settings)
         self.scene_name, self.scale, self.overrides, self.noise = scene, scale, overrides or {}, noise
-        self.angle = 0.0
+        self.table_state = (0.0, 0.0, 0.0)
         self.sequence = 0
 
     def open(self):
@@ -219,12 +226,21 @@ class SimBackend(CameraBackend):
         cam = self.renderer.camera
         return f"virtual LPRF, scene {self.scene_name}, {cam.width}x{cam.height}"
 
-    def set_table_angle(self, angle):
-        self.angle = float(angle)
+    stamps_on_system_clock = True
+
+    def set_table_state(self, angle, velocity, stamp):
+        self.table_state = (float(angle), float(velocity), float(stamp))
+
+    def _angle_at(self, t):
+        """The table's angle at exposure time t, carried on from its latest state at its velocity, so
+        frames of a turning table show it where it is (bounded: a stale state is not extrapolated)."""
+        angle, velocity, stamp = self.table_state
+        return angle + velocity * min(max(t - stamp, 0.0), MAX_EXTRAPOLATION_S)
 
     def grab(self):
         self._pacer.wait()
-        angle, laser = self.angle, self.laser_on
+        exposure = time.time()
+        angle, laser = self._angle_at(exposure), self.laser_on
         key = (round(angle, 6), laser)
         frame = self._cache.get(key)
         if frame is None:
@@ -237,7 +253,7 @@ class SimBackend(CameraBackend):
             if len(self._cache) > 64:
                 self._cache.clear()
             self._cache[key] = frame
-        return frame
+        return dataclasses.replace(frame, stamp=exposure)
 
     def camera_info(self) -> dict:
         """The simulator knows its exact calibration."""

@@ -105,7 +105,7 @@ class CameraNode(Node):
         self.create_service(SetBool, "/lprf/camera/set_laser", self._set_laser, callback_group=group)
         # camera_info_manager's convention: calibration tools push a new model to the running camera.
         self.create_service(SetCameraInfo, "/lprf/camera/set_camera_info", self._set_camera_info, callback_group=group)
-        self.create_subscription(TableState, "/lprf/table/state", lambda m: self.backend.set_table_angle(m.angle), 10,
+        self.create_subscription(TableState, "/lprf/table/state", self._on_table_state, 10,
                                  callback_group=group)
         self.create_timer(1.0, self._publish_diagnostics, callback_group=group)
 
@@ -199,8 +199,13 @@ class CameraNode(Node):
         if self.info_pub.get_subscription_count() > 0:
             self.info_pub.publish(self._info_msg(frame, stamp))
 
+    def _on_table_state(self, msg):
+        self.backend.set_table_state(msg.angle, msg.velocity, msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+
     def _stamp_offset(self, camera_stamp):
         """Camera clocks start anywhere: map the first camera stamp to the node's clock, keep their spacing."""
+        if self.backend.stamps_on_system_clock:
+            return 0.0
         if self._clock_offset is None:
             self._clock_offset = self.get_clock().now().nanoseconds * 1e-9 - camera_stamp
         return self._clock_offset

@@ -2,7 +2,6 @@
 `lprf view scan.ply --out scan.png`."""
 from __future__ import annotations
 
-import datetime
 import time
 from pathlib import Path
 
@@ -34,6 +33,9 @@ def register(sub):
                      help="table frame: keep only points inside this cylinder about the axis (the scanning volume)")
     rec.add_argument("--remove-table", type=float, metavar="MM",
                      help="table frame: drop points within this distance of the table top")
+    rec.add_argument("--merge-mm", type=float, default=0.0, metavar="MM",
+                     help="table frame: merge the double coverage (a point seen again from the other half-turn "
+                          "within this distance is averaged into the first, not kept twice); 0: off")
     rec.set_defaults(handler=run_reconstruct)
     view = sub.add_parser("view", help="render a PLY point cloud to a PNG picture")
     view.add_argument("ply")
@@ -49,9 +51,9 @@ def run_reconstruct(args):
     from lprf_tracker import TrackerConfig, detect
     from lprf_tracker.core import roi_from_region
 
-    from .core import (CAMERA_FRAME, TABLE_FRAME, Model, check_image_size, in_scan_volume, off_table_top, to_table,
-                       triangulate)
+    from .core import CAMERA_FRAME, TABLE_FRAME, Model, check_image_size, cloud_array, to_table, triangulate
     from .ply import write_scan
+    from .scan import Filters, ScanCloud, merge_double_coverage
 
     calibration = read_calibration(args.calibration, need=("laser_plane",) + (("table_axis",) if args.frame == "table" else ()))
     model = Model.from_calibration(calibration, args.board_thickness_mm)
@@ -72,13 +74,14 @@ def run_reconstruct(args):
     if args.crop:
         config.roi = roi_from_region(region, config.scan)
     config.validate((model.image_size[1], model.image_size[0]))
-    volume = _volume(args.volume) if args.volume else None
-    if (volume or args.remove_table is not None) and args.frame != "table":
-        raise LprfError("--volume and --remove-table work in the table frame; drop --frame camera")
-    if args.remove_table is not None and args.remove_table < 0:
-        raise LprfError("--remove-table takes a distance in mm >= 0")
+    radius, height = _volume(args.volume) if args.volume else (None, None)
+    filters = Filters(radius, height, None if args.remove_table is None else args.remove_table / 1000.0)
+    if (filters.active or args.merge_mm) and args.frame != "table":
+        raise LprfError("--volume, --remove-table and --merge-mm work in the table frame; drop --frame camera")
+    if args.merge_mm < 0:
+        raise LprfError("--merge-mm takes a distance in mm >= 0")
     started = time.perf_counter()
-    parts, cuts = [], 0
+    cloud = ScanCloud(TABLE_FRAME if args.frame == "table" else CAMERA_FRAME)
     for frame in manifest.frames:
         image = read_image(folder / frame.image)
         check_image_size(model, image.shape[1], image.shape[0])
@@ -88,25 +91,17 @@ def run_reconstruct(args):
         angle = np.radians(frame.table_angle_deg or 0.0)
         if args.frame == "table":
             points = to_table(model, points, angle)
-        ok = np.all(np.isfinite(points), axis=1)
-        if volume:
-            ok &= in_scan_volume(points, *volume)
-        if args.remove_table is not None:
-            ok &= off_table_top(points, args.remove_table / 1000.0)
-        parts.append((points[ok], line.peak[ok], np.full(ok.sum(), angle)))
-        cuts += 1
-    points = np.vstack([p for p, _, _ in parts]) if parts else np.zeros((0, 3))
-    intensity = np.concatenate([i for _, i, _ in parts]) if parts else np.zeros(0)
-    angle = np.concatenate([a for _, _, a in parts]) if parts else np.zeros(0)
-    metadata = {"frame_id": TABLE_FRAME if args.frame == "table" else CAMERA_FRAME, "source": str(folder),
-                "calibration": str(Path(args.calibration).resolve()), "calibration_data": calibration.lprf,
-                "cuts": cuts, "points": int(len(points)), "angles_deg": angles,
-                "board_thickness_mm": args.board_thickness_mm, "cropped": bool(args.crop),
-                "scan_volume_mm": args.volume, "table_removed_mm": args.remove_table,
-                "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
-    write_scan(args.out, points, intensity, angle, metadata)
-    print(f"{cuts} cut(s), {len(points)} points in {time.perf_counter() - started:.1f} s; wrote {args.out} and "
-          f"{args.out}.json ({metadata['frame_id']})")
+        ok = filters.keep(points)
+        cloud.add(cloud_array(points[ok], line.peak[ok], angle), angle)
+    records, merged = merge_double_coverage(cloud.records(), args.merge_mm / 1000.0)
+    metadata = cloud.metadata(source=str(folder), calibration=str(Path(args.calibration).resolve()),
+                              calibration_data=calibration.lprf, board_thickness_mm=args.board_thickness_mm,
+                              cropped=bool(args.crop), merged_points=merged, merge_mm=args.merge_mm,
+                              **filters.describe())
+    metadata["points"] = len(records)
+    write_scan(args.out, records, metadata)
+    print(f"{cloud.cuts} cut(s), {len(records)} points ({merged} merged) in {time.perf_counter() - started:.1f} s; "
+          f"wrote {args.out} and {args.out}.json ({cloud.frame_id})")
 
 
 def _volume(text):

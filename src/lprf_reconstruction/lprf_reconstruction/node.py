@@ -1,16 +1,26 @@
 """The reconstruction node: each LaserLine on /lprf/laser_line -> a PointCloud2 cut on /lprf/cloud
 (sensor-data QoS, the image's stamp), in the camera optical frame, the table frame, or an output frame
-(e.g. the robot's base) given by a static transform from the camera frame."""
+(e.g. the robot's base) given by a static transform from the camera frame. The Scan action turns the table
+(the table node's RotateTable) and accumulates the cuts into a full scan in the table frame: published on
+/lprf/scan (transient-local) and saved as PLY + metadata JSON; SaveScan saves it again, or a partial one."""
 from __future__ import annotations
 
-import collections
+import math
+import threading
+import time
+from pathlib import Path
 
 import numpy as np
+from lprf_interfaces.action import RotateTable, Scan
 from lprf_interfaces.msg import LaserLine, TableState
-from rcl_interfaces.msg import ParameterDescriptor
+from lprf_interfaces.srv import SaveScan
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rclpy.action import ActionClient, ActionServer, CancelResponse
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import PointCloud2, PointField
+from std_srvs.srv import SetBool
 
 from lprf.errors import LprfError
 from lprf.node_main import run_node
@@ -18,17 +28,35 @@ from lprf_calibration.calibration_file import read_calibration
 
 from .core import (CAMERA_FRAME, CLOUD_DTYPE, TABLE_FRAME, Model, ReconstructionError, angle_at, check_image_size,
                    cloud_array, quaternion_matrix, to_table, triangulate)
+from .ply import write_scan
+from .scan import Filters, ScanCloud, check_continuous, merge_double_coverage, step_angles
 
 FRAMES = ("camera", "table", "custom")
+STATE_HISTORY_S = 120.0
+FEEDBACK_PERIOD_S = 0.2
+
+
+def _seconds(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def _range(description, lo, hi):
+    return ParameterDescriptor(description=description,
+                               floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi, step=0.0)])
+
+
+class ScanAborted(Exception):
+    """The scan stopped early (cancel, a table fault, no lines): what was captured is kept."""
 
 
 class ReconstructionNode(Node):
     def __init__(self):
         super().__init__("lprf_reconstruction")
         d = ParameterDescriptor
-        self.declare_parameter("calibration_file", "", d(description="lprf calibration YAML (laser plane; table axis "
-                                                                         "for the table frame)"))
-        self.declare_parameter("board_thickness_mm", 0.0, d(description="board thickness in the axis step, mm"))
+        self.declare_parameter("calibration_file", "", d(
+            description="lprf calibration YAML (laser plane; table axis for the table frame and scans); may be set "
+                        "while running (e.g. after calibrating); empty: lines are dropped until one is given"))
+        self.declare_parameter("board_thickness_mm", 0.0, _range("board thickness in the axis step, mm", 0.0, 100.0))
         self.declare_parameter("frame", "camera", d(description="camera, table or custom (output_frame_id with the "
                                                                 "transform output_translation / output_rotation)"))
         self.declare_parameter("output_frame_id", "base_link", d(description="custom frame: its name"))
@@ -36,50 +64,135 @@ class ReconstructionNode(Node):
                                d(description="custom frame: the camera optical frame's origin in it, m"))
         self.declare_parameter("output_rotation", [0.0, 0.0, 0.0, 1.0],
                                d(description="custom frame: the camera optical frame's orientation in it (x, y, z, w)"))
-        def value(name):
-            return self.get_parameter(name).value
-        path = value("calibration_file")
-        if not path:
-            raise LprfError("calibration_file is empty: give the calibration YAML (lprf calibrate ...) with "
-                            "-p calibration_file:=calib.yaml")
-        self.model = Model.from_calibration(read_calibration(path), value("board_thickness_mm"))
-        self.frame = value("frame")
+        self.declare_parameter("scan.output_dir", "lprf_scans", d(description="where scans are saved by default"))
+        self.declare_parameter("scan.settle_s", 0.3, _range("step scans: wait after each turn before the cut, s",
+                                                           0.0, 60.0))
+        self.declare_parameter("scan.line_timeout_s", 10.0, _range("longest wait for a laser line, s", 0.5, 600.0))
+        self.declare_parameter("scan.volume_radius_mm", 0.0, _range(
+            "scans: keep points within this radius of the axis, mm; 0: no volume filter", 0.0, 10000.0))
+        self.declare_parameter("scan.volume_height_mm", 0.0, _range(
+            "scans: keep points up to this height above the table top, mm (with volume_radius_mm)", 0.0, 10000.0))
+        self.declare_parameter("scan.remove_table_mm", 0.0, _range(
+            "scans: drop points within this distance of the table top, mm; 0: keep them", 0.0, 1000.0))
+        self.declare_parameter("scan.merge_mm", 0.0, _range(
+            "scans: merge the double coverage: a point seen again from the other half-turn within this distance "
+            "is averaged into the first; 0: off", 0.0, 100.0))
+        value = self.get_parameter
+        self.frame = value("frame").value
         if self.frame not in FRAMES:
             raise LprfError(f"frame '{self.frame}': use one of {', '.join(FRAMES)}")
-        if self.frame == "table" and not self.model.has_table:
-            raise LprfError(f"{path} has no table axis; calibrate it, or use frame camera")
-        self.frame_id = {"camera": CAMERA_FRAME, "table": TABLE_FRAME}.get(self.frame, value("output_frame_id"))
-        rotation = value("output_rotation")
-        if len(rotation) != 4 or np.linalg.norm(rotation) < 1e-9 or len(value("output_translation")) != 3:
+        self.frame_id = {"camera": CAMERA_FRAME, "table": TABLE_FRAME}.get(self.frame, value("output_frame_id").value)
+        rotation, translation = value("output_rotation").value, value("output_translation").value
+        if len(rotation) != 4 or np.linalg.norm(rotation) < 1e-9 or len(translation) != 3:
             raise LprfError("output_rotation needs a quaternion [x, y, z, w] and output_translation [x, y, z]")
-        self.output = (quaternion_matrix(rotation), np.asarray(value("output_translation"), float))
-        self.states = collections.deque(maxlen=2000)   # (stamp s, angle rad) of the table, for angle matching
+        self.output = (quaternion_matrix(rotation), np.asarray(translation, float))
+        self.model, self.calibration_path, self.calibration_data = None, "", None
+        path = value("calibration_file").value
+        if path:
+            self._load_model(path, value("board_thickness_mm").value)
+        else:
+            self.get_logger().warn("no calibration_file yet: lines are dropped and scans refused until it is set")
+        self.add_on_set_parameters_callback(self._on_parameters)
+
+        self._lock = threading.Condition()
+        self.states: list[tuple[float, float]] = []   # (stamp s, angle rad), for angle matching
         self.counts = {"cuts": 0, "dropped": 0}
+        self._last_cut = None                         # (stamp s, camera-frame points, intensity) of the newest line
+        self._scan_lines: list | None = None          # continuous scan: its lines, awaiting their angles
+        self.scan: ScanCloud | None = None            # the running or last scan
+        self.scan_partial = False
+        self.scan_settings: dict = {}
+        self._scan_running = False
+        self._scan_start_lock = threading.Lock()
+
         self.cloud_pub = self.create_publisher(PointCloud2, "/lprf/cloud", qos_profile_sensor_data)
-        self.create_subscription(LaserLine, "/lprf/laser_line", self._on_line, 50)
-        self.create_subscription(TableState, "/lprf/table/state", self._on_state, 50)
+        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
+        self.scan_pub = self.create_publisher(PointCloud2, "/lprf/scan", latched)
+        self.create_subscription(LaserLine, "/lprf/laser_line", self._on_line, 50,
+                                 callback_group=MutuallyExclusiveCallbackGroup())
+        self.create_subscription(TableState, "/lprf/table/state", self._on_state, 50,
+                                 callback_group=MutuallyExclusiveCallbackGroup())
+        clients = ReentrantCallbackGroup()
+        self.rotate = ActionClient(self, RotateTable, "/lprf/table/rotate", callback_group=clients)
+        self.set_laser = self.create_client(SetBool, "/lprf/camera/set_laser", callback_group=clients)
+        # Reentrant: a second goal runs at once and is refused with the reason, instead of queueing silently.
+        ActionServer(self, Scan, "/lprf/scan", self._execute_scan, callback_group=ReentrantCallbackGroup(),
+                     cancel_callback=lambda _: CancelResponse.ACCEPT)
+        self.create_service(SaveScan, "/lprf/save_scan", self._save_scan, callback_group=clients)
 
+    # ---- configuration ----------------------------------------------------------------------------
+    def _load_model(self, path, board_thickness_mm):
+        calibration = read_calibration(path, need=("laser_plane",) + (("table_axis",) if self.frame == "table" else ()))
+        self.model = Model.from_calibration(calibration, board_thickness_mm)
+        self.calibration_path, self.calibration_data = str(Path(path).resolve()), calibration.lprf
+        self.get_logger().info(f"calibration {path}" + ("" if self.model.has_table else " (no table axis)"))
+
+    def _on_parameters(self, params):
+        changed = {p.name: p.value for p in params}
+        static = {"frame", "output_frame_id", "output_translation", "output_rotation"} & set(changed)
+        if static:
+            return SetParametersResult(successful=False, reason=f"{', '.join(sorted(static))}: set at start only")
+        if self._scan_running and ({"calibration_file", "board_thickness_mm"} & set(changed)):
+            return SetParametersResult(successful=False, reason="a scan is running; change the calibration after it")
+        if "calibration_file" in changed or "board_thickness_mm" in changed:
+            path = changed.get("calibration_file", self.get_parameter("calibration_file").value)
+            thickness = changed.get("board_thickness_mm", self.get_parameter("board_thickness_mm").value)
+            try:
+                if path:
+                    self._load_model(path, thickness)
+                else:
+                    self.model = None
+            except LprfError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _filters(self) -> Filters:
+        mm = lambda name: self.get_parameter(f"scan.{name}").value / 1000.0   # noqa: E731
+        radius, height, table = mm("volume_radius_mm"), mm("volume_height_mm"), mm("remove_table_mm")
+        if radius > 0 and height <= 0:
+            raise ReconstructionError("scan.volume_radius_mm is set but scan.volume_height_mm is 0: give both")
+        return Filters(radius or None, height if radius else None, table or None)
+
+    # ---- live cuts --------------------------------------------------------------------------------
     def _on_state(self, msg):
-        self.states.append((msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9, msg.angle))
+        with self._lock:
+            self.states.append((_seconds(msg.header.stamp), msg.angle))
+            if self.states[-1][0] - self.states[0][0] > STATE_HISTORY_S:
+                del self.states[:len(self.states) // 4]
+            self._lock.notify_all()
 
-    def _angle(self, msg):
-        if msg.table_angle_valid:
-            return msg.table_angle
-        if not self.states:
-            return None
-        stamps, angles = zip(*self.states)
-        return angle_at(stamps, angles, msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+    def _angle(self, msg, stamp):
+        """The line's table angle: interpolated from the table states at the image's stamp (right for a
+        turning table), else the angle the tracker attached, else None."""
+        with self._lock:
+            if self.states:
+                stamps, angles = zip(*self.states)
+                angle = angle_at(stamps, angles, stamp)
+                if angle is not None:
+                    return angle
+        return msg.table_angle if msg.table_angle_valid else None
 
     def _on_line(self, msg):
+        stamp = _seconds(msg.header.stamp)
         try:
-            check_image_size(self.model, msg.image_width, msg.image_height)
-            points = triangulate(self.model, np.asarray(msg.u), np.asarray(msg.v), msg.undistorted)
-            angle = self._angle(msg)
+            model = self.model
+            if model is None:
+                raise ReconstructionError("no calibration: set the calibration_file parameter")
+            check_image_size(model, msg.image_width, msg.image_height)
+            camera_points = triangulate(model, np.asarray(msg.u), np.asarray(msg.v), msg.undistorted)
+            intensity = np.asarray(msg.peak_intensity, np.float32)
+            with self._lock:
+                self._last_cut = (stamp, camera_points, intensity)
+                if self._scan_lines is not None:
+                    self._scan_lines.append(self._last_cut)
+                self._lock.notify_all()
+            angle = self._angle(msg, stamp)
+            points = camera_points
             if self.frame == "table":
                 if angle is None:
                     raise ReconstructionError("no table angle for this line (neither in the LaserLine nor from "
                                               "/lprf/table/state at its stamp)")
-                points = to_table(self.model, points, angle)
+                points = to_table(model, points, angle)
             elif self.frame == "custom":
                 rotation, translation = self.output
                 points = points @ rotation.T + translation
@@ -88,10 +201,259 @@ class ReconstructionNode(Node):
             self.get_logger().warn(f"line dropped: {exc}", throttle_duration_sec=5.0)
             return
         ok = np.all(np.isfinite(points), axis=1)
-        records = cloud_array(points[ok], np.asarray(msg.peak_intensity, np.float32)[ok],
-                              np.nan if angle is None else angle)
+        records = cloud_array(points[ok], intensity[ok], np.nan if angle is None else angle)
         self.cloud_pub.publish(cloud_msg(records, msg.header.stamp, self.frame_id))
         self.counts["cuts"] += 1
+
+    # ---- scans ------------------------------------------------------------------------------------
+    def _execute_scan(self, handle):
+        goal, result = handle.request, Scan.Result()
+        with self._scan_start_lock:
+            try:
+                model, filters = self._check_scan_goal(goal)
+            except (ReconstructionError, LprfError) as exc:
+                result.message = str(exc)
+                self.get_logger().warn(f"scan refused: {exc}")
+                handle.abort()
+                return result
+            self._scan_running = True
+        self.scan, self.scan_partial = ScanCloud(TABLE_FRAME), False
+        self.scan_settings = {"mode": "step" if goal.mode == Scan.Goal.STEP else "continuous",
+                              "start_deg": math.degrees(goal.start_angle), "end_deg": math.degrees(goal.end_angle),
+                              "step_deg": math.degrees(goal.step), "speed_deg_s": math.degrees(goal.speed),
+                              "merge_mm": self.get_parameter("scan.merge_mm").value, **filters.describe()}
+        progress = Progress(handle, self.scan, goal.start_angle, goal.end_angle)
+        message, outcome = "", "succeeded"
+        try:
+            self._switch_laser_on()
+            if goal.mode == Scan.Goal.STEP:
+                self._step_scan(handle, model, filters, step_angles(goal.start_angle, goal.end_angle, goal.step), progress)
+            else:
+                self._continuous_scan(handle, model, filters, goal, progress)
+        except ScanAborted as exc:
+            message, outcome = str(exc), "canceled" if handle.is_cancel_requested else "aborted"
+            self.scan_partial = True
+        finally:
+            with self._lock:
+                self._scan_lines = None
+            self._scan_running = False
+        result.cut_count, result.partial = self.scan.cuts, self.scan_partial
+        try:
+            path, count, merged = self._finish_scan(goal.output_path)
+            result.path, result.point_count = str(path), count
+            result.message = (f"{message}; " if message else "") + (
+                f"{'partial scan' if self.scan_partial else 'scan'}: {self.scan.cuts} cuts, {count} points "
+                f"({merged} merged), saved to {path}")
+            result.success = outcome == "succeeded"
+        except (LprfError, OSError) as exc:
+            result.message = (f"{message}; " if message else "") + f"the scan could not be saved ({exc}); it is kept: " \
+                "call /lprf/save_scan with another path"
+            outcome = "aborted"
+        self.get_logger().info(result.message)
+        {"succeeded": handle.succeed, "canceled": handle.canceled, "aborted": handle.abort}[outcome]()
+        return result
+
+    def _check_scan_goal(self, goal):
+        if self._scan_running:
+            raise ReconstructionError("a scan is already running; cancel it or wait for it")
+        model = self.model
+        if model is None:
+            raise ReconstructionError("no calibration: set the reconstruction node's calibration_file parameter to a "
+                                      "calibration with laser plane and table axis (lprf calibrate all)")
+        if not model.has_table:
+            raise ReconstructionError(f"{self.calibration_path} has no table axis: run the table step "
+                                      "(/lprf/calibration/calibrate_table_axis) before scanning")
+        if goal.mode == Scan.Goal.STEP:
+            step_angles(goal.start_angle, goal.end_angle, goal.step)
+        elif goal.mode == Scan.Goal.CONTINUOUS:
+            check_continuous(goal.start_angle, goal.end_angle, goal.speed)
+        else:
+            raise ReconstructionError(f"mode {goal.mode}: use STEP (0) or CONTINUOUS (1)")
+        if goal.output_path and not goal.output_path.endswith(".ply"):
+            raise ReconstructionError(f"output_path '{goal.output_path}' must end in .ply")
+        filters = self._filters()
+        if not self.rotate.wait_for_server(timeout_sec=5.0):
+            raise ReconstructionError("the table node's /lprf/table/rotate action is not available; start lprf_table")
+        return model, filters
+
+    def _switch_laser_on(self):
+        """The camera node's laser switch, when it has one (a calibration capture may have left it off)."""
+        if self.set_laser.wait_for_service(timeout_sec=1.0):
+            reply = self._wait(self.set_laser.call_async(SetBool.Request(data=True)), 10.0, "the laser switch")
+            if not reply.success:
+                raise ScanAborted(f"the laser could not be switched on: {reply.message}")
+
+    def _wait(self, future, timeout, what, handle=None):
+        """A future's result; with a scan's handle, a cancel request ends the wait early."""
+        done = threading.Event()
+        future.add_done_callback(lambda _: done.set())
+        deadline = time.monotonic() + timeout
+        while not done.wait(0.05):
+            if handle is not None and handle.is_cancel_requested:
+                raise ScanAborted("cancelled")
+            if time.monotonic() > deadline:
+                raise ScanAborted(f"no answer from {what} within {timeout:g} s")
+        if future.result() is None:
+            raise ScanAborted(f"{what} failed")
+        return future.result()
+
+    def _turn(self, handle, angle, speed=0.0, on_feedback=None, timeout=600.0):
+        """Turns the table to `angle` (rad, absolute); returns the encoder's final angle. A cancel stops the
+        table; a table fault aborts the scan with the table's reason."""
+        goal = RotateTable.Goal(mode=RotateTable.Goal.ABSOLUTE, angle=float(angle), speed=float(speed))
+        table = self._wait(self.rotate.send_goal_async(goal, feedback_callback=on_feedback), 10.0, "the table", handle)
+        if not table.accepted:
+            raise ScanAborted(f"the table refused to turn to {math.degrees(angle):.2f} deg")
+        future = table.get_result_async()
+        try:
+            outcome = self._wait(future, timeout, "the table", handle)
+        except ScanAborted:
+            if handle.is_cancel_requested:
+                self._wait(table.cancel_goal_async(), 10.0, "the table's cancel")
+            raise
+        if not outcome.result.success:
+            raise ScanAborted(f"the table failed at {math.degrees(outcome.result.final_angle):.2f} deg: "
+                              f"{outcome.result.message}")
+        return outcome.result.final_angle
+
+    def _add_cut(self, model, filters, camera_points, intensity, angle):
+        points = to_table(model, camera_points, angle)
+        ok = filters.keep(points)
+        self.scan.add(cloud_array(points[ok], intensity[ok], angle), angle)
+
+    def _step_scan(self, handle, model, filters, angles, progress):
+        timeout = self.get_parameter("scan.line_timeout_s").value
+        for angle in angles:
+            final = self._turn(handle, angle)
+            rest = self.get_clock().now().nanoseconds * 1e-9 + self.get_parameter("scan.settle_s").value
+            deadline = time.monotonic() + timeout + self.get_parameter("scan.settle_s").value
+            with self._lock:
+                while self._last_cut is None or self._last_cut[0] < rest:
+                    if handle.is_cancel_requested:
+                        raise ScanAborted("cancelled")
+                    if time.monotonic() > deadline:
+                        raise ScanAborted(f"no laser line at {math.degrees(angle):.2f} deg within {timeout:g} s "
+                                          "(are the camera and tracker running, and the laser on?)")
+                    self._lock.wait(0.05)
+                _, camera_points, intensity = self._last_cut
+            self._add_cut(model, filters, camera_points, intensity, final)
+            progress.report(final)
+
+    def _continuous_scan(self, handle, model, filters, goal, progress):
+        self._turn(handle, goal.start_angle)
+        with self._lock:
+            self._scan_lines = []
+        started = self.get_clock().now().nanoseconds * 1e-9
+        done = threading.Event()
+        motion = {}
+
+        def run():
+            try:
+                motion["final"] = self._turn(handle, goal.end_angle, goal.speed,
+                                             on_feedback=lambda fb: progress.report(fb.feedback.angle, publish=False))
+            except ScanAborted as exc:
+                motion["error"] = exc
+            done.set()
+
+        threading.Thread(target=run, daemon=True).start()
+        while not done.wait(FEEDBACK_PERIOD_S):
+            self._take_continuous_lines(model, filters, started)
+            progress.report(progress.angle)
+        ended = self.get_clock().now().nanoseconds * 1e-9
+        self.scan_settings["motion_window_s"] = [started, ended]   # every line stamped in it is a cut
+        self._take_continuous_lines(model, filters, started, ended, wait_states=True)
+        progress.report(progress.angle)
+        if "error" in motion:
+            raise motion["error"]
+        if self.scan.cuts == 0:
+            raise ScanAborted("no laser line arrived while the table turned (are the camera and tracker running?)")
+
+    def _take_continuous_lines(self, model, filters, started, ended=None, wait_states=False):
+        """Adds the buffered lines whose angle the table states now bracket (every line of the motion)."""
+        if wait_states:   # lines exposed before the end, and the states after them, may still be on their way
+            with self._lock:
+                self._lock.wait_for(lambda: self._last_cut and self._last_cut[0] > ended,
+                                    self.get_parameter("scan.line_timeout_s").value)
+                self._lock.wait_for(lambda: self.states and self.states[-1][0] >= ended, 1.0)
+        with self._lock:
+            lines, self._scan_lines = self._scan_lines, []
+            stamps, angles = zip(*self.states) if self.states else ((), ())
+        newest = stamps[-1] if stamps else -math.inf
+        keep = []
+        for line in lines:
+            stamp, camera_points, intensity = line
+            if stamp < started or (ended is not None and stamp > ended):
+                continue
+            if stamp > newest and ended is None:
+                keep.append(line)     # its angle is not bracketed yet
+                continue
+            angle = angle_at(stamps, angles, stamp)
+            if angle is None:
+                self.get_logger().warn(f"a line at {stamp:.3f} s has no table state near it; left out")
+                continue
+            self._add_cut(model, filters, camera_points, intensity, angle)
+        with self._lock:
+            if self._scan_lines is not None:
+                self._scan_lines[:0] = keep
+
+    def _merged_records(self):
+        return merge_double_coverage(self.scan.records(), self.get_parameter("scan.merge_mm").value / 1000.0)
+
+    def _scan_metadata(self, merged, count):
+        metadata = self.scan.metadata(partial=self.scan_partial, calibration=self.calibration_path,
+                                      calibration_data=self.calibration_data,
+                                      board_thickness_mm=self.get_parameter("board_thickness_mm").value,
+                                      merged_points=merged, **self.scan_settings)
+        metadata["points"] = count
+        return metadata
+
+    def _default_path(self) -> Path:
+        stamp = self.scan.started.strftime("%Y%m%dT%H%M%S")
+        return Path(self.get_parameter("scan.output_dir").value) / f"scan_{stamp}{'_partial' if self.scan_partial else ''}.ply"
+
+    def _finish_scan(self, output_path):
+        records, merged = self._merged_records()
+        self.scan_pub.publish(cloud_msg(records, self.get_clock().now().to_msg(), TABLE_FRAME))
+        path = Path(output_path) if output_path else self._default_path()
+        write_scan(path, records, self._scan_metadata(merged, len(records)))
+        return path, len(records), merged
+
+    def _save_scan(self, request, response):
+        if self.scan is None:
+            response.message = "there is no scan yet: run the /lprf/scan action first"
+            return response
+        if request.path and not request.path.endswith(".ply"):
+            response.message = f"path '{request.path}' must end in .ply"
+            return response
+        partial = self.scan_partial or self._scan_running
+        try:
+            records, merged = self._merged_records()
+            path = Path(request.path) if request.path else self._default_path()
+            write_scan(path, records, {**self._scan_metadata(merged, len(records)), "partial": partial})
+        except (LprfError, OSError) as exc:
+            response.message = f"could not save to {request.path or 'the output folder'}: {exc}"
+            return response
+        response.success, response.path, response.point_count, response.partial = True, str(path), len(records), partial
+        response.message = f"saved {len(records)} points to {path}" + (" (partial scan)" if partial else "")
+        return response
+
+
+class Progress:
+    """Scan feedback: percent of the angle range, cuts, points, the ETA from the rate so far."""
+
+    def __init__(self, handle, cloud, start, end):
+        self.handle, self.cloud, self.start, self.end = handle, cloud, start, end
+        self.angle, self.began = start, time.monotonic()
+
+    def report(self, angle, publish=True):
+        self.angle = angle
+        if not publish:
+            return
+        fraction = min(max((angle - self.start) / (self.end - self.start), 0.0), 1.0)
+        elapsed = time.monotonic() - self.began
+        eta = elapsed * (1 - fraction) / fraction if fraction > 1e-6 else 0.0
+        self.handle.publish_feedback(Scan.Feedback(percent=100.0 * fraction, cuts=self.cloud.cuts,
+                                                   points=self.cloud.points, eta_s=eta, angle=float(angle)))
 
 
 def cloud_msg(records: np.ndarray, stamp, frame_id: str) -> PointCloud2:
@@ -105,7 +467,7 @@ def cloud_msg(records: np.ndarray, stamp, frame_id: str) -> PointCloud2:
 
 
 def main(args=None):
-    return run_node(ReconstructionNode, "lprf_reconstruction", threads=2, args=args)
+    return run_node(ReconstructionNode, "lprf_reconstruction", threads=4, args=args)
 
 
 if __name__ == "__main__":

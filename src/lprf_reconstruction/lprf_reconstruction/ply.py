@@ -58,10 +58,11 @@ def read_ply(path) -> dict:
     return {n: table[n].astype(np.float64) for n in names}
 
 
-def write_scan(path, points: np.ndarray, intensity: np.ndarray, angle: np.ndarray, metadata: dict) -> Path:
-    """The scan PLY and `<path>.json` with the metadata (calibration, angles, counts, date)."""
+def write_scan(path, records: np.ndarray, metadata: dict) -> Path:
+    """The scan PLY (one float property per field of the packed records) and `<path>.json` with the
+    metadata (calibration, angles, counts, date)."""
     path = Path(path)
-    write_ply(path, {"x": points[:, 0], "y": points[:, 1], "z": points[:, 2], "intensity": intensity, "angle": angle},
+    write_ply(path, {name: records[name] for name in records.dtype.names},
               comments=[f"lprf scan, frame {metadata.get('frame_id', '')}"])
     write_json(path.with_suffix(path.suffix + ".json"), metadata)
     return path

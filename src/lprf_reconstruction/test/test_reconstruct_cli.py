@@ -25,13 +25,7 @@ def scan(tmp_path_factory):
     return out
 
 
-def surface_distance(points):
-    """Distance (m) to the nearer of the table top (z = 0) and the cube (its faces' planes, table frame)."""
-    cube = scenes.frustum_cube()
-    pose = scenes.pose_matrix(scenes.rot_z(YAW), [X, Y, 0.0])
-    local = (points - pose[:3, 3]) @ pose[:3, :3]
-    to_cube = np.abs(np.max(local @ cube.normals.T - cube.offsets, axis=1))
-    return np.minimum(np.abs(points[:, 2]), to_cube)
+SCENE = scenes.cube_scene(YAW, X, Y)
 
 
 def test_reconstructed_scan_lies_on_the_true_surface(scan, tmp_path, capsys):
@@ -41,7 +35,7 @@ def test_reconstructed_scan_lies_on_the_true_surface(scan, tmp_path, capsys):
     cloud = read_ply(out)
     points = np.column_stack([cloud["x"], cloud["y"], cloud["z"]])
     assert len(points) > 3000 and set(cloud) == {"x", "y", "z", "intensity", "angle"}
-    distance = surface_distance(points) * 1000
+    distance = SCENE.surface_distance(points) * 1000
     assert np.sqrt(np.mean(distance ** 2)) < 0.1, np.sqrt(np.mean(distance ** 2))
     assert np.mean(distance > 0.5) < 0.01    # edges and the line's ends
     meta = json.loads(out.with_suffix(".ply.json").read_text())
@@ -60,10 +54,8 @@ def test_scan_volume_and_table_top_filters(scan, tmp_path):
     assert len(points) > 1000
     assert np.all(np.hypot(points[:, 0], points[:, 1]) <= 0.090) and np.all(points[:, 2] > 0.001)
     # What is left is the cube: within 0.5 mm of its faces.
-    cube = scenes.frustum_cube()
-    pose = scenes.pose_matrix(scenes.rot_z(YAW), [X, Y, 0.0])
-    local = (points - pose[:3, 3]) @ pose[:3, :3]
-    assert np.mean(np.abs(np.max(local @ cube.normals.T - cube.offsets, axis=1)) < 0.0005) > 0.99
+    cube = scenes.Scene([obj for obj in SCENE.objects if obj.name == "cube"])
+    assert np.mean(cube.surface_distance(points) < 0.0005) > 0.99
 
 
 def run(*args):

@@ -64,6 +64,11 @@ class Rectangle:
             hit.albedo[ok], hit.texture[ok] = self.checker.albedo_at(p[ok, 0], p[ok, 1])
         return hit
 
+    @staticmethod
+    def distance(p: np.ndarray) -> np.ndarray:
+        """Distance to the object's plane z = 0."""
+        return np.abs(p[:, 2])
+
 
 @dataclass
 class Checker:
@@ -129,6 +134,11 @@ class Disk:
         hit.face[ok] = 0
         return hit
 
+    @staticmethod
+    def distance(p: np.ndarray) -> np.ndarray:
+        """Distance to the object's plane z = 0."""
+        return np.abs(p[:, 2])
+
 
 @dataclass
 class ConvexPolyhedron:
@@ -158,6 +168,11 @@ class ConvexPolyhedron:
         hit.albedo[ok] = self.albedos[face[ok]]
         hit.face[ok] = face[ok]
         return hit
+
+    def distance(self, p: np.ndarray) -> np.ndarray:
+        """Distance to the surface of points near it (exact inside and over a face; at an outside edge the
+        nearer face's plane, a lower bound)."""
+        return np.abs(np.max(p @ self.normals.T - self.offsets, axis=1))
 
     def vertices(self) -> np.ndarray:
         """The polyhedron's vertices (intersections of three planes that satisfy all half-spaces)."""
@@ -197,6 +212,9 @@ class Sphere:
         hit.albedo[ok] = self.albedo
         hit.face[ok] = 0
         return hit
+
+    def distance(self, p: np.ndarray) -> np.ndarray:
+        return np.abs(np.linalg.norm(p - np.asarray(self.center), axis=1) - self.radius)
 
 
 @dataclass
@@ -293,6 +311,19 @@ class Scene:
 
     def names(self):
         return [o.name for o in self.objects]
+
+    def surface_distance(self, points: np.ndarray) -> np.ndarray:
+        """Ground truth for scans: the distance (m) of table-frame points (table angle 0) to the nearest
+        surface of the objects on the table (flat objects: their plane; the cloth has no closed form and is
+        left out)."""
+        best = np.full(len(points), np.inf)
+        for obj in self.objects:
+            if not obj.on_table:
+                continue
+            local = (points - obj.pose[:3, 3]) @ obj.pose[:3, :3]
+            if hasattr(obj.primitive, "distance"):
+                best = np.minimum(best, obj.primitive.distance(local))
+        return best
 
 
 @dataclass
