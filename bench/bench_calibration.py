@@ -27,13 +27,16 @@ def truth_of(folder):
     return json.loads(first.read_text())
 
 
-def main():
-    parser = argparse.ArgumentParser()
+def session_arguments(parser):
     parser.add_argument("--data", default="out/bench_calibration", help="cache folder for the rendered session")
     parser.add_argument("--scale", type=float, default=1.0, help="sensor binning (1: the default 5 MP rig)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="rig override (repeatable)")
-    args = parser.parse_args()
+
+
+def rendered_session(args):
+    """The rig (realistic noise and speckle 0.3, plus --set overrides) and its calibration session folder,
+    rendered once and cached by resolution, seed and overrides."""
     overrides = {"laser.speckle_contrast": 0.3}
     overrides.update(dict(item.split("=", 1) for item in args.set))
     rig = Rig().with_overrides(overrides)
@@ -44,6 +47,14 @@ def main():
     if not (data / "table" / "manifest.yaml").exists():
         print(f"rendering the calibration session into {data} (once) ...")
         render_calibration_set(rig, data, seed=args.seed, log=lambda m: None)
+    return rig, overrides, data
+
+
+def main():
+    parser = argparse.ArgumentParser()
+    session_arguments(parser)
+    args = parser.parse_args()
+    rig, overrides, data = rendered_session(args)
 
     times = {}
     t = time.perf_counter()

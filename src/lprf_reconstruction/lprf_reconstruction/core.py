@@ -82,6 +82,12 @@ def to_table(model: Model, points: np.ndarray, angle: float) -> np.ndarray:
     return (at_zero - model.axis_point) @ model.table_rotation.T
 
 
+def table_to_camera(model: Model, points: np.ndarray) -> np.ndarray:
+    """Table-frame points in the camera optical frame with the table at angle 0 (the inverse of to_table
+    at angle 0), e.g. to compare a scan with a true surface known in the camera frame."""
+    return points @ model.table_rotation + model.axis_point
+
+
 def check_image_size(model: Model, width: int, height: int):
     if (width, height) != model.image_size:
         raise ReconstructionError(f"a {width}x{height} line cannot be triangulated with a calibration made at "

@@ -7,7 +7,8 @@ from hypothesis import given, settings, strategies as st
 from lprf_calibration import geometry as geo
 from lprf_calibration.calibration_file import Calibration
 from lprf_camera.sim import Renderer, Rig, scene as scenes
-from lprf_reconstruction.core import Model, ReconstructionError, check_image_size, to_table, triangulate
+from lprf_reconstruction.core import (Model, ReconstructionError, check_image_size, table_to_camera, to_table,
+                                       triangulate)
 
 
 def truth_calibration(truth) -> Calibration:
@@ -81,3 +82,10 @@ def test_bad_input_is_refused_with_the_reason(cube_frames):
         to_table(Model.from_calibration(camera_only), np.zeros((1, 3)), 0.0)
     with pytest.raises(ReconstructionError, match="thickness"):
         Model.from_calibration(calibration, board_thickness_mm=-1)
+
+
+def test_table_to_camera_undoes_to_table_at_angle_zero(cube_frames):
+    _, truth = cube_frames[0]
+    model = Model.from_calibration(truth_calibration(truth))
+    points = np.random.default_rng(2).normal(0, 0.1, (50, 3)) + [0, 0, 0.6]
+    assert np.allclose(table_to_camera(model, to_table(model, points, 0.0)), points, atol=1e-12)

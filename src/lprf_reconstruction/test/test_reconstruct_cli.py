@@ -81,3 +81,29 @@ def test_bad_reconstruction_input(scan, tmp_path):
         result = run(*args)
         assert result.returncode == 2 and words in result.stderr and "Traceback" not in result.stderr, result.stderr
     assert not out.exists()
+
+
+def test_angles_out_of_order_warn_and_missing_angles_are_refused(scan, tmp_path):
+    import shutil
+    import yaml
+    folder = tmp_path / "shuffled"
+    shutil.copytree(scan, folder)
+    manifest = yaml.safe_load((folder / "manifest.yaml").read_text())
+    manifest["frames"] = manifest["frames"][::-1]
+    (folder / "manifest.yaml").write_text(yaml.safe_dump(manifest))
+    result = run("reconstruct", folder, "--calibration", folder / "calib.yaml", "--out", tmp_path / "s.ply")
+    # Each cut keeps its own angle: the scan is still right.
+    assert result.returncode == 0 and "not in increasing order" in result.stdout, result.stderr
+    cloud = read_ply(tmp_path / "s.ply")
+    distance = SCENE.surface_distance(np.column_stack([cloud["x"], cloud["y"], cloud["z"]])) * 1000
+    assert np.sqrt(np.mean(distance ** 2)) < 0.1
+    del manifest["frames"][3]["table_angle_deg"]
+    (folder / "manifest.yaml").write_text(yaml.safe_dump(manifest))
+    result = run("reconstruct", folder, "--calibration", folder / "calib.yaml", "--out", tmp_path / "t.ply")
+    assert result.returncode == 2 and "no table_angle_deg" in result.stderr and "Traceback" not in result.stderr
+    assert not (tmp_path / "t.ply").exists()
+    # The camera frame needs no angles.
+    result = run("reconstruct", folder, "--calibration", folder / "calib.yaml", "--out", tmp_path / "c.ply",
+                 "--frame", "camera")
+    assert result.returncode == 0, result.stderr
+
