@@ -16,7 +16,6 @@ import contextlib
 import io
 import json
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -87,6 +86,8 @@ def main():
     session_arguments(parser)
     parser.add_argument("--cube-step", type=float, default=15.0, help="cube scan step, deg")
     parser.add_argument("--table-step", type=float, default=45.0, help="table-top scan step, deg")
+    parser.add_argument("--window", type=int, default=15,
+                        help="tracker fit window, px: about 6 line sigmas (the 5 MP rig's line has sigma ~2.5 px)")
     args = parser.parse_args()
     rig, overrides, session = rendered_session(args)
     work = session / "pipeline"
@@ -112,13 +113,14 @@ def main():
                 continue
             out = work / f"{label.replace(', ', '_')}_{name.split()[0]}.ply"
             t = time.perf_counter()
-            quiet(["reconstruct", folder, "--calibration", cal, "--out", out, *extra])
+            quiet(["reconstruct", folder, "--calibration", cal, "--out", out, "--window", args.window, *extra])
             times[(name, label)] = time.perf_counter() - t
             points = true_table_points(out, cal, truth)
             rows[(name, label)] = cube_figures(points) if label == "cube" else table_figures(points)
 
     print(f"\nWhole pipeline on the virtual LPRF, {rig.width}x{rig.height}, speckle 0.3; calibration "
-          f"(`lprf calibrate all`) {calibrate_s:.1f} s; errors against the simulator's true surfaces")
+          f"(`lprf calibrate all`) {calibrate_s:.1f} s; tracker window {args.window} px; errors against the "
+          "simulator's true surfaces")
     print(f"\n{'table top':28s} {'points':>8s} {'std mm':>8s} {'mean mm':>8s} {'time s':>7s}   target ≤ 0.05 mm "
           "(thesis 0.49 / 0.28 cropped)")
     for key, row in rows.items():
@@ -132,6 +134,14 @@ def main():
             print(f"{key[0]:28s} {row['points']:8d} {row['rms']:8.4f} {100 * row['over']:7.2f}% "
                   f"{100 * row['over_off_edges']:9.3f}% {row['max_off_edges']:13.3f}  {100 * row['edge_fraction']:7.2f}% "
                   f"{times[key]:7.1f}")
+    print(f"\nlprf evaluate on the calibrated scans (the precision issue's targets):")
+    for label, kind in (("table", "plane"), ("table_cropped", "plane"), ("cube", "cube")):
+        report = work / f"evaluation_{label}"
+        quiet(["evaluate", kind, work / f"{label}_calibrated.ply", "--out", report])
+        figures = json.loads((report / "figures.json").read_text())
+        for name, check in figures["checks"].items():
+            print(f"  {label:14s} {name:40s} {check['value']:9.4f}  limit {check['limit']:g}  "
+                  f"{'pass' if check['pass'] else 'FAIL'}")
     print(f"\n'at edges': points within {EDGE_M * 1000:g} mm of a cube edge (its base edges on the table included); "
           f"'off edges': the rest.")
 

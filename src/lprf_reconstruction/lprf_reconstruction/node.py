@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 from lprf_interfaces.action import RotateTable, Scan
 from lprf_interfaces.msg import LaserLine, TableState
-from lprf_interfaces.srv import SaveScan
+from lprf_interfaces.srv import Evaluate, SaveScan
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.action import ActionClient, ActionServer, CancelResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
@@ -119,6 +119,7 @@ class ReconstructionNode(Node):
         ActionServer(self, Scan, "/lprf/scan", self._execute_scan, callback_group=ReentrantCallbackGroup(),
                      cancel_callback=lambda _: CancelResponse.ACCEPT)
         self.create_service(SaveScan, "/lprf/save_scan", self._save_scan, callback_group=clients)
+        self.create_service(Evaluate, "/lprf/evaluate", self._evaluate, callback_group=MutuallyExclusiveCallbackGroup())
 
     # ---- configuration ----------------------------------------------------------------------------
     def _load_model(self, path, board_thickness_mm):
@@ -435,6 +436,34 @@ class ReconstructionNode(Node):
             return response
         response.success, response.path, response.point_count, response.partial = True, str(path), len(records), partial
         response.message = f"saved {len(records)} points to {path}" + (" (partial scan)" if partial else "")
+        return response
+
+
+    def _evaluate(self, request, response):
+        """Evaluates a PLY (empty scan_path: the last scan, saved first) into output_dir (empty: beside it)."""
+        import json
+
+        from .evaluation_report import evaluate_scan
+        try:
+            path = request.scan_path
+            if not path:
+                if self.scan is None:
+                    raise LprfError("no scan_path and no scan yet: give a PLY or run /lprf/scan first")
+                saved = self._save_scan(SaveScan.Request(), SaveScan.Response())
+                if not saved.success:
+                    raise LprfError(saved.message)
+                path = saved.path
+            out = request.output_dir or str(Path(path).with_suffix("")) + f"_{request.kind}_evaluation"
+            report, figures, checks = evaluate_scan(request.kind, path, out, request.artifact_yaml,
+                                                    request.calibration_path or self.calibration_path)
+        except (LprfError, OSError) as exc:
+            response.message = str(exc)
+            return response
+        failed = [name for name, c in checks.items() if not c["pass"]]
+        response.success, response.report_path = True, str(report)
+        response.figures_json = json.dumps({**figures, "checks": checks}, default=float)
+        response.message = f"{request.kind}: {report}; " + (f"failed: {', '.join(failed)}" if failed else
+                                                            f"all {len(checks)} checks pass")
         return response
 
 

@@ -6,9 +6,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import cached_property
-from itertools import combinations
 
 import numpy as np
+
+from lprf.artifacts import frustum_planes, polyhedron_vertices
+from lprf.errors import LprfError
 
 from .camera import SimParameterError
 
@@ -176,15 +178,7 @@ class ConvexPolyhedron:
 
     def vertices(self) -> np.ndarray:
         """The polyhedron's vertices (intersections of three planes that satisfy all half-spaces)."""
-        found = []
-        for a, b, c in combinations(range(len(self.offsets)), 3):
-            m = self.normals[[a, b, c]]
-            if abs(np.linalg.det(m)) < 1e-9:
-                continue
-            x = np.linalg.solve(m, self.offsets[[a, b, c]])
-            if np.all(self.normals @ x <= self.offsets + 1e-9) and not any(np.allclose(x, f) for f in found):
-                found.append(x)
-        return np.array(found)
+        return polyhedron_vertices(self.normals, self.offsets)[0]
 
 
 @dataclass
@@ -413,21 +407,12 @@ def table_scene(table_radius=0.175, albedo=0.6) -> Scene:
 
 
 def frustum_cube(base=0.150, cuboid_height=0.050, top=0.070, height=0.090, albedos=None) -> ConvexPolyhedron:
-    """The thesis artifact: a square cuboid base, then sloped sides up to a smaller square top.
-    With the defaults the sides are at 45 degrees. Faces: 0 top, 1 bottom, 2-5 vertical sides (+x, -x, +y, -y),
-    6-9 sloped sides (+x, -x, +y, -y)."""
-    hb, ht = base / 2, top / 2
-    slope_h = height - cuboid_height
-    if not (0 < top < base and 0 < cuboid_height < height):
-        raise SimParameterError("frustum cube: need 0 < top < base and 0 < cuboid_height < height")
-    inset = hb - ht
-    # Sloped plane through (hb, cuboid_height) and (ht, height): n = (slope_h, 0, inset) normalised.
-    k = np.hypot(slope_h, inset)
-    a, c = slope_h / k, inset / k
-    off = (a * hb + c * cuboid_height)
-    normals = np.array([[0, 0, 1], [0, 0, -1], [1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0],
-                        [a, 0, c], [-a, 0, c], [0, a, c], [0, -a, c]], dtype=float)
-    offsets = np.array([height, 0, hb, hb, hb, hb, off, off, off, off])
+    """The thesis artifact (lprf.artifacts.frustum_planes). Faces: 0 top, 1 bottom, 2-5 vertical sides
+    (+x, -x, +y, -y), 6-9 sloped sides (+x, -x, +y, -y)."""
+    try:
+        normals, offsets = frustum_planes(base, cuboid_height, top, height)
+    except LprfError as exc:
+        raise SimParameterError(str(exc)) from None
     albedos = np.full(10, 0.75) if albedos is None else np.asarray(albedos, float)
     return ConvexPolyhedron(normals, offsets, albedos)
 

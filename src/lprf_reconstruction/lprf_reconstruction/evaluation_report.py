@@ -1,0 +1,230 @@
+"""The evaluation's outputs: a Markdown report with the thesis's tables, a JSON file with every figure and
+PNG figures (the patch-std heat map, the fitted planes coloured by residual, the edge errors), all
+written atomically into one folder."""
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+
+from lprf.fileio import write_bytes, write_text
+
+
+def figures(result: dict) -> dict:
+    """The JSON-able figures (arrays used only for pictures left out)."""
+    return {k: v for k, v in result.items() if not k.startswith("_")}
+
+
+def write_report(result: dict, points: np.ndarray, out_dir, source: str, checks: dict | None = None) -> Path:
+    """Writes report.md, figures.json and the PNGs; returns the report's path."""
+    out = Path(out_dir)
+    kind = result["kind"]
+    lines = [f"# Precision evaluation: {kind}", "", f"Scan: `{source}`, {result['points']} points.", ""]
+    pictures = []
+    if kind == "plane":
+        lines += _plane_section(result)
+        pictures.append(("heatmap.png", _heatmap(result)))
+    elif kind == "ballbar":
+        lines += _ballbar_section(result)
+    else:
+        lines += _artifact_section(result)
+        pictures.append(("planes.png", _residual_render(points, result["_residual_mm"], "residual to its face (mm)")))
+        pictures.append(("edges.png", _edge_errors(result)))
+    if checks:
+        lines += ["", "## Checks", "", "| check | value | limit | result |", "|---|---|---|---|"]
+        lines += [f"| {name} | {c['value']:.4f} | {c['limit']:g} | {'pass' if c['pass'] else '**FAIL**'} |"
+                  for name, c in checks.items()]
+    lines += ["", *[f"![{name}]({name})" for name, _ in pictures], ""]
+    for name, png in pictures:
+        write_bytes(out / name, png)
+    payload = {**figures(result), "source": source, "checks": checks or {}}
+    write_text(out / "figures.json", json.dumps(payload, indent=1, default=float) + "\n")
+    write_text(out / "report.md", "\n".join(lines))
+    return out / "report.md"
+
+
+def _plane_section(r):
+    return ["## Plane (thesis Sec. 5.2)", "",
+            "| figure | value |", "|---|---|",
+            f"| support points | {r['support_points']} of {r['points']} |",
+            f"| std of distances to the least-squares plane | {r['std_mm']:.4f} mm |",
+            f"| largest distance | {r['max_abs_mm']:.4f} mm |",
+            f"| patches of {r['patch_mm']:g} mm | {r['patches']} |",
+            f"| patch std: mean / max | {r['patch_std_mm']['mean']:.4f} / {r['patch_std_mm']['max']:.4f} mm |"]
+
+
+def _ballbar_section(r):
+    rows = ["## Ball bar", "", "| sphere | centre (mm) | radius (mm) | radius error (mm) | fit RMS (mm) | points |",
+            "|---|---|---|---|---|---|"]
+    for k, s in enumerate(r["spheres"]):
+        c = ", ".join(f"{x:.3f}" for x in s["centre_mm"])
+        rows.append(f"| {k + 1} | {c} | {s['radius_mm']:.4f} | {s['radius_error_mm']:+.4f} | {s['rms_mm']:.4f} | "
+                    f"{s['points']} |")
+    rows += ["", f"Centre distance {r['distance_mm']:.4f} mm against {r['nominal_mm']:.4f} mm: error "
+             f"{r['error_mm']:+.4f} mm; scale correction factor {r['scale_correction']:.6f}."]
+    return rows
+
+
+def _artifact_section(r):
+    rows = [f"## Faces ({r['faces_assigned']} of {r['faces_total']} found; {r['planes_found']} planes fitted)", "",
+            "| face | support points | std (mm) |", "|---|---|---|"]
+    rows += [f"| {f['face']} | {f['support_points']} | {f['std_mm']:.4f} |" if f["found"] else
+             f"| {f['face']} | — | not found |" for f in r["faces"]]
+    rows += ["", "## Angles between planes (thesis Table 5.1)", "",
+             "| nominal (deg) | pairs | mean (deg) | std (deg) | largest error (deg) |", "|---|---|---|---|---|"]
+    rows += [f"| {g['nominal_deg']:g} | {g['count']} | {g['mean_deg']:.4f} | {g['std_deg']:.4f} | "
+             f"{g['max_error_deg']:.4f} |" for g in r["angle_groups"]]
+    rows += ["", "## Edge lengths (thesis Table 5.2)", "", "| V1 | V2 | nominal (mm) | measured (mm) | error (mm) |",
+             "|---|---|---|---|---|"]
+    for e in r["edges"]:
+        if "gap" in e:
+            rows.append(f"| {e['v1']} | {e['v2']} | {e['nominal_mm']:.3f} | — | gap: {e['gap']} |")
+        else:
+            rows.append(f"| {e['v1']} | {e['v2']} | {e['nominal_mm']:.3f} | {e['measured_mm']:.3f} | "
+                        f"{e['error_mm']:+.3f} |")
+    gaps = [v for v in r["vertices"] if "gap" in v]
+    if gaps:
+        rows += ["", "Vertices not determined: " + "; ".join(f"{v['vertex']}: {v['gap']}" for v in gaps) + "."]
+    return rows
+
+
+def _png(fig) -> bytes:
+    import matplotlib.pyplot as plt
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=100)
+    plt.close(fig)
+    return buffer.getvalue()
+
+
+def _pyplot():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _heatmap(r) -> bytes:
+    """Patch std in mm over the plane, with a colour bar (the thesis's Figs. 5.6/5.7)."""
+    plt = _pyplot()
+    grid, (u0, v0), size = r["_grid_mm"], r["_grid_origin_mm"], r["patch_mm"]
+    fig, ax = plt.subplots(figsize=(7, 6))
+    image = ax.imshow(grid.T, origin="lower", cmap="viridis",
+                      extent=(u0, u0 + grid.shape[0] * size, v0, v0 + grid.shape[1] * size))
+    fig.colorbar(image, ax=ax, label="std of the patch (mm)")
+    ax.set_xlabel("in-plane u (mm)")
+    ax.set_ylabel("in-plane v (mm)")
+    ax.set_title(f"plane: std {r['std_mm']:.4f} mm overall, patches of {size:g} mm")
+    return _png(fig)
+
+
+def _residual_render(points, residual_mm, label, max_points=150_000) -> bytes:
+    plt = _pyplot()
+    ok = np.isfinite(residual_mm)
+    p, c = points[ok] * 1000, residual_mm[ok]
+    if len(p) > max_points:
+        pick = np.random.default_rng(0).choice(len(p), max_points, replace=False)
+        p, c = p[pick], c[pick]
+    fig = plt.figure(figsize=(8, 7))
+    ax = fig.add_subplot(projection="3d")
+    limit = max(float(np.percentile(np.abs(c), 99)), 1e-6) if len(c) else 1.0
+    sc = ax.scatter(p[:, 0], p[:, 1], p[:, 2], c=c, s=0.3, cmap="coolwarm", vmin=-limit, vmax=limit)
+    fig.colorbar(sc, ax=ax, label=label, shrink=0.7)
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    ax.set_zlabel("z (mm)")
+    ax.set_title("fitted planes: support points by residual")
+    return _png(fig)
+
+
+def _edge_errors(r) -> bytes:
+    plt = _pyplot()
+    edges = [e for e in r["edges"] if "error_mm" in e]
+    fig, ax = plt.subplots(figsize=(9, 4))
+    ax.bar(range(len(edges)), [e["error_mm"] for e in edges], color="tab:blue")
+    ax.axhline(0, color="black", lw=0.8)
+    ax.set_xticks(range(len(edges)), [f"{e['nominal_mm']:.1f}" for e in edges], rotation=90)
+    ax.set_xlabel("edge (nominal length, mm)")
+    ax.set_ylabel("error (mm)")
+    ax.set_title(f"edge length errors ({len(edges)} of {len(r['edges'])} edges determined)")
+    fig.tight_layout()
+    return _png(fig)
+
+
+KINDS = ("plane", "cube", "ballbar")
+# Acceptance limits (the precision issue's targets for the virtual LPRF); a real rig sets its own.
+LIMITS = {"plane_std_mm": 0.05, "angle_std_deg": 0.05, "edge_error_mm": 0.2, "ballbar_error_mm": 0.05}
+
+
+def evaluate_scan(kind: str, scan_path, out_dir, artifact_yaml: str = "", calibration_path: str = "") -> tuple:
+    """Reads the scan, evaluates it as `kind` with the artifact's parameters (YAML: threshold_mm; plane:
+    patch_mm; cube: frustum: {...} or planes: [...]; ballbar: distance_mm, radius_mm; limits: {...}),
+    writes the report folder. A ball bar with a calibration also writes the scale-corrected calibration.
+    Returns (report path, figures, checks)."""
+    from lprf_calibration.calibration_file import read_calibration
+
+    from .evaluation import (Artifact, EvaluationError, evaluate_artifact, evaluate_ballbar, evaluate_plane,
+                             parse_mapping)
+    from .ply import read_ply
+
+    if kind not in KINDS:
+        raise EvaluationError(f"kind '{kind}': use one of {', '.join(KINDS)}")
+    spec = parse_mapping(artifact_yaml)
+    limits = {**LIMITS, **{k: float(v) for k, v in (spec.pop("limits", None) or {}).items()}}
+    threshold = _positive(spec.pop("threshold_mm", 0.5), "threshold_mm") / 1000
+    cloud = read_ply(scan_path)
+    if not {"x", "y", "z"} <= set(cloud):
+        raise EvaluationError(f"{scan_path} has no x, y, z fields")
+    points = np.column_stack([cloud["x"], cloud["y"], cloud["z"]])
+    points = points[np.all(np.isfinite(points), axis=1)]
+    calibration = read_calibration(calibration_path, need=("laser_plane",)) if calibration_path else None
+    if kind == "plane":
+        result = evaluate_plane(points, threshold, _positive(spec.pop("patch_mm", 10.0), "patch_mm") / 1000)
+        checks = {"plane std (mm)": _check(result["std_mm"], limits["plane_std_mm"])}
+    elif kind == "ballbar":
+        result = evaluate_ballbar(points, _positive(spec.pop("distance_mm", 100.0), "distance_mm") / 1000,
+                                  _positive(spec.pop("radius_mm", 12.5), "radius_mm") / 1000, threshold)
+        checks = {"ball-bar distance error (mm)": _check(abs(result["error_mm"]), limits["ballbar_error_mm"])}
+    else:
+        result = evaluate_artifact(points, Artifact.from_spec(spec), threshold)
+        spec = {}
+        checks = {f"angle std, {g['nominal_deg']:g} deg group": _check(g["std_deg"], limits["angle_std_deg"])
+                  for g in result["angle_groups"] if g["count"] > 1}
+        errors = [abs(e["error_mm"]) for e in result["edges"] if "error_mm" in e]
+        if errors:
+            checks["largest edge error (mm)"] = _check(max(errors), limits["edge_error_mm"])
+        gaps = sum("gap" in e for e in result["edges"])
+        if gaps:
+            checks["edges not determined"] = {"value": float(gaps), "limit": 0.0, "pass": False}
+    if spec:
+        raise EvaluationError(f"unknown artifact parameters for {kind}: {sorted(spec)}")
+    out = Path(out_dir)
+    report = write_report(result, points, out, str(scan_path), checks)
+    if kind == "ballbar" and calibration is not None:
+        _write_scale_corrected(calibration, result["scale_correction"], out / "calibration_scale_corrected.yaml")
+    return report, figures(result), checks
+
+
+def _write_scale_corrected(calibration, factor, path):
+    """Triangulated points scale with the laser plane's distance d (eq. 3.4: X = -d r / (n . r)), so the
+    ball bar's correction factor is applied to d."""
+    lprf = {**calibration.lprf, "laser_plane": {**calibration.lprf["laser_plane"],
+                                                "d_m": calibration.lprf["laser_plane"]["d_m"] * factor},
+            "scale_correction": {"factor": factor, "from": "ball-bar evaluation"}}
+    type(calibration)(calibration.camera, lprf).write(path)
+
+
+def _positive(value, name):
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        value = -1.0
+    if not value > 0:
+        from .evaluation import EvaluationError
+        raise EvaluationError(f"{name} must be a positive number")
+    return value
+
+
+def _check(value, limit):
+    return {"value": float(value), "limit": float(limit), "pass": bool(value <= limit)}
