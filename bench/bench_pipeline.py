@@ -24,6 +24,7 @@ from lprf.cli import main as lprf_main
 from lprf_calibration.calibration_file import Calibration, read_calibration
 from lprf_camera.sim import scene as scenes
 from lprf_reconstruction.core import Model, table_to_camera
+from lprf_reconstruction.evaluation import Artifact
 from lprf_reconstruction.ply import read_ply
 
 EDGE_M = 0.001
@@ -55,16 +56,12 @@ def true_table_points(ply, calibration_path, truth):
 
 def near_cube_edge(points):
     """Points within EDGE_M of an edge of the cube (its base edges on the table included)."""
-    cube = scenes.frustum_cube()
-    vertices = cube.vertices()
-    faces = [set(np.flatnonzero(np.abs(cube.normals @ v - cube.offsets) < 1e-9)) for v in vertices]
+    cube = Artifact.frustum()
     near = np.zeros(len(points), bool)
-    for i in range(len(vertices)):
-        for j in range(i + 1, len(vertices)):
-            if len(faces[i] & faces[j]) >= 2:
-                a, b = vertices[i], vertices[j]
-                s = np.clip((points - a) @ (b - a) / np.dot(b - a, b - a), 0.0, 1.0)
-                near |= np.linalg.norm(points - (a + s[:, None] * (b - a)), axis=1) < EDGE_M
+    for i, j in cube.edges():
+        a, b = cube.vertices[i], cube.vertices[j]
+        s = np.clip((points - a) @ (b - a) / np.dot(b - a, b - a), 0.0, 1.0)
+        near |= np.linalg.norm(points - (a + s[:, None] * (b - a)), axis=1) < EDGE_M
     return near
 
 
@@ -134,7 +131,7 @@ def main():
             print(f"{key[0]:28s} {row['points']:8d} {row['rms']:8.4f} {100 * row['over']:7.2f}% "
                   f"{100 * row['over_off_edges']:9.3f}% {row['max_off_edges']:13.3f}  {100 * row['edge_fraction']:7.2f}% "
                   f"{times[key]:7.1f}")
-    print(f"\nlprf evaluate on the calibrated scans (the precision issue's targets):")
+    print("\nlprf evaluate on the calibrated scans (the precision issue's targets):")
     for label, kind in (("table", "plane"), ("table_cropped", "plane"), ("cube", "cube")):
         report = work / f"evaluation_{label}"
         quiet(["evaluate", kind, work / f"{label}_calibrated.ply", "--out", report])

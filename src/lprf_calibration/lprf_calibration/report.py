@@ -1,34 +1,28 @@
 """PNG reports of the calibration steps (matplotlib, no display needed), written atomically."""
 from __future__ import annotations
 
-import io
-
 import numpy as np
 
 from lprf.fileio import write_bytes
+from lprf.pictures import png_bytes, pyplot
 
 from . import geometry as geo
 
 
 def _figure(ncols, title):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     fig, axes = plt.subplots(1, ncols, figsize=(6 * ncols, 4.8))
     fig.suptitle(title)
-    return plt, fig, np.atleast_1d(axes)
+    return fig, np.atleast_1d(axes)
 
 
-def _save(plt, fig, path):
+def _save(fig, path):
     fig.tight_layout()
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=90)
-    plt.close(fig)
-    write_bytes(path, buffer.getvalue())
+    write_bytes(path, png_bytes(fig, dpi=90))
 
 
 def camera_report(cal, path):
-    plt, fig, (bars, cover) = _figure(2, f"Camera calibration: RMS {cal.rms_px:.3f} px")
+    fig, (bars, cover) = _figure(2, f"Camera calibration: RMS {cal.rms_px:.3f} px")
     names = list(cal.per_image_px)
     bars.bar(range(len(names)), list(cal.per_image_px.values()))
     bars.axhline(cal.rms_px, color="k", ls="--", label="overall RMS")
@@ -47,11 +41,11 @@ def camera_report(cal, path):
     cover.set_aspect("equal")
     cover.set_title("corner coverage " + " ".join(f"{n} {c:.0%}" for n, c in zip(("x", "y", "size", "skew"), cal.coverage)))
     cover.legend(fontsize=7)
-    _save(plt, fig, path)
+    _save(fig, path)
 
 
 def laser_report(cal, path):
-    plt, fig, (hist, pts) = _figure(2, f"Laser plane: fit RMS {cal.fit_rms_mm:.4f} mm, normal +- {cal.normal_std_deg:.4f} deg")
+    fig, (hist, pts) = _figure(2, f"Laser plane: fit RMS {cal.fit_rms_mm:.4f} mm, normal +- {cal.normal_std_deg:.4f} deg")
     hist.hist(cal.residuals_mm, bins=50)
     hist.set_xlabel("distance to the fitted plane (mm)")
     hist.set_ylabel("points")
@@ -66,11 +60,11 @@ def laser_report(cal, path):
     pts.set_xlabel("in-plane (mm)")
     pts.set_title("laser points of each pose, in the plane")
     pts.legend(fontsize=7)
-    _save(plt, fig, path)
+    _save(fig, path)
 
 
 def table_report(cal, path):
-    plt, fig, (angles, circle) = _figure(2, f"Table axis: residual {cal.residual_mm:.4f} mm")
+    fig, (angles, circle) = _figure(2, f"Table axis: residual {cal.residual_mm:.4f} mm")
     angles.plot(cal.commanded_deg, cal.recovered_deg - cal.commanded_deg, "o-")
     angles.set_xlabel("commanded angle (deg)")
     angles.set_ylabel("recovered - commanded (deg)")
@@ -86,4 +80,4 @@ def table_report(cal, path):
     circle.set_aspect("equal")
     circle.set_xlabel("mm")
     circle.legend(fontsize=7)
-    _save(plt, fig, path)
+    _save(fig, path)

@@ -109,11 +109,10 @@ def run_reconstruct(args):
         ok = filters.keep(points)
         cloud.add(cloud_array(points[ok], line.peak[ok], angle), angle)
     records, merged = merge_double_coverage(cloud.records(), args.merge_mm / 1000.0)
-    metadata = cloud.metadata(source=str(folder), calibration=str(Path(args.calibration).resolve()),
+    metadata = cloud.metadata(points=len(records), source=str(folder), calibration=str(Path(args.calibration).resolve()),
                               calibration_data=calibration.lprf, board_thickness_mm=args.board_thickness_mm,
                               cropped=bool(args.crop), merged_points=merged, merge_mm=args.merge_mm,
                               **filters.describe())
-    metadata["points"] = len(records)
     write_scan(args.out, records, metadata)
     print(f"{cloud.cuts} cut(s), {len(records)} points ({merged} merged) in {time.perf_counter() - started:.1f} s; "
           f"wrote {args.out} and {args.out}.json ({cloud.frame_id})")
@@ -146,13 +145,8 @@ def run_evaluate(args):
 
 
 def run_view(args):
-    import io
-
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     from lprf.fileio import write_bytes
+    from lprf.pictures import cloud_picture
 
     from .ply import read_ply
 
@@ -164,21 +158,6 @@ def run_view(args):
     xyz = np.column_stack([cloud["x"], cloud["y"], cloud["z"]]) * 1000.0
     if len(xyz) == 0:
         raise LprfError(f"{args.ply} holds no points")
-    if len(xyz) > args.max_points:
-        xyz = xyz[np.random.default_rng(0).choice(len(xyz), args.max_points, replace=False)]
-    fig = plt.figure(figsize=(8, 7))
-    ax = fig.add_subplot(projection="3d")
-    ax.scatter(xyz[:, 0], xyz[:, 1], xyz[:, 2], c=xyz[:, 2], s=0.3, cmap="viridis")
-    span = np.ptp(xyz, axis=0).max() / 2
-    centre = (xyz.max(axis=0) + xyz.min(axis=0)) / 2
-    for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):
-        setter(c - span, c + span)
-    ax.set_xlabel("x (mm)")
-    ax.set_ylabel("y (mm)")
-    ax.set_zlabel("z (mm)")
-    ax.set_title(f"{Path(args.ply).name}: {len(cloud['x'])} points")
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=100)
-    plt.close(fig)
-    write_bytes(args.out, buffer.getvalue())
+    write_bytes(args.out, cloud_picture(xyz, xyz[:, 2], f"{Path(args.ply).name}: {len(xyz)} points",
+                                        args.max_points, equal_axes=True))
     print(f"wrote {args.out}")

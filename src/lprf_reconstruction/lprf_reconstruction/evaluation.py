@@ -193,24 +193,20 @@ def evaluate_plane(points: np.ndarray, threshold=0.0005, patch=0.010, min_patch_
     cells = np.floor(uv / patch).astype(int)
     origin = cells.min(axis=0)
     shape = tuple(cells.max(axis=0) - origin + 1)
-    grid = np.full(shape, np.nan)
-    counts = np.zeros(shape, int)
     flat = np.ravel_multi_index((cells - origin).T, shape)
-    np.add.at(counts.ravel(), flat, 1)
-    sums, squares = np.zeros(counts.size), np.zeros(counts.size)
-    np.add.at(sums, flat, distance)
-    np.add.at(squares, flat, distance ** 2)
-    full = counts.ravel() >= min_patch_points
-    with np.errstate(invalid="ignore", divide="ignore"):
-        std = np.sqrt(np.maximum(squares / counts.ravel() - (sums / counts.ravel()) ** 2, 0.0))
-    grid.ravel()[full] = std[full]
+    counts = np.bincount(flat, minlength=int(np.prod(shape)))
+    full = counts >= min_patch_points
+    mean = np.bincount(flat, distance, counts.size)[full] / counts[full]
+    square = np.bincount(flat, distance ** 2, counts.size)[full] / counts[full]
+    grid = np.full(counts.size, np.nan)
+    grid[full] = np.sqrt(np.maximum(square - mean ** 2, 0.0))
+    grid = grid.reshape(shape)
     return {"kind": "plane", "points": int(len(points)), "support_points": int(support.sum()),
             "normal": n.tolist(), "d_m": float(d), "std_mm": float(np.std(distance) * 1000),
             "max_abs_mm": float(np.max(np.abs(distance)) * 1000), "patch_mm": patch * 1000,
             "patches": int(full.sum()), "patch_std_mm": {"mean": float(np.nanmean(grid) * 1000),
                                                           "max": float(np.nanmax(grid) * 1000)},
-            "_grid_mm": grid * 1000, "_grid_origin_mm": (origin * patch * 1000).tolist(),
-            "_support": on, "_residual_mm": distance * 1000}
+            "_grid_mm": grid * 1000, "_grid_origin_mm": (origin * patch * 1000).tolist()}
 
 
 # ---- cube (any convex artifact) ---------------------------------------------------------------------------

@@ -3,13 +3,13 @@ PNG figures (the patch-std heat map, the fitted planes coloured by residual, the
 written atomically into one folder."""
 from __future__ import annotations
 
-import io
 import json
 from pathlib import Path
 
 import numpy as np
 
 from lprf.fileio import write_bytes, write_text
+from lprf.pictures import cloud_picture, png_bytes, pyplot
 
 
 def figures(result: dict) -> dict:
@@ -90,24 +90,9 @@ def _artifact_section(r):
     return rows
 
 
-def _png(fig) -> bytes:
-    import matplotlib.pyplot as plt
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=100)
-    plt.close(fig)
-    return buffer.getvalue()
-
-
-def _pyplot():
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
-
-
 def _heatmap(r) -> bytes:
     """Patch std in mm over the plane, with a colour bar (the thesis's Figs. 5.6/5.7)."""
-    plt = _pyplot()
+    plt = pyplot()
     grid, (u0, v0), size = r["_grid_mm"], r["_grid_origin_mm"], r["patch_mm"]
     fig, ax = plt.subplots(figsize=(7, 6))
     image = ax.imshow(grid.T, origin="lower", cmap="viridis",
@@ -116,30 +101,18 @@ def _heatmap(r) -> bytes:
     ax.set_xlabel("in-plane u (mm)")
     ax.set_ylabel("in-plane v (mm)")
     ax.set_title(f"plane: std {r['std_mm']:.4f} mm overall, patches of {size:g} mm")
-    return _png(fig)
+    return png_bytes(fig)
 
 
 def _residual_render(points, residual_mm, label, max_points=150_000) -> bytes:
-    plt = _pyplot()
     ok = np.isfinite(residual_mm)
-    p, c = points[ok] * 1000, residual_mm[ok]
-    if len(p) > max_points:
-        pick = np.random.default_rng(0).choice(len(p), max_points, replace=False)
-        p, c = p[pick], c[pick]
-    fig = plt.figure(figsize=(8, 7))
-    ax = fig.add_subplot(projection="3d")
-    limit = max(float(np.percentile(np.abs(c), 99)), 1e-6) if len(c) else 1.0
-    sc = ax.scatter(p[:, 0], p[:, 1], p[:, 2], c=c, s=0.3, cmap="coolwarm", vmin=-limit, vmax=limit)
-    fig.colorbar(sc, ax=ax, label=label, shrink=0.7)
-    ax.set_xlabel("x (mm)")
-    ax.set_ylabel("y (mm)")
-    ax.set_zlabel("z (mm)")
-    ax.set_title("fitted planes: support points by residual")
-    return _png(fig)
+    limit = max(float(np.percentile(np.abs(residual_mm[ok]), 99)), 1e-6) if ok.any() else 1.0
+    return cloud_picture(points[ok] * 1000, residual_mm[ok], "fitted planes: support points by residual", max_points,
+                         cmap="coolwarm", limits=(-limit, limit), label=label)
 
 
 def _edge_errors(r) -> bytes:
-    plt = _pyplot()
+    plt = pyplot()
     edges = [e for e in r["edges"] if "error_mm" in e]
     fig, ax = plt.subplots(figsize=(9, 4))
     ax.bar(range(len(edges)), [e["error_mm"] for e in edges], color="tab:blue")
@@ -149,7 +122,7 @@ def _edge_errors(r) -> bytes:
     ax.set_ylabel("error (mm)")
     ax.set_title(f"edge length errors ({len(edges)} of {len(r['edges'])} edges determined)")
     fig.tight_layout()
-    return _png(fig)
+    return png_bytes(fig)
 
 
 KINDS = ("plane", "cube", "ballbar")

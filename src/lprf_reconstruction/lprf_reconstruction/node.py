@@ -5,6 +5,7 @@
 /lprf/scan (transient-local) and saved as PLY + metadata JSON; SaveScan saves it again, or a partial one."""
 from __future__ import annotations
 
+import bisect
 import math
 import threading
 import time
@@ -95,8 +96,8 @@ class ReconstructionNode(Node):
         self.add_on_set_parameters_callback(self._on_parameters)
 
         self._lock = threading.Condition()
-        self.states: list[tuple[float, float]] = []   # (stamp s, angle rad), for angle matching
-        self.counts = {"cuts": 0, "dropped": 0}
+        self.state_stamps: list[float] = []   # the table states (s, rad), for angle matching
+        self.state_angles: list[float] = []
         self._last_cut = None                         # (stamp s, camera-frame points, intensity) of the newest line
         self._scan_lines: list | None = None          # continuous scan: its lines, awaiting their angles
         self.scan: ScanCloud | None = None            # the running or last scan
@@ -157,20 +158,26 @@ class ReconstructionNode(Node):
     # ---- live cuts --------------------------------------------------------------------------------
     def _on_state(self, msg):
         with self._lock:
-            self.states.append((_seconds(msg.header.stamp), msg.angle))
-            if self.states[-1][0] - self.states[0][0] > STATE_HISTORY_S:
-                del self.states[:len(self.states) // 4]
+            self.state_stamps.append(_seconds(msg.header.stamp))
+            self.state_angles.append(msg.angle)
+            if self.state_stamps[-1] - self.state_stamps[0] > STATE_HISTORY_S:
+                del self.state_stamps[:len(self.state_stamps) // 4], self.state_angles[:len(self.state_angles) // 4]
             self._lock.notify_all()
+
+    def _state_angle(self, stamp):
+        """The table angle at `stamp` interpolated from the states around it (a few: the history is long
+        and this runs for every line), or None."""
+        with self._lock:
+            k = bisect.bisect_left(self.state_stamps, stamp)
+            lo, hi = max(k - 2, 0), k + 2
+            return angle_at(self.state_stamps[lo:hi], self.state_angles[lo:hi], stamp)
 
     def _angle(self, msg, stamp):
         """The line's table angle: interpolated from the table states at the image's stamp (right for a
         turning table), else the angle the tracker attached, else None."""
-        with self._lock:
-            if self.states:
-                stamps, angles = zip(*self.states)
-                angle = angle_at(stamps, angles, stamp)
-                if angle is not None:
-                    return angle
+        angle = self._state_angle(stamp)
+        if angle is not None:
+            return angle
         return msg.table_angle if msg.table_angle_valid else None
 
     def _on_line(self, msg):
@@ -198,13 +205,11 @@ class ReconstructionNode(Node):
                 rotation, translation = self.output
                 points = points @ rotation.T + translation
         except ReconstructionError as exc:
-            self.counts["dropped"] += 1
             self.get_logger().warn(f"line dropped: {exc}", throttle_duration_sec=5.0)
             return
         ok = np.all(np.isfinite(points), axis=1)
         records = cloud_array(points[ok], intensity[ok], np.nan if angle is None else angle)
         self.cloud_pub.publish(cloud_msg(records, msg.header.stamp, self.frame_id))
-        self.counts["cuts"] += 1
 
     # ---- scans ------------------------------------------------------------------------------------
     def _execute_scan(self, handle):
@@ -375,11 +380,10 @@ class ReconstructionNode(Node):
             with self._lock:
                 self._lock.wait_for(lambda: self._last_cut and self._last_cut[0] > ended,
                                     self.get_parameter("scan.line_timeout_s").value)
-                self._lock.wait_for(lambda: self.states and self.states[-1][0] >= ended, 1.0)
+                self._lock.wait_for(lambda: self.state_stamps and self.state_stamps[-1] >= ended, 1.0)
         with self._lock:
             lines, self._scan_lines = self._scan_lines, []
-            stamps, angles = zip(*self.states) if self.states else ((), ())
-        newest = stamps[-1] if stamps else -math.inf
+            newest = self.state_stamps[-1] if self.state_stamps else -math.inf
         keep = []
         for line in lines:
             stamp, camera_points, intensity = line
@@ -388,7 +392,7 @@ class ReconstructionNode(Node):
             if stamp > newest and ended is None:
                 keep.append(line)     # its angle is not bracketed yet
                 continue
-            angle = angle_at(stamps, angles, stamp)
+            angle = self._state_angle(stamp)
             if angle is None:
                 self.get_logger().warn(f"a line at {stamp:.3f} s has no table state near it; left out")
                 continue
@@ -397,26 +401,23 @@ class ReconstructionNode(Node):
             if self._scan_lines is not None:
                 self._scan_lines[:0] = keep
 
-    def _merged_records(self):
-        return merge_double_coverage(self.scan.records(), self.get_parameter("scan.merge_mm").value / 1000.0)
-
-    def _scan_metadata(self, merged, count):
-        metadata = self.scan.metadata(partial=self.scan_partial, calibration=self.calibration_path,
-                                      calibration_data=self.calibration_data,
-                                      board_thickness_mm=self.get_parameter("board_thickness_mm").value,
-                                      merged_points=merged, **self.scan_settings)
-        metadata["points"] = count
-        return metadata
-
     def _default_path(self) -> Path:
         stamp = self.scan.started.strftime("%Y%m%dT%H%M%S")
         return Path(self.get_parameter("scan.output_dir").value) / f"scan_{stamp}{'_partial' if self.scan_partial else ''}.ply"
 
+    def _write_scan(self, path_text, partial):
+        """The scan (double coverage merged) as PLY + metadata at path_text (empty: the default path)."""
+        records, merged = merge_double_coverage(self.scan.records(), self.get_parameter("scan.merge_mm").value / 1000.0)
+        path = Path(path_text) if path_text else self._default_path()
+        write_scan(path, records, self.scan.metadata(
+            points=len(records), partial=partial, calibration=self.calibration_path,
+            calibration_data=self.calibration_data, board_thickness_mm=self.get_parameter("board_thickness_mm").value,
+            merged_points=merged, **self.scan_settings))
+        return path, records, merged
+
     def _finish_scan(self, output_path):
-        records, merged = self._merged_records()
+        path, records, merged = self._write_scan(output_path, self.scan_partial)
         self.scan_pub.publish(cloud_msg(records, self.get_clock().now().to_msg(), TABLE_FRAME))
-        path = Path(output_path) if output_path else self._default_path()
-        write_scan(path, records, self._scan_metadata(merged, len(records)))
         return path, len(records), merged
 
     def _save_scan(self, request, response):
@@ -428,9 +429,7 @@ class ReconstructionNode(Node):
             return response
         partial = self.scan_partial or self._scan_running
         try:
-            records, merged = self._merged_records()
-            path = Path(request.path) if request.path else self._default_path()
-            write_scan(path, records, {**self._scan_metadata(merged, len(records)), "partial": partial})
+            path, records, _ = self._write_scan(request.path, partial)
         except (LprfError, OSError) as exc:
             response.message = f"could not save to {request.path or 'the output folder'}: {exc}"
             return response

@@ -111,6 +111,7 @@ class ScanCloud:
             return self._chunks[0] if self._chunks else np.zeros(0, CLOUD_DTYPE)
 
     def metadata(self, **extra) -> dict:
+        """The scan's description for its JSON; `extra` adds to it or overrides (e.g. points after a merge)."""
         return {"frame_id": self.frame_id, "cuts": self.cuts, "points": self.points,
                 "angles_deg": [round(math.degrees(a), 6) for a in self.angles],
                 "started": self.started.isoformat(timespec="seconds"),

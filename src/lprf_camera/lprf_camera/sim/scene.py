@@ -40,6 +40,11 @@ def _facing(normal: np.ndarray, d: np.ndarray) -> np.ndarray:
     return normal
 
 
+def _distance_to_plane_z0(p: np.ndarray) -> np.ndarray:
+    """Distance to a flat primitive's plane z = 0."""
+    return np.abs(p[:, 2])
+
+
 @dataclass
 class Rectangle:
     """A planar rectangle z = 0, x in [x0, x1], y in [y0, y1], optionally textured as a chessboard."""
@@ -66,10 +71,8 @@ class Rectangle:
             hit.albedo[ok], hit.texture[ok] = self.checker.albedo_at(p[ok, 0], p[ok, 1])
         return hit
 
-    @staticmethod
-    def distance(p: np.ndarray) -> np.ndarray:
-        """Distance to the object's plane z = 0."""
-        return np.abs(p[:, 2])
+    def distance(self, p: np.ndarray) -> np.ndarray:
+        return _distance_to_plane_z0(p)
 
 
 @dataclass
@@ -136,10 +139,8 @@ class Disk:
         hit.face[ok] = 0
         return hit
 
-    @staticmethod
-    def distance(p: np.ndarray) -> np.ndarray:
-        """Distance to the object's plane z = 0."""
-        return np.abs(p[:, 2])
+    def distance(self, p: np.ndarray) -> np.ndarray:
+        return _distance_to_plane_z0(p)
 
 
 @dataclass
