@@ -1,7 +1,10 @@
 """Whole-pipeline accuracy on the virtual LPRF: calibrate on rendered calibration frames (`lprf calibrate
 all`, the bench_calibration session), then scan rendered frames (`lprf reconstruct`, laser-off/on pairs,
-realistic noise and speckle 0.3) of the table top and of the thesis cube through 360 degrees, and compare
-the points with the simulator's true surfaces.
+realistic noise and speckle 0.3) of the table top, of the thesis cube through 360 degrees and of the ball
+bar, and compare the points with the simulator's true surfaces. Then `lprf evaluate` on the calibrated
+scans (the precision issue's checks, the table top with and without cropping to the calibrated region),
+and on cube scans reconstructed with known errors put into the calibration (a 0.5 % scale, a 0.2 degree
+laser-plane tilt), which its checks must catch.
 
 The comparison does not trust the calibration: a scan's table-frame points go back to the camera frame
 with the table at angle 0 through the calibration they were made with, then into the true table frame
@@ -78,11 +81,19 @@ def cube_figures(points):
             "max_off_edges": float(np.max(d[~edge]))}
 
 
+def print_checks(label, figures):
+    for name, check in figures["checks"].items():
+        print(f"  {label:14s} {name:40s} {check['value']:9.4f}  limit {check['limit']:g}  "
+              f"{'pass' if check['pass'] else 'FAIL'}")
+
+
 def main():
     parser = argparse.ArgumentParser()
     session_arguments(parser)
     parser.add_argument("--cube-step", type=float, default=15.0, help="cube scan step, deg")
     parser.add_argument("--table-step", type=float, default=45.0, help="table-top scan step, deg")
+    parser.add_argument("--ball-step", type=float, default=2.0,
+                        help="ball-bar scan step, deg, over the 28 degrees around each sphere's cut (30 and 210)")
     parser.add_argument("--window", type=int, default=15,
                         help="tracker fit window, px: about 6 line sigmas (the 5 MP rig's line has sigma ~2.5 px)")
     args = parser.parse_args()
@@ -98,6 +109,11 @@ def main():
     cube_dir, table_dir = work / f"cube_{args.cube_step:g}", work / f"table_{args.table_step:g}"
     render("cube", cube_dir, f"0:360:{args.cube_step:g}", args.scale, overrides)
     render("table", table_dir, f"0:360:{args.table_step:g}", args.scale, overrides)
+    ball_dir = work / f"ballbar_{args.ball_step:g}"
+    # The laser plane (azimuth 30 degrees) meets the ball bar's spheres within 14 degrees of table angles
+    # 30 and 210.
+    ball_angles = np.concatenate([np.arange(16, 44.01, args.ball_step), np.arange(196, 224.01, args.ball_step)])
+    render("ballbar", ball_dir, ",".join(f"{a:g}" for a in ball_angles), args.scale, overrides)
     truth = json.loads((cube_dir / "frame_0000.truth.json").read_text())
     exact = work / "exact.yaml"
     Calibration.from_sim_truth(truth).write(exact)
@@ -132,13 +148,29 @@ def main():
                   f"{100 * row['over_off_edges']:9.3f}% {row['max_off_edges']:13.3f}  {100 * row['edge_fraction']:7.2f}% "
                   f"{times[key]:7.1f}")
     print("\nlprf evaluate on the calibrated scans (the precision issue's targets):")
-    for label, kind in (("table", "plane"), ("table_cropped", "plane"), ("cube", "cube")):
-        report = work / f"evaluation_{label}"
-        quiet(["evaluate", kind, work / f"{label}_calibrated.ply", "--out", report])
+    for name, cal in (("calibrated", calibration), ("exact", exact)):
+        quiet(["reconstruct", ball_dir, "--calibration", cal, "--out", work / f"ballbar_{name}.ply",
+               "--window", args.window])
+    for label, kind, scan, cal in (("table", "plane", "table_calibrated", calibration),
+                                   ("cube", "cube", "cube_calibrated", ""),
+                                   ("ballbar", "ballbar", "ballbar_calibrated", calibration),
+                                   ("ballbar/exact", "ballbar", "ballbar_exact", exact)):
+        report = work / f"evaluation_{scan}"
+        quiet(["evaluate", kind, work / f"{scan}.ply", "--out", report, *(["--calibration", cal] if cal else [])])
+        print_checks(label, json.loads((report / "figures.json").read_text()))
+    print("\nlprf evaluate on the cube reconstructed with a known error put into the calibration:")
+    for label, error in (("scale x 1.005", {"scale": 1.005}), ("tilt 0.2 deg", {"tilt_deg": 0.2})):
+        name = label.split()[0]
+        wrong = work / f"calib_{name}.yaml"
+        read_calibration(calibration).with_laser_plane(**error).write(wrong)
+        quiet(["reconstruct", cube_dir, "--calibration", wrong, "--out", work / f"cube_{name}.ply",
+               "--window", args.window])
+        report = work / f"evaluation_cube_{name}"
+        quiet(["evaluate", "cube", work / f"cube_{name}.ply", "--out", report])
         figures = json.loads((report / "figures.json").read_text())
-        for name, check in figures["checks"].items():
-            print(f"  {label:14s} {name:40s} {check['value']:9.4f}  limit {check['limit']:g}  "
-                  f"{'pass' if check['pass'] else 'FAIL'}")
+        print_checks(label, figures)
+        failed = [k for k, c in figures["checks"].items() if not c["pass"]]
+        print(f"  {label:14s} {'detected' if failed else 'NOT DETECTED'}: {len(failed)} check(s) fail")
     print(f"\n'at edges': points within {EDGE_M * 1000:g} mm of a cube edge (its base edges on the table included); "
           f"'off edges': the rest.")
 

@@ -10,6 +10,7 @@ import numpy as np
 
 from lprf.camera_yaml import read_camera_yaml, write_camera_yaml
 
+from . import geometry as geo
 from .board import CalibrationError
 
 FORMAT_VERSION = 1
@@ -50,6 +51,15 @@ class Calibration:
                    {"laser_plane": {"normal": plane["normal"], "d_m": plane["d"]},
                     "table_axis": {"point_m": table[:3, 3].tolist(), "direction": table[:3, 2].tolist(),
                                    "x_axis_at_zero": table[:3, 0].tolist()}})
+
+    def with_laser_plane(self, scale: float = 1.0, tilt_deg: float = 0.0) -> "Calibration":
+        """A copy whose laser plane has its distance d times `scale` (triangulated points scale with d, eq.
+        3.4: X = -d r / (n . r)) and its normal tilted by `tilt_deg` about the plane's first in-plane
+        direction: a scale correction, or a known error put in to see that an evaluation finds it."""
+        n, d = self.laser_plane
+        tilt = geo.axis_rotation(geo.perpendicular_basis(n)[0], np.zeros(3), np.radians(tilt_deg))[0]
+        plane = {**self.lprf["laser_plane"], "normal": (tilt @ n).tolist(), "d_m": d * scale}
+        return Calibration(dict(self.camera), {**self.lprf, "laser_plane": plane})
 
     def update(self, section: str, values: dict):
         self.lprf[section] = values

@@ -178,6 +178,26 @@ def calibrated_region(corner_sets, image_size) -> dict:
             "image_fraction": float(cv2.contourArea(hull) / (image_size[0] * image_size[1]))}
 
 
+def in_calibrated_region(image_points: np.ndarray, region: dict) -> np.ndarray:
+    """Which image points (N x 2, px) lie inside the region's convex hull of board corners (on its border
+    counts as inside)."""
+    hull = np.asarray(region["hull"], float).reshape(-1, 2)
+    if len(hull) >= 3:
+        # The stored hull is rounded: hulled again, no short edge points the wrong way.
+        hull = cv2.convexHull(hull.astype(np.float32)).reshape(-1, 2).astype(float)
+    if len(hull) < 3:
+        raise CalibrationError("the calibrated region's hull has fewer than 3 corners; re-run the camera step")
+    points = np.asarray(image_points, float).reshape(-1, 2)
+    # A convex polygon holds a point when the point lies on the same side of every edge.
+    left = np.ones(len(points), bool)
+    right = np.ones(len(points), bool)
+    for a, b in zip(hull, np.roll(hull, -1, axis=0)):
+        side = (b[0] - a[0]) * (points[:, 1] - a[1]) - (b[1] - a[1]) * (points[:, 0] - a[0])
+        left &= side >= 0
+        right &= side <= 0
+    return left | right
+
+
 def calibrate_camera(viewset: ViewSet) -> CameraCalibration:
     """OpenCV's calibration (pinhole without skew; k1, k2, p1, p2, k3 as OpenCV defines them) on every view
     in which the whole board is found (thesis Sec. 3.1)."""

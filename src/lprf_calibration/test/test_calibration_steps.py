@@ -297,3 +297,31 @@ def test_a_hand_edited_calibration_is_refused_with_the_reason(camera_file, sessi
     expect_error(["calibrate", "table", session / "table", "--calibration", bad, "--out", out], out,
                  "lprf.laser_plane.normal")
     expect_error(["calibrate", "table", session / "table", "--calibration", tmp_path, "--out", out], out, "cannot be read")
+
+
+def test_in_calibrated_region_against_the_hull_of_the_corners():
+    """The region made from corner sets holds exactly the points inside their convex hull, whichever way
+    OpenCV orders the hull: checked on a disc's corners against the disc (a point well inside or well
+    outside its inscribed polygon)."""
+    rng = np.random.default_rng(5)
+    theta = rng.uniform(0, 2 * np.pi, 400)
+    corners = np.column_stack([320 + 100 * np.cos(theta), 240 + 100 * np.sin(theta)])
+    region = steps.calibrated_region([corners], (640, 480))
+    probes = rng.uniform(0, 640, (5000, 2))
+    radius = np.linalg.norm(probes - [320, 240], axis=1)
+    inside = steps.in_calibrated_region(probes, region)
+    assert inside[radius < 98].all() and not inside[radius > 100.01].any()
+    assert steps.in_calibrated_region(np.array([[320.0, 240.0]]), {"hull": region["hull"][::-1]}).all()
+    with pytest.raises(steps.CalibrationError, match="fewer than 3"):
+        steps.in_calibrated_region(probes, {"hull": [[0, 0], [1, 1]]})
+
+
+def test_with_laser_plane_scales_and_tilts_a_copy():
+    from lprf_calibration.calibration_file import Calibration
+    n = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    original = Calibration({"width": 640, "height": 480}, {"laser_plane": {"normal": n.tolist(), "d_m": -0.25}})
+    changed = original.with_laser_plane(scale=1.005, tilt_deg=0.2)
+    new_n, new_d = changed.laser_plane
+    assert new_d == pytest.approx(-0.25 * 1.005) and np.linalg.norm(new_n) == pytest.approx(1.0)
+    assert geo.angle_between_deg(n, new_n) == pytest.approx(0.2, abs=1e-9)
+    assert original.laser_plane[1] == -0.25 and np.allclose(original.laser_plane[0], n)

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from lprf.errors import LprfError
@@ -82,10 +83,22 @@ def to_table(model: Model, points: np.ndarray, angle: float) -> np.ndarray:
     return (at_zero - model.axis_point) @ model.table_rotation.T
 
 
-def table_to_camera(model: Model, points: np.ndarray) -> np.ndarray:
-    """Table-frame points in the camera optical frame with the table at angle 0 (the inverse of to_table
-    at angle 0), e.g. to compare a scan with a true surface known in the camera frame."""
-    return points @ model.table_rotation + model.axis_point
+def table_to_camera(model: Model, points: np.ndarray, angle: float = 0.0) -> np.ndarray:
+    """Table-frame points in the camera optical frame with the table at `angle` (rad): the inverse of
+    to_table, e.g. to compare a scan with a true surface known in the camera frame, or to find where a
+    point was seen in the image."""
+    at_zero = points @ model.table_rotation + model.axis_point
+    if angle == 0.0:
+        return at_zero
+    rotation, shift = geo.axis_rotation(model.axis_direction, model.axis_point, angle)
+    return at_zero @ rotation.T + shift
+
+
+def image_points(model: Model, points: np.ndarray) -> np.ndarray:
+    """Where camera-frame points are seen in the (distorted) image, px (N x 2): the camera model forwards."""
+    projected, _ = cv2.projectPoints(np.asarray(points, np.float64).reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
+                                     model.camera_matrix, model.distortion)
+    return projected.reshape(-1, 2)
 
 
 def check_image_size(model: Model, width: int, height: int):

@@ -177,36 +177,54 @@ def multi_plane_ransac(points, threshold, max_planes, min_points, rng=None):
 
 
 # ---- plane ----------------------------------------------------------------------------------------------
-def evaluate_plane(points: np.ndarray, threshold=0.0005, patch=0.010, min_patch_points=10) -> dict:
+def evaluate_plane(points: np.ndarray, threshold=0.0005, patch=0.010, min_patch_points=10,
+                   in_region: np.ndarray | None = None) -> dict:
     """The thesis's flat-surface experiment (Sec. 5.2): RANSAC support points, the least-squares plane on
-    them, the std of their distances to it, overall and per square patch of side `patch` (m) in the plane."""
+    them, the std of their distances to it, overall and per square patch of side `patch` (m) in the plane.
+    `in_region` (a mask over the points: seen inside the calibrated region of the image) adds the same
+    figures for those points alone, on the same patch grid (the thesis's Figs. 5.6 and 5.7)."""
     _check_points(points, "plane")
     found = ransac_plane(points, threshold)
     if found is None or found[0].sum() < MIN_POINTS:
         raise EvaluationError(f"no plane found: fewer than {MIN_POINTS} of {len(points)} points lie within "
                               f"{threshold * 1000:g} mm of one plane; is this a scan of a flat surface?")
     support, n, d = found
-    on = points[support]
-    distance = on @ n + d
     basis = np.array(geo.perpendicular_basis(n))
-    uv = (on - on.mean(axis=0)) @ basis.T
-    cells = np.floor(uv / patch).astype(int)
-    origin = cells.min(axis=0)
-    shape = tuple(cells.max(axis=0) - origin + 1)
-    flat = np.ravel_multi_index((cells - origin).T, shape)
+    centre = points[support].mean(axis=0)
+    cells = np.floor((points - centre) @ basis.T / patch).astype(int)
+    origin = cells[support].min(axis=0)
+    shape = tuple(cells[support].max(axis=0) - origin + 1)
+    result = {"kind": "plane", "points": int(len(points)), "normal": n.tolist(), "d_m": float(d),
+              **_plane_statistics(points[support], n, d, cells[support] - origin, shape, min_patch_points),
+              "patch_mm": patch * 1000, "_grid_origin_mm": (origin * patch * 1000).tolist()}
+    if in_region is not None:
+        kept = support & in_region
+        if kept.sum() < MIN_POINTS:
+            result["cropped"] = {"gap": f"only {int(kept.sum())} support points lie in the calibrated region"}
+        else:
+            n_kept, d_kept = least_squares_plane(points[kept])
+            result["cropped"] = _plane_statistics(points[kept], n_kept, d_kept, cells[kept] - origin, shape,
+                                                  min_patch_points)
+    return result
+
+
+def _plane_statistics(on, n, d, cells, shape, min_patch_points) -> dict:
+    """Distances of the points `on` to the plane n . x + d = 0, overall and per patch (cells: their patch
+    indices on a grid of `shape`)."""
+    distance = on @ n + d
+    flat = np.ravel_multi_index(cells.T, shape)
     counts = np.bincount(flat, minlength=int(np.prod(shape)))
     full = counts >= min_patch_points
     mean = np.bincount(flat, distance, counts.size)[full] / counts[full]
     square = np.bincount(flat, distance ** 2, counts.size)[full] / counts[full]
     grid = np.full(counts.size, np.nan)
     grid[full] = np.sqrt(np.maximum(square - mean ** 2, 0.0))
-    grid = grid.reshape(shape)
-    return {"kind": "plane", "points": int(len(points)), "support_points": int(support.sum()),
-            "normal": n.tolist(), "d_m": float(d), "std_mm": float(np.std(distance) * 1000),
-            "max_abs_mm": float(np.max(np.abs(distance)) * 1000), "patch_mm": patch * 1000,
-            "patches": int(full.sum()), "patch_std_mm": {"mean": float(np.nanmean(grid) * 1000),
-                                                          "max": float(np.nanmax(grid) * 1000)},
-            "_grid_mm": grid * 1000, "_grid_origin_mm": (origin * patch * 1000).tolist()}
+    grid = grid.reshape(shape) * 1000
+    return {"support_points": int(len(on)), "std_mm": float(np.std(distance) * 1000),
+            "max_abs_mm": float(np.max(np.abs(distance)) * 1000), "patches": int(full.sum()),
+            "patch_std_mm": {"mean": float(np.nanmean(grid)) if full.any() else float("nan"),
+                             "max": float(np.nanmax(grid)) if full.any() else float("nan")},
+            "_grid_mm": grid}
 
 
 # ---- cube (any convex artifact) ---------------------------------------------------------------------------

@@ -13,8 +13,8 @@ from lprf.pictures import cloud_picture, png_bytes, pyplot
 
 
 def figures(result: dict) -> dict:
-    """The JSON-able figures (arrays used only for pictures left out)."""
-    return {k: v for k, v in result.items() if not k.startswith("_")}
+    """The JSON-able figures (arrays used only for pictures left out, at any depth)."""
+    return {k: figures(v) if isinstance(v, dict) else v for k, v in result.items() if not k.startswith("_")}
 
 
 def write_report(result: dict, points: np.ndarray, out_dir, source: str, checks: dict | None = None) -> Path:
@@ -25,7 +25,7 @@ def write_report(result: dict, points: np.ndarray, out_dir, source: str, checks:
     pictures = []
     if kind == "plane":
         lines += _plane_section(result)
-        pictures.append(("heatmap.png", _heatmap(result)))
+        pictures += _heatmaps(result)
     elif kind == "ballbar":
         lines += _ballbar_section(result)
     else:
@@ -46,13 +46,24 @@ def write_report(result: dict, points: np.ndarray, out_dir, source: str, checks:
 
 
 def _plane_section(r):
-    return ["## Plane (thesis Sec. 5.2)", "",
-            "| figure | value |", "|---|---|",
-            f"| support points | {r['support_points']} of {r['points']} |",
-            f"| std of distances to the least-squares plane | {r['std_mm']:.4f} mm |",
-            f"| largest distance | {r['max_abs_mm']:.4f} mm |",
-            f"| patches of {r['patch_mm']:g} mm | {r['patches']} |",
-            f"| patch std: mean / max | {r['patch_std_mm']['mean']:.4f} / {r['patch_std_mm']['max']:.4f} mm |"]
+    cropped = r.get("cropped")
+    columns = [("whole scan", r)] + ([("cropped to the calibrated region", cropped)] if cropped and "gap" not in cropped
+                                     else [])
+    rows = ["## Plane (thesis Sec. 5.2)", "", "| figure | " + " | ".join(name for name, _ in columns) + " |",
+            "|---|" + "---|" * len(columns)]
+    for label, value in (("support points", lambda c: f"{c['support_points']} of {r['points']}"),
+                         ("std of distances to the least-squares plane", lambda c: f"{c['std_mm']:.4f} mm"),
+                         ("largest distance", lambda c: f"{c['max_abs_mm']:.4f} mm"),
+                         (f"patches of {r['patch_mm']:g} mm", lambda c: f"{c['patches']}"),
+                         ("patch std: mean / max", lambda c: f"{c['patch_std_mm']['mean']:.4f} / "
+                                                            f"{c['patch_std_mm']['max']:.4f} mm")):
+        rows.append(f"| {label} | " + " | ".join(value(c) for _, c in columns) + " |")
+    if cropped is None:
+        rows += ["", "Not cropped to the calibrated region: " + r.get("crop_note", "give the calibration "
+                                                                       "(--calibration) to crop.")]
+    elif "gap" in cropped:
+        rows += ["", f"Cropped to the calibrated region: {cropped['gap']}."]
+    return rows
 
 
 def _ballbar_section(r):
@@ -90,17 +101,27 @@ def _artifact_section(r):
     return rows
 
 
-def _heatmap(r) -> bytes:
-    """Patch std in mm over the plane, with a colour bar (the thesis's Figs. 5.6/5.7)."""
+def _heatmaps(r) -> list:
+    """Patch std in mm over the plane with a colour bar, for the whole scan and cropped to the calibrated
+    region, on one colour scale (the thesis's Figs. 5.6/5.7)."""
+    maps = [("heatmap.png", "whole scan", r)]
+    if r.get("cropped") and "gap" not in r["cropped"]:
+        maps.append(("heatmap_cropped.png", "cropped to the calibrated region", r["cropped"]))
+    top = max(float(np.nanmax(m["_grid_mm"])) if np.isfinite(m["_grid_mm"]).any() else 0.0 for _, _, m in maps)
+    return [(name, _heatmap(m["_grid_mm"], r["_grid_origin_mm"], r["patch_mm"], f"{title}: std {m['std_mm']:.4f} mm",
+                            max(top, 1e-6))) for name, title, m in maps]
+
+
+def _heatmap(grid, origin, size, title, top) -> bytes:
     plt = pyplot()
-    grid, (u0, v0), size = r["_grid_mm"], r["_grid_origin_mm"], r["patch_mm"]
+    (u0, v0) = origin
     fig, ax = plt.subplots(figsize=(7, 6))
-    image = ax.imshow(grid.T, origin="lower", cmap="viridis",
+    image = ax.imshow(grid.T, origin="lower", cmap="viridis", vmin=0.0, vmax=top,
                       extent=(u0, u0 + grid.shape[0] * size, v0, v0 + grid.shape[1] * size))
     fig.colorbar(image, ax=ax, label="std of the patch (mm)")
     ax.set_xlabel("in-plane u (mm)")
     ax.set_ylabel("in-plane v (mm)")
-    ax.set_title(f"plane: std {r['std_mm']:.4f} mm overall, patches of {size:g} mm")
+    ax.set_title(f"{title}, patches of {size:g} mm")
     return png_bytes(fig)
 
 
@@ -150,11 +171,19 @@ def evaluate_scan(kind: str, scan_path, out_dir, artifact_yaml: str = "", calibr
     if not {"x", "y", "z"} <= set(cloud):
         raise EvaluationError(f"{scan_path} has no x, y, z fields")
     points = np.column_stack([cloud["x"], cloud["y"], cloud["z"]])
-    points = points[np.all(np.isfinite(points), axis=1)]
+    finite = np.all(np.isfinite(points), axis=1)
+    points = points[finite]
+    cloud = {name: values[finite] for name, values in cloud.items()}
     calibration = read_calibration(calibration_path, need=("laser_plane",)) if calibration_path else None
     if kind == "plane":
-        result = evaluate_plane(points, threshold, _positive(spec.pop("patch_mm", 10.0), "patch_mm") / 1000)
+        in_region, note = _in_calibrated_region(scan_path, cloud, points, calibration)
+        result = evaluate_plane(points, threshold, _positive(spec.pop("patch_mm", 10.0), "patch_mm") / 1000,
+                                in_region=in_region)
         checks = {"plane std (mm)": _check(result["std_mm"], limits["plane_std_mm"])}
+        if note:
+            result["crop_note"] = note
+        elif "gap" not in result["cropped"]:
+            checks["plane std, cropped (mm)"] = _check(result["cropped"]["std_mm"], limits["plane_std_mm"])
     elif kind == "ballbar":
         result = evaluate_ballbar(points, _positive(spec.pop("distance_mm", 100.0), "distance_mm") / 1000,
                                   _positive(spec.pop("radius_mm", 12.5), "radius_mm") / 1000, threshold)
@@ -179,13 +208,41 @@ def evaluate_scan(kind: str, scan_path, out_dir, artifact_yaml: str = "", calibr
     return report, figures(result), checks
 
 
+def _in_calibrated_region(scan_path, cloud, points, calibration) -> tuple:
+    """(mask of the points seen inside the calibration's region of the image, None), or (None, why not):
+    each point goes back to the camera frame at its cut's table angle and through the camera model."""
+    from lprf_calibration.steps import in_calibrated_region
+
+    from .core import CAMERA_FRAME, TABLE_FRAME, Model, image_points, table_to_camera
+    from .ply import read_scan_metadata
+
+    if calibration is None:
+        return None, "give the calibration (--calibration) to crop."
+    region = calibration.lprf.get("calibrated_region")
+    if not region:
+        return None, "the calibration has no calibrated region (run the camera step)."
+    metadata = read_scan_metadata(scan_path)
+    frame = metadata.get("frame_id")
+    model = Model.from_calibration(calibration, float(metadata.get("board_thickness_mm", 0.0)))
+    if frame == CAMERA_FRAME:
+        camera = points
+    elif frame == TABLE_FRAME and model.has_table and "angle" in cloud:
+        camera = np.empty_like(points)
+        angles = cloud["angle"]
+        for angle in np.unique(angles):
+            at = angles == angle
+            camera[at] = table_to_camera(model, points[at], float(angle))
+    else:
+        return None, (f"the scan's frame ({frame or 'not recorded beside it'}) and fields do not say where each "
+                      f"point was seen: crop needs a {CAMERA_FRAME} scan, or a {TABLE_FRAME} scan with an angle "
+                      "field and a calibration with the table axis.")
+    return in_calibrated_region(image_points(model, camera), region), None
+
+
 def _write_scale_corrected(calibration, factor, path):
-    """Triangulated points scale with the laser plane's distance d (eq. 3.4: X = -d r / (n . r)), so the
-    ball bar's correction factor is applied to d."""
-    lprf = {**calibration.lprf, "laser_plane": {**calibration.lprf["laser_plane"],
-                                                "d_m": calibration.lprf["laser_plane"]["d_m"] * factor},
-            "scale_correction": {"factor": factor, "from": "ball-bar evaluation"}}
-    type(calibration)(calibration.camera, lprf).write(path)
+    corrected = calibration.with_laser_plane(scale=factor)
+    corrected.lprf["scale_correction"] = {"factor": factor, "from": "ball-bar evaluation"}
+    corrected.write(path)
 
 
 def _positive(value, name):

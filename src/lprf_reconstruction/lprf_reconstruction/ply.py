@@ -2,6 +2,7 @@
 written atomically, with a metadata JSON beside it."""
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -66,3 +67,13 @@ def write_scan(path, records: np.ndarray, metadata: dict) -> Path:
               comments=[f"lprf scan, frame {metadata.get('frame_id', '')}"])
     write_json(path.with_suffix(path.suffix + ".json"), metadata)
     return path
+
+
+def read_scan_metadata(path) -> dict:
+    """The metadata write_scan stored beside a scan ({} when there is none or it is not readable JSON)."""
+    side = Path(path).with_suffix(Path(path).suffix + ".json")
+    try:
+        data = json.loads(side.read_text())
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}

@@ -109,8 +109,8 @@ def rendered(tmp_path_factory):
     return scans
 
 
-def evaluate(kind, folder, out, *extra):
-    assert lprf_main(["evaluate", kind, str(folder / "scan.ply"), "--out", str(out), *map(str, extra)]) == 0
+def evaluate(kind, folder, out, *extra, scan_name="scan.ply"):
+    assert lprf_main(["evaluate", kind, str(folder / scan_name), "--out", str(out), *map(str, extra)]) == 0
     return json.loads((out / "figures.json").read_text())
 
 
@@ -130,17 +130,41 @@ def test_rendered_scans_meet_the_targets(rendered, tmp_path):
     assert corrected.lprf["scale_correction"]["factor"] == ball["scale_correction"]
 
 
+def test_plane_heat_maps_with_and_without_cropping(rendered, tmp_path):
+    """Cropping by reprojection (each point back through its cut's angle and the camera model) keeps the
+    points the tracker found in the region: against `lprf reconstruct --crop` (the tracker searching only
+    the region's rows), an independent path, on a region spanning rows 100.5 to 300.5."""
+    folder = rendered["table"]
+    exact = read_calibration(folder / "c.yaml")
+    width, height = exact.camera["width"], exact.camera["height"]
+    region = {"rows": [400.5, 460.5], "columns": [-1.0, width], "image_fraction": 60 / height,
+              "hull": [[-1.0, 400.5], [width, 400.5], [width, 460.5], [-1.0, 460.5]]}
+    calibration = tmp_path / "region.yaml"
+    Calibration(exact.camera, {**exact.lprf, "calibrated_region": region}).write(calibration)
+    plane = evaluate("plane", folder, tmp_path / "plane", "--calibration", calibration)
+    assert lprf_main(["reconstruct", str(folder), "--calibration", str(calibration), "--crop",
+                      "--out", str(tmp_path / "cropped.ply")]) == 0
+    by_tracker = evaluate("plane", tmp_path, tmp_path / "by_tracker", scan_name="cropped.ply")
+    cropped = plane["cropped"]
+    assert abs(cropped["support_points"] - by_tracker["support_points"]) <= 0.002 * by_tracker["support_points"]
+    assert cropped["support_points"] < 0.7 * plane["support_points"]     # 60 of the 110 rows
+    assert cropped["std_mm"] == pytest.approx(by_tracker["std_mm"], rel=0.02)
+    assert "plane std, cropped (mm)" in plane["checks"]
+    for name in ("heatmap.png", "heatmap_cropped.png"):
+        assert (tmp_path / "plane" / name).read_bytes()[:4] == b"\x89PNG"
+    assert "cropped to the calibrated region" in (tmp_path / "plane" / "report.md").read_text()
+    without = evaluate("plane", folder, tmp_path / "without")
+    assert "cropped" not in without and "--calibration" in (tmp_path / "without" / "report.md").read_text()
+
+
 def test_injected_calibration_errors_are_detected(rendered, tmp_path):
     """A 0.5 % scale error and a 0.2 degree laser-plane tilt put into the calibration the scan is
     reconstructed with must fail the checks, not be absorbed by the fits."""
     folder = rendered["cube"]
     exact = read_calibration(folder / "c.yaml")
-    n, d = exact.laser_plane
-    tilted = geo.axis_rotation(geo.perpendicular_basis(n)[0], np.zeros(3), np.radians(0.2))[0] @ n
-    for name, plane in (("scale", {"normal": n.tolist(), "d_m": d * 1.005}),
-                        ("tilt", {"normal": tilted.tolist(), "d_m": d})):
+    for name, error in (("scale", {"scale": 1.005}), ("tilt", {"tilt_deg": 0.2})):
         wrong = tmp_path / f"{name}.yaml"
-        Calibration(exact.camera, {**exact.lprf, "laser_plane": plane}).write(wrong)
+        exact.with_laser_plane(**error).write(wrong)
         scan = tmp_path / f"{name}.ply"
         assert lprf_main(["reconstruct", str(folder), "--calibration", str(wrong), "--out", str(scan)]) == 0
         assert lprf_main(["evaluate", "cube", str(scan), "--out", str(tmp_path / name)]) == 0
