@@ -26,7 +26,7 @@ from bench_calibration import rendered_session, session_arguments
 from lprf.cli import main as lprf_main
 from lprf_calibration.calibration_file import Calibration, read_calibration
 from lprf_camera.sim import scene as scenes
-from lprf_reconstruction.core import Model, table_to_camera
+from lprf_reconstruction.core import Model, in_table_frame_of
 from lprf_reconstruction.evaluation import Artifact
 from lprf_reconstruction.ply import read_ply
 
@@ -52,9 +52,8 @@ def true_table_points(ply, calibration_path, truth):
     """The scan's points in the simulator's true table frame (see the module's docstring)."""
     cloud = read_ply(ply)
     points = np.column_stack([cloud["x"], cloud["y"], cloud["z"]])
-    camera = table_to_camera(Model.from_calibration(read_calibration(calibration_path)), points)
-    true_pose = np.array(truth["camera_from_table"])    # at table angle 0 (frame_0000)
-    return (camera - true_pose[:3, 3]) @ true_pose[:3, :3]
+    model = Model.from_calibration(read_calibration(calibration_path))
+    return in_table_frame_of(model, points, truth["camera_from_table"])     # at table angle 0 (frame_0000)
 
 
 def near_cube_edge(points):

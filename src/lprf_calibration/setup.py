@@ -17,5 +17,5 @@ setup(
     maintainer_email="lprf@example.org",
     description="Calibration of camera intrinsics, laser plane and rotary-table axis.",
     license="Apache-2.0",
-    entry_points={"console_scripts": []},
+    entry_points={"console_scripts": ["calibration_node = lprf_calibration.node:main"]},
 )

@@ -17,5 +17,5 @@ setup(
     maintainer_email="lprf@example.org",
     description="Triangulated cuts on /lprf/cloud, 360-degree scans, export and precision evaluation.",
     license="Apache-2.0",
-    entry_points={"console_scripts": []},
+    entry_points={"console_scripts": ["reconstruction_node = lprf_reconstruction.node:main"]},
 )

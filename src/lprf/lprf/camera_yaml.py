@@ -9,7 +9,7 @@ import numpy as np
 import yaml
 
 from lprf.errors import LprfError
-from lprf.fileio import write_text
+from lprf.fileio import read_yaml, write_text
 
 
 def _matrix(data: dict, key: str, rows: int, cols: int | None = None) -> np.ndarray:
@@ -28,14 +28,7 @@ def read_camera_yaml(path) -> dict:
     rectification_matrix (3x3), projection_matrix (3x4)}; the top-level keys of the file beyond the camera
     part (lprf's own calibration data) are returned under 'extra'."""
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise LprfError(f"calibration file {path} does not exist") from None
-    except OSError as exc:
-        raise LprfError(f"calibration file {path} cannot be read: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise LprfError(f"{path} is not valid YAML: {exc}") from None
+    data = read_yaml(path, "calibration file")
     if not isinstance(data, dict):
         raise LprfError(f"{path} is not a camera calibration file")
     try:

@@ -1,4 +1,5 @@
-"""Files written so that a reader never sees a partial one: write beside, flush, fsync, rename."""
+"""Files written so that a reader never sees a partial one: write beside, flush, fsync, rename; and
+YAML files read with one clear error for a missing, unreadable or malformed file."""
 from __future__ import annotations
 
 import json
@@ -6,6 +7,8 @@ import os
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
+
+from lprf.errors import LprfError
 
 
 @contextmanager
@@ -36,3 +39,17 @@ def write_text(path, text: str):
 
 def write_json(path, obj):
     write_text(path, json.dumps(obj, indent=1) + "\n")
+
+
+def read_yaml(path, what: str = "file", error=LprfError):
+    """The content of a YAML file; a missing, unreadable or malformed one raises `error`, saying which."""
+    import yaml
+    path = Path(path)
+    try:
+        return yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise error(f"{what} {path} does not exist") from None
+    except OSError as exc:
+        raise error(f"{what} {path} cannot be read: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        raise error(f"{path} is not valid YAML: {exc}") from None

@@ -208,19 +208,31 @@ class SimBackend(CameraBackend):
         self.table_state = (0.0, 0.0, 0.0)
         self.sequence = 0
 
-    def open(self):
-        from .sim import Renderer, Rig, scene as scenes
+    @staticmethod
+    def build_scene(name: str):
+        from .sim import scene as scenes
         builders = {"cube": scenes.cube_scene, "table": scenes.table_scene, "ballbar": scenes.ballbar_scene,
                     "cloth": scenes.cloth_scene, "board_on_table": scenes.centred_board_on_table_scene}
-        if self.scene_name not in builders:
-            raise CameraError(f"sim scene '{self.scene_name}' is unknown; use one of {', '.join(builders)}")
+        if name not in builders:
+            raise CameraError(f"sim scene '{name}' is unknown; use one of {', '.join(builders)}")
+        return builders[name]()
+
+    def set_scene(self, name: str):
+        """Shows another scene from the next frame on (e.g. the board for the table-axis step, then the
+        object to scan)."""
+        self._scene = (name, self.build_scene(name))
+        self.scene_name = name
+
+    def open(self):
+        from .sim import Renderer, Rig
+        scene = self.build_scene(self.scene_name)
         fmt = "bayer_rggb8" if self.settings.pixel_format == "bayer_rggb8" else \
             "mono8" if self.settings.pixel_format == "mono8" or self.settings.laser_channel else "rgb8"
         rig = Rig().with_overrides({**self.overrides, "sensor.pixel_format": fmt})
         if self.scale != 1.0:
             rig = rig.scaled(self.scale)
         self.renderer = Renderer(rig)
-        self.scene = builders[self.scene_name]()
+        self._scene = (self.scene_name, scene)     # one attribute: the grab thread reads name and scene together
         self._pacer = Pacer(self.settings.frame_rate)
         self._cache = {}
         cam = self.renderer.camera
@@ -241,10 +253,11 @@ class SimBackend(CameraBackend):
         self._pacer.wait()
         exposure = time.time()
         angle, laser = self._angle_at(exposure), self.laser_on
-        key = (round(angle, 6), laser)
+        name, scene = self._scene
+        key = (name, round(angle, 6), laser)
         frame = self._cache.get(key)
         if frame is None:
-            rendered = self.renderer.render(self.scene, angle, laser_on=laser, seed=len(self._cache), noise=self.noise)
+            rendered = self.renderer.render(scene, angle, laser_on=laser, seed=len(self._cache), noise=self.noise)
             image = rendered.image
             if image.ndim == 3:  # the simulator renders RGB
                 image = image if self.settings.pixel_format == "rgb8" else image[..., ::-1].copy()

@@ -18,7 +18,7 @@ from pathlib import Path
 import yaml
 
 from lprf.errors import LprfError
-from lprf.fileio import write_text
+from lprf.fileio import read_yaml, write_text
 
 MANIFEST_NAME = "manifest.yaml"
 
@@ -64,10 +64,7 @@ def read_manifest(folder) -> Manifest:
     if not path.is_file():
         raise ManifestError(f"{path} is missing; a data folder needs a {MANIFEST_NAME} listing its frames "
                             "(see `lprf sim render --help` for one that writes it)")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ManifestError(f"{path} is not valid YAML: {exc}") from None
+    data = read_yaml(path, "manifest", ManifestError)
     if not isinstance(data, dict) or not isinstance(data.get("frames"), list) or not data["frames"]:
         raise ManifestError(f"{path} needs a non-empty `frames:` list")
     frames, missing = [], []

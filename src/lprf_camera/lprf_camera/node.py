@@ -10,7 +10,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from lprf_interfaces.msg import TableState
 from lprf_interfaces.srv import Capture
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
@@ -81,6 +81,10 @@ class CameraNode(Node):
         self.declare_parameter("calibration_file", "", d(description="camera_calibration_parsers YAML; empty: uncalibrated"))
         self.declare_parameter("laser_switch", "", d(description="'', file:PATH or serial:PORT:ON_LINE:OFF_LINE"))
         self.declare_parameter("reconnect_period_s", 1.0, d(description="retry period while the camera is missing"))
+        self.declare_parameter("laser_off_every", 0, d(
+            description="every N laser-on frames, one frame with the laser off on /lprf/image_laser_off (the tracker "
+                        "subtracts it while the table stands still); 0: never",
+            integer_range=[IntegerRange(from_value=0, to_value=10000, step=1)]))
         self.declare_parameter("sim_scene", "cube", d(description="sim backend: cube, table, ballbar, cloth, board_on_table "
                                                                         "(a 12x9-square, 15 mm board centred on the axis)"))
         self.declare_parameter("sim_scale", 0.25, d(description="sim backend: sensor binning factor (1: 2592x1944)",
@@ -89,6 +93,7 @@ class CameraNode(Node):
         self.declare_parameter("sim_set", [""], d(description="sim backend: rig overrides NAME=VALUE (empty entries ignored)"))
         self.frame_id = self.get_parameter("frame_id").value
         self.backend = make_backend(self)
+        self.add_on_set_parameters_callback(self._on_parameters)
         self.laser = LaserSwitch(self.get_parameter("laser_switch").value)
         path = self.get_parameter("calibration_file").value
         # Without a file, CameraInfo is marked uncalibrated (the simulator fills in its exact model).
@@ -99,6 +104,10 @@ class CameraNode(Node):
                          reliability=qos_profile_sensor_data.reliability, durability=qos_profile_sensor_data.durability)
         self.image_pub = self.create_publisher(Image, "/lprf/image_raw", qos)
         self.info_pub = self.create_publisher(CameraInfo, "/lprf/camera_info", qos)
+        self.laser_off_pub = self.create_publisher(Image, "/lprf/image_laser_off", qos)
+        self.laser_off_every = self.get_parameter("laser_off_every").value
+        self._since_laser_off = 0
+        self._laser_lock = threading.Lock()    # a capture or a strobe switches the laser, not both at once
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         group = ReentrantCallbackGroup()
         self.create_service(Capture, "/lprf/camera/capture", self._capture, callback_group=group)
@@ -120,6 +129,20 @@ class CameraNode(Node):
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._grab_loop, name="camera-grab", daemon=True)
         self._thread.start()
+
+    def _on_parameters(self, parameters):
+        """Only the virtual camera's scene changes while running; the rest is read at start."""
+        for parameter in parameters:
+            if parameter.name != "sim_scene":
+                return SetParametersResult(successful=False, reason=f"{parameter.name} is read at start: restart the "
+                                                                    "camera node with the new value")
+            if not isinstance(self.backend, SimBackend):
+                return SetParametersResult(successful=False, reason="sim_scene applies to the sim backend only")
+            try:
+                self.backend.set_scene(parameter.value)
+            except CameraError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
 
     # ---- grabbing ---------------------------------------------------------------------------------
     def _grab_loop(self):
@@ -147,14 +170,35 @@ class CameraNode(Node):
                     continue
             try:
                 frame = self.backend.grab()
+                if frame is not None:
+                    self._handle(frame)
+                    self._since_laser_off += 1
+                if self.laser_off_every and self._since_laser_off >= self.laser_off_every:
+                    self._since_laser_off = 0
+                    self._strobe()
             except LprfError as exc:
                 self.backend.close()
                 self.connected = False
                 self._fault(f"disconnected: {exc}")
-                continue
-            if frame is None:
-                continue
-            self._handle(frame)
+
+    def _strobe(self):
+        """One frame with the laser off, on /lprf/image_laser_off. A frame exposed during a switch may mix
+        both states: one is dropped after each. Skipped while a capture switches the laser, or when it is off."""
+        if not self._laser_lock.acquire(blocking=False):
+            return
+        try:
+            if not self.backend.laser_on:
+                return
+            self._switch_laser(False)
+            self.backend.grab()
+            frame = self.backend.grab()
+            self._switch_laser(True)
+            self.backend.grab()
+        finally:
+            self._laser_lock.release()
+        if frame is None or self._valid(frame) or self.laser_off_pub.get_subscription_count() == 0:
+            return
+        self.laser_off_pub.publish(image_msg(frame.image, frame.encoding, self._stamp(frame), self.frame_id))
 
     def _fault(self, text):
         if text != self.status_text:
@@ -187,8 +231,7 @@ class CameraNode(Node):
         if self._rate_window:
             self._frame_interval = now - self._rate_window[-1]
         self._rate_window = [t for t in self._rate_window if now - t < 2.0] + [now]
-        stamp = stamp_from_seconds(frame.stamp + self._stamp_offset(frame.stamp)) if frame.stamp is not None \
-            else self.get_clock().now().to_msg()
+        stamp = self._stamp(frame)
         with self._frame_cond:
             self._latest = (frame, stamp, self.counts["frames"])
             self._frame_cond.notify_all()
@@ -198,6 +241,11 @@ class CameraNode(Node):
             self.counts["published"] += 1
         if self.info_pub.get_subscription_count() > 0:
             self.info_pub.publish(self._info_msg(frame, stamp))
+
+    def _stamp(self, frame):
+        if frame.stamp is None:
+            return self.get_clock().now().to_msg()
+        return stamp_from_seconds(frame.stamp + self._stamp_offset(frame.stamp))
 
     def _on_table_state(self, msg):
         self.backend.set_table_state(msg.angle, msg.velocity, msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
@@ -236,6 +284,10 @@ class CameraNode(Node):
         self.backend.set_laser(on)
 
     def _capture(self, request, response):
+        with self._laser_lock:
+            return self._capture_locked(request, response)
+
+    def _capture_locked(self, request, response):
         try:
             if request.laser not in (0, 1, 2, 3):
                 response.message = "laser must be LASER_UNCHANGED (0), LASER_ON (1), LASER_OFF (2) or LASER_OFF_ON_PAIR (3)"
@@ -271,7 +323,8 @@ class CameraNode(Node):
 
     def _set_laser(self, request, response):
         try:
-            self._switch_laser(request.data)
+            with self._laser_lock:
+                self._switch_laser(request.data)
             response.success, response.message = True, f"laser {'on' if request.data else 'off'}"
         except LprfError as exc:
             response.success, response.message = False, str(exc)

@@ -14,6 +14,10 @@ def stamp_from_seconds(seconds: float) -> Time:
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
+def seconds_from_stamp(stamp: Time) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
 def image_msg(image: np.ndarray, encoding: str, stamp: Time, frame_id: str = OPTICAL_FRAME) -> Image:
     channels = ENCODINGS[encoding]
     if image.dtype != np.uint8 or image.ndim != (3 if channels == 3 else 2):

@@ -6,7 +6,6 @@ import time
 import cv2
 import numpy as np
 
-from lprf.testing import call
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from lprf_interfaces.msg import TableState
@@ -16,6 +15,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_srvs.srv import SetBool
 
 from lprf.camera_yaml import write_camera_yaml
+from lprf.client import call, set_string_parameter
 from lprf_camera.manifest import Manifest, ManifestFrame
 from lprf_camera.sim import Renderer, Rig, scene as scenes
 
@@ -109,6 +109,15 @@ def test_sim_backend_renders_at_the_table_angle(processes, ros_node):
     assert info.width == cam.width and info.k[0] == pytest.approx(cam.fx)
     dark = call(ros_node, Capture, "/lprf/camera/capture", Capture.Request(laser=Capture.Request.LASER_OFF))
     assert as_array(dark.image).max() < as_array(shot.image).max()
+    # The scene changes while the node runs (the board for the axis step, then the object); nothing else does.
+    assert set_string_parameter(ros_node, "lprf_camera", "sim_scene", "board_on_table").successful
+    board = call(ros_node, Capture, "/lprf/camera/capture", Capture.Request(laser=Capture.Request.LASER_ON))
+    expected = Renderer(Rig().scaled(0.1)).render(scenes.centred_board_on_table_scene(), angle, noise=False).image
+    assert np.array_equal(as_array(board.image), expected)
+    refused = set_string_parameter(ros_node, "lprf_camera", "sim_scene", "teapot")
+    assert not refused.successful and "sim scene 'teapot' is unknown" in refused.reason
+    fixed = set_string_parameter(ros_node, "lprf_camera", "frame_id", "elsewhere")
+    assert not fixed.successful and "read at start" in fixed.reason
 
 
 def test_opencv_backend_reads_a_video_file(processes, ros_node, tmp_path):

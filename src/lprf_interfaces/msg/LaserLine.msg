@@ -28,3 +28,7 @@ float64 table_angle
 
 # Sequence number of the source frame as counted by the camera.
 uint64 frame_sequence
+
+# True when a laser-off image taken at the same table angle, with the table standing still, was
+# subtracted before tracking (the camera's laser_off_every strobe): ambient light does not bias the line.
+bool laser_off_subtracted

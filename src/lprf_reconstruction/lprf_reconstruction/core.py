@@ -94,6 +94,14 @@ def table_to_camera(model: Model, points: np.ndarray, angle: float = 0.0) -> np.
     return at_zero @ rotation.T + shift
 
 
+def in_table_frame_of(model: Model, points: np.ndarray, camera_from_table: np.ndarray) -> np.ndarray:
+    """Table-frame points made with `model` re-expressed in another table frame, given by its pose in the
+    camera frame at table angle 0 (4 x 4): e.g. the simulator's true table, so that every calibration
+    error (axis, plane, intrinsics) shows against the true surfaces instead of cancelling."""
+    pose = np.asarray(camera_from_table, float)
+    return (table_to_camera(model, points) - pose[:3, 3]) @ pose[:3, :3]
+
+
 def image_points(model: Model, points: np.ndarray) -> np.ndarray:
     """Where camera-frame points are seen in the (distorted) image, px (N x 2): the camera model forwards."""
     projected, _ = cv2.projectPoints(np.asarray(points, np.float64).reshape(-1, 1, 3), np.zeros(3), np.zeros(3),

@@ -26,6 +26,7 @@ from std_srvs.srv import SetBool
 from lprf.errors import LprfError
 from lprf.node_main import run_node
 from lprf_calibration.calibration_file import read_calibration
+from lprf_camera.ros_convert import seconds_from_stamp
 
 from .core import (CAMERA_FRAME, CLOUD_DTYPE, TABLE_FRAME, Model, ReconstructionError, angle_at, check_image_size,
                    cloud_array, quaternion_matrix, to_table, triangulate)
@@ -35,10 +36,6 @@ from .scan import Filters, ScanCloud, check_continuous, merge_double_coverage, s
 FRAMES = ("camera", "table", "custom")
 STATE_HISTORY_S = 120.0
 FEEDBACK_PERIOD_S = 0.2
-
-
-def _seconds(stamp) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
 
 
 def _range(description, lo, hi):
@@ -68,6 +65,9 @@ class ReconstructionNode(Node):
         self.declare_parameter("scan.output_dir", "lprf_scans", d(description="where scans are saved by default"))
         self.declare_parameter("scan.settle_s", 0.3, _range("step scans: wait after each turn before the cut, s",
                                                            0.0, 60.0))
+        self.declare_parameter("scan.laser_off", False, d(
+            description="step scans: take only lines from which a laser-off image was subtracted (set the camera's "
+                        "laser_off_every): ambient light then does not bias the cuts"))
         self.declare_parameter("scan.line_timeout_s", 10.0, _range("longest wait for a laser line, s", 0.5, 600.0))
         self.declare_parameter("scan.volume_radius_mm", 0.0, _range(
             "scans: keep points within this radius of the axis, mm; 0: no volume filter", 0.0, 10000.0))
@@ -158,7 +158,7 @@ class ReconstructionNode(Node):
     # ---- live cuts --------------------------------------------------------------------------------
     def _on_state(self, msg):
         with self._lock:
-            self.state_stamps.append(_seconds(msg.header.stamp))
+            self.state_stamps.append(seconds_from_stamp(msg.header.stamp))
             self.state_angles.append(msg.angle)
             if self.state_stamps[-1] - self.state_stamps[0] > STATE_HISTORY_S:
                 del self.state_stamps[:len(self.state_stamps) // 4], self.state_angles[:len(self.state_angles) // 4]
@@ -181,7 +181,7 @@ class ReconstructionNode(Node):
         return msg.table_angle if msg.table_angle_valid else None
 
     def _on_line(self, msg):
-        stamp = _seconds(msg.header.stamp)
+        stamp = seconds_from_stamp(msg.header.stamp)
         try:
             model = self.model
             if model is None:
@@ -190,7 +190,7 @@ class ReconstructionNode(Node):
             camera_points = triangulate(model, np.asarray(msg.u), np.asarray(msg.v), msg.undistorted)
             intensity = np.asarray(msg.peak_intensity, np.float32)
             with self._lock:
-                self._last_cut = (stamp, camera_points, intensity)
+                self._last_cut = (stamp, camera_points, intensity, msg.laser_off_subtracted)
                 if self._scan_lines is not None:
                     self._scan_lines.append(self._last_cut)
                 self._lock.notify_all()
@@ -329,19 +329,21 @@ class ReconstructionNode(Node):
 
     def _step_scan(self, handle, model, filters, angles, progress):
         timeout = self.get_parameter("scan.line_timeout_s").value
+        laser_off = self.get_parameter("scan.laser_off").value
         for angle in angles:
             final = self._turn(handle, angle)
             rest = self.get_clock().now().nanoseconds * 1e-9 + self.get_parameter("scan.settle_s").value
             deadline = time.monotonic() + timeout + self.get_parameter("scan.settle_s").value
             with self._lock:
-                while self._last_cut is None or self._last_cut[0] < rest:
+                while self._last_cut is None or self._last_cut[0] < rest or (laser_off and not self._last_cut[3]):
                     if handle.is_cancel_requested:
                         raise ScanAborted("cancelled")
                     if time.monotonic() > deadline:
                         raise ScanAborted(f"no laser line at {math.degrees(angle):.2f} deg within {timeout:g} s "
-                                          "(are the camera and tracker running, and the laser on?)")
+                                          "(are the camera and tracker running, and the laser on?"
+                                          + (" scan.laser_off needs the camera's laser_off_every)" if laser_off else ")"))
                     self._lock.wait(0.05)
-                _, camera_points, intensity = self._last_cut
+                _, camera_points, intensity, _ = self._last_cut
             self._add_cut(model, filters, camera_points, intensity, final)
             progress.report(final)
 
@@ -386,7 +388,7 @@ class ReconstructionNode(Node):
             newest = self.state_stamps[-1] if self.state_stamps else -math.inf
         keep = []
         for line in lines:
-            stamp, camera_points, intensity = line
+            stamp, camera_points, intensity, _ = line
             if stamp < started or (ended is not None and stamp > ended):
                 continue
             if stamp > newest and ended is None:

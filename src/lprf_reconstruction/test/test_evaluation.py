@@ -11,7 +11,7 @@ from hypothesis import given, settings, strategies as st
 from lprf_interfaces.srv import Evaluate
 
 from lprf.cli import main as lprf_main
-from lprf.testing import call
+from lprf.client import call
 from lprf_calibration.calibration_file import Calibration, read_calibration
 from lprf_calibration import geometry as geo
 from lprf_reconstruction.evaluation import (Artifact, EvaluationError, evaluate_artifact, evaluate_plane,

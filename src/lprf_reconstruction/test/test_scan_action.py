@@ -12,12 +12,11 @@ import pytest
 from lprf_interfaces.action import Scan
 from lprf_interfaces.msg import LaserLine
 from lprf_interfaces.srv import SaveScan
-from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
-from rcl_interfaces.srv import SetParameters
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
 
-from lprf.testing import Actions, SimProcess, call
+from lprf.client import Actions, Watch, call, set_string_parameter
+from lprf.testing import SimProcess
 from lprf_calibration.calibration_file import Calibration
 from lprf_camera.sim import Renderer, Rig, scene as scenes
 from lprf_reconstruction.core import CLOUD_DTYPE
@@ -36,13 +35,13 @@ def calibration(tmp_path_factory):
     return path
 
 
-def start_graph(processes, tmp_path, calibration=None, extra=()):
+def start_graph(processes, tmp_path, calibration=None, extra=(), camera=(), min_peak=40.0):
     sim = SimProcess(processes, tmp_path / "ttyMARS8")
     processes.start("-m", "lprf_table.node", "--ros-args", "-p", f"port:={sim.link}", "-p", "speed_deg_s:=360.0",
                     "-p", "acceleration_deg_s2:=1440.0")
     processes.start("-m", "lprf_camera.node", "--ros-args", "-p", "backend:=sim", "-p", "sim_scene:=cube",
-                    "-p", "sim_scale:=0.25", "-p", "frame_rate:=10.0")
-    processes.start("-m", "lprf_tracker.node", "--ros-args", "-p", "min_peak:=40.0")
+                    "-p", "sim_scale:=0.25", "-p", "frame_rate:=10.0", *camera)
+    processes.start("-m", "lprf_tracker.node", "--ros-args", "-p", f"min_peak:={min_peak}")
     args = ["-p", f"scan.output_dir:={tmp_path / 'scans'}", "-p", "scan.settle_s:=0.2", *extra]
     if calibration:
         args += ["-p", f"calibration_file:={calibration}"]
@@ -96,6 +95,27 @@ def test_step_scan_lies_on_the_true_cube(calibration, processes, ros_node, tmp_p
     assert (tmp_path / "again.ply").read_bytes() == Path(result.path).read_bytes()
 
 
+def test_step_scan_with_the_laser_off_strobe(calibration, processes, ros_node, tmp_path):
+    """With a laser-off frame every third frame, subtracted by the tracker while the table stands still,
+    the ambient-lit surfaces do not bias the cuts: at the default min_peak (20, which lets ambient edges
+    through without the subtraction) the scan still lies on the true cube and table top, the top face
+    included; every cut came from a subtracted line."""
+    start_graph(processes, tmp_path, calibration, [*VOLUME, "-p", "scan.laser_off:=true"],
+                camera=["-p", "laser_off_every:=3"], min_peak=20.0)
+    flagged = []
+    lines = Watch(ros_node, LaserLine, "/lprf/laser_line")
+    lines.on_message = lambda m: flagged.append(m.laser_off_subtracted)
+    scans = Actions(ros_node, Scan, "/lprf/scan")
+    result = scans.result(scans.send(step_goal(output_path=str(tmp_path / "strobe.ply"))), timeout=180)
+    assert result.success and result.cut_count == 12, result.message
+    assert any(flagged) and not all(flagged)     # frames taken while the table turned are not subtracted
+    points = xyz(read_ply(result.path))
+    distance = CUBE.surface_distance(points) * 1000
+    assert np.sqrt(np.mean(distance ** 2)) < 0.1 and np.mean(distance > 0.5) < 0.01, (
+        np.sqrt(np.mean(distance ** 2)), np.mean(distance > 0.5))
+    assert np.sum(points[:, 2] > 0.0895) > 20      # the top face (90 mm), lost to ambient light otherwise
+
+
 def test_continuous_scan_uses_every_frame_at_its_interpolated_angle(calibration, processes, ros_node, tmp_path):
     start_graph(processes, tmp_path, calibration, VOLUME)
     line_stamps, flowing = [], threading.Event()
@@ -146,12 +166,6 @@ def test_cancel_and_table_fault_keep_the_partial_scan(calibration, processes, ro
     assert meta["partial"] is True and meta["cuts"] == result.cut_count >= 2
 
 
-def set_parameter(ros_node, name, value):
-    request = SetParameters.Request(parameters=[Parameter(name=name, value=ParameterValue(
-        type=ParameterType.PARAMETER_STRING, string_value=value))])
-    return call(ros_node, SetParameters, "/lprf_reconstruction/set_parameters", request).results[0]
-
-
 def test_scans_without_calibration_or_with_bad_goals_are_refused(calibration, processes, ros_node, tmp_path):
     start_graph(processes, tmp_path)
     saved = call(ros_node, SaveScan, "/lprf/save_scan", SaveScan.Request(path=str(tmp_path / "x.ply")))
@@ -160,9 +174,9 @@ def test_scans_without_calibration_or_with_bad_goals_are_refused(calibration, pr
     result = scans.result(scans.send(step_goal()))
     assert not result.success and "no calibration" in result.message and "calibration_file" in result.message
     # A bad calibration path is refused with the reason; a good one is taken while running.
-    bad = set_parameter(ros_node, "calibration_file", str(tmp_path / "none.yaml"))
+    bad = set_string_parameter(ros_node, "lprf_reconstruction", "calibration_file", str(tmp_path / "none.yaml"))
     assert not bad.successful and "does not exist" in bad.reason, bad.reason
-    assert set_parameter(ros_node, "calibration_file", str(calibration)).successful
+    assert set_string_parameter(ros_node, "lprf_reconstruction", "calibration_file", str(calibration)).successful
     for goal, words in ((step_goal(step_deg=0.0), "positive step"),
                         (Scan.Goal(mode=Scan.Goal.STEP, start_angle=1.0, end_angle=1.0, step=0.1), "nothing to scan"),
                         (Scan.Goal(mode=Scan.Goal.CONTINUOUS, end_angle=1.0, speed=0.0), "positive speed"),

@@ -310,17 +310,23 @@ def _stopping_distance(axis: AxisState) -> float:
 
 def main(argv=None):
     """Runs the simulator in a process of its own. Each line on standard input is a fault to inject
-    (answered `ok FAULT`), or `received` (answered with the command lines received so far, as JSON)."""
+    (answered `ok FAULT`), or `received` (answered with the command lines received so far, as JSON).
+    With --serve it ignores standard input and runs until SIGINT or SIGTERM (under a supervisor)."""
     import argparse
     import json
+    import signal
     import sys
     parser = argparse.ArgumentParser(prog="lprf table sim")
     parser.add_argument("--link", required=True)
     parser.add_argument("--counts-per-rev", type=int, default=10000)
+    parser.add_argument("--serve", action="store_true", help="no fault injection: run until SIGINT/SIGTERM")
     args = parser.parse_args(argv)
+    signal.signal(signal.SIGTERM, signal.default_int_handler)   # the link is removed on SIGTERM too
     sim = Mars8Simulator(args.link, counts_per_rev=args.counts_per_rev).start()
     print(f"MARS 8 simulator on {args.link}", flush=True)
     try:
+        if args.serve:
+            threading.Event().wait()
         for line in sys.stdin:
             if line.strip() == "received":
                 with sim._lock:

@@ -8,7 +8,8 @@ from lprf_interfaces.msg import TableState
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from lprf.testing import Actions, SimProcess, Watch, call
+from lprf.client import Actions, Watch, call
+from lprf.testing import SimProcess
 
 
 @pytest.fixture

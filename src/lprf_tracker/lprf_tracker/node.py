@@ -11,7 +11,7 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
 
 from lprf.node_main import run_node
-from lprf_camera.ros_convert import image_array, image_msg
+from lprf_camera.ros_convert import image_array, image_msg, seconds_from_stamp
 
 from lprf.camera_yaml import read_camera_yaml
 from lprf.errors import LprfError
@@ -45,6 +45,8 @@ class TrackerNode(Node):
         self.add_on_set_parameters_callback(self._on_parameters)
         self.camera = None
         self.table_angle = None
+        self.still_since = None    # stamp (s) of the first table state of the current standstill
+        self.background = None     # (laser-off image, table angle): subtracted while the table stays there
         self.sequence = 0
         self.dropped = 0
         # Lines are small and every one is a cut of the scan: reliable (best-effort subscribers match too).
@@ -53,6 +55,7 @@ class TrackerNode(Node):
         self.create_subscription(Image, "/lprf/image_raw", self._on_image, qos_profile_sensor_data)
         self.create_subscription(CameraInfo, "/lprf/camera_info", self._on_info, qos_profile_sensor_data)
         self.create_subscription(TableState, "/lprf/table/state", self._on_table, 10)
+        self.create_subscription(Image, "/lprf/image_laser_off", self._on_laser_off, qos_profile_sensor_data)
 
     def _config_from(self, values) -> TrackerConfig:
         config = TrackerConfig(**{k: values[k] for k in PARAMETERS})
@@ -87,7 +90,30 @@ class TrackerNode(Node):
         self.camera = (k, np.array(msg.d, float)) if k[0, 0] > 0 else None
 
     def _on_table(self, msg):
+        moved = msg.velocity != 0.0 or msg.angle != self.table_angle
         self.table_angle = msg.angle
+        if moved:
+            self.still_since, self.background = None, None     # the scene behind the line moves
+        elif self.still_since is None:
+            self.still_since = seconds_from_stamp(msg.header.stamp)
+
+    def _exposed_still(self, header) -> bool:
+        """Whether an image was exposed during the current standstill of the table (not while it turned)."""
+        return self.still_since is not None and seconds_from_stamp(header.stamp) > self.still_since
+
+    def _on_laser_off(self, msg):
+        """A laser-off frame (the camera's strobe) exposed while the table stands still is the background for
+        the frames that follow, as long as the table stays there (the encoder's counts do not change)."""
+        if not self._exposed_still(msg.header):
+            return
+        try:
+            self.background = (self._oriented(image_array(msg), msg.encoding).copy(), self.table_angle)
+        except ValueError as exc:
+            self.get_logger().warn(f"laser-off image dropped: {exc}", throttle_duration_sec=5.0)
+
+    def _oriented(self, image, encoding):
+        """bgr8 images as RGB, the order the tracker's red channel expects."""
+        return image[..., ::-1] if encoding == "bgr8" and self.config.channel in ("auto", "red") else image
 
     def _on_image(self, msg):
         try:
@@ -96,9 +122,12 @@ class TrackerNode(Node):
             if msg.encoding == "bayer_rggb8" and config.channel == "auto":
                 config = TrackerConfig(**{**vars(config), "channel": "bayer_rggb"})
             config = self._search_config(config)
-            if msg.encoding == "bgr8" and config.channel in ("auto", "red"):
-                image = image[..., ::-1]
-            points = detect(image, config).found()
+            image = self._oriented(image, msg.encoding)
+            background = self.background
+            if background is not None and (background[0].shape != image.shape or not self._exposed_still(msg.header)
+                                           or self.table_angle != background[1]):
+                background = None
+            points = detect(image, config, laser_off=None if background is None else background[0]).found()
         except (ValueError, TrackerError) as exc:
             self.dropped += 1
             self.get_logger().warn(f"image dropped: {exc}", throttle_duration_sec=5.0)
@@ -106,6 +135,7 @@ class TrackerNode(Node):
         self.sequence += 1
         out = LaserLine(image_width=msg.width, image_height=msg.height, frame_sequence=self.sequence)
         out.header = msg.header
+        out.laser_off_subtracted = background is not None
         out.scan_direction = LaserLine.SCAN_ROWS if config.scan == "rows" else LaserLine.SCAN_COLUMNS
         u, v = points.u, points.v
         camera = self.camera or (self.calibration[:2] if self.calibration else None)

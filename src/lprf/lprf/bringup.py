@@ -1,0 +1,343 @@
+"""`lprf up [PROFILE]`: the node set as separate processes, from a YAML profile (the embedded `sim` and
+`hardware`, or a file of yours), supervised: helpers first (processes that are not ROS nodes, e.g. the
+MARS 8 simulator), each node once the helpers it needs are ready; a process that dies is started again
+after a back-off that doubles up to a limit; one log per process; a status line whenever a process
+changes state; SIGINT/SIGTERM stop everything cleanly. A node that exits with code 2 has a configuration
+error: restarting cannot help, so everything stops and its message is shown.
+
+The profile (see profiles/sim.yaml):
+    description: text
+    parameters: FILE            # the nodes' parameters, ROS 2 parameter-file format, beside the profile
+    devices: [{path: /dev/ttyUSB0, what: text}]   # must exist before anything starts
+    helpers: {NAME: {command: [ARGS for python], ready: LINE PREFIX}}
+    nodes: {NAME: {module: PYTHON MODULE, needs: [HELPER], set: {PARAM: VALUE}}}
+`${run_dir}` and `${output_dir}` in commands and `set` values are replaced for the run. launch/lprf.launch.py
+reads the same profile through `load_profile` and `node_arguments`."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from lprf.errors import LprfError
+from lprf.fileio import read_yaml, write_text
+
+PROFILES = Path(__file__).resolve().parent / "profiles"
+FIRST_BACKOFF_S = 1.0
+MAX_BACKOFF_S = 30.0
+HEALTHY_AFTER_S = 30.0       # a process that ran this long starts again from the first back-off
+READY_TIMEOUT_S = 20.0
+STOP_TIMEOUT_S = 10.0
+CONFIGURATION_ERROR = 2      # what every lprf node exits with on bad parameters (lprf.node_main)
+
+
+@dataclass
+class ProcessSpec:
+    name: str
+    argv: list                      # after `python`
+    ready: str = ""                 # helpers: the line that says it is up
+    needs: list = field(default_factory=list)
+    helper: bool = False
+
+
+@dataclass
+class Profile:
+    name: str
+    path: Path
+    description: str
+    parameters: Path | None
+    devices: list
+    processes: list                 # helpers first, then nodes, in the file's order
+
+
+def profile_path(name_or_path: str) -> Path:
+    """An embedded profile by name (`sim`, `hardware`) or a YAML file."""
+    if name_or_path in available_profiles():
+        return PROFILES / f"{name_or_path}.yaml"
+    path = Path(name_or_path)
+    if not path.is_file():
+        raise LprfError(f"profile '{name_or_path}': neither an embedded profile ({', '.join(available_profiles())}) "
+                        "nor a YAML file")
+    return path
+
+
+def available_profiles() -> list:
+    return sorted(p.stem for p in PROFILES.glob("*.yaml") if not p.name.endswith(".params.yaml"))
+
+
+def load_profile(name_or_path: str, run_dir, output_dir) -> Profile:
+    """Reads and checks a profile; substitutes ${run_dir} and ${output_dir}."""
+    path = profile_path(name_or_path)
+    data = read_yaml(path, "profile")
+    if not isinstance(data, dict) or not isinstance(data.get("nodes"), dict) or not data["nodes"]:
+        raise LprfError(f"profile {path}: give `nodes:` as a mapping NAME: {{module: ...}}")
+    unknown = set(data) - {"description", "parameters", "devices", "helpers", "nodes"}
+    if unknown:
+        raise LprfError(f"profile {path}: unknown keys {sorted(unknown)}")
+    values = {"run_dir": str(Path(run_dir).resolve()), "output_dir": str(Path(output_dir).resolve())}
+    parameters = _parameters_file(path, data)
+    helpers = data.get("helpers") or {}
+    processes = []
+    for name, spec in helpers.items():
+        if not isinstance(spec, dict) or not isinstance(spec.get("command"), list):
+            raise LprfError(f"profile {path}: helper '{name}' needs `command: [ARGS]` (arguments to python)")
+        processes.append(ProcessSpec(name, [_substitute(str(a), values) for a in spec["command"]],
+                                     str(spec.get("ready", "")), helper=True))
+    for name, spec in data["nodes"].items():
+        if not isinstance(spec, dict) or not spec.get("module"):
+            raise LprfError(f"profile {path}: node '{name}' needs `module:` (e.g. lprf_camera.node)")
+        needs = list(spec.get("needs") or [])
+        missing = [n for n in needs if n not in helpers]
+        if missing:
+            raise LprfError(f"profile {path}: node '{name}' needs {missing}, which are not helpers of the profile")
+        overrides = {k: _substitute(str(v), values) if isinstance(v, str) else v
+                     for k, v in (spec.get("set") or {}).items()}
+        processes.append(ProcessSpec(name, ["-m", str(spec["module"]), *node_arguments(parameters, overrides)],
+                                     needs=needs))
+    devices = data.get("devices") or []
+    if not all(isinstance(d, dict) and d.get("path") for d in devices):
+        raise LprfError(f"profile {path}: each device needs `path:` (and `what:`)")
+    return Profile(path.stem, path, str(data.get("description", "")), parameters,
+                   [{"path": _substitute(str(d["path"]), values), "what": str(d.get("what", ""))} for d in devices],
+                   processes)
+
+
+def node_arguments(parameters: Path | None, overrides: dict) -> list:
+    """The --ros-args of a node: the profile's parameter file, then its own `set` values."""
+    args = ["--ros-args"]
+    if parameters:
+        args += ["--params-file", str(parameters)]
+    for key, value in overrides.items():
+        args += ["-p", f"{key}:={_ros_value(value)}"]
+    return args
+
+
+def ros_package_and_executable(spec: ProcessSpec) -> tuple:
+    """A node's package and console script, for ROS's launch: lprf_camera.node -> (lprf_camera, camera_node)."""
+    module = spec.argv[1]
+    package = module.split(".")[0]
+    return package, package.removeprefix("lprf_") + "_node"
+
+
+def check_devices(profile: Profile):
+    missing = [d for d in profile.devices if not Path(d["path"]).exists()]
+    if missing:
+        raise LprfError("; ".join(f"{d['path']} does not exist ({d['what'] or 'a device of the profile'})" for d in missing)
+                        + f". Connect it, or change the path in a copy of {profile.path} and run `lprf up COPY.yaml`")
+
+
+def _parameters_file(path: Path, data: dict) -> Path | None:
+    if not data.get("parameters"):
+        return None
+    file = (path.parent / str(data["parameters"])).resolve()
+    if not file.is_file():
+        raise LprfError(f"profile {path}: its parameter file {file} does not exist")
+    params = read_yaml(file, "parameter file")
+    if not isinstance(params, dict) or not all(isinstance(v, dict) and "ros__parameters" in v for v in params.values()):
+        raise LprfError(f"{file} is not a ROS 2 parameter file (NODE_NAME: {{ros__parameters: {{...}}}})")
+    return file
+
+
+def _substitute(text: str, values: dict) -> str:
+    for key, value in values.items():
+        text = text.replace("${" + key + "}", value)
+    if "${" in text:
+        raise LprfError(f"'{text}': only ${{run_dir}} and ${{output_dir}} can be substituted")
+    return text
+
+
+def _ros_value(value) -> str:
+    """A value as `-p name:=value` reads it (YAML)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return json.dumps(value) if isinstance(value, (list, dict)) else str(value)
+
+
+# ---- supervision ----------------------------------------------------------------------------------------
+class Supervised:
+    """One process of the profile and its restarts."""
+
+    def __init__(self, spec: ProcessSpec, log_dir: Path, env: dict):
+        self.spec, self.env = spec, env
+        self.log_path = log_dir / f"{spec.name}.log"
+        self.proc: subprocess.Popen | None = None
+        self.started_at = 0.0
+        self.restarts = 0
+        self.backoff = FIRST_BACKOFF_S
+        self.next_start = 0.0
+        self.ready = threading.Event()
+        self.last_exit = None
+
+    def start(self):
+        log = open(self.log_path, "a", buffering=1)
+        log.write(f"---- {time.strftime('%Y-%m-%d %H:%M:%S')} start {' '.join(self.spec.argv)}\n")
+        self.ready.clear()
+        self.proc = subprocess.Popen([sys.executable, *self.spec.argv], env=self.env, stdin=subprocess.DEVNULL,
+                                     stdout=subprocess.PIPE if self.spec.ready else log,
+                                     stderr=subprocess.STDOUT, text=True, start_new_session=True)
+        self.started_at = time.monotonic()
+        if self.spec.ready:
+            threading.Thread(target=self._copy_output, args=(self.proc, log), daemon=True).start()
+        else:
+            log.close()
+            self.ready.set()
+
+    def _copy_output(self, proc, log):
+        with log:
+            for line in proc.stdout:
+                log.write(line)
+                if line.startswith(self.spec.ready):
+                    self.ready.set()
+
+    @property
+    def running(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def stop(self, deadline: float):
+        if not self.running:
+            return
+        self.proc.send_signal(signal.SIGINT)
+        try:
+            self.proc.wait(max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+
+    def last_lines(self, count=5) -> str:
+        try:
+            lines = self.log_path.read_text(errors="replace").splitlines()
+        except OSError:
+            return ""
+        return "\n".join(lines[-count:])
+
+
+def exit_reason(code: int) -> str:
+    return f"killed by {signal.Signals(-code).name}" if code < 0 else f"exit code {code}"
+
+
+class Supervisor:
+    def __init__(self, profile: Profile, run_dir, env: dict | None = None, out=sys.stdout):
+        self.profile = profile
+        self.run_dir = Path(run_dir)
+        self.log_dir = self.run_dir / "logs"
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.env = dict(env or os.environ)
+        self.env["PYTHONUNBUFFERED"] = "1"
+        self.out = out
+        self.procs = {spec.name: Supervised(spec, self.log_dir, self.env) for spec in profile.processes}
+        self.stopping = threading.Event()
+        self.failure = ""
+
+    def say(self, text: str):
+        print(f"lprf up: {text}", file=self.out, flush=True)
+
+    def status_line(self) -> str:
+        parts = []
+        for name, p in self.procs.items():
+            state = f"up pid {p.proc.pid}" if p.running else ("waiting" if p.proc is None else "down")
+            parts.append(f"{name} {state}" + (f" ({p.restarts} restarts)" if p.restarts else ""))
+        return "status: " + ", ".join(parts)
+
+    def write_status(self):
+        status = {name: {"pid": p.proc.pid if p.running else None, "restarts": p.restarts,
+                         "log": str(p.log_path), "last_exit": p.last_exit} for name, p in self.procs.items()}
+        write_text(self.run_dir / "status.json", json.dumps(status, indent=1) + "\n")
+
+    def _start(self, p: Supervised) -> bool:
+        for need in p.spec.needs:
+            if not self.procs[need].ready.wait(READY_TIMEOUT_S):
+                self.say(f"{p.spec.name} waits for {need}, which is not ready")
+                return False
+        p.start()
+        if p.spec.ready and not p.ready.wait(READY_TIMEOUT_S):
+            self.say(f"{p.spec.name} did not print '{p.spec.ready}' within {READY_TIMEOUT_S:g} s; see {p.log_path}")
+        return True
+
+    def run(self) -> int:
+        """Starts everything and supervises until SIGINT/SIGTERM (returns 0) or a configuration error (2)."""
+        self.say(f"profile {self.profile.name} ({self.profile.description}); logs in {self.log_dir}")
+        for p in self.procs.values():
+            self._start(p)
+        self.write_status()
+        self.say(self.status_line())
+        while not self.stopping.wait(0.1):
+            changed = False
+            for p in self.procs.values():
+                changed |= self._watch(p)
+            if self.failure:
+                break
+            if changed:
+                self.write_status()
+                self.say(self.status_line())
+        self.shutdown()
+        if self.failure:
+            print(f"lprf up: error: {self.failure}", file=sys.stderr, flush=True)
+            return CONFIGURATION_ERROR
+        return 0
+
+    def _watch(self, p: Supervised) -> bool:
+        now = time.monotonic()
+        if p.proc is not None and p.proc.poll() is not None and p.next_start == 0.0:
+            code = p.proc.returncode
+            p.last_exit = exit_reason(code)
+            if code == CONFIGURATION_ERROR and not p.spec.helper:
+                self.failure = (f"{p.spec.name} stopped with a configuration error (restarting cannot help):\n"
+                                f"{p.last_lines()}\n(log: {p.log_path})")
+                return True
+            if now - p.started_at > HEALTHY_AFTER_S:
+                p.backoff = FIRST_BACKOFF_S
+            p.next_start = now + p.backoff
+            self.say(f"{p.spec.name} stopped ({p.last_exit}); starting it again in {p.backoff:g} s")
+            p.backoff = min(p.backoff * 2, MAX_BACKOFF_S)
+            return True
+        if p.next_start and now >= p.next_start:
+            p.next_start = 0.0
+            p.restarts += 1
+            if self._start(p):
+                self.say(f"{p.spec.name} restarted (pid {p.proc.pid}, restart {p.restarts})")
+            return True
+        return False
+
+    def request_stop(self, *_):
+        self.stopping.set()
+
+    def shutdown(self):
+        self.say("stopping")
+        deadline = time.monotonic() + STOP_TIMEOUT_S
+        # Nodes before the helpers they use; SIGINT ends an rclpy node cleanly.
+        for p in reversed(list(self.procs.values())):
+            p.stop(deadline)
+        self.write_status()
+        self.say("stopped")
+
+
+def run_up(args) -> int:
+    run_dir = Path(args.run_dir)
+    profile = load_profile(args.profile, run_dir, args.output_dir)
+    if args.print:
+        for spec in profile.processes:
+            print(f"{spec.name}: {sys.executable} {' '.join(spec.argv)}")
+        return 0
+    check_devices(profile)
+    Path(args.output_dir).mkdir(parents=True, exist_ok=True)
+    supervisor = Supervisor(profile, run_dir)
+    signal.signal(signal.SIGTERM, supervisor.request_stop)
+    signal.signal(signal.SIGINT, supervisor.request_stop)
+    return supervisor.run()
+
+
+def register(sub):
+    up = sub.add_parser("up", help="start the node set from a profile and supervise it",
+                        description=__doc__.split("\n\n")[0])
+    up.add_argument("profile", nargs="?", default="sim",
+                    help=f"an embedded profile ({', '.join(available_profiles())}) or a profile YAML file")
+    up.add_argument("--run-dir", default="lprf_run", help="logs, status.json and run-time files (the pty)")
+    up.add_argument("--output-dir", default="lprf_output", help="scans and calibration sessions (${output_dir})")
+    up.add_argument("--print", action="store_true", help="print the command lines and exit")
+    up.set_defaults(handler=run_up)

@@ -1,0 +1,115 @@
+"""Calling the graph's services and actions from a node in this process (the demo, tools, the tests):
+waits on events, never sleeps; a missing server or a late reply is an LprfError saying which."""
+from __future__ import annotations
+
+import itertools
+import os
+import threading
+import time
+
+import rclpy
+from rclpy.action import ActionClient
+from rclpy.executors import SingleThreadedExecutor
+
+from lprf.errors import LprfError
+
+_ids = itertools.count()
+
+
+def call(node, srv_type, name, request, timeout=30):
+    """Calls a service from a node spun by a background executor; waits on the reply's event, not a sleep."""
+    client = node.create_client(srv_type, name)
+    if not client.wait_for_service(timeout_sec=30):
+        raise LprfError(f"no service {name}: is its node running (lprf up)?")
+    future = client.call_async(request)
+    done = threading.Event()
+    future.add_done_callback(lambda _: done.set())
+    if not done.wait(timeout):
+        raise LprfError(f"no reply from {name} within {timeout:g} s")
+    return future.result()
+
+
+def set_string_parameter(node, target_node: str, name: str, value: str, timeout=30):
+    """Sets a string parameter of a running node; returns rcl_interfaces' SetParametersResult (its
+    `successful` and `reason` say whether the node took it)."""
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    request = SetParameters.Request(parameters=[Parameter(name=name, value=ParameterValue(
+        type=ParameterType.PARAMETER_STRING, string_value=value))])
+    return call(node, SetParameters, f"/{target_node}/set_parameters", request, timeout).results[0]
+
+
+class Watch:
+    """Latest messages of a topic, and a way to wait for one that satisfies a condition."""
+
+    def __init__(self, node, msg_type, topic, qos=50):
+        self.latest = None
+        self.on_message = None
+        self._cond = threading.Condition()
+        node.create_subscription(msg_type, topic, self._on, qos)
+
+    def _on(self, msg):
+        with self._cond:
+            self.latest = msg
+            if self.on_message:
+                self.on_message(msg)
+            self._cond.notify_all()
+
+    def wait_for(self, predicate, timeout):
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while self.latest is None or not predicate(self.latest):
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    return None
+                self._cond.wait(remaining)
+            return self.latest
+
+
+class Actions:
+    """An action client on a node of its own, driven from the caller's thread: rclpy's action client is
+    not safe to call from one thread while another executor spins it. Feedback messages are kept, and
+    `on_feedback` (if set) sees each as it arrives."""
+
+    def __init__(self, ros_node, action_type, name):
+        self.name = name
+        self.node = rclpy.create_node(f"lprf_actions_{os.getpid()}_{next(_ids)}", context=ros_node.context)
+        self.executor = SingleThreadedExecutor(context=ros_node.context)
+        self.executor.add_node(self.node)
+        self.client = ActionClient(self.node, action_type, name)
+        self.feedback = []
+        self.on_feedback = None
+        if not self.client.wait_for_server(timeout_sec=20):
+            raise LprfError(f"no action server {name}: is its node running (lprf up)?")
+
+    def _wait(self, future, timeout):
+        self.executor.spin_until_future_complete(future, timeout_sec=timeout)
+        if not future.done():
+            raise LprfError(f"no answer from the action server {self.name} within {timeout:g} s")
+        return future.result()
+
+    def _feedback(self, message):
+        self.feedback.append(message.feedback)
+        if self.on_feedback:
+            self.on_feedback(message.feedback)
+
+    def send(self, goal, timeout=20):
+        handle = self._wait(self.client.send_goal_async(goal, feedback_callback=self._feedback), timeout)
+        if not handle.accepted:
+            raise LprfError(f"{self.name} refused the goal")
+        return handle
+
+    def result(self, handle, timeout=60):
+        return self._wait(handle.get_result_async(), timeout).result
+
+    def spin_until(self, predicate, timeout):
+        """Spins the client's node (feedback arrives) until predicate() holds; False on timeout."""
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            if time.monotonic() > deadline:
+                return False
+            self.executor.spin_once(timeout_sec=0.05)
+        return True
+
+    def cancel(self, handle, timeout=10):
+        return self._wait(handle.cancel_goal_async(), timeout)

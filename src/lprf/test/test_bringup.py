@@ -1,0 +1,161 @@
+"""`lprf up`: profiles and the ROS 2 parameter files they name; the supervised node set over DDS (every
+node up with the profile's parameters, a SIGKILLed node or helper started again, a clean stop on SIGTERM);
+configuration errors and missing devices reported at once."""
+import json
+import os
+import queue
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from lprf.bringup import available_profiles, load_profile, ros_package_and_executable
+from lprf.errors import LprfError
+
+ROOT = Path(__file__).resolve().parents[3]
+
+
+def test_embedded_profiles_name_standard_parameter_files_and_real_executables(tmp_path):
+    assert {"sim", "hardware"} <= set(available_profiles())
+    for name in available_profiles():
+        profile = load_profile(name, tmp_path / "run", tmp_path / "out")
+        params = yaml.safe_load(profile.parameters.read_text())
+        nodes = [spec for spec in profile.processes if not spec.helper]
+        assert {f"lprf_{spec.name}" for spec in nodes} == set(params)
+        assert all(set(v) == {"ros__parameters"} for v in params.values())
+        for spec in nodes:
+            package, executable = ros_package_and_executable(spec)
+            setup = (ROOT / "src" / package / "setup.py").read_text()
+            assert f'"{executable} = {spec.argv[1]}:main"' in setup, (package, executable)
+    sim = load_profile("sim", tmp_path / "run", tmp_path / "out")
+    table = next(s for s in sim.processes if s.name == "table")
+    assert table.needs == ["mars8_sim"] and f"port:={(tmp_path / 'run').resolve()}/ttyMARS8" in table.argv
+    assert [s.name for s in sim.processes][0] == "mars8_sim"
+
+
+@pytest.mark.parametrize("text, words", [
+    ("nodes: {}", "give `nodes:`"),
+    ("nodes: {camera: {module: lprf_camera.node}}\nextra: 1", "unknown keys"),
+    ("nodes: {camera: {}}", "needs `module:`"),
+    ("nodes: {table: {module: lprf_table.node, needs: [sim]}}", "not helpers"),
+    ("nodes: {camera: {module: m, set: {a: '${home}'}}}", "only ${run_dir} and ${output_dir}"),
+    ("parameters: none.yaml\nnodes: {camera: {module: m}}", "does not exist"),
+    ("parameters: bad.params.yaml\nnodes: {camera: {module: m}}", "not a ROS 2 parameter file"),
+    ("nodes: [1, 2", "is not valid YAML"),
+    ("devices: [{what: x}]\nnodes: {camera: {module: m}}", "needs `path:`"),
+])
+def test_bad_profiles_are_refused_with_the_reason(tmp_path, text, words):
+    (tmp_path / "bad.params.yaml").write_text("camera: {backend: sim}\n")
+    (tmp_path / "p.yaml").write_text(text)
+    with pytest.raises(LprfError, match=re.escape(words)):
+        load_profile(str(tmp_path / "p.yaml"), tmp_path, tmp_path)
+
+
+class Up:
+    """`lprf up` in its own process group, its output read line by line."""
+
+    def __init__(self, env, *args):
+        self.proc = subprocess.Popen([sys.executable, "-m", "lprf.cli", "up", *map(str, args)], env=env, cwd=ROOT,
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        self.lines = queue.Queue()
+        self.seen = []
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self):
+        for line in self.proc.stdout:
+            self.lines.put(line.rstrip("\n"))
+        self.lines.put(None)
+
+    def expect(self, pattern, timeout=60):
+        while True:
+            try:
+                line = self.lines.get(timeout=timeout)
+            except queue.Empty:
+                raise AssertionError(f"no line matching {pattern!r} within {timeout} s; output:\n" + "\n".join(self.seen))
+            if line is None:
+                raise AssertionError(f"lprf up ended before {pattern!r}; output:\n" + "\n".join(self.seen))
+            self.seen.append(line)
+            if re.search(pattern, line):
+                return line
+
+    def stop(self):
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        return self.proc.wait(30)
+
+
+def seconds(stamp):
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def alive(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+def test_the_sim_node_set_comes_up_survives_sigkill_and_stops_cleanly(ros_env, ros_node, tmp_path):
+    from lprf_interfaces.msg import LaserLine, TableState
+    from rclpy.qos import qos_profile_sensor_data
+    from sensor_msgs.msg import Image
+
+    from lprf.client import Watch
+    up = Up(ros_env, "sim", "--run-dir", tmp_path / "run", "--output-dir", tmp_path / "out")
+    try:
+        up.expect(r"status: .*reconstruction up pid", timeout=60)
+        status = json.loads((tmp_path / "run" / "status.json").read_text())
+        assert set(status) == {"mars8_sim", "camera", "table", "tracker", "calibration", "reconstruction"}
+        images = Watch(ros_node, Image, "/lprf/image_raw", qos_profile_sensor_data)
+        lines = Watch(ros_node, LaserLine, "/lprf/laser_line")
+        states = Watch(ros_node, TableState, "/lprf/table/state")
+        # The parameter file reached the nodes: the camera runs binned to 648x486, the table on the pty.
+        assert images.wait_for(lambda m: m.width == 648 and m.height == 486, 60)
+        assert states.wait_for(lambda m: m.fault_code == 0, 60)
+        assert lines.wait_for(lambda m: len(m.u) > 0, 60)
+        for name in ("tracker", "mars8_sim"):
+            pid = status[name]["pid"]
+            os.kill(pid, signal.SIGKILL)
+            up.expect(rf"{name} stopped \(killed by SIGKILL\); starting it again in 1 s", timeout=10)
+            up.expect(rf"{name} restarted \(pid \d+, restart 1\)", timeout=30)
+        restarted = time.time()
+        assert lines.wait_for(lambda m: seconds(m.header.stamp) > restarted, 60), "the restarted tracker publishes"
+        # The table node reconnects to the restarted simulator (a new pty behind the same link).
+        assert states.wait_for(lambda m: seconds(m.header.stamp) > restarted and m.fault_code == 0, 60)
+        status = json.loads((tmp_path / "run" / "status.json").read_text())
+        assert status["tracker"]["restarts"] == 1 and status["tracker"]["last_exit"] == "killed by SIGKILL"
+        pids = [v["pid"] for v in status.values()]
+    finally:
+        code = up.stop()
+    assert code == 0
+    up.expect("lprf up: stopped", timeout=5)
+    assert not any(alive(pid) for pid in pids)
+    assert not (tmp_path / "run" / "ttyMARS8").exists()        # the simulator removed its link
+    logs = {p.stem for p in (tmp_path / "run" / "logs").glob("*.log")}
+    assert logs == set(status) and "restart" not in (tmp_path / "run" / "logs" / "camera.log").read_text()
+
+
+def test_a_configuration_error_stops_the_set_with_the_nodes_message(ros_env, tmp_path):
+    (tmp_path / "p.params.yaml").write_text("lprf_camera:\n  ros__parameters:\n    backend: nonsense\n")
+    (tmp_path / "p.yaml").write_text("parameters: p.params.yaml\nnodes:\n  camera: {module: lprf_camera.node}\n")
+    result = subprocess.run([sys.executable, "-m", "lprf.cli", "up", str(tmp_path / "p.yaml"), "--run-dir",
+                             str(tmp_path / "run"), "--output-dir", str(tmp_path / "out")], env=ros_env, cwd=ROOT,
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert "camera stopped with a configuration error" in result.stderr and "unknown backend 'nonsense'" in result.stderr
+    assert "Traceback" not in result.stderr + result.stdout
+
+
+def test_a_missing_device_fails_fast(ros_env, tmp_path):
+    result = subprocess.run([sys.executable, "-m", "lprf.cli", "up", "hardware", "--run-dir", str(tmp_path / "run"),
+                             "--output-dir", str(tmp_path / "out")], env=ros_env, cwd=ROOT, capture_output=True,
+                            text=True, timeout=30)
+    assert result.returncode == 2 and "/dev/ttyUSB0 does not exist" in result.stderr
+    assert "Traceback" not in result.stderr and not (tmp_path / "run" / "logs").exists()
