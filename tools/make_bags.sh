@@ -8,3 +8,8 @@ trap 'rm -rf "$tmp"' EXIT
 "$root/lprf" sim render cube --out "$tmp/cube" --angles 0:360:30 --scale 0.25 --set laser.speckle_contrast=0.3
 rm -rf "$root/bags/sim_cube_scan"
 "$root/lprf" bag from-folder "$tmp/cube" --out "$root/bags/sim_cube_scan" --compression zstd
+# The lines of a 360-degree scan of the cube (36 cuts, laser-off/on pairs, 648x486): what the tracker
+# publishes, with the table's state at each cut; replayed into the reconstruction node in CI.
+"$root/lprf" sim render cube --out "$tmp/lines" --angles 0:360:10 --scale 0.25 --laser pair --set laser.speckle_contrast=0.3
+rm -rf "$root/bags/sim_cube_lines"
+"$root/lprf" bag lines-from-folder "$tmp/lines" --out "$root/bags/sim_cube_lines"

@@ -79,13 +79,24 @@ class Actions:
         self.client = ActionClient(self.node, action_type, name)
         self.feedback = []
         self.on_feedback = None
+        self._goal_servers = None
         if not self.client.wait_for_server(timeout_sec=20):
             raise LprfError(f"no action server {name}: is its node running (lprf up)?")
 
+    def _servers(self) -> set:
+        return {bytes(p.endpoint_gid) for p in self.node.get_publishers_info_by_topic(f"{self.name}/_action/status")}
+
     def _wait(self, future, timeout):
-        self.executor.spin_until_future_complete(future, timeout_sec=timeout)
-        if not future.done():
-            raise LprfError(f"no answer from the action server {self.name} within {timeout:g} s")
+        """The future's result; a server that restarted meanwhile (a new one appeared, or it vanished) will
+        never answer a goal it did not take, so that ends the wait with an error instead of the timeout."""
+        deadline = time.monotonic() + timeout
+        while not future.done():
+            if time.monotonic() > deadline:
+                raise LprfError(f"no answer from the action server {self.name} within {timeout:g} s")
+            self.executor.spin_until_future_complete(future, timeout_sec=0.5)
+            if not future.done() and self._goal_servers is not None and self._servers() != self._goal_servers:
+                raise LprfError(f"the action server {self.name} restarted or stopped while the goal ran; its result "
+                                "is lost (a scan's cuts are recovered by the restarted node: see its log)")
         return future.result()
 
     def _feedback(self, message):
@@ -94,6 +105,7 @@ class Actions:
             self.on_feedback(message.feedback)
 
     def send(self, goal, timeout=20):
+        self._goal_servers = self._servers()
         handle = self._wait(self.client.send_goal_async(goal, feedback_callback=self._feedback), timeout)
         if not handle.accepted:
             raise LprfError(f"{self.name} refused the goal")

@@ -298,10 +298,12 @@ def ground_truth_summary(points, scan_metadata, calibration_path, truth, axis_re
         "largest cube edge error (mm)": max(edges) if edges else float("nan"),
         "largest cube angle-group std (deg)": max(g["std_deg"] for g in cube["angle_groups"] if g["count"] > 1),
     }
-    # At 648x486 each pixel covers four times the 5 MP rig's footprint: limits scaled from the issue's.
+    # At 648x486 a pixel spans four times the 5 MP rig's footprint. The scan limits are twice the 5 MP
+    # targets (RMS 0.1, plane std 0.05, edge 0.2 mm, angle std 0.05 deg); the calibration limits are
+    # the calibration node's tests' (the axis at 648x486; focal length and laser plane at 1296x972, doubled).
     limits = {"focal length error (%)": 0.2, "laser plane normal error (deg)": 0.1,
-              "table axis direction error (deg)": 0.1, "table axis position error (mm)": 0.5,
-              "scan RMS distance to the true surfaces (mm)": 0.15,
+              "table axis direction error (deg)": 0.1, "table axis position error (mm)": 0.4,
+              "scan RMS distance to the true surfaces (mm)": 0.2,
               "scan points beyond 0.5 mm of the true surfaces (%)": 1.0, "table top plane std (mm)": 0.1,
               "largest cube edge error (mm)": 0.4, "largest cube angle-group std (deg)": 0.1}
     checks = {name: {"value": float(figures[name]), "limit": limit, "pass": bool(figures[name] <= limit)}

@@ -72,6 +72,29 @@ def test_committed_bag_is_standard():
         assert np.median(np.abs(cols - np.array(line["u"]))) <= 1.0
 
 
+def test_committed_lines_bag_is_standard_and_on_the_true_line():
+    """The lines bag (the tracker's LaserLine, a custom type) reads with rosbags from the schema it
+    carries, and its points lie on the simulator's true line."""
+    from rosbags.highlevel import AnyReader
+    with AnyReader([ROOT / "bags" / "sim_cube_lines"]) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        assert counts["/lprf/laser_line"] == counts["/lprf/sim/truth"] == 36
+        assert counts["/lprf/table/state"] == 3 * 36
+        lines, truths = [], []
+        for c, _, raw in reader.messages():
+            msg = reader.deserialize(raw, c.msgtype)
+            if c.topic == "/lprf/laser_line":
+                lines.append(msg)
+            elif c.topic == "/lprf/sim/truth":
+                truths.append(json.loads(msg.data))
+    errors = []
+    for line, truth in zip(lines, truths):
+        assert line.laser_off_subtracted and line.table_angle_valid and not line.undistorted
+        true_u = dict(zip(np.round(truth["line"]["v"]).astype(int), truth["line"]["u"]))
+        errors += [u - true_u[int(round(v))] for u, v in zip(line.u, line.v) if int(round(v)) in true_u]
+    assert len(errors) > 5000 and np.median(np.abs(errors)) < 0.15
+
+
 def test_truncated_bag_is_reported_with_how_much_was_readable(tmp_path, processes):
     path = make_bag(tmp_path / "bag", frames=40, width=320, height=240)
     mcap = next(path.glob("*.mcap"))

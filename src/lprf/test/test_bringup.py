@@ -159,3 +159,80 @@ def test_a_missing_device_fails_fast(ros_env, tmp_path):
                             text=True, timeout=30)
     assert result.returncode == 2 and "/dev/ttyUSB0 does not exist" in result.stderr
     assert "Traceback" not in result.stderr and not (tmp_path / "run" / "logs").exists()
+
+
+def test_nodes_killed_during_scans_are_restarted_and_nothing_saved_is_lost(ros_env, ros_node, tmp_path):
+    """SIGKILL during scans under `lprf up`: the tracker (the scan goes on and reports the restart), the
+    table while it turns (a partial scan, saved, with the reason), the reconstruction node itself (the
+    client is told; the restarted node recovers the cuts from its journal). Saved scans and the
+    calibration are untouched throughout."""
+    import hashlib
+    import math
+
+    from lprf_interfaces.action import Scan
+    from lprf_interfaces.srv import SaveScan
+
+    from lprf.client import Actions, call, set_string_parameter
+    from lprf_calibration.calibration_file import Calibration
+    from lprf_camera.sim import Renderer, Rig, scene as scenes
+
+    def digest(path):
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+    calibration = tmp_path / "calib.yaml"
+    Calibration.from_sim_truth(Renderer(Rig().scaled(0.25)).render(scenes.cube_scene(), 0.0, noise=False).truth).write(
+        calibration)
+    up = Up(ros_env, "sim", "--run-dir", tmp_path / "run", "--output-dir", tmp_path / "out")
+    try:
+        up.expect(r"status: .*reconstruction up pid", timeout=60)
+        assert set_string_parameter(ros_node, "lprf_reconstruction", "calibration_file", str(calibration)).successful
+        status = lambda: json.loads((tmp_path / "run" / "status.json").read_text())   # noqa: E731
+
+        def step_scan(name, kill=None, cuts_before_kill=2):
+            scans = Actions(ros_node, Scan, "/lprf/scan")
+            handle = scans.send(Scan.Goal(mode=Scan.Goal.STEP, start_angle=0.0, end_angle=math.radians(300.0),
+                                          step=math.radians(60.0), output_path=str(tmp_path / name)))
+            if kill:
+                assert scans.spin_until(lambda: scans.feedback and scans.feedback[-1].cuts >= cuts_before_kill, 120)
+                os.kill(status()[kill]["pid"], signal.SIGKILL)
+            return scans, scans.result(handle, timeout=180)
+
+        _, first = step_scan("first.ply")
+        assert first.success and first.cut_count == 6, first.message
+        saved = {p: digest(p) for p in (first.path, first.path + ".json", calibration)}
+
+        _, tracker_killed = step_scan("tracker.ply", kill="tracker")
+        assert tracker_killed.success and tracker_killed.cut_count == 6, tracker_killed.message
+        assert "the tracker restarted" in tracker_killed.message
+        assert "the tracker restarted" in json.loads(Path(tracker_killed.path + ".json").read_text())["interruptions"][0]
+        up.expect(r"tracker restarted \(pid \d+, restart 1\)", timeout=5)
+
+        scans = Actions(ros_node, Scan, "/lprf/scan")
+        handle = scans.send(Scan.Goal(mode=Scan.Goal.CONTINUOUS, start_angle=0.0, end_angle=math.radians(270.0),
+                                      speed=math.radians(30.0), output_path=str(tmp_path / "table.ply")))
+        assert scans.spin_until(lambda: any(f.angle > math.radians(20.0) for f in scans.feedback), 60)
+        os.kill(status()["table"]["pid"], signal.SIGKILL)
+        table_killed = scans.result(handle, timeout=120)
+        assert not table_killed.success and table_killed.partial, table_killed.message
+        assert "the table node stopped during the turn" in table_killed.message
+        assert json.loads(Path(table_killed.path + ".json").read_text())["partial"] is True
+        up.expect(r"table restarted \(pid \d+, restart 1\)", timeout=30)
+
+        scans = Actions(ros_node, Scan, "/lprf/scan")
+        handle = scans.send(Scan.Goal(mode=Scan.Goal.STEP, start_angle=0.0, end_angle=math.radians(300.0),
+                                      step=math.radians(60.0), output_path=str(tmp_path / "own.ply")))
+        assert scans.spin_until(lambda: scans.feedback and scans.feedback[-1].cuts >= 2, 120)
+        cuts_seen = scans.feedback[-1].cuts
+        os.kill(status()["reconstruction"]["pid"], signal.SIGKILL)
+        with pytest.raises(LprfError, match="restarted or stopped while the goal ran"):
+            scans.result(handle, timeout=120)
+        up.expect(r"reconstruction restarted \(pid \d+, restart 1\)", timeout=30)
+        again = call(ros_node, SaveScan, "/lprf/save_scan", SaveScan.Request(path=str(tmp_path / "again.ply")), 60)
+        assert again.success and again.partial, again.message
+        recovered = json.loads((tmp_path / "own_interrupted.ply.json").read_text())
+        assert recovered["partial"] is True and recovered["cuts"] >= cuts_seen
+        assert "reconstruction node stopped" in recovered["interruptions"][0]
+        assert not list((tmp_path / "out" / "scans").glob("*.scan-journal"))
+        assert {p: digest(p) for p in saved} == saved
+    finally:
+        assert up.stop() == 0

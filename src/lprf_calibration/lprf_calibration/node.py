@@ -18,13 +18,13 @@ from lprf_interfaces.action import RotateTable
 from lprf_interfaces.srv import (Capture, CalibrateCamera, CalibrateLaserPlane, CalibrateTableAxis, LoadCalibration,
                                  SaveCalibration)
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.action import ActionClient
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.srv import SetCameraInfo
 from std_srvs.srv import Trigger
 
+from lprf.action_client import LockedActionClient
 from lprf.errors import LprfError
 from lprf.node_main import run_node
 from lprf_camera.manifest import MANIFEST_NAME, Manifest, ManifestFrame, read_manifest
@@ -71,7 +71,7 @@ class CalibrationNode(Node):
         clients = ReentrantCallbackGroup()
         self.capture = self.create_client(Capture, "/lprf/camera/capture", callback_group=clients)
         self.set_camera_info = self.create_client(SetCameraInfo, "/lprf/camera/set_camera_info", callback_group=clients)
-        self.rotate = ActionClient(self, RotateTable, "/lprf/table/rotate", callback_group=clients)
+        self.rotate = LockedActionClient(self, RotateTable, "/lprf/table/rotate", callback_group=clients)
         self.create_service(CalibrateCamera, "/lprf/calibration/calibrate_camera", self._camera, callback_group=work)
         self.create_service(CalibrateLaserPlane, "/lprf/calibration/calibrate_laser_plane", self._laser, callback_group=work)
         self.create_service(CalibrateTableAxis, "/lprf/calibration/calibrate_table_axis", self._table, callback_group=work)

@@ -16,13 +16,14 @@ from lprf_interfaces.action import RotateTable, Scan
 from lprf_interfaces.msg import LaserLine, TableState
 from lprf_interfaces.srv import Evaluate, SaveScan
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
-from rclpy.action import ActionClient, ActionServer, CancelResponse
+from rclpy.action import ActionServer, CancelResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import PointCloud2, PointField
 from std_srvs.srv import SetBool
 
+from lprf.action_client import LockedActionClient
 from lprf.errors import LprfError
 from lprf.node_main import run_node
 from lprf_calibration.calibration_file import read_calibration
@@ -31,7 +32,8 @@ from lprf_camera.ros_convert import seconds_from_stamp
 from .core import (CAMERA_FRAME, CLOUD_DTYPE, TABLE_FRAME, Model, ReconstructionError, angle_at, check_image_size,
                    cloud_array, quaternion_matrix, to_table, triangulate)
 from .ply import write_scan
-from .scan import Filters, ScanCloud, check_continuous, merge_double_coverage, step_angles
+from .scan import (JOURNAL_SUFFIX, Filters, ScanCloud, ScanJournal, check_continuous, merge_double_coverage,
+                   recover_journal, step_angles)
 
 FRAMES = ("camera", "table", "custom")
 STATE_HISTORY_S = 120.0
@@ -103,6 +105,9 @@ class ReconstructionNode(Node):
         self.scan: ScanCloud | None = None            # the running or last scan
         self.scan_partial = False
         self.scan_settings: dict = {}
+        self.journal: ScanJournal | None = None
+        self.interruptions: list[str] = []          # of the running or last scan: what went missing and why
+        self._tracker_sequence = None
         self._scan_running = False
         self._scan_start_lock = threading.Lock()
 
@@ -114,13 +119,14 @@ class ReconstructionNode(Node):
         self.create_subscription(TableState, "/lprf/table/state", self._on_state, 50,
                                  callback_group=MutuallyExclusiveCallbackGroup())
         clients = ReentrantCallbackGroup()
-        self.rotate = ActionClient(self, RotateTable, "/lprf/table/rotate", callback_group=clients)
+        self.rotate = LockedActionClient(self, RotateTable, "/lprf/table/rotate", callback_group=clients)
         self.set_laser = self.create_client(SetBool, "/lprf/camera/set_laser", callback_group=clients)
         # Reentrant: a second goal runs at once and is refused with the reason, instead of queueing silently.
         ActionServer(self, Scan, "/lprf/scan", self._execute_scan, callback_group=ReentrantCallbackGroup(),
                      cancel_callback=lambda _: CancelResponse.ACCEPT)
         self.create_service(SaveScan, "/lprf/save_scan", self._save_scan, callback_group=clients)
         self.create_service(Evaluate, "/lprf/evaluate", self._evaluate, callback_group=MutuallyExclusiveCallbackGroup())
+        self._recover_interrupted_scans()
 
     # ---- configuration ----------------------------------------------------------------------------
     def _load_model(self, path, board_thickness_mm):
@@ -173,12 +179,14 @@ class ReconstructionNode(Node):
             return angle_at(self.state_stamps[lo:hi], self.state_angles[lo:hi], stamp)
 
     def _angle(self, msg, stamp):
-        """The line's table angle: interpolated from the table states at the image's stamp (right for a
-        turning table), else the angle the tracker attached, else None."""
-        angle = self._state_angle(stamp)
-        if angle is not None:
-            return angle
-        return msg.table_angle if msg.table_angle_valid else None
+        """The line's table angle: interpolated from the table states around the image's stamp (right for
+        a turning table); when no state after the stamp has arrived yet (topics are not ordered against each
+        other), the angle the tracker attached, which is as fresh; else the newest state near it, or None."""
+        with self._lock:
+            bracketed = bool(self.state_stamps) and self.state_stamps[-1] >= stamp
+        if bracketed or not msg.table_angle_valid:
+            return self._state_angle(stamp)
+        return msg.table_angle
 
     def _on_line(self, msg):
         stamp = seconds_from_stamp(msg.header.stamp)
@@ -190,6 +198,9 @@ class ReconstructionNode(Node):
             camera_points = triangulate(model, np.asarray(msg.u), np.asarray(msg.v), msg.undistorted)
             intensity = np.asarray(msg.peak_intensity, np.float32)
             with self._lock:
+                if self._scan_running and self._tracker_sequence is not None and msg.frame_sequence <= self._tracker_sequence:
+                    self.interruptions.append(f"the tracker restarted (its line count began again) at {stamp:.3f} s")
+                self._tracker_sequence = msg.frame_sequence
                 self._last_cut = (stamp, camera_points, intensity, msg.laser_off_subtracted)
                 if self._scan_lines is not None:
                     self._scan_lines.append(self._last_cut)
@@ -227,7 +238,15 @@ class ReconstructionNode(Node):
         self.scan_settings = {"mode": "step" if goal.mode == Scan.Goal.STEP else "continuous",
                               "start_deg": math.degrees(goal.start_angle), "end_deg": math.degrees(goal.end_angle),
                               "step_deg": math.degrees(goal.step), "speed_deg_s": math.degrees(goal.speed),
-                              "merge_mm": self.get_parameter("scan.merge_mm").value, **filters.describe()}
+                              "merge_mm": self.get_parameter("scan.merge_mm").value, **filters.describe(),
+                              "calibration": self.calibration_path, "calibration_data": self.calibration_data,
+                              "board_thickness_mm": self.get_parameter("board_thickness_mm").value}
+        self.journal = ScanJournal(
+            Path(self.get_parameter("scan.output_dir").value) / f"scan_{self.scan.started:%Y%m%dT%H%M%S%f}{JOURNAL_SUFFIX}",
+            {"frame_id": self.scan.frame_id, "started": self.scan.started.isoformat(), "output_path": goal.output_path,
+             **self.scan_settings})
+        self._tracker_sequence = None
+        self.interruptions = []
         progress = Progress(handle, self.scan, goal.start_angle, goal.end_angle)
         message, outcome = "", "succeeded"
         try:
@@ -244,8 +263,11 @@ class ReconstructionNode(Node):
                 self._scan_lines = None
             self._scan_running = False
         result.cut_count, result.partial = self.scan.cuts, self.scan_partial
+        if self.interruptions:
+            message = "; ".join(filter(None, [message, "interrupted: " + "; ".join(self.interruptions)]))
         try:
             path, count, merged = self._finish_scan(goal.output_path)
+            self.journal.finish()
             result.path, result.point_count = str(path), count
             result.message = (f"{message}; " if message else "") + (
                 f"{'partial scan' if self.scan_partial else 'scan'}: {self.scan.cuts} cuts, {count} points "
@@ -299,14 +321,24 @@ class ReconstructionNode(Node):
                 raise ScanAborted("cancelled")
             if time.monotonic() > deadline:
                 raise ScanAborted(f"no answer from {what} within {timeout:g} s")
+            if what == "the table" and self._table_restarted():
+                raise ScanAborted("the table node stopped during the turn (restarted?); its motion is unknown")
         if future.result() is None:
             raise ScanAborted(f"{what} failed")
         return future.result()
+
+    def _table_servers(self) -> set:
+        return {bytes(p.endpoint_gid) for p in self.get_publishers_info_by_topic("/lprf/table/rotate/_action/status")}
+
+    def _table_restarted(self) -> bool:
+        """A new table action server appeared (or the one the goal went to vanished) since the goal was sent."""
+        return self._table_servers() != self._goal_table_servers
 
     def _turn(self, handle, angle, speed=0.0, on_feedback=None, timeout=600.0):
         """Turns the table to `angle` (rad, absolute); returns the encoder's final angle. A cancel stops the
         table; a table fault aborts the scan with the table's reason."""
         goal = RotateTable.Goal(mode=RotateTable.Goal.ABSOLUTE, angle=float(angle), speed=float(speed))
+        self._goal_table_servers = self._table_servers()
         table = self._wait(self.rotate.send_goal_async(goal, feedback_callback=on_feedback), 10.0, "the table", handle)
         if not table.accepted:
             raise ScanAborted(f"the table refused to turn to {math.degrees(angle):.2f} deg")
@@ -325,7 +357,9 @@ class ReconstructionNode(Node):
     def _add_cut(self, model, filters, camera_points, intensity, angle):
         points = to_table(model, camera_points, angle)
         ok = filters.keep(points)
-        self.scan.add(cloud_array(points[ok], intensity[ok], angle), angle)
+        records = cloud_array(points[ok], intensity[ok], angle)
+        self.scan.add(records, angle)
+        self.journal.append(records, angle)
 
     def _step_scan(self, handle, model, filters, angles, progress):
         timeout = self.get_parameter("scan.line_timeout_s").value
@@ -411,11 +445,30 @@ class ReconstructionNode(Node):
         """The scan (double coverage merged) as PLY + metadata at path_text (empty: the default path)."""
         records, merged = merge_double_coverage(self.scan.records(), self.get_parameter("scan.merge_mm").value / 1000.0)
         path = Path(path_text) if path_text else self._default_path()
-        write_scan(path, records, self.scan.metadata(
-            points=len(records), partial=partial, calibration=self.calibration_path,
-            calibration_data=self.calibration_data, board_thickness_mm=self.get_parameter("board_thickness_mm").value,
-            merged_points=merged, **self.scan_settings))
+        write_scan(path, records, self.scan.metadata(points=len(records), partial=partial, merged_points=merged,
+                                                     **self.scan_settings,
+                                                     **({"interruptions": self.interruptions} if self.interruptions else {})))
         return path, records, merged
+
+    def _recover_interrupted_scans(self):
+        """Scans whose node was killed left their journal: their complete cuts are saved as an interrupted,
+        partial scan beside where they were going, and the last of them becomes the node's last scan."""
+        for journal in sorted(Path(self.get_parameter("scan.output_dir").value).glob(f"*{JOURNAL_SUFFIX}")):
+            try:
+                cloud, settings = recover_journal(journal)
+                target = Path(settings.pop("output_path", "") or journal.with_suffix(".ply"))
+                path = target.with_name(f"{target.stem}_interrupted.ply")
+                settings.pop("frame_id", None)
+                settings.pop("started", None)
+                self.scan, self.scan_partial, self.scan_settings = cloud, True, settings
+                self.interruptions = ["the reconstruction node stopped during the scan (killed?); the cuts it had "
+                                      "received are kept"]
+                self._write_scan(str(path), True)
+                journal.unlink()
+            except (LprfError, OSError, ValueError) as exc:
+                self.get_logger().error(f"could not recover the interrupted scan {journal}: {exc}")
+                continue
+            self.get_logger().warn(f"recovered an interrupted scan: {cloud.cuts} cuts saved to {path}")
 
     def _finish_scan(self, output_path):
         path, records, merged = self._write_scan(output_path, self.scan_partial)

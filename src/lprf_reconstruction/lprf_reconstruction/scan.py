@@ -1,12 +1,16 @@
 """Full scans (pure core, no ROS): the plan of a scan's table angles, the filters of the scanning volume
 and the table top, the accumulated cloud of many cuts, and the merge of the double coverage the thesis
-noted (a laser plane through the axis sees the same surface again half a turn later, from the other side)."""
+noted (a laser plane through the axis sees the same surface again half a turn later, from the other side);
+the journal that lets a scan survive its node being killed."""
 from __future__ import annotations
 
 import datetime
+import json
 import math
+import struct
 import threading
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -116,6 +120,57 @@ class ScanCloud:
                 "angles_deg": [round(math.degrees(a), 6) for a in self.angles],
                 "started": self.started.isoformat(timespec="seconds"),
                 "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"), **extra}
+
+
+JOURNAL_SUFFIX = ".scan-journal"
+_CUT_HEADER = struct.Struct("<4sId")      # tag, point count, table angle (rad)
+_CUT_TAG = b"CUT1"
+
+
+class ScanJournal:
+    """A running scan's cuts appended to a file as they arrive, so that a scan outlives its node being
+    killed: the next start recovers every complete cut (`recover_journal`). One JSON line of the scan's
+    settings, then per cut a header and its packed records; flushed per cut (a killed process loses
+    nothing the kernel already has)."""
+
+    def __init__(self, path, settings: dict):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = open(self.path, "wb")
+        self._file.write(json.dumps(settings).encode() + b"\n")
+        self._file.flush()
+
+    def append(self, records: np.ndarray, angle: float):
+        self._file.write(_CUT_HEADER.pack(_CUT_TAG, len(records), float(angle)))
+        self._file.write(np.ascontiguousarray(records, CLOUD_DTYPE).tobytes())
+        self._file.flush()
+
+    def finish(self):
+        """The scan is saved: the journal goes."""
+        self._file.close()
+        self.path.unlink(missing_ok=True)
+
+
+def recover_journal(path) -> tuple:
+    """(ScanCloud of the journal's complete cuts, the scan's settings); a cut torn by the kill is left out."""
+    data = Path(path).read_bytes()
+    line, _, body = data.partition(b"\n")
+    try:
+        settings = json.loads(line)
+    except ValueError:
+        raise ReconstructionError(f"{path} is not a scan journal") from None
+    cloud = ScanCloud(settings.get("frame_id", "lprf_table"))
+    if "started" in settings:
+        cloud.started = datetime.datetime.fromisoformat(settings["started"])
+    offset = 0
+    while offset + _CUT_HEADER.size <= len(body):
+        tag, count, angle = _CUT_HEADER.unpack_from(body, offset)
+        end = offset + _CUT_HEADER.size + count * CLOUD_DTYPE.itemsize
+        if tag != _CUT_TAG or end > len(body):
+            break
+        cloud.add(np.frombuffer(body, CLOUD_DTYPE, count, offset + _CUT_HEADER.size).copy(), angle)
+        offset = end
+    return cloud, settings
 
 
 def merge_double_coverage(records: np.ndarray, distance: float) -> tuple[np.ndarray, int]:

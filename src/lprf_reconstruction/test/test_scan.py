@@ -8,9 +8,9 @@ import pytest
 from lprf.cli import main as lprf_main
 from lprf_calibration.calibration_file import Calibration
 from lprf_camera.sim import scene as scenes
-from lprf_reconstruction.core import ReconstructionError, cloud_array
+from lprf_reconstruction.core import CLOUD_DTYPE, ReconstructionError, cloud_array
 from lprf_reconstruction.ply import read_ply
-from lprf_reconstruction.scan import Filters, ScanCloud, merge_double_coverage, step_angles
+from lprf_reconstruction.scan import Filters, ScanCloud, ScanJournal, merge_double_coverage, recover_journal, step_angles
 
 
 def test_step_plans_cover_the_range_and_refuse_nonsense():
@@ -74,3 +74,28 @@ def test_table_top_is_seen_twice_in_a_full_turn_and_merged(tmp_path):
     assert meta["merged_points"] > 0.25 * spread["0"][0]
     assert spread["1.0"][0] == spread["0"][0] - meta["merged_points"]
     assert spread["1.0"][1] < spread["0"][1]
+
+
+def test_the_journal_recovers_every_complete_cut_of_a_killed_scan(tmp_path):
+    """What a killed node leaves: the cuts flushed so far and possibly half of the next. Every complete
+    cut comes back with its angle and the scan's settings; the torn one is left out."""
+    rng = np.random.default_rng(0)
+    cuts = [np.zeros(n, CLOUD_DTYPE) for n in (5, 0, 7)]
+    for cut in cuts:
+        for name in CLOUD_DTYPE.names:
+            cut[name] = rng.normal(size=len(cut))
+    path = tmp_path / "scan.scan-journal"
+    journal = ScanJournal(path, {"frame_id": "lprf_table", "started": "2026-12-14T03:00:00+00:00", "mode": "step"})
+    for k, cut in enumerate(cuts):
+        journal.append(cut, 0.5 * k)
+    intact = path.read_bytes()
+    path.write_bytes(intact + intact[-156:-70])      # a header and half its cut, as a kill mid-write leaves it
+    cloud, settings = recover_journal(path)
+    assert cloud.cuts == 3 and cloud.angles == [0.0, 0.5, 1.0] and settings["mode"] == "step"
+    assert np.array_equal(cloud.records(), np.concatenate(cuts))
+    assert cloud.started.isoformat() == "2026-12-14T03:00:00+00:00"
+    journal.finish()
+    assert not path.exists()
+    (tmp_path / "bad.scan-journal").write_bytes(b"not json\n")
+    with pytest.raises(ReconstructionError, match="not a scan journal"):
+        recover_journal(tmp_path / "bad.scan-journal")

@@ -133,23 +133,10 @@ class TrackerNode(Node):
             self.get_logger().warn(f"image dropped: {exc}", throttle_duration_sec=5.0)
             return
         self.sequence += 1
-        out = LaserLine(image_width=msg.width, image_height=msg.height, frame_sequence=self.sequence)
-        out.header = msg.header
-        out.laser_off_subtracted = background is not None
-        out.scan_direction = LaserLine.SCAN_ROWS if config.scan == "rows" else LaserLine.SCAN_COLUMNS
-        u, v = points.u, points.v
         camera = self.camera or (self.calibration[:2] if self.calibration else None)
-        if self.get_parameter("undistort").value and camera is not None and len(u):
-            k, dist = camera
-            und = cv2.undistortPoints(np.stack([u, v], 1).reshape(-1, 1, 2), k, dist, P=k)[:, 0]
-            u, v = und[:, 0], und[:, 1]
-            out.undistorted = True
-        out.u, out.v = u.astype(np.float32).tolist(), v.astype(np.float32).tolist()
-        out.peak_intensity = points.peak.astype(np.float32).tolist()
-        out.width = points.width.astype(np.float32).tolist()
-        out.quality = points.quality.astype(np.float32).tolist()
-        if self.table_angle is not None:
-            out.table_angle_valid, out.table_angle = True, float(self.table_angle)
+        out = line_msg(points, msg.header, (msg.width, msg.height), config.scan, self.sequence,
+                       camera if self.get_parameter("undistort").value else None,
+                       self.table_angle, background is not None)
         self.line_pub.publish(out)
         if self.debug_pub.get_subscription_count() > 0:
             self.debug_pub.publish(self._overlay(image, points, msg.header))
@@ -160,6 +147,26 @@ class TrackerNode(Node):
         rows = np.clip(np.rint(points.v).astype(int), 0, canvas.shape[0] - 1)
         canvas[rows, cols] = (0, 255, 0)
         return image_msg(canvas, "bgr8", header.stamp, header.frame_id)
+
+
+def line_msg(points, header, size, scan, sequence, camera=None, table_angle=None, laser_off_subtracted=False):
+    """The LaserLine of a tracked image: `camera` (K, distortion) undistorts the points; `size` (w, h)."""
+    out = LaserLine(image_width=size[0], image_height=size[1], frame_sequence=sequence, header=header,
+                    laser_off_subtracted=laser_off_subtracted,
+                    scan_direction=LaserLine.SCAN_ROWS if scan == "rows" else LaserLine.SCAN_COLUMNS)
+    u, v = points.u, points.v
+    if camera is not None and len(u):
+        k, dist = camera
+        und = cv2.undistortPoints(np.stack([u, v], 1).reshape(-1, 1, 2), k, dist, P=k)[:, 0]
+        u, v = und[:, 0], und[:, 1]
+        out.undistorted = True
+    out.u, out.v = u.astype(np.float32).tolist(), v.astype(np.float32).tolist()
+    out.peak_intensity = points.peak.astype(np.float32).tolist()
+    out.width = points.width.astype(np.float32).tolist()
+    out.quality = points.quality.astype(np.float32).tolist()
+    if table_angle is not None:
+        out.table_angle_valid, out.table_angle = True, float(table_angle)
+    return out
 
 
 def load_calibration(path: str):

@@ -1,0 +1,34 @@
+"""An rclpy ActionClient safe to call from one thread while a multi-threaded executor spins it.
+
+rclpy 7.1's ActionClient sends a goal (or cancel, or result) request first and files its future after:
+a response taken by another executor thread in between is dropped ("Ignoring unexpected goal response")
+and that goal never answers. Here sending and filing happen under a lock, and a response is handled only
+once no send is half done."""
+from __future__ import annotations
+
+import threading
+
+from rclpy.action import ActionClient
+
+
+class LockedActionClient(ActionClient):
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._filing = threading.Lock()
+
+    def send_goal_async(self, *args, **kwargs):
+        with self._filing:
+            return super().send_goal_async(*args, **kwargs)
+
+    def _cancel_goal_async(self, *args, **kwargs):
+        with self._filing:
+            return super()._cancel_goal_async(*args, **kwargs)
+
+    def _get_result_async(self, *args, **kwargs):
+        with self._filing:
+            return super()._get_result_async(*args, **kwargs)
+
+    async def execute(self, taken_data):
+        with self._filing:     # a request sent just before its response arrived is filed by now
+            pass
+        return await super().execute(taken_data)
