@@ -10,7 +10,7 @@ The profile (see profiles/sim.yaml):
     parameters: FILE            # the nodes' parameters, ROS 2 parameter-file format, beside the profile
     devices: [{path: /dev/ttyUSB0, what: text}]   # must exist before anything starts
     helpers: {NAME: {command: [ARGS for python], ready: LINE PREFIX}}
-    nodes: {NAME: {module: PYTHON MODULE, needs: [HELPER], set: {PARAM: VALUE}}}
+    nodes: {NAME: {module: PYTHON MODULE, executable: CONSOLE SCRIPT, needs: [HELPER], set: {PARAM: VALUE}}}
 `${run_dir}` and `${output_dir}` in commands and `set` values are replaced for the run. launch/lprf.launch.py
 reads the same profile through `load_profile` and `node_arguments`."""
 from __future__ import annotations
@@ -44,6 +44,7 @@ class ProcessSpec:
     ready: str = ""                 # helpers: the line that says it is up
     needs: list = field(default_factory=list)
     helper: bool = False
+    executable: str = ""            # nodes: the console script `ros2 launch` runs
 
 
 @dataclass
@@ -98,8 +99,10 @@ def load_profile(name_or_path: str, run_dir, output_dir) -> Profile:
             raise LprfError(f"profile {path}: node '{name}' needs {missing}, which are not helpers of the profile")
         overrides = {k: _substitute(str(v), values) if isinstance(v, str) else v
                      for k, v in (spec.get("set") or {}).items()}
-        processes.append(ProcessSpec(name, ["-m", str(spec["module"]), *node_arguments(parameters, overrides)],
-                                     needs=needs))
+        module = str(spec["module"])
+        processes.append(ProcessSpec(name, ["-m", module, *node_arguments(parameters, overrides)], needs=needs,
+                                     executable=str(spec.get("executable") or
+                                                    module.split(".")[0].removeprefix("lprf_") + "_node")))
     devices = data.get("devices") or []
     if not all(isinstance(d, dict) and d.get("path") for d in devices):
         raise LprfError(f"profile {path}: each device needs `path:` (and `what:`)")
@@ -119,10 +122,9 @@ def node_arguments(parameters: Path | None, overrides: dict) -> list:
 
 
 def ros_package_and_executable(spec: ProcessSpec) -> tuple:
-    """A node's package and console script, for ROS's launch: lprf_camera.node -> (lprf_camera, camera_node)."""
-    module = spec.argv[1]
-    package = module.split(".")[0]
-    return package, package.removeprefix("lprf_") + "_node"
+    """A node's package and console script, for ROS's launch: lprf_camera.node -> (lprf_camera, camera_node)
+    unless the profile names its `executable`."""
+    return spec.argv[1].split(".")[0], spec.executable
 
 
 def check_devices(profile: Profile):

@@ -9,20 +9,27 @@ from lprf.errors import LprfError
 
 
 def run_node(node_class, name: str, threads: int = 3, args=None) -> int:
+    return run_nodes(lambda: [node_class()], name, threads, args)
+
+
+def run_nodes(make_nodes, name: str, threads: int = 3, args=None) -> int:
+    """Several nodes in one process (composition): `make_nodes()` builds them once rclpy is up."""
     rclpy.init(args=args)
     try:
-        node = node_class()
+        nodes = make_nodes()
     except LprfError as exc:
         print(f"{name}: error: {exc}")
         rclpy.try_shutdown()
         return 2
     executor = MultiThreadedExecutor(num_threads=threads)
-    executor.add_node(node)
+    for node in nodes:
+        executor.add_node(node)
     try:
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        node.destroy_node()
+        for node in nodes:
+            node.destroy_node()
         rclpy.try_shutdown()
     return 0

@@ -15,6 +15,7 @@ from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
+from std_msgs.msg import Header
 from sensor_msgs.srv import SetCameraInfo
 from std_srvs.srv import SetBool
 
@@ -108,6 +109,9 @@ class CameraNode(Node):
         self.laser_off_every = self.get_parameter("laser_off_every").value
         self._since_laser_off = 0
         self._laser_lock = threading.Lock()    # a capture or a strobe switches the laser, not both at once
+        # In-process consumers (lprf_camera.composed): called with (image, encoding, header) for each frame
+        # and each laser-off frame, before and besides any publishing.
+        self.frame_consumer = self.laser_off_consumer = None
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         group = ReentrantCallbackGroup()
         self.create_service(Capture, "/lprf/camera/capture", self._capture, callback_group=group)
@@ -196,9 +200,15 @@ class CameraNode(Node):
             self.backend.grab()
         finally:
             self._laser_lock.release()
-        if frame is None or self._valid(frame) or self.laser_off_pub.get_subscription_count() == 0:
+        if frame is None or self._valid(frame):
             return
-        self.laser_off_pub.publish(image_msg(frame.image, frame.encoding, self._stamp(frame), self.frame_id))
+        if self.laser_off_consumer is not None:
+            self.laser_off_consumer(frame.image, frame.encoding, self._header(self._stamp(frame)))
+        if self.laser_off_pub.get_subscription_count() > 0:
+            self.laser_off_pub.publish(image_msg(frame.image, frame.encoding, self._stamp(frame), self.frame_id))
+
+    def _header(self, stamp):
+        return Header(stamp=stamp, frame_id=self.frame_id)
 
     def _fault(self, text):
         if text != self.status_text:
@@ -235,6 +245,8 @@ class CameraNode(Node):
         with self._frame_cond:
             self._latest = (frame, stamp, self.counts["frames"])
             self._frame_cond.notify_all()
+        if self.frame_consumer is not None:
+            self.frame_consumer(frame.image, frame.encoding, self._header(stamp))
         # Lazy: no conversion or copy when nobody listens.
         if self.image_pub.get_subscription_count() > 0:
             self.image_pub.publish(image_msg(frame.image, frame.encoding, stamp, self.frame_id))

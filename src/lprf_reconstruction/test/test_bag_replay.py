@@ -1,5 +1,5 @@
 """The committed scan bag (the tracker's lines of a 360-degree cube scan, with the table's states)
-replayed into the reconstruction node over DDS: one cloud per line, every point kept, and the cuts in the
+replayed at its recorded pace into the reconstruction node over DDS: one cloud per line, every point kept, and the cuts in the
 table frame on the simulator's true cube within the stored expectations."""
 import json
 import threading
@@ -7,7 +7,8 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-from rclpy.qos import qos_profile_sensor_data
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
@@ -36,11 +37,18 @@ def test_replayed_scan_lines_rebuild_the_cube(processes, ros_node, tmp_path):
             clouds.append(np.frombuffer(bytes(msg.data), CLOUD_DTYPE).copy())
             arrived.notify_all()
 
-    ros_node.create_subscription(PointCloud2, "/lprf/cloud", on_cloud, qos_profile_sensor_data)
+    matched = threading.Event()
+    # Best effort as the clouds are published, but deep: a drained bag comes faster than a camera.
+    deep = QoSProfile(depth=200, reliability=ReliabilityPolicy.BEST_EFFORT)
+    ros_node.create_subscription(PointCloud2, "/lprf/cloud", on_cloud, deep,
+                                 event_callbacks=SubscriptionEventCallbacks(matched=lambda s: matched.set()))
     processes.start("-m", "lprf_reconstruction.node", "--ros-args", "-p", f"calibration_file:={calibration}",
                     "-p", "frame:=table")
+    assert matched.wait(60), "the reconstruction node's /lprf/cloud never matched this subscription"
+    # At the recorded pace (14 frames/s, the table's states around each): a drained replay would outrun the
+    # node's 50-deep queues, which a live table at 100 Hz never fills.
     played = processes.run_lprf("bag", "play", str(BAG), "--topics", "/lprf/table/state", "/lprf/laser_line",
-                                "--drain", "--wait-for-subscribers", "1", timeout=120)
+                                "--wait-for-subscribers", "1", timeout=120)
     assert played.returncode == 0, played.stderr
     with arrived:
         assert arrived.wait_for(lambda: len(clouds) >= EXPECTED["cuts"], 60), f"{len(clouds)} clouds"

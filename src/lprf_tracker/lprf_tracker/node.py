@@ -22,7 +22,7 @@ PARAMETERS = ("scan", "window", "min_peak", "min_snr", "saturation", "reflection
 
 
 class TrackerNode(Node):
-    def __init__(self):
+    def __init__(self, subscribe_images: bool = True):
         super().__init__("lprf_tracker")
         d = TrackerConfig()
         self.declare_parameter("scan", d.scan, ParameterDescriptor(description="rows (line runs vertically) or columns"))
@@ -52,10 +52,11 @@ class TrackerNode(Node):
         # Lines are small and every one is a cut of the scan: reliable (best-effort subscribers match too).
         self.line_pub = self.create_publisher(LaserLine, "/lprf/laser_line", 50)
         self.debug_pub = self.create_publisher(Image, "/lprf/tracker/debug_image", qos_profile_sensor_data)
-        self.create_subscription(Image, "/lprf/image_raw", self._on_image, qos_profile_sensor_data)
+        if subscribe_images:     # composed with the camera, images come by hand, not over DDS
+            self.create_subscription(Image, "/lprf/image_raw", self._on_image, qos_profile_sensor_data)
+            self.create_subscription(Image, "/lprf/image_laser_off", self._on_laser_off, qos_profile_sensor_data)
         self.create_subscription(CameraInfo, "/lprf/camera_info", self._on_info, qos_profile_sensor_data)
         self.create_subscription(TableState, "/lprf/table/state", self._on_table, 10)
-        self.create_subscription(Image, "/lprf/image_laser_off", self._on_laser_off, qos_profile_sensor_data)
 
     def _config_from(self, values) -> TrackerConfig:
         config = TrackerConfig(**{k: values[k] for k in PARAMETERS})
@@ -102,14 +103,16 @@ class TrackerNode(Node):
         return self.still_since is not None and seconds_from_stamp(header.stamp) > self.still_since
 
     def _on_laser_off(self, msg):
-        """A laser-off frame (the camera's strobe) exposed while the table stands still is the background for
-        the frames that follow, as long as the table stays there (the encoder's counts do not change)."""
-        if not self._exposed_still(msg.header):
-            return
         try:
-            self.background = (self._oriented(image_array(msg), msg.encoding).copy(), self.table_angle)
+            self.set_background(image_array(msg), msg.encoding, msg.header)
         except ValueError as exc:
             self.get_logger().warn(f"laser-off image dropped: {exc}", throttle_duration_sec=5.0)
+
+    def set_background(self, image, encoding, header):
+        """A laser-off frame (the camera's strobe) exposed while the table stands still is the background for
+        the frames that follow, as long as the table stays there (the encoder's counts do not change)."""
+        if self._exposed_still(header):
+            self.background = (self._oriented(image, encoding).copy(), self.table_angle)
 
     def _oriented(self, image, encoding):
         """bgr8 images as RGB, the order the tracker's red channel expects."""
@@ -118,13 +121,23 @@ class TrackerNode(Node):
     def _on_image(self, msg):
         try:
             image = image_array(msg)
+        except ValueError as exc:
+            self.dropped += 1
+            self.get_logger().warn(f"image dropped: {exc}", throttle_duration_sec=5.0)
+            return
+        self.track(image, msg.encoding, msg.header)
+
+    def track(self, image, encoding, header):
+        """Tracks one image and publishes its LaserLine: from /lprf/image_raw, or handed over directly by a
+        camera in the same process (lprf_camera.composed: 5 MP images stay off the wire)."""
+        try:
             config = self.config
-            if msg.encoding == "bayer_rggb8" and config.channel == "auto":
+            if encoding == "bayer_rggb8" and config.channel == "auto":
                 config = TrackerConfig(**{**vars(config), "channel": "bayer_rggb"})
             config = self._search_config(config)
-            image = self._oriented(image, msg.encoding)
+            image = self._oriented(image, encoding)
             background = self.background
-            if background is not None and (background[0].shape != image.shape or not self._exposed_still(msg.header)
+            if background is not None and (background[0].shape != image.shape or not self._exposed_still(header)
                                            or self.table_angle != background[1]):
                 background = None
             points = detect(image, config, laser_off=None if background is None else background[0]).found()
@@ -134,12 +147,12 @@ class TrackerNode(Node):
             return
         self.sequence += 1
         camera = self.camera or (self.calibration[:2] if self.calibration else None)
-        out = line_msg(points, msg.header, (msg.width, msg.height), config.scan, self.sequence,
+        out = line_msg(points, header, (image.shape[1], image.shape[0]), config.scan, self.sequence,
                        camera if self.get_parameter("undistort").value else None,
                        self.table_angle, background is not None)
         self.line_pub.publish(out)
         if self.debug_pub.get_subscription_count() > 0:
-            self.debug_pub.publish(self._overlay(image, points, msg.header))
+            self.debug_pub.publish(self._overlay(image, points, header))
 
     def _overlay(self, image, points, header):
         canvas = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR) if image.ndim == 2 else np.ascontiguousarray(image[..., ::-1])

@@ -172,3 +172,25 @@ def test_cropping_to_the_calibrated_region(processes, ros_node, tmp_path):
                 break
     v = np.array(lines.wait(1)[0].v)
     assert v.min() == 11 and v.max() == 30 and len(v) == 20
+
+
+def test_composed_camera_and_tracker_keep_images_off_the_wire(processes, ros_node):
+    """Camera and tracker in one process: lines come out on the true line of the virtual camera's frame,
+    while /lprf/image_raw has no subscriber and carries no image."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from lprf.client import Watch
+    from lprf_camera.sim import Renderer, Rig, scene as scenes
+    processes.start("-m", "lprf_tracker.composed", "--ros-args", "-p", "backend:=sim", "-p", "sim_scale:=0.25",
+                    "-p", "sim_noise:=false", "-p", "frame_rate:=20.0", "-p", "undistort:=false")
+    lines = Lines(ros_node).wait(10)
+    truth = Renderer(Rig().scaled(0.25)).render(scenes.cube_scene(), 0.0, noise=False).truth["line"]
+    true_u = dict(zip(np.round(truth["v"]).astype(int), truth["u"]))
+    errors = [u - true_u[int(round(v))] for u, v in zip(lines[-1].u, lines[-1].v) if int(round(v)) in true_u]
+    assert len(errors) > 100 and np.median(np.abs(errors)) < 0.15
+    assert [m.frame_sequence for m in lines[:5]] == list(range(1, 6))
+    diagnostics = Watch(ros_node, DiagnosticArray, "/diagnostics")
+    camera = diagnostics.wait_for(lambda m: any(s.name.startswith("lprf_camera") for s in m.status), 10)
+    values = {v.key: int(v.value) for s in camera.status for v in s.values if v.key in ("frames", "published")}
+    assert values["frames"] >= 10 and values["published"] == 0
+    assert ros_node.count_subscribers("/lprf/image_raw") == 0
