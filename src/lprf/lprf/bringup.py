@@ -254,7 +254,8 @@ class Supervisor:
     def _start(self, p: Supervised) -> bool:
         for need in p.spec.needs:
             if not self.procs[need].ready.wait(READY_TIMEOUT_S):
-                self.say(f"{p.spec.name} waits for {need}, which is not ready")
+                p.next_start = time.monotonic() + p.backoff      # tried again, like a process that stopped
+                self.say(f"{p.spec.name} waits for {need}, which is not ready; trying again in {p.backoff:g} s")
                 return False
         p.start()
         if p.spec.ready and not p.ready.wait(READY_TIMEOUT_S):

@@ -154,7 +154,10 @@ def run_demo(args) -> int:
     from lprf_reconstruction.ply import read_ply, read_scan_metadata
 
     out = Path(args.out).resolve()
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise LprfError(f"--out {out}: cannot create the folder ({exc.strerror})") from None
     env = dict(os.environ)
     started = time.monotonic()
     print(f"lprf demo: the virtual LPRF through the running graph; everything goes into {out}")

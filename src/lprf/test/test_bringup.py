@@ -227,7 +227,16 @@ def test_nodes_killed_during_scans_are_restarted_and_nothing_saved_is_lost(ros_e
         with pytest.raises(LprfError, match="restarted or stopped while the goal ran"):
             scans.result(handle, timeout=120)
         up.expect(r"reconstruction restarted \(pid \d+, restart 1\)", timeout=30)
-        again = call(ros_node, SaveScan, "/lprf/save_scan", SaveScan.Request(path=str(tmp_path / "again.ply")), 60)
+        # The dead node's service lingers in the graph until its lease ends, and a request can go to it: asked
+        # again (saving is idempotent) until the restarted node answers.
+        for attempt in range(4):
+            try:
+                again = call(ros_node, SaveScan, "/lprf/save_scan", SaveScan.Request(path=str(tmp_path / "again.ply")),
+                             15)
+                break
+            except LprfError:
+                if attempt == 3:
+                    raise
         assert again.success and again.partial, again.message
         recovered = json.loads((tmp_path / "own_interrupted.ply.json").read_text())
         assert recovered["partial"] is True and recovered["cuts"] >= cuts_seen
