@@ -120,6 +120,7 @@ def point_line_distance(points: np.ndarray, line_point: np.ndarray, direction: n
 
 
 def angle_between_deg(a: np.ndarray, b: np.ndarray) -> float:
-    """Angle between two directions regardless of sign (axes and plane normals have no sign)."""
-    c = abs(float(np.dot(a, b)) / (np.linalg.norm(a) * np.linalg.norm(b)))
-    return float(np.degrees(np.arccos(min(1.0, c))))
+    """Angle between two directions regardless of sign (axes and plane normals have no sign). From atan2
+    of |a x b| and |a . b|: arccos of the cosine loses its precision near 0 (1e-6 deg at float rounding)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return float(np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b)), abs(float(np.dot(a, b))))))
