@@ -25,6 +25,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from lprf.dds_shm import remove_zombie_files
 from lprf.errors import LprfError
 from lprf.fileio import read_yaml, write_text
 
@@ -265,6 +266,7 @@ class Supervisor:
     def run(self) -> int:
         """Starts everything and supervises until SIGINT/SIGTERM (returns 0) or a configuration error (2)."""
         self.say(f"profile {self.profile.name} ({self.profile.description}); logs in {self.log_dir}")
+        self._remove_dead_shared_memory()
         for p in self.procs.values():
             self._start(p)
         self.write_status()
@@ -302,10 +304,17 @@ class Supervisor:
         if p.next_start and now >= p.next_start:
             p.next_start = 0.0
             p.restarts += 1
+            self._remove_dead_shared_memory()
             if self._start(p):
                 self.say(f"{p.spec.name} restarted (pid {p.proc.pid}, restart {p.restarts})")
             return True
         return False
+
+    def _remove_dead_shared_memory(self):
+        """What dead processes left in /dev/shm would make their restarts deaf (see lprf.dds_shm)."""
+        removed = remove_zombie_files()
+        if removed:
+            self.say(f"removed {removed} Fast DDS shared-memory port(s)/segment(s) of processes that are gone")
 
     def request_stop(self, *_):
         self.stopping.set()

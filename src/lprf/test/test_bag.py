@@ -185,3 +185,26 @@ def test_topic_filter_and_loop(tmp_path, processes):
     assert set(reader.topics) == {"/note"}  # /cam/image was never published
     notes = [deserialize_message(m.data, String).data for m in reader.messages()]
     assert notes == [f"frame {i % 4}" for i in range(12)]
+
+
+def test_committed_calibration_bag_is_standard():
+    """The calibration session's bag (a custom type nesting sensor_msgs/Image) reads with rosbags from the
+    schema it carries: 20 camera views, 4 laser-off/on pairs, 12 table frames at their angles, mono images."""
+    from rosbags.highlevel import AnyReader
+    with AnyReader([ROOT / "bags" / "sim_calibration"]) as reader:
+        frames = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()
+                  if c.topic == "/lprf/calibration/collected"]
+    assert [f.step for f in frames] == ["camera"] * 20 + ["laser"] * 4 + ["table"] * 12
+    assert all(f.image.encoding == "mono8" and len(f.image.data) == f.image.width * f.image.height for f in frames)
+    assert all(len(f.laser_off_image.data) == (f.image.width * f.image.height if f.step == "laser" else 0)
+               for f in frames)
+    table = [f for f in frames if f.step == "table"]
+    assert all(f.table_angle_valid for f in table)
+    assert np.allclose(np.degrees([f.table_angle for f in table]), np.arange(0, 360, 30))
+
+
+@pytest.mark.parametrize("rule, words", [("/a/b", "write FROM:=TO"), ("lprf:=/x", "write FROM:=TO"),
+                                         ("/lprf/nothing:=/x", "which this play does not publish")])
+def test_bad_remaps_are_refused_with_the_reason(processes, rule, words):
+    result = processes.run_lprf("bag", "play", str(ROOT / "bags" / "sim_calibration"), "--remap", rule, timeout=60)
+    assert result.returncode == 2 and words in result.stderr and "Traceback" not in result.stderr, result.stderr

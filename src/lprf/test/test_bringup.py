@@ -245,3 +245,28 @@ def test_nodes_killed_during_scans_are_restarted_and_nothing_saved_is_lost(ros_e
         assert {p: digest(p) for p in saved} == saved
     finally:
         assert up.stop() == 0
+
+
+def test_shared_memory_of_dead_participants_is_removed_and_live_ones_kept(tmp_path):
+    """The rule of `fastdds shm clean`: a port or segment none of whose lock files is held has no owner."""
+    import fcntl
+
+    from lprf.dds_shm import remove_zombie_files
+    files = ["fastrtps_port7411", "fastrtps_port7411_el", "sem.fastrtps_port7411_mutex",      # dead port
+             "fastrtps_0123456789abcdef", "fastrtps_0123456789abcdef_el",                        # dead segment
+             "fastrtps_port7413", "fastrtps_port7413_el", "fastrtps_port7413_sl",               # live: _el held
+             "fastrtps_fedcba9876543210", "fastrtps_fedcba9876543210_el",                        # live segment
+             "other_file", "fastrtps_port7415_el.bak"]
+    for name in files:
+        (tmp_path / name).write_bytes(b"")
+    held = [open(tmp_path / name, "ab") for name in ("fastrtps_port7413_el", "fastrtps_fedcba9876543210_el")]
+    try:
+        for lock in held:     # a live owner's flock, as Fast DDS holds it
+            fcntl.flock(lock, fcntl.LOCK_SH)
+        assert remove_zombie_files(tmp_path) == 2
+        assert sorted(p.name for p in tmp_path.iterdir()) == sorted(files[5:])
+    finally:
+        for lock in held:
+            lock.close()
+    assert remove_zombie_files(tmp_path) == 2 and sorted(p.name for p in tmp_path.iterdir()) == sorted(files[10:])
+    assert remove_zombie_files(tmp_path / "missing") == 0

@@ -39,6 +39,21 @@ def register(sub):
     every.add_argument("--report-dir", help="folder for the PNG reports (default: beside --out)")
     every.set_defaults(handler=run_all)
 
+    from lprf.bag.cli import GROUPS
+    to_bag = GROUPS["bag"].add_parser(
+        "calibration-from-folders", help="write a calibration session's three folders as a bag",
+        description="Writes /lprf/calibration/collected, one CalibrationFrame per frame (camera views, laser-off/on "
+                    "pairs, table frames with their angles), as the calibration node publishes the frames it stores: "
+                    "the bag of a calibration session. Played with --remap "
+                    "/lprf/calibration/collected:=/lprf/calibration/frame, it gives the frames to a calibration node.")
+    to_bag.add_argument("camera_dir")
+    to_bag.add_argument("laser_dir")
+    to_bag.add_argument("table_dir")
+    to_bag.add_argument("--out", required=True, help="bag folder to create")
+    to_bag.add_argument("--interval", type=float, default=0.25, help="seconds between frames (default 0.25)")
+    to_bag.add_argument("--start", type=float, default=1.0e9, help="stamp of the first frame, seconds since the epoch")
+    to_bag.set_defaults(handler=run_session_to_bag)
+
 
 def parse_board(text):
     from .board import Board
@@ -119,3 +134,53 @@ def run_all(args):
         draw(result, reports / f"{out.stem}.{name}.png")
     print(f"wrote {out} and its reports in {reports}")
 
+
+
+def run_session_to_bag(args):
+    import math
+
+    from lprf_interfaces.msg import CalibrationFrame
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import String
+
+    from lprf.bag import BagWriter
+    from lprf_camera.manifest import read_manifest
+    from lprf_camera.ros_convert import image_msg, stamp_from_seconds
+
+    from .steps import read_image
+
+    if not args.interval > 0:
+        raise LprfError(f"--interval {args.interval:g}: give a positive number of seconds")
+
+    def image(folder, name, stamp):
+        pixels = read_image(folder / name)
+        return image_msg(pixels, "mono8" if pixels.ndim == 2 else "rgb8", stamp)
+
+    frames = []
+    for step, folder in (("camera", Path(args.camera_dir)), ("laser", Path(args.laser_dir)),
+                         ("table", Path(args.table_dir))):
+        for frame in read_manifest(folder).frames:
+            if step == "laser" and not frame.laser_off:
+                raise LprfError(f"{folder}/manifest.yaml: laser frame {frame.image} has no laser_off frame")
+            if step == "table" and frame.table_angle_deg is None:
+                raise LprfError(f"{folder}/manifest.yaml: table frame {frame.image} has no table_angle_deg")
+            frames.append((step, folder, frame))
+    with BagWriter(args.out, compression="zstd") as bag:
+        bag.add_topic("/lprf/calibration/collected", "lprf_interfaces/msg/CalibrationFrame")
+        truth = next((folder / frame.truth for _, folder, frame in frames if frame.truth), None)
+        if truth is not None:    # the simulator's ground truth (the rig's camera, laser plane and table pose)
+            bag.add_topic("/lprf/sim/truth", "std_msgs/msg/String")
+            bag.write("/lprf/sim/truth", serialize_message(String(data=truth.read_text())), int(round(args.start * 1e9)))
+        for i, (step, folder, frame) in enumerate(frames):
+            t = args.start + i * args.interval
+            stamp = stamp_from_seconds(t)
+            msg = CalibrationFrame(step=step, image=image(folder, frame.image, stamp))
+            msg.header = msg.image.header
+            if step == "laser":
+                msg.laser_off_image = image(folder, frame.laser_off, stamp)
+            if step == "table":
+                msg.table_angle_valid, msg.table_angle = True, math.radians(frame.table_angle_deg)
+            bag.write("/lprf/calibration/collected", serialize_message(msg), int(round(t * 1e9)))
+    counts = {step: sum(1 for s, _, _ in frames if s == step) for step in ("camera", "laser", "table")}
+    print(f"wrote {len(frames)} calibration frame(s) ({counts['camera']} camera, {counts['laser']} laser, "
+          f"{counts['table']} table) into {args.out}")

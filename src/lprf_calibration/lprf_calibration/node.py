@@ -6,7 +6,11 @@ Capture (a laser-off/on pair for the laser step; the table angle for the table s
 in `session_dir/<step>/` with a manifest, so a collected session is an ordinary folder that `lprf calibrate`
 reads too. Each camera frame's reply tells the board coverage (x, y, size, skew) so far. The table step can
 turn the table itself (RotateTable) through `capture_angles_deg`. New camera models go to the camera node
-by its set_camera_info service."""
+by its set_camera_info service.
+
+Frames also come by topic: each CalibrationFrame on `/lprf/calibration/frame` (a bag replay, a remote
+capture tool) is stored like a captured one, and every stored frame, whatever its source, is published on
+`/lprf/calibration/collected`, so recording that topic records the session (bags/sim_calibration)."""
 from __future__ import annotations
 
 import threading
@@ -15,6 +19,7 @@ from pathlib import Path
 import numpy as np
 from builtin_interfaces.msg import Time
 from lprf_interfaces.action import RotateTable
+from lprf_interfaces.msg import CalibrationFrame
 from lprf_interfaces.srv import (Capture, CalibrateCamera, CalibrateLaserPlane, CalibrateTableAxis, LoadCalibration,
                                  SaveCalibration)
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
@@ -77,6 +82,9 @@ class CalibrationNode(Node):
         self.create_service(CalibrateTableAxis, "/lprf/calibration/calibrate_table_axis", self._table, callback_group=work)
         self.create_service(SaveCalibration, "/lprf/calibration/save", self._save, callback_group=work)
         self.create_service(LoadCalibration, "/lprf/calibration/load", self._load, callback_group=work)
+        # Deep enough for a session replayed at its recorded pace; each frame is stored before the next.
+        self.collected_pub = self.create_publisher(CalibrationFrame, "/lprf/calibration/collected", 50)
+        self.create_subscription(CalibrationFrame, "/lprf/calibration/frame", self._on_frame, 50, callback_group=work)
         for step in STEP_FOLDERS:
             self.create_service(Trigger, f"/lprf/calibration/collect_{step}",
                                 lambda req, res, step=step: self._collect(step, res), callback_group=work)
@@ -325,7 +333,25 @@ class CalibrationNode(Node):
         response.success = True
         return response
 
+    def _on_frame(self, msg):
+        """A frame given by topic, stored in session_dir/<step>/ like a captured one."""
+        problem = ""
+        if msg.step not in STEP_FOLDERS:
+            problem = f"step {msg.step!r} is none of {', '.join(STEP_FOLDERS)}"
+        elif msg.step == "laser" and not msg.laser_off_image.data:
+            problem = "a laser frame needs its laser-off frame (laser_off_image)"
+        elif msg.step == "table" and not msg.table_angle_valid:
+            problem = "a table frame needs its table angle (table_angle_valid)"
+        if not problem:
+            try:
+                self.get_logger().info(self._store(msg.step, msg))
+                return
+            except (LprfError, ValueError) as exc:   # ValueError: a malformed image
+                problem = str(exc)
+        self.get_logger().error(f"calibration frame on /lprf/calibration/frame not stored: {problem}")
+
     def _store(self, step, reply, folder: Path | None = None) -> str:
+        """Stores a Capture reply or a CalibrationFrame (the same fields) and publishes it as collected."""
         import cv2
         from lprf.fileio import write_bytes
         folder = folder or Path(self.get_parameter("session_dir").value) / step
@@ -348,6 +374,9 @@ class CalibrationNode(Node):
             frame.table_angle_deg = float(np.degrees(reply.table_angle))
         manifest.frames.append(frame)
         manifest.write(folder)
+        self.collected_pub.publish(CalibrationFrame(
+            header=reply.image.header, step=step, image=reply.image, laser_off_image=reply.laser_off_image,
+            table_angle_valid=reply.table_angle_valid, table_angle=reply.table_angle))
         corners = find_corners(image if step != "laser" else image_array(reply.laser_off_image), board)
         found = "board found" if corners is not None else "NO board found in this frame"
         message = f"{stem}: {found}; {len(manifest.frames)} frame(s) in {folder}"

@@ -34,6 +34,8 @@ def register(sub):
     timing.add_argument("--drain", action="store_true",
                         help="as fast as every subscriber acknowledges each message (reliable, nothing lost)")
     play.add_argument("--loop", action="store_true", help="play again and again until interrupted")
+    play.add_argument("--remap", nargs="+", default=[], metavar="FROM:=TO",
+                      help="publish the bag's topic FROM on TO, e.g. /lprf/calibration/collected:=/lprf/calibration/frame")
     play.add_argument("--wait-for-subscribers", type=int, default=0, metavar="N",
                       help="start only when every played topic has N subscribers")
     play.set_defaults(handler=run_play)
@@ -62,7 +64,14 @@ def run_play(args):
     from .ros import play
     if args.rate <= 0:
         raise LprfError(f"--rate {args.rate}: give a positive factor, or --drain for as fast as possible")
-    reader, published = play(args.bag, args.topics, args.rate, args.drain, args.loop, args.wait_for_subscribers)
+    remap = {}
+    for rule in args.remap:
+        source, sep, target = rule.partition(":=")
+        if not (sep and source.startswith("/") and target.startswith("/")):
+            raise LprfError(f"--remap {rule!r}: write FROM:=TO with absolute topic names, e.g. /a:=/b")
+        remap[source] = target
+    reader, published = play(args.bag, args.topics, args.rate, args.drain, args.loop, args.wait_for_subscribers,
+                             remap)
     print(f"played {sum(published.values())} message(s) from {args.bag}")
     for topic, count in published.items():
         print(f"  {topic:40s} {reader.topics[topic].type:36s} {count:8d}")

@@ -76,7 +76,7 @@ class Player(Node):
     as every subscriber has acknowledged the previous one, which loses nothing on reliable subscriptions."""
 
     def __init__(self, reader: BagReader, topics=None, rate: float = 1.0, drain: bool = False, loop: bool = False,
-                 wait_for_subscribers: int = 0, subscriber_timeout: float = 10.0):
+                 wait_for_subscribers: int = 0, subscriber_timeout: float = 10.0, remap: dict | None = None):
         super().__init__("lprf_bag_player")
         self.reader, self.rate, self.drain, self.loop = reader, rate, drain, loop
         self.topics = list(topics) if topics else sorted(reader.topics)
@@ -85,7 +85,13 @@ class Player(Node):
             raise LprfError(f"the bag has no topic {', '.join(unknown)}; its topics: {', '.join(sorted(reader.topics))}")
         qos = QoSProfile(history=HistoryPolicy.KEEP_ALL if drain else HistoryPolicy.KEEP_LAST, depth=100,
                          reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
-        self.publishers_ = {t: self.create_publisher(message_class(reader.topics[t].type), t, qos) for t in self.topics}
+        remap = remap or {}
+        unknown = sorted(set(remap) - set(self.topics))
+        if unknown:
+            raise LprfError(f"--remap names {', '.join(unknown)}, which this play does not publish; its topics: "
+                            f"{', '.join(self.topics)}")
+        self.publishers_ = {t: self.create_publisher(message_class(reader.topics[t].type), remap.get(t, t), qos)
+                            for t in self.topics}
         self.wait_for_subscribers = wait_for_subscribers
         self.subscriber_timeout = subscriber_timeout
         self.published = {t: 0 for t in self.topics}
@@ -154,13 +160,13 @@ def record(out, topics=None, duration: float | None = None, max_messages: int | 
     return writer
 
 
-def play(path, topics=None, rate=1.0, drain=False, loop=False, wait_for_subscribers=0):
+def play(path, topics=None, rate=1.0, drain=False, loop=False, wait_for_subscribers=0, remap=None):
     reader = BagReader(path)
     if drain and "FASTRTPS_DEFAULT_PROFILES_FILE" not in os.environ:  # set by tools/env.sh; see the file
         os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(Path(__file__).parents[1] / "fastdds_profiles.xml")
     rclpy.init()
     try:
-        node = Player(reader, topics, rate, drain, loop, wait_for_subscribers)
+        node = Player(reader, topics, rate, drain, loop, wait_for_subscribers, remap=remap)
         try:
             node.play()
         except (KeyboardInterrupt, ExternalShutdownException):

@@ -1,0 +1,95 @@
+"""The committed calibration session (bags/sim_calibration: board views, laser-off/on pairs and the board on
+the table at 8 angles, 648x486) replayed into a running calibration node over DDS, while `lprf bag record`
+records what the node stored from the live graph: every frame stored, the recording equal to the bag, and
+the three calibration steps on the stored session against the simulator's truth within the stored
+expectations."""
+import json
+import signal
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.serialization import deserialize_message
+from std_msgs.msg import String
+
+from lprf.bag import BagReader
+from lprf.bag.ros import compare
+from lprf.client import call
+from lprf_calibration import geometry as geo
+
+ROOT = Path(__file__).resolve().parents[3]
+BAG = ROOT / "bags" / "sim_calibration"
+EXPECTED = yaml.safe_load((ROOT / "bags" / "expectations.yaml").read_text())["sim_calibration"]
+FRAMES = "/lprf/calibration/collected"
+
+
+def test_replayed_calibration_session_calibrates_within_expectations(processes, ros_node, tmp_path):
+    from lprf_interfaces.msg import CalibrationFrame
+    from lprf_interfaces.srv import CalibrateCamera, CalibrateLaserPlane, CalibrateTableAxis
+
+    reader = BagReader(BAG)
+    truth = json.loads(deserialize_message(next(m.data for m in reader.messages(["/lprf/sim/truth"])), String).data)
+    played_steps = [deserialize_message(m.data, CalibrationFrame).step for m in reader.messages([FRAMES])]
+    stored, arrived, matched = [], threading.Condition(), threading.Event()
+
+    def on_stored(msg):
+        with arrived:
+            stored.append(msg.step)
+            arrived.notify_all()
+
+    ros_node.create_subscription(CalibrationFrame, FRAMES, on_stored, 50,
+                                 event_callbacks=SubscriptionEventCallbacks(matched=lambda s: matched.set()))
+    processes.start("-m", "lprf_calibration.node", "--ros-args", "-p", f"session_dir:={tmp_path / 'session'}",
+                    "-p", "board_cols:=12", "-p", "board_rows:=9", "-p", "square_mm:=15.0")
+    assert matched.wait(60), "the calibration node's /lprf/calibration/collected never matched"
+    recorded = tmp_path / "recorded"
+    recorder = processes.lprf("bag", "record", FRAMES, "-o", str(recorded))
+    deadline = time.monotonic() + 60
+    while not any(s.node_name == "lprf_bag_recorder" for s in ros_node.get_subscriptions_info_by_topic(FRAMES)):
+        assert recorder.poll() is None and time.monotonic() < deadline, "the recorder did not subscribe"
+        time.sleep(0.1)    # the graph offers no event for another process's subscription
+
+    played = processes.run_lprf("bag", "play", str(BAG), "--topics", FRAMES, "--remap",
+                                f"{FRAMES}:=/lprf/calibration/frame", "--wait-for-subscribers", "1", timeout=120)
+    assert played.returncode == 0, played.stderr
+    with arrived:
+        assert arrived.wait_for(lambda: len(stored) >= len(played_steps), 60), f"{len(stored)} of {len(played_steps)}"
+    assert stored == played_steps                      # every frame stored, in order
+    recorder.send_signal(signal.SIGINT)
+    assert recorder.wait(30) == 0, recorder.stderr.read()
+    assert compare(recorded, BAG) == {FRAMES: (len(played_steps), len(played_steps), True)}   # the live recording
+
+    camera = call(ros_node, CalibrateCamera, "/lprf/calibration/calibrate_camera", CalibrateCamera.Request(), 300)
+    assert camera.success, camera.message
+    laser = call(ros_node, CalibrateLaserPlane, "/lprf/calibration/calibrate_laser_plane",
+                 CalibrateLaserPlane.Request(), 300)
+    assert laser.success, laser.message
+    axis = call(ros_node, CalibrateTableAxis, "/lprf/calibration/calibrate_table_axis", CalibrateTableAxis.Request(),
+                300)
+    assert axis.success, axis.message
+    assert len(camera.images_used) + len(camera.images_skipped) == played_steps.count("camera")
+    assert len(camera.images_used) >= EXPECTED["camera_views_used"]
+    assert laser.poses_used == played_steps.count("laser")
+    assert len(axis.commanded_angles_deg) == played_steps.count("table")
+
+    # The joint refinement after the table step changed the camera model: compare the node's final result.
+    from rcl_interfaces.srv import GetParameters
+    names = ["result.fx", "result.laser_plane", "result.axis_point", "result.axis_direction"]
+    values = call(ros_node, GetParameters, "/lprf_calibration/get_parameters", GetParameters.Request(names=names)).values
+    fx = values[0].double_value
+    normal, point, direction = (np.array(v.double_array_value) for v in values[1:])
+    normal = normal[:3]
+    pose = np.array(truth["camera_from_table"])
+    errors = {
+        "focal_length_error_percent": abs(fx / truth["camera"]["camera_matrix"][0][0] - 1) * 100,
+        "laser_plane_normal_error_deg": geo.angle_between_deg(normal, np.array(truth["laser_plane"]["normal"])),
+        "table_axis_direction_error_deg": geo.angle_between_deg(direction, pose[:3, 2]),
+        "table_axis_position_error_mm": float(geo.point_line_distance(pose[:3, 3], point, direction)[0] * 1000),
+    }
+    print("calibration from the replayed session against the truth:", errors)
+    for name, value in errors.items():
+        assert value <= EXPECTED[name], (name, value, errors)
+
