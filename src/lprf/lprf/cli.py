@@ -9,7 +9,7 @@ import sys
 from lprf.errors import LprfError
 
 # Modules that contribute subcommands: each has register(subparsers); groups first, then their extensions.
-COMMAND_MODULES = ("lprf.bringup", "lprf.demo", "lprf.bag.cli", "lprf_camera.cli", "lprf_tracker.cli", "lprf_table.cli", "lprf_calibration.cli",
+COMMAND_MODULES = ("lprf.bringup", "lprf.demo", "lprf.bag.cli", "lprf.live_view", "lprf_camera.cli", "lprf_tracker.cli", "lprf_table.cli", "lprf_calibration.cli",
                    "lprf_reconstruction.cli")
 
 
