@@ -43,14 +43,8 @@ class Processes:
                               text=True, timeout=timeout, cwd=ROOT)
 
     def stop_all(self):
-        for proc in self.running:
-            if proc.poll() is None:
-                proc.terminate()
-                try:
-                    proc.wait(10)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait()
+        from lprf.testing import stop_processes
+        stop_processes(self.running)
 
 
 @pytest.fixture

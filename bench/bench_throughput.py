@@ -2,11 +2,13 @@
 
 For each resolution and arrangement (camera and tracker as separate processes, the image crossing DDS;
 or composed in one process, `lprf_tracker.composed`, only the line crossing), the virtual camera streams
-at a set rate with the table at rest (it serves its cached frame, so the renderer costs nothing and the
-graph is what is measured). Reported per run: clouds received per second, lines lost (gaps in the
-tracker's sequence), images the tracker never saw (camera published - lines), and the latency from the
-image's stamp to the LaserLine and to the cloud arriving here, p50/p99. Baseline in the same run: the
-tracker's core on the same frame in this process.
+at a set rate with the table node (on its built-in MARS 8 simulator) at rest: the camera serves its cached
+frame, so the renderer costs nothing and the graph is what is measured. Reported per run, over frames
+exposed in the window: clouds received per second; frames no line came from (the camera's frame count in
+its diagnostics against the lines, over the same interval); lines lost (gaps in the tracker's sequence);
+lines without a cloud; the latency from the image's stamp to the LaserLine and to the cloud arriving here,
+p50/p99. Then the highest rate sustained with zero drops, and where the time goes. Baseline in the same
+run: the tracker's core on the same frame in this process.
 
     source tools/env.sh && python bench/bench_throughput.py [--seconds 10]
 """
@@ -22,50 +24,13 @@ import time
 from pathlib import Path
 
 import numpy as np
+from graph_probe import Probe
 
 ROOT = Path(__file__).resolve().parents[1]
 RUNS = [  # (label, sim_scale, frame rates)
-    ("2592x1944", 1.0, (14.0, 30.0)),
-    ("648x486", 0.25, (100.0, 200.0, 300.0)),
+    ("2592x1944", 1.0, (14.0, 30.0, 45.0)),
+    ("648x486", 0.25, (100.0, 200.0, 300.0, 400.0)),
 ]
-
-
-class Probe:
-    """Counts and latencies of the lines and clouds arriving in this process."""
-
-    def __init__(self, node):
-        from diagnostic_msgs.msg import DiagnosticArray
-        from lprf_interfaces.msg import LaserLine
-        from rclpy.qos import qos_profile_sensor_data
-        from sensor_msgs.msg import PointCloud2
-        self.lock = threading.Lock()
-        self.reset()
-        self.published = 0
-        node.create_subscription(LaserLine, "/lprf/laser_line", self._line, 200)
-        node.create_subscription(PointCloud2, "/lprf/cloud", self._cloud, qos_profile_sensor_data)
-        node.create_subscription(DiagnosticArray, "/diagnostics", self._diagnostics, 10)
-
-    def reset(self):
-        with self.lock:
-            self.lines, self.clouds, self.gaps, self.sequence = [], [], 0, None
-
-    def _line(self, msg):
-        now = time.time()
-        with self.lock:
-            if self.sequence is not None and msg.frame_sequence > self.sequence + 1:
-                self.gaps += msg.frame_sequence - self.sequence - 1
-            self.sequence = msg.frame_sequence
-            self.lines.append(now - msg.header.stamp.sec - msg.header.stamp.nanosec * 1e-9)
-
-    def _cloud(self, msg):
-        now = time.time()
-        with self.lock:
-            self.clouds.append(now - msg.header.stamp.sec - msg.header.stamp.nanosec * 1e-9)
-
-    def _diagnostics(self, msg):
-        for status in msg.status:
-            if status.name.startswith("lprf_camera"):
-                self.published = int(next(v.value for v in status.values if v.key == "frames"))
 
 
 def start(env, *args):
@@ -94,7 +59,9 @@ def run_one(domain, calibration, scale, fps, composed, seconds):
 
 def _measure(probe, env, calibration, scale, fps, composed, seconds):
     camera = ["-p", "backend:=sim", "-p", f"sim_scale:={scale}", "-p", f"frame_rate:={fps}", "-p", "qos_depth:=10"]
-    procs = [start(env, "-m", "lprf_reconstruction.node", "--ros-args", "-p", f"calibration_file:={calibration}")]
+    # The table node on its built-in MARS 8 simulator: its states (100 Hz) reach every node, as in the graph.
+    procs = [start(env, "-m", "lprf_reconstruction.node", "--ros-args", "-p", f"calibration_file:={calibration}"),
+             start(env, "-m", "lprf_table.node", "--ros-args", "-p", "port:=sim")]
     if composed:
         procs.append(start(env, "-m", "lprf_tracker.composed", "--ros-args", *camera))
     else:
@@ -108,14 +75,18 @@ def _measure(probe, env, calibration, scale, fps, composed, seconds):
             time.sleep(0.2)
         time.sleep(2.0)       # settling: the frames queued during start-up drain first
         probe.reset()
-        published = probe.published
-        time.sleep(seconds)   # the measurement window
-        with probe.lock:
-            lines, clouds, gaps = np.array(probe.lines) * 1000, np.array(probe.clouds) * 1000, probe.gaps
-        images = probe.published - published     # diagnostics come once a second: within a second
+        window_start = time.time()
+        time.sleep(seconds)   # the measurement window: frames exposed in it
+        window_end = time.time()
+        time.sleep(0.5)       # the last lines and clouds of the window arrive
+        images, unseen = probe.frames_without_line()
+        lines, clouds = (np.array(v) * 1000 for v in probe.between(window_start, window_end))
+        gaps = probe.gaps
+
         def percentile(values, q):
             return float(np.percentile(values, q)) if len(values) else float("nan")
-        return {"rate": len(clouds) / seconds, "gaps": gaps, "unseen": max(images - len(lines), 0), "images": images,
+        return {"rate": len(clouds) / seconds, "gaps": gaps, "unseen": unseen, "images": images,
+                "lost_clouds": max(len(lines) - len(clouds), 0),
                 "line_p50": percentile(lines, 50), "line_p99": percentile(lines, 99),
                 "cloud_p50": percentile(clouds, 50), "cloud_p99": percentile(clouds, 99)}
     finally:
@@ -160,17 +131,32 @@ def main():
                 rate = "no clouds" if result is None else f"{result['rate']:.1f} clouds/s"
                 print(f"  {label} {'composed' if composed else 'separate'} {fps:g} fps: {rate}", flush=True)
     print(f"\nThroughput over DDS, {args.seconds:g} s per run; latency from the image's stamp, ms")
-    print(f"{'image':10s} {'camera+tracker':15s} {'fps':>5s} {'clouds/s':>9s} {'lost':>5s} {'unseen':>7s} "
-          f"{'line p50':>9s} {'line p99':>9s} {'cloud p50':>10s} {'cloud p99':>10s} {'tracker core':>13s}")
+    print(f"{'image':10s} {'camera+tracker':15s} {'fps':>5s} {'clouds/s':>9s} {'unseen':>7s} {'lost':>5s} "
+          f"{'no cloud':>9s} {'line p50':>9s} {'line p99':>9s} {'cloud p50':>10s} {'cloud p99':>10s}")
     for label, arrangement, fps, core_ms, r in rows:
         if r is None:
             print(f"{label:10s} {arrangement:15s} {fps:5g}   no clouds within 120 s")
             continue
-        print(f"{label:10s} {arrangement:15s} {fps:5g} {r['rate']:9.1f} {r['gaps']:5d} {r['unseen']:7d} "
-              f"{r['line_p50']:9.1f} {r['line_p99']:9.1f} {r['cloud_p50']:10.1f} {r['cloud_p99']:10.1f} {core_ms:11.2f} ms")
-    print("\n'lost': lines missing from the tracker's sequence (published but not received here); 'unseen': images "
-          "the camera published that no line came from (dropped between camera and tracker).")
-
+        print(f"{label:10s} {arrangement:15s} {fps:5g} {r['rate']:9.1f} {r['unseen']:7d} {r['gaps']:5d} "
+              f"{r['lost_clouds']:9d} {r['line_p50']:9.1f} {r['line_p99']:9.1f} {r['cloud_p50']:10.1f} "
+              f"{r['cloud_p99']:10.1f}")
+    print("\n'unseen': frames the camera grabbed that no line came from (dropped between camera and tracker); "
+          "'lost': lines missing from the tracker's sequence; 'no cloud': lines of the window without a cloud here.")
+    print("\nSustained with zero drops (the highest rate run with every frame a line and a cloud):")
+    for label, arrangement in sorted({(row[0], row[1]) for row in rows}):
+        clean = [fps for lab, arr, fps, _, r in rows if (lab, arr) == (label, arrangement) and r and not
+                 (r["unseen"] or r["gaps"] or r["lost_clouds"]) and r["rate"] >= 0.98 * fps]
+        print(f"  {label:10s} {arrangement:9s} {max(clean) if clean else 0:g} cuts/s")
+    print("\nWhere the time goes, p50 at the lowest rate (ms): tracking (the core on one frame, this process; the "
+          "baseline), the image over DDS (separate line - composed line), line to cloud (reconstruction and the "
+          "second hop: composed cloud - composed line)")
+    for label, _, rates in RUNS:
+        at = {arr: r for lab, arr, fps, _, r in rows if lab == label and fps == min(rates) and r}
+        core = next((c for lab, _, _, c, _ in rows if lab == label), None)
+        if core is None or len(at) < 2:
+            continue
+        print(f"  {label:10s} tracking {core:6.2f}   image over DDS {at['separate']['line_p50'] - at['composed']['line_p50']:6.1f}"
+              f"   line to cloud {at['composed']['cloud_p50'] - at['composed']['line_p50']:5.1f}")
 
 if __name__ == "__main__":
     main()

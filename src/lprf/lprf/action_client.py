@@ -1,4 +1,5 @@
-"""An rclpy ActionClient safe to call from one thread while a multi-threaded executor spins it.
+"""An rclpy ActionClient safe to call from one thread while a multi-threaded executor spins it, and how
+a client tells that the action server it sent a goal to was replaced (restarted) or is gone.
 
 rclpy 7.1's ActionClient sends a goal (or cancel, or result) request first and files its future after:
 a response taken by another executor thread in between is dropped ("Ignoring unexpected goal response")
@@ -32,3 +33,9 @@ class LockedActionClient(ActionClient):
         with self._filing:     # a request sent just before its response arrived is filed by now
             pass
         return await super().execute(taken_data)
+
+
+def action_server_ids(node, action_name: str) -> set:
+    """The action servers of `action_name` in the graph, as the GIDs of their status publishers: a
+    restarted server has a new one, so a set that changed while a goal ran means its server is gone."""
+    return {bytes(p.endpoint_gid) for p in node.get_publishers_info_by_topic(f"{action_name}/_action/status")}

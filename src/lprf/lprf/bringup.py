@@ -329,6 +329,56 @@ class Supervisor:
         self.say("stopped")
 
 
+class UpProcess:
+    """`lprf up` as a child process whose output is read line by line: how the demo, the soak and the
+    tests start a node set and wait for what it says."""
+
+    def __init__(self, profile, run_dir, output_dir, env: dict | None = None):
+        import queue
+        self.proc = subprocess.Popen([sys.executable, "-m", "lprf.cli", "up", str(profile), "--run-dir", str(run_dir),
+                                      "--output-dir", str(output_dir)], env=env, stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, text=True)
+        self.run_dir = Path(run_dir)
+        self.lines = queue.Queue()
+        self.seen: list[str] = []
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self):
+        for line in self.proc.stdout:
+            self.lines.put(line.rstrip("\n"))
+        self.lines.put(None)
+
+    def expect(self, pattern: str, timeout: float = 60.0) -> str:
+        """The next line matching the regular expression `pattern`; LprfError, with the output so far, when
+        none comes within `timeout` s or `lprf up` ends first."""
+        import queue
+        import re
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                line = self.lines.get(timeout=max(0.0, deadline - time.monotonic()))
+            except queue.Empty:
+                raise LprfError(f"no line matching {pattern!r} within {timeout:g} s; lprf up said:\n"
+                                + "\n".join(self.seen[-20:])) from None
+            if line is None:
+                raise LprfError(f"lprf up ended before {pattern!r}; it said:\n" + "\n".join(self.seen[-20:]))
+            self.seen.append(line)
+            if re.search(pattern, line):
+                return line
+
+    def wait_up(self, timeout: float = 90.0) -> str:
+        """Until a status line shows every process up."""
+        return self.expect(r"^lprf up: status: (?!.*\b(waiting|down)\b)", timeout)
+
+    def status(self) -> dict:
+        return json.loads((self.run_dir / "status.json").read_text())
+
+    def stop(self, timeout: float = 30.0) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        return self.proc.wait(timeout)
+
+
 def run_up(args) -> int:
     run_dir = Path(args.run_dir)
     profile = load_profile(args.profile, run_dir, args.output_dir)

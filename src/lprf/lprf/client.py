@@ -11,6 +11,7 @@ import rclpy
 from rclpy.action import ActionClient
 from rclpy.executors import SingleThreadedExecutor
 
+from lprf.action_client import action_server_ids
 from lprf.errors import LprfError
 
 _ids = itertools.count()
@@ -40,10 +41,12 @@ def set_string_parameter(node, target_node: str, name: str, value: str, timeout=
 
 
 class Watch:
-    """Latest messages of a topic, and a way to wait for one that satisfies a condition."""
+    """Latest messages of a topic (every one with `keep`), and a way to wait for one, or for the list of
+    them, that satisfies a condition."""
 
-    def __init__(self, node, msg_type, topic, qos=50):
+    def __init__(self, node, msg_type, topic, qos=50, keep=False):
         self.latest = None
+        self.messages = [] if keep else None
         self.on_message = None
         self._cond = threading.Condition()
         node.create_subscription(msg_type, topic, self._on, qos)
@@ -51,19 +54,26 @@ class Watch:
     def _on(self, msg):
         with self._cond:
             self.latest = msg
+            if self.messages is not None:
+                self.messages.append(msg)
             if self.on_message:
                 self.on_message(msg)
             self._cond.notify_all()
 
     def wait_for(self, predicate, timeout):
-        deadline = time.monotonic() + timeout
+        """The latest message once predicate(it) holds; None on timeout."""
         with self._cond:
-            while self.latest is None or not predicate(self.latest):
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
-                    return None
-                self._cond.wait(remaining)
-            return self.latest
+            if self._cond.wait_for(lambda: self.latest is not None and predicate(self.latest), timeout):
+                return self.latest
+            return None
+
+    def wait_for_all(self, predicate, timeout=30.0) -> list:
+        """A copy of the kept messages once predicate(them) holds (`keep=True`); on timeout an LprfError
+        saying how many came."""
+        with self._cond:
+            if not self._cond.wait_for(lambda: predicate(self.messages), timeout):
+                raise LprfError(f"{len(self.messages)} message(s) only within {timeout:g} s")
+            return list(self.messages)
 
 
 class Actions:
@@ -83,9 +93,6 @@ class Actions:
         if not self.client.wait_for_server(timeout_sec=20):
             raise LprfError(f"no action server {name}: is its node running (lprf up)?")
 
-    def _servers(self) -> set:
-        return {bytes(p.endpoint_gid) for p in self.node.get_publishers_info_by_topic(f"{self.name}/_action/status")}
-
     def _wait(self, future, timeout):
         """The future's result; a server that restarted meanwhile (a new one appeared, or it vanished) will
         never answer a goal it did not take, so that ends the wait with an error instead of the timeout."""
@@ -94,7 +101,8 @@ class Actions:
             if time.monotonic() > deadline:
                 raise LprfError(f"no answer from the action server {self.name} within {timeout:g} s")
             self.executor.spin_until_future_complete(future, timeout_sec=0.5)
-            if not future.done() and self._goal_servers is not None and self._servers() != self._goal_servers:
+            if (not future.done() and self._goal_servers is not None
+                    and action_server_ids(self.node, self.name) != self._goal_servers):
                 raise LprfError(f"the action server {self.name} restarted or stopped while the goal ran; its result "
                                 "is lost (a scan's cuts are recovered by the restarted node: see its log)")
         return future.result()
@@ -105,7 +113,7 @@ class Actions:
             self.on_feedback(message.feedback)
 
     def send(self, goal, timeout=20):
-        self._goal_servers = self._servers()
+        self._goal_servers = action_server_ids(self.node, self.name)
         handle = self._wait(self.client.send_goal_async(goal, feedback_callback=self._feedback), timeout)
         if not handle.accepted:
             raise LprfError(f"{self.name} refused the goal")

@@ -75,12 +75,8 @@ class Graph:
     """The sim node set started by `lprf up`, and a node here to talk to it."""
 
     def __init__(self, out: Path, env: dict):
-        self.proc = subprocess.Popen([sys.executable, "-m", "lprf.cli", "up", "sim", "--run-dir", str(out / "run"),
-                                      "--output-dir", str(out)], env=env, stdout=subprocess.PIPE,
-                                     stderr=subprocess.STDOUT, text=True)
-        self.up = threading.Event()
-        self.output = []
-        threading.Thread(target=self._read, daemon=True).start()
+        from lprf.bringup import UpProcess
+        self.up = UpProcess("sim", out / "run", out, env)
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         self.context = rclpy.Context()
@@ -91,17 +87,11 @@ class Graph:
         self.spinner = threading.Thread(target=self.executor.spin, daemon=True)
         self.spinner.start()
 
-    def _read(self):
-        for line in self.proc.stdout:
-            self.output.append(line.rstrip())
-            if line.startswith("lprf up: status:") and "reconstruction up" in line:
-                self.up.set()
-
     def wait_up(self, timeout=90):
-        deadline = time.monotonic() + timeout
-        while not self.up.wait(0.2):
-            if self.proc.poll() is not None or time.monotonic() > deadline:
-                raise LprfError("the node set did not come up:\n" + "\n".join(self.output[-10:]))
+        try:
+            self.up.wait_up(timeout)
+        except LprfError as exc:
+            raise LprfError(f"the node set did not come up: {exc}") from None
 
     def record(self, bag: Path, topics: list):
         """`lprf bag record` in its own process, returned once it subscribes to every topic."""
@@ -131,9 +121,7 @@ class Graph:
         self.node.destroy_node()
         import rclpy
         rclpy.try_shutdown(context=self.context)
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            self.proc.wait(30)
+        self.up.stop()
 
 
 def _checked(reply, what):

@@ -3,7 +3,7 @@ traceback); SIGINT/SIGTERM end it cleanly."""
 from __future__ import annotations
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 
 from lprf.errors import LprfError
 
@@ -13,7 +13,9 @@ def run_node(node_class, name: str, threads: int = 3, args=None) -> int:
 
 
 def run_nodes(make_nodes, name: str, threads: int = 3, args=None) -> int:
-    """Several nodes in one process (composition): `make_nodes()` builds them once rclpy is up."""
+    """Several nodes in one process (composition): `make_nodes()` builds them once rclpy is up. One thread
+    spins them with rclpy's single-threaded executor; more, with its multi-threaded one (for nodes whose
+    callbacks wait on other callbacks, e.g. a service that calls a service)."""
     rclpy.init(args=args)
     try:
         nodes = make_nodes()
@@ -21,7 +23,7 @@ def run_nodes(make_nodes, name: str, threads: int = 3, args=None) -> int:
         print(f"{name}: error: {exc}")
         rclpy.try_shutdown()
         return 2
-    executor = MultiThreadedExecutor(num_threads=threads)
+    executor = SingleThreadedExecutor() if threads <= 1 else MultiThreadedExecutor(num_threads=threads)
     for node in nodes:
         executor.add_node(node)
     try:

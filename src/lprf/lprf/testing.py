@@ -6,6 +6,19 @@ import json
 import subprocess
 
 
+def stop_processes(procs, timeout=10):
+    """SIGTERM to each process still running, then each waited for (killed after `timeout` s)."""
+    for proc in procs:
+        if proc.poll() is None:
+            proc.terminate()
+    for proc in procs:
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
 class SimProcess:
     """The MARS 8 simulator in a process of its own, as the device would be."""
 

@@ -3,19 +3,17 @@ node up with the profile's parameters, a SIGKILLed node or helper started again,
 configuration errors and missing devices reported at once."""
 import json
 import os
-import queue
 import re
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
 import pytest
 import yaml
 
-from lprf.bringup import available_profiles, load_profile, ros_package_and_executable
+from lprf.bringup import UpProcess, available_profiles, load_profile, ros_package_and_executable
 from lprf.errors import LprfError
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -57,39 +55,6 @@ def test_bad_profiles_are_refused_with_the_reason(tmp_path, text, words):
         load_profile(str(tmp_path / "p.yaml"), tmp_path, tmp_path)
 
 
-class Up:
-    """`lprf up` in its own process group, its output read line by line."""
-
-    def __init__(self, env, *args):
-        self.proc = subprocess.Popen([sys.executable, "-m", "lprf.cli", "up", *map(str, args)], env=env, cwd=ROOT,
-                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        self.lines = queue.Queue()
-        self.seen = []
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _read(self):
-        for line in self.proc.stdout:
-            self.lines.put(line.rstrip("\n"))
-        self.lines.put(None)
-
-    def expect(self, pattern, timeout=60):
-        while True:
-            try:
-                line = self.lines.get(timeout=timeout)
-            except queue.Empty:
-                raise AssertionError(f"no line matching {pattern!r} within {timeout} s; output:\n" + "\n".join(self.seen))
-            if line is None:
-                raise AssertionError(f"lprf up ended before {pattern!r}; output:\n" + "\n".join(self.seen))
-            self.seen.append(line)
-            if re.search(pattern, line):
-                return line
-
-    def stop(self):
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-        return self.proc.wait(30)
-
-
 def seconds(stamp):
     return stamp.sec + stamp.nanosec * 1e-9
 
@@ -108,10 +73,10 @@ def test_the_sim_node_set_comes_up_survives_sigkill_and_stops_cleanly(ros_env, r
     from sensor_msgs.msg import Image
 
     from lprf.client import Watch
-    up = Up(ros_env, "sim", "--run-dir", tmp_path / "run", "--output-dir", tmp_path / "out")
+    up = UpProcess("sim", tmp_path / "run", tmp_path / "out", ros_env)
     try:
-        up.expect(r"status: .*reconstruction up pid", timeout=60)
-        status = json.loads((tmp_path / "run" / "status.json").read_text())
+        up.wait_up(timeout=60)
+        status = up.status()
         assert set(status) == {"mars8_sim", "camera", "table", "tracker", "calibration", "reconstruction"}
         images = Watch(ros_node, Image, "/lprf/image_raw", qos_profile_sensor_data)
         lines = Watch(ros_node, LaserLine, "/lprf/laser_line")
@@ -129,7 +94,7 @@ def test_the_sim_node_set_comes_up_survives_sigkill_and_stops_cleanly(ros_env, r
         assert lines.wait_for(lambda m: seconds(m.header.stamp) > restarted, 60), "the restarted tracker publishes"
         # The table node reconnects to the restarted simulator (a new pty behind the same link).
         assert states.wait_for(lambda m: seconds(m.header.stamp) > restarted and m.fault_code == 0, 60)
-        status = json.loads((tmp_path / "run" / "status.json").read_text())
+        status = up.status()
         assert status["tracker"]["restarts"] == 1 and status["tracker"]["last_exit"] == "killed by SIGKILL"
         pids = [v["pid"] for v in status.values()]
     finally:
@@ -182,11 +147,10 @@ def test_nodes_killed_during_scans_are_restarted_and_nothing_saved_is_lost(ros_e
     calibration = tmp_path / "calib.yaml"
     Calibration.from_sim_truth(Renderer(Rig().scaled(0.25)).render(scenes.cube_scene(), 0.0, noise=False).truth).write(
         calibration)
-    up = Up(ros_env, "sim", "--run-dir", tmp_path / "run", "--output-dir", tmp_path / "out")
+    up = UpProcess("sim", tmp_path / "run", tmp_path / "out", ros_env)
     try:
-        up.expect(r"status: .*reconstruction up pid", timeout=60)
+        up.wait_up(timeout=60)
         assert set_string_parameter(ros_node, "lprf_reconstruction", "calibration_file", str(calibration)).successful
-        status = lambda: json.loads((tmp_path / "run" / "status.json").read_text())   # noqa: E731
 
         def step_scan(name, kill=None, cuts_before_kill=2):
             scans = Actions(ros_node, Scan, "/lprf/scan")
@@ -194,7 +158,7 @@ def test_nodes_killed_during_scans_are_restarted_and_nothing_saved_is_lost(ros_e
                                           step=math.radians(60.0), output_path=str(tmp_path / name)))
             if kill:
                 assert scans.spin_until(lambda: scans.feedback and scans.feedback[-1].cuts >= cuts_before_kill, 120)
-                os.kill(status()[kill]["pid"], signal.SIGKILL)
+                os.kill(up.status()[kill]["pid"], signal.SIGKILL)
             return scans, scans.result(handle, timeout=180)
 
         _, first = step_scan("first.ply")
@@ -211,7 +175,7 @@ def test_nodes_killed_during_scans_are_restarted_and_nothing_saved_is_lost(ros_e
         handle = scans.send(Scan.Goal(mode=Scan.Goal.CONTINUOUS, start_angle=0.0, end_angle=math.radians(270.0),
                                       speed=math.radians(30.0), output_path=str(tmp_path / "table.ply")))
         assert scans.spin_until(lambda: any(f.angle > math.radians(20.0) for f in scans.feedback), 60)
-        os.kill(status()["table"]["pid"], signal.SIGKILL)
+        os.kill(up.status()["table"]["pid"], signal.SIGKILL)
         table_killed = scans.result(handle, timeout=120)
         assert not table_killed.success and table_killed.partial, table_killed.message
         assert "the table node stopped during the turn" in table_killed.message
@@ -223,7 +187,7 @@ def test_nodes_killed_during_scans_are_restarted_and_nothing_saved_is_lost(ros_e
                                       step=math.radians(60.0), output_path=str(tmp_path / "own.ply")))
         assert scans.spin_until(lambda: scans.feedback and scans.feedback[-1].cuts >= 2, 120)
         cuts_seen = scans.feedback[-1].cuts
-        os.kill(status()["reconstruction"]["pid"], signal.SIGKILL)
+        os.kill(up.status()["reconstruction"]["pid"], signal.SIGKILL)
         with pytest.raises(LprfError, match="restarted or stopped while the goal ran"):
             scans.result(handle, timeout=120)
         up.expect(r"reconstruction restarted \(pid \d+, restart 1\)", timeout=30)

@@ -379,7 +379,9 @@ class CameraNode(Node):
 
 
 def main(args=None):
-    return run_node(CameraNode, "lprf_camera", threads=3, args=args)
+    # One thread: a capture waits on the grab thread, not on another callback, and rclpy's multi-threaded
+    # executor's cost per table state (100 Hz) held the grab loop to 27.6 of 30 fps.
+    return run_node(CameraNode, "lprf_camera", threads=1, args=args)
 
 
 if __name__ == "__main__":

@@ -1,6 +1,5 @@
 """The camera node in its own process over DDS: folder, sim, opencv and pylon backends, Capture, laser
 switching, malformed frames, missing devices."""
-import threading
 import time
 
 import cv2
@@ -15,26 +14,9 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_srvs.srv import SetBool
 
 from lprf.camera_yaml import write_camera_yaml
-from lprf.client import call, set_string_parameter
+from lprf.client import Watch, call, set_string_parameter
 from lprf_camera.manifest import Manifest, ManifestFrame
 from lprf_camera.sim import Renderer, Rig, scene as scenes
-
-
-class Collect:
-    def __init__(self, node, msg_type, topic, qos=qos_profile_sensor_data):
-        self.msgs = []
-        self._cond = threading.Condition()
-        node.create_subscription(msg_type, topic, self._on, qos)
-
-    def _on(self, msg):
-        with self._cond:
-            self.msgs.append(msg)
-            self._cond.notify_all()
-
-    def wait(self, predicate=lambda msgs: len(msgs) > 0, timeout=30):
-        with self._cond:
-            assert self._cond.wait_for(lambda: predicate(self.msgs), timeout), f"{len(self.msgs)} message(s) only"
-            return list(self.msgs)
 
 
 def as_array(msg):
@@ -65,17 +47,17 @@ def test_folder_backend_streams_captures_and_drops_malformed(folder, processes, 
                               "distortion_coefficients": [0.1, 0, 0, 0, 0]})
     processes.start("-m", "lprf_camera.node", "--ros-args", "-p", "backend:=folder", "-p", f"folder:={folder}",
                     "-p", "frame_rate:=40.0", "-p", f"calibration_file:={calib}")
-    images = Collect(ros_node, Image, "/lprf/image_raw")
-    infos = Collect(ros_node, CameraInfo, "/lprf/camera_info")
-    diags = Collect(ros_node, DiagnosticArray, "/diagnostics", 10)
-    msgs = images.wait(lambda m: len(m) >= 9)
+    images = Watch(ros_node, Image, "/lprf/image_raw", qos_profile_sensor_data, keep=True)
+    infos = Watch(ros_node, CameraInfo, "/lprf/camera_info", qos_profile_sensor_data, keep=True)
+    diags = Watch(ros_node, DiagnosticArray, "/diagnostics", 10, keep=True)
+    msgs = images.wait_for_all(lambda m: len(m) >= 9)
     assert all(m.height == 48 and m.width == 64 and m.encoding == "mono8" for m in msgs)
     assert all(m.header.frame_id == "lprf_camera_optical_frame" for m in msgs)
     expected = [cv2.imread(str(folder / f"on{i}.png"), cv2.IMREAD_UNCHANGED) for i in (0, 1, 3)]
     assert any(np.array_equal(as_array(msgs[0]), e) for e in expected)
-    info = infos.wait()[0]
+    info = infos.wait_for_all(bool, 30)[0]
     assert info.k[0] == 100 and info.d[0] == pytest.approx(0.1) and info.distortion_model == "plumb_bob"
-    diag = diags.wait(lambda m: any(dict((v.key, v.value) for v in d.status[0].values).get("dropped_malformed", "0") != "0"
+    diag = diags.wait_for_all(lambda m: any(dict((v.key, v.value) for v in d.status[0].values).get("dropped_malformed", "0") != "0"
                                     for d in m if d.status and d.status[0].name.startswith("lprf_camera")))
     assert diag
     pair = call(ros_node, Capture, "/lprf/camera/capture", Capture.Request(laser=Capture.Request.LASER_OFF_ON_PAIR))
@@ -92,8 +74,8 @@ def test_sim_backend_renders_at_the_table_angle(processes, ros_node):
     processes.start("-m", "lprf_camera.node", "--ros-args", "-p", "backend:=sim", "-p", "sim_scale:=0.1",
                     "-p", "sim_noise:=false", "-p", "frame_rate:=20.0")
     state_pub = ros_node.create_publisher(TableState, "/lprf/table/state", 10)
-    infos = Collect(ros_node, CameraInfo, "/lprf/camera_info")
-    info = infos.wait()[0]
+    infos = Watch(ros_node, CameraInfo, "/lprf/camera_info", qos_profile_sensor_data, keep=True)
+    info = infos.wait_for_all(bool, 30)[0]
     angle = 0.8
     reference = Renderer(Rig().scaled(0.1)).render(scenes.cube_scene(), angle, noise=False).image
     deadline = time.monotonic() + 60
@@ -130,24 +112,24 @@ def test_opencv_backend_reads_a_video_file(processes, ros_node, tmp_path):
     writer.release()
     processes.start("-m", "lprf_camera.node", "--ros-args", "-p", "backend:=opencv", "-p", f"device:={video}",
                     "-p", "laser_channel:=true", "-p", "frame_rate:=50.0")
-    images = Collect(ros_node, Image, "/lprf/image_raw")
-    diags = Collect(ros_node, DiagnosticArray, "/diagnostics", 10)
-    msgs = images.wait(lambda m: len(m) >= 5)
+    images = Watch(ros_node, Image, "/lprf/image_raw", qos_profile_sensor_data, keep=True)
+    diags = Watch(ros_node, DiagnosticArray, "/diagnostics", 10, keep=True)
+    msgs = images.wait_for_all(lambda m: len(m) >= 5)
     img = as_array(msgs[-1])
     assert msgs[-1].encoding == "mono8" and img.shape == (60, 80)
     assert img[:, 10:40].max() > 150  # the red channel carries the line
     # At the end of the file the source is gone; the node reconnects by itself and streams on.
-    images.wait(lambda m: len(m) >= 45)
+    images.wait_for_all(lambda m: len(m) >= 45)
     reconnects = lambda d: int(dict((v.key, v.value) for v in d.status[0].values).get("reconnects", 0))  # noqa: E731
-    assert diags.wait(lambda m: any(d.status and d.status[0].name.startswith("lprf_camera") and reconnects(d) >= 1
+    assert diags.wait_for_all(lambda m: any(d.status and d.status[0].name.startswith("lprf_camera") and reconnects(d) >= 1
                                     for d in m))
 
 
 def test_missing_device_keeps_the_node_up_with_an_error(processes, ros_node):
     proc = processes.start("-m", "lprf_camera.node", "--ros-args", "-p", "backend:=opencv",
                            "-p", "device:=/dev/video-missing", "-p", "reconnect_period_s:=0.2")
-    diags = Collect(ros_node, DiagnosticArray, "/diagnostics", 10)
-    msgs = diags.wait(lambda m: any(d.status and d.status[0].name.startswith("lprf_camera") and d.status[0].level == DiagnosticStatus.ERROR
+    diags = Watch(ros_node, DiagnosticArray, "/diagnostics", 10, keep=True)
+    msgs = diags.wait_for_all(lambda m: any(d.status and d.status[0].name.startswith("lprf_camera") and d.status[0].level == DiagnosticStatus.ERROR
                                     for d in m))
     status = [d.status[0] for d in msgs if d.status and d.status[0].name.startswith("lprf_camera")][-1]
     assert "cannot open '/dev/video-missing'" in status.message
@@ -171,8 +153,8 @@ def test_folder_manifest_naming_missing_files(processes, ros_node, tmp_path):
     (tmp_path / "manifest.yaml").write_text("frames:\n  - {image: gone.png}\n")
     proc = processes.start("-m", "lprf_camera.node", "--ros-args", "-p", "backend:=folder", "-p", f"folder:={tmp_path}",
                            "-p", "reconnect_period_s:=0.2")
-    diags = Collect(ros_node, DiagnosticArray, "/diagnostics", 10)
-    msgs = diags.wait(lambda m: any(d.status and "missing file" in d.status[0].message for d in m))
+    diags = Watch(ros_node, DiagnosticArray, "/diagnostics", 10, keep=True)
+    msgs = diags.wait_for_all(lambda m: any(d.status and "missing file" in d.status[0].message for d in m))
     assert msgs and proc.poll() is None
 
 
@@ -184,8 +166,8 @@ def test_pylon_backend_with_pylon_camera_emulation(processes, ros_node, ros_env)
     processes.env = dict(ros_env, PYLON_CAMEMU="1")
     processes.start("-m", "lprf_camera.node", "--ros-args", "-p", "backend:=pylon", "-p", "device:=''",
                     "-p", "frame_rate:=10.0", "-p", "exposure_us:=5000.0")
-    images = Collect(ros_node, Image, "/lprf/image_raw")
-    msgs = images.wait(lambda m: len(m) >= 3)
+    images = Watch(ros_node, Image, "/lprf/image_raw", qos_profile_sensor_data, keep=True)
+    msgs = images.wait_for_all(lambda m: len(m) >= 3)
     assert msgs[0].encoding == "mono8" and msgs[0].width > 0 and msgs[0].height > 0
 
 
@@ -193,8 +175,8 @@ def test_set_camera_info_checks_and_replaces_the_model(folder, processes, ros_no
     from sensor_msgs.srv import SetCameraInfo
     processes.start("-m", "lprf_camera.node", "--ros-args", "-p", "backend:=folder", "-p", f"folder:={folder}",
                     "-p", "frame_rate:=20.0")
-    infos = Collect(ros_node, CameraInfo, "/lprf/camera_info")
-    assert infos.wait()[0].k[0] == 0          # uncalibrated until a model arrives
+    infos = Watch(ros_node, CameraInfo, "/lprf/camera_info", qos_profile_sensor_data, keep=True)
+    assert infos.wait_for_all(bool, 30)[0].k[0] == 0          # uncalibrated until a model arrives
     k = [120.0, 0, 31.5, 0, 121.0, 23.5, 0, 0, 1]
     wrong = call(ros_node, SetCameraInfo, "/lprf/camera/set_camera_info",
                  SetCameraInfo.Request(camera_info=CameraInfo(width=640, height=480, k=k, d=[0.0] * 5)))
@@ -205,4 +187,4 @@ def test_set_camera_info_checks_and_replaces_the_model(folder, processes, ros_no
     ok = call(ros_node, SetCameraInfo, "/lprf/camera/set_camera_info",
               SetCameraInfo.Request(camera_info=CameraInfo(width=64, height=48, k=k, d=[0.01] * 5)))
     assert ok.success
-    assert infos.wait(lambda m: m[-1].k[0] == 120.0)[-1].k[4] == 121.0
+    assert infos.wait_for_all(lambda m: m[-1].k[0] == 120.0)[-1].k[4] == 121.0

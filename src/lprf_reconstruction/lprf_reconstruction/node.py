@@ -12,18 +12,20 @@ import time
 from pathlib import Path
 
 import numpy as np
+import rclpy
 from lprf_interfaces.action import RotateTable, Scan
 from lprf_interfaces.msg import LaserLine, TableState
 from lprf_interfaces.srv import Evaluate, SaveScan
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.action import ActionServer, CancelResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import PointCloud2, PointField
 from std_srvs.srv import SetBool
 
-from lprf.action_client import LockedActionClient
+from lprf.action_client import LockedActionClient, action_server_ids
 from lprf.errors import LprfError
 from lprf.node_main import run_node
 from lprf_calibration.calibration_file import read_calibration
@@ -114,10 +116,17 @@ class ReconstructionNode(Node):
         self.cloud_pub = self.create_publisher(PointCloud2, "/lprf/cloud", qos_profile_sensor_data)
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
         self.scan_pub = self.create_publisher(PointCloud2, "/lprf/scan", latched)
-        self.create_subscription(LaserLine, "/lprf/laser_line", self._on_line, 50,
-                                 callback_group=MutuallyExclusiveCallbackGroup())
-        self.create_subscription(TableState, "/lprf/table/state", self._on_state, 50,
-                                 callback_group=MutuallyExclusiveCallbackGroup())
+        # The stream (lines and table states in, clouds out) runs at the frame rate on a node of its own,
+        # spun by a single-threaded executor in a thread of its own: rclpy's multi-threaded executor, which
+        # the scan action and the services need, costs several times more per message (measured: 300
+        # lines/s gave 100 clouds/s through it).
+        self.stream = rclpy.create_node("lprf_reconstruction_stream", context=self.context,
+                                        start_parameter_services=False)
+        self.stream.create_subscription(LaserLine, "/lprf/laser_line", self._on_line, 50)
+        self.stream.create_subscription(TableState, "/lprf/table/state", self._on_state, 50)
+        self._stream_executor = SingleThreadedExecutor(context=self.context)
+        self._stream_executor.add_node(self.stream)
+        threading.Thread(target=self._spin_stream, name="reconstruction-stream", daemon=True).start()
         clients = ReentrantCallbackGroup()
         self.rotate = LockedActionClient(self, RotateTable, "/lprf/table/rotate", callback_group=clients)
         self.set_laser = self.create_client(SetBool, "/lprf/camera/set_laser", callback_group=clients)
@@ -127,6 +136,17 @@ class ReconstructionNode(Node):
         self.create_service(SaveScan, "/lprf/save_scan", self._save_scan, callback_group=clients)
         self.create_service(Evaluate, "/lprf/evaluate", self._evaluate, callback_group=MutuallyExclusiveCallbackGroup())
         self._recover_interrupted_scans()
+
+    def _spin_stream(self):
+        try:
+            self._stream_executor.spin()
+        except ExternalShutdownException:
+            pass
+
+    def destroy_node(self):
+        self._stream_executor.shutdown()
+        self.stream.destroy_node()
+        return super().destroy_node()
 
     # ---- configuration ----------------------------------------------------------------------------
     def _load_model(self, path, board_thickness_mm):
@@ -316,29 +336,30 @@ class ReconstructionNode(Node):
         done = threading.Event()
         future.add_done_callback(lambda _: done.set())
         deadline = time.monotonic() + timeout
+        next_graph_check = 0.0     # the graph query costs more than the cancel check: twice a second
         while not done.wait(0.05):
             if handle is not None and handle.is_cancel_requested:
                 raise ScanAborted("cancelled")
-            if time.monotonic() > deadline:
+            now = time.monotonic()
+            if now > deadline:
                 raise ScanAborted(f"no answer from {what} within {timeout:g} s")
-            if what == "the table" and self._table_restarted():
-                raise ScanAborted("the table node stopped during the turn (restarted?); its motion is unknown")
+            if what == "the table" and now >= next_graph_check:
+                next_graph_check = now + 0.5
+                if self._table_restarted():
+                    raise ScanAborted("the table node stopped during the turn (restarted?); its motion is unknown")
         if future.result() is None:
             raise ScanAborted(f"{what} failed")
         return future.result()
 
-    def _table_servers(self) -> set:
-        return {bytes(p.endpoint_gid) for p in self.get_publishers_info_by_topic("/lprf/table/rotate/_action/status")}
-
     def _table_restarted(self) -> bool:
         """A new table action server appeared (or the one the goal went to vanished) since the goal was sent."""
-        return self._table_servers() != self._goal_table_servers
+        return action_server_ids(self, "/lprf/table/rotate") != self._goal_table_servers
 
     def _turn(self, handle, angle, speed=0.0, on_feedback=None, timeout=600.0):
         """Turns the table to `angle` (rad, absolute); returns the encoder's final angle. A cancel stops the
         table; a table fault aborts the scan with the table's reason."""
         goal = RotateTable.Goal(mode=RotateTable.Goal.ABSOLUTE, angle=float(angle), speed=float(speed))
-        self._goal_table_servers = self._table_servers()
+        self._goal_table_servers = action_server_ids(self, "/lprf/table/rotate")
         table = self._wait(self.rotate.send_goal_async(goal, feedback_callback=on_feedback), 10.0, "the table", handle)
         if not table.accepted:
             raise ScanAborted(f"the table refused to turn to {math.degrees(angle):.2f} deg")

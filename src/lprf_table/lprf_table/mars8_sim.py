@@ -8,6 +8,7 @@ answered `R<axis>!` once the axis has finished its motion (or `FAIL!`); `STAMP:<
 `STAMP=<n>`; `ST?` gives the status bits."""
 from __future__ import annotations
 
+import collections
 import os
 import random
 import re
@@ -18,6 +19,7 @@ import tty
 from dataclasses import dataclass
 from pathlib import Path
 
+RECEIVED_KEPT = 10000
 ST_ERROR = 0x8
 ST_MOVING = 0x10
 ST_POWER_OFF = 0x10000
@@ -60,7 +62,9 @@ class Mars8Simulator:
         self._thread = None
         self._buffer = b""
         self.faults = {"fail_next_wait": False, "stall": False, "silent": False}
-        self.received = []                 # every command line, for transcript checks
+        # The latest command lines, for transcript checks; bounded, since a served simulator runs for hours
+        # at 100 polls a second (unbounded, it grew 4 MiB in a 10-minute soak).
+        self.received = collections.deque(maxlen=RECEIVED_KEPT)
 
     # ---- life cycle ---------------------------------------------------------------------------------
     def start(self) -> "Mars8Simulator":
@@ -330,7 +334,7 @@ def main(argv=None):
         for line in sys.stdin:
             if line.strip() == "received":
                 with sim._lock:
-                    print(json.dumps(sim.received), flush=True)
+                    print(json.dumps(list(sim.received)), flush=True)
                 continue
             try:
                 sim.inject(line.strip())

@@ -34,7 +34,7 @@ def test_transcript_home_move_90_query(sim):
     b.move_to(2500)  # 90 degrees of 10,000 counts per revolution
     assert b.wait_motion(10)
     assert b.position() == 2500
-    assert sim.received == ["ECHO:0", "STAMP:1", "VER?", "HHA:", "RA:", "GA:2500", "RA:", "APA?"]
+    assert list(sim.received) == ["ECHO:0", "STAMP:1", "VER?", "HHA:", "RA:", "GA:2500", "RA:", "APA?"]
     b.close()
 
 

@@ -11,7 +11,7 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
 
 from lprf.node_main import run_node
-from lprf_camera.ros_convert import image_array, image_msg, seconds_from_stamp
+from lprf_camera.ros_convert import camera_info_dict, image_array, image_msg, seconds_from_stamp
 
 from lprf.camera_yaml import read_camera_yaml
 from lprf.errors import LprfError
@@ -52,10 +52,12 @@ class TrackerNode(Node):
         # Lines are small and every one is a cut of the scan: reliable (best-effort subscribers match too).
         self.line_pub = self.create_publisher(LaserLine, "/lprf/laser_line", 50)
         self.debug_pub = self.create_publisher(Image, "/lprf/tracker/debug_image", qos_profile_sensor_data)
-        if subscribe_images:     # composed with the camera, images come by hand, not over DDS
+        # Composed with the camera, images and the camera model come by hand, not over DDS: a CameraInfo per
+        # frame through the executor cost more than the tracking (648x486 at 300 fps fell to 7 fps).
+        if subscribe_images:
             self.create_subscription(Image, "/lprf/image_raw", self._on_image, qos_profile_sensor_data)
             self.create_subscription(Image, "/lprf/image_laser_off", self._on_laser_off, qos_profile_sensor_data)
-        self.create_subscription(CameraInfo, "/lprf/camera_info", self._on_info, qos_profile_sensor_data)
+            self.create_subscription(CameraInfo, "/lprf/camera_info", self._on_info, qos_profile_sensor_data)
         self.create_subscription(TableState, "/lprf/table/state", self._on_table, 10)
 
     def _config_from(self, values) -> TrackerConfig:
@@ -87,8 +89,12 @@ class TrackerNode(Node):
         return TrackerConfig(**{**vars(config), "roi": roi_from_region(self.calibration[2], config.scan)})
 
     def _on_info(self, msg):
-        k = np.array(msg.k, float).reshape(3, 3)
-        self.camera = (k, np.array(msg.d, float)) if k[0, 0] > 0 else None
+        self.set_camera_model(camera_info_dict(msg))
+
+    def set_camera_model(self, camera: dict | None):
+        """The camera model to undistort with (calibration-file keys); uncalibrated (fx 0) or None: none."""
+        k = None if camera is None else np.array(camera["camera_matrix"], float)
+        self.camera = (k, np.array(camera["distortion_coefficients"], float)) if k is not None and k[0, 0] > 0 else None
 
     def _on_table(self, msg):
         moved = msg.velocity != 0.0 or msg.angle != self.table_angle
@@ -192,7 +198,9 @@ def load_calibration(path: str):
 
 
 def main(args=None):
-    return run_node(TrackerNode, "lprf_tracker", threads=2, args=args)
+    # No callback of the tracker blocks: one thread, and rclpy's multi-threaded executor's cost per message
+    # (several times the single-threaded one's) is not paid at the frame rate.
+    return run_node(TrackerNode, "lprf_tracker", threads=1, args=args)
 
 
 if __name__ == "__main__":

@@ -15,26 +15,10 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Image
 
 from lprf.bag import BagReader
+from lprf.client import Watch
 
 ROOT = Path(__file__).resolve().parents[3]
 BAG = ROOT / "bags" / "sim_cube_scan"
-
-
-class Lines:
-    def __init__(self, node):
-        self.msgs = []
-        self.cond = threading.Condition()
-        node.create_subscription(LaserLine, "/lprf/laser_line", self._on, 50)
-
-    def _on(self, msg):
-        with self.cond:
-            self.msgs.append(msg)
-            self.cond.notify_all()
-
-    def wait(self, n, timeout=60):
-        with self.cond:
-            assert self.cond.wait_for(lambda: len(self.msgs) >= n, timeout), f"{len(self.msgs)} lines only"
-            return list(self.msgs)
 
 
 def truths():
@@ -47,7 +31,7 @@ def truths():
 @pytest.mark.parametrize("undistort", [False, True])
 def test_replayed_bag_lines_match_the_ground_truth(processes, ros_node, undistort):
     processes.start("-m", "lprf_tracker.node", "--ros-args", "-p", f"undistort:={str(undistort).lower()}")
-    lines = Lines(ros_node)
+    lines = Watch(ros_node, LaserLine, "/lprf/laser_line", keep=True)
     # Best effort, as from a camera: start only once the tracker's lines reach this test's subscription.
     deadline = time.monotonic() + 60
     while ros_node.count_publishers("/lprf/laser_line") == 0:
@@ -56,7 +40,8 @@ def test_replayed_bag_lines_match_the_ground_truth(processes, ros_node, undistor
     player = processes.lprf("bag", "play", str(BAG), "--topics", "/lprf/camera_info", "/lprf/image_raw",
                             "--wait-for-subscribers", "1")
     assert player.wait(120) == 0, player.stderr.read()
-    msgs = lines.wait(8)  # of 12: images travel best effort (sensor-data QoS), as from a camera
+    # Of 12: images travel best effort (sensor-data QoS), as from a camera.
+    msgs = lines.wait_for_all(lambda m: len(m) >= 8, 60)
     truth = list(truths().values())
     errors = []
     for msg in msgs:
@@ -109,17 +94,16 @@ def test_live_parameters_are_checked(processes, ros_node):
 
 def test_black_and_malformed_frames(processes, ros_node):
     proc = processes.start("-m", "lprf_tracker.node")
-    lines = Lines(ros_node)
+    lines = Watch(ros_node, LaserLine, "/lprf/laser_line", keep=True)
     pub = ros_node.create_publisher(Image, "/lprf/image_raw", qos_profile_sensor_data)
     bad = Image(width=64, height=48, encoding="mono8", step=10, data=bytes(480))  # step shorter than a row
     black = Image(width=64, height=48, encoding="mono8", step=64, data=bytes(64 * 48))
     for _ in range(200):
         pub.publish(bad)
         pub.publish(black)
-        with lines.cond:
-            if lines.cond.wait_for(lambda: len(lines.msgs) > 0, 0.1):
-                break
-    msg = lines.wait(1)[0]
+        if lines.wait_for(lambda m: True, 0.1):
+            break
+    msg = lines.wait_for_all(lambda m: len(m) >= 1, 60)[0]
     assert len(msg.u) == 0 and msg.image_width == 64
     assert proc.poll() is None
 
@@ -129,16 +113,15 @@ def test_debug_image_only_for_subscribers(processes, ros_node):
     processes.start("-m", "lprf_tracker.node")
     frames = []
     got = threading.Event()
-    lines = Lines(ros_node)
+    lines = Watch(ros_node, LaserLine, "/lprf/laser_line", keep=True)
     pub = ros_node.create_publisher(Image, "/lprf/image_raw", qos_profile_sensor_data)
     img = line_frame(48, 64, np.full(48, 30.4), 1.5, 150.0)
     msg = Image(width=64, height=48, encoding="mono8", step=64, data=img.tobytes())
     for _ in range(100):  # no debug subscriber yet: lines only
         pub.publish(msg)
-        with lines.cond:
-            if lines.cond.wait_for(lambda: len(lines.msgs) > 0, 0.1):
-                break
-    assert abs(np.median(lines.wait(1)[0].u) - 30.4) < 0.05
+        if lines.wait_for(lambda m: True, 0.1):
+            break
+    assert abs(np.median(lines.wait_for_all(lambda m: len(m) >= 1, 60)[0].u) - 30.4) < 0.05
     ros_node.create_subscription(Image, "/lprf/tracker/debug_image", lambda m: (frames.append(m), got.set()),
                                  qos_profile_sensor_data)
     for _ in range(200):
@@ -161,16 +144,15 @@ def test_cropping_to_the_calibrated_region(processes, ros_node, tmp_path):
                       {"lprf": {"calibrated_region": {"rows": [10.4, 30.6], "columns": [5.0, 60.0]}}})
     processes.start("-m", "lprf_tracker.node", "--ros-args", "-p", f"calibration_file:={calib}",
                     "-p", "crop_to_calibrated_region:=true", "-p", "undistort:=false")
-    lines = Lines(ros_node)
+    lines = Watch(ros_node, LaserLine, "/lprf/laser_line", keep=True)
     pub = ros_node.create_publisher(Image, "/lprf/image_raw", qos_profile_sensor_data)
     img = line_frame(48, 64, np.full(48, 30.4), 1.5, 150.0)
     msg = Image(width=64, height=48, encoding="mono8", step=64, data=img.tobytes())
     for _ in range(100):
         pub.publish(msg)
-        with lines.cond:
-            if lines.cond.wait_for(lambda: len(lines.msgs) > 0, 0.1):
-                break
-    v = np.array(lines.wait(1)[0].v)
+        if lines.wait_for(lambda m: True, 0.1):
+            break
+    v = np.array(lines.wait_for_all(lambda m: len(m) >= 1, 60)[0].v)
     assert v.min() == 11 and v.max() == 30 and len(v) == 20
 
 
@@ -179,11 +161,10 @@ def test_composed_camera_and_tracker_keep_images_off_the_wire(processes, ros_nod
     while /lprf/image_raw has no subscriber and carries no image."""
     from diagnostic_msgs.msg import DiagnosticArray
 
-    from lprf.client import Watch
     from lprf_camera.sim import Renderer, Rig, scene as scenes
     processes.start("-m", "lprf_tracker.composed", "--ros-args", "-p", "backend:=sim", "-p", "sim_scale:=0.25",
                     "-p", "sim_noise:=false", "-p", "frame_rate:=20.0", "-p", "undistort:=false")
-    lines = Lines(ros_node).wait(10)
+    lines = Watch(ros_node, LaserLine, "/lprf/laser_line", keep=True).wait_for_all(lambda m: len(m) >= 10, 60)
     truth = Renderer(Rig().scaled(0.25)).render(scenes.cube_scene(), 0.0, noise=False).truth["line"]
     true_u = dict(zip(np.round(truth["v"]).astype(int), truth["u"]))
     errors = [u - true_u[int(round(v))] for u, v in zip(lines[-1].u, lines[-1].v) if int(round(v)) in true_u]
