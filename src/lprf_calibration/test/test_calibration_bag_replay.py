@@ -93,3 +93,40 @@ def test_replayed_calibration_session_calibrates_within_expectations(processes, 
     for name, value in errors.items():
         assert value <= EXPECTED[name], (name, value, errors)
 
+
+
+def test_bad_frames_on_the_topic_are_refused_with_the_reason(processes, ros_node, tmp_path):
+    from lprf_interfaces.msg import CalibrationFrame
+    from rclpy.event_handler import PublisherEventCallbacks
+    from sensor_msgs.msg import Image
+
+    stored, arrived = [], threading.Condition()
+    heard, listened = threading.Event(), threading.Event()
+
+    def on_stored(msg):
+        with arrived:
+            stored.append(msg)
+            arrived.notify_all()
+
+    ros_node.create_subscription(CalibrationFrame, FRAMES, on_stored, 50,
+                                 event_callbacks=SubscriptionEventCallbacks(matched=lambda s: heard.set()))
+    publisher = ros_node.create_publisher(CalibrationFrame, "/lprf/calibration/frame", 50,
+                                          event_callbacks=PublisherEventCallbacks(matched=lambda s: listened.set()))
+    node = processes.start("-m", "lprf_calibration.node", "--ros-args", "-p", f"session_dir:={tmp_path / 'session'}")
+    assert heard.wait(60) and listened.wait(60), "the calibration node's topics never matched"
+    image = Image(width=8, height=6, encoding="mono8", step=8, data=bytes(48))
+    for bad in (CalibrationFrame(step="nonsense", image=image), CalibrationFrame(step="laser", image=image),
+                CalibrationFrame(step="table", image=image),
+                CalibrationFrame(step="camera", image=Image(width=8, height=6, encoding="mono8", step=8, data=bytes(7)))):
+        publisher.publish(bad)
+    publisher.publish(CalibrationFrame(step="camera", image=image))     # in order after them, from this writer
+    with arrived:
+        assert arrived.wait_for(lambda: stored, 60), "the good frame was not stored"
+    assert [m.step for m in stored] == ["camera"] and len(stored[0].image.data) == 48
+    node.terminate()
+    node.wait(30)
+    log = node.stderr.read() + node.stdout.read()
+    for reason in ("step 'nonsense' is none of camera, laser, table", "needs its laser-off frame",
+                   "needs its table angle"):
+        assert reason in log, log
+    assert log.count("not stored") == 4 and "Traceback" not in log, log
