@@ -26,6 +26,8 @@ from pathlib import Path
 import numpy as np
 from graph_probe import Probe
 
+from lprf.testing import stop_processes
+
 ROOT = Path(__file__).resolve().parents[1]
 RUNS = [  # (label, sim_scale, frame rates)
     ("2592x1944", 1.0, (14.0, 30.0, 45.0)),
@@ -48,11 +50,13 @@ def run_one(domain, calibration, scale, fps, composed, seconds):
     probe = Probe(node)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
-    threading.Thread(target=executor.spin, daemon=True).start()
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
     try:
         return _measure(probe, env, calibration, scale, fps, composed, seconds)
     finally:
         executor.shutdown()
+        spinner.join(5.0)     # a spin thread left running as the interpreter exits aborts it
         node.destroy_node()
         rclpy.shutdown(context=context)
 
@@ -79,7 +83,7 @@ def _measure(probe, env, calibration, scale, fps, composed, seconds):
         time.sleep(seconds)   # the measurement window: frames exposed in it
         window_end = time.time()
         time.sleep(0.5)       # the last lines and clouds of the window arrive
-        images, unseen = probe.frames_without_line()
+        images, unseen = probe.frames_without_line(window_end)
         lines, clouds = (np.array(v) * 1000 for v in probe.between(window_start, window_end))
         gaps = probe.gaps
 
@@ -90,10 +94,7 @@ def _measure(probe, env, calibration, scale, fps, composed, seconds):
                 "line_p50": percentile(lines, 50), "line_p99": percentile(lines, 99),
                 "cloud_p50": percentile(clouds, 50), "cloud_p99": percentile(clouds, 99)}
     finally:
-        for proc in procs:
-            proc.terminate()
-        for proc in procs:
-            proc.wait(20)
+        stop_processes(procs, timeout=20)
 
 
 def main():

@@ -8,8 +8,7 @@ import time
 
 
 class Probe:
-    """Counts and latencies of the lines and clouds arriving in this process, and the camera's frame count
-    from its diagnostics (with their stamps, so frames and lines are counted over the same interval)."""
+    """Subscribes the node to the lines, the clouds and the diagnostics, and counts them."""
 
     def __init__(self, node):
         from diagnostic_msgs.msg import DiagnosticArray
@@ -51,12 +50,14 @@ class Probe:
                 with self.lock:
                     self.frame_counts.append((msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9, frames))
 
-    def frames_without_line(self) -> tuple:
-        """(frames grabbed, of them without a line) between the first and the last diagnostics received."""
+    def frames_without_line(self, end: float) -> tuple:
+        """(frames grabbed, of them without a line) between the first diagnostics received and the last one
+        stamped by `end` (system clock; wait a latency after it, so that those frames' lines are in)."""
         with self.lock:
-            if len(self.frame_counts) < 2:
+            counts = [c for c in self.frame_counts if c[0] <= end]
+            if len(counts) < 2:
                 return 0, 0
-            (t0, f0), (t1, f1) = self.frame_counts[0], self.frame_counts[-1]
+            (t0, f0), (t1, f1) = counts[0], counts[-1]
             lines = sum(1 for t, _ in self.lines if t0 < t <= t1)
         return f1 - f0, max(f1 - f0 - lines, 0)
 

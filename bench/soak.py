@@ -69,31 +69,33 @@ def main():
     os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
     from lprf.bringup import UpProcess
     up = UpProcess(profile_at(args.fps, work, args.composed), work / "run", work / "out", env)
-    up.wait_up()
-    rclpy.init()
-    node = rclpy.create_node("lprf_soak")
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    threading.Thread(target=executor.spin, daemon=True).start()
-    assert set_string_parameter(node, "lprf_reconstruction", "calibration_file", str(calibration)).successful
-    probe = Probe(node)
-    pids = {name: s["pid"] for name, s in up.status().items()}
-    time.sleep(WARM_UP_S)     # a benchmark's warm-up, not a wait for an event
-    start_rss = {name: rss_mib(pid) for name, pid in pids.items()}
-    probe.reset()
-    window_start = time.time()
-    while time.time() - window_start < args.minutes * 60:
-        time.sleep(10)
-        elapsed = time.time() - window_start
-        print(f"  {elapsed:5.0f} s: {len(probe.lines) / elapsed:5.1f} lines/s, {probe.gaps} lost lines", flush=True)
-    window_end = time.time()
-    end_rss = {name: rss_mib(pid) for name, pid in pids.items()}
-    time.sleep(0.5)           # the last lines and clouds of the window arrive
-    elapsed = window_end - window_start
-    frames, unseen = probe.frames_without_line()
-    line_latencies, cloud_latencies = probe.between(window_start, window_end)
-    lines, clouds = len(line_latencies), len(cloud_latencies)
-    up.stop()
+    try:     # the node set stops however this ends
+        up.wait_up()
+        rclpy.init()
+        node = rclpy.create_node("lprf_soak")
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        threading.Thread(target=executor.spin, daemon=True).start()
+        assert set_string_parameter(node, "lprf_reconstruction", "calibration_file", str(calibration)).successful
+        probe = Probe(node)
+        pids = {name: s["pid"] for name, s in up.status().items()}
+        time.sleep(WARM_UP_S)     # a benchmark's warm-up, not a wait for an event
+        start_rss = {name: rss_mib(pid) for name, pid in pids.items()}
+        probe.reset()
+        window_start = time.time()
+        while time.time() - window_start < args.minutes * 60:
+            time.sleep(10)
+            elapsed = time.time() - window_start
+            print(f"  {elapsed:5.0f} s: {len(probe.lines) / elapsed:5.1f} lines/s, {probe.gaps} lost lines", flush=True)
+        window_end = time.time()
+        end_rss = {name: rss_mib(pid) for name, pid in pids.items()}
+        time.sleep(0.5)           # the last lines and clouds of the window arrive
+        elapsed = window_end - window_start
+        frames, unseen = probe.frames_without_line(window_end)
+        line_latencies, cloud_latencies = probe.between(window_start, window_end)
+        lines, clouds = len(line_latencies), len(cloud_latencies)
+    finally:
+        up.stop()
     arrangement = "camera and tracker composed" if args.composed else "separate processes"
     print(f"\nSoak: {elapsed / 60:.1f} min at {args.fps:g} fps (sim profile, {arrangement}, 648x486, table at rest)")
     print(f"{'':22s} {'count':>8s} {'per s':>7s}")

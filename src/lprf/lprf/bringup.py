@@ -334,37 +334,16 @@ class UpProcess:
     tests start a node set and wait for what it says."""
 
     def __init__(self, profile, run_dir, output_dir, env: dict | None = None):
-        import queue
+        from lprf.process_output import OutputLines
         self.proc = subprocess.Popen([sys.executable, "-m", "lprf.cli", "up", str(profile), "--run-dir", str(run_dir),
                                       "--output-dir", str(output_dir)], env=env, stdout=subprocess.PIPE,
                                      stderr=subprocess.STDOUT, text=True)
         self.run_dir = Path(run_dir)
-        self.lines = queue.Queue()
-        self.seen: list[str] = []
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _read(self):
-        for line in self.proc.stdout:
-            self.lines.put(line.rstrip("\n"))
-        self.lines.put(None)
+        self.output = OutputLines(self.proc.stdout)
 
     def expect(self, pattern: str, timeout: float = 60.0) -> str:
-        """The next line matching the regular expression `pattern`; LprfError, with the output so far, when
-        none comes within `timeout` s or `lprf up` ends first."""
-        import queue
-        import re
-        deadline = time.monotonic() + timeout
-        while True:
-            try:
-                line = self.lines.get(timeout=max(0.0, deadline - time.monotonic()))
-            except queue.Empty:
-                raise LprfError(f"no line matching {pattern!r} within {timeout:g} s; lprf up said:\n"
-                                + "\n".join(self.seen[-20:])) from None
-            if line is None:
-                raise LprfError(f"lprf up ended before {pattern!r}; it said:\n" + "\n".join(self.seen[-20:]))
-            self.seen.append(line)
-            if re.search(pattern, line):
-                return line
+        """The next line of lprf up's output that matches `pattern` (see OutputLines.expect)."""
+        return self.output.expect(pattern, timeout).string
 
     def wait_up(self, timeout: float = 90.0) -> str:
         """Until a status line shows every process up."""
@@ -374,9 +353,14 @@ class UpProcess:
         return json.loads((self.run_dir / "status.json").read_text())
 
     def stop(self, timeout: float = 30.0) -> int:
+        """SIGTERM (lprf up stops its processes), then SIGKILL after `timeout` s; the exit code."""
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
-        return self.proc.wait(timeout)
+        try:
+            return self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            return self.proc.wait()
 
 
 def run_up(args) -> int:

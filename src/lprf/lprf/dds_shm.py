@@ -13,18 +13,24 @@ import contextlib
 import fcntl
 import os
 import re
+import time
 from pathlib import Path
 
 SHM_DIR = Path("/dev/shm")
+# A lock file younger than this may belong to a participant still starting (it creates, then locks it,
+# within milliseconds); a dead node's files are as old as its run.
+STARTING_S = 2.0
 _LOCK_FILE = re.compile(r"^fastrtps_(port\d{1,5}|[0-9a-z]{16})(_el|_sl)$")
 
 
-def remove_zombie_files(shm_dir: Path = SHM_DIR) -> int:
+def remove_zombie_files(shm_dir: Path = SHM_DIR, min_age_s: float = STARTING_S) -> int:
     """Removes the segments and ports whose owners are gone (none of their lock files is held); returns how
-    many. The locks are held while the files go, so an owner starting then cannot take a half-removed port."""
+    many. A participant that is starting creates its port before it locks it, so groups with a lock file
+    younger than `min_age_s` are left alone, and a lock file is opened without being created. The locks
+    are held while the files go."""
     try:
         names = os.listdir(shm_dir)
-    except FileNotFoundError:
+    except OSError:
         return 0
     locks = {}
     for name in names:
@@ -32,16 +38,20 @@ def remove_zombie_files(shm_dir: Path = SHM_DIR) -> int:
         if match:
             locks.setdefault(f"fastrtps_{match.group(1)}", []).append(name)
     removed = 0
+    now = time.time()
     for base, lock_names in locks.items():
         with contextlib.ExitStack() as held:
             try:
                 for name in lock_names:
-                    lock = held.enter_context(open(shm_dir / name, "ab"))
-                    fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except OSError:     # held by a live owner (BlockingIOError), or not ours to open
+                    fd = os.open(shm_dir / name, os.O_RDONLY)
+                    held.callback(os.close, fd)
+                    if now - os.fstat(fd).st_mtime < min_age_s:
+                        raise BlockingIOError("starting")
+                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:     # held by a live owner, just made, gone meanwhile, or not ours to open
                 continue
             for leftover in (base, *lock_names, f"sem.{base}_mutex"):
-                with contextlib.suppress(FileNotFoundError):
+                with contextlib.suppress(OSError):
                     os.unlink(shm_dir / leftover)
             removed += 1
     return removed

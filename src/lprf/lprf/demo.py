@@ -95,16 +95,8 @@ class Graph:
 
     def record(self, bag: Path, topics: list):
         """`lprf bag record` in its own process, returned once it subscribes to every topic."""
-        proc = subprocess.Popen([sys.executable, "-m", "lprf.cli", "bag", "record", "-o", str(bag), *topics],
-                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-        deadline = time.monotonic() + 30
-        while not all(any(s.node_name == "lprf_bag_recorder" for s in self.node.get_subscriptions_info_by_topic(t))
-                      for t in topics):
-            if proc.poll() is not None or time.monotonic() > deadline:
-                proc.kill()
-                raise LprfError(f"the bag recorder did not subscribe to {topics}: {proc.stderr.read()[-500:]}")
-            time.sleep(0.1)    # the graph has no event to wait on here
-        return proc, bag
+        from lprf.bag.ros import start_recording
+        return start_recording(bag, topics), bag
 
     def stop_recording(self, recorder) -> str:
         proc, bag = recorder

@@ -86,7 +86,6 @@ class LiveView:
 
     def __init__(self, node):
         import foxglove
-        from rclpy.callback_groups import ReentrantCallbackGroup
         from rclpy.exceptions import InvalidParameterTypeException
 
         from lprf.bag.msgdef import schema_text
@@ -101,8 +100,6 @@ class LiveView:
         check_settings(host, port, rate)
         self.qos = _qos_profiles()
         self.types = {f.topic: message_class(f.type_name) for f in FORWARDS}
-        # Callbacks may run in parallel: a 5 MP image being copied does not hold up the lines.
-        self.group = ReentrantCallbackGroup()
         self.lock = threading.Lock()
         self.forwards = {f.topic: f for f in FORWARDS}
         self.viewers = {f.topic: set() for f in FORWARDS}      # Foxglove client ids subscribed to the topic
@@ -159,8 +156,7 @@ class LiveView:
             logger.info(f"{topic}: forwarding from {info.current_count} publisher(s)")
 
         return self.node.create_subscription(self.types[topic], topic, forward_message, self.qos[forward.qos],
-                                             raw=True, callback_group=self.group,
-                                             event_callbacks=SubscriptionEventCallbacks(matched=matched))
+                                             raw=True, event_callbacks=SubscriptionEventCallbacks(matched=matched))
 
     def _image_due(self, topic: str) -> bool:
         with self.lock:
@@ -205,14 +201,15 @@ def make_node(overrides: dict | None = None):
 
 def main(args=None) -> int:
     from lprf.node_main import run_nodes
-    return run_nodes(lambda: [make_node()], NODE_NAME, threads=2, args=args)
+    # One thread: no callback waits on another (see lprf.node_main; the images come at the frame rate).
+    return run_nodes(lambda: [make_node()], NODE_NAME, threads=1, args=args)
 
 
 def run_live_view(args) -> int:
     check_settings(args.host, args.port, args.max_image_rate)    # before ROS starts: a clear `lprf: error:`
     from lprf.node_main import run_nodes
     overrides = {"host": args.host, "port": args.port, "max_image_rate": float(args.max_image_rate)}
-    return run_nodes(lambda: [make_node(overrides)], "lprf live-view", threads=2, args=[])
+    return run_nodes(lambda: [make_node(overrides)], "lprf live-view", threads=1, args=[])
 
 
 def register(sub):

@@ -204,6 +204,8 @@ def test_committed_calibration_bag_is_standard():
 
 
 @pytest.mark.parametrize("rule, words", [("/a/b", "write FROM:=TO"), ("lprf:=/x", "write FROM:=TO"),
+                                         ("/lprf/calibration/collected:=/a b", "write FROM:=TO"),
+                                         ("/lprf/calibration/collected:=/lprf/sim/truth", "two of the bag's topics on one"),
                                          ("/lprf/nothing:=/x", "which this play does not publish")])
 def test_bad_remaps_are_refused_with_the_reason(processes, rule, words):
     result = processes.run_lprf("bag", "play", str(ROOT / "bags" / "sim_calibration"), "--remap", rule, timeout=60)

@@ -227,6 +227,10 @@ def test_shared_memory_of_dead_participants_is_removed_and_live_ones_kept(tmp_pa
     try:
         for lock in held:     # a live owner's flock, as Fast DDS holds it
             fcntl.flock(lock, fcntl.LOCK_SH)
+        assert remove_zombie_files(tmp_path) == 0          # just made: their owners may be starting
+        old = time.time() - 60
+        for name in files:
+            os.utime(tmp_path / name, (old, old))
         assert remove_zombie_files(tmp_path) == 2
         assert sorted(p.name for p in tmp_path.iterdir()) == sorted(files[5:])
     finally:

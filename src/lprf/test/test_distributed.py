@@ -62,7 +62,7 @@ signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
 sock = socket.socket(socket.AF_PACKET, socket.SOCK_RAW, socket.htons(0x0800))
 sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 23)
 sock.bind((sys.argv[1], 0x0800))
-fragments = {}
+whole, fragments = [], {}
 print("capturing", flush=True)
 try:
     while True:
@@ -71,11 +71,15 @@ try:
         if kind == socket.PACKET_OUTGOING or ip[9] != 17:
             continue
         header, total = (ip[0] & 15) * 4, struct.unpack("!H", ip[2:4])[0]
-        offset = (struct.unpack("!H", ip[6:8])[0] & 0x1FFF) * 8
-        fragments.setdefault((ip[12:20], ip[4:6]), {})[offset] = ip[header:total]   # addresses, IP id
+        flags = struct.unpack("!H", ip[6:8])[0]
+        offset, more = (flags & 0x1FFF) * 8, bool(flags & 0x2000)
+        if offset == 0 and not more:      # not fragmented: its IP id may be 0 for every such datagram
+            whole.append({0: ip[header:total]})
+        else:
+            fragments.setdefault((ip[12:20], ip[4:6]), {})[offset] = ip[header:total]   # addresses, IP id
 finally:
     with open(sys.argv[2], "wb") as out:
-        for parts in fragments.values():
+        for parts in whole + list(fragments.values()):
             datagram = b"".join(parts[o] for o in sorted(parts))[8:]    # without the UDP header
             out.write(struct.pack("<I", len(datagram)) + datagram)
 """

@@ -3,7 +3,6 @@ Foxglove WebSocket protocol to the real process, fed over DDS; its bad input; th
 topics the nodes publish; and the committed bags holding what the Foxglove app needs to open them."""
 import contextlib
 import json
-import queue
 import re
 import socket
 import struct
@@ -16,44 +15,11 @@ from pathlib import Path
 import pytest
 import yaml
 
+from lprf.process_output import OutputLines
+
 ROOT = Path(__file__).resolve().parents[3]
 SUBPROTOCOL = "foxglove.sdk.v1"          # the one foxglove-sdk's server accepts
 MESSAGE_DATA = 0x01                      # binary opcode: subscription id (u32), log time (u64), payload
-
-
-class Output:
-    """A process's stdout and stderr (rclpy logs there), read line by line."""
-
-    def __init__(self, proc):
-        self.proc, self.lines, self.seen, self.ended = proc, queue.Queue(), [], 0
-        for stream in (proc.stdout, proc.stderr):
-            threading.Thread(target=self._read, args=(stream,), daemon=True).start()
-
-    def _read(self, stream):
-        for line in stream:
-            self.lines.put(line.rstrip("\n"))
-        self.lines.put(None)
-
-    def expect(self, pattern, timeout=30):
-        """The first line, seen already or next, that matches: lines of parallel events come in any order."""
-        for line in self.seen:
-            if re.search(pattern, line):
-                return re.search(pattern, line)
-        deadline = time.monotonic() + timeout
-        while True:
-            try:
-                line = self.lines.get(timeout=max(0.0, deadline - time.monotonic()))
-            except queue.Empty:
-                raise AssertionError(f"no line matching {pattern!r} within {timeout} s; output:\n" + "\n".join(self.seen))
-            if line is None:                # one of the two streams ended
-                self.ended += 1
-                if self.ended == 2:
-                    raise AssertionError(f"the process ended before {pattern!r}; output:\n" + "\n".join(self.seen))
-                continue
-            self.seen.append(line)
-            match = re.search(pattern, line)
-            if match:
-                return match
 
 
 class FoxgloveClient:
@@ -122,8 +88,9 @@ def matched_publisher(node, msg_type, topic, qos):
 
 def start_view(processes, *args):
     proc = processes.lprf("live-view", "--port", "0", *args)
-    out = Output(proc)
-    url = out.expect(r"on (ws://127\.0\.0\.1:\d+) \(open in Foxglove: Open connection → Foxglove WebSocket").group(1)
+    out = OutputLines(proc.stdout, proc.stderr)
+    url = out.expect(r"on (ws://127\.0\.0\.1:\d+) \(open in Foxglove: Open connection → Foxglove WebSocket", 30,
+                     seen_too=True).group(1)
     return out, url
 
 
@@ -168,7 +135,7 @@ def test_a_foxglove_client_gets_the_cloud_and_lines_as_published_with_their_ros2
         client.subscribe("/lprf/laser_line")
         # Both sides matched (the view subscribes only once a client asks): a best-effort message is not lost.
         for topic, matches in (("/lprf/cloud", cloud_matches), ("/lprf/laser_line", line_matches)):
-            out.expect(rf"{topic}: forwarding from 1 publisher")
+            out.expect(rf"{topic}: forwarding from 1 publisher", 30, seen_too=True)
             assert matches.wait_for(lambda n: n == 1), f"the view's {topic} subscription never matched"
 
         sent_cloud = cloud()
@@ -203,7 +170,7 @@ def test_images_are_forwarded_at_most_at_the_rate_and_unsubscribed_when_no_viewe
     with foxglove_client(url) as client:
         client.wait_for_channels(["/lprf/image_raw"])
         client.subscribe("/lprf/image_raw")
-        out.expect(r"/lprf/image_raw: forwarding from 1 publisher")
+        out.expect(r"/lprf/image_raw: forwarding from 1 publisher", 30, seen_too=True)
         assert matches.wait_for(lambda n: n == 1)
 
         def image(seq):
@@ -221,7 +188,7 @@ def test_images_are_forwarded_at_most_at_the_rate_and_unsubscribed_when_no_viewe
             stamps.append(deserialize_message(client.receive("/lprf/image_raw")[1], Image).header.stamp.sec)
         assert len(stamps) == 2 and stamps[0] in range(10), stamps
     # The last viewer gone, the view drops its subscription: the camera converts no image for it.
-    out.expect(r"/lprf/image_raw: no viewer left, unsubscribed")
+    out.expect(r"/lprf/image_raw: no viewer left, unsubscribed", 30, seen_too=True)
     assert matches.wait_for(lambda n: n == 0), "the view kept its /lprf/image_raw subscription"
 
 

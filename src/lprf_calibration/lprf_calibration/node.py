@@ -26,6 +26,7 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.srv import SetCameraInfo
 from std_srvs.srv import Trigger
 
@@ -82,9 +83,10 @@ class CalibrationNode(Node):
         self.create_service(CalibrateTableAxis, "/lprf/calibration/calibrate_table_axis", self._table, callback_group=work)
         self.create_service(SaveCalibration, "/lprf/calibration/save", self._save, callback_group=work)
         self.create_service(LoadCalibration, "/lprf/calibration/load", self._load, callback_group=work)
-        # Deep enough for a session replayed at its recorded pace; each frame is stored before the next.
-        self.collected_pub = self.create_publisher(CalibrationFrame, "/lprf/calibration/collected", 50)
-        self.create_subscription(CalibrationFrame, "/lprf/calibration/frame", self._on_frame, 50, callback_group=work)
+        # Keep all: a frame waits while a calibration or an earlier frame's board search runs, and none is dropped.
+        every = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
+        self.collected_pub = self.create_publisher(CalibrationFrame, "/lprf/calibration/collected", every)
+        self.create_subscription(CalibrationFrame, "/lprf/calibration/frame", self._on_frame, every, callback_group=work)
         for step in STEP_FOLDERS:
             self.create_service(Trigger, f"/lprf/calibration/collect_{step}",
                                 lambda req, res, step=step: self._collect(step, res), callback_group=work)
@@ -377,15 +379,18 @@ class CalibrationNode(Node):
         self.collected_pub.publish(CalibrationFrame(
             header=reply.image.header, step=step, image=reply.image, laser_off_image=reply.laser_off_image,
             table_angle_valid=reply.table_angle_valid, table_angle=reply.table_angle))
-        corners = find_corners(image if step != "laser" else image_array(reply.laser_off_image), board)
-        found = "board found" if corners is not None else "NO board found in this frame"
-        message = f"{stem}: {found}; {len(manifest.frames)} frame(s) in {folder}"
-        if step == "camera":
-            views = steps.load_views(folder, board)
-            usable = steps.detect_boards(views, [])
-            cov = steps.coverage(usable, board, views.image_size)
-            message += ("; coverage x {:.0%} y {:.0%} size {:.0%} skew {:.0%}".format(*cov)
-                        + ("; enough" if min(cov) >= 0.9 and len(usable) >= steps.RECOMMENDED_CAMERA_VIEWS else ""))
+        message = f"{stem}: stored, {len(manifest.frames)} frame(s) in {folder}"
+        try:     # the frame is stored: what the board search finds is advice, not a reason to fail
+            corners = find_corners(image if step != "laser" else image_array(reply.laser_off_image), board)
+            message += "; board found" if corners is not None else "; NO board found in this frame"
+            if step == "camera":
+                views = steps.load_views(folder, board)
+                usable = steps.detect_boards(views, [])
+                cov = steps.coverage(usable, board, views.image_size)
+                message += ("; coverage x {:.0%} y {:.0%} size {:.0%} skew {:.0%}".format(*cov)
+                            + ("; enough" if min(cov) >= 0.9 and len(usable) >= steps.RECOMMENDED_CAMERA_VIEWS else ""))
+        except LprfError as exc:
+            message += f"; warning: {exc}"
         return message
 
 

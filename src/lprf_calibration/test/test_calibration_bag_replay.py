@@ -1,12 +1,11 @@
 """The committed calibration session (bags/sim_calibration: board views, laser-off/on pairs and the board on
-the table at 8 angles, 648x486) replayed into a running calibration node over DDS, while `lprf bag record`
+the table at 12 angles, 648x486) replayed into a running calibration node over DDS, while `lprf bag record`
 records what the node stored from the live graph: every frame stored, the recording equal to the bag, and
 the three calibration steps on the stored session against the simulator's truth within the stored
 expectations."""
 import json
 import signal
 import threading
-import time
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +15,7 @@ from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
 
 from lprf.bag import BagReader
-from lprf.bag.ros import compare
+from lprf.bag.ros import compare, start_recording
 from lprf.client import call
 from lprf_calibration import geometry as geo
 
@@ -46,11 +45,8 @@ def test_replayed_calibration_session_calibrates_within_expectations(processes, 
                     "-p", "board_cols:=12", "-p", "board_rows:=9", "-p", "square_mm:=15.0")
     assert matched.wait(60), "the calibration node's /lprf/calibration/collected never matched"
     recorded = tmp_path / "recorded"
-    recorder = processes.lprf("bag", "record", FRAMES, "-o", str(recorded))
-    deadline = time.monotonic() + 60
-    while not any(s.node_name == "lprf_bag_recorder" for s in ros_node.get_subscriptions_info_by_topic(FRAMES)):
-        assert recorder.poll() is None and time.monotonic() < deadline, "the recorder did not subscribe"
-        time.sleep(0.1)    # the graph offers no event for another process's subscription
+    recorder = start_recording(recorded, [FRAMES], processes.env, timeout=60)
+    processes.running.append(recorder)
 
     played = processes.run_lprf("bag", "play", str(BAG), "--topics", FRAMES, "--remap",
                                 f"{FRAMES}:=/lprf/calibration/frame", "--wait-for-subscribers", "1", timeout=120)
@@ -59,7 +55,7 @@ def test_replayed_calibration_session_calibrates_within_expectations(processes, 
         assert arrived.wait_for(lambda: len(stored) >= len(played_steps), 60), f"{len(stored)} of {len(played_steps)}"
     assert stored == played_steps                      # every frame stored, in order
     recorder.send_signal(signal.SIGINT)
-    assert recorder.wait(30) == 0, recorder.stderr.read()
+    assert recorder.wait(30) == 0
     assert compare(recorded, BAG) == {FRAMES: (len(played_steps), len(played_steps), True)}   # the live recording
 
     camera = call(ros_node, CalibrateCamera, "/lprf/calibration/calibrate_camera", CalibrateCamera.Request(), 300)

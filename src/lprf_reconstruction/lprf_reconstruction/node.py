@@ -126,7 +126,8 @@ class ReconstructionNode(Node):
         self.stream.create_subscription(TableState, "/lprf/table/state", self._on_state, 50)
         self._stream_executor = SingleThreadedExecutor(context=self.context)
         self._stream_executor.add_node(self.stream)
-        threading.Thread(target=self._spin_stream, name="reconstruction-stream", daemon=True).start()
+        self._stream_thread = threading.Thread(target=self._spin_stream, name="reconstruction-stream", daemon=True)
+        self._stream_thread.start()
         clients = ReentrantCallbackGroup()
         self.rotate = LockedActionClient(self, RotateTable, "/lprf/table/rotate", callback_group=clients)
         self.set_laser = self.create_client(SetBool, "/lprf/camera/set_laser", callback_group=clients)
@@ -142,9 +143,14 @@ class ReconstructionNode(Node):
             self._stream_executor.spin()
         except ExternalShutdownException:
             pass
+        except RuntimeError:     # rclpy's RCLError: a cloud published as SIGINT/SIGTERM shut the context down
+            if self.context.ok():
+                raise
 
     def destroy_node(self):
+        # rclpy's shutdown() does not wait for a running callback: the join does, before anything is destroyed.
         self._stream_executor.shutdown()
+        self._stream_thread.join(5.0)
         self.stream.destroy_node()
         return super().destroy_node()
 

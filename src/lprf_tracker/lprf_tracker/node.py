@@ -34,10 +34,11 @@ class TrackerNode(Node):
         self.declare_parameter("reflections", d.reflections, ParameterDescriptor(description="strongest or consistent"))
         self.declare_parameter("channel", d.channel, ParameterDescriptor(description="auto, gray, red or bayer_rggb"))
         self.declare_parameter("undistort", True, ParameterDescriptor(
-            description="undistort the points with the camera model from /lprf/camera_info when it is calibrated"))
+            description="undistort the points with the camera's model when it is calibrated (from "
+                        "/lprf/camera_info; composed with the camera, from the camera itself)"))
         self.declare_parameter("calibration_file", "", ParameterDescriptor(
             description="lprf calibration YAML: its calibrated region (for cropping) and camera model (for "
-                        "undistortion until a calibrated CameraInfo arrives); empty: none"))
+                        "undistortion until the camera's calibrated model arrives); empty: none"))
         self.declare_parameter("crop_to_calibrated_region", False, ParameterDescriptor(
             description="search only the rows (or columns) covered by the calibration corners"))
         self.config = self._config_from({n: self.get_parameter(n).value for n in PARAMETERS})

@@ -64,12 +64,22 @@ def run_play(args):
     from .ros import play
     if args.rate <= 0:
         raise LprfError(f"--rate {args.rate}: give a positive factor, or --drain for as fast as possible")
+    from rclpy.exceptions import NameValidationException
+    from rclpy.validate_full_topic_name import validate_full_topic_name
     remap = {}
     for rule in args.remap:
         source, sep, target = rule.partition(":=")
-        if not (sep and source.startswith("/") and target.startswith("/")):
-            raise LprfError(f"--remap {rule!r}: write FROM:=TO with absolute topic names, e.g. /a:=/b")
+        try:
+            reason = "" if sep and validate_full_topic_name(source) and validate_full_topic_name(target) else "no :="
+        except NameValidationException as exc:
+            reason = str(exc).splitlines()[0]
+        if reason:
+            raise LprfError(f"--remap {rule!r}: write FROM:=TO with absolute topic names, e.g. /a:=/b ({reason})")
         remap[source] = target
+    targets = [remap.get(t, t) for t in (args.topics or BagReader(args.bag).topics)]
+    if len(set(targets)) < len(targets):
+        raise LprfError(f"--remap would publish two of the bag's topics on one ({', '.join(sorted(targets))}); "
+                        "remap to a topic of its own")
     reader, published = play(args.bag, args.topics, args.rate, args.drain, args.loop, args.wait_for_subscribers,
                              remap)
     print(f"played {sum(published.values())} message(s) from {args.bag}")

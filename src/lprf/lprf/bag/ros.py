@@ -160,6 +160,27 @@ def record(out, topics=None, duration: float | None = None, max_messages: int | 
     return writer
 
 
+def start_recording(bag, topics: list, env: dict | None = None, timeout: float = 30.0):
+    """`lprf bag record` in a process of its own, returned once it has subscribed to every topic (it logs
+    "recording TOPIC" as it does); stop it with SIGINT."""
+    import re
+    import subprocess
+    import sys
+
+    from lprf.process_output import OutputLines
+    proc = subprocess.Popen([sys.executable, "-m", "lprf.cli", "bag", "record", "-o", str(bag), *topics], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    output = OutputLines(proc.stderr)
+    try:
+        for topic in topics:
+            output.expect(rf"recording {re.escape(topic)} \(", timeout, seen_too=True)
+    except LprfError as exc:
+        proc.kill()
+        proc.wait()
+        raise LprfError(f"the bag recorder did not subscribe to {topic}: {exc}") from None
+    return proc
+
+
 def play(path, topics=None, rate=1.0, drain=False, loop=False, wait_for_subscribers=0, remap=None):
     reader = BagReader(path)
     if drain and "FASTRTPS_DEFAULT_PROFILES_FILE" not in os.environ:  # set by tools/env.sh; see the file
