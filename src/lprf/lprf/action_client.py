@@ -8,6 +8,7 @@ once no send is half done."""
 from __future__ import annotations
 
 import threading
+import time
 
 from rclpy.action import ActionClient
 
@@ -39,3 +40,22 @@ def action_server_ids(node, action_name: str) -> set:
     """The action servers of `action_name` in the graph, as the GIDs of their status publishers: a
     restarted server has a new one, so a set that changed while a goal ran means its server is gone."""
     return {bytes(p.endpoint_gid) for p in node.get_publishers_info_by_topic(f"{action_name}/_action/status")}
+
+
+class ActionServerWatch:
+    """Taken when a goal is sent: whether the action's servers changed since (the one the goal went to
+    restarted or vanished), which means the goal will never answer. The graph query costs more than a
+    waiter's other checks, so it runs at most every `every_s`."""
+
+    def __init__(self, node, action_name: str, every_s: float = 0.5):
+        self.node, self.action_name, self.every_s = node, action_name, every_s
+        self.ids = action_server_ids(node, action_name)
+        self._next_check = time.monotonic() + every_s
+        self._replaced = False
+
+    def replaced(self) -> bool:
+        now = time.monotonic()
+        if not self._replaced and now >= self._next_check:
+            self._next_check = now + self.every_s
+            self._replaced = action_server_ids(self.node, self.action_name) != self.ids
+        return self._replaced

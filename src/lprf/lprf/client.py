@@ -11,7 +11,7 @@ import rclpy
 from rclpy.action import ActionClient
 from rclpy.executors import SingleThreadedExecutor
 
-from lprf.action_client import action_server_ids
+from lprf.action_client import ActionServerWatch
 from lprf.errors import LprfError
 
 _ids = itertools.count()
@@ -89,7 +89,7 @@ class Actions:
         self.client = ActionClient(self.node, action_type, name)
         self.feedback = []
         self.on_feedback = None
-        self._goal_servers = None
+        self._server_watch = None     # of the goal in flight
         if not self.client.wait_for_server(timeout_sec=20):
             raise LprfError(f"no action server {name}: is its node running (lprf up)?")
 
@@ -101,8 +101,7 @@ class Actions:
             if time.monotonic() > deadline:
                 raise LprfError(f"no answer from the action server {self.name} within {timeout:g} s")
             self.executor.spin_until_future_complete(future, timeout_sec=0.5)
-            if (not future.done() and self._goal_servers is not None
-                    and action_server_ids(self.node, self.name) != self._goal_servers):
+            if not future.done() and self._server_watch is not None and self._server_watch.replaced():
                 raise LprfError(f"the action server {self.name} restarted or stopped while the goal ran; its result "
                                 "is lost (a scan's cuts are recovered by the restarted node: see its log)")
         return future.result()
@@ -113,7 +112,7 @@ class Actions:
             self.on_feedback(message.feedback)
 
     def send(self, goal, timeout=20):
-        self._goal_servers = action_server_ids(self.node, self.name)
+        self._server_watch = ActionServerWatch(self.node, self.name)
         handle = self._wait(self.client.send_goal_async(goal, feedback_callback=self._feedback), timeout)
         if not handle.accepted:
             raise LprfError(f"{self.name} refused the goal")

@@ -109,7 +109,7 @@ class CameraNode(Node):
         self.laser_off_every = self.get_parameter("laser_off_every").value
         self._since_laser_off = 0
         self._laser_lock = threading.Lock()    # a capture or a strobe switches the laser, not both at once
-        # In-process consumers (lprf_camera.composed): called with (image, encoding, header) for each frame
+        # In-process consumers (lprf_tracker.composed): called with (image, encoding, header) for each frame
         # and each laser-off frame, before and besides any publishing.
         self.frame_consumer = self.laser_off_consumer = None
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -202,10 +202,11 @@ class CameraNode(Node):
             self._laser_lock.release()
         if frame is None or self._valid(frame):
             return
+        stamp = self._stamp(frame)
         if self.laser_off_consumer is not None:
-            self.laser_off_consumer(frame.image, frame.encoding, self._header(self._stamp(frame)))
+            self.laser_off_consumer(frame.image, frame.encoding, self._header(stamp))
         if self.laser_off_pub.get_subscription_count() > 0:
-            self.laser_off_pub.publish(image_msg(frame.image, frame.encoding, self._stamp(frame), self.frame_id))
+            self.laser_off_pub.publish(image_msg(frame.image, frame.encoding, stamp, self.frame_id))
 
     def _header(self, stamp):
         return Header(stamp=stamp, frame_id=self.frame_id)

@@ -25,7 +25,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profi
 from sensor_msgs.msg import PointCloud2, PointField
 from std_srvs.srv import SetBool
 
-from lprf.action_client import LockedActionClient, action_server_ids
+from lprf.action_client import ActionServerWatch, LockedActionClient
 from lprf.errors import LprfError
 from lprf.node_main import run_node
 from lprf_calibration.calibration_file import read_calibration
@@ -337,41 +337,35 @@ class ReconstructionNode(Node):
             if not reply.success:
                 raise ScanAborted(f"the laser could not be switched on: {reply.message}")
 
-    def _wait(self, future, timeout, what, handle=None):
-        """A future's result; with a scan's handle, a cancel request ends the wait early."""
+    def _wait(self, future, timeout, what, handle=None, server=None):
+        """A future's result; with a scan's handle, a cancel request ends the wait early; with an
+        ActionServerWatch, so does the goal's server being replaced (its answer will never come)."""
         done = threading.Event()
         future.add_done_callback(lambda _: done.set())
         deadline = time.monotonic() + timeout
-        next_graph_check = 0.0     # the graph query costs more than the cancel check: twice a second
         while not done.wait(0.05):
             if handle is not None and handle.is_cancel_requested:
                 raise ScanAborted("cancelled")
-            now = time.monotonic()
-            if now > deadline:
+            if time.monotonic() > deadline:
                 raise ScanAborted(f"no answer from {what} within {timeout:g} s")
-            if what == "the table" and now >= next_graph_check:
-                next_graph_check = now + 0.5
-                if self._table_restarted():
-                    raise ScanAborted("the table node stopped during the turn (restarted?); its motion is unknown")
+            if server is not None and server.replaced():
+                raise ScanAborted(f"{what} node stopped during the turn (restarted?); its motion is unknown")
         if future.result() is None:
             raise ScanAborted(f"{what} failed")
         return future.result()
-
-    def _table_restarted(self) -> bool:
-        """A new table action server appeared (or the one the goal went to vanished) since the goal was sent."""
-        return action_server_ids(self, "/lprf/table/rotate") != self._goal_table_servers
 
     def _turn(self, handle, angle, speed=0.0, on_feedback=None, timeout=600.0):
         """Turns the table to `angle` (rad, absolute); returns the encoder's final angle. A cancel stops the
         table; a table fault aborts the scan with the table's reason."""
         goal = RotateTable.Goal(mode=RotateTable.Goal.ABSOLUTE, angle=float(angle), speed=float(speed))
-        self._goal_table_servers = action_server_ids(self, "/lprf/table/rotate")
-        table = self._wait(self.rotate.send_goal_async(goal, feedback_callback=on_feedback), 10.0, "the table", handle)
+        server = ActionServerWatch(self, "/lprf/table/rotate")
+        table = self._wait(self.rotate.send_goal_async(goal, feedback_callback=on_feedback), 10.0, "the table", handle,
+                           server)
         if not table.accepted:
             raise ScanAborted(f"the table refused to turn to {math.degrees(angle):.2f} deg")
         future = table.get_result_async()
         try:
-            outcome = self._wait(future, timeout, "the table", handle)
+            outcome = self._wait(future, timeout, "the table", handle, server)
         except ScanAborted:
             if handle.is_cancel_requested:
                 self._wait(table.cancel_goal_async(), 10.0, "the table's cancel")

@@ -11,7 +11,7 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
 
 from lprf.node_main import run_node
-from lprf_camera.ros_convert import camera_info_dict, image_array, image_msg, seconds_from_stamp
+from lprf_camera.ros_convert import image_array, image_msg, seconds_from_stamp
 
 from lprf.camera_yaml import read_camera_yaml
 from lprf.errors import LprfError
@@ -90,12 +90,12 @@ class TrackerNode(Node):
         return TrackerConfig(**{**vars(config), "roi": roi_from_region(self.calibration[2], config.scan)})
 
     def _on_info(self, msg):
-        self.set_camera_model(camera_info_dict(msg))
+        self.set_camera_model(msg.k, msg.d)
 
-    def set_camera_model(self, camera: dict | None):
-        """The camera model to undistort with (calibration-file keys); uncalibrated (fx 0) or None: none."""
-        k = None if camera is None else np.array(camera["camera_matrix"], float)
-        self.camera = (k, np.array(camera["distortion_coefficients"], float)) if k is not None and k[0, 0] > 0 else None
+    def set_camera_model(self, camera_matrix, distortion):
+        """The camera model to undistort with; an uncalibrated one (fx 0, as CameraInfo marks it): none."""
+        k = np.reshape(np.asarray(camera_matrix, float), (3, 3))
+        self.camera = (k, np.asarray(distortion, float)) if k[0, 0] > 0 else None
 
     def _on_table(self, msg):
         moved = msg.velocity != 0.0 or msg.angle != self.table_angle
@@ -136,7 +136,7 @@ class TrackerNode(Node):
 
     def track(self, image, encoding, header):
         """Tracks one image and publishes its LaserLine: from /lprf/image_raw, or handed over directly by a
-        camera in the same process (lprf_camera.composed: 5 MP images stay off the wire)."""
+        camera in the same process (lprf_tracker.composed: 5 MP images stay off the wire)."""
         try:
             config = self.config
             if encoding == "bayer_rggb8" and config.channel == "auto":
