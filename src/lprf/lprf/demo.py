@@ -64,11 +64,14 @@ class Step:
         while not self._done.wait(0.25):
             self._draw()
 
-    def done(self, text: str):
+    def done(self, text: str, warnings=()):
+        """The step's result, and the warnings its service gave: what a user must read on their own rig."""
         self._done.set()
         self._thread.join()
         print(f"\r  {self.label}: {text} ({time.monotonic() - self.started:.1f} s)" +
               ("\033[K" if sys.stdout.isatty() else ""), flush=True)
+        for warning in warnings:
+            print(f"     warning: {warning}", flush=True)
 
 
 class Graph:
@@ -158,18 +161,20 @@ def run_demo(args) -> int:
         step = Step(2, "calibrate the camera (/lprf/calibration/calibrate_camera)")
         camera = _checked(call(node, CalibrateCamera, "/lprf/calibration/calibrate_camera",
                                CalibrateCamera.Request(source_dir=str(folders["camera"])), timeout=300), "camera step")
-        step.done(f"RMS reprojection {camera.rms_reprojection_px:.3f} px on {len(camera.images_used)} views")
+        step.done(f"RMS reprojection {camera.rms_reprojection_px:.3f} px on {len(camera.images_used)} views",
+                  camera.warnings)
 
         step = Step(3, "calibrate the laser plane (/lprf/calibration/calibrate_laser_plane)")
         laser = _checked(call(node, CalibrateLaserPlane, "/lprf/calibration/calibrate_laser_plane",
                               CalibrateLaserPlane.Request(source_dir=str(folders["laser"])), timeout=300), "laser step")
-        step.done(f"fit RMS {laser.fit_rms_mm:.4f} mm over {laser.poses_used} poses")
+        step.done(f"fit RMS {laser.fit_rms_mm:.4f} mm over {laser.poses_used} poses, normal +- "
+                  f"{laser.normal_std_deg:.4f} deg, distance +- {laser.distance_std_mm:.4f} mm", laser.warnings)
 
         step = Step(4, f"calibrate the table axis live: turn the table to {len(TABLE_AXIS_ANGLES)} angles and capture")
         _set_scene(node, "board_on_table")
         axis = _checked(call(node, CalibrateTableAxis, "/lprf/calibration/calibrate_table_axis",
                              CalibrateTableAxis.Request(capture_angles_deg=TABLE_AXIS_ANGLES), timeout=600), "axis step")
-        step.done(f"rigid-rotation residual {axis.residual_mm:.4f} mm")
+        step.done(f"rigid-rotation residual {axis.residual_mm:.4f} mm", axis.warnings)
 
         step = Step(5, "save the calibration and load it into the reconstruction node")
         calibration = out / "calibration.yaml"

@@ -1,5 +1,5 @@
-"""Files written so that a reader never sees a partial one: write beside, flush, fsync, rename; and
-YAML files read with one clear error for a missing, unreadable or malformed file."""
+"""Files written so that a reader never sees a partial one: write beside, flush, fsync, rename; YAML files
+read with one clear error for a missing, unreadable or malformed file; and values made plain for them."""
 from __future__ import annotations
 
 import json
@@ -39,6 +39,25 @@ def write_text(path, text: str):
 
 def write_json(path, obj):
     write_text(path, json.dumps(obj, indent=1) + "\n")
+
+
+def plain(value):
+    """numpy arrays and scalars, tuples and dataclasses as the plain lists, numbers and dicts that YAML and
+    JSON write (dict keys as strings)."""
+    import dataclasses
+
+    import numpy as np
+    if isinstance(value, dict):
+        return {str(k): plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return plain(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return plain(dataclasses.asdict(value))
+    return value
 
 
 def read_yaml(path, what: str = "file", error=LprfError):

@@ -32,6 +32,7 @@ class Board:
     pattern: str = "chessboard"
     marker_mm: float = 0.0   # ChArUco: the markers' side
     dictionary: str = DEFAULT_DICTIONARY
+    margin_mm: float = 0.0   # the plain border around the squares (0: unknown, only the squares are trusted)
 
     def __post_init__(self):
         if self.cols < 3 or self.rows < 3:
@@ -39,6 +40,8 @@ class Board:
                                    "(counts are squares, not inner corners)")
         if not self.square_mm > 0:
             raise CalibrationError(f"board square {self.square_mm} mm: the square size must be positive")
+        if not self.margin_mm >= 0:
+            raise CalibrationError(f"board margin {self.margin_mm} mm: the margin must not be negative")
         if self.pattern not in PATTERNS:
             raise CalibrationError(f"board pattern '{self.pattern}': use one of {', '.join(PATTERNS)}")
         if self.charuco:
@@ -50,14 +53,16 @@ class Board:
             pattern = str(data.get("pattern", "chessboard"))
             marker = float(data["marker_mm"]) if pattern == "charuco" else 0.0
             return cls(int(data["cols"]), int(data["rows"]), float(data["square_mm"]), pattern, marker,
-                       str(data.get("dictionary", DEFAULT_DICTIONARY)))
+                       str(data.get("dictionary", DEFAULT_DICTIONARY)), float(data.get("margin_mm", 0.0)))
         except (KeyError, TypeError, ValueError):
             raise CalibrationError(f"board {data!r}: give cols, rows (squares) and square_mm, e.g. "
-                                   "{cols: 8, rows: 7, square_mm: 35}; a ChArUco board also pattern: charuco, "
+                                   "{cols: 8, rows: 7, square_mm: 35}, optionally margin_mm (its plain border); a ChArUco board also pattern: charuco, "
                                    "marker_mm and optionally dictionary") from None
 
     def to_dict(self) -> dict:
         data = {"cols": self.cols, "rows": self.rows, "square_mm": self.square_mm}
+        if self.margin_mm:
+            data["margin_mm"] = self.margin_mm
         if self.charuco:
             data.update(pattern="charuco", marker_mm=self.marker_mm, dictionary=self.dictionary)
         return data
@@ -101,7 +106,9 @@ class Board:
 
     def describe(self) -> str:
         kind = f" ChArUco ({self.marker_mm:g} mm {self.dictionary} markers)" if self.charuco else ""
-        return f"{self.cols}x{self.rows} squares of {self.square_mm:g} mm{kind} ({self.inner[0]}x{self.inner[1]} inner corners)"
+        margin = f", {self.margin_mm:g} mm margin" if self.margin_mm else ""
+        return (f"{self.cols}x{self.rows} squares of {self.square_mm:g} mm{kind}{margin} "
+                f"({self.inner[0]}x{self.inner[1]} inner corners)")
 
 
 def to_gray(image: np.ndarray) -> np.ndarray:
@@ -119,6 +126,7 @@ def detection_scale(gray: np.ndarray) -> float:
 
 
 MIN_CHARUCO_CORNERS = 12
+SUBPIXEL_WINDOW_OF_SPACING = 0.3   # cornerSubPix half-window over the corner's distance to its nearest neighbour
 
 
 def find_corners(image: np.ndarray, board: Board):
@@ -129,7 +137,7 @@ def find_corners(image: np.ndarray, board: Board):
     Chessboards: sub-pixel inner corners in canonical order.
     The classic detector first, the sector-based one as the fallback (robust to blur and to a laser line
     across the board), both on the image reduced to DETECTION_SIZE (a failing search at 5 MP takes
-    seconds); then cornerSubPix at full resolution with a window of about half the corner spacing
+    seconds); then cornerSubPix at full resolution with a window of about 0.6 of each corner's spacing
     (measured on the virtual LPRF: 0.045 px RMS, against 0.25 px for the sector-based detector's own
     sub-pixel step)."""
     gray = to_gray(image)
@@ -144,9 +152,24 @@ def find_corners(image: np.ndarray, board: Board):
             return None
     # A pixel centre x in the reduced image is at (x + 0.5) / scale - 0.5 in the full one.
     corners = ((corners.reshape(-1, 2) + 0.5) / scale - 0.5).astype(np.float32)
-    ic, _ = board.inner
-    spacing = np.min(np.linalg.norm(corners[1:ic] - corners[:ic - 1], axis=1))
-    return _canonical(gray, _subpixel(gray, corners, spacing / 4), board), np.arange(board.corner_count)
+    return _canonical(gray, _subpixel_by_spacing(gray, corners, board), board), np.arange(board.corner_count)
+
+
+def _subpixel_by_spacing(gray, corners, board):
+    """cornerSubPix with each corner's window from its own distance to its nearest grid neighbour: one
+    window for the whole board, sized by its most foreshortened row, was too small for the rest (measured
+    on a random rig's table views: 0.144 px RMS against the truth, 0.110 px so)."""
+    ic, ir = board.inner
+    grid = corners.reshape(ir, ic, 2)
+    gaps = np.full((ir, ic, 4), np.inf)
+    along = np.linalg.norm(np.diff(grid, axis=1), axis=2)
+    down = np.linalg.norm(np.diff(grid, axis=0), axis=2)
+    gaps[:, 1:, 0], gaps[:, :-1, 1], gaps[1:, :, 2], gaps[:-1, :, 3] = along, along, down, down
+    half = np.clip(np.floor(SUBPIXEL_WINDOW_OF_SPACING * gaps.min(axis=2).ravel()), 2, 25).astype(int)
+    refined = corners.astype(np.float64).copy()
+    for h in np.unique(half):
+        refined[half == h] = _subpixel(gray, corners[half == h], h)
+    return refined
 
 
 def _find_charuco(gray, board):

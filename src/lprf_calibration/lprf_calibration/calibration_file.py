@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from lprf.camera_yaml import read_camera_yaml, write_camera_yaml
+from lprf.fileio import plain
 
 from . import geometry as geo
 from .board import CalibrationError
@@ -28,6 +29,13 @@ class Calibration:
     @property
     def distortion(self) -> np.ndarray:
         return np.asarray(self.camera["distortion_coefficients"], float)
+
+    @property
+    def intrinsic_std(self):
+        """The camera step's standard deviations of fx, fy, cx, cy, k1, k2, p1, p2, k3, or None."""
+        std = self.lprf.get("camera", {}).get("intrinsic_std")
+        names = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
+        return None if not isinstance(std, dict) else np.array([float(std.get(n, 0.0)) for n in names])
 
     @property
     def laser_plane(self):
@@ -67,7 +75,7 @@ class Calibration:
         self.lprf.setdefault("dates", {})[section] = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
 
     def write(self, path):
-        write_camera_yaml(path, self.camera, {"lprf": _plain(self.lprf)})
+        write_camera_yaml(path, self.camera, {"lprf": plain(self.lprf)})
 
 
 def read_calibration(path, need=()) -> Calibration:
@@ -100,16 +108,3 @@ def _check_sections(path, lprf: dict):
                                        f"{section.replace('_', ' ')} step") from None
             if value.size != size or not np.all(np.isfinite(value)):
                 raise CalibrationError(f"{path}: lprf.{section}.{name} needs {size} finite number(s)")
-
-
-def _plain(value):
-    """numpy values to plain YAML types."""
-    if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _plain(value.tolist())
-    if isinstance(value, np.generic):
-        return value.item()
-    return value

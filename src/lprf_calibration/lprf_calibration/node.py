@@ -204,7 +204,8 @@ class CalibrationNode(Node):
         try:
             calibration = self._need_camera()
             views = self._views(request, self._folder(request, "laser"), calibration)
-            result = steps.calibrate_laser_plane(views, calibration.camera_matrix, calibration.distortion)
+            result = steps.calibrate_laser_plane(views, calibration.camera_matrix, calibration.distortion,
+                                                 intrinsic_std=calibration.intrinsic_std)
         except LprfError as exc:
             response.success, response.message = False, str(exc)
             return response
@@ -224,7 +225,8 @@ class CalibrationNode(Node):
             folder = (self._collect_at_angles(list(request.capture_angles_deg)) if len(request.capture_angles_deg)
                       else self._folder(request, "table"))
             views = self._views(request, folder, calibration, need_angles=True)
-            result = steps.calibrate_table_axis(views, calibration.camera_matrix, calibration.distortion)
+            result = steps.calibrate_table_axis(views, calibration.camera_matrix, calibration.distortion,
+                                                 calibration.intrinsic_std)
         except LprfError as exc:
             response.success, response.message = False, str(exc)
             return response
@@ -239,8 +241,10 @@ class CalibrationNode(Node):
                 response.warnings = [f"joint refinement skipped: {exc}"]
             else:
                 refine.apply_joint(calibration, joint, camera)
-                point, direction, refined = joint.axis_point, joint.axis_direction, True
+                if joint.kept == "joint":
+                    point, direction, refined = joint.axis_point, joint.axis_direction, True
                 response.message += "\n" + refine.joint_summary(joint)
+                response.warnings = joint.warnings
         self._apply(calibration)
         if refined:  # the camera model changed
             response.message += "\n" + self._push_camera_info()

@@ -8,7 +8,14 @@ estimates:
 - the table views' boards tied together: view i is view 0's board turned about the axis by its angle
   (angles free: the encoder is not assumed perfect).
 
-Parameter standard deviations come from the covariance s^2 (J^T J)^-1 at the solution."""
+Each residual is normalised by its own noise (the corners by their robust spread, each laser point by the
+tracker's standard deviation of its position) and the loss is Huber's, so that a few wrong observations
+cannot pull the solution; those left far off are counted as outliers. Parameter standard deviations come
+from the covariance s^2 (J^T J)^-1 at the solution.
+
+The result is kept only where it is at least as good as the step-wise one it started from: each kind of
+observation must fit no worse than at the start, and within what sub-pixel measurements allow; otherwise
+the step-wise values stand and the reason is given."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -24,6 +31,11 @@ from .steps import board_x_at_zero
 
 MAX_EVALUATIONS = 30
 VERBOSE = 0
+HUBER_SCALE = 2.0            # normalised residuals beyond this count linearly, not quadratically
+OUTLIER_SCALES = 5.0         # normalised residuals beyond this are reported as outliers
+WORSE_BY = 1.05              # a kind of observation fitting this much worse than at the start: not kept
+MAX_CORNER_RMS_PX = 1.0      # sub-pixel corners and lines leave far less; more means a wrong model or data
+MAX_LASER_RMS_PX = 1.0
 INTRINSICS = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
 
 
@@ -44,6 +56,12 @@ class JointCalibration:
                                # axis direction (deg), axis position (mm)
     evaluations: int
     converged: bool            # False: stopped at MAX_EVALUATIONS (the estimate is still the best found)
+    start_rms_corner_px: float = 0.0   # the same residuals at the step-wise start
+    start_rms_laser_px: float = 0.0
+    outliers: dict = None      # kind -> count of observations beyond OUTLIER_SCALES
+    kept: str = "joint"        # joint | stepwise: which values the calibration takes
+    reason: str = ""
+    warnings: list = None
 
 
 def refine(camera, laser, table) -> JointCalibration:
@@ -70,6 +88,7 @@ def refine(camera, laser, table) -> JointCalibration:
                          cv2.Rodrigues(table_views[0].rotation)[0].ravel(), table_views[0].translation,
                          np.radians(table.recovered_deg[1:])])
     laser_uv = [v.laser_uv for v in laser_views]
+    laser_std = [v.laser_std_px for v in laser_views]
 
     def unpack(x):
         kk = np.array([[x[0], 0, x[2]], [0, x[1], x[3]], [0, 0, 1.0]])
@@ -117,19 +136,23 @@ def refine(camera, laser, table) -> JointCalibration:
         bn, bd = geo.board_plane(r, t)
         pts = geo.intersect_rays_with_plane(geo.rays(uv + across, kk, dist), bn, bd)
         shifted.append(pts @ plane[0] + plane[1])
-    per_px = [np.maximum(np.abs(s - b), 1e-9) for s, b in zip(shifted, base)]
+    # Distances to the plane in px across the line, over each point's own position noise.
+    per_std = [np.maximum(np.abs(s - b), 1e-9) * sd for s, b, sd in zip(shifted, base, laser_std)]
     # Each kind of observation weighted by its own noise (maximum likelihood): a laser line on a speckled
-    # board is ten times noisier than a chessboard corner, and must not pull the intrinsics.
+    # board is ten times noisier than a chessboard corner, and must not pull the intrinsics. The robust
+    # spreads absorb what the per-point noise leaves out (the board poses' own errors).
     sigma_corner = _robust_sigma(np.concatenate(corner_residuals(kk, dist, poses, free_views)))
-    sigma_laser = _robust_sigma(np.concatenate([b / w for b, w in zip(base, per_px)]))
+    sigma_laser = _robust_sigma(np.concatenate([b / w for b, w in zip(base, per_std)]))
 
     def residuals(x):
         kk, dist, poses, plane, _, table_poses, _ = unpack(x)
         parts = corner_residuals(kk, dist, poses, free_views)
         parts += corner_residuals(kk, dist, table_poses, table_views)
         corners = np.concatenate(parts) / sigma_corner
-        laser_px = [r / w for r, w in zip(laser_distances(kk, dist, poses, plane), per_px)]
-        return np.concatenate([corners, np.concatenate(laser_px) / sigma_laser])
+        laser = [r / w for r, w in zip(laser_distances(kk, dist, poses, plane), per_std)]
+        return np.concatenate([corners, np.concatenate(laser) / sigma_laser])
+
+    laser_weights = 1.0 / np.concatenate(laser_std) ** 2
 
     # Which parameters each residual depends on: finite differences can then perturb many at once.
     corner_rows = [2 * len(v.ids) for v in free_views + table_views]
@@ -152,12 +175,14 @@ def refine(camera, laser, table) -> JointCalibration:
         sparsity[row:row + len(uv), i_free + 6 * view:i_free + 6 * view + 6] = 1
         sparsity[row:row + len(uv), i_plane:i_plane + 3] = 1
         row += len(uv)
+    start = residuals(x0)
     solution = least_squares(residuals, x0, jac_sparsity=sparsity, method="trf", x_scale="jac", max_nfev=MAX_EVALUATIONS,
-                             xtol=1e-10, ftol=1e-5, verbose=VERBOSE)
+                             xtol=1e-10, ftol=1e-5, loss="huber", f_scale=HUBER_SCALE, verbose=VERBOSE)
     kk, dist, poses, (n, d), (a, p), table_poses, angles = unpack(solution.x)
     res = solution.fun
-    dof = max(len(res) - len(x0), 1)
-    sigma2 = float(res @ res) / dof
+    inlier = np.abs(res) <= OUTLIER_SCALES
+    dof = max(int(inlier.sum()) - len(x0), 1)
+    sigma2 = float(res[inlier] @ res[inlier]) / dof
     jac = solution.jac.toarray() if hasattr(solution.jac, "toarray") else solution.jac
     try:
         cov = sigma2 * np.linalg.pinv(jac.T @ jac)
@@ -176,12 +201,67 @@ def refine(camera, laser, table) -> JointCalibration:
     plane_d = -float(np.mean([plane_n @ t for _, t in table_poses]))
     point = p - a * (plane_n @ p + plane_d) / (plane_n @ a)
     angles_deg = table.commanded_deg + geo.wrap_deg(np.degrees(angles) - table.commanded_deg)
-    corner_xy = res[:n_corner_rows].reshape(-1, 2) * sigma_corner
     x_axis = board_x_at_zero(table_poses[0][0], a, table.first_angle_deg)
-    return JointCalibration(kk, np.asarray(dist), n, float(d), point, a, (plane_n, plane_d), x_axis, angles_deg,
-                            float(np.sqrt(np.mean(np.sum(corner_xy ** 2, axis=1)))),   # per point, as OpenCV's RMS
-                            float(np.sqrt(np.mean(res[n_corner_rows:] ** 2)) * sigma_laser), std, int(solution.nfev),
-                            solution.status > 0)
+    fit = _fit_quality(res, start, n_corner_rows, sigma_corner, sigma_laser, laser_weights)
+    joint = JointCalibration(kk, np.asarray(dist), n, float(d), point, a, (plane_n, plane_d), x_axis, angles_deg,
+                             fit["corner"], fit["laser"], std, int(solution.nfev), solution.status > 0,
+                             fit["start_corner"], fit["start_laser"], fit["outliers"])
+    _choose(joint)
+    return joint
+
+
+def _fit_quality(res, start, n_corner_rows, sigma_corner, sigma_laser, laser_weights) -> dict:
+    """RMS of the inlying corners (px per point, as OpenCV's) and laser points (px across the line, weighted
+    by each point's inverse variance: the faint line on black squares is noisier), at the solution and at the
+    start, over the observations that are inliers at the solution; outlier counts."""
+    inlier = np.abs(res) <= OUTLIER_SCALES
+    corner_in = inlier[:n_corner_rows].reshape(-1, 2).all(axis=1)
+    laser_in = inlier[n_corner_rows:]
+
+    def corner_rms(r):
+        xy = r[:n_corner_rows].reshape(-1, 2)[corner_in] * sigma_corner
+        return float(np.sqrt(np.mean(np.sum(xy ** 2, axis=1))))
+
+    def laser_rms(r):
+        # A normalised residual r is r * sigma_laser * std px: weighted by 1 / std^2, the std cancels.
+        return float(sigma_laser * np.sqrt(np.sum(r[n_corner_rows:][laser_in] ** 2) / np.sum(laser_weights[laser_in])))
+
+    outliers = {"corners": int(np.sum(~corner_in)), "laser points": int(np.sum(~laser_in))}
+    return {"corner": corner_rms(res), "laser": laser_rms(res), "start_corner": corner_rms(start),
+            "start_laser": laser_rms(start), "outliers": {k: v for k, v in outliers.items() if v}}
+
+
+def _choose(joint: JointCalibration):
+    """Keeps the joint result only where it fits every kind of observation at least as well as the step-wise
+    start and within what sub-pixel measurement leaves; refuses when neither fits."""
+    joint.warnings = []
+    if joint.outliers:
+        joint.warnings.append("the joint refinement left out " + ", ".join(f"{v} {k}" for k, v in joint.outliers.items())
+                              + f" (more than {OUTLIER_SCALES:g} sigmas off)")
+    start_ok = joint.start_rms_corner_px <= MAX_CORNER_RMS_PX and joint.start_rms_laser_px <= MAX_LASER_RMS_PX
+    joint_ok = joint.rms_corner_px <= MAX_CORNER_RMS_PX and joint.rms_laser_px <= MAX_LASER_RMS_PX
+    if not (start_ok or joint_ok):
+        raise CalibrationError(
+            f"the calibration does not fit its own data: corners {joint.rms_corner_px:.2f} px, laser points "
+            f"{joint.rms_laser_px:.2f} px RMS after the joint refinement ({joint.start_rms_corner_px:.2f} and "
+            f"{joint.start_rms_laser_px:.2f} px step-wise; sub-pixel data leaves under {MAX_CORNER_RMS_PX:g} px): a board "
+            "moved during a laser pair, a wrong board definition, or a table that slipped; check the step reports")
+    worse = [f"{kind} {after:.3f} px against {before:.3f} px step-wise"
+             for kind, after, before in (("corners", joint.rms_corner_px, joint.start_rms_corner_px),
+                                         ("laser points", joint.rms_laser_px, joint.start_rms_laser_px))
+             if after > WORSE_BY * before]
+    if not joint_ok:
+        joint.kept, joint.reason = "stepwise", (f"the joint solution leaves corners {joint.rms_corner_px:.2f} px and laser "
+                                                f"points {joint.rms_laser_px:.2f} px RMS, more than sub-pixel data allows")
+    elif worse:
+        joint.kept, joint.reason = "stepwise", "the joint solution fits worse: " + "; ".join(worse)
+    elif not joint.converged:
+        joint.kept, joint.reason = "joint", (f"stopped after {joint.evaluations} evaluations before converging, but it fits "
+                                             "every kind of observation at least as well as the step-wise start")
+    else:
+        joint.kept, joint.reason = "joint", "it fits every kind of observation at least as well as the step-wise start"
+    if joint.kept == "stepwise":
+        joint.warnings.append(f"the joint refinement was not kept ({joint.reason}); the step-wise values stand")
 
 
 def _robust_sigma(values):
@@ -190,7 +270,15 @@ def _robust_sigma(values):
 
 def apply_joint(calibration, joint: JointCalibration, camera_result):
     """Replaces the step-wise camera model, plane and axis of a Calibration with the jointly refined ones,
-    keeping the step-wise values and the uncertainties beside them."""
+    keeping the step-wise values and the uncertainties beside them; where the step-wise values were kept
+    (joint.kept), only the refinement's record and its reason are added."""
+    record = {"kept": joint.kept, "reason": joint.reason, "rms_corner_px": joint.rms_corner_px,
+              "rms_laser_px": joint.rms_laser_px, "start_rms_corner_px": joint.start_rms_corner_px,
+              "start_rms_laser_px": joint.start_rms_laser_px, "outliers": joint.outliers or {}, "std": joint.std,
+              "evaluations": joint.evaluations, "converged": joint.converged, "warnings": joint.warnings}
+    if joint.kept != "joint":
+        calibration.update("joint_refinement", record)
+        return
     stepwise = {"camera_matrix": calibration.camera["camera_matrix"],
                 "distortion_coefficients": calibration.camera["distortion_coefficients"],
                 "laser_plane": {k: calibration.lprf["laser_plane"][k] for k in ("normal", "d_m")},
@@ -208,9 +296,7 @@ def apply_joint(calibration, joint: JointCalibration, camera_result):
                                            "x_axis_at_zero": joint.x_axis.tolist(),
                                            "table_plane": {"normal": n.tolist(), "d_m": d},
                                            "recovered_deg": joint.angles_deg.tolist()})
-    calibration.update("joint_refinement", {"rms_corner_px": joint.rms_corner_px, "rms_laser_px": joint.rms_laser_px,
-                                            "std": joint.std, "evaluations": joint.evaluations, "converged": joint.converged,
-                                            "stepwise": stepwise})
+    calibration.update("joint_refinement", {**record, "stepwise": stepwise})
 
 
 def joint_summary(joint: JointCalibration) -> str:
@@ -221,5 +307,7 @@ def joint_summary(joint: JointCalibration) -> str:
         f"cy {k[1, 2]:.2f} +- {s['cy']:.2f} px",
         f"  laser plane normal +- {s['plane_normal_deg']:.4f} deg, distance +- {s['plane_d_mm']:.4f} mm",
         f"  axis direction +- {s['axis_direction_deg']:.4f} deg, position +- {s['axis_position_mm']:.4f} mm",
-        f"  residuals: corners {joint.rms_corner_px:.3f} px, laser points {joint.rms_laser_px:.3f} px"]
-        + ([] if joint.converged else [f"  warning: stopped after {joint.evaluations} evaluations before converging"]))
+        f"  residuals: corners {joint.rms_corner_px:.3f} px, laser points {joint.rms_laser_px:.3f} px (step-wise "
+        f"{joint.start_rms_corner_px:.3f} and {joint.start_rms_laser_px:.3f} px)",
+        f"  kept: {joint.kept} values ({joint.reason})"]
+        + [f"  warning: {w}" for w in joint.warnings])

@@ -1,5 +1,5 @@
 """The three step-wise calibrations (thesis Secs. 3.1, 3.4, 3.5) on folders of images, with the checks
-that decide whether the data can give a trustworthy result."""
+that decide whether the data can give a trustworthy result. The laser-plane step lives in laser_plane."""
 from __future__ import annotations
 
 import itertools
@@ -10,17 +10,16 @@ import cv2
 import numpy as np
 
 from lprf_camera.manifest import read_manifest
-from lprf_tracker import TrackerConfig, detect
-
 from . import geometry as geo
-from .board import Board, CalibrationError, edge_width_px, find_corners, sample_gray, to_gray
+from .board import Board, CalibrationError, edge_width_px, find_corners
 
 MIN_CAMERA_VIEWS = 6          # 9 intrinsic parameters + 6 per view: fewer views leave the distortion unstable
 RECOMMENDED_CAMERA_VIEWS = 12
-MIN_LASER_POINTS_PER_POSE = 20
-MIN_LINE_ANGLE_DEG = 2.0      # laser lines of all poses within this of parallel: the plane is not determined
-MIN_PLANE_SPREAD_MM = 5.0     # RMS spread of the laser points across their main direction
 MIN_AXIS_ROTATION_DEG = 5.0   # pairs of table views closer than this carry no axis information
+RECOMMENDED_TABLE_VIEWS = 8
+WARN_AXIS_DIRECTION_STD_DEG = 0.02   # the goals (0.05 deg, 0.1 mm) over 2.5
+WARN_AXIS_POSITION_STD_MM = 0.04
+WARN_ANGLE_DISAGREEMENT_DEG = 0.1
 COVERAGE_RANGES = (0.7, 0.7, 0.4, 0.5)  # x, y, size, skew spans that count as full coverage (as ROS's camera_calibration)
 
 
@@ -34,7 +33,8 @@ class View:
     ids: np.ndarray | None = None        # ... and their indices in Board.object_points()
     rotation: np.ndarray | None = None   # board -> camera
     translation: np.ndarray | None = None
-    laser_uv: np.ndarray | None = None   # the laser points kept on the board (laser step) ...
+    laser_uv: np.ndarray | None = None   # the laser points kept on the board (laser step), ...
+    laser_std_px: np.ndarray | None = None   # ... their position standard deviations across the line ...
     laser_scan: str = "rows"             # ... and the tracker's scan direction for them
 
 
@@ -256,6 +256,28 @@ def _weak_data_warnings(views, viewset, cov, warnings):
         warnings.append("blurred board in " + ", ".join(blurred[:5]) + ": focus, or hold the board still")
 
 
+def with_intrinsic(camera_matrix, distortion, index, delta):
+    """The camera model with intrinsic `index` (fx, fy, cx, cy, k1, k2, p1, p2, k3) moved by `delta`."""
+    k, dist = camera_matrix.astype(float).copy(), np.asarray(distortion, float).ravel().copy()
+    if index < 4:
+        k[[0, 1, 0, 1][index], [0, 1, 2, 2][index]] += delta
+    else:
+        dist[index - 4] += delta
+    return k, dist
+
+
+def intrinsic_spread(estimate, camera_matrix, distortion, intrinsic_std):
+    """How far an estimate (a function of the camera model returning a vector) moves when each intrinsic
+    moves by its standard deviation, summed in quadrature: the share of its error that the camera model
+    leaves in every view alike, which no spread over views can show. None without intrinsic_std."""
+    if intrinsic_std is None:
+        return None
+    base = np.asarray(estimate(camera_matrix, distortion), float)
+    shifts = [np.asarray(estimate(*with_intrinsic(camera_matrix, distortion, i, sd)), float) - base
+              for i, sd in enumerate(np.asarray(intrinsic_std, float)[:4 + len(np.ravel(distortion))]) if sd > 0]
+    return np.sqrt(np.sum(np.square(shifts), axis=0)) if shifts else np.zeros_like(base)
+
+
 def solve_pose(view: View, board: Board, camera_matrix, distortion):
     obj = board.object_points()[view.ids]
     try:
@@ -271,123 +293,8 @@ def solve_pose(view: View, board: Board, camera_matrix, distortion):
     view.rotation, view.translation = cv2.Rodrigues(rvec)[0], tvec.ravel()
 
 
-# ---- laser plane --------------------------------------------------------------------------------------
-@dataclass
-class LaserPlaneCalibration:
-    normal: np.ndarray
-    d: float                       # metres; n . X + d = 0 in the camera optical frame
-    fit_rms_mm: float
-    normal_std_deg: float
-    distance_std_mm: float
-    points: np.ndarray             # all laser points (camera frame, m)
-    pose_of_point: np.ndarray
-    views: list
-    pose_points: dict              # view name -> points used
-    skipped: list
-    warnings: list
-    board: Board | None = None
-
-    @property
-    def residuals_mm(self) -> np.ndarray:
-        return (self.points @ self.normal + self.d) * 1000.0
-
-
-def line_scan_direction(image, laser_off) -> str:
-    """rows where the laser line runs more vertically than horizontally in the image, else columns."""
-    diff = to_gray(image).astype(np.int16) - (0 if laser_off is None else to_gray(laser_off).astype(np.int16))
-    bright = np.argwhere(diff > max(20, np.percentile(diff, 99.5)))
-    if len(bright) < 10:
-        return "rows"
-    spread = np.cov(bright.T.astype(float))
-    return "rows" if spread[0, 0] >= spread[1, 1] else "columns"
-
-
-def laser_points_on_board(view: View, board: Board, camera_matrix, distortion, tracker: TrackerConfig | None = None):
-    """The laser line on one board pose as 3D points in the camera frame (eq. 3.4 with the board plane) and
-    their image points, kept where the board is white and at least three line sigmas (in mm on the board)
-    from a square's edge (an albedo step inside the profile moves its centre, physically so)."""
-    config = tracker or TrackerConfig(window=9)
-    view.laser_scan = line_scan_direction(view.image, view.laser_off)
-    config = TrackerConfig(**{**vars(config), "scan": view.laser_scan})
-    line = detect(view.image, config, laser_off=view.laser_off).found()
-    if len(line.u) == 0:
-        return np.zeros((0, 3)), np.zeros((0, 2))
-    uv = np.column_stack([line.u, line.v])
-    n, d = geo.board_plane(view.rotation, view.translation)
-    points = geo.intersect_rays_with_plane(geo.rays(uv, camera_matrix, distortion), n, d)
-    board_xy = ((points - view.translation) @ view.rotation)[:, :2] * 1000.0   # mm in the board frame
-    s = board.square_mm
-    ic, ir = board.inner
-    f = camera_matrix[0, 0]
-    width_mm = 3.0 * line.width * points[:, 2] * 1000.0 / f
-    inside = np.all(np.isfinite(board_xy), axis=1) & (board_xy[:, 0] > -s) & (board_xy[:, 0] < ic * s) \
-        & (board_xy[:, 1] > -s) & (board_xy[:, 1] < ir * s)
-    i, j = np.floor(board_xy[:, 0] / s) + 1, np.floor(board_xy[:, 1] / s) + 1
-    white = (i + j) % 2 == (0 if _first_square_is_white(view, board, camera_matrix, distortion) else 1)
-    to_edge = np.minimum(np.abs(board_xy[:, 0] - np.round(board_xy[:, 0] / s) * s),
-                         np.abs(board_xy[:, 1] - np.round(board_xy[:, 1] / s) * s))
-    keep = inside & white & (to_edge > width_mm)
-    return points[keep], uv[keep]
-
-
-def _first_square_is_white(view, board, camera_matrix, distortion) -> bool:
-    """Whether the square inside the first four corners is the light one (canonical order makes it dark
-    on boards with an odd total of squares; on others the image decides)."""
-    s = board.square_mm / 1000.0
-    centres = np.array([[0.5 * s, 0.5 * s, 0.0], [1.5 * s, 0.5 * s, 0.0]])
-    uv = cv2.projectPoints(centres, cv2.Rodrigues(view.rotation)[0], view.translation, camera_matrix, distortion)[0]
-    gray = to_gray(view.laser_off if view.laser_off is not None else view.image)
-    first, second = (sample_gray(gray, p) for p in uv.reshape(-1, 2))
-    return first > second
-
-
-def calibrate_laser_plane(viewset: ViewSet, camera_matrix, distortion, tracker: TrackerConfig | None = None) -> LaserPlaneCalibration:
-    """Thesis Sec. 3.4: per pose the board's pose by PnP, its plane, the traced line back-projected onto it
-    (eq. 3.4); one total-least-squares plane through the points of all poses."""
-    if viewset.board.charuco:
-        raise CalibrationError(f"{viewset.folder}: the laser step needs a plain chessboard (pattern: chessboard); "
-                               "ChArUco markers in the white squares break up the laser line's profile")
-    warnings = []
-    views = detect_boards(viewset, warnings)
-    pose_points, used = {}, []
-    for view in views:
-        solve_pose(view, viewset.board, camera_matrix, distortion)
-        pts, view.laser_uv = laser_points_on_board(view, viewset.board, camera_matrix, distortion, tracker)
-        if len(pts) < MIN_LASER_POINTS_PER_POSE:
-            warnings.append(f"{view.name}: only {len(pts)} laser point(s) on the board's white squares; pose left out "
-                            "(is the laser line on the board, and the laser on in this image?)")
-            continue
-        pose_points[f"{view.name}" if view.name not in pose_points else f"{view.name} ({len(used) + 1})"] = pts
-        used.append(view)
-    if len(used) < 2:
-        raise CalibrationError(f"{len(used)} usable laser pose(s) in {viewset.folder}; the laser plane needs at least 2 "
-                               "(better 3-5) board poses with the laser line across the board, tilted differently")
-    line_dirs = [np.linalg.svd(p - p.mean(axis=0), full_matrices=False)[2][0] for p in pose_points.values()]
-    max_angle = max(geo.angle_between_deg(a, b) for a, b in itertools.combinations(line_dirs, 2))
-    if max_angle < MIN_LINE_ANGLE_DEG:
-        raise CalibrationError(f"the laser lines of the {len(used)} poses are within {max_angle:.2f} deg of parallel in "
-                               "3D: they do not fix the plane's orientation; tilt the board differently between poses "
-                               f"(lines at least {MIN_LINE_ANGLE_DEG:g} deg apart, better 20+)")
-    points = np.vstack(list(pose_points.values()))
-    pose_of_point = np.concatenate([[k] * len(p) for k, p in enumerate(pose_points.values())])
-    n, d, s, vt = geo.fit_plane(points)
-    spread_mm = s[1] / np.sqrt(len(points)) * 1000.0
-    if spread_mm < MIN_PLANE_SPREAD_MM:
-        raise CalibrationError(f"the laser points are nearly collinear (spread {spread_mm:.2f} mm across their line): "
-                               "move or tilt the board so the lines of the poses lie apart")
-    if max_angle < 10.0:
-        warnings.append(f"the laser lines of the poses are within {max_angle:.1f} deg of parallel; tilt the board more "
-                        "between poses for a well-determined plane")
-    residual = points @ n + d
-    sigma = float(np.sqrt(np.sum(residual ** 2) / max(len(points) - 3, 1)))
-    # TLS normal covariance: sigma^2 / s_k^2 along each in-plane principal direction.
-    normal_std = sigma / s[1]
-    centre = points.mean(axis=0)
-    cov_n = sigma ** 2 * (np.outer(vt[0], vt[0]) / s[0] ** 2 + np.outer(vt[1], vt[1]) / s[1] ** 2)
-    distance_std = float(np.sqrt(sigma ** 2 / len(points) + centre @ cov_n @ centre))
-    return LaserPlaneCalibration(n, d, float(np.sqrt(np.mean(residual ** 2)) * 1000.0), float(np.degrees(normal_std)),
-                                 distance_std * 1000.0, points, pose_of_point, used, pose_points,
-                                 list(viewset.skipped), warnings, viewset.board)
+# The laser-plane step (its own module) is called through here by the CLI, the node and the benchmarks.
+from .laser_plane import LaserPlaneCalibration, calibrate_laser_plane, laser_section, laser_summary  # noqa: E402,F401
 
 
 # ---- table axis ---------------------------------------------------------------------------------------
@@ -406,6 +313,7 @@ class TableAxisCalibration:
     warnings: list
     board: Board | None = None
     first_angle_deg: float = 0.0   # the table angle of the first view (commanded and recovered are relative to it)
+    std: dict = field(default_factory=dict)   # leave-one-view-out spreads: direction_deg, position_mm
 
 
 def camera_frame_motion(r_i, t_i, r_j, t_j):
@@ -414,10 +322,12 @@ def camera_frame_motion(r_i, t_i, r_j, t_j):
     return geo.relative_motion(r_i.T, -r_i.T @ t_i, r_j.T, -r_j.T @ t_j)
 
 
-def calibrate_table_axis(viewset: ViewSet, camera_matrix, distortion) -> TableAxisCalibration:
+def calibrate_table_axis(viewset: ViewSet, camera_matrix, distortion, intrinsic_std=None) -> TableAxisCalibration:
     """Thesis Sec. 3.5 over every pair of table views at once: the axis direction from all rotations
     (eq. 3.5) and its point from all motions (eq. 3.9) by least squares; the circle through the board origins
-    as a cross-check; the recovered rotation of each view against the commanded one."""
+    as a cross-check; the recovered rotation of each view against the commanded one. Its uncertainty: the
+    spread when each view is left out, combined with what the camera model's uncertainty (`intrinsic_std`,
+    the camera step's) moves it by."""
     if not viewset.board.unambiguous:
         raise CalibrationError(f"board {viewset.board.describe()}: with cols + rows even the board looks the same "
                                "turned by 180 degrees, so views cannot be matched; use a board with an odd total "
@@ -430,23 +340,10 @@ def calibrate_table_axis(viewset: ViewSet, camera_matrix, distortion) -> TableAx
     for view in views:
         solve_pose(view, viewset.board, camera_matrix, distortion)
     angles = np.array([v.table_angle_deg for v in views], float)
-    pairs = [(i, j) for i, j in itertools.combinations(range(len(views)), 2)
-             if abs(_wrap_deg(angles[j] - angles[i])) >= MIN_AXIS_ROTATION_DEG]
-    if not pairs:
+    if not any(abs(_wrap_deg(b - a)) >= MIN_AXIS_ROTATION_DEG for a, b in itertools.combinations(angles, 2)):
         raise CalibrationError(f"the table angles ({', '.join(f'{a:g}' for a in angles)}) are all within "
                                f"{MIN_AXIS_ROTATION_DEG:g} deg of each other; rotate the table between views")
-    motions = [camera_frame_motion(views[i].rotation, views[i].translation, views[j].rotation, views[j].translation)
-               for i, j in pairs]
-    direction = geo.rotation_axis_direction([r for r, _ in motions])
-    if direction @ views[0].rotation[:, 2] > 0:   # the board's z points into the table; the axis points up
-        direction = -direction
-    y = geo.rotation_axis_point([r for r, _ in motions], [t for _, t in motions], direction)
-    # The table plane: the boards' faces (z_b = 0) averaged over the views; the axis point where they cross.
-    normals = np.array([-v.rotation[:, 2] for v in views])
-    plane_n = normals.mean(axis=0)
-    plane_n /= np.linalg.norm(plane_n)
-    plane_d = -float(np.mean([plane_n @ v.translation for v in views]))
-    point = y - direction * (plane_n @ y + plane_d) / (plane_n @ direction)
+    direction, point, (plane_n, plane_d) = axis_from_views(views, angles)
     # Recovered angles (relative to the first view) and the residual of the rigid-rotation model.
     obj = viewset.board.object_points()
     first = views[0]
@@ -472,9 +369,102 @@ def calibrate_table_axis(viewset: ViewSet, camera_matrix, distortion) -> TableAx
         warnings.append(f"the table views span only {np.degrees(span):.0f} deg; 180 deg or more determine the axis "
                         "position much better")
     x_axis = board_x_at_zero(first.rotation, direction, angles[0])
-    return TableAxisCalibration(point, direction, (plane_n, plane_d), float(np.sqrt(np.mean(np.concatenate(residuals) ** 2)) * 1000),
-                                commanded, recovered, circle, x_axis, views, list(viewset.skipped), warnings,
-                                viewset.board, float(angles[0]))
+    std = _axis_jackknife(views, angles, direction, point)
+    model = _axis_intrinsic_spread(views, viewset.board, angles, direction, point, camera_matrix, distortion, intrinsic_std)
+    if std and model is not None:
+        std = {"direction_deg": float(np.hypot(std["direction_deg"], model[0])),
+               "position_mm": float(np.hypot(std["position_mm"], model[1])),
+               "from_views": dict(std), "from_camera_model": {"direction_deg": float(model[0]), "position_mm": float(model[1])}}
+    result = TableAxisCalibration(point, direction, (plane_n, plane_d),
+                                  float(np.sqrt(np.mean(np.concatenate(residuals) ** 2)) * 1000), commanded, recovered,
+                                  circle, x_axis, views, list(viewset.skipped), warnings, viewset.board, float(angles[0]),
+                                  std)
+    _axis_warnings(result, viewset)
+    return result
+
+
+def axis_from_views(views, angles) -> tuple:
+    """The axis direction (up out of the table), its point on the table-top plane and that plane (n, d), from
+    every pair of views turned at least MIN_AXIS_ROTATION_DEG apart."""
+    pairs = [(i, j) for i, j in itertools.combinations(range(len(views)), 2)
+             if abs(_wrap_deg(angles[j] - angles[i])) >= MIN_AXIS_ROTATION_DEG]
+    motions = [camera_frame_motion(views[i].rotation, views[i].translation, views[j].rotation, views[j].translation)
+               for i, j in pairs]
+    direction = geo.rotation_axis_direction([r for r, _ in motions])
+    if direction @ views[0].rotation[:, 2] > 0:   # the board's z points into the table; the axis points up
+        direction = -direction
+    y = geo.rotation_axis_point([r for r, _ in motions], [t for _, t in motions], direction)
+    # The table plane: the boards' faces (z_b = 0) averaged over the views; the axis point where they cross.
+    normals = np.array([-v.rotation[:, 2] for v in views])
+    plane_n = normals.mean(axis=0)
+    plane_n /= np.linalg.norm(plane_n)
+    plane_d = -float(np.mean([plane_n @ v.translation for v in views]))
+    point = y - direction * (plane_n @ y + plane_d) / (plane_n @ direction)
+    return direction, point, (plane_n, plane_d)
+
+
+def _axis_intrinsic_spread(views, board, angles, direction, point, camera_matrix, distortion, intrinsic_std):
+    """(direction deg, position mm across the axis) that the camera model's uncertainty moves the axis by."""
+    e1, e2 = geo.perpendicular_basis(direction)
+
+    def estimate(k, dist):
+        moved = [View(v.name, v.image, corners=v.corners, ids=v.ids) for v in views]
+        for v in moved:
+            solve_pose(v, board, k, dist)
+        a, p, _ = axis_from_views(moved, angles)
+        return [np.degrees(np.arctan2(np.linalg.norm(np.cross(a, direction)), a @ direction)),
+                *((p - point) @ np.array([e1, e2]).T * 1000.0)]
+    spread = intrinsic_spread(estimate, camera_matrix, distortion, intrinsic_std)
+    return None if spread is None else (float(spread[0]), float(np.hypot(spread[1], spread[2])))
+
+
+def _axis_jackknife(views, angles, direction, point) -> dict:
+    """Leave-one-view-out spreads of the axis direction (deg) and of its point across the axis (mm): what
+    the poses' own errors leave of the axis, measured on the data rather than assumed."""
+    if len(views) < 4:
+        return {}
+    e1, e2 = geo.perpendicular_basis(direction)
+    tilts, shifts = [], []
+    for k in range(len(views)):
+        keep = [i for i in range(len(views)) if i != k]
+        rest = angles[keep]
+        if not any(abs(_wrap_deg(b - a)) >= MIN_AXIS_ROTATION_DEG for a, b in itertools.combinations(rest, 2)):
+            return {}
+        a_k, p_k, _ = axis_from_views([views[i] for i in keep], rest)
+        tilts.append([a_k @ e1, a_k @ e2])
+        shifts.append([(p_k - point) @ e1, (p_k - point) @ e2])
+    factor = (len(views) - 1) / len(views)
+    tilts, shifts = np.array(tilts), np.array(shifts)
+    return {"direction_deg": float(np.degrees(np.sqrt(factor * np.sum((tilts - tilts.mean(0)) ** 2)))),
+            "position_mm": float(np.sqrt(factor * np.sum((shifts - shifts.mean(0)) ** 2)) * 1000.0)}
+
+
+def _axis_warnings(cal: TableAxisCalibration, viewset):
+    """The table step's weak-data warnings, as the camera step has them."""
+    warnings = cal.warnings
+    if len(cal.views) < RECOMMENDED_TABLE_VIEWS:
+        warnings.append(f"only {len(cal.views)} table views; {RECOMMENDED_TABLE_VIEWS} or more, spread over 360 deg, "
+                        "give a stable axis")
+    std = cal.std
+    if std and (std["direction_deg"] > WARN_AXIS_DIRECTION_STD_DEG or std["position_mm"] > WARN_AXIS_POSITION_STD_MM):
+        warnings.append(f"the table axis is uncertain: direction +- {std['direction_deg']:.3f} deg, position +- "
+                        f"{std['position_mm']:.3f} mm (limits {WARN_AXIS_DIRECTION_STD_DEG:g} deg, "
+                        f"{WARN_AXIS_POSITION_STD_MM:g} mm): take more table angles over a full turn, with the board "
+                        "larger in the image")
+    elif not std:
+        warnings.append("too few table views to measure the axis's uncertainty (leave-one-out needs 4 or more)")
+    angle_error = np.max(np.abs(cal.recovered_deg - cal.commanded_deg))
+    if angle_error > WARN_ANGLE_DISAGREEMENT_DEG:
+        warnings.append(f"the board's turn disagrees with the commanded table angle by up to {angle_error:.3f} deg: the "
+                        "board slipped, the table's zero or gear ratio is off, or the angles were recorded wrongly")
+    w, h = viewset.image_size
+    small = [v.name for v in cal.views if view_coverage(v, viewset.board, (w, h))[2] < 0.15]
+    if small:
+        warnings.append(f"the board on the table is small in {len(small)} view(s): its poses, and so the axis, are noisy; "
+                        "use a larger board or bring the camera closer")
+    if cal.circle and cal.circle["centre_to_axis_mm"] > max(0.2, 4 * std.get("position_mm", 0.0)):
+        warnings.append(f"the circle through the board origins is centred {cal.circle['centre_to_axis_mm']:.3f} mm from "
+                        "the axis: the table's motion is not a pure rotation (wobble or slip)")
 
 
 def board_x_at_zero(rotation, direction, angle_deg) -> np.ndarray:
@@ -513,28 +503,13 @@ def camera_summary(cal: CameraCalibration) -> str:
         + [f"  warning: {w}" for w in cal.warnings])
 
 
-def laser_section(cal: LaserPlaneCalibration) -> dict:
-    return {"normal": cal.normal.tolist(), "d_m": cal.d, "fit_rms_mm": cal.fit_rms_mm,
-            "normal_std_deg": cal.normal_std_deg, "distance_std_mm": cal.distance_std_mm,
-            "poses": {name: len(p) for name, p in cal.pose_points.items()}, "images_skipped": cal.skipped,
-            "warnings": cal.warnings}
-
-
-def laser_summary(cal: LaserPlaneCalibration) -> str:
-    n = cal.normal
-    return "\n".join([
-        f"laser plane: {len(cal.pose_points)} pose(s), {len(cal.points)} points",
-        f"  normal ({n[0]:+.6f}, {n[1]:+.6f}, {n[2]:+.6f}) +- {cal.normal_std_deg:.4f} deg, distance to the camera "
-        f"{abs(cal.d) * 1000:.3f} +- {cal.distance_std_mm:.3f} mm",
-        f"  fit RMS {cal.fit_rms_mm:.4f} mm"] + [f"  warning: {w}" for w in cal.warnings])
-
-
 def table_section(cal: TableAxisCalibration) -> dict:
     n, d = cal.table_plane
     return {"point_m": cal.point.tolist(), "direction": cal.direction.tolist(),
             "table_plane": {"normal": n.tolist(), "d_m": d}, "residual_mm": cal.residual_mm,
             "commanded_deg": cal.commanded_deg.tolist(), "recovered_deg": cal.recovered_deg.tolist(),
-            "x_axis_at_zero": cal.x_axis.tolist(), "circle_check": cal.circle, "images_skipped": cal.skipped, "warnings": cal.warnings}
+            "x_axis_at_zero": cal.x_axis.tolist(), "circle_check": cal.circle, "std": cal.std,
+            "images_skipped": cal.skipped, "warnings": cal.warnings}
 
 
 def table_summary(cal: TableAxisCalibration) -> str:
@@ -543,6 +518,10 @@ def table_summary(cal: TableAxisCalibration) -> str:
     lines = [f"table axis: {len(cal.views)} view(s)",
              f"  point ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) mm, direction ({a[0]:+.6f}, {a[1]:+.6f}, {a[2]:+.6f})",
              f"  rigid-rotation residual {cal.residual_mm:.4f} mm; recovered - commanded angle: max |{np.max(np.abs(err)):.4f}| deg"]
+    if cal.std:
+        source = "views and camera model" if "from_camera_model" in cal.std else "views left out in turn"
+        lines.append(f"  uncertainty ({source}): direction +- {cal.std['direction_deg']:.4f} deg, position +- "
+                     f"{cal.std['position_mm']:.4f} mm")
     if cal.circle:
         lines.append(f"  circle check: centre {cal.circle['centre_to_axis_mm']:.4f} mm from the axis, normal "
                      f"{cal.circle['normal_to_axis_deg']:.4f} deg from it")

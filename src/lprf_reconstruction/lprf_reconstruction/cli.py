@@ -25,9 +25,9 @@ def register(sub):
     rec.add_argument("--board-thickness-mm", type=float, default=0.0,
                      help="thickness of the board used in the axis step: the table top lies this far below it")
     rec.add_argument("--crop", action="store_true", help="track only the rows the calibration corners covered")
-    rec.add_argument("--window", type=int, default=9, help="tracker fit window, px (odd)")
-    rec.add_argument("--min-peak", type=float, default=20.0,
-                     help="tracker: least line peak above the row's background, DN; without laser-off frames raise it "
+    rec.add_argument("--window", type=int, default=0, help="tracker fit window, px (odd, >= 5); 0: chosen from the line width")
+    rec.add_argument("--min-peak", type=float, default=15.0,
+                     help="tracker: least line peak above the row's fitted background, DN; without laser-off frames raise it "
                           "above the brightest ambient-lit edges")
     rec.add_argument("--volume", metavar="RADIUS_MM,HEIGHT_MM",
                      help="table frame: keep only points inside this cylinder about the axis (the scanning volume)")

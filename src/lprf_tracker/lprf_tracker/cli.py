@@ -18,7 +18,8 @@ def register(sub):
     lines.add_argument("folder")
     lines.add_argument("--out", required=True, help="bag folder to create")
     lines.add_argument("--min-peak", type=float, default=20.0, help="tracker min_peak, DN")
-    lines.add_argument("--window", type=int, default=9, help="tracker fit window, px (odd)")
+    lines.add_argument("--window", type=int, default=0,
+                       help="tracker fit window, px (odd, >= 5); 0 (default): about 6 line sigmas, measured on each frame")
     lines.add_argument("--start", type=float, default=1.0e9, help="stamp of the first frame, seconds since the epoch")
     lines.set_defaults(handler=run_lines_from_folder)
 

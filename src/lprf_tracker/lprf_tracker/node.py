@@ -1,11 +1,14 @@
 """The tracker node: /lprf/image_raw -> lprf_interfaces/LaserLine on /lprf/laser_line, and an overlay on
-/lprf/tracker/debug_image only while someone subscribes. Parameters are live-reconfigurable and checked."""
+/lprf/tracker/debug_image only while someone subscribes. Parameters are live-reconfigurable and checked.
+What the tracker chose for the last frame (window, line width, read and shot noise, and where each came
+from) is on /diagnostics every second, and logged when the window changes."""
 from __future__ import annotations
 
 import cv2
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from lprf_interfaces.msg import LaserLine, TableState
-from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
@@ -16,9 +19,10 @@ from lprf_camera.ros_convert import image_array, image_msg, seconds_from_stamp
 from lprf.camera_yaml import read_camera_yaml
 from lprf.errors import LprfError
 
-from .core import TrackerConfig, TrackerError, detect, roi_from_region
+from .core import AUTO_READ_NOISE, AUTO_SHOT_NOISE, AUTO_WINDOW, TrackerConfig, TrackerError, detect, roi_from_region
 
-PARAMETERS = ("scan", "window", "min_peak", "min_snr", "saturation", "reflections", "channel")
+PARAMETERS = ("scan", "window", "min_peak", "min_snr", "saturation", "reflections", "read_noise", "shot_noise",
+              "channel")
 
 
 class TrackerNode(Node):
@@ -27,11 +31,19 @@ class TrackerNode(Node):
         d = TrackerConfig()
         self.declare_parameter("scan", d.scan, ParameterDescriptor(description="rows (line runs vertically) or columns"))
         self.declare_parameter("window", d.window, ParameterDescriptor(
-            description="fit window, px (odd)", integer_range=[IntegerRange(from_value=3, to_value=101, step=2)]))
+            description=f"fit window, px: odd, >= 5; {AUTO_WINDOW}: about 6 line sigmas, measured on each frame",
+            integer_range=[IntegerRange(from_value=AUTO_WINDOW, to_value=101, step=1)]))
         self.declare_parameter("min_peak", d.min_peak, ParameterDescriptor(description="minimum peak above background, DN"))
         self.declare_parameter("min_snr", d.min_snr, ParameterDescriptor(description="minimum peak in noise sigmas"))
         self.declare_parameter("saturation", d.saturation, ParameterDescriptor(description="saturated from this DN"))
         self.declare_parameter("reflections", d.reflections, ParameterDescriptor(description="strongest or consistent"))
+        self.declare_parameter("read_noise", d.read_noise, ParameterDescriptor(
+            description=f"noise at the background, DN; {AUTO_READ_NOISE:g}: measured on each frame",
+            floating_point_range=[FloatingPointRange(from_value=AUTO_READ_NOISE, to_value=64.0)]))
+        self.declare_parameter("shot_noise", d.shot_noise, ParameterDescriptor(
+            description=f"shot-noise variance per DN of signal (1 / electrons per DN), 0: read noise only; "
+                        f"{AUTO_SHOT_NOISE:g}: estimated from each frame",
+            floating_point_range=[FloatingPointRange(from_value=AUTO_SHOT_NOISE, to_value=16.0)]))
         self.declare_parameter("channel", d.channel, ParameterDescriptor(description="auto, gray, red or bayer_rggb"))
         self.declare_parameter("undistort", True, ParameterDescriptor(
             description="undistort the points with the camera's model when it is calibrated (from "
@@ -50,6 +62,8 @@ class TrackerNode(Node):
         self.background = None     # (laser-off image, table angle): subtracted while the table stays there
         self.sequence = 0
         self.dropped = 0
+        self.tuning = None         # what the last frame's fit used (lprf_tracker.core.Tuning)
+        self.points = 0            # in the last line
         # Lines are small and every one is a cut of the scan: reliable (best-effort subscribers match too).
         self.line_pub = self.create_publisher(LaserLine, "/lprf/laser_line", 50)
         self.debug_pub = self.create_publisher(Image, "/lprf/tracker/debug_image", qos_profile_sensor_data)
@@ -60,6 +74,8 @@ class TrackerNode(Node):
             self.create_subscription(Image, "/lprf/image_laser_off", self._on_laser_off, qos_profile_sensor_data)
             self.create_subscription(CameraInfo, "/lprf/camera_info", self._on_info, qos_profile_sensor_data)
         self.create_subscription(TableState, "/lprf/table/state", self._on_table, 10)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_timer(1.0, self._publish_diagnostics)
 
     def _config_from(self, values) -> TrackerConfig:
         config = TrackerConfig(**{k: values[k] for k in PARAMETERS})
@@ -153,6 +169,8 @@ class TrackerNode(Node):
             self.get_logger().warn(f"image dropped: {exc}", throttle_duration_sec=5.0)
             return
         self.sequence += 1
+        self._note_tuning(points.tuning)
+        self.points = len(points.u)
         camera = self.camera or (self.calibration[:2] if self.calibration else None)
         out = line_msg(points, header, (image.shape[1], image.shape[0]), config.scan, self.sequence,
                        camera if self.get_parameter("undistort").value else None,
@@ -160,6 +178,27 @@ class TrackerNode(Node):
         self.line_pub.publish(out)
         if self.debug_pub.get_subscription_count() > 0:
             self.debug_pub.publish(self._overlay(image, points, header))
+
+    def _note_tuning(self, tuning):
+        # Throttled: a line whose width lies between two windows' may switch between them frame by frame.
+        if self.tuning is None or tuning.window != self.tuning.window:
+            self.get_logger().info(f"fit window {tuning.window} px ({tuning.window_from}); read noise "
+                                   f"{tuning.read_noise_dn:.2f} DN ({tuning.read_noise_from}); shot noise "
+                                   f"{tuning.shot_noise:.4f} DN^2/DN ({tuning.shot_noise_from})",
+                                   throttle_duration_sec=10.0)
+        self.tuning = tuning
+
+    def _publish_diagnostics(self):
+        status = DiagnosticStatus(name="lprf_tracker: tracker", hardware_id="lprf_tracker", level=DiagnosticStatus.OK,
+                                  message="tracking" if self.tuning else "no frame yet")
+        values = {"frames": str(self.sequence), "dropped": str(self.dropped),
+                  "points in the last line": str(self.points)}
+        if self.tuning is not None:
+            values.update(self.tuning.summary())
+        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(msg)
 
     def _overlay(self, image, points, header):
         canvas = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR) if image.ndim == 2 else np.ascontiguousarray(image[..., ::-1])

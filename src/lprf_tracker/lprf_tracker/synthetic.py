@@ -15,11 +15,17 @@ def gaussian_profile(x: np.ndarray, centre, sigma: float, amplitude: float) -> n
 
 
 def line_frame(height: int, width: int, centres: np.ndarray, sigma: float, amplitude: float, background: float = 5.0,
-               noise: float = 0.0, seed: int = 0) -> np.ndarray:
+               noise: float = 0.0, seed: int = 0, electrons_per_dn: float = np.inf) -> np.ndarray:
+    """One line profile per row, centred at `centres` (px); `noise` is the read noise (DN, Gaussian) and a
+    finite `electrons_per_dn` adds Poisson shot noise on background and line (variance (background + f) /
+    electrons_per_dn, DN^2), as `crlb_position` assumes. Rounded to whole DN and clipped to 0..255."""
     x = np.arange(width, dtype=np.float64)[None, :]
     img = background + gaussian_profile(x, np.asarray(centres, float)[:, None], sigma, amplitude)
+    rng = np.random.default_rng(seed)
+    if np.isfinite(electrons_per_dn):
+        img = rng.poisson(img * electrons_per_dn) / electrons_per_dn
     if noise > 0:
-        img = img + np.random.default_rng(seed).normal(0.0, noise, img.shape)
+        img = img + rng.normal(0.0, noise, img.shape)
     return np.clip(np.rint(img), 0, 255).astype(np.uint8)
 
 

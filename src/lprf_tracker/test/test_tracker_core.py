@@ -1,14 +1,41 @@
-"""lprf_tracker.detect on frames with known lines built independently of the simulator."""
+"""lprf_tracker.detect on frames with known lines built independently of the simulator: positions against the
+frames' true centres and the Cramer-Rao bound, the tuning against the frames' true width, noise and gain."""
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
 from lprf_tracker import TrackerConfig, TrackerError, detect
+from lprf_tracker.core import AUTO_WINDOW_RANGE
 from lprf_tracker.synthetic import crlb_position, line_frame
+
+BACKGROUND = 12.0   # DN: read noise up to 4 DN stays clear of the clip at 0
+PHASES = np.linspace(0.0, 1.0, 21)
 
 
 def window_for(sigma):
     return 2 * int(np.ceil(2.5 * sigma)) + 1
+
+
+def noisy_line(sigma, amplitude, read_noise, electrons_per_dn, seed, rows=1000, width=400):
+    """A tilted line (every sub-pixel phase) with read and Poisson shot noise, and its true centres."""
+    rng = np.random.default_rng(seed)
+    centres = width / 2 + rng.uniform(-0.5, 0.5, rows) + np.linspace(-10.0, 10.0, rows)
+    image = line_frame(rows, width, centres, sigma, amplitude, background=BACKGROUND, noise=read_noise, seed=seed,
+                       electrons_per_dn=electrons_per_dn)
+    return image, centres
+
+
+def bound_per_row(sigma, amplitude, read_noise, electrons_per_dn, centres):
+    """The Cramer-Rao bound of each row at its own sub-pixel phase (read noise with quantisation, shot noise on
+    line and background)."""
+    bounds = [crlb_position(sigma, amplitude, np.hypot(read_noise, 1 / np.sqrt(12)), p, half_width=40,
+                            electrons_per_dn=electrons_per_dn, background=BACKGROUND) for p in PHASES]
+    return np.interp(centres % 1.0, PHASES, bounds)
+
+
+def rms_over_bound(points, centres, bound):
+    error = (points.u - centres)[points.valid]
+    return float(np.sqrt(np.mean((error / bound[points.valid]) ** 2)))
 
 
 @pytest.mark.parametrize("sigma", [1.0, 1.5, 2.5, 4.0])
@@ -16,36 +43,100 @@ def test_noise_free_bias_within_0_02_px_at_every_phase(sigma):
     phases = np.linspace(0, 1, 41)
     centres = 300 + phases
     img = line_frame(len(centres), 640, centres, sigma, 180.0, noise=0.0)
-    r = detect(img, TrackerConfig(window=window_for(sigma), min_snr=0))
-    assert r.valid.all()
-    assert np.max(np.abs(r.u - centres)) <= 0.02
+    for config in (TrackerConfig(min_snr=0), TrackerConfig(window=window_for(sigma), min_snr=0)):
+        r = detect(img, config)
+        assert r.valid.all()
+        assert np.max(np.abs(r.u - centres)) <= 0.02
 
 
-@settings(max_examples=25, deadline=None)
-@given(sigma=st.floats(1.0, 4.0), amplitude=st.floats(60, 240), noise=st.floats(0.5, 4.0), seed=st.integers(0, 99))
-def test_accuracy_near_the_cramer_rao_bound(sigma, amplitude, noise, seed):
-    rng = np.random.default_rng(seed)
-    centres = 200 + rng.uniform(0, 1, 800) + np.linspace(0, 40, 800)
-    img = line_frame(800, 400, centres, sigma, amplitude, noise=noise, seed=seed)
-    r = detect(img, TrackerConfig(window=window_for(sigma)))
+@pytest.mark.parametrize("sigma, amplitude, read_noise, electrons_per_dn", [
+    (0.8, 40.0, 4.0, 4.0), (0.8, 250.0, 1.0, 40.0),          # narrow: a few pixels; 250 DN clips now and then
+    (1.5, 100.0, 2.0, 10.0), (2.5, 40.0, 1.0, 4.0),
+    (3.5, 100.0, 4.0, 40.0), (3.5, 250.0, 1.0, 4.0),         # wide: beyond the old fixed 9 px window
+    (5.0, 40.0, 4.0, 4.0), (5.0, 250.0, 2.0, 40.0),
+])
+def test_auto_tuned_accuracy_within_1_25_crlb(sigma, amplitude, read_noise, electrons_per_dn):
+    img, centres = noisy_line(sigma, amplitude, read_noise, electrons_per_dn, seed=1)
+    r = detect(img)
+    bound = bound_per_row(sigma, amplitude, read_noise, electrons_per_dn, centres)
     assert r.valid.mean() > 0.99
-    err = r.u[r.valid] - centres[r.valid]
-    bound = crlb_position(sigma, amplitude, np.hypot(noise, 1 / np.sqrt(12)))  # read noise and quantisation
-    assert np.sqrt(np.mean(err ** 2)) <= 1.6 * bound + 0.01
-    assert r.width[r.valid].mean() == pytest.approx(np.hypot(sigma, np.sqrt(1 / 12)), rel=0.2)
+    assert rms_over_bound(r, centres, bound) <= 1.25
+    assert abs(np.mean((r.u - centres)[r.valid])) <= 0.2 * np.mean(bound)
+
+
+def test_the_fixed_window_of_before_falls_short_on_a_wide_line():
+    """The same frame with today's overrides (9 px, read noise alone): the auto-tuned fit is what reaches the
+    bound."""
+    img, centres = noisy_line(3.5, 100.0, 2.0, 10.0, seed=2)
+    bound = bound_per_row(3.5, 100.0, 2.0, 10.0, centres)
+    assert rms_over_bound(detect(img), centres, bound) <= 1.25
+    assert rms_over_bound(detect(img, TrackerConfig(window=9, shot_noise=0.0)), centres, bound) > 1.5
+
+
+@pytest.mark.parametrize("sigma, amplitude, read_noise, electrons_per_dn, gain_tolerance", [
+    (0.8, 200.0, 1.0, 10.0, 0.4),     # 7 px windows: few pixels per row to see the noise in
+    (2.5, 150.0, 1.5, 4.0, 0.2),
+    (5.0, 200.0, 2.0, 10.0, 0.2),
+])
+def test_estimated_width_noise_and_gain_near_the_truth(sigma, amplitude, read_noise, electrons_per_dn, gain_tolerance):
+    """Where shot noise is most of the peak's variance, so that the gain shows in the residuals."""
+    for seed in range(3):
+        img, _ = noisy_line(sigma, amplitude, read_noise, electrons_per_dn, seed=seed)
+        tuning = detect(img).tuning
+        # The imaged profile: the line's Gaussian integrated over a pixel adds 1/12 px^2.
+        assert tuning.line_sigma_px == pytest.approx(np.hypot(sigma, np.sqrt(1 / 12)), rel=0.03)
+        # Noise at the background: read noise, quantisation and the background's own shot noise.
+        background_noise = np.sqrt(read_noise ** 2 + 1 / 12 + BACKGROUND / electrons_per_dn)
+        assert tuning.read_noise_dn == pytest.approx(background_noise, rel=0.1)
+        assert tuning.shot_noise == pytest.approx(1 / electrons_per_dn, rel=gain_tolerance)
+        assert tuning.window % 2 == 1
+        assert abs(tuning.window - 6 * np.hypot(sigma, np.sqrt(1 / 12))) <= 2 or tuning.window == AUTO_WINDOW_RANGE[0]
+        assert tuning.window_from.startswith("6 x line sigma") and tuning.shot_noise_from.startswith("estimated")
+
+
+def test_position_std_is_the_spread_of_the_errors():
+    img, centres = noisy_line(2.0, 120.0, 2.0, 10.0, seed=4, rows=2000)
+    r = detect(img)
+    normalised = ((r.u - centres) / r.position_std)[r.valid]
+    assert np.sqrt(np.mean(normalised ** 2)) == pytest.approx(1.0, abs=0.1)
+    assert np.all(np.isinf(r.position_std[~r.valid]))
+    found = r.found()
+    assert len(found.position_std) == len(found.u) == r.valid.sum() and np.all(np.isfinite(found.position_std))
+    assert found.tuning is r.tuning
+
+
+@pytest.mark.parametrize("sigma", [1.5, 2.0, 3.5])
+def test_saturated_line_within_twice_the_unsaturated_bound(sigma):
+    """A line at 400 DN clips at 255 over its top: the flanks carry the fit, to within 2 x the bound of the
+    same line unclipped."""
+    img, centres = noisy_line(sigma, 400.0, 1.0, 10.0, seed=5)
+    assert (img == 255).sum(1).mean() >= 2
+    r = detect(img)
+    assert r.valid.all()
+    assert rms_over_bound(r, centres, bound_per_row(sigma, 400.0, 1.0, 10.0, centres)) <= 2.0
 
 
 def test_saturated_line_uses_the_flanks():
     centres = 100 + np.linspace(0, 1, 50)
     img = line_frame(50, 200, centres, 3.0, 600.0)  # the top of the profile clips at 255
     assert (img == 255).sum(1).min() >= 3
-    r = detect(img, TrackerConfig(window=15))
-    assert r.valid.all() and np.max(np.abs(r.u - centres)) < 0.05
+    for config in (TrackerConfig(), TrackerConfig(window=15)):
+        r = detect(img, config)
+        assert r.valid.all() and np.max(np.abs(r.u - centres)) < 0.05
+
+
+def test_overrides_are_honoured():
+    img, _ = noisy_line(2.0, 120.0, 2.0, 10.0, seed=6)
+    tuning = detect(img, TrackerConfig(window=9, read_noise=3.0, shot_noise=0.05)).tuning
+    assert (tuning.window, tuning.read_noise_dn, tuning.shot_noise) == (9, 3.0, 0.05)
+    assert tuning.window_from == tuning.read_noise_from == tuning.shot_noise_from == "configured"
+    assert detect(img, TrackerConfig(shot_noise=0.0)).tuning.shot_noise == 0.0
 
 
 def test_all_black_gives_no_points_and_no_error():
     r = detect(np.zeros((480, 640), np.uint8))
     assert r.u.shape == (480,) and not r.valid.any() and len(r.found().u) == 0
+    assert r.tuning.window_from.startswith("default") and r.tuning.shot_noise == 0.0
 
 
 def test_rows_without_line_are_rejected_by_snr():
@@ -59,7 +150,7 @@ def test_rows_without_line_are_rejected_by_snr():
 def test_columns_scan_and_roi():
     centres = 200 + np.linspace(0, 2, 640)
     img = line_frame(640, 480, centres, 2.0, 150.0).T.copy()  # a horizontal line: one point per column
-    r = detect(img, TrackerConfig(scan="columns", window=11, roi=(100, 399)))
+    r = detect(img, TrackerConfig(scan="columns", roi=(100, 399)))
     assert len(r.u) == 300 and np.allclose(r.u, np.arange(100, 400))
     assert np.max(np.abs(r.v - centres[100:400])) < 0.02
 
@@ -69,24 +160,24 @@ def test_reflection_consistent_with_neighbours():
     img = line_frame(200, 640, centres, 2.0, 120.0, noise=1.0)
     ghost = line_frame(10, 640, np.full(10, 500.0), 2.0, 200.0)  # a brighter reflection on 10 rows
     img[100:110] = np.maximum(img[100:110], ghost)
-    strongest = detect(img, TrackerConfig(window=11))
+    strongest = detect(img)
     assert np.all(np.abs(strongest.u[100:110] - 500) < 0.5)
-    consistent = detect(img, TrackerConfig(window=11, reflections="consistent"))
-    assert np.max(np.abs(consistent.u[100:110] - centres[100:110])) < 0.3
+    consistent = detect(img, TrackerConfig(reflections="consistent"))
+    assert np.max(np.abs(consistent.u[100:110] - centres[100:110])) < 0.1
 
 
 def test_colour_bayer_and_laser_off():
     centres = 150 + np.linspace(0, 1, 60)
     red = line_frame(60, 300, centres, 2.0, 150.0)
     rgb = np.stack([red, np.full_like(red, 40), np.full_like(red, 40)], axis=-1)
-    assert np.max(np.abs(detect(rgb, TrackerConfig(window=11)).u - centres)) < 0.02
+    assert np.max(np.abs(detect(rgb).u - centres)) < 0.02
     ambient = np.full_like(red, 60)
     with_ambient = np.clip(red.astype(int) + 60, 0, 255).astype(np.uint8)
-    r = detect(with_ambient, TrackerConfig(window=11), laser_off=ambient)
+    r = detect(with_ambient, laser_off=ambient)
     assert np.max(np.abs(r.u - centres)) < 0.05
     bayer = np.zeros_like(red)
     bayer[0::2, 0::2] = red[0::2, 0::2]
-    r = detect(bayer, TrackerConfig(window=11, channel="bayer_rggb"))
+    r = detect(bayer, TrackerConfig(channel="bayer_rggb"))
     assert np.median(np.abs(r.u[r.valid] - centres[r.valid])) < 0.6
 
 
@@ -95,9 +186,31 @@ def test_colour_bayer_and_laser_off():
     (np.zeros((10, 10), np.float32), TrackerConfig(), "8-bit"),
     (np.zeros((10, 10, 4), np.uint8), TrackerConfig(), "3 channels"),
     (np.zeros((10, 8), np.uint8), TrackerConfig(window=9), "wider than the image"),
-    (np.zeros((10, 10), np.uint8), TrackerConfig(window=4), "odd"),
+    (np.zeros((10, 4), np.uint8), TrackerConfig(), "4 px across the line; the fit needs 5"),
+    (np.zeros((10, 10), np.uint8), TrackerConfig(window=4), r"window 4: use an odd number of pixels >= 5, or 0"),
+    (np.zeros((10, 10), np.uint8), TrackerConfig(window=3), "odd number of pixels >= 5"),
+    (np.zeros((10, 10), np.uint8), TrackerConfig(window=-1), "window -1"),
+    (np.zeros((10, 10), np.uint8), TrackerConfig(window=9.0), "window 9.0"),
+    (np.zeros((10, 10), np.uint8), TrackerConfig(window=None), "window None"),
+    (np.zeros((10, 10), np.uint8), TrackerConfig(read_noise=-2.0), r"read_noise -2.0: use a noise > 0 DN, or 0"),
+    (np.zeros((10, 10), np.uint8), TrackerConfig(read_noise=float("nan")), "read_noise nan"),
+    (np.zeros((10, 10), np.uint8), TrackerConfig(shot_noise=-0.5), r"shot_noise -0.5: use a variance per DN >= 0"),
+    (np.zeros((10, 10), np.uint8), TrackerConfig(shot_noise=None), r"shot_noise None.*or -1 to estimate it"),
+    (np.zeros((10, 10), np.uint8), TrackerConfig(min_peak=-1.0), "min_peak -1.0"),
     (np.zeros((10, 10), np.uint8), TrackerConfig(scan="diagonal"), "rows or columns"),
 ])
 def test_bad_input_gets_a_clear_error(image, config, message):
     with pytest.raises(TrackerError, match=message):
         detect(image, config)
+
+
+@settings(max_examples=25, deadline=None)
+@given(sigma=st.floats(0.8, 5.0), amplitude=st.floats(40, 250), read_noise=st.floats(1.0, 4.0),
+       electrons_per_dn=st.floats(4.0, 40.0), seed=st.integers(0, 99))
+def test_accuracy_near_the_cramer_rao_bound(sigma, amplitude, read_noise, electrons_per_dn, seed):
+    """Anywhere on the grid of the goal (sigma 0.8-5 px, 40-250 DN, read noise 1-4 DN, shot noise)."""
+    img, centres = noisy_line(sigma, amplitude, read_noise, electrons_per_dn, seed, rows=800)
+    r = detect(img)
+    assert r.valid.mean() > 0.99
+    assert rms_over_bound(r, centres, bound_per_row(sigma, amplitude, read_noise, electrons_per_dn, centres)) <= 1.25
+    assert r.width[r.valid].mean() == pytest.approx(np.hypot(sigma, np.sqrt(1 / 12)), rel=0.1)

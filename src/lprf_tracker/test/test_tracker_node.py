@@ -79,17 +79,48 @@ def test_live_parameters_are_checked(processes, ros_node):
     client = ros_node.create_client(SetParameters, "/lprf_tracker/set_parameters")
     assert client.wait_for_service(timeout_sec=30)
 
-    def set_window(value):
-        req = SetParameters.Request(parameters=[Parameter(name="window", value=ParameterValue(
-            type=ParameterType.PARAMETER_INTEGER, integer_value=value))])
-        future = client.call_async(req)
+    def set_parameter(name, value):
+        integer = isinstance(value, int)
+        parameter_value = (ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=value) if integer
+                           else ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value))
+        future = client.call_async(SetParameters.Request(parameters=[Parameter(name=name, value=parameter_value)]))
         done = threading.Event()
         future.add_done_callback(lambda _: done.set())
         assert done.wait(20)
         return future.result().results[0]
 
-    assert not set_window(4).successful  # even: refused by the descriptor's range step
-    assert set_window(11).successful
+    assert not set_parameter("window", 4).successful   # even: refused by the tracker's check
+    assert set_parameter("window", 11).successful
+    assert set_parameter("window", 0).successful       # auto: about 6 line sigmas
+    refused = set_parameter("shot_noise", -0.5)
+    assert not refused.successful and "shot_noise -0.5" in refused.reason
+    assert not set_parameter("shot_noise", -2.0).successful   # below the descriptor's range
+    assert set_parameter("shot_noise", 0.025).successful and set_parameter("shot_noise", -1.0).successful
+    assert not set_parameter("read_noise", -1.0).successful and set_parameter("read_noise", 1.5).successful
+
+
+def test_tuning_on_diagnostics(processes, ros_node):
+    """What the fit chose for the last frame is on /diagnostics: measured on the frame by default."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from lprf_tracker.synthetic import line_frame
+    processes.start("-m", "lprf_tracker.node")
+    diagnostics = Watch(ros_node, DiagnosticArray, "/diagnostics", keep=True)
+    lines = Watch(ros_node, LaserLine, "/lprf/laser_line", keep=True)
+    pub = ros_node.create_publisher(Image, "/lprf/image_raw", qos_profile_sensor_data)
+    img = line_frame(120, 200, np.full(120, 100.4), 3.0, 150.0, background=10.0, noise=2.0, electrons_per_dn=8.0)
+    msg = Image(width=200, height=120, encoding="mono8", step=200, data=img.tobytes())
+    for _ in range(100):
+        pub.publish(msg)
+        if lines.wait_for(lambda m: True, 0.1):
+            break
+    report = diagnostics.wait_for(lambda m: any(s.name == "lprf_tracker: tracker" and any(
+        v.key == "window px" for v in s.values) for s in m.status), 30)
+    values = {v.key: v.value for s in report.status if s.name == "lprf_tracker: tracker" for v in s.values}
+    assert int(values["window px"]) in (17, 19, 21) and values["window from"].startswith("6 x line sigma")
+    assert float(values["line sigma px"]) == pytest.approx(3.0, rel=0.05)
+    assert values["read noise from"].startswith("measured") and values["shot noise from"].startswith("estimated")
+    assert int(values["frames"]) >= 1
 
 
 def test_black_and_malformed_frames(processes, ros_node):

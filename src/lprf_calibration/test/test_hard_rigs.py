@@ -1,0 +1,111 @@
+"""The calibration on rigs unlike the default (the random-rig campaign's named hard cases, fixed seeds,
+rendered small), against the simulator's truth: every estimate lies within a few of its own stated
+standard deviations, and every goal it misses is flagged by a warning of that step (a silent wrong
+answer is the defect these tests exist to catch)."""
+import json
+
+import numpy as np
+import pytest
+
+from lprf_calibration import geometry as geo, refine, steps
+from lprf_calibration.board import CalibrationError
+from lprf_camera.calibration_set import render_calibration_set
+from lprf_camera.sim.random_rigs import preset
+
+MAX_PIXELS = 330_000          # about 640x512: small, so the hard cases render in seconds
+HONEST_SIGMAS = 4.0           # a true error beyond this many stated sigmas is a dishonest uncertainty
+GOALS = {"normal_deg": 0.1, "distance_mm": 0.1, "axis_deg": 0.05, "axis_mm": 0.1}
+
+
+@pytest.fixture(scope="module", params=["diagonal_laser", "wide_line", "axis_toward_camera"])
+def hard_rig(request, tmp_path_factory):
+    drawn = preset(request.param, max_pixels=MAX_PIXELS)
+    out = tmp_path_factory.mktemp(request.param)
+    render_calibration_set(drawn.rig, out, log=lambda m: None, **drawn.plan.calibration_set_kwargs())
+    return request.param, out
+
+
+def truth(folder):
+    return json.loads(sorted(folder.glob("*.truth.json"))[0].read_text())
+
+
+def calibrate(out):
+    camera = steps.calibrate_camera(steps.load_views(out / "camera"))
+    k, dist = camera.camera_matrix, camera.distortion
+    laser = steps.calibrate_laser_plane(steps.load_views(out / "laser"), k, dist, intrinsic_std=camera.intrinsic_std)
+    table = steps.calibrate_table_axis(steps.load_views(out / "table", need_angles=True), k, dist, camera.intrinsic_std)
+    return camera, laser, table, refine.refine(camera, laser, table)
+
+
+def test_estimates_are_within_their_stated_uncertainty_and_misses_are_flagged(hard_rig):
+    name, out = hard_rig
+    _, laser, table, joint = calibrate(out)
+    plane, axis = truth(out / "laser")["laser_plane"], truth(out / "table")["table_axis"]
+    n_true, d_true = np.array(plane["normal"]), plane["d"]
+    if n_true @ laser.normal < 0:
+        n_true, d_true = -n_true, -d_true
+    p_true, a_true = np.array(axis["point"]), np.array(axis["direction"])
+    errors = {"normal_deg": geo.angle_between_deg(n_true, laser.normal), "distance_mm": abs(laser.d - d_true) * 1000,
+              "axis_deg": geo.angle_between_deg(a_true, table.direction),
+              "axis_mm": float(geo.point_line_distance(table.point, p_true, a_true)[0] * 1000)}
+    stated = {"normal_deg": laser.normal_std_deg, "distance_mm": laser.distance_std_mm,
+              "axis_deg": table.std["direction_deg"], "axis_mm": table.std["position_mm"]}
+    for key, error in errors.items():
+        assert error <= HONEST_SIGMAS * stated[key], (name, key, error, stated[key])
+    warned = {"normal_deg": laser.warnings, "distance_mm": laser.warnings, "axis_deg": table.warnings,
+              "axis_mm": table.warnings}
+    for key, error in errors.items():
+        if error > GOALS[key]:
+            assert any("uncertain" in w for w in warned[key]), (name, key, error, warned[key])
+    # The joint result is kept only when it fits as well as its start, and says so.
+    assert joint.kept in ("joint", "stepwise") and joint.reason
+    if joint.kept == "joint":
+        assert joint.rms_laser_px <= refine.WORSE_BY * joint.start_rms_laser_px
+        assert joint.rms_corner_px <= refine.WORSE_BY * joint.start_rms_corner_px
+
+
+def test_a_diagonal_line_uses_the_black_squares_and_keeps_every_pose(hard_rig):
+    """The line along the board's diagonal crosses squares of one colour only: the laser-off-normalised
+    image gives it on the black squares too, so no pose is dropped for lack of white-square points."""
+    name, out = hard_rig
+    if name != "diagonal_laser":
+        pytest.skip("the diagonal case only")
+    _, laser, _, _ = calibrate(out)
+    assert len(laser.pose_points) == 4, laser.warnings
+    assert sum(p["surfaces"].get("black", 0) for p in laser.poses) > 100
+    # At 640x512 the camera model leaves this plane uncertain by about 0.14 deg (stated, and warned).
+    error = geo.angle_between_deg(np.array(truth(out / "laser")["laser_plane"]["normal"]), laser.normal)
+    assert error <= HONEST_SIGMAS * laser.normal_std_deg
+    if error > GOALS["normal_deg"]:
+        assert any("uncertain" in w for w in laser.warnings)
+
+
+def test_a_small_board_is_refused_or_flagged_with_what_to_do(tmp_path):
+    """A 5x4 board of 10 mm squares at the working distance of a 640x512 camera: the laser plane cannot be
+    trusted from it, and the step must say so (refuse with the remedy, or warn) instead of a silent plane."""
+    drawn = preset("small_board", max_pixels=MAX_PIXELS)
+    render_calibration_set(drawn.rig, tmp_path, log=lambda m: None, **drawn.plan.calibration_set_kwargs())
+    camera = steps.calibrate_camera(steps.load_views(tmp_path / "camera"))
+    assert any("small" in w for w in camera.warnings)
+    try:
+        laser = steps.calibrate_laser_plane(steps.load_views(tmp_path / "laser"), camera.camera_matrix,
+                                            camera.distortion, intrinsic_std=camera.intrinsic_std)
+    except CalibrationError as exc:
+        assert "poses" in str(exc) or "board" in str(exc)
+        return
+    n_true = np.array(truth(tmp_path / "laser")["laser_plane"]["normal"])
+    if geo.angle_between_deg(n_true, laser.normal) > GOALS["normal_deg"]:
+        assert any("uncertain" in w for w in laser.warnings)
+
+
+def test_the_joint_result_is_not_kept_when_it_fits_worse():
+    joint = refine.JointCalibration(np.eye(3), np.zeros(5), np.array([0, 0, 1.0]), -0.3, np.zeros(3),
+                                    np.array([0, 0, 1.0]), (np.array([0, 0, 1.0]), 0.0), np.array([1.0, 0, 0]),
+                                    np.zeros(3), 0.05, 0.30, {}, 12, True, 0.06, 0.20, {})
+    refine._choose(joint)
+    assert joint.kept == "stepwise" and "laser points 0.300 px against 0.200 px" in joint.reason
+    assert any("not kept" in w for w in joint.warnings)
+    joint.rms_laser_px, joint.rms_corner_px = 3.0, 2.0
+    joint.start_rms_laser_px, joint.start_rms_corner_px = 4.0, 2.5
+    with pytest.raises(CalibrationError, match="does not fit its own data"):
+        refine._choose(joint)
