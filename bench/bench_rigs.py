@@ -8,9 +8,8 @@
     python bench/bench_rigs.py --rigs 12 --seed 0 --min-square-sigmas 7   # boards whose squares hold the line
 
 `--min-square-sigmas K` draws only boards whose squares are at least K line sigmas wide in the image (at
-the axis): lprf's laser step keeps only points inside white squares, three line sigmas from their edges,
-and finds no points on a board of smaller squares (the first shake-out: 8 of 16 rigs). Default 0: any
-board of the issue's range.
+the axis). Default 0: any board of the issue's range (the laser step no longer needs white squares wider
+than the line: it divides the board's albedo out).
 
 Each rig is drawn by lprf_camera.sim.random_rigs.draw_rig (every dimension from a wide range, see RANGES
 there; invalid rigs are drawn again), then:
@@ -21,7 +20,7 @@ there; invalid rigs are drawn again), then:
    points, the RMS is stable to a few per cent; more angles only cost time);
 2. calibrated with lprf as a user does (`lprf calibrate all`, the manifests' boards), the warnings of
    every step collected (from the calibration file and the printed summaries);
-3. the cube reconstructed with `lprf reconstruct` (tracker window ~6 line sigmas, as a user sets it; the
+3. the cube reconstructed with `lprf reconstruct` (the tracker tuning itself, as a user runs it; the
    board's 3 mm thickness given; cropped to the scan volume, 180 mm radius x 160 mm, `--volume`) with that
    calibration, and with the simulator's exact calibration (Calibration.from_sim_truth): the floor that
    the tracker alone leaves on this rig. When `lprf calibrate all` fails, the steps are run one by one to
@@ -75,7 +74,6 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import yaml
 from scipy.optimize import least_squares
 
 from lprf.cli import main as lprf_main
@@ -91,6 +89,8 @@ from lprf_reconstruction.core import Model, in_table_frame_of
 from lprf_reconstruction.ply import read_ply
 
 GOALS = {"normal_deg": 0.1, "offset_mm": 0.1, "axis_deg": 0.05, "axis_mm": 0.1, "scan_ratio": 2.5}
+GOAL_STEPS = {"normal_deg": "laser_plane", "offset_mm": "laser_plane", "axis_deg": "table_axis", "axis_mm": "table_axis",
+              "scan_ratio": ""}   # the calibration file's section whose warnings flag a miss ("" any)
 METRICS = [  # key, label, goal key
     ("normal_deg", "laser normal (deg)", "normal_deg"),
     ("offset_mm", "laser offset |d| (mm)", "offset_mm"),
@@ -244,12 +244,6 @@ def rigid_fit_rms(points, scene, sample=4000) -> float:
     return float(np.sqrt(np.mean(d ** 2)))
 
 
-def tracker_window(drawn) -> int:
-    """About six line sigmas (the line's width in the image), odd, at least the CLI's default 9."""
-    w = int(math.ceil(6 * drawn.derived["line_sigma_image_px"]))
-    return max(9, w + (w % 2 == 0))
-
-
 def lprf_pipeline(drawn, folder: Path, truth, scene, result):
     session, work = folder / "session", folder / "work"
     work.mkdir(exist_ok=True)
@@ -275,10 +269,10 @@ def lprf_pipeline(drawn, folder: Path, truth, scene, result):
     calibration = read_calibration(calib)
     lp = calibration_file_errors(calibration, truth)
     lp["warnings"] = lprf_warnings(calibration, out)
-    window = tracker_window(drawn)
     t = time.perf_counter()
+    # The tracker tunes itself (window from the line width it measures): nothing from the truth.
     code, out, err = run_lprf(["reconstruct", folder / "cube", "--calibration", calib, "--out", work / "lprf.ply",
-                               "--window", window, "--board-thickness-mm", BOARD_THICKNESS_MM, "--volume", VOLUME])
+                               "--board-thickness-mm", BOARD_THICKNESS_MM, "--volume", VOLUME])
     result["times"]["lprf_reconstruct"] = time.perf_counter() - t
     if code != 0:
         lp.update(error=(err.strip().splitlines() or [f"exit {code}"])[-1], failed_step="reconstruct")
@@ -320,7 +314,7 @@ def floor_pipeline(drawn, folder, truth, scene, result):
     Calibration.from_sim_truth(truth).write(exact)
     t = time.perf_counter()
     code, out, err = run_lprf(["reconstruct", folder / "cube", "--calibration", exact, "--out", work / "exact.ply",
-                               "--window", tracker_window(drawn), "--volume", VOLUME])
+                               "--volume", VOLUME])
     result["times"]["floor_reconstruct"] = time.perf_counter() - t
     if code != 0:
         result["floor"] = {"error": (err.strip().splitlines() or [f"exit {code}"])[-1]}
@@ -577,8 +571,10 @@ def verdict(result) -> dict:
     """Which goals lprf met on this rig, whether it warned, and whether a miss was silent."""
     lp = result.get("lprf") or {}
     missed = [g for g, limit in GOALS.items() if not (lp.get(g, math.inf) <= limit)]
-    warned = bool(lp.get("warnings")) or "error" in lp
-    return {"missed": missed, "warned": warned, "silent_miss": bool(missed) and not warned,
+    warnings = lp.get("warnings") or []
+    # A miss counts as flagged only by a warning of the step that made the missed figure (any for the scan).
+    flagged = ["error" in lp or any(w.startswith(GOAL_STEPS[g]) for w in warnings) for g in missed]
+    return {"missed": missed, "warned": bool(warnings) or "error" in lp, "silent_miss": not all(flagged),
             "failed": "error" in lp or "error" in result}
 
 

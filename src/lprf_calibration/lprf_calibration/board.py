@@ -56,7 +56,8 @@ class Board:
                        str(data.get("dictionary", DEFAULT_DICTIONARY)), float(data.get("margin_mm", 0.0)))
         except (KeyError, TypeError, ValueError):
             raise CalibrationError(f"board {data!r}: give cols, rows (squares) and square_mm, e.g. "
-                                   "{cols: 8, rows: 7, square_mm: 35}, optionally margin_mm (its plain border); a ChArUco board also pattern: charuco, "
+                                   "{cols: 8, rows: 7, square_mm: 35}, optionally margin_mm (its plain border); a ChArUco "
+                                   "board also pattern: charuco, "
                                    "marker_mm and optionally dictionary") from None
 
     def to_dict(self) -> dict:
@@ -138,7 +139,7 @@ def find_corners(image: np.ndarray, board: Board):
     The classic detector first, the sector-based one as the fallback (robust to blur and to a laser line
     across the board), both on the image reduced to DETECTION_SIZE (a failing search at 5 MP takes
     seconds); then cornerSubPix at full resolution with a window of about 0.6 of each corner's spacing
-    (measured on the virtual LPRF: 0.045 px RMS, against 0.25 px for the sector-based detector's own
+    (measured on the virtual LPRF at half resolution: 0.048 px RMS, against 0.25 px for the sector-based detector's own
     sub-pixel step)."""
     gray = to_gray(image)
     if board.charuco:

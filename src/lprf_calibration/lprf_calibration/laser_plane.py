@@ -19,7 +19,8 @@ from .board import Board, CalibrationError, to_gray
 MIN_LASER_POINTS_PER_POSE = 20
 MIN_LINE_ANGLE_DEG = 2.0      # laser lines of all poses within this of parallel: the plane is not determined
 WARN_LINE_ANGLE_DEG = 10.0
-EDGE_CLEARANCE_SIGMAS = 3.0   # points this many line sigmas (on the board) from an albedo step are left out
+EDGE_CLEARANCE_SIGMAS = 3.0   # points this many line sigmas (on the board) from the outline (and, on the
+                              # plain difference, from any albedo step) are left out
 OUTLIER_SCALES = 5.0          # a point farther off the plane than this many robust scales is an outlier
 MAX_POSE_OUTLIER_FRACTION = 0.5   # a pose losing more of its points than this has a wrong board pose: left out
 WARN_OUTLIER_FRACTION = 0.1
@@ -36,7 +37,6 @@ MIN_LINE_COVERAGE = 0.3       # a pose whose points span less of the board than 
 RANSAC_ITERATIONS = 300
 RANSAC_THRESHOLD_SIGMAS = 3.0   # line sigmas on the board: what the RANSAC start counts as on the plane
 EDGE_CLEARANCE_PX = 2.0       # normalised by the albedo: a square edge only disturbs where the lens blurs it
-EDGE_CLEARANCE_FRACTION = 0.0
 MIN_AMBIENT_DN = 20.0         # the white squares in the laser-off frame: darker, the albedo is not divided out
 MAX_ALBEDO_GAIN = 20.0
 BAND_SIGMAS = 4.0             # the normalised image is searched this many line sigmas (and a few px) around
@@ -94,7 +94,8 @@ def line_scan_direction(image, laser_off) -> str:
     return "rows" if spread[0, 0] >= spread[1, 1] else "columns"
 
 
-def observe_pose(view, board: Board, camera_matrix, distortion, tracker: TrackerConfig | None = None) -> PoseObservation:
+def observe_pose(view, board: Board, camera_matrix, distortion,
+                 tracker: TrackerConfig | None = None) -> PoseObservation:
     """The laser line on one board pose as 3D points on the board's plane (eq. 3.4), kept where they lie on
     the board (inside its outline, the margin included) and away from every albedo step (square edges, the
     squares' border with the margin, the board's outline): a step inside the profile moves its centre."""
@@ -102,21 +103,26 @@ def observe_pose(view, board: Board, camera_matrix, distortion, tracker: Tracker
     config = TrackerConfig(**{**vars(tracker or TrackerConfig()), "scan": view.laser_scan})
     # First the line on the laser-on minus laser-off image: reliable where the board is white. The faint
     # line on the black squares is found within 6 sigmas of that difference's own noise.
-    floor = DETECTION_SIGMAS * difference_noise(view) if view.laser_off is not None else config.min_peak
+    noise = difference_noise(view) if view.laser_off is not None else None
+    floor = DETECTION_SIGMAS * noise if noise is not None else config.min_peak
     line = detect(view.image, TrackerConfig(**{**vars(config), "min_peak": floor}), laser_off=view.laser_off)
-    normalised = albedo_normalised(view, board_mask(view, board, camera_matrix, distortion), config.channel)
+    on_board = board_mask(view, board, camera_matrix, distortion)
+    normalised = albedo_normalised(view, on_board, config.channel, config.saturation)
     band = line_band(line) if normalised is not None else None
     std_scale = None
     if band is not None:
         # Then the albedo-normalised image, searched only in a band around that line: lifted by the gain,
         # the noise of the black squares would otherwise outshine the line in rows it crosses on black.
+        # The masked image has no background left to measure the noise on: the difference's noise (that of
+        # the white squares, gain 1) is given, and the black squares' points scaled by their gain below.
         image, gain = normalised
         image = np.where(band if view.laser_scan == "rows" else band.T, image, 0).astype(np.uint8)
-        line = detect(image, TrackerConfig(**{**vars(config), "channel": "gray"}))
+        line = detect(image, TrackerConfig(**{**vars(config), "channel": "gray", "read_noise": noise}))
         std_scale = gain
-    searched = len(line.u)
+    # Rows (or columns) that cross the board but gave no line: the others never could.
+    crossing = on_board.any(axis=1 if view.laser_scan == "rows" else 0)
+    rejected = {"no line in a row crossing the board": int(np.sum(crossing & ~line.valid))}
     line = line.found()
-    rejected = {"no line found in the row": searched - len(line.u)}
     uv = np.column_stack([line.u, line.v])
     std_px = line.position_std
     if std_scale is not None and len(uv):
@@ -133,16 +139,17 @@ def observe_pose(view, board: Board, camera_matrix, distortion, tracker: Tracker
     line_sigma_mm = float(np.nanmedian(sigma_mm)) if len(sigma_mm) else 0.0
     outline_clearance = EDGE_CLEARANCE_SIGMAS * np.maximum(sigma_mm, line_sigma_mm)
     # Normalised by the albedo, a square edge disturbs the profile only where the lens blurs it.
-    clearance = outline_clearance if normalised is None else np.maximum(EDGE_CLEARANCE_PX * px_mm, EDGE_CLEARANCE_FRACTION * outline_clearance)
+    clearance = outline_clearance if std_scale is None else EDGE_CLEARANCE_PX * px_mm
 
     s, m = board.square_mm, board.margin_mm
     ic, ir = board.inner
     x, y = board_xy.T
     finite = np.all(np.isfinite(board_xy), axis=1)
     lo_x, hi_x, lo_y, hi_y = -s - m, ic * s + m, -s - m, ir * s + m
-    on_board = finite & (x > lo_x + outline_clearance) & (x < hi_x - outline_clearance) & (y > lo_y + outline_clearance) \
-        & (y < hi_y - outline_clearance)
-    in_squares_x, in_squares_y = (x > -s - clearance) & (x < ic * s + clearance), (y > -s - clearance) & (y < ir * s + clearance)
+    on_board = finite & (x > lo_x + outline_clearance) & (x < hi_x - outline_clearance) \
+        & (y > lo_y + outline_clearance) & (y < hi_y - outline_clearance)
+    in_squares_x = (x > -s - clearance) & (x < ic * s + clearance)
+    in_squares_y = (y > -s - clearance) & (y < ir * s + clearance)
     # Distance to the nearest grid line of the squares (the outer ones border the margin) where it is a step.
     to_x_line = np.where(in_squares_y, np.abs(x - np.clip(np.round(x / s), -1, ic) * s), np.inf)
     to_y_line = np.where(in_squares_x, np.abs(y - np.clip(np.round(y / s), -1, ir) * s), np.inf)
@@ -200,7 +207,7 @@ def board_mask(view, board: Board, camera_matrix, distortion) -> np.ndarray:
     return mask > 0
 
 
-def albedo_normalised(view, mask, channel="auto"):
+def albedo_normalised(view, mask, channel="auto", saturation=255):
     """(laser-on minus laser-off) / laser-off, scaled to the white squares' level: the laser's irradiance
     with the board's albedo divided out, so the line keeps its profile across the squares' edges and is as
     strong on the black squares as on the white ones (its noise larger there, by the gain, capped at
@@ -218,7 +225,10 @@ def albedo_normalised(view, mask, channel="auto"):
         return None
     # Off the board nothing is divided out: the background is not the board's surface.
     gain = np.where(mask, np.clip(white / np.maximum(off, 1.0), 0.0, MAX_ALBEDO_GAIN), 0.0)
-    return np.clip(np.rint((on - off) * gain), 0, 255).astype(np.uint8), gain
+    normalised = np.clip(np.rint((on - off) * gain), 0, 255)
+    # A pixel clipped in the laser-on frame stays clipped, so that the tracker leaves it out of its fit.
+    normalised[on >= saturation] = 255
+    return normalised.astype(np.uint8), gain
 
 
 def difference_noise(view) -> float:
@@ -298,7 +308,8 @@ def robust_plane(points, pose_of_point, std_px, motion, line_sigma_m, rng) -> tu
         tukey = np.where(np.abs(u) < 1, (1 - u ** 2) ** 2, 0.0)
         new_inliers = tukey > 0
         n_new, d_new = fit_plane_weighted(points[new_inliers], (tukey / sigma ** 2)[new_inliers])
-        converged = geo.angle_between_deg(n_new, n) < 1e-7 and abs(d_new - d) < 1e-9 and np.array_equal(new_inliers, inliers)
+        converged = (geo.angle_between_deg(n_new, n) < 1e-7 and abs(d_new - d) < 1e-9
+                     and np.array_equal(new_inliers, inliers))
         n, d, inliers = n_new, d_new, new_inliers
         point_sigma = plane_std_mm(n, std_px, motion) / 1000.0
         if converged:
@@ -410,7 +421,7 @@ def calibrate_laser_plane(viewset, camera_matrix, distortion, tracker: TrackerCo
         surfaces = obs.surface[inliers[pose_of_point == k]]
         poses.append({"name": obs.name, "points": int(len(obs.points)), "inliers": int(len(r)),
                       "rms_mm": float(np.sqrt(np.mean(r ** 2))), "mean_mm": float(np.mean(r)),
-                      "line_extent_mm": obs.line_extent_mm,
+                      "line_extent_mm": obs.line_extent_mm, "rejected": obs.rejected,
                       "surfaces": {s: int(np.sum(surfaces == s)) for s in ("white", "black", "margin") if np.any(surfaces == s)}})
     pose_points = {obs.name: pts[kept_poses == k] for k, obs in enumerate(observations)}
     result = LaserPlaneCalibration(n, float(d), fit_rms_mm, float(normal_std_deg), float(distance_std_mm), pts, kept_poses,

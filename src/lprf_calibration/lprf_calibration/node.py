@@ -237,6 +237,9 @@ class CalibrationNode(Node):
         if self.get_parameter("joint_refinement").value and camera and laser:
             try:
                 joint = refine.refine(camera, laser, result)
+            except refine.InconsistentCalibration as exc:   # the CLI refuses this too
+                response.success, response.message = False, str(exc)
+                return response
             except LprfError as exc:
                 response.warnings = [f"joint refinement skipped: {exc}"]
             else:

@@ -13,9 +13,9 @@ tracker's standard deviation of its position) and the loss is Huber's, so that a
 cannot pull the solution; those left far off are counted as outliers. Parameter standard deviations come
 from the covariance s^2 (J^T J)^-1 at the solution.
 
-The result is kept only where it is at least as good as the step-wise one it started from: each kind of
-observation must fit no worse than at the start, and within what sub-pixel measurements allow; otherwise
-the step-wise values stand and the reason is given."""
+The result is kept only where it is no worse than the step-wise one it started from: no kind of observation
+may fit more than WORSE_BY worse than at the start, and all within what sub-pixel measurements allow;
+otherwise the step-wise values stand and the reason is given."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -28,6 +28,10 @@ from scipy.sparse import lil_matrix
 from . import geometry as geo
 from .board import CalibrationError
 from .steps import board_x_at_zero
+
+class InconsistentCalibration(CalibrationError):
+    """Neither the step-wise nor the joint solution fits the data: the calibration must be refused."""
+
 
 MAX_EVALUATIONS = 30
 VERBOSE = 0
@@ -232,8 +236,8 @@ def _fit_quality(res, start, n_corner_rows, sigma_corner, sigma_laser, laser_wei
 
 
 def _choose(joint: JointCalibration):
-    """Keeps the joint result only where it fits every kind of observation at least as well as the step-wise
-    start and within what sub-pixel measurement leaves; refuses when neither fits."""
+    """Keeps the joint result only where no kind of observation fits more than WORSE_BY worse than at the
+    step-wise start, and within what sub-pixel measurement leaves; refuses when neither fits."""
     joint.warnings = []
     if joint.outliers:
         joint.warnings.append("the joint refinement left out " + ", ".join(f"{v} {k}" for k, v in joint.outliers.items())
@@ -241,7 +245,7 @@ def _choose(joint: JointCalibration):
     start_ok = joint.start_rms_corner_px <= MAX_CORNER_RMS_PX and joint.start_rms_laser_px <= MAX_LASER_RMS_PX
     joint_ok = joint.rms_corner_px <= MAX_CORNER_RMS_PX and joint.rms_laser_px <= MAX_LASER_RMS_PX
     if not (start_ok or joint_ok):
-        raise CalibrationError(
+        raise InconsistentCalibration(
             f"the calibration does not fit its own data: corners {joint.rms_corner_px:.2f} px, laser points "
             f"{joint.rms_laser_px:.2f} px RMS after the joint refinement ({joint.start_rms_corner_px:.2f} and "
             f"{joint.start_rms_laser_px:.2f} px step-wise; sub-pixel data leaves under {MAX_CORNER_RMS_PX:g} px): a board "
@@ -255,11 +259,12 @@ def _choose(joint: JointCalibration):
                                                 f"points {joint.rms_laser_px:.2f} px RMS, more than sub-pixel data allows")
     elif worse:
         joint.kept, joint.reason = "stepwise", "the joint solution fits worse: " + "; ".join(worse)
-    elif not joint.converged:
-        joint.kept, joint.reason = "joint", (f"stopped after {joint.evaluations} evaluations before converging, but it fits "
-                                             "every kind of observation at least as well as the step-wise start")
     else:
-        joint.kept, joint.reason = "joint", "it fits every kind of observation at least as well as the step-wise start"
+        fits = (f"corners {joint.rms_corner_px:.3f} px against {joint.start_rms_corner_px:.3f}, laser points "
+                f"{joint.rms_laser_px:.3f} px against {joint.start_rms_laser_px:.3f} step-wise: no kind more than "
+                f"{WORSE_BY - 1:.0%} worse")
+        joint.kept, joint.reason = "joint", (fits if joint.converged else
+                                             f"stopped after {joint.evaluations} evaluations before converging; {fits}")
     if joint.kept == "stepwise":
         joint.warnings.append(f"the joint refinement was not kept ({joint.reason}); the step-wise values stand")
 

@@ -107,5 +107,5 @@ def test_the_joint_result_is_not_kept_when_it_fits_worse():
     assert any("not kept" in w for w in joint.warnings)
     joint.rms_laser_px, joint.rms_corner_px = 3.0, 2.0
     joint.start_rms_laser_px, joint.start_rms_corner_px = 4.0, 2.5
-    with pytest.raises(CalibrationError, match="does not fit its own data"):
+    with pytest.raises(refine.InconsistentCalibration, match="does not fit its own data"):
         refine._choose(joint)
