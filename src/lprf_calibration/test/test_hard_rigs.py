@@ -17,12 +17,23 @@ HONEST_SIGMAS = 4.0           # a true error beyond this many stated sigmas is a
 GOALS = {"normal_deg": 0.1, "distance_mm": 0.1, "axis_deg": 0.05, "axis_mm": 0.1}
 
 
-@pytest.fixture(scope="module", params=["diagonal_laser", "wide_line", "axis_toward_camera"])
-def hard_rig(request, tmp_path_factory):
-    drawn = preset(request.param, max_pixels=MAX_PIXELS)
-    out = tmp_path_factory.mktemp(request.param)
-    render_calibration_set(drawn.rig, out, log=lambda m: None, **drawn.plan.calibration_set_kwargs())
-    return request.param, out
+@pytest.fixture(scope="module")
+def render_preset(tmp_path_factory):
+    """Renders a named hard case once per module: name -> its session folder."""
+    done = {}
+
+    def render(name):
+        if name not in done:
+            drawn = preset(name, max_pixels=MAX_PIXELS)
+            done[name] = tmp_path_factory.mktemp(name)
+            render_calibration_set(drawn.rig, done[name], log=lambda m: None, **drawn.plan.calibration_set_kwargs())
+        return done[name]
+    return render
+
+
+@pytest.fixture(params=["diagonal_laser", "wide_line", "axis_toward_camera"])
+def hard_rig(request, render_preset):
+    return request.param, render_preset(request.param)
 
 
 def truth(folder):
@@ -56,7 +67,7 @@ def test_estimates_are_within_their_stated_uncertainty_and_misses_are_flagged(ha
               "axis_mm": table.warnings}
     for key, error in errors.items():
         if error > GOALS[key]:
-            assert any("uncertain" in w for w in warned[key]), (name, key, error, warned[key])
+            assert any("is uncertain" in w for w in warned[key]), (name, key, error, warned[key])
     # The joint result is kept only when it fits as well as its start, and says so.
     assert joint.kept in ("joint", "stepwise") and joint.reason
     if joint.kept == "joint":
@@ -64,12 +75,10 @@ def test_estimates_are_within_their_stated_uncertainty_and_misses_are_flagged(ha
         assert joint.rms_corner_px <= refine.WORSE_BY * joint.start_rms_corner_px
 
 
-def test_a_diagonal_line_uses_the_black_squares_and_keeps_every_pose(hard_rig):
+def test_a_diagonal_line_uses_the_black_squares_and_keeps_every_pose(render_preset):
     """The line along the board's diagonal crosses squares of one colour only: the laser-off-normalised
     image gives it on the black squares too, so no pose is dropped for lack of white-square points."""
-    name, out = hard_rig
-    if name != "diagonal_laser":
-        pytest.skip("the diagonal case only")
+    out = render_preset("diagonal_laser")
     _, laser, _, _ = calibrate(out)
     assert len(laser.pose_points) == 4, laser.warnings
     assert sum(p["surfaces"].get("black", 0) for p in laser.poses) > 100
@@ -77,7 +86,7 @@ def test_a_diagonal_line_uses_the_black_squares_and_keeps_every_pose(hard_rig):
     error = geo.angle_between_deg(np.array(truth(out / "laser")["laser_plane"]["normal"]), laser.normal)
     assert error <= HONEST_SIGMAS * laser.normal_std_deg
     if error > GOALS["normal_deg"]:
-        assert any("uncertain" in w for w in laser.warnings)
+        assert any("is uncertain" in w for w in laser.warnings)
 
 
 def test_a_small_board_is_refused_or_flagged_with_what_to_do(tmp_path):
@@ -95,7 +104,7 @@ def test_a_small_board_is_refused_or_flagged_with_what_to_do(tmp_path):
         return
     n_true = np.array(truth(tmp_path / "laser")["laser_plane"]["normal"])
     if geo.angle_between_deg(n_true, laser.normal) > GOALS["normal_deg"]:
-        assert any("uncertain" in w for w in laser.warnings)
+        assert any("is uncertain" in w for w in laser.warnings)
 
 
 def test_the_joint_result_is_not_kept_when_it_fits_worse():
