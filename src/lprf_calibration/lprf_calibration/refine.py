@@ -27,7 +27,7 @@ from scipy.sparse import lil_matrix
 
 from . import geometry as geo
 from .board import CalibrationError
-from .steps import board_x_at_zero
+from .steps import axis_at_table_top, board_x_at_zero
 
 class InconsistentCalibration(CalibrationError):
     """Neither the step-wise nor the joint solution fits the data: the calibration must be refused."""
@@ -199,11 +199,7 @@ def refine(camera, laser, table) -> JointCalibration:
     std["axis_direction_deg"] = float(np.degrees(np.hypot(sd[i_axis], sd[i_axis + 1])))
     std["axis_position_mm"] = float(np.hypot(sd[i_axis + 2], sd[i_axis + 3]) * 1000)
     # The axis point where it meets the table-top plane (the boards' faces), as in the step-wise estimate.
-    normals = np.array([-r[:, 2] for r, _ in table_poses])
-    plane_n = normals.mean(axis=0)
-    plane_n /= np.linalg.norm(plane_n)
-    plane_d = -float(np.mean([plane_n @ t for _, t in table_poses]))
-    point = p - a * (plane_n @ p + plane_d) / (plane_n @ a)
+    point, (plane_n, plane_d) = axis_at_table_top(table_poses, a, p)
     angles_deg = table.commanded_deg + geo.wrap_deg(np.degrees(angles) - table.commanded_deg)
     x_axis = board_x_at_zero(table_poses[0][0], a, table.first_angle_deg)
     fit = _fit_quality(res, start, n_corner_rows, sigma_corner, sigma_laser, laser_weights)

@@ -394,13 +394,18 @@ def axis_from_views(views, angles) -> tuple:
     if direction @ views[0].rotation[:, 2] > 0:   # the board's z points into the table; the axis points up
         direction = -direction
     y = geo.rotation_axis_point([r for r, _ in motions], [t for _, t in motions], direction)
-    # The table plane: the boards' faces (z_b = 0) averaged over the views; the axis point where they cross.
-    normals = np.array([-v.rotation[:, 2] for v in views])
+    point, table_plane = axis_at_table_top([(v.rotation, v.translation) for v in views], direction, y)
+    return direction, point, table_plane
+
+
+def axis_at_table_top(poses, direction, on_axis) -> tuple:
+    """The table plane, the boards' faces (z_b = 0) of the (rotation, translation) poses averaged, and the
+    point where the axis through `on_axis` meets it: (point, (n, d)), n pointing up."""
+    normals = np.array([-r[:, 2] for r, _ in poses])
     plane_n = normals.mean(axis=0)
     plane_n /= np.linalg.norm(plane_n)
-    plane_d = -float(np.mean([plane_n @ v.translation for v in views]))
-    point = y - direction * (plane_n @ y + plane_d) / (plane_n @ direction)
-    return direction, point, (plane_n, plane_d)
+    plane_d = -float(np.mean([plane_n @ t for _, t in poses]))
+    return on_axis - direction * (plane_n @ on_axis + plane_d) / (plane_n @ direction), (plane_n, plane_d)
 
 
 def _axis_intrinsic_spread(views, board, angles, direction, point, camera_matrix, distortion, intrinsic_std):
