@@ -23,19 +23,38 @@ def ros_env():
 
 
 class Processes:
-    def __init__(self, env):
-        self.env = env
-        self.running = []
+    """The test's processes. Each one's stderr (where ROS nodes log) goes to a file of its own in
+    `log_dir`, never to a pipe nobody reads (a chatty node would block on it); a failed test shows the
+    tail of every log (pytest_runtest_makereport below). stdout stays a pipe for the tests that read it."""
+
+    def __init__(self, env, log_dir):
+        self.env, self.log_dir = env, log_dir
+        self.running, self.logs = [], {}
 
     def start(self, *args, **kwargs):
-        proc = subprocess.Popen([sys.executable, *args], env=self.env, stdout=subprocess.PIPE,
-                                stderr=subprocess.PIPE, text=True, cwd=ROOT, **kwargs)
+        log = None
+        if "stderr" not in kwargs:
+            path = self.log_dir / f"{len(self.running):02d}_{Path(args[1] if args[0] == '-m' else args[0]).name}.log"
+            log = kwargs["stderr"] = path.open("w")
+        proc = subprocess.Popen([sys.executable, *args], env=self.env, stdout=kwargs.pop("stdout", subprocess.PIPE),
+                                text=True, cwd=ROOT, **kwargs)
+        if log:
+            log.close()       # the child holds its own descriptor
+            self.logs[proc] = path
         self.running.append(proc)
         return proc
 
-    def lprf(self, *args):
+    def log(self, proc) -> str:
+        """What the process wrote to stderr so far."""
+        return self.logs[proc].read_text(errors="replace")
+
+    def tails(self, lines=30) -> str:
+        return "\n".join(f"--- {' '.join(proc.args[1:4])} (exit {proc.poll()}), {path}:\n"
+                         + "\n".join(self.log(proc).splitlines()[-lines:]) for proc, path in self.logs.items())
+
+    def lprf(self, *args, **kwargs):
         """Starts `lprf ...` in the background."""
-        return self.start("-m", "lprf.cli", *args)
+        return self.start("-m", "lprf.cli", *args, **kwargs)
 
     def run_lprf(self, *args, timeout=120):
         """Runs `lprf ...` to its end; returns the CompletedProcess (text)."""
@@ -48,10 +67,19 @@ class Processes:
 
 
 @pytest.fixture
-def processes(ros_env):
-    procs = Processes(ros_env)
+def processes(ros_env, tmp_path_factory):
+    procs = Processes(ros_env, tmp_path_factory.mktemp("process_logs"))
     yield procs
     procs.stop_all()
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """A failed test's report carries the tail of each of its processes' logs: a CI run keeps nothing else."""
+    report = (yield).get_result()
+    processes = getattr(item, "funcargs", {}).get("processes")
+    if report.failed and isinstance(processes, Processes) and processes.logs:
+        report.sections.append(("process logs", processes.tails()))
 
 
 @pytest.fixture

@@ -143,8 +143,8 @@ def test_play_drain_into_recorder_loses_nothing(tmp_path, processes):
     out = tmp_path / "recorded"
     recorder = processes.lprf("bag", "record", "/cam/image", "/note", "-o", str(out), "--max-messages", "120")
     player = processes.lprf("bag", "play", str(source), "--drain", "--wait-for-subscribers", "1")
-    assert player.wait(120) == 0, player.stderr.read()
-    assert recorder.wait(60) == 0, recorder.stderr.read()
+    assert player.wait(120) == 0, processes.log(player)
+    assert recorder.wait(60) == 0, processes.log(recorder)
     assert "recorded 120 message(s)" in recorder.stdout.read()
     _same_messages(source, out)
     with RosbagsReader(out) as rb:
@@ -157,8 +157,8 @@ def test_record_keeps_up_with_5mp_at_14fps(tmp_path, processes):
     out = tmp_path / "recorded"
     recorder = processes.lprf("bag", "record", "/cam/image", "/note", "-o", str(out), "--max-messages", "56")
     player = processes.lprf("bag", "play", str(source), "--wait-for-subscribers", "1")
-    assert player.wait(120) == 0, player.stderr.read()
-    assert recorder.wait(60) == 0, recorder.stderr.read()
+    assert player.wait(120) == 0, processes.log(player)
+    assert recorder.wait(60) == 0, processes.log(recorder)
     _same_messages(source, out)
 
 
@@ -167,8 +167,8 @@ def test_committed_bag_replays_into_the_graph(tmp_path, processes):
     total = BagReader(COMMITTED_BAG).message_count
     recorder = processes.lprf("bag", "record", "-o", str(out), "--max-messages", str(total))  # every topic
     player = processes.lprf("bag", "play", str(COMMITTED_BAG), "--drain", "--wait-for-subscribers", "1")
-    assert player.wait(120) == 0, player.stderr.read()
-    assert recorder.wait(60) == 0, recorder.stderr.read()
+    assert player.wait(120) == 0, processes.log(player)
+    assert recorder.wait(60) == 0, processes.log(recorder)
     _same_messages(COMMITTED_BAG, out)
 
 
@@ -178,7 +178,7 @@ def test_topic_filter_and_loop(tmp_path, processes):
     recorder = processes.lprf("bag", "record", "/note", "/cam/image", "-o", str(out), "--max-messages", "12")
     player = processes.lprf("bag", "play", str(source), "--topics", "/note", "--loop", "--drain",
                             "--wait-for-subscribers", "1")
-    assert recorder.wait(60) == 0, recorder.stderr.read()
+    assert recorder.wait(60) == 0, processes.log(recorder)
     player.terminate()
     assert player.wait(30) == 0  # SIGTERM ends a looping player cleanly
     reader = BagReader(out)

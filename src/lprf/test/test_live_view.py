@@ -87,7 +87,7 @@ def matched_publisher(node, msg_type, topic, qos):
 
 
 def start_view(processes, *args):
-    proc = processes.lprf("live-view", "--port", "0", *args)
+    proc = processes.lprf("live-view", "--port", "0", *args, stderr=subprocess.PIPE)
     out = OutputLines(proc.stdout, proc.stderr)
     url = out.expect(r"on (ws://127\.0\.0\.1:\d+) \(open in Foxglove: Open connection → Foxglove WebSocket", 30,
                      seen_too=True).group(1)

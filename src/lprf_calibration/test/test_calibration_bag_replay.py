@@ -121,7 +121,7 @@ def test_bad_frames_on_the_topic_are_refused_with_the_reason(processes, ros_node
     assert [m.step for m in stored] == ["camera"] and len(stored[0].image.data) == 48
     node.terminate()
     node.wait(30)
-    log = node.stderr.read() + node.stdout.read()
+    log = processes.log(node) + node.stdout.read()
     for reason in ("step 'nonsense' is none of camera, laser, table", "needs its laser-off frame",
                    "needs its table angle"):
         assert reason in log, log

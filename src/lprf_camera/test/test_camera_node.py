@@ -146,7 +146,7 @@ def test_bad_configuration_exits_with_a_clear_message(processes, args, message):
     proc = processes.start("-m", "lprf_camera.node", "--ros-args", *args)
     assert proc.wait(30) == 2
     out = proc.stdout.read()
-    assert message in out and "Traceback" not in proc.stderr.read()
+    assert message in out and "Traceback" not in processes.log(proc)
 
 
 def test_folder_manifest_naming_missing_files(processes, ros_node, tmp_path):

@@ -25,7 +25,6 @@ def rig(tmp_path, processes, ros_node):
     node_proc.terminate()
     node_proc.wait(10)
     sim.close()
-    print(node_proc.stderr.read())  # shown by pytest when the test failed
 
 
 def test_home_move_90_and_state(rig):

@@ -39,14 +39,16 @@ def test_replayed_bag_lines_match_the_ground_truth(processes, ros_node, undistor
         time.sleep(0.05)  # graph discovery offers no event to wait on in rclpy
     player = processes.lprf("bag", "play", str(BAG), "--topics", "/lprf/camera_info", "/lprf/image_raw",
                             "--wait-for-subscribers", "1")
-    assert player.wait(120) == 0, player.stderr.read()
+    assert player.wait(120) == 0, processes.log(player)
     # Of 12: images travel best effort (sensor-data QoS), as from a camera.
     msgs = lines.wait_for_all(lambda m: len(m) >= 8, 60)
     truth = list(truths().values())
     errors = []
+    if undistort:   # the frames before camera_info arrived (another topic: no order) stay distorted; none after
+        flags = [m.undistorted for m in sorted(msgs, key=lambda m: m.frame_sequence) if len(m.u)]   # empty: no flag
+        assert flags[-1] and flags == sorted(flags), flags
     for msg in msgs:
         assert msg.image_width == 648 and msg.image_height == 486 and msg.scan_direction == LaserLine.SCAN_ROWS
-        assert msg.undistorted or not undistort or msg.frame_sequence == 1  # once camera_info has arrived
         u, v = np.array(msg.u), np.array(msg.v)
         if len(u) == 0:
             continue
