@@ -10,6 +10,7 @@
   <exec_depend>rclpy</exec_depend>
   <!-- the live view's and the bags' message types -->
   <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>action_msgs</exec_depend>
   <exec_depend>lprf_interfaces</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

@@ -8,10 +8,9 @@ import threading
 import time
 
 import rclpy
-from rclpy.action import ActionClient
 from rclpy.executors import SingleThreadedExecutor
 
-from lprf.action_client import ActionServerWatch
+from lprf.actions import RESEND_FOR_S, ActionServerWatch, ReliableActionClient, repeats_end_on_failure, unknown_goal
 from lprf.errors import LprfError
 
 _ids = itertools.count()
@@ -77,16 +76,16 @@ class Watch:
 
 
 class Actions:
-    """An action client on a node of its own, driven from the caller's thread: rclpy's action client is
-    not safe to call from one thread while another executor spins it. Feedback messages are kept, and
-    `on_feedback` (if set) sees each as it arrives."""
+    """An action client on a node of its own, spun from the caller's thread while it waits (its goal's
+    repeats go out from a thread of their own, under ReliableActionClient's lock). Feedback messages are
+    kept, and `on_feedback` (if set) sees each as it arrives."""
 
     def __init__(self, ros_node, action_type, name):
         self.name = name
         self.node = rclpy.create_node(f"lprf_actions_{os.getpid()}_{next(_ids)}", context=ros_node.context)
         self.executor = SingleThreadedExecutor(context=ros_node.context)
         self.executor.add_node(self.node)
-        self.client = ActionClient(self.node, action_type, name)
+        self.client = ReliableActionClient(self.node, action_type, name)
         self.feedback = []
         self.on_feedback = None
         self._server_watch = None     # of the goal in flight
@@ -111,15 +110,19 @@ class Actions:
         if self.on_feedback:
             self.on_feedback(message.feedback)
 
-    def send(self, goal, timeout=20):
+    def send(self, goal, timeout=RESEND_FOR_S):
         self._server_watch = ActionServerWatch(self.node, self.name)
-        handle = self._wait(self.client.send_goal_async(goal, feedback_callback=self._feedback), timeout)
+        with repeats_end_on_failure(self.client.send_goal_async(goal, feedback_callback=self._feedback)) as answer:
+            handle = self._wait(answer, timeout)
         if not handle.accepted:
             raise LprfError(f"{self.name} refused the goal")
         return handle
 
     def result(self, handle, timeout=60):
-        return self._wait(handle.get_result_async(), timeout).result
+        outcome = self._wait(handle.get_result_async(), timeout)
+        if unknown_goal(outcome):
+            raise LprfError(f"{self.name} does not hold the goal (it refused it)")
+        return outcome.result
 
     def spin_until(self, predicate, timeout):
         """Spins the client's node (feedback arrives) until predicate() holds; False on timeout."""

@@ -7,6 +7,10 @@ from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, Si
 
 from lprf.errors import LprfError
 
+# How long a node waits for a peer's service or action to appear: discovery takes seconds on a loaded
+# machine, just after the peers start.
+DISCOVERY_S = 15.0
+
 
 def run_node(node_class, name: str, threads: int = 3, args=None) -> int:
     return run_nodes(lambda: [node_class()], name, threads, args)

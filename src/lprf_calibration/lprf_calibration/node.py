@@ -30,9 +30,9 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.srv import SetCameraInfo
 from std_srvs.srv import Trigger
 
-from lprf.action_client import LockedActionClient
+from lprf.actions import RESEND_FOR_S, ReliableActionClient, repeats_end_on_failure, unknown_goal
 from lprf.errors import LprfError
-from lprf.node_main import run_node
+from lprf.node_main import DISCOVERY_S, run_node
 from lprf_camera.manifest import MANIFEST_NAME, Manifest, ManifestFrame, read_manifest
 from lprf_camera.ros_convert import camera_info_msg, image_array
 
@@ -77,7 +77,7 @@ class CalibrationNode(Node):
         clients = ReentrantCallbackGroup()
         self.capture = self.create_client(Capture, "/lprf/camera/capture", callback_group=clients)
         self.set_camera_info = self.create_client(SetCameraInfo, "/lprf/camera/set_camera_info", callback_group=clients)
-        self.rotate = LockedActionClient(self, RotateTable, "/lprf/table/rotate", callback_group=clients)
+        self.rotate = ReliableActionClient(self, RotateTable, "/lprf/table/rotate", callback_group=clients)
         self.create_service(CalibrateCamera, "/lprf/calibration/calibrate_camera", self._camera, callback_group=work)
         self.create_service(CalibrateLaserPlane, "/lprf/calibration/calibrate_laser_plane", self._laser, callback_group=work)
         self.create_service(CalibrateTableAxis, "/lprf/calibration/calibrate_table_axis", self._table, callback_group=work)
@@ -129,7 +129,7 @@ class CalibrationNode(Node):
     def _call(self, client, request, timeout):
         """A service call from inside a service callback (the client is in its own callback group);
         returns (reply or None, reason)."""
-        if not client.wait_for_service(timeout_sec=2.0):
+        if not client.wait_for_service(timeout_sec=DISCOVERY_S):
             return None, f"{client.srv_name} is not available"
         done = threading.Event()
         future = client.call_async(request)
@@ -195,7 +195,7 @@ class CalibrationNode(Node):
         response.rms_reprojection_px = result.rms_px
         response.per_image_error_px = list(result.per_image_px.values())
         response.images_used = list(result.per_image_px)
-        response.images_skipped = result.skipped
+        response.images_skipped = result.skipped + list(result.left_out)   # no board, or fitting far worse
         response.warnings = result.warnings
         response.coverage = list(result.coverage)
         return response
@@ -288,16 +288,19 @@ class CalibrationNode(Node):
         if len(angles_deg) < 3:
             raise LprfError(f"capture_angles_deg has {len(angles_deg)} angle(s); give at least 3 (better 8+), spread "
                             "over 90 degrees or more")
-        if not self.rotate.wait_for_server(timeout_sec=5.0):
+        if not self.rotate.wait_for_server(timeout_sec=DISCOVERY_S):
             raise LprfError("the table node's /lprf/table/rotate action is not available; start lprf_table")
         stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%S")
         folder = Path(self.get_parameter("session_dir").value) / f"table_{stamp}"
         for angle in angles_deg:
             goal = RotateTable.Goal(mode=RotateTable.Goal.ABSOLUTE, angle=float(np.radians(angle)))
-            handle = self._wait_future(self.rotate.send_goal_async(goal), 10.0, "the table did not accept the goal")
+            with repeats_end_on_failure(self.rotate.send_goal_async(goal)) as answer:
+                handle = self._wait_future(answer, RESEND_FOR_S, "the table did not accept the goal")
             if not handle.accepted:
                 raise LprfError(f"the table refused to turn to {angle:g} deg")
             outcome = self._wait_future(handle.get_result_async(), 120.0, f"the table did not reach {angle:g} deg")
+            if unknown_goal(outcome):
+                raise LprfError(f"the table does not hold the goal to turn to {angle:g} deg (it refused it)")
             if not outcome.result.success:
                 raise LprfError(f"turning the table to {angle:g} deg failed: {outcome.result.message}")
             self._store("table", self._capture_at_rest(angle, outcome.result.final_angle), folder)

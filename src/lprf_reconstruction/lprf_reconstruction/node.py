@@ -17,7 +17,7 @@ from lprf_interfaces.action import RotateTable, Scan
 from lprf_interfaces.msg import LaserLine, TableState
 from lprf_interfaces.srv import Evaluate, SaveScan
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
-from rclpy.action import ActionServer, CancelResponse
+from rclpy.action import CancelResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -25,9 +25,10 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profi
 from sensor_msgs.msg import PointCloud2, PointField
 from std_srvs.srv import SetBool
 
-from lprf.action_client import ActionServerWatch, LockedActionClient
+from lprf.actions import (RESEND_FOR_S, ActionServerWatch, ReliableActionClient, ReliableActionServer,
+                          repeats_end_on_failure, unknown_goal)
 from lprf.errors import LprfError
-from lprf.node_main import run_node
+from lprf.node_main import DISCOVERY_S, run_node
 from lprf_calibration.calibration_file import read_calibration
 from lprf_camera.ros_convert import seconds_from_stamp
 
@@ -129,10 +130,10 @@ class ReconstructionNode(Node):
         self._stream_thread = threading.Thread(target=self._spin_stream, name="reconstruction-stream", daemon=True)
         self._stream_thread.start()
         clients = ReentrantCallbackGroup()
-        self.rotate = LockedActionClient(self, RotateTable, "/lprf/table/rotate", callback_group=clients)
+        self.rotate = ReliableActionClient(self, RotateTable, "/lprf/table/rotate", callback_group=clients)
         self.set_laser = self.create_client(SetBool, "/lprf/camera/set_laser", callback_group=clients)
         # Reentrant: a second goal runs at once and is refused with the reason, instead of queueing silently.
-        ActionServer(self, Scan, "/lprf/scan", self._execute_scan, callback_group=ReentrantCallbackGroup(),
+        ReliableActionServer(self, Scan, "/lprf/scan", self._execute_scan, callback_group=ReentrantCallbackGroup(),
                      cancel_callback=lambda _: CancelResponse.ACCEPT)
         self.create_service(SaveScan, "/lprf/save_scan", self._save_scan, callback_group=clients)
         self.create_service(Evaluate, "/lprf/evaluate", self._evaluate, callback_group=MutuallyExclusiveCallbackGroup())
@@ -326,7 +327,7 @@ class ReconstructionNode(Node):
         if goal.output_path and not goal.output_path.endswith(".ply"):
             raise ReconstructionError(f"output_path '{goal.output_path}' must end in .ply")
         filters = self._filters()
-        if not self.rotate.wait_for_server(timeout_sec=5.0):
+        if not self.rotate.wait_for_server(timeout_sec=DISCOVERY_S):
             raise ReconstructionError("the table node's /lprf/table/rotate action is not available; start lprf_table")
         return model, filters
 
@@ -359,8 +360,8 @@ class ReconstructionNode(Node):
         table; a table fault aborts the scan with the table's reason."""
         goal = RotateTable.Goal(mode=RotateTable.Goal.ABSOLUTE, angle=float(angle), speed=float(speed))
         server = ActionServerWatch(self, "/lprf/table/rotate")
-        table = self._wait(self.rotate.send_goal_async(goal, feedback_callback=on_feedback), 10.0, "the table", handle,
-                           server)
+        with repeats_end_on_failure(self.rotate.send_goal_async(goal, feedback_callback=on_feedback)) as answer:
+            table = self._wait(answer, RESEND_FOR_S, "the table", handle, server)
         if not table.accepted:
             raise ScanAborted(f"the table refused to turn to {math.degrees(angle):.2f} deg")
         future = table.get_result_async()
@@ -370,6 +371,8 @@ class ReconstructionNode(Node):
             if handle.is_cancel_requested:
                 self._wait(table.cancel_goal_async(), 10.0, "the table's cancel")
             raise
+        if unknown_goal(outcome):
+            raise ScanAborted(f"the table does not hold the goal to turn to {math.degrees(angle):.2f} deg (it refused it)")
         if not outcome.result.success:
             raise ScanAborted(f"the table failed at {math.degrees(outcome.result.final_angle):.2f} deg: "
                               f"{outcome.result.message}")

@@ -13,12 +13,13 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from lprf_interfaces.action import RotateTable
 from lprf_interfaces.msg import TableState
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.action import ActionServer, CancelResponse
+from rclpy.action import CancelResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
+from lprf.actions import ReliableActionServer
 from lprf.node_main import run_node
 
 from .backend import FAULT_DISCONNECTED, FAULT_NONE, FAULT_STALL, TableError
@@ -84,7 +85,7 @@ class TableNode(Node):
         work = ReentrantCallbackGroup()
         self.create_service(Trigger, "/lprf/table/home", self._home, callback_group=work)
         self.create_service(Trigger, "/lprf/table/stop", self._stop, callback_group=work)
-        self.action = ActionServer(self, RotateTable, "/lprf/table/rotate", self._execute,
+        self.action = ReliableActionServer(self, RotateTable, "/lprf/table/rotate", self._execute,
                                    cancel_callback=lambda _: CancelResponse.ACCEPT, callback_group=work)
         self._try_connect()
         # The state is polled by a thread of its own on a fixed schedule: executor timers drift under load.

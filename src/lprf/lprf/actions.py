@@ -1,0 +1,206 @@
+"""rclpy action clients and servers whose goals are answered and run even on a loaded machine, and how
+a client tells that the action server it sent a goal to was replaced (restarted) or is gone.
+
+Three gaps in rclpy 7.1 and rmw_fastrtps close here:
+- The ActionClient sends a goal (or cancel, or result) request first and files its future after: a
+  response taken by another executor thread in between is dropped ("Ignoring unexpected goal response")
+  and that goal never answers. Here sending and filing happen under a lock, and a response is handled
+  only once no send is half done.
+- A server cannot send its answer when it has not yet matched the client's response reader 100 ms after
+  the request came (rmw_fastrtps: "client will not receive response"); just after start-up, on a loaded
+  machine, a goal's acceptance can be lost so. ReliableActionClient sends a goal not answered within
+  `resend_every_s` again under the same goal ID; the server answers a repeat of an ID it holds with a
+  refusal, and a refused repeat's goal is adopted (its result says STATUS_UNKNOWN when the server in fact
+  refused the goal).
+- When that answer cannot be sent, rclpy's ActionServer keeps the goal but never runs it: the adopted goal
+  would wait forever. ReliableActionServer runs it."""
+from __future__ import annotations
+
+import contextlib
+import threading
+import time
+import weakref
+
+from action_msgs.msg import GoalStatus
+from rclpy._rclpy_pybind11 import RCLError
+from rclpy.action import ActionClient, ActionServer
+from rclpy.action.client import ClientGoalHandle
+from rclpy.exceptions import InvalidHandle
+from rclpy.task import Future
+
+RESEND_EVERY_S = 2.0     # far above a loaded machine's answer time, so an answer in time is never repeated
+RESEND_FOR_S = 30.0      # then the caller's own timeout says the server does not answer
+
+
+class ReliableActionClient(ActionClient):
+    def __init__(self, *args, resend_every_s=RESEND_EVERY_S, resend_for_s=RESEND_FOR_S, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._filing = threading.Lock()
+        self._answering = threading.RLock()   # one answer per goal: its sends' responses are taken in turn
+        self.resend_every_s, self.resend_for_s = resend_every_s, resend_for_s
+        self._superseded = set()     # sequence numbers of sends whose goal was answered by another send
+
+    def send_goal_async(self, goal, feedback_callback=None, goal_uuid=None):
+        """A Future of the goal's handle, like rclpy's; the goal is sent again under its ID every
+        `resend_every_s` until one send is answered (for at most `resend_for_s`). A caller that stops
+        waiting cancels the Future, which ends the repeats."""
+        goal_id = goal_uuid or self._generate_random_uuid()
+        answer, sends = Future(), []
+
+        def answered(send):
+            with self._answering:
+                if answer.done() or send.cancelled():
+                    return
+                handle = send.result()
+                if not handle.accepted and len(sends) > 1:
+                    handle = self._adopt(goal_id)
+                answer.set_result(handle)
+                others = [other for other in sends if other is not send and not other.done()]
+                for other in others:
+                    self._supersede(other)
+
+        def send_once():
+            with self._filing:
+                send = super(ReliableActionClient, self).send_goal_async(goal, feedback_callback, goal_id)
+                sends.append(send)
+            send.add_done_callback(answered)
+
+        def resend():
+            deadline = time.monotonic() + self.resend_for_s
+            while not stop.wait(self.resend_every_s) and time.monotonic() < deadline:
+                try:
+                    send_once()
+                except (InvalidHandle, RCLError):    # the client's node or context is gone: nobody waits
+                    return
+
+        stop = threading.Event()
+        answer.add_done_callback(lambda _: stop.set())
+        send_once()
+        if not answer.done():
+            threading.Thread(target=resend, name="goal-resend", daemon=True).start()
+        return answer
+
+    def _adopt(self, goal_id):
+        """The handle of a goal whose repeat the server refused: the first send reached it and only its
+        answer was lost (or the server refused the goal; then the result's status is STATUS_UNKNOWN)."""
+        response = self._action_type.Impl.SendGoalService.Response(
+            accepted=True, stamp=self._node.get_clock().now().to_msg())
+        handle = ClientGoalHandle(self, goal_id, response)
+        self._goal_handles[bytes(goal_id.uuid)] = weakref.ref(handle)
+        return handle
+
+    def _supersede(self, send):
+        for sequence, pending in list(self._pending_goal_requests.items()):
+            if pending is send:
+                self._superseded.add(sequence)
+        send.cancel()
+
+    def _cancel_goal_async(self, *args, **kwargs):
+        with self._filing:
+            return super()._cancel_goal_async(*args, **kwargs)
+
+    def _get_result_async(self, *args, **kwargs):
+        with self._filing:
+            return super()._get_result_async(*args, **kwargs)
+
+    async def execute(self, taken_data):
+        with self._filing:     # a request sent just before its response arrived is filed by now
+            pass
+        goal = taken_data.pop("goal", None)
+        if goal is not None:
+            with self._answering:
+                sequence, response = goal
+                goal_id = self._goal_sequence_number_to_goal_id.get(sequence)
+                adopted = response.accepted and goal_id is not None and bytes(goal_id.uuid) in self._goal_handles
+                if sequence in self._superseded or adopted:     # a late answer: the goal has one
+                    self._superseded.discard(sequence)
+                    if adopted:
+                        self._supersede(self._pending_goal_requests[sequence])
+                else:
+                    await super().execute({"goal": goal})
+        if taken_data:
+            await super().execute(taken_data)
+
+
+@contextlib.contextmanager
+def repeats_end_on_failure(answer: Future):
+    """Around a wait on a goal's answer (ReliableActionClient.send_goal_async): a wait that fails cancels
+    the answer, which ends the goal's repeats (a restarted server would take one and run it)."""
+    try:
+        yield answer
+    except BaseException:
+        answer.cancel()
+        raise
+
+
+class ReliableActionServer(ActionServer):
+    """An ActionServer that runs a goal it accepted even when the acceptance could not be sent (the client
+    not matched yet): rclpy would keep such a goal without running it, and the client's repeat of its ID
+    (ReliableActionClient) would adopt a goal that never ends."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._handle = _AnswerFailureTolerant(self._handle, self._logger)
+
+
+class ActionHandleProxy:
+    """Stands in for an rclpy action server's rcl handle (`ActionServer._handle`) and passes everything to
+    it (`inner`); a subclass changes what it must."""
+
+    def __init__(self, handle):
+        self.inner = handle
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def __enter__(self):
+        return self.inner.__enter__()
+
+    def __exit__(self, *exc):
+        return self.inner.__exit__(*exc)
+
+
+class _AnswerFailureTolerant(ActionHandleProxy):
+    """A handle whose failure to send a goal's answer is logged, not raised."""
+
+    def __init__(self, handle, logger):
+        super().__init__(handle)
+        self._logger = logger
+
+    def send_goal_response(self, header, response):
+        try:
+            self.inner.send_goal_response(header, response)
+        except RCLError as exc:
+            self._logger.warning(f"a goal's answer could not be sent ({exc}); the goal runs, and the client's repeat "
+                                 "of its ID finds it")
+
+
+def unknown_goal(outcome) -> bool:
+    """Whether a goal's result (a GetResult response) says the server does not hold the goal: an adopted
+    goal the server had refused, or one it no longer keeps."""
+    return outcome.status == GoalStatus.STATUS_UNKNOWN
+
+
+def action_server_ids(node, action_name: str) -> set:
+    """The action servers of `action_name` in the graph, as the GIDs of their status publishers: a
+    restarted server has a new one, so a set that changed while a goal ran means its server is gone."""
+    return {bytes(p.endpoint_gid) for p in node.get_publishers_info_by_topic(f"{action_name}/_action/status")}
+
+
+class ActionServerWatch:
+    """Taken when a goal is sent: whether the action's servers changed since (the one the goal went to
+    restarted or vanished), which means the goal will never answer. The graph query costs more than a
+    waiter's other checks, so it runs at most every `every_s`."""
+
+    def __init__(self, node, action_name: str, every_s: float = 0.5):
+        self.node, self.action_name, self.every_s = node, action_name, every_s
+        self.ids = action_server_ids(node, action_name)
+        self._next_check = time.monotonic() + every_s
+        self._replaced = False
+
+    def replaced(self) -> bool:
+        now = time.monotonic()
+        if not self._replaced and now >= self._next_check:
+            self._next_check = now + self.every_s
+            self._replaced = action_server_ids(self.node, self.action_name) != self.ids
+        return self._replaced

@@ -1,0 +1,173 @@
+"""ReliableActionClient and ReliableActionServer, over DDS in this process, with goal answers that fail
+to be sent the way rmw_fastrtps fails them to a client it has not matched yet, or that come late: the goal
+still runs exactly once and the caller gets its handle, its feedback and its result; a goal the server
+refused says so. rclpy's own ActionServer never runs such a goal (the test says so, and fails when rclpy
+changes it)."""
+import threading
+import time
+
+import pytest
+import rclpy
+from lprf_interfaces.action import RotateTable
+from rclpy._rclpy_pybind11 import RCLError
+from rclpy.action import ActionServer, GoalResponse
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.executors import MultiThreadedExecutor
+
+from lprf.actions import (ActionHandleProxy, ReliableActionClient, ReliableActionServer, repeats_end_on_failure,
+                          unknown_goal)
+
+ACTION = "/test/rotate"
+
+
+class AnswerDropper(ActionHandleProxy):
+    """The first `drop` goal answers fail to be sent, as rmw_fastrtps fails them ("client will not receive
+    response"). It counts the answers asked for."""
+
+    def __init__(self, handle, drop):
+        super().__init__(handle)
+        self.drop, self.answers = drop, 0
+
+    def send_goal_response(self, header, response):
+        self.answers += 1
+        if self.drop > 0:
+            self.drop -= 1
+            raise RCLError("client will not receive response")
+        self.inner.send_goal_response(header, response)
+
+
+class Graph:
+    """A server node and a client node in this process, spun by a multi-threaded executor (as the
+    reconstruction node's client is)."""
+
+    def __init__(self, context, drop=0, refuse=False, first_answer_delay_s=0.0, server_class=ReliableActionServer):
+        self.goals, self.executions = [], []
+        self.server_node = rclpy.create_node("rotate_server", context=context)
+        self.client_node = rclpy.create_node("rotate_client", context=context)
+
+        def on_goal(goal):
+            self.goals.append(goal.angle)
+            if len(self.goals) == 1:
+                time.sleep(first_answer_delay_s)
+            return GoalResponse.REJECT if refuse else GoalResponse.ACCEPT
+
+        def execute(handle):
+            self.executions.append(handle.request.angle)
+            handle.publish_feedback(RotateTable.Feedback(angle=handle.request.angle / 2))
+            handle.succeed()
+            return RotateTable.Result(success=True, final_angle=handle.request.angle)
+
+        self.server = server_class(self.server_node, RotateTable, ACTION, execute, goal_callback=on_goal,
+                                   callback_group=ReentrantCallbackGroup())
+        if server_class is ReliableActionServer:
+            self.answers = self.server._handle.inner = AnswerDropper(self.server._handle.inner, drop)
+        else:
+            self.answers = self.server._handle = AnswerDropper(self.server._handle, drop)
+        self.client = ReliableActionClient(self.client_node, RotateTable, ACTION, resend_every_s=0.3)
+        self.executor = MultiThreadedExecutor(num_threads=4, context=context)
+        self.executor.add_node(self.server_node)
+        self.executor.add_node(self.client_node)
+        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.thread.start()
+        assert self.client.wait_for_server(timeout_sec=30)
+
+    def wait(self, future, timeout=30):
+        done = threading.Event()
+        future.add_done_callback(lambda _: done.set())
+        assert done.wait(timeout), "no answer"
+        return future.result()
+
+    def close(self):
+        self.executor.shutdown()
+        self.thread.join(10)
+
+
+@pytest.fixture
+def context(ros_env, monkeypatch):
+    monkeypatch.setenv("ROS_DOMAIN_ID", ros_env["ROS_DOMAIN_ID"])
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    yield context
+    rclpy.shutdown(context=context)
+
+
+@pytest.fixture
+def graph(context):
+    graphs = []
+
+    def make(**kwargs):
+        graphs.append(Graph(context, **kwargs))
+        return graphs[-1]
+    yield make
+    for made in graphs:
+        made.close()
+
+
+@pytest.mark.parametrize("drop", [0, 1, 2])
+def test_a_goal_whose_answers_are_lost_runs_once_and_answers(graph, drop):
+    g = graph(drop=drop)
+    feedback = []
+    handle = g.wait(g.client.send_goal_async(RotateTable.Goal(angle=1.5), feedback_callback=feedback.append))
+    assert handle.accepted
+    outcome = g.wait(handle.get_result_async())
+    assert not unknown_goal(outcome) and outcome.result.success and outcome.result.final_angle == 1.5
+    assert g.executions == [1.5]
+    assert len(g.goals) == 1            # the repeats were refused as duplicates, not run through the callback
+    assert [f.feedback.angle for f in feedback] == [0.75]
+
+
+def test_an_answer_in_time_is_not_repeated(graph):
+    g = graph()
+    handle = g.wait(g.client.send_goal_async(RotateTable.Goal(angle=0.5)))
+    g.wait(handle.get_result_async())
+    time.sleep(3 * g.client.resend_every_s)     # the time in which a repeat would have gone out
+    assert g.answers.answers == 1 and g.executions == [0.5]
+
+
+def test_a_late_answer_still_runs_the_goal_once(graph):
+    """The server holds the first send longer than the resend interval: the repeats are answered too
+    (refused as duplicates, or one accepted while the first is held, the first then refused), and the
+    goal runs once whichever send's answer the caller gets."""
+    g = graph(first_answer_delay_s=1.0)
+    handle = g.wait(g.client.send_goal_async(RotateTable.Goal(angle=2.0)))
+    assert handle.accepted
+    assert g.wait(handle.get_result_async()).result.final_angle == 2.0
+    deadline = time.monotonic() + 10
+    while g.answers.answers < 2 and time.monotonic() < deadline:   # the repeats, answered after the result
+        time.sleep(0.05)
+    assert g.answers.answers >= 2 and g.executions == [2.0]
+
+
+def test_a_refused_goal_whose_answer_was_lost_says_it_is_unknown(graph):
+    g = graph(drop=1, refuse=True)
+    handle = g.wait(g.client.send_goal_async(RotateTable.Goal(angle=1.0)))
+    outcome = g.wait(handle.get_result_async())
+    assert unknown_goal(outcome) and g.executions == []
+
+
+def test_a_refused_goal_answered_in_time_is_refused(graph):
+    g = graph(refuse=True)
+    handle = g.wait(g.client.send_goal_async(RotateTable.Goal(angle=1.0)))
+    assert not handle.accepted and g.executions == []
+
+
+def test_rclpys_own_server_never_runs_a_goal_whose_answer_failed(graph):
+    """What ReliableActionServer mends: rclpy keeps the goal and drops it on the floor. When this fails,
+    rclpy has changed, and ReliableActionServer may no longer be needed (or may run a goal twice)."""
+    g = graph(drop=1, server_class=ActionServer)
+    handle = g.wait(g.client.send_goal_async(RotateTable.Goal(angle=1.0)))   # adopted from the refused repeat
+    assert handle.accepted
+    done = threading.Event()
+    handle.get_result_async().add_done_callback(lambda _: done.set())
+    assert not done.wait(3.0) and g.executions == []
+
+
+def test_abandoning_the_answer_ends_the_repeats(graph):
+    g = graph(drop=100)                # no answer ever gets through
+    with pytest.raises(TimeoutError), repeats_end_on_failure(g.client.send_goal_async(RotateTable.Goal(angle=1.0))):
+        time.sleep(2.5 * g.client.resend_every_s)
+        raise TimeoutError("the caller's wait ends")
+    asked = g.answers.answers
+    time.sleep(3 * g.client.resend_every_s)
+    assert asked >= 2 and g.answers.answers == asked
