@@ -49,6 +49,19 @@ def fit_plane(points: np.ndarray) -> tuple:
     return n, d, s, vt
 
 
+def fit_plane_weighted(points, weights) -> tuple:
+    """Weighted total least squares (thesis Sec. 3.4's plane through the traced points, each point weighted
+    by the inverse variance of its distance to the plane): the normal is the eigenvector of the weighted
+    scatter matrix about the weighted centroid with the smallest eigenvalue. Returns (n, d) with d < 0."""
+    w = weights / weights.sum()
+    centre = w @ points
+    centred = points - centre
+    scatter = (centred * w[:, None]).T @ centred
+    n = np.linalg.eigh(scatter)[1][:, 0]
+    d = -float(n @ centre)
+    return (-n, -d) if d > 0 else (n, d)
+
+
 def relative_motion(r1, t1, r2, t2) -> tuple:
     """The rigid transformation from board pose O1 to O2 (Sec. 3.5): R = R2^-1 R1, t = R2^-1 (t1 - t2)."""
     r2_inv = r2.T

@@ -14,7 +14,7 @@ import numpy as np
 from lprf_tracker import TrackerConfig, detect
 
 from . import geometry as geo
-from .board import Board, CalibrationError, to_gray
+from .board import Board, CalibrationError, sampled_poses, to_gray
 
 MIN_LASER_POINTS_PER_POSE = 20
 MIN_LINE_ANGLE_DEG = 2.0      # laser lines of all poses within this of parallel: the plane is not determined
@@ -23,6 +23,8 @@ EDGE_CLEARANCE_SIGMAS = 3.0   # points this many line sigmas (on the board) from
                               # plain difference, from any albedo step) are left out
 OUTLIER_SCALES = 5.0          # a point farther off the plane than this many robust scales is an outlier
 MAX_POSE_OUTLIER_FRACTION = 0.5   # a pose losing more of its points than this has a wrong board pose: left out
+LEFT_OUT_FEW = "in a pose left out for too few points"
+LEFT_OUT_OFF_PLANE = "in a pose left out for most of its points off the plane"
 WARN_OUTLIER_FRACTION = 0.1
 # The fit RMS against the line's own width on the board (its Gaussian sigma in mm): sub-pixel tracking
 # leaves a small fraction of it; residuals of the width itself mean the poses or the camera model are wrong.
@@ -37,7 +39,7 @@ MIN_LINE_COVERAGE = 0.3       # a pose whose points span less of the board than 
 RANSAC_ITERATIONS = 300
 RANSAC_THRESHOLD_SIGMAS = 3.0   # line sigmas on the board: what the RANSAC start counts as on the plane
 EDGE_CLEARANCE_PX = 2.0       # normalised by the albedo: a square edge only disturbs where the lens blurs it
-MIN_AMBIENT_DN = 20.0         # the white squares in the laser-off frame: darker, the albedo is not divided out
+MIN_AMBIENT_DN = 8.0         # the white squares in the laser-off frame: darker, the albedo is not divided out
 MAX_ALBEDO_GAIN = 20.0
 BAND_SIGMAS = 4.0             # the normalised image is searched this many line sigmas (and a few px) around
 BAND_MARGIN_PX = 3.0          # the line found on the plain difference
@@ -57,6 +59,7 @@ class PoseObservation:
     line_sigma_mm: float      # the line's Gaussian sigma on the board
     line_extent_mm: float     # how much of the line lies on the board (its longest chord through the points)
     rejected: dict = field(default_factory=dict)   # reason -> count
+    note: str = ""            # why few points could be used, when the image says why (a dark board)
 
 
 @dataclass
@@ -77,7 +80,8 @@ class LaserPlaneCalibration:
     rejected: dict = field(default_factory=dict)   # reason -> count, over all poses
     poses: list = field(default_factory=list)      # per pose: name, points, inliers, rms, mean residual
     line_sigma_mm: float = 0.0
-    jackknife: dict = field(default_factory=dict)  # leave-one-pose-out spreads of the normal and the distance
+    jackknife: dict = field(default_factory=dict)  # the spreads behind the uncertainty: poses left out in turn,
+                                                  # from_board_poses, from_camera_model
 
     @property
     def residuals_mm(self) -> np.ndarray:
@@ -109,6 +113,11 @@ def observe_pose(view, board: Board, camera_matrix, distortion,
     on_board = board_mask(view, board, camera_matrix, distortion)
     normalised = albedo_normalised(view, on_board, config.channel, config.saturation)
     band = line_band(line) if normalised is not None else None
+    note = ""
+    if normalised is None and view.laser_off is not None and on_board.any():
+        note = (f"its white squares are {white_level(view, on_board, config.channel):.0f} DN in the laser-off frame, under "
+                f"the {MIN_AMBIENT_DN:g} DN the board's albedo can be divided out at, so the points near the squares' "
+                "edges and most of those on the black squares are lost: light the board more, or expose longer")
     std_scale = None
     if band is not None:
         # Then the albedo-normalised image, searched only in a band around that line: lifted by the gain,
@@ -164,7 +173,7 @@ def observe_pose(view, board: Board, camera_matrix, distortion,
     kept = points[keep]
     extent = float(np.max(np.linalg.norm(kept - kept[0], axis=1)) * 1000.0) if len(kept) else 0.0
     return PoseObservation(view.name, kept, uv[keep], std_px[keep], (moved - points)[keep], surface[keep],
-                           line_sigma_mm, extent, {k: v for k, v in rejected.items() if v})
+                           line_sigma_mm, extent, {k: v for k, v in rejected.items() if v}, note)
 
 
 def line_band(line) -> np.ndarray | None:
@@ -216,19 +225,25 @@ def albedo_normalised(view, mask, channel="auto", saturation=255):
     from lprf_tracker.core import to_intensity
     if view.laser_off is None:
         return None
-    on = to_intensity(view.image, channel).astype(np.float32)
-    off = to_intensity(view.laser_off, channel).astype(np.float32)
     if not mask.any():
         return None
-    white = float(np.percentile(off[mask], 90))
+    white = white_level(view, mask, channel)
     if white < MIN_AMBIENT_DN:
         return None
+    on = to_intensity(view.image, channel).astype(np.float32)
+    off = to_intensity(view.laser_off, channel).astype(np.float32)
     # Off the board nothing is divided out: the background is not the board's surface.
     gain = np.where(mask, np.clip(white / np.maximum(off, 1.0), 0.0, MAX_ALBEDO_GAIN), 0.0)
     normalised = np.clip(np.rint((on - off) * gain), 0, 255)
     # A pixel clipped in the laser-on frame stays clipped, so that the tracker leaves it out of its fit.
     normalised[on >= saturation] = 255
     return normalised.astype(np.uint8), gain
+
+
+def white_level(view, mask, channel="auto") -> float:
+    """The board's white level (DN) in the laser-off frame: the 90th percentile over the board."""
+    from lprf_tracker.core import to_intensity
+    return float(np.percentile(to_intensity(view.laser_off, channel)[mask], 90))
 
 
 def difference_noise(view) -> float:
@@ -262,19 +277,6 @@ def plane_std_mm(normal, std_px, motion) -> np.ndarray:
     return np.maximum(std_px * np.abs(motion @ normal), 1e-9) * 1000.0
 
 
-def fit_plane_weighted(points, weights) -> tuple:
-    """Weighted total least squares (thesis Sec. 3.4's plane through the traced points, each point weighted
-    by the inverse variance of its distance to the plane): the normal is the eigenvector of the weighted
-    scatter matrix about the weighted centroid with the smallest eigenvalue. Returns (n, d) with d < 0."""
-    w = weights / weights.sum()
-    centre = w @ points
-    centred = points - centre
-    scatter = (centred * w[:, None]).T @ centred
-    n = np.linalg.eigh(scatter)[1][:, 0]
-    d = -float(n @ centre)
-    return (-n, -d) if d > 0 else (n, d)
-
-
 def robust_plane(points, pose_of_point, std_px, motion, line_sigma_m, rng) -> tuple:
     """RANSAC (3 points from two poses at least, threshold from the line's noise) for a start free of gross
     errors, then iteratively reweighted TLS with Tukey's biweight on the normalised residuals: each residual
@@ -299,7 +301,7 @@ def robust_plane(points, pose_of_point, std_px, motion, line_sigma_m, rng) -> tu
             best, best_count = (normal, -float(normal @ sample[0])), count
     n, d = best
     inliers = np.abs(points @ n + d) < threshold
-    n, d = fit_plane_weighted(points[inliers], np.ones(int(inliers.sum())))
+    n, d = geo.fit_plane_weighted(points[inliers], np.ones(int(inliers.sum())))
     point_sigma = plane_std_mm(n, std_px, motion) / 1000.0
     for _ in range(10):
         residual = points @ n + d
@@ -307,7 +309,7 @@ def robust_plane(points, pose_of_point, std_px, motion, line_sigma_m, rng) -> tu
         u = residual / (OUTLIER_SCALES * sigma)
         tukey = np.where(np.abs(u) < 1, (1 - u ** 2) ** 2, 0.0)
         new_inliers = tukey > 0
-        n_new, d_new = fit_plane_weighted(points[new_inliers], (tukey / sigma ** 2)[new_inliers])
+        n_new, d_new = geo.fit_plane_weighted(points[new_inliers], (tukey / sigma ** 2)[new_inliers])
         converged = (geo.angle_between_deg(n_new, n) < 1e-7 and abs(d_new - d) < 1e-9
                      and np.array_equal(new_inliers, inliers))
         n, d, inliers = n_new, d_new, new_inliers
@@ -349,16 +351,17 @@ def plane_uncertainty(points, weights, normal, d, sigma2_unit) -> tuple:
 def calibrate_laser_plane(viewset, camera_matrix, distortion, tracker: TrackerConfig | None = None,
                           seed: int = 0, intrinsic_std=None) -> LaserPlaneCalibration:
     """Thesis Sec. 3.4 made robust: the board's pose by PnP, the line's points on the board (observe_pose),
-    one robust weighted plane through all poses' points (robust_plane), its uncertainty (formal, or the
-    spread when each pose is left out in turn where that is larger, combined with what the camera model's
-    uncertainty `intrinsic_std` moves it by), and the checks that refuse or warn when the fit is out of line
-    with the line's width and the board's size."""
+    one robust weighted plane through all poses' points (robust_plane), its uncertainty (the largest of the
+    formal one, the spread when each pose is left out in turn and the spread when every board pose moves by
+    its own uncertainty, combined with what the camera model's uncertainty `intrinsic_std` moves it by), and
+    the checks that refuse or warn when the fit is out of line with the line's width and the board's size."""
     from .steps import detect_boards, solve_pose
     if viewset.board.charuco:
         raise CalibrationError(f"{viewset.folder}: the laser step needs a plain chessboard (pattern: chessboard); "
                                "ChArUco markers in the white squares break up the laser line's profile")
     warnings = []
     views = detect_boards(viewset, warnings)
+    left_out = []   # why each pose was left out, for a refusal
     observations, used = [], []
     rejected = {}
     for view in views:
@@ -367,13 +370,22 @@ def calibrate_laser_plane(viewset, camera_matrix, distortion, tracker: TrackerCo
         for reason, count in obs.rejected.items():
             rejected[reason] = rejected.get(reason, 0) + count
         if len(obs.points) < MIN_LASER_POINTS_PER_POSE:
-            warnings.append(f"{view.name}: only {len(obs.points)} laser point(s) on the board away from its edges; pose "
-                            "left out (is the laser line on the board, and the laser on in this image?)")
+            reasons = ", ".join(f"{count} {reason}" for reason, count in
+                                sorted(obs.rejected.items(), key=lambda item: -item[1])[:2])
+            left_out.append(f"{view.name}: only {len(obs.points)} laser point(s) on the board away from its edges "
+                            f"({reasons or 'no line found'}); pose left out: "
+                            + (obs.note or "is the laser line on the board, and the laser on in this image?"))
+            warnings.append(left_out[-1])
+            if len(obs.points):
+                rejected[LEFT_OUT_FEW] = rejected.get(LEFT_OUT_FEW, 0) + len(obs.points)
             continue
         obs.name = view.name if view.name not in [o.name for o in observations] else f"{view.name} ({len(used) + 1})"
         observations.append(obs)
         used.append(view)
-    _require_poses(used, viewset)
+    dark = [o for o in observations if o.note]
+    if dark:
+        warnings.append(f"{', '.join(o.name for o in dark[:5])}: {dark[0].note}")
+    _require_poses(used, viewset, warnings[:1] if viewset.skipped else [], left_out)
     rng = np.random.default_rng(seed)
     for _ in range(len(observations)):
         points = np.vstack([o.points for o in observations])
@@ -386,11 +398,13 @@ def calibrate_laser_plane(viewset, camera_matrix, distortion, tracker: TrackerCo
         worst = int(np.argmax(lost))
         if lost[worst] <= MAX_POSE_OUTLIER_FRACTION:
             break
-        warnings.append(f"{observations[worst].name}: {lost[worst]:.0%} of its laser points lie off the plane the other "
+        left_out.append(f"{observations[worst].name}: {lost[worst]:.0%} of its laser points lie off the plane the other "
                         "poses agree on; pose left out (its board pose is wrong: blur, a reflection, or the board moved "
                         "between the laser-off and laser-on frames)")
+        warnings.append(left_out[-1])
+        rejected[LEFT_OUT_OFF_PLANE] = rejected.get(LEFT_OUT_OFF_PLANE, 0) + len(observations[worst].points)
         del observations[worst], used[worst]
-        _require_poses(used, viewset)
+        _require_poses(used, viewset, warnings[:1] if viewset.skipped else [], left_out)
     outliers = int(np.sum(~inliers))
     if outliers:
         rejected[f"off the plane (> {OUTLIER_SCALES:g} robust scales)"] = outliers
@@ -406,8 +420,12 @@ def calibrate_laser_plane(viewset, camera_matrix, distortion, tracker: TrackerCo
     sigma2_unit = float(np.sum(weights * residual ** 2) / dof)
     normal_std, distance_std = plane_uncertainty(pts, weights, n, d, sigma2_unit)
     jackknife = _leave_one_pose_out(pts, kept_poses, weights, n, d)
-    normal_std_deg = max(np.degrees(normal_std), jackknife.get("normal_deg", 0.0))
-    distance_std_mm = max(distance_std * 1000.0, jackknife.get("distance_mm", 0.0))
+    poses_spread = _board_pose_spread(used, viewset.board, camera_matrix, distortion, weights, n, d, rng)
+    jackknife["from_board_poses"] = poses_spread
+    # The larger, not the sum: the formal figure's common sigma already carries the poses' errors as noise
+    # shared by the points; leaving poses out and moving them by their corners' noise measure that error again.
+    normal_std_deg = max(np.degrees(normal_std), jackknife.get("normal_deg", 0.0), poses_spread["normal_deg"])
+    distance_std_mm = max(distance_std * 1000.0, jackknife.get("distance_mm", 0.0), poses_spread["distance_mm"])
     model = _plane_intrinsic_spread(used, viewset.board, n, d, weights, camera_matrix, distortion, intrinsic_std)
     if model is not None:
         jackknife["from_camera_model"] = {"normal_deg": float(model[0]), "distance_mm": float(model[1])}
@@ -427,14 +445,24 @@ def calibrate_laser_plane(viewset, camera_matrix, distortion, tracker: TrackerCo
     result = LaserPlaneCalibration(n, float(d), fit_rms_mm, float(normal_std_deg), float(distance_std_mm), pts, kept_poses,
                                    used, pose_points, list(viewset.skipped), warnings, viewset.board, sigma_mm, rejected,
                                    poses, line_sigma_mm, jackknife)
-    _check_plane(result, viewset, outliers, len(points))
+    try:
+        _check_plane(result, viewset, outliers, len(points))
+    except CalibrationError as exc:
+        if not dark:
+            raise
+        raise CalibrationError(f"{exc}. Likely cause: {', '.join(o.name for o in dark[:5])}: {dark[0].note}") from None
     return result
 
 
-def _require_poses(used, viewset):
+def _require_poses(used, viewset, not_found, left_out):
+    """Refuses fewer than two poses, with why: the images without a board (`not_found`, the warning) and
+    the poses left out (the last three reasons, the latest first)."""
     if len(used) < 2:
+        why = list(not_found) + left_out[::-1][:3]
+        more = f"; and {len(left_out) - 3} pose(s) more" if len(left_out) > 3 else ""
         raise CalibrationError(f"{len(used)} usable laser pose(s) in {viewset.folder}; the laser plane needs at least 2 "
-                               "(better 3-5) board poses with the laser line across the board, tilted differently")
+                               "(better 3-5) board poses with the laser line across the board, tilted differently"
+                               + (f". Why: {'; '.join(why)}{more}" if why else ""))
 
 
 def _plane_intrinsic_spread(views, board, n, d, weights, camera_matrix, distortion, intrinsic_std):
@@ -450,12 +478,37 @@ def _plane_intrinsic_spread(views, board, n, d, weights, camera_matrix, distorti
             solve_pose(moved, board, k, dist)
             bn, bd = geo.board_plane(moved.rotation, moved.translation)
             points.append(geo.intersect_rays_with_plane(geo.rays(v.laser_uv, k, dist), bn, bd))
-        nk, dk = fit_plane_weighted(np.vstack(points), weights)
-        if nk @ n < 0:
-            nk, dk = -nk, -dk
-        return [np.degrees(nk @ e1), np.degrees(nk @ e2), (dk - d) * 1000.0]
+        tilt1, tilt2, shift = _plane_moved(np.vstack(points), weights, n, d, (e1, e2))
+        return [np.degrees(tilt1), np.degrees(tilt2), shift * 1000.0]
     spread = intrinsic_spread(estimate, camera_matrix, distortion, intrinsic_std)
     return None if spread is None else (float(np.hypot(spread[0], spread[1])), float(spread[2]))
+
+
+def _plane_moved(points, weights, n, d, basis) -> tuple:
+    """The weighted plane through `points` against the plane (n, d): its normal's tilts along the two
+    `basis` directions (rad) and its shift in d (m), the normal taken on the side of n."""
+    nk, dk = geo.fit_plane_weighted(points, weights)
+    if nk @ n < 0:
+        nk, dk = -nk, -dk
+    return nk @ basis[0], nk @ basis[1], dk - d
+
+
+def _board_pose_spread(views, board, camera_matrix, distortion, weights, n, d, rng) -> dict:
+    """How far the plane moves (normal deg, distance mm) when every board pose moves by its own uncertainty
+    (board.sampled_poses): the error a pose's corners leave in all of its points alike, which the points'
+    scatter about the plane does not show when the poses are few. The points are the views' inliers
+    (laser_uv), in the order of `weights`."""
+    rays = [geo.rays(v.laser_uv, camera_matrix, distortion) for v in views]
+    e1, e2 = geo.perpendicular_basis(n)
+    tilts, shifts = [], []
+    for poses in sampled_poses(views, board, camera_matrix, distortion, rng):
+        points = np.vstack([geo.intersect_rays_with_plane(r, *geo.board_plane(rotation, translation))
+                            for r, (rotation, translation) in zip(rays, poses)])
+        *tilt, shift = _plane_moved(points, weights, n, d, (e1, e2))
+        tilts.append(tilt)
+        shifts.append(shift)
+    return {"normal_deg": float(np.degrees(np.sqrt(np.sum(np.var(tilts, axis=0))))),
+            "distance_mm": float(np.std(shifts) * 1000.0)}
 
 
 def _leave_one_pose_out(points, pose_of_point, weights, n, d) -> dict:
@@ -468,11 +521,9 @@ def _leave_one_pose_out(points, pose_of_point, weights, n, d) -> dict:
     e1, e2 = geo.perpendicular_basis(n)
     for k in poses:
         keep = pose_of_point != k
-        nk, dk = fit_plane_weighted(points[keep], weights[keep])
-        if nk @ n < 0:
-            nk, dk = -nk, -dk
-        tilts.append([nk @ e1, nk @ e2])
-        shifts.append(dk - d)
+        *tilt, shift = _plane_moved(points[keep], weights[keep], n, d, (e1, e2))
+        tilts.append(tilt)
+        shifts.append(shift)
     tilts, shifts = np.array(tilts), np.array(shifts)
     factor = (len(poses) - 1) / len(poses)
     normal = np.sqrt(factor * np.sum((tilts - tilts.mean(0)) ** 2))
@@ -480,6 +531,49 @@ def _leave_one_pose_out(points, pose_of_point, weights, n, d) -> dict:
     moved = np.hypot(tilts[:, 0], tilts[:, 1])
     return {"normal_deg": float(np.degrees(normal)), "distance_mm": float(distance * 1000.0),
             "most_influential_pose": int(poses[int(np.argmax(moved))]), "its_tilt_deg": float(np.degrees(moved.max()))}
+
+
+def _undetermined_advice(cal: LaserPlaneCalibration) -> str:
+    """What to retake for an undetermined plane: the camera step when the camera model's own uncertainty
+    moves the plane by more than the limit, the laser poses when what they leave is over it (both may be),
+    and otherwise the larger of the two."""
+    model_deg = cal.jackknife.get("from_camera_model", {}).get("normal_deg", 0.0)
+    poses_deg = float(np.sqrt(max(cal.normal_std_deg ** 2 - model_deg ** 2, 0.0)))
+    camera = (f"the camera model's uncertainty alone moves it by {model_deg:.2f} deg: calibrate the camera better "
+              "first (more views, the board tilted 20-40 deg in different directions and reaching the image "
+              "corners), then re-run this step")
+    poses = (f"the laser poses leave {poses_deg:.2f} deg: take 4 or more poses with the line across the whole board, "
+             "tilted 20-40 deg apart, and a board that fills more of the image")
+    over = [text for part, text in ((model_deg, camera), (poses_deg, poses)) if part > REFUSE_NORMAL_STD_DEG]
+    return "; and ".join(over) if over else (camera if model_deg > poses_deg else poses)
+
+
+def _residual_split(cal: LaserPlaneCalibration) -> tuple:
+    """The fit's residuals (mm RMS, unweighted) split in two: each pose's scatter about a quadratic trend
+    along its own line (how well the line's centre is found in the image) and those trends (how far the
+    poses' lines sit off one plane, tilted or bent: wrong board poses, or a camera model whose distortion
+    is wrong)."""
+    scatter, trend = [], []
+    for pts in cal.pose_points.values():
+        residual = pts @ cal.normal + cal.d
+        centred = pts - pts.mean(axis=0)
+        along = centred @ np.linalg.svd(centred, full_matrices=False)[2][0]
+        fitted = np.polyval(np.polyfit(along, residual, 2), along)
+        scatter.append(residual - fitted)
+        trend.append(fitted)
+    return tuple(float(np.sqrt(np.mean(np.concatenate(part) ** 2)) * 1000.0) for part in (scatter, trend))
+
+
+def _misfit_cause(cal: LaserPlaneCalibration) -> str:
+    scatter_mm, trend_mm = _residual_split(cal)
+    split = (f"the points scatter {scatter_mm:.3f} mm RMS about each pose's own line, and the poses' lines lie "
+             f"{trend_mm:.3f} mm RMS off one plane (unweighted): ")
+    if scatter_mm >= trend_mm:
+        return split + ("the line's centre is found poorly (a faint, wide or speckled line, saturation, or "
+                        "reflections); raise the laser's power or the exposure if the line is faint, lower them if it "
+                        "saturates, focus the laser to a thinner line, or bring the camera closer")
+    return split + ("the board poses or the camera model are wrong; re-run the camera step, and check that the board "
+                    "did not move between the laser-off and laser-on frames")
 
 
 def _check_plane(cal: LaserPlaneCalibration, viewset, outliers, total):
@@ -502,9 +596,7 @@ def _check_plane(cal: LaserPlaneCalibration, viewset, outliers, total):
     limit = min(REFUSE_RMS_OF_LINE_SIGMA * cal.line_sigma_mm, REFUSE_RMS_MM)
     if cal.fit_rms_mm > limit:
         raise CalibrationError(f"the laser plane fit leaves {cal.fit_rms_mm:.3f} mm RMS, against a line {cal.line_sigma_mm:.3f} "
-                               f"mm wide (sigma) on the board (limit {limit:.3f} mm): the board poses or the camera model "
-                               "are wrong; re-run the camera step, and check that the board did not move between the "
-                               "laser-off and laser-on frames")
+                               f"mm wide (sigma) on the board (limit {limit:.3f} mm): {_misfit_cause(cal)}")
     warnings = cal.warnings
     if cal.fit_rms_mm > WARN_RMS_OF_LINE_SIGMA * cal.line_sigma_mm:
         warnings.append(f"the laser plane fit RMS {cal.fit_rms_mm:.4f} mm is {cal.fit_rms_mm / cal.line_sigma_mm:.0%} of the "
@@ -519,8 +611,7 @@ def _check_plane(cal: LaserPlaneCalibration, viewset, outliers, total):
     if cal.normal_std_deg > REFUSE_NORMAL_STD_DEG:
         raise CalibrationError(f"the laser plane is undetermined: its normal is uncertain by {cal.normal_std_deg:.2f} deg "
                                f"(limit {REFUSE_NORMAL_STD_DEG:g}) over {len(cal.pose_points)} pose(s) and {len(cal.points)} "
-                               "points; take 4 or more poses with the line across the whole board, tilted 20-40 deg "
-                               "apart, and a board that fills more of the image")
+                               f"points; {_undetermined_advice(cal)}")
     if cal.normal_std_deg > WARN_NORMAL_STD_DEG or cal.distance_std_mm > WARN_DISTANCE_STD_MM:
         jk = cal.jackknife
         culprit = (f"; leaving out {cal.poses[jk['most_influential_pose']]['name']} tilts it by {jk['its_tilt_deg']:.3f} deg"
@@ -540,7 +631,8 @@ def laser_section(cal: LaserPlaneCalibration) -> dict:
     return {"normal": cal.normal.tolist(), "d_m": cal.d, "fit_rms_mm": cal.fit_rms_mm,
             "normal_std_deg": cal.normal_std_deg, "distance_std_mm": cal.distance_std_mm,
             "line_sigma_mm": cal.line_sigma_mm, "poses": {p["name"]: p for p in cal.poses},
-            "rejected_points": cal.rejected, "images_skipped": cal.skipped, "warnings": cal.warnings}
+            "rejected_points": cal.rejected, "images_skipped": cal.skipped, "warnings": cal.warnings,
+            "uncertainty_sources": cal.jackknife}
 
 
 def laser_summary(cal: LaserPlaneCalibration) -> str:

@@ -269,6 +269,16 @@ def _robust_sigma(values):
     return float(max(1.4826 * np.median(np.abs(values - np.median(values))), 1e-6))
 
 
+def stated_std(joint_std: dict, stepwise: dict) -> dict:
+    """Each joint standard deviation, or the step-wise one where that is larger (`stepwise` as apply_joint
+    keeps it: intrinsic_std, laser_plane, table_axis.std)."""
+    before = dict(stepwise.get("intrinsic_std") or {})
+    laser, axis = stepwise.get("laser_plane") or {}, (stepwise.get("table_axis") or {}).get("std") or {}
+    before.update({"plane_normal_deg": laser.get("normal_std_deg"), "plane_d_mm": laser.get("distance_std_mm"),
+                   "axis_direction_deg": axis.get("direction_deg"), "axis_position_mm": axis.get("position_mm")})
+    return {key: float(max(value, before.get(key) or 0.0)) for key, value in joint_std.items()}
+
+
 def apply_joint(calibration, joint: JointCalibration, camera_result):
     """Replaces the step-wise camera model, plane and axis of a Calibration with the jointly refined ones,
     keeping the step-wise values and the uncertainties beside them; where the step-wise values were kept
@@ -282,21 +292,37 @@ def apply_joint(calibration, joint: JointCalibration, camera_result):
         return
     stepwise = {"camera_matrix": calibration.camera["camera_matrix"],
                 "distortion_coefficients": calibration.camera["distortion_coefficients"],
-                "laser_plane": {k: calibration.lprf["laser_plane"][k] for k in ("normal", "d_m")},
-                "table_axis": {k: calibration.lprf["table_axis"][k] for k in ("point_m", "direction")}}
+                "intrinsic_std": calibration.lprf["camera"].get("intrinsic_std"),
+                "laser_plane": {k: calibration.lprf["laser_plane"].get(k)
+                                for k in ("normal", "d_m", "normal_std_deg", "distance_std_mm", "uncertainty_sources")},
+                "table_axis": {k: calibration.lprf["table_axis"].get(k) for k in ("point_m", "direction", "std")}}
     k = joint.camera_matrix
     calibration.camera.update(camera_result.camera_dict(calibration.camera.get("camera_name", "lprf_camera")))
     calibration.camera["camera_matrix"] = k.tolist()
     calibration.camera["distortion_coefficients"] = joint.distortion.tolist()
     calibration.camera["projection_matrix"] = np.hstack([k, np.zeros((3, 1))]).tolist()
+    # Stated: the larger of the joint covariance's sigma and the step-wise one. The covariance alone claimed
+    # too much (errors over it: median 1.2-1.6, up to 3.1, on the random rigs; over the larger 0.5-0.8, up to 2.1).
+    stated = stated_std(joint.std, stepwise)
+    calibration.lprf["camera"]["intrinsic_std"] = {name: stated[name] for name in INTRINSICS}
     calibration.lprf["laser_plane"].update({"normal": joint.plane_normal.tolist(), "d_m": joint.plane_d,
-                                            "normal_std_deg": joint.std["plane_normal_deg"],
-                                            "distance_std_mm": joint.std["plane_d_mm"]})
+                                            "normal_std_deg": stated["plane_normal_deg"],
+                                            "distance_std_mm": stated["plane_d_mm"],
+                                            "uncertainty_sources": {
+                                                "joint_refinement": {"normal_deg": joint.std["plane_normal_deg"],
+                                                                     "distance_mm": joint.std["plane_d_mm"]},
+                                                "stepwise": stepwise["laser_plane"].get("uncertainty_sources")}})
     n, d = joint.table_plane
     calibration.lprf["table_axis"].update({"point_m": joint.axis_point.tolist(), "direction": joint.axis_direction.tolist(),
                                            "x_axis_at_zero": joint.x_axis.tolist(),
                                            "table_plane": {"normal": n.tolist(), "d_m": d},
-                                           "recovered_deg": joint.angles_deg.tolist()})
+                                           "recovered_deg": joint.angles_deg.tolist(),
+                                           "std": {"direction_deg": stated["axis_direction_deg"],
+                                                   "position_mm": stated["axis_position_mm"],
+                                                   "from_joint_refinement": {
+                                                       "direction_deg": joint.std["axis_direction_deg"],
+                                                       "position_mm": joint.std["axis_position_mm"]},
+                                                   "stepwise": stepwise["table_axis"].get("std")}})
     calibration.update("joint_refinement", {**record, "stepwise": stepwise})
 
 

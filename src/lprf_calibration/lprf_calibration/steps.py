@@ -11,15 +11,20 @@ import numpy as np
 
 from lprf_camera.manifest import read_manifest
 from . import geometry as geo
-from .board import Board, CalibrationError, edge_width_px, find_corners
+from .board import Board, CalibrationError, edge_width_px, find_corners, sampled_poses
 
 MIN_CAMERA_VIEWS = 6          # 9 intrinsic parameters + 6 per view: fewer views leave the distortion unstable
 RECOMMENDED_CAMERA_VIEWS = 12
+OUTLIER_VIEW_RATIO = 2.5      # a view whose corners fit worse than this times the median view's is left out
+CALIBRATION_RESTARTS = 4   # OpenCV's solver started again from its own result, at most this often
+RESTART_GAIN = 1e-3        # while a restart lowers the RMS by more than this fraction
 MIN_AXIS_ROTATION_DEG = 5.0   # pairs of table views closer than this carry no axis information
 RECOMMENDED_TABLE_VIEWS = 8
 WARN_AXIS_DIRECTION_STD_DEG = 0.02   # the goals (0.05 deg, 0.1 mm) over 2.5
 WARN_AXIS_POSITION_STD_MM = 0.04
 WARN_ANGLE_DISAGREEMENT_DEG = 0.1
+REFUSE_ANGLE_DISAGREEMENT_DEG = 5.0   # beyond noise: a wrong pose or a wrong angle, and the axis with it
+SMALL_BOARD_SIZE = 0.15   # a board covering less of the image (sqrt of its area's share) is small
 COVERAGE_RANGES = (0.7, 0.7, 0.4, 0.5)  # x, y, size, skew spans that count as full coverage (as ROS's camera_calibration)
 
 
@@ -131,6 +136,7 @@ class CameraCalibration:
     skipped: list
     warnings: list
     board: Board
+    left_out: dict = field(default_factory=dict)   # image -> its corners' RMS (px), left out as fitting far worse
 
     def camera_dict(self, name="lprf_camera") -> dict:
         k = self.camera_matrix
@@ -207,17 +213,31 @@ def calibrate_camera(viewset: ViewSet) -> CameraCalibration:
         raise CalibrationError(f"only {len(views)} usable image(s) of the board in {viewset.folder}; the camera "
                                f"calibration needs at least {MIN_CAMERA_VIEWS} (better {RECOMMENDED_CAMERA_VIEWS}+) at "
                                "varied distances, tilts and image positions")
-    obj = viewset.board.object_points().astype(np.float32)
-    try:
-        rms, k, dist, rvecs, tvecs, std_intr, _, per_view = cv2.calibrateCameraExtended(
-            [obj[v.ids] for v in views], [v.corners.astype(np.float32) for v in views], viewset.image_size, None, None,
-            criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12))
-    except cv2.error as exc:
-        raise CalibrationError(f"OpenCV's calibration failed on these views ({exc.err}); take views with the board "
-                               "tilted and at different positions") from None
-    if not np.all(np.isfinite(k)) or k[0, 0] <= 0 or k[1, 1] <= 0:
-        raise CalibrationError("the calibration did not converge to a valid camera (non-finite or negative focal "
-                               "length); the views do not constrain it: tilt the board more, cover the image")
+    rms, k, dist, rvecs, tvecs, std_intr, per_view = _opencv_calibration(views, viewset)
+    # Views fitting far worse than the others (blur, a moving board) pull the intrinsics with the weight of
+    # good ones (OpenCV weighs every corner alike): they are left out, and the camera calibrated again.
+    per_view = per_view.ravel()
+    median = float(np.median(per_view))
+    worse = per_view > OUTLIER_VIEW_RATIO * median
+    left_out = {}
+    if worse.any():
+        named = ", ".join(f"{v.name} ({e:.3f} px)" for v, e, w in zip(views, per_view, worse) if w)
+        fitting = f"their corners fitting worse than {OUTLIER_VIEW_RATIO:g} x the median image's {median:.3f} px"
+        rest = [v for v, w in zip(views, worse) if not w]
+        rerun, why_kept = None, "as too few would be left"
+        if len(rest) >= MIN_CAMERA_VIEWS:
+            try:
+                rerun = _opencv_calibration(rest, viewset)
+            except CalibrationError:   # the first result stands
+                why_kept = "as the camera could not be calibrated without them"
+        if rerun is None:
+            warnings.append(f"image(s) {fitting} kept, {why_kept}: {named}; retake them (blur, a moving board, a "
+                            "reflection)")
+        else:
+            left_out = {v.name: float(e) for v, e, w in zip(views, per_view, worse) if w}
+            warnings.append(f"{len(left_out)} image(s) left out, {fitting}: {named} (blur, a moving board, a reflection)")
+            views = rest
+            rms, k, dist, rvecs, tvecs, std_intr, per_view = rerun
     for view, rvec, tvec in zip(views, rvecs, tvecs):
         view.rotation, view.translation = cv2.Rodrigues(rvec)[0], tvec.ravel()
     dist = dist.ravel()[:5]
@@ -226,7 +246,40 @@ def calibrate_camera(viewset: ViewSet) -> CameraCalibration:
     return CameraCalibration(k, dist, viewset.image_size, float(rms),
                              {v.name: float(e) for v, e in zip(views, per_view.ravel())}, std_intr.ravel()[:9], cov,
                              calibrated_region([v.corners for v in views], viewset.image_size), views,
-                             list(viewset.skipped), warnings, viewset.board)
+                             list(viewset.skipped), warnings, viewset.board, left_out)
+
+
+def _opencv_calibration(views, viewset) -> tuple:
+    """cv2.calibrateCameraExtended on the views' corners: (rms, K, distortion, rvecs, tvecs, intrinsic
+    standard deviations, per-view RMS). Started again from its own result while that lowers the RMS: from
+    OpenCV's distortion-free start, strong barrel can leave its solver far from the optimum after its
+    iterations (the campaign's strong_barrel retake: 0.735 px and fx 1.2 % off, stating 0.3 %; one restart:
+    0.061 px and fx within 0.001 %)."""
+    obj = viewset.board.object_points().astype(np.float32)
+    objects, images = [obj[v.ids] for v in views], [v.corners.astype(np.float32) for v in views]
+    best, k, dist, flags = None, None, None, 0
+    try:
+        for _ in range(CALIBRATION_RESTARTS + 1):
+            fit = cv2.calibrateCameraExtended(objects, images, viewset.image_size, k, dist, flags=flags,
+                                              criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12))
+            if best is not None and not fit[0] < best[0] * (1 - RESTART_GAIN):
+                break
+            best, k, dist, flags = fit, fit[1].copy(), fit[2].copy(), cv2.CALIB_USE_INTRINSIC_GUESS
+    except cv2.error as exc:
+        if best is None:
+            raise CalibrationError(f"OpenCV's calibration failed on these views ({exc.err}); take views with the "
+                                   "board tilted and at different positions") from None
+    rms, k, dist, rvecs, tvecs, std_intr, _, per_view = best
+    if not np.all(np.isfinite(k)) or k[0, 0] <= 0 or k[1, 1] <= 0:
+        raise CalibrationError("the calibration did not converge to a valid camera (non-finite or negative focal "
+                               "length); the views do not constrain it: tilt the board more, cover the image")
+    return rms, k, dist, rvecs, tvecs, std_intr, per_view
+
+
+def small_board_views(views, viewset) -> list:
+    """The names of the views in which the board covers under SMALL_BOARD_SIZE of the image (ROS
+    camera_calibration's size measure): their poses are noisy."""
+    return [v.name for v in views if view_coverage(v, viewset.board, viewset.image_size)[2] < SMALL_BOARD_SIZE]
 
 
 def _weak_data_warnings(views, viewset, cov, warnings):
@@ -242,8 +295,7 @@ def _weak_data_warnings(views, viewset, cov, warnings):
     if weak:
         warnings.append("weak coverage of the image by the board (" + ", ".join(weak) + "): move the board to the "
                         "image edges and corners, nearer and farther, and tilt it")
-    w, h = viewset.image_size
-    small = [v.name for v in views if view_coverage(v, viewset.board, (w, h))[2] < 0.15]
+    small = small_board_views(views, viewset)
     if small:
         warnings.append(f"the board is small in {len(small)} image(s) ({', '.join(small[:5])}): bring it closer")
     # Edges widen with the board's tilt too; a view is blurred when its edges are much wider than the others'.
@@ -313,7 +365,7 @@ class TableAxisCalibration:
     warnings: list
     board: Board | None = None
     first_angle_deg: float = 0.0   # the table angle of the first view (commanded and recovered are relative to it)
-    std: dict = field(default_factory=dict)   # leave-one-view-out spreads: direction_deg, position_mm
+    std: dict = field(default_factory=dict)   # direction_deg, position_mm, and their sources (_axis_pose_spread ...)
 
 
 def camera_frame_motion(r_i, t_i, r_j, t_j):
@@ -326,8 +378,9 @@ def calibrate_table_axis(viewset: ViewSet, camera_matrix, distortion, intrinsic_
     """Thesis Sec. 3.5 over every pair of table views at once: the axis direction from all rotations
     (eq. 3.5) and its point from all motions (eq. 3.9) by least squares; the circle through the board origins
     as a cross-check; the recovered rotation of each view against the commanded one. Its uncertainty: the
-    spread when each view is left out, combined with what the camera model's uncertainty (`intrinsic_std`,
-    the camera step's) moves it by."""
+    larger of the spread when each view is left out and the spread when every board pose moves by its own
+    uncertainty, combined with what the camera model's uncertainty (`intrinsic_std`, the camera step's)
+    moves it by."""
     if not viewset.board.unambiguous:
         raise CalibrationError(f"board {viewset.board.describe()}: with cols + rows even the board looks the same "
                                "turned by 180 degrees, so views cannot be matched; use a board with an odd total "
@@ -359,6 +412,19 @@ def calibrate_table_axis(viewset: ViewSet, camera_matrix, distortion, intrinsic_
     recovered = np.array(recovered)
     commanded = _wrap_deg(angles - angles[0])
     recovered = commanded + _wrap_deg(recovered - commanded)
+    disagreement = np.abs(recovered - commanded)
+    if disagreement.max() > REFUSE_ANGLE_DISAGREEMENT_DEG:
+        worst = views[int(np.argmax(disagreement))].name
+        # Angles count from the first view: when most views disagree, the first view, or the angles' sense.
+        reversed_sense = np.max(np.abs(_wrap_deg(recovered + commanded))) <= REFUSE_ANGLE_DISAGREEMENT_DEG
+        hint = ("the table turns the other way than its angles say (counter-clockwise seen from above is "
+                "positive): negate the angles" if reversed_sense else
+                f"check {views[0].name}, the first view, which the others are measured from"
+                if np.mean(disagreement[1:] > REFUSE_ANGLE_DISAGREEMENT_DEG) > 0.5 else
+                f"check {worst} and its angle, or leave it out")
+        raise CalibrationError(f"the board's turn disagrees with the commanded table angle by {disagreement.max():.1f} deg "
+                               f"at {worst} (limit {REFUSE_ANGLE_DISAGREEMENT_DEG:g}): a board found wrongly, a slipped "
+                               f"board, or a wrong angle (table_angle_deg in the manifest, the table's gear ratio); {hint}")
     origins = np.array([v.translation for v in views])
     centre, normal, radius, rms = geo.fit_circle_3d(origins)
     circle = {"centre_to_axis_mm": float(geo.point_line_distance(centre, point, direction)[0] * 1000),
@@ -369,12 +435,17 @@ def calibrate_table_axis(viewset: ViewSet, camera_matrix, distortion, intrinsic_
         warnings.append(f"the table views span only {np.degrees(span):.0f} deg; 180 deg or more determine the axis "
                         "position much better")
     x_axis = board_x_at_zero(first.rotation, direction, angles[0])
-    std = _axis_jackknife(views, angles, direction, point)
+    left_out = _axis_jackknife(views, angles, direction, point)
+    poses = _axis_pose_spread(views, viewset.board, angles, direction, point, camera_matrix, distortion)
+    # The larger of the views' spread and the corners' noise (either may miss what the other shows), then
+    # what the camera model adds.
+    std = {key: max(left_out.get(key, 0.0), poses[key]) for key in ("direction_deg", "position_mm")}
+    std.update(from_views=left_out, from_board_poses=poses)
     model = _axis_intrinsic_spread(views, viewset.board, angles, direction, point, camera_matrix, distortion, intrinsic_std)
-    if std and model is not None:
-        std = {"direction_deg": float(np.hypot(std["direction_deg"], model[0])),
-               "position_mm": float(np.hypot(std["position_mm"], model[1])),
-               "from_views": dict(std), "from_camera_model": {"direction_deg": float(model[0]), "position_mm": float(model[1])}}
+    if model is not None:
+        std["direction_deg"] = float(np.hypot(std["direction_deg"], model[0]))
+        std["position_mm"] = float(np.hypot(std["position_mm"], model[1]))
+        std["from_camera_model"] = {"direction_deg": float(model[0]), "position_mm": float(model[1])}
     result = TableAxisCalibration(point, direction, (plane_n, plane_d),
                                   float(np.sqrt(np.mean(np.concatenate(residuals) ** 2)) * 1000), commanded, recovered,
                                   circle, x_axis, views, list(viewset.skipped), warnings, viewset.board, float(angles[0]),
@@ -423,6 +494,28 @@ def _axis_intrinsic_spread(views, board, angles, direction, point, camera_matrix
     return None if spread is None else (float(spread[0]), float(np.hypot(spread[1], spread[2])))
 
 
+def _axis_moved(direction, point_on_axis, point, basis) -> tuple:
+    """An axis (direction, point) against the axis through `point`: its direction's and its point's
+    components along the two `basis` directions across that axis (rad, m)."""
+    shift = point_on_axis - point
+    return [direction @ basis[0], direction @ basis[1]], [shift @ basis[0], shift @ basis[1]]
+
+
+def _axis_pose_spread(views, board, angles, direction, point, camera_matrix, distortion) -> dict:
+    """How far the axis moves (direction deg, position mm across it) when every board pose moves by its own
+    uncertainty (board.sampled_poses): measured even on three views, where none can be left out."""
+    e1, e2 = geo.perpendicular_basis(direction)
+    tilts, shifts = [], []
+    rng = np.random.default_rng(0)
+    for poses in sampled_poses(views, board, camera_matrix, distortion, rng):
+        moved = [View(v.name, v.image, rotation=r, translation=t) for v, (r, t) in zip(views, poses)]
+        tilt, shift = _axis_moved(*axis_from_views(moved, angles)[:2], point, (e1, e2))
+        tilts.append(tilt)
+        shifts.append(shift)
+    return {"direction_deg": float(np.degrees(np.sqrt(np.sum(np.var(tilts, axis=0))))),
+            "position_mm": float(np.sqrt(np.sum(np.var(shifts, axis=0))) * 1000.0)}
+
+
 def _axis_jackknife(views, angles, direction, point) -> dict:
     """Leave-one-view-out spreads of the axis direction (deg) and of its point across the axis (mm): what
     the poses' own errors leave of the axis, measured on the data rather than assumed."""
@@ -435,9 +528,9 @@ def _axis_jackknife(views, angles, direction, point) -> dict:
         rest = angles[keep]
         if not any(abs(_wrap_deg(b - a)) >= MIN_AXIS_ROTATION_DEG for a, b in itertools.combinations(rest, 2)):
             return {}
-        a_k, p_k, _ = axis_from_views([views[i] for i in keep], rest)
-        tilts.append([a_k @ e1, a_k @ e2])
-        shifts.append([(p_k - point) @ e1, (p_k - point) @ e2])
+        tilt, shift = _axis_moved(*axis_from_views([views[i] for i in keep], rest)[:2], point, (e1, e2))
+        tilts.append(tilt)
+        shifts.append(shift)
     factor = (len(views) - 1) / len(views)
     tilts, shifts = np.array(tilts), np.array(shifts)
     return {"direction_deg": float(np.degrees(np.sqrt(factor * np.sum((tilts - tilts.mean(0)) ** 2)))),
@@ -451,19 +544,16 @@ def _axis_warnings(cal: TableAxisCalibration, viewset):
         warnings.append(f"only {len(cal.views)} table views; {RECOMMENDED_TABLE_VIEWS} or more, spread over 360 deg, "
                         "give a stable axis")
     std = cal.std
-    if std and (std["direction_deg"] > WARN_AXIS_DIRECTION_STD_DEG or std["position_mm"] > WARN_AXIS_POSITION_STD_MM):
+    if (std["direction_deg"] > WARN_AXIS_DIRECTION_STD_DEG or std["position_mm"] > WARN_AXIS_POSITION_STD_MM):
         warnings.append(f"the table axis is uncertain: direction +- {std['direction_deg']:.3f} deg, position +- "
                         f"{std['position_mm']:.3f} mm (limits {WARN_AXIS_DIRECTION_STD_DEG:g} deg, "
                         f"{WARN_AXIS_POSITION_STD_MM:g} mm): take more table angles over a full turn, with the board "
                         "larger in the image")
-    elif not std:
-        warnings.append("too few table views to measure the axis's uncertainty (leave-one-out needs 4 or more)")
     angle_error = np.max(np.abs(cal.recovered_deg - cal.commanded_deg))
     if angle_error > WARN_ANGLE_DISAGREEMENT_DEG:
         warnings.append(f"the board's turn disagrees with the commanded table angle by up to {angle_error:.3f} deg: the "
                         "board slipped, the table's zero or gear ratio is off, or the angles were recorded wrongly")
-    w, h = viewset.image_size
-    small = [v.name for v in cal.views if view_coverage(v, viewset.board, (w, h))[2] < 0.15]
+    small = small_board_views(cal.views, viewset)
     if small:
         warnings.append(f"the board on the table is small in {len(small)} view(s): its poses, and so the axis, are noisy; "
                         "use a larger board or bring the camera closer")
@@ -490,7 +580,7 @@ def camera_section(cal: CameraCalibration) -> dict:
     return {"board": cal.board.to_dict(), "rms_reprojection_px": cal.rms_px, "per_image_px": cal.per_image_px,
             "intrinsic_std": dict(zip(names, cal.intrinsic_std.tolist())),
             "coverage": dict(zip(("x", "y", "size", "skew"), cal.coverage)), "images_used": len(cal.views),
-            "images_skipped": cal.skipped, "warnings": cal.warnings}
+            "images_skipped": cal.skipped, "images_left_out_px": cal.left_out, "warnings": cal.warnings}
 
 
 def camera_summary(cal: CameraCalibration) -> str:
@@ -523,10 +613,9 @@ def table_summary(cal: TableAxisCalibration) -> str:
     lines = [f"table axis: {len(cal.views)} view(s)",
              f"  point ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) mm, direction ({a[0]:+.6f}, {a[1]:+.6f}, {a[2]:+.6f})",
              f"  rigid-rotation residual {cal.residual_mm:.4f} mm; recovered - commanded angle: max |{np.max(np.abs(err)):.4f}| deg"]
-    if cal.std:
-        source = "views and camera model" if "from_camera_model" in cal.std else "views left out in turn"
-        lines.append(f"  uncertainty ({source}): direction +- {cal.std['direction_deg']:.4f} deg, position +- "
-                     f"{cal.std['position_mm']:.4f} mm")
+    source = "views, board poses and camera model" if "from_camera_model" in cal.std else "views and board poses"
+    lines.append(f"  uncertainty ({source}): direction +- {cal.std['direction_deg']:.4f} deg, position +- "
+                 f"{cal.std['position_mm']:.4f} mm")
     if cal.circle:
         lines.append(f"  circle check: centre {cal.circle['centre_to_axis_mm']:.4f} mm from the axis, normal "
                      f"{cal.circle['normal_to_axis_deg']:.4f} deg from it")

@@ -43,6 +43,70 @@ def test_corners_are_found_in_the_canonical_order(session):
                 assert np.max(np.linalg.norm(corners - np.array(t["image_points"]), axis=1)) < 0.25, path.name
 
 
+# A random rig's table views that cv2 misses at their own size: a 13x8 board of 11.8 mm squares lying on the
+# table, 8-9 px a square, dim (28 DN) and blurred (1.7 px), seen at 843x474.
+SMALL_DIM_BOARD = {"width": 1997, "height": 1123, "camera_distance_m": 0.675, "elevation_deg": 34.0, "scene_fill": 0.52,
+                   "focal_length_u": 0.68, "k1": -0.084, "board_cols": 13, "board_rows": 8, "square_mm": 11.84,
+                   "optics_blur_px": 1.66, "ambient_dn": 28.0, "electrons_per_dn": 16.3, "read_noise_dn": 0.65,
+                   "black_level_dn": 2.7}
+
+
+def test_a_small_dim_board_is_found_at_twice_the_size_and_noise_is_not_a_board():
+    """Where the search at the image's own size misses the board, the search at twice the size finds it and
+    its corners agree with the truth; grids that the detector returns on noise, or scrambled, are refused."""
+    from lprf_calibration import board as boards
+    from lprf_camera.sim import Renderer, scene as scenes
+    from lprf_camera.sim.random_rigs import BASE_PARAMETERS, build_rig
+    drawn = build_rig({**BASE_PARAMETERS, **SMALL_DIM_BOARD}, 400_000, "small_dim_board")
+    renderer = Renderer(drawn.rig)
+    board = boards.Board(13, 8, 11.84)
+    scene = scenes.centred_board_on_table_scene(13, 8, 0.01184, drawn.rig.table_radius)
+    for degrees in (0, 90, 180):
+        frame = renderer.render(scene, table_angle=np.radians(degrees), laser_on=False, seed=degrees)
+        gray = boards.to_gray(frame.image)
+        assert boards._search_chessboard(gray, board.inner, boards.detection_scale(gray)) is None   # the hard case
+        corners, ids = boards.find_corners(frame.image, board)
+        true_corners = np.array(frame.truth["board"]["image_points"])[ids]
+        assert np.sqrt(np.mean(np.sum((corners - true_corners) ** 2, axis=1))) < 1.5, degrees
+        assert boards._squares_alternate(gray, true_corners, board) and boards._grid_is_regular(true_corners, board)
+        noise = np.random.default_rng(degrees).normal(gray.mean(), 3.0, gray.shape).clip(0, 255).astype(np.uint8)
+        assert not boards._squares_alternate(noise, true_corners, board)
+        scrambled = true_corners[np.random.default_rng(degrees).permutation(len(true_corners))]
+        assert not boards._grid_is_regular(scrambled, board)
+
+
+def test_images_too_small_for_a_board_have_none():
+    """A few-pixel image (a malformed frame on the topic) has no board, rather than an OpenCV assertion from
+    the search at twice the size."""
+    from lprf_calibration.board import Board, find_corners
+    rng = np.random.default_rng(0)
+    for shape in ((1, 1), (3, 5), (6, 8), (12, 16), (24, 30)):
+        assert find_corners(rng.integers(0, 255, shape, dtype=np.uint8), Board(12, 9, 15.0)) is None, shape
+
+
+def test_a_board_poses_covariance_matches_its_scatter_over_noisy_corners():
+    """pose_covariance, from one view's corner residuals, agrees with the scatter of the pose solved again
+    over many draws of the corners' noise (0.2 px), on every axis of rotation and translation."""
+    import cv2
+    from lprf_calibration.board import Board, pose_covariance
+    board = Board(9, 7, 20.0)
+    k = np.array([[1400.0, 0, 640], [0, 1400.0, 480], [0, 0, 1]])
+    dist = np.array([-0.1, 0.02, 0, 0, 0])
+    rvec, tvec = np.array([0.3, -0.4, 0.1]), np.array([-0.05, -0.04, 0.6])
+    obj = board.object_points()
+    clean = cv2.projectPoints(obj, rvec, tvec, k, dist)[0].reshape(-1, 2)
+    rng = np.random.default_rng(3)
+    poses, covariances = [], []
+    for _ in range(300):
+        view = steps.View("v", None, corners=clean + rng.normal(0, 0.2, clean.shape), ids=np.arange(len(obj)))
+        steps.solve_pose(view, board, k, dist)
+        poses.append(np.concatenate([cv2.Rodrigues(view.rotation)[0].ravel(), view.translation]))
+        covariances.append(pose_covariance(view, board, k, dist))
+    scatter = np.var(np.array(poses), axis=0)
+    stated = np.mean([np.diag(c) for c in covariances], axis=0)
+    assert np.all(np.abs(np.sqrt(stated / scatter) - 1) < 0.15), np.sqrt(stated / scatter)
+
+
 def test_intrinsics_within_the_targets(session, calibrated):
     cam, _, _ = calibrated
     k_true = np.array(truth(session / "camera")["camera"]["camera_matrix"])
@@ -53,6 +117,40 @@ def test_intrinsics_within_the_targets(session, calibrated):
     assert len(cam.views) >= 15 and all(0 <= c <= 1 for c in cam.coverage)
     region = cam.region
     assert 0 <= region["rows"][0] < region["rows"][1] <= 972 and region["image_fraction"] > 0.5
+
+
+def test_an_image_fitting_far_worse_is_left_out_and_named(session, tmp_path):
+    """One camera image warped by a 1 px ripple (a bent board, a rolling shutter's wobble: its corners an
+    order worse than the others'): left out of the camera model, named with its RMS, and the intrinsics
+    stay within the targets."""
+    import cv2
+    shutil.copytree(session / "camera", tmp_path / "camera")
+    path = tmp_path / "camera" / "camera_004.png"
+    image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    y, x = np.mgrid[0:image.shape[0], 0:image.shape[1]].astype(np.float32)
+    rippled = cv2.remap(image, x + np.sin(2 * np.pi * y / 120.0).astype(np.float32), y, cv2.INTER_CUBIC)
+    cv2.imwrite(str(path), rippled)
+    cam = steps.calibrate_camera(steps.load_views(tmp_path / "camera"))
+    assert "camera_004.png" in cam.left_out and "camera_004.png" not in cam.per_image_px
+    assert any("left out" in w and "camera_004.png" in w for w in cam.warnings)
+    k_true = np.array(truth(session / "camera")["camera"]["camera_matrix"])
+    assert abs(cam.camera_matrix[0, 0] / k_true[0, 0] - 1) < 0.001
+    assert np.all(np.abs(cam.camera_matrix[:2, 2] - k_true[:2, 2]) < 1.0)
+
+
+def test_a_table_angle_far_from_the_boards_turn_is_refused(session, tmp_path, calibrated):
+    """One table view's recorded angle 20 deg off (a wrong manifest entry, a slipped board): the axis step
+    refuses, naming the view, instead of an axis bent by it."""
+    from lprf_calibration.board import CalibrationError
+    from lprf_camera.manifest import read_manifest
+    cam = calibrated[0]
+    shutil.copytree(session / "table", tmp_path / "table")
+    manifest = read_manifest(tmp_path / "table")
+    manifest.frames[3].table_angle_deg += 20.0
+    manifest.write(tmp_path / "table")
+    with pytest.raises(CalibrationError, match=f"disagrees .* by (1[5-9]|2[0-5])\\.[0-9] deg at {manifest.frames[3].image}"):
+        steps.calibrate_table_axis(steps.load_views(tmp_path / "table", need_angles=True), cam.camera_matrix,
+                                   cam.distortion)
 
 
 def test_laser_plane_within_the_targets(session, calibrated):
@@ -259,6 +357,33 @@ def test_charuco_boards_partly_in_view(charuco_session):
         steps.calibrate_laser_plane(steps.load_views(charuco_session / "table"), cam.camera_matrix, cam.distortion)
 
 
+def test_a_small_piece_of_a_charuco_board_is_found(charuco_session):
+    """A view that shows only a piece of the board (as at the image's edge): a 3x3 block of its corners
+    with the squares around them is found, at the true positions."""
+    import cv2
+    from lprf_calibration.board import Board, find_corners
+    board = Board(12, 9, 15, "charuco", 11)
+    for path in sorted((charuco_session / "camera").glob("camera_*.png")):    # the first view of the whole board
+        image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+        truth_px = np.array(json.loads(path.with_suffix(".truth.json").read_text())["board"]["image_points"])
+        if np.all((truth_px > 0) & (truth_px < image.shape[::-1])):
+            break
+    columns = board.inner[0]
+
+    def piece(ids):
+        """The image cropped to the corners `ids` and a square around them; the truth moved with it."""
+        square_px = np.median(np.linalg.norm(np.diff(truth_px[:columns], axis=0), axis=1))
+        low = np.floor(truth_px[ids].min(axis=0) - 1.2 * square_px).astype(int).clip(0)
+        high = np.ceil(truth_px[ids].max(axis=0) + 1.2 * square_px).astype(int)
+        return np.ascontiguousarray(image[low[1]:high[1], low[0]:high[0]]), truth_px - low
+
+    block = [r * columns + c for r in range(3, 6) for c in range(4, 7)]
+    crop, moved = piece(block)
+    corners, ids = find_corners(crop, board)
+    assert set(block) <= set(ids) and len(ids) < board.corner_count
+    assert np.max(np.linalg.norm(corners - moved[ids], axis=1)) < 0.6
+
+
 def test_board_definitions_are_checked():
     from lprf_calibration.board import Board, CalibrationError
     for kwargs, words in ((dict(cols=2, rows=7), "at least 3x3"), (dict(square_mm=0), "positive"),
@@ -325,3 +450,40 @@ def test_with_laser_plane_scales_and_tilts_a_copy():
     assert new_d == pytest.approx(-0.25 * 1.005) and np.linalg.norm(new_n) == pytest.approx(1.0)
     assert geo.angle_between_deg(n, new_n) == pytest.approx(0.2, abs=1e-9)
     assert original.laser_plane[1] == -0.25 and np.allclose(original.laser_plane[0], n)
+
+
+def test_the_camera_fit_converges_under_strong_barrel():
+    """The strong_barrel preset's lens (k1 -0.5) with half the views touching the image's edges: corners
+    projected by the simulator's camera model with 0.05 px of noise. OpenCV's solver, started once from
+    its distortion-free guess, stopped 3-16 % off in fx (stating 0.5-1.4 %) on four of these six sessions;
+    started again from its own result it reaches the noise, and the truth within its stated sigma."""
+    from types import SimpleNamespace
+
+    import cv2
+    from lprf_calibration.board import Board
+    from lprf_camera.calibration_set import session_poses
+    from lprf_camera.sim import Renderer, scene as scenes
+    from lprf_camera.sim.random_rigs import preset
+    drawn = preset("strong_barrel", 400_000, 12)
+    plan, renderer = drawn.plan.calibration_set_kwargs(), Renderer(drawn.rig)
+    camera = renderer.camera
+    k_true, dist_true = np.array(camera.matrix), np.array(camera.distortion, float)
+    cols, rows, square = plan["board"]
+    board = Board(int(cols), int(rows), square * 1000)
+    size = (camera.width, camera.height)
+    for seed in range(6):
+        rng = np.random.default_rng(seed)
+        poses, _ = session_poses(renderer, scenes.BoardSpec("board", int(cols), int(rows), float(square)), 32, 2,
+                                 rng, False, plan["camera_distance"], None, plan["camera_max_tilt_deg"], 20.0,
+                                 plan["laser_plan"], 0.5)
+        views = []
+        for pose in poses:
+            corners = cv2.projectPoints(board.object_points(), cv2.Rodrigues(pose[:3, :3])[0], pose[:3, 3], k_true,
+                                        dist_true)[0].reshape(-1, 2)
+            if np.all((corners > 0) & (corners < np.array(size) - 1)):     # a chessboard is found whole
+                views.append(SimpleNamespace(ids=np.arange(board.corner_count),
+                                             corners=corners + rng.normal(0, 0.05, corners.shape)))
+        rms, k, _, _, _, std, _ = steps._opencv_calibration(views, SimpleNamespace(board=board, image_size=size))
+        fx_error = k[0, 0] - k_true[0, 0]
+        assert rms < 0.08 and abs(fx_error) < 3 * std[0] and abs(fx_error) / k_true[0, 0] < 0.0015, (
+            seed, rms, fx_error / k_true[0, 0], std[0] / k_true[0, 0])

@@ -118,3 +118,33 @@ def test_the_joint_result_is_not_kept_when_it_fits_worse():
     joint.start_rms_laser_px, joint.start_rms_corner_px = 4.0, 2.5
     with pytest.raises(refine.InconsistentCalibration, match="does not fit its own data"):
         refine._choose(joint)
+
+
+def test_a_dark_board_is_flagged_with_the_remedy(tmp_path):
+    """White squares at 6 DN in the laser-off frames, too dark to divide the board's albedo out: the step
+    says so and what to do (light the board, expose longer), and its plane lies within its stated
+    uncertainty of the truth (measured on the exact camera, so the figure is the laser step's own)."""
+    from lprf_calibration.calibration_file import Calibration
+    from lprf_camera.sim.random_rigs import BASE_PARAMETERS, build_rig
+    drawn = build_rig({**BASE_PARAMETERS, "ambient_dn": 5.0}, MAX_PIXELS, "dark_board")
+    render_calibration_set(drawn.rig, tmp_path, log=lambda m: None,
+                           **{**drawn.plan.calibration_set_kwargs(), "camera_views": 3, "table_angles": (0.0,)})
+    exact = Calibration.from_sim_truth(truth(tmp_path / "laser"))
+    try:
+        laser = steps.calibrate_laser_plane(steps.load_views(tmp_path / "laser"), exact.camera_matrix, exact.distortion)
+    except CalibrationError as exc:
+        assert "light the board more" in str(exc)
+        return
+    assert any("light the board more" in w for w in laser.warnings), laser.warnings
+    n_true = np.array(truth(tmp_path / "laser")["laser_plane"]["normal"])
+    assert geo.angle_between_deg(n_true, laser.normal) <= HONEST_SIGMAS * laser.normal_std_deg
+
+
+def test_the_stated_sigma_after_a_kept_joint_is_never_below_the_stepwise_one():
+    """The joint covariance alone understated its errors on random rigs: the file states the larger."""
+    stepwise = {"intrinsic_std": {"fx": 2.0, "cx": 0.1}, "laser_plane": {"normal_std_deg": 0.05, "distance_std_mm": 0.2},
+                "table_axis": {"std": {"direction_deg": 0.01, "position_mm": 0.3}}}
+    joint = {"fx": 1.0, "cx": 0.4, "plane_normal_deg": 0.02, "plane_d_mm": 0.5, "axis_direction_deg": 0.03,
+             "axis_position_mm": 0.1}
+    assert refine.stated_std(joint, stepwise) == {"fx": 2.0, "cx": 0.4, "plane_normal_deg": 0.05, "plane_d_mm": 0.5,
+                                                  "axis_direction_deg": 0.03, "axis_position_mm": 0.3}

@@ -1,10 +1,14 @@
 """The robust laser-plane fit on points with a known plane: gross errors of a few per cent of the points
 (tens of millimetres off, as a wrong peak gives) must neither pull the plane nor go unreported."""
+from types import SimpleNamespace
+
 import numpy as np
+import pytest
 from hypothesis import given, settings, strategies as st
 
 from lprf_calibration import geometry as geo
-from lprf_calibration.laser_plane import fit_plane_weighted, plane_std_mm, robust_plane
+from lprf_calibration.geometry import fit_plane_weighted
+from lprf_calibration.laser_plane import _residual_split, _undetermined_advice, plane_std_mm, robust_plane
 
 
 def plane_points(rng, normal, d, poses=4, per_pose=150, noise_m=2e-5):
@@ -64,3 +68,39 @@ def test_weights_follow_each_points_noise():
     normal = np.array([0.0, 0.0, 1.0])
     motion = np.array([[1e-4, 0.0, 2e-4], [0.0, 5e-4, 0.0]])
     assert np.allclose(plane_std_mm(normal, np.array([0.1, 0.3]), motion), [0.02, 1e-6], atol=1e-9)
+
+
+@pytest.mark.parametrize("model_deg, total_deg, names", [
+    (0.80, 0.80, ["camera"]),              # rig_037 of the campaign: the exact camera gives 0.013 deg there
+    (0.20, 0.78, ["poses"]),
+    (0.70, 0.95, ["camera", "poses"]),     # both out of line: both retaken
+    (0.60, 1.00, ["camera", "poses"]),     # the poses' part larger, the camera's alone still over the limit
+    (0.40, 0.55, ["camera"]),              # neither over the limit alone: the larger
+])
+def test_an_undetermined_plane_names_what_to_retake(model_deg, total_deg, names):
+    cal = SimpleNamespace(normal_std_deg=total_deg, jackknife={"from_camera_model": {"normal_deg": model_deg}})
+    advice = _undetermined_advice(cal)
+    assert ("calibrate the camera better" in advice) == ("camera" in names)
+    assert ("take 4 or more poses" in advice) == ("poses" in names)
+
+
+@pytest.mark.parametrize("scatter_mm, tilt_deg", [(0.8, 0.0), (0.05, 0.6), (0.3, 0.3)])
+def test_a_misfit_is_split_into_the_lines_own_scatter_and_the_poses_disagreement(scatter_mm, tilt_deg):
+    """Five poses' lines on a plane: each line noisy across the plane by scatter_mm (the tracker), and
+    each pose's board turned by tilt_deg about a point of its line (a wrong board pose), which lifts its
+    line off the plane along its length."""
+    rng = np.random.default_rng(3)
+    normal, d = np.array([0.0, 0.0, 1.0]), -0.5
+    poses, lifts = {}, []
+    for k in range(5):
+        direction = np.array([np.cos(k), np.sin(k), 0.0])
+        along = np.linspace(-0.05, 0.05, 200)
+        lift = np.tan(np.radians(tilt_deg)) * (along - rng.uniform(-0.03, 0.03)) * rng.choice([-1, 1])
+        noise = rng.normal(0, scatter_mm / 1000, len(along))
+        poses[f"pose{k}"] = along[:, None] * direction + np.array([0, 0, 0.5]) + (lift + noise)[:, None] * normal
+        lifts.append(lift)
+    scatter, trend = _residual_split(SimpleNamespace(pose_points=poses, normal=normal, d=d))
+    true_trend = np.sqrt(np.mean(np.concatenate(lifts) ** 2)) * 1000
+    fitted_noise = scatter_mm * np.sqrt(3 / 200)      # what a quadratic fit to 200 noisy points takes up
+    assert abs(scatter - scatter_mm) < 0.1 * scatter_mm
+    assert abs(trend - true_trend) < 0.1 * true_trend + 2 * fitted_noise, (trend, true_trend)

@@ -281,10 +281,10 @@ def render_calibration_set(rig, out, board=(12, 9, 0.015), camera_views=20, lase
                            table_angles=tuple(range(0, 360, 30)), seed=0, noise=True, log=print, charuco_marker=0.0,
                            camera_distance=(0.30, 0.55), camera_reach=None, camera_max_tilt_deg=50.0,
                            camera_max_roll_deg=20.0, laser_plan: "LaserPosePlan | None" = None,
-                           camera_edge_fraction=0.0):
-    """Renders camera/, laser/ and table/ under `out`; returns the three folders. With a ChArUco marker
-    size (m) the camera and table boards are ChArUco boards, partly out of view where they fall so; the
-    laser board stays a chessboard (markers in the white squares would disturb the line).
+                           camera_edge_fraction=0.0, steps=("camera", "laser", "table")):
+    """Renders camera/, laser/ and table/ (those of them in `steps`) under `out`; returns the folders.
+    With a ChArUco marker size (m) the camera and table boards are ChArUco boards, partly out of view where
+    they fall so; the laser board stays a chessboard (markers in the white squares would disturb the line).
 
     The placement options (defaults: the thesis rig's session, unchanged): `camera_distance` (m, range of
     the camera views' board distances), `camera_reach` (image span the boards are aimed at, see
@@ -324,6 +324,8 @@ def render_calibration_set(rig, out, board=(12, 9, 0.015), camera_views=20, lase
                                           camera_distance, camera_reach, camera_max_tilt_deg, camera_max_roll_deg,
                                           laser_plan, camera_edge_fraction)
     for name, poses, pair, marker in (("camera", camera_set, False, charuco_marker), ("laser", laser_set, True, 0.0)):
+        if name not in steps:
+            continue
         folder = out / name
         folder.mkdir(parents=True, exist_ok=True)
         manifest = Manifest(board=charuco_board if marker else manifest_board)
@@ -334,6 +336,8 @@ def render_calibration_set(rig, out, board=(12, 9, 0.015), camera_views=20, lase
         manifest.write(folder)
         folders[name] = folder
 
+    if "table" not in steps:
+        return folders
     folder = out / "table"
     folder.mkdir(parents=True, exist_ok=True)
     scene = scenes.centred_board_on_table_scene(spec.cols, spec.rows, spec.square, rig.table_radius, charuco_marker)
