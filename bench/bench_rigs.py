@@ -55,6 +55,11 @@ square) refers to the rendered pixels, which are what the tracker and the corner
 of a capped rig is therefore that of a coarser sensor of the same lens: the figures of a capped 12 MP rig
 are those of the same rig binned to 0.4 MP, not better.
 
+Also, per rig: lprf's laser and table steps on the simulator's exact camera model (what each step reaches
+once the camera is known, apart from the camera step's error), and every estimate's error over the standard
+deviation lprf stated for it (z: the camera's fx, cx, cy, the plane's normal and offset, the axis's
+direction and position; |z| near 1 when the stated uncertainty is honest).
+
 Output: per-metric distributions (median, 95th percentile, worst) for lprf and the baseline side by side,
 the fraction of rigs meeting each goal, the five worst rigs with their parameters and lprf's warnings, the
 count of silent misses, and per-rig times; all per-rig results in --data/results_seed<S>_n<N>.json. A rig
@@ -94,6 +99,7 @@ GOAL_STEPS = {"normal_deg": "laser_plane", "offset_mm": "laser_plane", "axis_deg
 METRICS = [  # key, label, goal key
     ("normal_deg", "laser normal (deg)", "normal_deg"),
     ("offset_mm", "laser offset |d| (mm)", "offset_mm"),
+    ("plane_at_table_mm", "laser plane at the table (mm)", None),
     ("axis_deg", "axis direction (deg)", "axis_deg"),
     ("axis_mm", "axis position (mm)", "axis_mm"),
     ("fx_pct", "focal length |fx| (%)", None),
@@ -109,11 +115,19 @@ RENDER_SESSION_DONE = "rendered.json"
 
 
 # ---- rendering (cached) ------------------------------------------------------------------------------
+def cached_render_times(folder: Path, key: str):
+    """The render times recorded in `folder`'s marker file when it holds this rig's renders, else None."""
+    marker = folder / RENDER_SESSION_DONE
+    if marker.exists() and json.loads(marker.read_text()).get("key") == key:
+        return json.loads(marker.read_text())["times"]
+    return None
+
+
 def render_rig(drawn, folder: Path, log) -> dict:
     """The rig's session and cube scan under `folder`, rendered once (a marker file with the rig's key)."""
-    marker = folder / RENDER_SESSION_DONE
-    if marker.exists() and json.loads(marker.read_text()).get("key") == drawn.key:
-        return json.loads(marker.read_text())["times"]
+    cached = cached_render_times(folder, drawn.key)
+    if cached is not None:
+        return cached
     folder.mkdir(parents=True, exist_ok=True)
     write_json(folder / "rig.json", drawn.to_dict())
     times = {}
@@ -123,7 +137,7 @@ def render_rig(drawn, folder: Path, log) -> dict:
     t = time.perf_counter()
     render_scan(drawn, folder / "cube")
     times["render_scan"] = time.perf_counter() - t
-    write_json(marker, {"key": drawn.key, "times": times})
+    write_json(folder / RENDER_SESSION_DONE, {"key": drawn.key, "times": times})
     log(f"  rendered in {sum(times.values()):.0f} s")
     return times
 
@@ -186,19 +200,45 @@ def calibration_errors(normal, d, point, direction, k, truth) -> dict:
     p_true, a_true = table[:3, 3], table[:3, 2]
     k_true = np.array(truth["camera"]["camera_matrix"])
     normal = np.asarray(normal, float)
+    # Where the scan is: the point of the true plane nearest the table's centre (the sheet often holds the
+    # axis, so the axis may not cross it). The estimated plane's distance from that point is its error in
+    # the measured volume; d is taken at the camera's origin, where a tilt about the volume moves it by the
+    # working distance times the angle (0.26 mm for 0.05 deg at 0.3 m).
+    centre = p_true - (n_true @ p_true + d_true) * n_true
     return {"normal_deg": geo.angle_between_deg(n_true, normal),
             "offset_mm": abs(abs(d) - abs(d_true)) * 1000.0,
             "offset_signed_mm": (abs(d) - abs(d_true)) * 1000.0,
+            "plane_at_table_mm": abs(normal @ centre + d) * 1000.0,
             "axis_deg": geo.angle_between_deg(a_true, np.asarray(direction, float)),
             "axis_mm": float(geo.point_line_distance(np.asarray(point, float), p_true, a_true)[0] * 1000.0),
             "fx_pct": abs(k[0][0] / k_true[0, 0] - 1) * 100.0,
             "cx_px": float(k[0][2] - k_true[0, 2]), "cy_px": float(k[1][2] - k_true[1, 2])}
 
 
+def camera_z(calibration: Calibration, truth) -> dict:
+    """The camera model's errors over the standard deviations stated for it (fx, cx, cy): about 1 when the
+    uncertainty is honest, far above 1 when it claims more than it knows."""
+    std, k, k_true = calibration.intrinsic_std, calibration.camera_matrix, np.array(truth["camera"]["camera_matrix"])
+    if std is None:
+        return {}
+    return {f"{name}_z": float((k[i, j] - k_true[i, j]) / std[s]) for name, (i, j), s in
+            (("fx", (0, 0), 0), ("cx", (0, 2), 2), ("cy", (1, 2), 3)) if std[s] > 0}
+
+
+def stated_z(sections, errors) -> dict:
+    """The laser plane's and the axis's errors over the standard deviations their steps stated."""
+    laser, std = sections.get("laser_plane") or {}, (sections.get("table_axis") or {}).get("std") or {}
+    stated = {"normal_deg": laser.get("normal_std_deg"), "offset_mm": laser.get("distance_std_mm"),
+              "axis_deg": std.get("direction_deg"), "axis_mm": std.get("position_mm")}
+    return {f"{key}_z": errors[key] / sd for key, sd in stated.items() if sd and key in errors}
+
+
 def calibration_file_errors(calibration: Calibration, truth) -> dict:
     n, d = calibration.laser_plane
     p, a = calibration.table_axis
     errors = calibration_errors(n, d, p, a, calibration.camera_matrix.tolist(), truth)
+    errors.update(camera_z(calibration, truth))
+    errors.update(stated_z(calibration.lprf, errors))
     stepwise = (calibration.lprf.get("joint_refinement") or {}).get("stepwise")
     if stepwise:
         try:
@@ -263,6 +303,7 @@ def lprf_pipeline(drawn, folder: Path, truth, scene, result):
             camera = read_calibration(work / "camera_only.yaml")
             errors = calibration_errors([0, 0, 1], 0.0, [0, 0, 0], [0, 0, 1], camera.camera_matrix.tolist(), truth)
             result["lprf"]["camera_only"] = {k: errors[k] for k in ("fx_pct", "cx_px", "cy_px")}
+            result["lprf"].update(camera_z(camera, truth))
         except Exception:   # noqa: BLE001 - no camera file: the camera step failed
             pass
         return
@@ -279,6 +320,35 @@ def lprf_pipeline(drawn, folder: Path, truth, scene, result):
     else:
         lp.update(scan_figures(scan_points_lprf(work / "lprf.ply", calib, truth, BOARD_THICKNESS_MM), scene))
     result["lprf"] = lp
+
+
+RETAKE_VIEWS_FACTOR, RETAKE_MAX_VIEWS = 2, 48   # the camera session retaken with twice its views (at most 48)
+RETAKE_EDGE_FRACTION = 0.5                      # half of them slid to touch the image's edges and corners
+
+
+def retake_camera_pipeline(drawn, folder: Path, truth, scene, result):
+    """The camera session taken again as lprf's camera advice asks (more views, reaching the image's edges
+    and corners: the camera step's coverage warnings, the laser step's 'calibrate the camera better'),
+    with the laser and table sessions kept; then lprf's pipeline again on it. It measures how much of
+    lprf's error the camera session leaves."""
+    retake = folder / "retake"
+    kwargs = drawn.plan.calibration_set_kwargs()
+    views = min(RETAKE_VIEWS_FACTOR * kwargs["camera_views"], RETAKE_MAX_VIEWS)
+    kwargs.update(camera_views=views, camera_edge_fraction=RETAKE_EDGE_FRACTION, seed=kwargs["seed"] + 1)
+    times = {}
+    if cached_render_times(retake, drawn.key) is None:
+        t = time.perf_counter()
+        render_calibration_set(drawn.rig, retake / "session", log=lambda m: None, steps=("camera",), **kwargs)
+        for name in ("session/laser", "session/table", "cube"):
+            if not (retake / name).is_symlink():
+                (retake / name).symlink_to((folder / name).resolve())
+        times["render_retake"] = time.perf_counter() - t
+        write_json(retake / RENDER_SESSION_DONE, {"key": drawn.key, "times": times})
+    again = {"times": {}}
+    lprf_pipeline(drawn, retake, truth, scene, again)
+    times.update({f"retake_{k}": v for k, v in again["times"].items()})
+    result["times"].update(times)
+    result["retake_camera"] = dict(again["lprf"], camera_views=views)
 
 
 def diagnose_steps(session: Path, work: Path) -> dict:
@@ -320,6 +390,38 @@ def floor_pipeline(drawn, folder, truth, scene, result):
         result["floor"] = {"error": (err.strip().splitlines() or [f"exit {code}"])[-1]}
         return
     result["floor"] = scan_figures(scan_points_lprf(work / "exact.ply", exact, truth), scene)
+
+
+def true_camera_pipeline(drawn, folder, truth, scene, result):
+    """lprf's laser and table steps on the simulator's exact camera model: how good each step is on its own,
+    apart from what the camera step's error leaves (the figures lprf reaches once the camera is known)."""
+    work = folder / "work"
+    work.mkdir(exist_ok=True)
+    camera = work / "exact_camera.yaml"
+    exact = Calibration.from_sim_truth(truth)
+    Calibration(exact.camera, {}).write(camera)
+    figures = {"warnings": []}
+    t = time.perf_counter()
+    for step, section in (("laser", "laser_plane"), ("table", "table_axis")):
+        out = work / f"{step}_on_exact_camera.yaml"
+        code, stdout, err = run_lprf(["calibrate", step, folder / "session" / step, "--calibration", camera,
+                                      "--out", out])
+        if code != 0:
+            figures[f"{step}_error"] = (err.strip().splitlines() or [f"exit {code}"])[-1]
+            continue
+        calibration = read_calibration(out)
+        figures["warnings"] += [f"{section}: {w}" for w in (calibration.lprf.get(section) or {}).get("warnings", [])]
+        if step == "laser":
+            n, d = calibration.laser_plane
+            errors = calibration_errors(n, d, [0, 0, 0], [0, 0, 1], exact.camera_matrix.tolist(), truth)
+            figures.update({k: errors[k] for k in ("normal_deg", "offset_mm", "plane_at_table_mm")})
+        else:
+            p, a = calibration.table_axis
+            errors = calibration_errors([0, 0, 1], 0.0, p, a, exact.camera_matrix.tolist(), truth)
+            figures.update({k: errors[k] for k in ("axis_deg", "axis_mm")})
+        figures.update(stated_z(calibration.lprf, figures))
+    result["times"]["true_camera_steps"] = time.perf_counter() - t
+    result["true_camera"] = figures
 
 
 # ---- the plain baseline ------------------------------------------------------------------------------
@@ -539,7 +641,7 @@ def baseline_pipeline(drawn, folder, truth, scene, result):
 
 
 # ---- one rig -----------------------------------------------------------------------------------------
-def run_rig(drawn, data: Path, log=print) -> dict:
+def run_rig(drawn, data: Path, log=print, retake_camera=False) -> dict:
     folder = data / f"{drawn.name}_{drawn.key}"
     result = {"name": drawn.name, "key": drawn.key, "folder": str(folder), "description": drawn.describe(),
               "rig": drawn.to_dict(), "times": {}}
@@ -548,17 +650,18 @@ def run_rig(drawn, data: Path, log=print) -> dict:
         result["times"].update(render_rig(drawn, folder, log))
         truth = json.loads((folder / "cube" / "frame_0000.truth.json").read_text())
         scene = scenes.cube_scene(table_radius=drawn.rig.table_radius)
-        for stage in (lprf_pipeline, floor_pipeline, baseline_pipeline):
+        stages = [("lprf", lprf_pipeline), ("floor", floor_pipeline), ("true_camera", true_camera_pipeline),
+                  ("baseline", baseline_pipeline)] + ([("retake_camera", retake_camera_pipeline)] if retake_camera else [])
+        for name, stage in stages:
             try:
                 stage(drawn, folder, truth, scene, result)
             except Exception as exc:   # noqa: BLE001 - a failing rig is a result, not a crash
-                name = {lprf_pipeline: "lprf", floor_pipeline: "floor", baseline_pipeline: "baseline"}[stage]
                 result[name] = {"error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc(limit=4),
                                 **({"warnings": []} if name == "lprf" else {})}
     except Exception as exc:   # noqa: BLE001
         result["error"] = f"{type(exc).__name__}: {exc}"
         result["traceback"] = traceback.format_exc(limit=6)
-    for side in ("lprf", "baseline"):
+    for side in ("lprf", "baseline", "retake_camera"):
         figures, floor = result.get(side), result.get("floor", {})
         if figures and "scan_table_mm" in figures and "scan_table_mm" in floor:
             figures["scan_ratio"] = figures["scan_table_mm"] / max(floor["scan_table_mm"], 1e-9)
@@ -579,9 +682,9 @@ def verdict(result) -> dict:
 
 
 def _worker(job):
-    drawn, data = job
+    drawn, data, retake_camera = job
     log = lambda m: None   # noqa: E731
-    return run_rig(drawn, Path(data), log)
+    return run_rig(drawn, Path(data), log, retake_camera)
 
 
 # ---- the report --------------------------------------------------------------------------------------
@@ -621,6 +724,19 @@ def report(results, args, elapsed):
         print(f"{label:34s} {stats(a):>36s}   {stats(b):>40s}  {limit if limit else '':>6} {ok_a:>8s} {ok_b:>8s} {ahead:>9s}")
     fl = values(results, "floor", "scan_table_mm")
     print(f"{'floor: exact calibration (mm)':34s} {stats(fl):>36s}")
+    print("\nlprf's laser and table steps on the exact camera model (what the camera step's error costs):")
+    for key, label, goal in METRICS[:5]:
+        a = values(results, "true_camera", key)
+        print(f"{label:34s} {stats(a):>36s}" + (f"   goal {GOALS[goal]:<6} ok {np.mean(a <= GOALS[goal]):4.0%}" if goal else ""))
+    for key in ("normal_deg_z", "offset_mm_z", "axis_deg_z", "axis_mm_z"):
+        print(f"  |{key}|: {stats(np.abs(values(results, 'true_camera', key)))}")
+    refused = [s for r in results for s in ("laser", "table") if f"{s}_error" in (r.get("true_camera") or {})]
+    print(f"refused on the exact camera: laser {refused.count('laser')}, table {refused.count('table')}")
+    print("\neach estimate's error over the standard deviation lprf states for it (|z| about 1: the uncertainty is "
+          "honest; far above: it claims more than it knows):")
+    for key in ("fx_z", "cx_z", "cy_z", "normal_deg_z", "offset_mm_z", "axis_deg_z", "axis_mm_z"):
+        z = np.abs(values(results, "lprf", key))
+        print(f"  |{key}|: {stats(z)}")
     steps_failed = {}
     for r in results:
         step = (r.get("lprf") or {}).get("failed_step")
@@ -628,6 +744,8 @@ def report(results, args, elapsed):
             steps_failed[step] = steps_failed.get(step, 0) + 1
     if steps_failed:
         print("lprf failures by step: " + ", ".join(f"{k} {v}" for k, v in sorted(steps_failed.items())))
+    if any("retake_camera" in r for r in results):
+        report_retake(results)
     verdicts = [r["verdict"] for r in results]
     met = sum(1 for v in verdicts if not v["missed"])
     failed = [r for r in results if r["verdict"]["failed"]]
@@ -675,9 +793,31 @@ def report(results, args, elapsed):
           + f"; total median {np.nanmedian(times):.1f}, max {np.nanmax(times):.1f} (renders cached: a re-run skips them)")
 
 
+def report_retake(results):
+    """lprf on the first camera session and on the retaken one, side by side, over the same rigs."""
+    done = [r for r in results if "retake_camera" in r]
+    first, again = [r.get("lprf") or {} for r in done], [r["retake_camera"] for r in done]
+    print(f"\nthe camera session retaken ({RETAKE_VIEWS_FACTOR} x the views, at most {RETAKE_MAX_VIEWS}, "
+          f"{RETAKE_EDGE_FRACTION:.0%} at the image edges; laser and table sessions kept), {len(done)} rigs: "
+          f"lprf calibrated {sum('error' not in f for f in first)} on the first take, "
+          f"{sum('error' not in f for f in again)} on the retake")
+    print(f"{'figure':34s} {'first: median':>13s} {'p95':>9s} {'worst':>9s} {'n':>3s}   {'retake: median':>14s} "
+          f"{'p95':>9s} {'worst':>9s} {'n':>3s}  {'goal':>6s} {'first ok':>8s} {'retake ok':>9s}")
+    for key, label, goal in METRICS:
+        a, b = values(done, "lprf", key), values(done, "retake_camera", key)
+        limit = GOALS.get(goal) if goal else None
+        oks = (f"{np.mean(a <= limit):8.0%} {np.mean(b <= limit):9.0%}" if limit else f"{'-':>8s} {'-':>9s}")
+        print(f"{label:34s} {stats(a):>37s}   {stats(b):>38s}  {limit if limit else '':>6} {oks}")
+    met = sum(1 for f in again if all(f.get(g, math.inf) <= limit for g, limit in GOALS.items()))
+    print(f"all goals met on the retake: {met}/{len(done)}")
+    for r, f in zip(done, again):
+        if "error" in f:
+            print(f"  retake refused: {r['name']}: {f['error'][:200]}")
+
+
 def figures_line(f) -> str:
-    keys = ("normal_deg", "offset_mm", "axis_deg", "axis_mm", "fx_pct", "scan_table_mm", "scan_rigid_mm", "scan_ratio")
-    short = ("n", "d", "ax", "axp", "fx%", "scan", "rigid", "ratio")
+    keys = ("normal_deg", "offset_mm", "plane_at_table_mm", "axis_deg", "axis_mm", "fx_pct", "scan_table_mm", "scan_rigid_mm", "scan_ratio")
+    short = ("n", "d", "pl", "ax", "axp", "fx%", "scan", "rigid", "ratio")
     return " ".join(f"{s} {f[k]:.4f}" for k, s in zip(keys, short) if k in f and f[k] is not None)
 
 
@@ -693,6 +833,9 @@ def main(argv=None):
     parser.add_argument("--only", action="append", default=[], help="run only these rigs (names; repeatable)")
     parser.add_argument("--cached-only", action="store_true",
                         help="only the rigs already rendered under --data (a report of a campaign cut short)")
+    parser.add_argument("--retake-camera", action="store_true",
+                        help="also retake each rig's camera session with twice the views, half at the image edges, "
+                             "and run lprf again (the laser and table sessions kept)")
     parser.add_argument("--min-square-sigmas", type=float, default=0.0,
                         help="draw only boards whose squares span at least this many line sigmas (0: any board)")
     args = parser.parse_args(argv)
@@ -707,23 +850,27 @@ def main(argv=None):
         rigs = [r for r in rigs if r.name in args.only]
     if args.cached_only:
         rigs = [r for r in rigs if (data / f"{r.name}_{r.key}" / RENDER_SESSION_DONE).exists()]
+    if not rigs:
+        print(f"no rig to run: none of the {args.rigs} drawn{' (and the presets)' if args.presets else ''} "
+              f"{'is rendered under ' + str(data) if args.cached_only else 'matches --only'}", file=sys.stderr)
+        return 2
     print(f"drew {len(rigs)} rig(s) in {time.perf_counter() - started:.1f} s "
           f"({sum(r.derived.get('tries', 1) - 1 for r in rigs)} invalid draws rejected)", flush=True)
     results = []
     if args.jobs > 1:
         with multiprocessing.get_context("fork").Pool(args.jobs) as pool:
-            for result in pool.imap(_worker, [(r, str(data)) for r in rigs]):
+            for result in pool.imap(_worker, [(r, str(data), args.retake_camera) for r in rigs]):
                 results.append(result)
                 print(progress_line(result, len(results), len(rigs)), flush=True)
     else:
         for i, drawn in enumerate(rigs):
             print(f"[{i + 1}/{len(rigs)}] {drawn.name} ({drawn.key}) ...", flush=True)
-            result = run_rig(drawn, data)
+            result = run_rig(drawn, data, retake_camera=args.retake_camera)
             results.append(result)
             print(progress_line(result, i + 1, len(rigs)), flush=True)
     path = data / (f"results_seed{args.seed}_n{args.rigs}{'_presets' if args.presets else ''}"
                    f"{f'_sq{args.min_square_sigmas:g}' if args.min_square_sigmas else ''}"
-                   f"{'_cached' if args.cached_only else ''}.json")
+                   f"{'_cached' if args.cached_only else ''}{'_retake' if args.retake_camera else ''}.json")
     write_json(path, {"arguments": vars(args), "goals": GOALS, "results": results})
     report(results, args, time.perf_counter() - started)
     print(f"\nwrote {path}")
