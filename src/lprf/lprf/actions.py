@@ -13,7 +13,9 @@ Three gaps in rclpy 7.1 and rmw_fastrtps close here:
   refusal, and a refused repeat's goal is adopted (its result says STATUS_UNKNOWN when the server in fact
   refused the goal).
 - When that answer cannot be sent, rclpy's ActionServer keeps the goal but never runs it: the adopted goal
-  would wait forever. ReliableActionServer runs it."""
+  would wait forever. ReliableActionServer runs it.
+A service's reply is lost the same way (rclpy logs "failed to send response (timeout)"): `call_resending`
+sends a quick, idempotent request again until one reply comes."""
 from __future__ import annotations
 
 import contextlib
@@ -120,6 +122,29 @@ class ReliableActionClient(ActionClient):
                     await super().execute({"goal": goal})
         if taken_data:
             await super().execute(taken_data)
+
+
+def call_resending(client, request, timeout_s: float, resend_every_s: float = RESEND_EVERY_S):
+    """The reply to a quick, idempotent service request (one its server answers well within
+    `resend_every_s`, and that may be carried out twice), sent again every `resend_every_s` until one
+    reply comes; None when none came within `timeout_s`. The other sends' replies are discarded."""
+    done = threading.Event()
+    sends = []
+    deadline = time.monotonic() + timeout_s
+    try:
+        while True:
+            send = client.call_async(request)
+            send.add_done_callback(lambda _: done.set())
+            sends.append(send)
+            left = deadline - time.monotonic()
+            if done.wait(max(0.0, min(resend_every_s, left))):
+                return next(s.result() for s in sends if s.done())
+            if left <= resend_every_s:
+                return None
+    finally:
+        for send in sends:
+            if not send.done():
+                client.remove_pending_request(send)
 
 
 @contextlib.contextmanager

@@ -14,8 +14,8 @@ from rclpy.action import ActionServer, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
 
-from lprf.actions import (ActionHandleProxy, ReliableActionClient, ReliableActionServer, repeats_end_on_failure,
-                          unknown_goal)
+from lprf.actions import (ActionHandleProxy, ReliableActionClient, ReliableActionServer, call_resending,
+                          repeats_end_on_failure, unknown_goal)
 
 ACTION = "/test/rotate"
 
@@ -171,3 +171,62 @@ def test_abandoning_the_answer_ends_the_repeats(graph):
     asked = g.answers.answers
     time.sleep(3 * g.client.resend_every_s)
     assert asked >= 2 and g.answers.answers == asked
+
+
+class ReplyDropper:
+    """A service server in this process whose first `drop` replies are lost, as rclpy loses a reply
+    rmw_fastrtps cannot send ("failed to send response (timeout)": logged, not raised)."""
+
+    def __init__(self, context, drop):
+        from std_srvs.srv import SetBool
+        self.requests, self.drop = [], drop
+        self.server_node = rclpy.create_node("switch_server", context=context)
+        self.client_node = rclpy.create_node("switch_client", context=context)
+
+        def switch(request, response):
+            self.requests.append(request.data)
+            response.success = True
+            return response
+        service = self.server_node.create_service(SetBool, "/test/switch", switch)
+        send = service.send_response
+
+        def send_or_lose(response, header):
+            if self.drop > 0:
+                self.drop -= 1
+                return
+            send(response, header)
+        service.send_response = send_or_lose
+        self.client = self.client_node.create_client(SetBool, "/test/switch")
+        self.request = SetBool.Request(data=True)
+        self.executor = MultiThreadedExecutor(num_threads=2, context=context)
+        self.executor.add_node(self.server_node)
+        self.executor.add_node(self.client_node)
+        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.thread.start()
+        assert self.client.wait_for_service(timeout_sec=30)
+
+    def close(self):
+        self.executor.shutdown()
+        self.thread.join(10)
+
+
+@pytest.mark.parametrize("drop", [0, 2])
+def test_a_quick_request_whose_replies_are_lost_is_answered(context, drop):
+    switch = ReplyDropper(context, drop)
+    try:
+        reply = call_resending(switch.client, switch.request, timeout_s=20, resend_every_s=0.3)
+        assert reply is not None and reply.success
+        assert len(switch.requests) == drop + 1
+        assert not switch.client._pending_requests      # the lost sends are not kept waiting
+    finally:
+        switch.close()
+
+
+def test_a_request_sent_once_whose_reply_is_lost_times_out(context):
+    """Resending is what answers it: with the interval as long as the timeout, a lost reply is None."""
+    switch = ReplyDropper(context, drop=1)
+    try:
+        assert call_resending(switch.client, switch.request, timeout_s=1.5, resend_every_s=1.5) is None
+        assert len(switch.requests) == 1
+    finally:
+        switch.close()

@@ -38,6 +38,13 @@ class Calibration:
         return None if not isinstance(std, dict) else np.array([float(std.get(n, 0.0)) for n in names])
 
     @property
+    def intrinsic_cov(self):
+        """The camera step's 9 x 9 covariance of fx, fy, cx, cy, k1, k2, p1, p2, k3; from files written
+        before it was stored, its standard deviations alone (independent); or None."""
+        cov = self.lprf.get("camera", {}).get("intrinsic_covariance")
+        return self.intrinsic_std if cov is None else np.asarray(cov, float)
+
+    @property
     def laser_plane(self):
         """(unit normal, d in metres) in the camera optical frame, or None before the laser step."""
         plane = self.lprf.get("laser_plane")
@@ -70,9 +77,22 @@ class Calibration:
         return Calibration(dict(self.camera), {**self.lprf, "laser_plane": plane})
 
     def update(self, section: str, values: dict):
+        """Sets a section. A step's section calibrated again after a joint refinement leaves that refinement
+        behind: its record says so (`superseded`), as `superseded` returns."""
+        now = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+        joint = self.lprf.get("joint_refinement")
+        if section in ("laser_plane", "table_axis") and isinstance(joint, dict):
+            joint["superseded"] = (f"{section} calibrated again on {now}, after this joint refinement: its values "
+                                   "there are the new step's; run `lprf calibrate all` to refine them jointly again")
         self.lprf[section] = values
         self.lprf["version"] = FORMAT_VERSION
-        self.lprf.setdefault("dates", {})[section] = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+        self.lprf.setdefault("dates", {})[section] = now
+
+    @property
+    def superseded(self) -> str:
+        """Why the file's joint refinement no longer covers every step, or ''."""
+        joint = self.lprf.get("joint_refinement")
+        return str(joint.get("superseded", "")) if isinstance(joint, dict) else ""
 
     def write(self, path):
         write_camera_yaml(path, self.camera, {"lprf": plain(self.lprf)})
@@ -108,3 +128,21 @@ def _check_sections(path, lprf: dict):
                                        f"{section.replace('_', ' ')} step") from None
             if value.size != size or not np.all(np.isfinite(value)):
                 raise CalibrationError(f"{path}: lprf.{section}.{name} needs {size} finite number(s)")
+    camera = lprf.get("camera")
+    std = camera.get("intrinsic_std") if isinstance(camera, dict) else None
+    if std is not None:
+        try:
+            numeric = isinstance(std, dict) and all(np.isfinite(float(v)) for v in std.values())
+        except (TypeError, ValueError):
+            numeric = False
+        if not numeric:
+            raise CalibrationError(f"{path}: lprf.camera.intrinsic_std needs a finite number for each of fx, fy, cx, "
+                                   "cy, k1, k2, p1, p2, k3; re-run the camera step, or delete it")
+    if isinstance(camera, dict) and camera.get("intrinsic_covariance") is not None:
+        try:
+            cov = np.asarray(camera["intrinsic_covariance"], dtype=float)
+        except (TypeError, ValueError):
+            cov = None
+        if cov is None or cov.shape != (9, 9) or not np.all(np.isfinite(cov)):
+            raise CalibrationError(f"{path}: lprf.camera.intrinsic_covariance needs 9 x 9 finite numbers (fx, fy, "
+                                   "cx, cy, k1, k2, p1, p2, k3); re-run the camera step, or delete it")

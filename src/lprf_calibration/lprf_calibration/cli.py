@@ -89,15 +89,17 @@ def run(args):
         steps.check_image_size(views, (calibration.camera["width"], calibration.camera["height"]))
         if args.step == "laser":
             result = steps.calibrate_laser_plane(views, calibration.camera_matrix, calibration.distortion,
-                                                 intrinsic_std=calibration.intrinsic_std)
+                                                 intrinsic_cov=calibration.intrinsic_cov)
             calibration.update("laser_plane", steps.laser_section(result))
             summary, draw = steps.laser_summary(result), report.laser_report
         else:
             result = steps.calibrate_table_axis(views, calibration.camera_matrix, calibration.distortion,
-                                                 calibration.intrinsic_std)
+                                                 calibration.intrinsic_cov)
             calibration.update("table_axis", steps.table_section(result))
             summary, draw = steps.table_summary(result), report.table_report
     print(summary)
+    if calibration.superseded:
+        print(f"  warning: the joint refinement in {args.calibration}: {calibration.superseded}")
     calibration.write(out)
     draw(result, report_path)
     print(f"wrote {out} and {report_path}")
@@ -116,8 +118,8 @@ def run_all(args):
     table_views = steps.load_views(args.table_dir, board, need_angles=True)
     for views in (laser_views, table_views):
         steps.check_image_size(views, camera.image_size)
-    laser = steps.calibrate_laser_plane(laser_views, k, dist, intrinsic_std=camera.intrinsic_std)
-    table = steps.calibrate_table_axis(table_views, k, dist, camera.intrinsic_std)
+    laser = steps.calibrate_laser_plane(laser_views, k, dist, intrinsic_cov=camera.intrinsic_cov)
+    table = steps.calibrate_table_axis(table_views, k, dist, camera.intrinsic_cov)
     joint = refine.refine(camera, laser, table)
     calibration = Calibration(camera.camera_dict())
     calibration.update("camera", steps.camera_section(camera))

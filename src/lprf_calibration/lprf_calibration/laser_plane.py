@@ -349,11 +349,11 @@ def plane_uncertainty(points, weights, normal, d, sigma2_unit) -> tuple:
 
 
 def calibrate_laser_plane(viewset, camera_matrix, distortion, tracker: TrackerConfig | None = None,
-                          seed: int = 0, intrinsic_std=None) -> LaserPlaneCalibration:
+                          seed: int = 0, intrinsic_cov=None) -> LaserPlaneCalibration:
     """Thesis Sec. 3.4 made robust: the board's pose by PnP, the line's points on the board (observe_pose),
     one robust weighted plane through all poses' points (robust_plane), its uncertainty (the largest of the
     formal one, the spread when each pose is left out in turn and the spread when every board pose moves by
-    its own uncertainty, combined with what the camera model's uncertainty `intrinsic_std` moves it by), and
+    its own uncertainty, combined with what the camera model's uncertainty `intrinsic_cov` moves it by), and
     the checks that refuse or warn when the fit is out of line with the line's width and the board's size."""
     from .steps import detect_boards, solve_pose
     if viewset.board.charuco:
@@ -426,7 +426,7 @@ def calibrate_laser_plane(viewset, camera_matrix, distortion, tracker: TrackerCo
     # shared by the points; leaving poses out and moving them by their corners' noise measure that error again.
     normal_std_deg = max(np.degrees(normal_std), jackknife.get("normal_deg", 0.0), poses_spread["normal_deg"])
     distance_std_mm = max(distance_std * 1000.0, jackknife.get("distance_mm", 0.0), poses_spread["distance_mm"])
-    model = _plane_intrinsic_spread(used, viewset.board, n, d, weights, camera_matrix, distortion, intrinsic_std)
+    model = _plane_intrinsic_spread(used, viewset.board, n, d, weights, camera_matrix, distortion, intrinsic_cov)
     if model is not None:
         jackknife["from_camera_model"] = {"normal_deg": float(model[0]), "distance_mm": float(model[1])}
         normal_std_deg, distance_std_mm = np.hypot(normal_std_deg, model[0]), np.hypot(distance_std_mm, model[1])
@@ -465,7 +465,7 @@ def _require_poses(used, viewset, not_found, left_out):
                                + (f". Why: {'; '.join(why)}{more}" if why else ""))
 
 
-def _plane_intrinsic_spread(views, board, n, d, weights, camera_matrix, distortion, intrinsic_std):
+def _plane_intrinsic_spread(views, board, n, d, weights, camera_matrix, distortion, intrinsic_cov):
     """(normal deg, distance mm) that the camera model's uncertainty moves the plane by: the same image
     points, board poses solved again and the plane fitted again for each intrinsic moved by its sigma."""
     from .steps import View, intrinsic_spread, solve_pose
@@ -480,7 +480,7 @@ def _plane_intrinsic_spread(views, board, n, d, weights, camera_matrix, distorti
             points.append(geo.intersect_rays_with_plane(geo.rays(v.laser_uv, k, dist), bn, bd))
         tilt1, tilt2, shift = _plane_moved(np.vstack(points), weights, n, d, (e1, e2))
         return [np.degrees(tilt1), np.degrees(tilt2), shift * 1000.0]
-    spread = intrinsic_spread(estimate, camera_matrix, distortion, intrinsic_std)
+    spread = intrinsic_spread(estimate, camera_matrix, distortion, intrinsic_cov)
     return None if spread is None else (float(np.hypot(spread[0], spread[1])), float(spread[2]))
 
 

@@ -30,7 +30,8 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.srv import SetCameraInfo
 from std_srvs.srv import Trigger
 
-from lprf.actions import RESEND_FOR_S, ReliableActionClient, repeats_end_on_failure, unknown_goal
+from lprf.actions import (RESEND_EVERY_S, RESEND_FOR_S, ReliableActionClient, call_resending, repeats_end_on_failure,
+                          unknown_goal)
 from lprf.errors import LprfError
 from lprf.node_main import DISCOVERY_S, run_node
 from lprf_camera.manifest import MANIFEST_NAME, Manifest, ManifestFrame, read_manifest
@@ -126,22 +127,20 @@ class CalibrationNode(Node):
                                        "call a calibrate service or /lprf/calibration/load")
         return SetParametersResult(successful=True)
 
-    def _call(self, client, request, timeout):
+    def _call(self, client, request, timeout, quick=False):
         """A service call from inside a service callback (the client is in its own callback group);
-        returns (reply or None, reason)."""
+        returns (reply or None, reason). A `quick` (idempotent) request is sent again while unanswered."""
         if not client.wait_for_service(timeout_sec=DISCOVERY_S):
             return None, f"{client.srv_name} is not available"
-        done = threading.Event()
-        future = client.call_async(request)
-        future.add_done_callback(lambda _: done.set())
-        if not done.wait(timeout) or future.result() is None:
+        reply = call_resending(client, request, timeout, resend_every_s=RESEND_EVERY_S if quick else timeout)
+        if reply is None:
             return None, f"no reply from {client.srv_name} within {timeout:g} s"
-        return future.result(), ""
+        return reply, ""
 
     def _push_camera_info(self) -> str:
         """Sends the camera model to the running camera node, so its CameraInfo carries it from now on."""
         reply, reason = self._call(self.set_camera_info, SetCameraInfo.Request(
-            camera_info=camera_info_msg(self.calibration.camera, Time())), 10.0)
+            camera_info=camera_info_msg(self.calibration.camera, Time())), 10.0, quick=True)
         if reply is None or not reply.success:
             return f"CameraInfo NOT updated: {reason or reply.status_message}"
         return "CameraInfo of the camera node updated"
@@ -205,7 +204,7 @@ class CalibrationNode(Node):
             calibration = self._need_camera()
             views = self._views(request, self._folder(request, "laser"), calibration)
             result = steps.calibrate_laser_plane(views, calibration.camera_matrix, calibration.distortion,
-                                                 intrinsic_std=calibration.intrinsic_std)
+                                                 intrinsic_cov=calibration.intrinsic_cov)
         except LprfError as exc:
             response.success, response.message = False, str(exc)
             return response
@@ -216,7 +215,7 @@ class CalibrationNode(Node):
         response.plane = [*result.normal.tolist(), result.d]
         response.fit_rms_mm, response.normal_std_deg = result.fit_rms_mm, result.normal_std_deg
         response.distance_std_mm, response.poses_used = result.distance_std_mm, len(result.pose_points)
-        response.warnings = result.warnings
+        response.warnings = result.warnings + self._superseded(calibration)
         return response
 
     def _table(self, request, response):
@@ -226,7 +225,7 @@ class CalibrationNode(Node):
                       else self._folder(request, "table"))
             views = self._views(request, folder, calibration, need_angles=True)
             result = steps.calibrate_table_axis(views, calibration.camera_matrix, calibration.distortion,
-                                                 calibration.intrinsic_std)
+                                                 calibration.intrinsic_cov)
         except LprfError as exc:
             response.success, response.message = False, str(exc)
             return response
@@ -257,8 +256,12 @@ class CalibrationNode(Node):
         response.residual_mm = result.residual_mm
         response.commanded_angles_deg = result.commanded_deg.tolist()
         response.recovered_angles_deg = result.recovered_deg.tolist()
-        response.warnings = list(response.warnings) + result.warnings
+        response.warnings = list(response.warnings) + result.warnings + self._superseded(calibration)
         return response
+
+    @staticmethod
+    def _superseded(calibration) -> list:
+        return [f"the joint refinement: {calibration.superseded}"] if calibration.superseded else []
 
     def _save(self, request, response):
         try:

@@ -305,6 +305,13 @@ def apply_joint(calibration, joint: JointCalibration, camera_result):
     # too much (errors over it: median 1.2-1.6, up to 3.1, on the random rigs; over the larger 0.5-0.8, up to 2.1).
     stated = stated_std(joint.std, stepwise)
     calibration.lprf["camera"]["intrinsic_std"] = {name: stated[name] for name in INTRINSICS}
+    cov = calibration.lprf["camera"].get("intrinsic_covariance")
+    if cov is not None:   # the camera step's correlations, at the stated sigmas
+        cov = np.asarray(cov, float)
+        before = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        after = np.array([stated[name] for name in INTRINSICS])
+        scale = np.divide(after, before, out=np.ones(len(before)), where=before > 0)
+        calibration.lprf["camera"]["intrinsic_covariance"] = (cov * np.outer(scale, scale)).tolist()
     calibration.lprf["laser_plane"].update({"normal": joint.plane_normal.tolist(), "d_m": joint.plane_d,
                                             "normal_std_deg": stated["plane_normal_deg"],
                                             "distance_std_mm": stated["plane_d_mm"],

@@ -130,6 +130,7 @@ class CameraCalibration:
     rms_px: float
     per_image_px: dict
     intrinsic_std: np.ndarray      # fx, fy, cx, cy, k1, k2, p1, p2, k3
+    intrinsic_cov: np.ndarray      # their 9 x 9 covariance (correlations: fx with the distortion, cx with p1 ...)
     coverage: tuple                # x, y, size, skew in [0, 1]
     region: dict                   # rows / columns spanned by the calibration corners, and their hull
     views: list
@@ -213,7 +214,7 @@ def calibrate_camera(viewset: ViewSet) -> CameraCalibration:
         raise CalibrationError(f"only {len(views)} usable image(s) of the board in {viewset.folder}; the camera "
                                f"calibration needs at least {MIN_CAMERA_VIEWS} (better {RECOMMENDED_CAMERA_VIEWS}+) at "
                                "varied distances, tilts and image positions")
-    rms, k, dist, rvecs, tvecs, std_intr, per_view = _opencv_calibration(views, viewset)
+    rms, k, dist, rvecs, tvecs, per_view = _opencv_calibration(views, viewset)
     # Views fitting far worse than the others (blur, a moving board) pull the intrinsics with the weight of
     # good ones (OpenCV weighs every corner alike): they are left out, and the camera calibrated again.
     per_view = per_view.ravel()
@@ -237,21 +238,25 @@ def calibrate_camera(viewset: ViewSet) -> CameraCalibration:
             left_out = {v.name: float(e) for v, e, w in zip(views, per_view, worse) if w}
             warnings.append(f"{len(left_out)} image(s) left out, {fitting}: {named} (blur, a moving board, a reflection)")
             views = rest
-            rms, k, dist, rvecs, tvecs, std_intr, per_view = rerun
+            rms, k, dist, rvecs, tvecs, per_view = rerun
     for view, rvec, tvec in zip(views, rvecs, tvecs):
         view.rotation, view.translation = cv2.Rodrigues(rvec)[0], tvec.ravel()
     dist = dist.ravel()[:5]
     cov = coverage(views, viewset.board, viewset.image_size)
     _weak_data_warnings(views, viewset, cov, warnings)
+    # Its diagonal is OpenCV's stdDeviationsIntrinsics, except where OpenCV's pseudo-inverse of the whole
+    # problem drops a poorly determined direction (k3 on a narrow field: 2000 times smaller on a campaign rig).
+    intrinsic_cov = intrinsic_covariance(views, viewset.board, k, dist)
     return CameraCalibration(k, dist, viewset.image_size, float(rms),
-                             {v.name: float(e) for v, e in zip(views, per_view.ravel())}, std_intr.ravel()[:9], cov,
+                             {v.name: float(e) for v, e in zip(views, per_view.ravel())},
+                             np.sqrt(np.diag(intrinsic_cov)), intrinsic_cov, cov,
                              calibrated_region([v.corners for v in views], viewset.image_size), views,
                              list(viewset.skipped), warnings, viewset.board, left_out)
 
 
 def _opencv_calibration(views, viewset) -> tuple:
-    """cv2.calibrateCameraExtended on the views' corners: (rms, K, distortion, rvecs, tvecs, intrinsic
-    standard deviations, per-view RMS). Started again from its own result while that lowers the RMS: from
+    """cv2.calibrateCameraExtended on the views' corners: (rms, K, distortion, rvecs, tvecs, per-view RMS).
+    Started again from its own result while that lowers the RMS: from
     OpenCV's distortion-free start, strong barrel can leave its solver far from the optimum after its
     iterations (the campaign's strong_barrel retake: 0.735 px and fx 1.2 % off, stating 0.3 %; one restart:
     0.061 px and fx within 0.001 %)."""
@@ -269,11 +274,31 @@ def _opencv_calibration(views, viewset) -> tuple:
         if best is None:
             raise CalibrationError(f"OpenCV's calibration failed on these views ({exc.err}); take views with the "
                                    "board tilted and at different positions") from None
-    rms, k, dist, rvecs, tvecs, std_intr, _, per_view = best
+    rms, k, dist, rvecs, tvecs, _, _, per_view = best
     if not np.all(np.isfinite(k)) or k[0, 0] <= 0 or k[1, 1] <= 0:
         raise CalibrationError("the calibration did not converge to a valid camera (non-finite or negative focal "
                                "length); the views do not constrain it: tilt the board more, cover the image")
-    return rms, k, dist, rvecs, tvecs, std_intr, per_view
+    return rms, k, dist, rvecs, tvecs, per_view
+
+
+def intrinsic_covariance(views, board: Board, camera_matrix, distortion) -> np.ndarray:
+    """The 9 x 9 covariance of fx, fy, cx, cy, k1, k2, p1, p2, k3 from the corners' reprojection (the
+    Gauss-Newton normal matrix of intrinsics and every view's pose, the poses eliminated by their Schur
+    complement, scaled by the residual variance): the covariance whose diagonal OpenCV's
+    calibrateCameraExtended returns as stdDeviationsIntrinsics, with the correlations it leaves out."""
+    obj = board.object_points()
+    normal, residuals, count = np.zeros((9, 9)), 0.0, 0
+    for v in views:
+        rvec = cv2.Rodrigues(v.rotation)[0]
+        projected, jac = cv2.projectPoints(obj[v.ids].astype(np.float64), rvec, v.translation.astype(np.float64),
+                                           camera_matrix, distortion)
+        pose, intr = jac[:, :6], jac[:, 6:15]
+        cross = intr.T @ pose
+        normal += intr.T @ intr - cross @ np.linalg.solve(pose.T @ pose, cross.T)
+        residuals += float(np.sum((projected.reshape(-1, 2) - v.corners) ** 2))
+        count += v.corners.size
+    dof = count - 9 - 6 * len(views)
+    return np.linalg.pinv(normal) * residuals / max(dof, 1)
 
 
 def small_board_views(views, viewset) -> list:
@@ -308,26 +333,43 @@ def _weak_data_warnings(views, viewset, cov, warnings):
         warnings.append("blurred board in " + ", ".join(blurred[:5]) + ": focus, or hold the board still")
 
 
-def with_intrinsic(camera_matrix, distortion, index, delta):
-    """The camera model with intrinsic `index` (fx, fy, cx, cy, k1, k2, p1, p2, k3) moved by `delta`."""
+def with_intrinsics(camera_matrix, distortion, deltas):
+    """The camera model with fx, fy, cx, cy, k1, k2, p1, p2, k3 moved by `deltas`."""
     k, dist = camera_matrix.astype(float).copy(), np.asarray(distortion, float).ravel().copy()
-    if index < 4:
-        k[[0, 1, 0, 1][index], [0, 1, 2, 2][index]] += delta
-    else:
-        dist[index - 4] += delta
+    k[0, 0] += deltas[0]
+    k[1, 1] += deltas[1]
+    k[0, 2] += deltas[2]
+    k[1, 2] += deltas[3]
+    dist += deltas[4:4 + len(dist)]
     return k, dist
 
 
-def intrinsic_spread(estimate, camera_matrix, distortion, intrinsic_std):
-    """How far an estimate (a function of the camera model returning a vector) moves when each intrinsic
-    moves by its standard deviation, summed in quadrature: the share of its error that the camera model
-    leaves in every view alike, which no spread over views can show. None without intrinsic_std."""
-    if intrinsic_std is None:
+def intrinsic_spread(estimate, camera_matrix, distortion, intrinsic_cov):
+    """How far an estimate (a function of the camera model returning a vector) moves under the camera
+    model's uncertainty: the share of its error that the camera model leaves in every view alike, which no
+    spread over views can show. The model is moved along each column of the covariance's Cholesky factor
+    (together one standard deviation in every direction, the correlations kept) and the moves are summed in
+    quadrature. `intrinsic_cov`: 9 x 9, or the standard deviations alone (taken as independent); None: None."""
+    if intrinsic_cov is None:
         return None
+    cov = np.asarray(intrinsic_cov, float)
+    cov = np.diag(cov ** 2) if cov.ndim == 1 else cov
+    size = 4 + len(np.ravel(distortion))
+    cov = cov[:size, :size]
+    scale = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    held = scale > 0          # intrinsics the calibration held fixed move nowhere
+    if not held.any():
+        return np.zeros_like(np.asarray(estimate(camera_matrix, distortion), float))
+    # Cholesky of the correlation matrix (units differ by orders), a trace of jitter where it is singular.
+    corr = cov[np.ix_(held, held)] / np.outer(scale[held], scale[held])
+    factor = np.linalg.cholesky(corr + 1e-12 * np.eye(len(corr))) * scale[held][:, None]
     base = np.asarray(estimate(camera_matrix, distortion), float)
-    shifts = [np.asarray(estimate(*with_intrinsic(camera_matrix, distortion, i, sd)), float) - base
-              for i, sd in enumerate(np.asarray(intrinsic_std, float)[:4 + len(np.ravel(distortion))]) if sd > 0]
-    return np.sqrt(np.sum(np.square(shifts), axis=0)) if shifts else np.zeros_like(base)
+    shifts = []
+    for column in factor.T:
+        deltas = np.zeros(9)
+        deltas[np.flatnonzero(held)] = column
+        shifts.append(np.asarray(estimate(*with_intrinsics(camera_matrix, distortion, deltas)), float) - base)
+    return np.sqrt(np.sum(np.square(shifts), axis=0))
 
 
 def solve_pose(view: View, board: Board, camera_matrix, distortion):
@@ -374,12 +416,12 @@ def camera_frame_motion(r_i, t_i, r_j, t_j):
     return geo.relative_motion(r_i.T, -r_i.T @ t_i, r_j.T, -r_j.T @ t_j)
 
 
-def calibrate_table_axis(viewset: ViewSet, camera_matrix, distortion, intrinsic_std=None) -> TableAxisCalibration:
+def calibrate_table_axis(viewset: ViewSet, camera_matrix, distortion, intrinsic_cov=None) -> TableAxisCalibration:
     """Thesis Sec. 3.5 over every pair of table views at once: the axis direction from all rotations
     (eq. 3.5) and its point from all motions (eq. 3.9) by least squares; the circle through the board origins
     as a cross-check; the recovered rotation of each view against the commanded one. Its uncertainty: the
     larger of the spread when each view is left out and the spread when every board pose moves by its own
-    uncertainty, combined with what the camera model's uncertainty (`intrinsic_std`, the camera step's)
+    uncertainty, combined with what the camera model's uncertainty (`intrinsic_cov`, the camera step's covariance)
     moves it by."""
     if not viewset.board.unambiguous:
         raise CalibrationError(f"board {viewset.board.describe()}: with cols + rows even the board looks the same "
@@ -441,7 +483,7 @@ def calibrate_table_axis(viewset: ViewSet, camera_matrix, distortion, intrinsic_
     # what the camera model adds.
     std = {key: max(left_out.get(key, 0.0), poses[key]) for key in ("direction_deg", "position_mm")}
     std.update(from_views=left_out, from_board_poses=poses)
-    model = _axis_intrinsic_spread(views, viewset.board, angles, direction, point, camera_matrix, distortion, intrinsic_std)
+    model = _axis_intrinsic_spread(views, viewset.board, angles, direction, point, camera_matrix, distortion, intrinsic_cov)
     if model is not None:
         std["direction_deg"] = float(np.hypot(std["direction_deg"], model[0]))
         std["position_mm"] = float(np.hypot(std["position_mm"], model[1]))
@@ -479,7 +521,7 @@ def axis_at_table_top(poses, direction, on_axis) -> tuple:
     return on_axis - direction * (plane_n @ on_axis + plane_d) / (plane_n @ direction), (plane_n, plane_d)
 
 
-def _axis_intrinsic_spread(views, board, angles, direction, point, camera_matrix, distortion, intrinsic_std):
+def _axis_intrinsic_spread(views, board, angles, direction, point, camera_matrix, distortion, intrinsic_cov):
     """(direction deg, position mm across the axis) that the camera model's uncertainty moves the axis by."""
     e1, e2 = geo.perpendicular_basis(direction)
 
@@ -490,7 +532,7 @@ def _axis_intrinsic_spread(views, board, angles, direction, point, camera_matrix
         a, p, _ = axis_from_views(moved, angles)
         return [np.degrees(np.arctan2(np.linalg.norm(np.cross(a, direction)), a @ direction)),
                 *((p - point) @ np.array([e1, e2]).T * 1000.0)]
-    spread = intrinsic_spread(estimate, camera_matrix, distortion, intrinsic_std)
+    spread = intrinsic_spread(estimate, camera_matrix, distortion, intrinsic_cov)
     return None if spread is None else (float(spread[0]), float(np.hypot(spread[1], spread[2])))
 
 
@@ -579,6 +621,7 @@ def camera_section(cal: CameraCalibration) -> dict:
     names = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
     return {"board": cal.board.to_dict(), "rms_reprojection_px": cal.rms_px, "per_image_px": cal.per_image_px,
             "intrinsic_std": dict(zip(names, cal.intrinsic_std.tolist())),
+            "intrinsic_covariance": cal.intrinsic_cov.tolist(),
             "coverage": dict(zip(("x", "y", "size", "skew"), cal.coverage)), "images_used": len(cal.views),
             "images_skipped": cal.skipped, "images_left_out_px": cal.left_out, "warnings": cal.warnings}
 

@@ -107,6 +107,50 @@ def test_a_board_poses_covariance_matches_its_scatter_over_noisy_corners():
     assert np.all(np.abs(np.sqrt(stated / scatter) - 1) < 0.15), np.sqrt(stated / scatter)
 
 
+def test_the_camera_models_covariance_matches_its_scatter_over_noisy_corners():
+    """intrinsic_covariance, against 60 calibrations of the same 12 views with fresh corner noise (0.15 px),
+    under barrel distortion: its diagonal is OpenCV's; the intrinsics' errors against the truth have the
+    Mahalanobis distance of a 9-dimensional normal (mean 9), so the correlations are right too; and what
+    intrinsic_spread propagates to a ray near the image corner, where the distortion terms compensate each
+    other, matches that ray's scatter."""
+    import cv2
+    from lprf_calibration.board import Board
+    board, size = Board(9, 7, 20.0), (660, 490)
+    k_true = np.array([[900.0, 0, 335], [0, 905.0, 240], [0, 0, 1]])
+    d_true = np.array([-0.28, 0.12, 0.0008, -0.0005, -0.02])
+    rng = np.random.default_rng(5)
+    obj = board.object_points()
+    clean = []
+    while len(clean) < 12:     # the board tilted up to 35 deg, anywhere in the image, wholly in view
+        rvec = np.radians(rng.uniform(-35, 35, 3)) * np.array([1, 1, 0.3])
+        tvec = np.array([rng.uniform(-0.12, 0.12), rng.uniform(-0.09, 0.09), rng.uniform(0.35, 0.6)])
+        uv = cv2.projectPoints(obj, rvec, tvec - cv2.Rodrigues(rvec)[0] @ obj.mean(0), k_true, d_true)[0].reshape(-1, 2)
+        if (uv.min(0) > 5).all() and (uv < np.array(size) - 5).all():
+            clean.append(uv)
+
+    def corner_ray(k, dist):
+        return geo.rays(np.array([[15.0, 12.0]]), k, dist)[0][:2]
+    distances, rays, spreads = [], [], []
+    for _ in range(60):
+        views = [steps.View(f"v{i}", None, corners=uv + rng.normal(0, 0.15, uv.shape), ids=np.arange(len(obj)))
+                 for i, uv in enumerate(clean)]
+        fit = cv2.calibrateCameraExtended([obj.astype(np.float32)] * len(views),
+                                          [v.corners.astype(np.float32) for v in views], size, None, None,
+                                          criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12))
+        k, dist, opencv_std = fit[1], fit[2].ravel()[:5], fit[5].ravel()[:9]
+        for view, rvec, tvec in zip(views, fit[3], fit[4]):
+            view.rotation, view.translation = cv2.Rodrigues(rvec)[0], tvec.ravel()
+        cov = steps.intrinsic_covariance(views, board, k, dist)
+        assert np.allclose(np.sqrt(np.diag(cov)), opencv_std, rtol=0.01)
+        error = np.concatenate([[k[0, 0] - 900, k[1, 1] - 905, k[0, 2] - 335, k[1, 2] - 240], dist - d_true])
+        distances.append(error @ np.linalg.solve(cov, error))
+        rays.append(corner_ray(k, dist))
+        spreads.append(steps.intrinsic_spread(corner_ray, k, dist, cov))
+    assert 7.0 < np.mean(distances) < 11.5, np.mean(distances)    # chi-square, 9 degrees: 9 +- 0.55
+    ratio = np.mean(spreads, axis=0) / np.std(rays, axis=0)
+    assert np.all(np.abs(ratio - 1) < 0.25), ratio
+
+
 def test_intrinsics_within_the_targets(session, calibrated):
     cam, _, _ = calibrated
     k_true = np.array(truth(session / "camera")["camera"]["camera_matrix"])
@@ -214,6 +258,15 @@ def test_cli_all_steps_and_the_joint_refinement(session, tmp_path, capsys):
     assert geo.angle_between_deg(a_true, cal.table_axis[1]) < 0.05
     for step in ("camera", "laser", "table"):
         assert (tmp_path / f"all.{step}.png").exists()
+    cov = np.array(cal.lprf["camera"]["intrinsic_covariance"])   # the correlations, at the stated sigmas
+    stated = np.array([cal.lprf["camera"]["intrinsic_std"][n] for n in ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")])
+    assert cov.shape == (9, 9) and np.allclose(np.sqrt(np.diag(cov)), stated)
+    assert not cal.superseded
+    # The laser step again on that file: the joint refinement no longer covers the plane, and says so.
+    again = tmp_path / "again.yaml"
+    assert lprf_main(["calibrate", "laser", str(session / "laser"), "--calibration", str(out), "--out", str(again)]) == 0
+    assert "warning: the joint refinement in" in capsys.readouterr().out
+    assert "laser_plane calibrated again" in read_calibration(again).superseded
 
 
 def test_cli_writes_a_ros_readable_file_and_reports(session, tmp_path, capsys):
@@ -422,6 +475,12 @@ def test_a_hand_edited_calibration_is_refused_with_the_reason(camera_file, sessi
     expect_error(["calibrate", "table", session / "table", "--calibration", bad, "--out", out], out,
                  "lprf.laser_plane.normal")
     expect_error(["calibrate", "table", session / "table", "--calibration", tmp_path, "--out", out], out, "cannot be read")
+    data = yaml.safe_load(camera_file.read_text())
+    for cov in ([[1.0] * 9] * 8, [["x"] * 9] * 9, [[float("nan")] * 9] * 9, "diagonal"):
+        data["lprf"]["camera"]["intrinsic_covariance"] = cov
+        bad.write_text(yaml.safe_dump(data))
+        expect_error(["calibrate", "laser", session / "laser", "--calibration", bad, "--out", out], out,
+                     "lprf.camera.intrinsic_covariance needs 9 x 9 finite numbers")
 
 
 def test_in_calibrated_region_against_the_hull_of_the_corners():

@@ -43,8 +43,8 @@ def truth(folder):
 def calibrate(out):
     camera = steps.calibrate_camera(steps.load_views(out / "camera"))
     k, dist = camera.camera_matrix, camera.distortion
-    laser = steps.calibrate_laser_plane(steps.load_views(out / "laser"), k, dist, intrinsic_std=camera.intrinsic_std)
-    table = steps.calibrate_table_axis(steps.load_views(out / "table", need_angles=True), k, dist, camera.intrinsic_std)
+    laser = steps.calibrate_laser_plane(steps.load_views(out / "laser"), k, dist, intrinsic_cov=camera.intrinsic_cov)
+    table = steps.calibrate_table_axis(steps.load_views(out / "table", need_angles=True), k, dist, camera.intrinsic_cov)
     return camera, laser, table, refine.refine(camera, laser, table)
 
 
@@ -98,7 +98,7 @@ def test_a_small_board_is_refused_or_flagged_with_what_to_do(tmp_path):
     assert any("small" in w for w in camera.warnings)
     try:
         laser = steps.calibrate_laser_plane(steps.load_views(tmp_path / "laser"), camera.camera_matrix,
-                                            camera.distortion, intrinsic_std=camera.intrinsic_std)
+                                            camera.distortion, intrinsic_cov=camera.intrinsic_cov)
     except CalibrationError as exc:
         assert "poses" in str(exc) or "board" in str(exc)
         return

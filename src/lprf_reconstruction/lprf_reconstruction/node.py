@@ -26,7 +26,7 @@ from sensor_msgs.msg import PointCloud2, PointField
 from std_srvs.srv import SetBool
 
 from lprf.actions import (RESEND_FOR_S, ActionServerWatch, ReliableActionClient, ReliableActionServer,
-                          repeats_end_on_failure, unknown_goal)
+                          call_resending, repeats_end_on_failure, unknown_goal)
 from lprf.errors import LprfError
 from lprf.node_main import DISCOVERY_S, run_node
 from lprf_calibration.calibration_file import read_calibration
@@ -334,7 +334,9 @@ class ReconstructionNode(Node):
     def _switch_laser_on(self):
         """The camera node's laser switch, when it has one (a calibration capture may have left it off)."""
         if self.set_laser.wait_for_service(timeout_sec=1.0):
-            reply = self._wait(self.set_laser.call_async(SetBool.Request(data=True)), 10.0, "the laser switch")
+            reply = call_resending(self.set_laser, SetBool.Request(data=True), 10.0)
+            if reply is None:
+                raise ScanAborted("no answer from the laser switch (/lprf/camera/set_laser) within 10 s")
             if not reply.success:
                 raise ScanAborted(f"the laser could not be switched on: {reply.message}")
 
