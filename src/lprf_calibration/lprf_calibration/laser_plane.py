@@ -43,6 +43,7 @@ MIN_AMBIENT_DN = 8.0         # the white squares in the laser-off frame: darker,
 MAX_ALBEDO_GAIN = 20.0
 BAND_SIGMAS = 4.0             # the normalised image is searched this many line sigmas (and a few px) around
 BAND_MARGIN_PX = 3.0          # the line found on the plain difference
+MIN_POINTS_OWN_NOISE = 30      # a kind of surface with this many inliers gets its own shared noise
 DETECTION_SIGMAS = 6.0        # a line's peak must stand this many noise sigmas of the laser-on/off difference
 
 
@@ -277,11 +278,12 @@ def plane_std_mm(normal, std_px, motion) -> np.ndarray:
     return np.maximum(std_px * np.abs(motion @ normal), 1e-9) * 1000.0
 
 
-def robust_plane(points, pose_of_point, std_px, motion, line_sigma_m, rng) -> tuple:
+def robust_plane(points, pose_of_point, std_px, motion, line_sigma_m, rng, surface=None) -> tuple:
     """RANSAC (3 points from two poses at least, threshold from the line's noise) for a start free of gross
     errors, then iteratively reweighted TLS with Tukey's biweight on the normalised residuals: each residual
-    over the point's own standard deviation combined with the noise all points share (common_sigma: the
-    board poses' own errors, which the per-point noise leaves out). Returns (n, d, inlier mask)."""
+    over the point's own standard deviation combined with the noise its kind of surface shares (shared_sigma:
+    the board poses' own errors, speckle, the albedo's division on black squares, which the per-point noise
+    leaves out). Returns (n, d, inlier mask)."""
     n_pts = len(points)
     poses = np.unique(pose_of_point)
     best, best_count = None, -1
@@ -305,7 +307,7 @@ def robust_plane(points, pose_of_point, std_px, motion, line_sigma_m, rng) -> tu
     point_sigma = plane_std_mm(n, std_px, motion) / 1000.0
     for _ in range(10):
         residual = points @ n + d
-        sigma = np.hypot(point_sigma, common_sigma(residual[inliers], point_sigma[inliers]))
+        sigma = np.hypot(point_sigma, shared_sigma(residual, point_sigma, surface, inliers))
         u = residual / (OUTLIER_SCALES * sigma)
         tukey = np.where(np.abs(u) < 1, (1 - u ** 2) ** 2, 0.0)
         new_inliers = tukey > 0
@@ -319,6 +321,22 @@ def robust_plane(points, pose_of_point, std_px, motion, line_sigma_m, rng) -> tu
     if n_pts and inliers.sum() < 3:
         raise CalibrationError("no consistent laser plane: fewer than 3 laser points agree on one plane")
     return n, d, inliers
+
+
+def shared_sigma(residual, point_sigma, surface, inliers) -> np.ndarray:
+    """Per point, the common_sigma of the inliers on its kind of surface (white, black, margin), where that
+    kind has MIN_POINTS_OWN_NOISE inliers, else of all inliers: on a dark board the black squares' points,
+    found through a 20-fold gain, scatter ten times more than the tracker's figure says (a campaign rig),
+    and one shared figure would weigh them like the white squares' points."""
+    overall = common_sigma(residual[inliers], point_sigma[inliers])
+    shared = np.full(len(residual), overall)
+    if surface is None:
+        return shared
+    for kind in np.unique(surface):
+        on_kind = surface == kind
+        if np.sum(on_kind & inliers) >= MIN_POINTS_OWN_NOISE:
+            shared[on_kind] = common_sigma(residual[on_kind & inliers], point_sigma[on_kind & inliers])
+    return shared
 
 
 def common_sigma(residual, point_sigma) -> float:
@@ -393,7 +411,8 @@ def calibrate_laser_plane(viewset, camera_matrix, distortion, tracker: TrackerCo
         std_px = np.concatenate([o.std_px for o in observations])
         motion = np.concatenate([o.motion for o in observations])
         line_sigma_m = float(np.median([o.line_sigma_mm for o in observations])) / 1000.0
-        n, d, inliers = robust_plane(points, pose_of_point, std_px, motion, line_sigma_m, rng)
+        surface = np.concatenate([o.surface for o in observations])
+        n, d, inliers = robust_plane(points, pose_of_point, std_px, motion, line_sigma_m, rng, surface)
         lost = np.array([1 - inliers[pose_of_point == k].mean() for k in range(len(observations))])
         worst = int(np.argmax(lost))
         if lost[worst] <= MAX_POSE_OUTLIER_FRACTION:
@@ -414,7 +433,8 @@ def calibrate_laser_plane(viewset, camera_matrix, distortion, tracker: TrackerCo
     pts, kept_poses = points[inliers], pose_of_point[inliers]
     residual = pts @ n + d
     own_mm = plane_std_mm(n, std_px[inliers], motion[inliers])
-    sigma_mm = np.hypot(own_mm, common_sigma(residual, own_mm / 1000.0) * 1000.0)
+    sigma_mm = np.hypot(own_mm, shared_sigma(residual, own_mm / 1000.0, surface[inliers], np.ones(len(pts), bool))
+                        * 1000.0)
     weights = 1.0 / (sigma_mm / 1000.0) ** 2
     dof = max(len(pts) - 3, 1)
     sigma2_unit = float(np.sum(weights * residual ** 2) / dof)

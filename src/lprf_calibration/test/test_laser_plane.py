@@ -104,3 +104,28 @@ def test_a_misfit_is_split_into_the_lines_own_scatter_and_the_poses_disagreement
     fitted_noise = scatter_mm * np.sqrt(3 / 200)      # what a quadratic fit to 200 noisy points takes up
     assert abs(scatter - scatter_mm) < 0.1 * scatter_mm
     assert abs(trend - true_trend) < 0.1 * true_trend + 2 * fitted_noise, (trend, true_trend)
+
+
+def test_each_kind_of_surface_gets_its_own_shared_noise():
+    """Half the points (the black squares') scatter 1 mm off the plane, ten times the 0.1 mm of the others
+    (0.02 mm their tracker's figure): each kind's shared sigma is found, and weighted by them the plane is
+    nearer the truth than with one figure for all."""
+    from lprf_calibration.laser_plane import shared_sigma
+    errors = {"per kind": [], "one for all": []}
+    for seed in range(20):
+        rng = np.random.default_rng(seed)
+        normal = np.array([0.3, 0.2, 0.93]) / np.linalg.norm([0.3, 0.2, 0.93])
+        points, pose_of_point, std_px, motion = plane_points(rng, normal, -0.4, noise_m=1e-4)
+        surface = np.where(rng.random(len(points)) < 0.5, "black", "white")
+        black = surface == "black"
+        points[black] += rng.normal(0, 1e-3, int(black.sum()))[:, None] * normal
+        residual = points @ normal - 0.4
+        point_sigma = plane_std_mm(normal, std_px, motion) / 1000.0
+        shared = shared_sigma(residual, point_sigma, surface, np.ones(len(points), bool))
+        assert 0.8e-3 < np.median(shared[black]) < 1.25e-3 and 0.8e-4 < np.median(shared[~black]) < 1.25e-4
+        n, _, _ = robust_plane(points, pose_of_point, std_px, motion, 3e-4, rng, surface)
+        alike, _, _ = robust_plane(points, pose_of_point, std_px, motion, 3e-4, rng)
+        errors["per kind"].append(geo.angle_between_deg(n, normal) if n @ normal > 0 else geo.angle_between_deg(-n, normal))
+        errors["one for all"].append(geo.angle_between_deg(alike, normal) if alike @ normal > 0
+                                     else geo.angle_between_deg(-alike, normal))
+    assert np.sqrt(np.mean(np.square(errors["per kind"]))) < 0.7 * np.sqrt(np.mean(np.square(errors["one for all"]))), errors
