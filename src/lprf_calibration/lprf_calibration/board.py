@@ -163,7 +163,11 @@ MIN_CHARUCO_CORNERS = 6
 MAX_GRID_BEND = 0.25  # a corner's distance from its neighbours' midpoint over their distance (_grid_is_regular)
 MIN_SQUARE_CONTRAST_SIGMAS = 3.0   # the dark and light squares' median levels apart by this many noise sigmas
 MIN_SQUARES_ON_THEIR_SIDE = 0.8    # and this fraction of the squares on their colour's side of midway
-SUBPIXEL_WINDOW_OF_SPACING = 0.3   # cornerSubPix half-window over the corner's distance to its nearest neighbour
+MIN_REGION_PX = 400                # a bright region searched for a board covers this many pixels at least ...
+MAX_REGION_OF_IMAGE = 0.5          # ... and at most this fraction of the image (else the whole-image search had it)
+BRIGHT_REGIONS_SEARCHED = 3        # the largest ones
+SUBPIXEL_WINDOWS_OF_SPACING = (0.3, 0.4, 0.5)   # cornerSubPix half-windows tried, over a corner's distance to
+                                                # its nearest neighbour (0.6 failed on strong barrel: 2 px)
 
 
 def find_corners(image: np.ndarray, board: Board):
@@ -174,7 +178,7 @@ def find_corners(image: np.ndarray, board: Board):
     Chessboards: sub-pixel inner corners in canonical order.
     The classic detector first, the sector-based one as the fallback (robust to blur and to a laser line
     across the board), both on the image reduced to DETECTION_SIZE (a failing search at 5 MP takes
-    seconds); then cornerSubPix at full resolution with a window of about 0.6 of each corner's spacing
+    seconds); then cornerSubPix at full resolution with a window of 0.6-1.0 of each corner's spacing (_subpixel_by_spacing)
     (measured on the virtual LPRF at half resolution: 0.048 px RMS, against 0.25 px for the sector-based detector's own
     sub-pixel step)."""
     gray = to_gray(image)
@@ -184,7 +188,10 @@ def find_corners(image: np.ndarray, board: Board):
     # cv2's quad search erodes squares of a dozen pixels away (a small board, a dark or blurred view): a board
     # not found is looked for again at twice the size (on 14 random rigs' sessions: 431 of 459 views found,
     # against 411; their corners 0.32 px RMS from the truth). The grids found are checked: noise gave some.
+    # A small board lit in a dark scene is found on a crop around it (cheaper than the doubled search).
     corners = _search_chessboard(gray, board.inner, scale)
+    if corners is None:
+        corners = _search_bright_regions(gray, board.inner)
     if corners is None:
         corners = _search_chessboard(gray, board.inner, 2.0 * scale)
     if corners is None:
@@ -256,21 +263,61 @@ def _search_chessboard(gray, inner, scale):
     return ((corners.reshape(-1, 2) + 0.5) / scale - 0.5).astype(np.float32)
 
 
+def _search_bright_regions(gray, inner):
+    """The inner corners found in a crop around one of the image's largest bright regions: a small board
+    lit in a dark scene (a fifth of the image's width, 13 px squares) defeats cv2's detectors on the whole
+    image (their thresholds and quad search follow the dark surround) but not on a crop around it."""
+    blurred = cv2.GaussianBlur(gray, (5, 5), 0)
+    _, bright = cv2.threshold(blurred, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    # Closed over a few pixels, the white squares and the margin make one region with the dark squares in it.
+    closing = max(3, int(round(max(gray.shape) / 200)) | 1)
+    bright = cv2.morphologyEx(bright, cv2.MORPH_CLOSE, np.ones((closing, closing), np.uint8))
+    count, _, stats, _ = cv2.connectedComponentsWithStats(bright)
+    h, w = gray.shape
+    regions = sorted((stats[k] for k in range(1, count)
+                      if MIN_REGION_PX <= stats[k][cv2.CC_STAT_AREA] <= MAX_REGION_OF_IMAGE * h * w),
+                     key=lambda st: -st[cv2.CC_STAT_AREA])
+    for x, y, rw, rh, _ in regions[:BRIGHT_REGIONS_SEARCHED]:
+        pad = int(0.25 * max(rw, rh)) + 8
+        x0, y0, x1, y1 = max(x - pad, 0), max(y - pad, 0), min(x + rw + pad, w), min(y + rh + pad, h)
+        crop = np.ascontiguousarray(gray[y0:y1, x0:x1])
+        for scale in (detection_scale(crop), 2.0 * detection_scale(crop)):
+            corners = _search_chessboard(crop, inner, scale)
+            if corners is not None:
+                return (corners + np.array([x0, y0], np.float32)).astype(np.float32)
+    return None
+
+
 def _subpixel_by_spacing(gray, corners, board):
     """cornerSubPix with each corner's window from its own distance to its nearest grid neighbour: one
     window for the whole board, sized by its most foreshortened row, was too small for the rest (measured
-    on a random rig's table views: 0.144 px RMS against the truth, 0.110 px so)."""
+    on a random rig's table views: 0.144 px RMS against the truth, 0.110 px so). The window's share of that
+    distance is the one of SUBPIXEL_WINDOWS_OF_SPACING whose corners lie best on one plane (the RMS of a
+    homography through them): a blurred board's small squares need a larger share (a campaign rig's 9 px
+    squares under a 1.8 px blur: 1.09 px RMS against the truth at 0.3, 0.42 px at 0.5, the homography's RMS
+    1.07 and 0.41 px). On five campaign rigs' camera and table views the choice was within 0.01 px of the
+    best share, or better, and never worse than 0.3 alone (table views 0.03-0.47 px against 0.04-1.03)."""
     ic, ir = board.inner
     grid = corners.reshape(ir, ic, 2)
     gaps = np.full((ir, ic, 4), np.inf)
     along = np.linalg.norm(np.diff(grid, axis=1), axis=2)
     down = np.linalg.norm(np.diff(grid, axis=0), axis=2)
     gaps[:, 1:, 0], gaps[:, :-1, 1], gaps[1:, :, 2], gaps[:-1, :, 3] = along, along, down, down
-    half = np.clip(np.floor(SUBPIXEL_WINDOW_OF_SPACING * gaps.min(axis=2).ravel()), 2, 25).astype(int)
-    refined = corners.astype(np.float64).copy()
-    for h in np.unique(half):
-        refined[half == h] = _subpixel(gray, corners[half == h], h)
-    return refined
+    gap = gaps.min(axis=2).ravel()
+    plane = board.object_points()[:, :2].astype(np.float32)
+    best, best_rms = None, np.inf
+    for share in SUBPIXEL_WINDOWS_OF_SPACING:
+        half = np.clip(np.floor(share * gap), 2, 25).astype(int)
+        refined = corners.astype(np.float64).copy()
+        for h in np.unique(half):
+            refined[half == h] = _subpixel(gray, corners[half == h], h)
+        homography, _ = cv2.findHomography(plane, refined.astype(np.float32))
+        if homography is None:
+            continue
+        rms = float(np.sqrt(np.mean(np.sum((cv2.perspectiveTransform(plane[None], homography)[0] - refined) ** 2, axis=1))))
+        if rms < best_rms:
+            best, best_rms = refined, rms
+    return best if best is not None else corners.astype(np.float64)
 
 
 def _find_charuco(gray, board):

@@ -1,6 +1,7 @@
 """The three calibration steps and `lprf calibrate` on a rendered calibration session, against the
 virtual LPRF's ground truth; and every kind of bad input: a clear error, a non-zero exit, nothing written."""
 import json
+from pathlib import Path
 import shutil
 import subprocess
 import sys
@@ -73,6 +74,35 @@ def test_a_small_dim_board_is_found_at_twice_the_size_and_noise_is_not_a_board()
         assert not boards._squares_alternate(noise, true_corners, board)
         scrambled = true_corners[np.random.default_rng(degrees).permutation(len(true_corners))]
         assert not boards._grid_is_regular(scrambled, board)
+
+
+# A campaign rig (rig_034 of seed 0) whose laser boards, small and lit in a dark scene, neither cv2 detector
+# found on the whole image: every laser pose was lost.
+DARK_SURROUND_BOARD = {"width": 1175, "height": 881, "camera_distance_m": 1.268, "elevation_deg": 63.7,
+                       "axis_tilt_side_deg": -1.83, "look_height_m": 0.054, "scene_fill": 0.49, "focal_length_u": 0.827,
+                       "k1": -0.274, "k2_share": -0.132, "board_cols": 14, "board_rows": 5, "square_mm": 9.764,
+                       "laser_azimuth_deg": -18.77, "sigma_px": 3.47, "optics_blur_px": 1.81, "speckle_contrast": 0.32,
+                       "ambient_dn": 38.4, "peak_dn": 311.8, "electrons_per_dn": 7.77, "read_noise_dn": 0.67,
+                       "black_level_dn": 2.7, "laser_mode": "plain", "laser_poses": 2, "laser_tilt_range_deg": 39.5,
+                       "laser_rolls": [15.76, -27.10], "laser_crossings": [0.63, 0.08], "laser_heights": [1.0, -1.0],
+                       "seed": 1188625907}
+
+
+def test_a_small_board_in_a_dark_scene_is_found_on_a_crop_with_accurate_corners(tmp_path):
+    """Where neither detector finds the board on the whole image, the crop around the bright board does, and
+    the sub-pixel window chosen for its blurred 9 px squares puts the corners near the truth (1 px RMS off
+    with the window of 0.6 of the spacing alone)."""
+    from lprf_calibration import board as boards
+    from lprf_camera.sim.random_rigs import BASE_PARAMETERS, build_rig
+    drawn = build_rig({**BASE_PARAMETERS, **DARK_SURROUND_BOARD}, 400_000, "dark_surround")
+    render_calibration_set(drawn.rig, tmp_path, log=lambda m: None, steps=("laser",), **drawn.plan.calibration_set_kwargs())
+    board = boards.Board(14, 5, 9.764)
+    for off in sorted((tmp_path / "laser").glob("*_off.png")):
+        gray = boards.to_gray(steps.read_image(off))
+        assert boards._search_chessboard(gray, board.inner, boards.detection_scale(gray)) is None   # the hard case
+        corners, ids = boards.find_corners(gray, board)
+        truth_points = np.array(json.loads(Path(str(off).replace("_off.png", ".truth.json")).read_text())["board"]["image_points"])
+        assert np.sqrt(np.mean(np.sum((corners - truth_points[ids]) ** 2, axis=1))) < 0.6, off.name
 
 
 def test_images_too_small_for_a_board_have_none():
@@ -542,7 +572,10 @@ def test_the_camera_fit_converges_under_strong_barrel():
             if np.all((corners > 0) & (corners < np.array(size) - 1)):     # a chessboard is found whole
                 views.append(SimpleNamespace(ids=np.arange(board.corner_count),
                                              corners=corners + rng.normal(0, 0.05, corners.shape)))
-        rms, k, _, _, _, std, _ = steps._opencv_calibration(views, SimpleNamespace(board=board, image_size=size))
+        rms, k, dist, rvecs, tvecs, _ = steps._opencv_calibration(views, SimpleNamespace(board=board, image_size=size))
+        for view, rvec, tvec in zip(views, rvecs, tvecs):
+            view.rotation, view.translation = cv2.Rodrigues(rvec)[0], tvec.ravel()
+        std = np.sqrt(np.diag(steps.intrinsic_covariance(views, board, k, dist.ravel()[:5])))
         fx_error = k[0, 0] - k_true[0, 0]
         assert rms < 0.08 and abs(fx_error) < 3 * std[0] and abs(fx_error) / k_true[0, 0] < 0.0015, (
             seed, rms, fx_error / k_true[0, 0], std[0] / k_true[0, 0])
