@@ -128,12 +128,17 @@ def call_resending(client, request, timeout_s: float, resend_every_s: float = RE
     """The reply to a quick, idempotent service request (one its server answers well within
     `resend_every_s`, and that may be carried out twice), sent again every `resend_every_s` until one
     reply comes; None when none came within `timeout_s`. The other sends' replies are discarded."""
+    if not resend_every_s > 0:
+        raise ValueError(f"resend_every_s {resend_every_s}: must be positive")
     done = threading.Event()
     sends = []
     deadline = time.monotonic() + timeout_s
     try:
         while True:
-            send = client.call_async(request)
+            try:
+                send = client.call_async(request)
+            except (InvalidHandle, RCLError):   # the client's node or context is gone: no reply will come
+                return None
             send.add_done_callback(lambda _: done.set())
             sends.append(send)
             left = deadline - time.monotonic()

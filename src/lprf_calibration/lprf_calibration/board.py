@@ -167,7 +167,8 @@ MIN_REGION_PX = 400                # a bright region searched for a board covers
 MAX_REGION_OF_IMAGE = 0.5          # ... and at most this fraction of the image (else the whole-image search had it)
 BRIGHT_REGIONS_SEARCHED = 3        # the largest ones
 SUBPIXEL_WINDOWS_OF_SPACING = (0.3, 0.4, 0.5)   # cornerSubPix half-windows tried, over a corner's distance to
-                                                # its nearest neighbour (0.6 failed on strong barrel: 2 px)
+                                                # its nearest neighbour (a half-window of 0.6 of it failed on
+                                                # strong barrel: 2 px off)
 
 
 def find_corners(image: np.ndarray, board: Board):

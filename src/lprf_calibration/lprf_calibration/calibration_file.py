@@ -82,8 +82,8 @@ class Calibration:
         now = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
         joint = self.lprf.get("joint_refinement")
         if section in ("laser_plane", "table_axis") and isinstance(joint, dict):
-            joint["superseded"] = (f"{section} calibrated again on {now}, after this joint refinement: its values "
-                                   "there are the new step's; run `lprf calibrate all` to refine them jointly again")
+            joint["superseded"] = (f"{section} calibrated again on {now}, after this joint refinement: this record "
+                                   "describes the earlier values; run `lprf calibrate all` to refine them jointly again")
         self.lprf[section] = values
         self.lprf["version"] = FORMAT_VERSION
         self.lprf.setdefault("dates", {})[section] = now
@@ -123,26 +123,33 @@ def _check_sections(path, lprf: dict):
         for name, size in fields.items():
             try:
                 value = np.asarray(lprf[section][name], dtype=float)
-            except (KeyError, TypeError, ValueError):
+            except (KeyError, TypeError, ValueError, OverflowError):
                 raise CalibrationError(f"{path}: lprf.{section}.{name} is missing or not numeric; re-run the "
                                        f"{section.replace('_', ' ')} step") from None
             if value.size != size or not np.all(np.isfinite(value)):
                 raise CalibrationError(f"{path}: lprf.{section}.{name} needs {size} finite number(s)")
-    camera = lprf.get("camera")
-    std = camera.get("intrinsic_std") if isinstance(camera, dict) else None
+    camera = lprf.get("camera", {})
+    if not isinstance(camera, dict):
+        raise CalibrationError(f"{path}: lprf.camera is not a mapping; re-run the camera step")
+    std = camera.get("intrinsic_std")
     if std is not None:
         try:
             numeric = isinstance(std, dict) and all(np.isfinite(float(v)) for v in std.values())
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             numeric = False
         if not numeric:
             raise CalibrationError(f"{path}: lprf.camera.intrinsic_std needs a finite number for each of fx, fy, cx, "
                                    "cy, k1, k2, p1, p2, k3; re-run the camera step, or delete it")
-    if isinstance(camera, dict) and camera.get("intrinsic_covariance") is not None:
+    if camera.get("intrinsic_covariance") is not None:
         try:
             cov = np.asarray(camera["intrinsic_covariance"], dtype=float)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             cov = None
         if cov is None or cov.shape != (9, 9) or not np.all(np.isfinite(cov)):
             raise CalibrationError(f"{path}: lprf.camera.intrinsic_covariance needs 9 x 9 finite numbers (fx, fy, "
                                    "cx, cy, k1, k2, p1, p2, k3); re-run the camera step, or delete it")
+        scale = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        corr = cov / np.maximum(np.outer(scale, scale), 1e-300)
+        if not np.allclose(cov, cov.T, rtol=1e-6, atol=0.0) or np.linalg.eigvalsh(0.5 * (corr + corr.T)).min() < -1e-6:
+            raise CalibrationError(f"{path}: lprf.camera.intrinsic_covariance is not a covariance (symmetric, no "
+                                   "negative variance in any direction); re-run the camera step, or delete it")

@@ -487,7 +487,7 @@ def _require_poses(used, viewset, not_found, left_out):
 
 def _plane_intrinsic_spread(views, board, n, d, weights, camera_matrix, distortion, intrinsic_cov):
     """(normal deg, distance mm) that the camera model's uncertainty moves the plane by: the same image
-    points, board poses solved again and the plane fitted again for each intrinsic moved by its sigma."""
+    points, board poses solved again and the plane fitted again for each move of intrinsic_spread."""
     from .steps import View, intrinsic_spread, solve_pose
     e1, e2 = geo.perpendicular_basis(n)
 

@@ -178,7 +178,9 @@ class CalibrationNode(Node):
             return response
         calibration = Calibration(result.camera_dict())
         if self.calibration is not None:
-            calibration.lprf = {k: v for k, v in self.calibration.lprf.items() if k not in ("laser_plane", "table_axis")}
+            # The plane, the axis and their joint refinement belong to the camera model replaced here.
+            calibration.lprf = {k: v for k, v in self.calibration.lprf.items()
+                                if k not in ("laser_plane", "table_axis", "joint_refinement")}
         calibration.update("camera", steps.camera_section(result))
         calibration.update("calibrated_region", result.region)
         self.step_results = {"camera": result}

@@ -340,16 +340,18 @@ def with_intrinsics(camera_matrix, distortion, deltas):
     k[1, 1] += deltas[1]
     k[0, 2] += deltas[2]
     k[1, 2] += deltas[3]
-    dist += deltas[4:4 + len(dist)]
+    moved = min(len(dist), len(deltas) - 4)    # a model of more coefficients keeps the rest
+    dist[:moved] += deltas[4:4 + moved]
     return k, dist
 
 
 def intrinsic_spread(estimate, camera_matrix, distortion, intrinsic_cov):
     """How far an estimate (a function of the camera model returning a vector) moves under the camera
     model's uncertainty: the share of its error that the camera model leaves in every view alike, which no
-    spread over views can show. The model is moved along each column of the covariance's Cholesky factor
-    (together one standard deviation in every direction, the correlations kept) and the moves are summed in
-    quadrature. `intrinsic_cov`: 9 x 9, or the standard deviations alone (taken as independent); None: None."""
+    spread over views can show. The model is moved along each column of a square-root factor of the
+    covariance (its principal axes, each by its standard deviation: the correlations kept) and the moves are
+    summed in quadrature. `intrinsic_cov`: 9 x 9, or the standard deviations alone (taken as independent);
+    None: None."""
     if intrinsic_cov is None:
         return None
     cov = np.asarray(intrinsic_cov, float)
@@ -360,9 +362,10 @@ def intrinsic_spread(estimate, camera_matrix, distortion, intrinsic_cov):
     held = scale > 0          # intrinsics the calibration held fixed move nowhere
     if not held.any():
         return np.zeros_like(np.asarray(estimate(camera_matrix, distortion), float))
-    # Cholesky of the correlation matrix (units differ by orders), a trace of jitter where it is singular.
+    # On the correlation matrix (the units differ by orders); rounding's tiny negative eigenvalues dropped.
     corr = cov[np.ix_(held, held)] / np.outer(scale[held], scale[held])
-    factor = np.linalg.cholesky(corr + 1e-12 * np.eye(len(corr))) * scale[held][:, None]
+    eigenvalues, axes = np.linalg.eigh(0.5 * (corr + corr.T))
+    factor = axes * np.sqrt(np.clip(eigenvalues, 0.0, None)) * scale[held][:, None]
     base = np.asarray(estimate(camera_matrix, distortion), float)
     shifts = []
     for column in factor.T:

@@ -25,22 +25,28 @@ def valid_file(path):
 
 
 values = st.recursive(st.none() | st.booleans() | st.floats(allow_nan=True, allow_infinity=True) | st.integers()
+                      | st.integers(10 ** 300, 10 ** 400)
                       | st.text(max_size=5),
                       lambda inner: st.lists(inner, max_size=10) | st.dictionaries(st.sampled_from(NAMES + ("x",)), inner,
                                                                                   max_size=9), max_leaves=100)
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(field=st.sampled_from(FIELDS), value=values)
+@given(field=st.sampled_from(FIELDS + [(section, None) for section in ("camera", "laser_plane", "table_axis")]),
+       value=values)
 def test_any_value_in_a_field_is_read_or_refused_with_its_name(tmp_path, field, value):
+    """A field (or, with key None, a whole section) replaced by any YAML value."""
     path = tmp_path / "cal.yaml"
     data = valid_file(path)
     section, key = field
-    data["lprf"][section][key] = value
+    if key is None:
+        data["lprf"][section] = value
+    else:
+        data["lprf"][section][key] = value
     path.write_text(yaml.safe_dump(data))
     try:
         calibration = read_calibration(path)
         for name in ("camera_matrix", "distortion", "intrinsic_std", "intrinsic_cov", "laser_plane", "table_axis"):
             getattr(calibration, name)
     except LprfError as exc:
-        assert f"lprf.{section}.{key}" in str(exc), str(exc)
+        assert (f"lprf.{section}" if key is None else f"lprf.{section}.{key}") in str(exc), str(exc)

@@ -506,11 +506,15 @@ def test_a_hand_edited_calibration_is_refused_with_the_reason(camera_file, sessi
                  "lprf.laser_plane.normal")
     expect_error(["calibrate", "table", session / "table", "--calibration", tmp_path, "--out", out], out, "cannot be read")
     data = yaml.safe_load(camera_file.read_text())
-    for cov in ([[1.0] * 9] * 8, [["x"] * 9] * 9, [[float("nan")] * 9] * 9, "diagonal"):
+    not_positive = np.diag(np.arange(1.0, 10.0))
+    not_positive[0, 1] = not_positive[1, 0] = 10.0     # symmetric, with a negative variance along (1, -1, 0 ...)
+    shape, meaning = "intrinsic_covariance needs 9 x 9 finite numbers", "intrinsic_covariance is not a covariance"
+    for cov, message in (([[1.0] * 9] * 8, shape), ([["x"] * 9] * 9, shape), ([[float("nan")] * 9] * 9, shape),
+                         ("diagonal", shape), (not_positive.tolist(), meaning), (np.triu(np.ones((9, 9))).tolist(), meaning)):
         data["lprf"]["camera"]["intrinsic_covariance"] = cov
         bad.write_text(yaml.safe_dump(data))
         expect_error(["calibrate", "laser", session / "laser", "--calibration", bad, "--out", out], out,
-                     "lprf.camera.intrinsic_covariance needs 9 x 9 finite numbers")
+                     "lprf.camera." + message)
 
 
 def test_in_calibrated_region_against_the_hull_of_the_corners():
