@@ -164,7 +164,8 @@ MAX_GRID_BEND = 0.25  # a corner's distance from its neighbours' midpoint over t
 MIN_SQUARE_CONTRAST_SIGMAS = 3.0   # the dark and light squares' median levels apart by this many noise sigmas
 MIN_SQUARES_ON_THEIR_SIDE = 0.8    # and this fraction of the squares on their colour's side of midway
 MIN_REGION_PX = 400                # a bright region searched for a board covers this many pixels at least ...
-MAX_REGION_OF_IMAGE = 0.5          # ... and at most this fraction of the image (else the whole-image search had it)
+MAX_REGION_OF_IMAGE = 0.5          # ... and its crop at most this fraction of the image (else the whole-image
+                                   # searches had it)
 BRIGHT_REGIONS_SEARCHED = 3        # the largest ones
 SUBPIXEL_WINDOWS_OF_SPACING = (0.3, 0.4, 0.5)   # cornerSubPix half-windows tried, over a corner's distance to
                                                 # its nearest neighbour (a half-window of 0.6 of it failed on
@@ -281,6 +282,8 @@ def _search_bright_regions(gray, inner):
     for x, y, rw, rh, _ in regions[:BRIGHT_REGIONS_SEARCHED]:
         pad = int(0.25 * max(rw, rh)) + 8
         x0, y0, x1, y1 = max(x - pad, 0), max(y - pad, 0), min(x + rw + pad, w), min(y + rh + pad, h)
+        if (x1 - x0) * (y1 - y0) > MAX_REGION_OF_IMAGE * h * w:   # the whole-image searches cover it
+            continue
         crop = np.ascontiguousarray(gray[y0:y1, x0:x1])
         for scale in (detection_scale(crop), 2.0 * detection_scale(crop)):
             corners = _search_chessboard(crop, inner, scale)
