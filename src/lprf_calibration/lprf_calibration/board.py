@@ -163,6 +163,8 @@ MIN_CHARUCO_CORNERS = 6
 MAX_GRID_BEND = 0.25  # a corner's distance from its neighbours' midpoint over their distance (_grid_is_regular)
 MIN_SQUARE_CONTRAST_SIGMAS = 3.0   # the dark and light squares' median levels apart by this many noise sigmas
 MIN_SQUARES_ON_THEIR_SIDE = 0.8    # and this fraction of the squares on their colour's side of midway
+LARGER_WINDOW_GAIN = 0.95          # a larger sub-pixel window is taken when its corners fit this much better
+LOCAL_GRID_SPAN = 5                # corners per side of the blocks the sub-pixel window is judged on
 MIN_REGION_PX = 400                # a bright region searched for a board covers this many pixels at least ...
 MAX_REGION_OF_IMAGE = 0.5          # ... and its crop at most this fraction of the image (else the whole-image
                                    # searches had it)
@@ -296,11 +298,11 @@ def _subpixel_by_spacing(gray, corners, board):
     """cornerSubPix with each corner's window from its own distance to its nearest grid neighbour: one
     window for the whole board, sized by its most foreshortened row, was too small for the rest (measured
     on a random rig's table views: 0.144 px RMS against the truth, 0.110 px so). The window's share of that
-    distance is the one of SUBPIXEL_WINDOWS_OF_SPACING whose corners lie best on one plane (the RMS of a
-    homography through them): a blurred board's small squares need a larger share (a campaign rig's 9 px
-    squares under a 1.8 px blur: 1.09 px RMS against the truth at 0.3, 0.42 px at 0.5, the homography's RMS
-    1.07 and 0.41 px). On five campaign rigs' camera and table views the choice was within 0.01 px of the
-    best share, or better, and never worse than 0.3 alone (table views 0.03-0.47 px against 0.04-1.03)."""
+    distance is the one of SUBPIXEL_WINDOWS_OF_SPACING whose corners lie best on local homographies
+    (_local_homography_rms) by more than LARGER_WINDOW_GAIN: a blurred board's small squares need a larger
+    share (a campaign rig's 9 px squares under a 1.8 px blur: 1.09 px RMS against the truth at 0.3, 0.42 px
+    at 0.5, the homographies' RMS 0.3-0.7 times that at 0.3). Where the larger window fitted them only 0-4 %
+    better, it was as often 1.1-3.8 times farther from the truth (two campaign rigs' camera views)."""
     ic, ir = board.inner
     grid = corners.reshape(ir, ic, 2)
     gaps = np.full((ir, ic, 4), np.inf)
@@ -308,20 +310,38 @@ def _subpixel_by_spacing(gray, corners, board):
     down = np.linalg.norm(np.diff(grid, axis=0), axis=2)
     gaps[:, 1:, 0], gaps[:, :-1, 1], gaps[1:, :, 2], gaps[:-1, :, 3] = along, along, down, down
     gap = gaps.min(axis=2).ravel()
-    plane = board.object_points()[:, :2].astype(np.float32)
     best, best_rms = None, np.inf
     for share in SUBPIXEL_WINDOWS_OF_SPACING:
         half = np.clip(np.floor(share * gap), 2, 25).astype(int)
         refined = corners.astype(np.float64).copy()
         for h in np.unique(half):
             refined[half == h] = _subpixel(gray, corners[half == h], h)
-        homography, _ = cv2.findHomography(plane, refined.astype(np.float32))
-        if homography is None:
-            continue
-        rms = float(np.sqrt(np.mean(np.sum((cv2.perspectiveTransform(plane[None], homography)[0] - refined) ** 2, axis=1))))
-        if rms < best_rms:
+        rms = _local_homography_rms(refined, board)
+        # The first share stands unless a larger one fits clearly better: a larger window can also move the
+        # corners alike, a bias no homography shows.
+        if best is None or rms < LARGER_WINDOW_GAIN * best_rms:
             best, best_rms = refined, rms
-    return best if best is not None else corners.astype(np.float64)
+    return best
+
+
+def _local_homography_rms(corners, board, span=LOCAL_GRID_SPAN) -> float:
+    """The RMS distance of the corners from homographies fitted to every block of span x span of them (the
+    whole grid where it is smaller): over such a block the lens's distortion is nearly projective, so what
+    is left is the corners' own error."""
+    ic, ir = board.inner
+    grid = corners.reshape(ir, ic, 2).astype(np.float32)
+    plane = board.object_points()[:, :2].reshape(ir, ic, 2).astype(np.float32)
+    rows, cols = min(span, ir), min(span, ic)
+    squares, count = 0.0, 0
+    for r in range(ir - rows + 1):
+        for c in range(ic - cols + 1):
+            source, target = plane[r:r + rows, c:c + cols].reshape(-1, 2), grid[r:r + rows, c:c + cols].reshape(-1, 2)
+            homography, _ = cv2.findHomography(source, target)
+            if homography is None:
+                return np.inf
+            squares += float(np.sum((cv2.perspectiveTransform(source[None], homography)[0] - target) ** 2))
+            count += len(source)
+    return float(np.sqrt(squares / max(count, 1)))
 
 
 def _find_charuco(gray, board):
