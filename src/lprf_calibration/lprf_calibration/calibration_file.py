@@ -148,8 +148,9 @@ def _check_sections(path, lprf: dict):
         if cov is None or cov.shape != (9, 9) or not np.all(np.isfinite(cov)):
             raise CalibrationError(f"{path}: lprf.camera.intrinsic_covariance needs 9 x 9 finite numbers (fx, fy, "
                                    "cx, cy, k1, k2, p1, p2, k3); re-run the camera step, or delete it")
+        # Judged on the correlations: the variances differ by orders (px^2 against k3's).
         scale = np.sqrt(np.clip(np.diag(cov), 0.0, None))
         corr = cov / np.maximum(np.outer(scale, scale), 1e-300)
-        if not np.allclose(cov, cov.T, rtol=1e-6, atol=0.0) or np.linalg.eigvalsh(0.5 * (corr + corr.T)).min() < -1e-6:
+        if np.abs(corr - corr.T).max() > 1e-4 or np.linalg.eigvalsh(0.5 * (corr + corr.T)).min() < -1e-6:
             raise CalibrationError(f"{path}: lprf.camera.intrinsic_covariance is not a covariance (symmetric, no "
                                    "negative variance in any direction); re-run the camera step, or delete it")

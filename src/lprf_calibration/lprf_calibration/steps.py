@@ -298,7 +298,8 @@ def intrinsic_covariance(views, board: Board, camera_matrix, distortion) -> np.n
         residuals += float(np.sum((projected.reshape(-1, 2) - v.corners) ** 2))
         count += v.corners.size
     dof = count - 9 - 6 * len(views)
-    return np.linalg.pinv(normal) * residuals / max(dof, 1)
+    cov = np.linalg.pinv(normal) * residuals / max(dof, 1)
+    return 0.5 * (cov + cov.T)     # the pseudo-inverse leaves it asymmetric by up to 2e-5 (relative)
 
 
 def small_board_views(views, viewset) -> list:

@@ -171,7 +171,7 @@ def test_the_camera_models_covariance_matches_its_scatter_over_noisy_corners():
         for view, rvec, tvec in zip(views, fit[3], fit[4]):
             view.rotation, view.translation = cv2.Rodrigues(rvec)[0], tvec.ravel()
         cov = steps.intrinsic_covariance(views, board, k, dist)
-        assert np.allclose(np.sqrt(np.diag(cov)), opencv_std, rtol=0.01)
+        assert np.array_equal(cov, cov.T) and np.allclose(np.sqrt(np.diag(cov)), opencv_std, rtol=0.01)
         error = np.concatenate([[k[0, 0] - 900, k[1, 1] - 905, k[0, 2] - 335, k[1, 2] - 240], dist - d_true])
         distances.append(error @ np.linalg.solve(cov, error))
         rays.append(corner_ray(k, dist))
