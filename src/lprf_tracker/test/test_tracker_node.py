@@ -195,14 +195,18 @@ def test_composed_camera_and_tracker_keep_images_off_the_wire(processes, ros_nod
     from diagnostic_msgs.msg import DiagnosticArray
 
     from lprf_camera.sim import Renderer, Rig, scene as scenes
+    watch = Watch(ros_node, LaserLine, "/lprf/laser_line", keep=True)
     processes.start("-m", "lprf_tracker.composed", "--ros-args", "-p", "backend:=sim", "-p", "sim_scale:=0.25",
                     "-p", "sim_noise:=false", "-p", "frame_rate:=20.0", "-p", "undistort:=false")
-    lines = Watch(ros_node, LaserLine, "/lprf/laser_line", keep=True).wait_for_all(lambda m: len(m) >= 10, 60)
+    lines = watch.wait_for_all(lambda m: len(m) >= 10, 60)
     truth = Renderer(Rig().scaled(0.25)).render(scenes.cube_scene(), 0.0, noise=False).truth["line"]
     true_u = dict(zip(np.round(truth["v"]).astype(int), truth["u"]))
     errors = [u - true_u[int(round(v))] for u, v in zip(lines[-1].u, lines[-1].v) if int(round(v)) in true_u]
     assert len(errors) > 100 and np.median(np.abs(errors)) < 0.15
-    assert [m.frame_sequence for m in lines[:5]] == list(range(1, 6))
+    # Every frame tracked, none dropped: consecutive sequence numbers. Those published before discovery
+    # matched this subscriber are lost to it (volatile durability; a fresh CI clone saw the first at 42).
+    first = lines[0].frame_sequence
+    assert [m.frame_sequence for m in lines[:5]] == list(range(first, first + 5))
     diagnostics = Watch(ros_node, DiagnosticArray, "/diagnostics")
     camera = diagnostics.wait_for(lambda m: any(s.name.startswith("lprf_camera") for s in m.status), 10)
     values = {v.key: int(v.value) for s in camera.status for v in s.values if v.key in ("frames", "published")}
