@@ -36,6 +36,21 @@ class AnswerDropper(ActionHandleProxy):
         self.inner.send_goal_response(header, response)
 
 
+def spin(pair, context, threads):
+    """Spins a test's server and client nodes (`pair.server_node`, `pair.client_node`) on a multi-threaded
+    executor in a background thread."""
+    pair.executor = MultiThreadedExecutor(num_threads=threads, context=context)
+    pair.executor.add_node(pair.server_node)
+    pair.executor.add_node(pair.client_node)
+    pair.thread = threading.Thread(target=pair.executor.spin, daemon=True)
+    pair.thread.start()
+
+
+def stop(pair):
+    pair.executor.shutdown()
+    pair.thread.join(10)
+
+
 class Graph:
     """A server node and a client node in this process, spun by a multi-threaded executor (as the
     reconstruction node's client is)."""
@@ -64,11 +79,7 @@ class Graph:
         else:
             self.answers = self.server._handle = AnswerDropper(self.server._handle, drop)
         self.client = ReliableActionClient(self.client_node, RotateTable, ACTION, resend_every_s=0.3)
-        self.executor = MultiThreadedExecutor(num_threads=4, context=context)
-        self.executor.add_node(self.server_node)
-        self.executor.add_node(self.client_node)
-        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
-        self.thread.start()
+        spin(self, context, threads=4)
         assert self.client.wait_for_server(timeout_sec=30)
 
     def wait(self, future, timeout=30):
@@ -78,8 +89,7 @@ class Graph:
         return future.result()
 
     def close(self):
-        self.executor.shutdown()
-        self.thread.join(10)
+        stop(self)
 
 
 @pytest.fixture
@@ -198,16 +208,11 @@ class ReplyDropper:
         service.send_response = send_or_lose
         self.client = self.client_node.create_client(SetBool, "/test/switch")
         self.request = SetBool.Request(data=True)
-        self.executor = MultiThreadedExecutor(num_threads=2, context=context)
-        self.executor.add_node(self.server_node)
-        self.executor.add_node(self.client_node)
-        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
-        self.thread.start()
+        spin(self, context, threads=2)
         assert self.client.wait_for_service(timeout_sec=30)
 
     def close(self):
-        self.executor.shutdown()
-        self.thread.join(10)
+        stop(self)
 
 
 @pytest.mark.parametrize("drop", [0, 2])
