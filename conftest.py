@@ -12,11 +12,21 @@ ROOT = Path(__file__).resolve().parent
 _domains = itertools.count()
 
 
+def _next_domain() -> int:
+    """A DDS domain for the next test: pytest-xdist's workers (`make test` runs two) each draw from a
+    block of domains of their own, so that two tests running at once never share one; within the block
+    the pid spreads concurrent runs of the suite."""
+    workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    worker = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw"))
+    block = 100 // max(1, workers)
+    return 1 + worker * block + (os.getpid() * 13 + next(_domains)) % block
+
+
 @pytest.fixture
 def ros_env():
     """The environment for node processes: this test's own DDS domain, discovery on this machine only."""
     env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(1 + (os.getpid() * 13 + next(_domains)) % 100)
+    env["ROS_DOMAIN_ID"] = str(_next_domain())
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env["PYTHONUNBUFFERED"] = "1"
     return env
