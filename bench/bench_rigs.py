@@ -838,7 +838,11 @@ def main(argv=None):
                              "and run lprf again (the laser and table sessions kept)")
     parser.add_argument("--min-square-sigmas", type=float, default=0.0,
                         help="draw only boards whose squares span at least this many line sigmas (0: any board)")
+    parser.add_argument("--report", metavar="RESULTS_JSON",
+                        help="print the report of a results file written by an earlier run (also one cut short)")
     args = parser.parse_args(argv)
+    if args.report:
+        return report_file(Path(args.report))
     data = Path(args.data)
     data.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
@@ -856,24 +860,43 @@ def main(argv=None):
         return 2
     print(f"drew {len(rigs)} rig(s) in {time.perf_counter() - started:.1f} s "
           f"({sum(r.derived.get('tries', 1) - 1 for r in rigs)} invalid draws rejected)", flush=True)
-    results = []
-    if args.jobs > 1:
-        with multiprocessing.get_context("fork").Pool(args.jobs) as pool:
-            for result in pool.imap(_worker, [(r, str(data), args.retake_camera) for r in rigs]):
-                results.append(result)
-                print(progress_line(result, len(results), len(rigs)), flush=True)
-    else:
-        for i, drawn in enumerate(rigs):
-            print(f"[{i + 1}/{len(rigs)}] {drawn.name} ({drawn.key}) ...", flush=True)
-            result = run_rig(drawn, data, retake_camera=args.retake_camera)
-            results.append(result)
-            print(progress_line(result, i + 1, len(rigs)), flush=True)
     path = data / (f"results_seed{args.seed}_n{args.rigs}{'_presets' if args.presets else ''}"
                    f"{f'_sq{args.min_square_sigmas:g}' if args.min_square_sigmas else ''}"
                    f"{'_cached' if args.cached_only else ''}{'_retake' if args.retake_camera else ''}.json")
-    write_json(path, {"arguments": vars(args), "goals": GOALS, "results": results})
+    results = []
+
+    def record(result):
+        """Keeps every finished rig on disk at once: a run cut short still has a report (--report)."""
+        results.append(result)
+        print(progress_line(result, len(results), len(rigs)), flush=True)
+        write_json(path, {"arguments": vars(args), "goals": GOALS, "results": results,
+                          "elapsed_s": time.perf_counter() - started})
+
+    if args.jobs > 1:
+        with multiprocessing.get_context("fork").Pool(args.jobs) as pool:
+            for result in pool.imap(_worker, [(r, str(data), args.retake_camera) for r in rigs]):
+                record(result)
+    else:
+        for i, drawn in enumerate(rigs):
+            print(f"[{i + 1}/{len(rigs)}] {drawn.name} ({drawn.key}) ...", flush=True)
+            record(run_rig(drawn, data, retake_camera=args.retake_camera))
     report(results, args, time.perf_counter() - started)
     print(f"\nwrote {path}")
+
+
+def report_file(path: Path) -> int:
+    try:
+        saved = json.loads(path.read_text())
+        args, results = argparse.Namespace(**saved["arguments"]), saved["results"]
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        print(f"bench_rigs: {path} is not a results file of this benchmark ({e}); give the "
+              f"results_seed*.json that a run wrote under its --data folder", file=sys.stderr)
+        return 2
+    print(f"{path}: {len(results)} of the run's rigs finished")
+    report(results, args, saved.get("elapsed_s", 0.0))
+    if args.retake_camera:
+        report_retake(results)
+    return 0
 
 
 def progress_line(result, k, n):
