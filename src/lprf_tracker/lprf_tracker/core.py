@@ -21,6 +21,7 @@ from __future__ import annotations
 import functools
 import math
 import numbers
+import warnings
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -52,6 +53,7 @@ MAX_OFF_PEAK = 1.5              # px (or a line sigma): a fitted top farther fro
 MAX_PLATEAU = 64                # px searched for the end of a saturated plateau ...
 PLATEAU_CHUNK = 8               # ... this many at a time
 PLATEAU_CENTRE_STD = np.sqrt(1.0 / 24.0)  # px: each end of a plateau is known within a pixel; the centre is their mean
+REFLECTION_REFERENCE_ROWS = 61  # rows of the running median a second peak is judged against
 REFLECTION_SEPARATION = 8       # px: with reflections='consistent', a second peak lies at least this far away
 
 
@@ -648,6 +650,18 @@ def _choose_window(config: TrackerConfig, rough_sigma: float, plateau: np.ndarra
     return auto_window(rough_sigma, extra, across), source + (f", saturated plateau {extra:.0f} px" if extra else "")
 
 
+def running_median_of_rows(values: np.ndarray, valid: np.ndarray, size: int) -> np.ndarray:
+    """Per row, the median of `values` over the valid rows among the `size` (odd) centred on it; NaN where
+    none is valid. (scipy's median_filter is undefined on NaN, which is how rows without a line would
+    have to enter it.)"""
+    half = size // 2
+    padded = np.pad(np.where(valid, values, np.nan).astype(np.float64), half, constant_values=np.nan)
+    windows = np.lib.stride_tricks.sliding_window_view(padded, size)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)    # "All-NaN slice": a stretch without a line
+        return np.nanmedian(windows, axis=1)
+
+
 def _reflection_rows(data, peak_col, peak_val, line_rows):
     """(rows where to take the second peak, its column, its value): where a second peak (the strongest may
     be a reflection) lies nearer to the line of the neighbouring rows than the strongest one."""
@@ -657,9 +671,8 @@ def _reflection_rows(data, peak_col, peak_val, line_rows):
         masked[n, np.clip(peak_col + k, 0, data.shape[1] - 1)] = 0
     second = np.argmax(masked, axis=1)
     second_val = masked[n, second]
-    from scipy.ndimage import median_filter
-    # The line of the neighbouring rows: a running median over 61 rows (a reflection must span fewer than 30).
-    reference = median_filter(np.where(line_rows, peak_col, np.nan), size=61, mode="nearest")
+    # The line of the neighbouring rows (a reflection must span fewer than half of them).
+    reference = running_median_of_rows(peak_col, line_rows, REFLECTION_REFERENCE_ROWS)
     reference = np.where(np.isfinite(reference), reference, peak_col)
     take = line_rows & (second_val > 0.3 * (peak_val.astype(np.float64) + 1)) \
         & (np.abs(second - reference) + 2 < np.abs(peak_col - reference))

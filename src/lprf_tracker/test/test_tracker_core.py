@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from lprf_tracker import TrackerConfig, TrackerError, detect
-from lprf_tracker.core import AUTO_WINDOW_RANGE
+from lprf_tracker.core import AUTO_WINDOW_RANGE, running_median_of_rows
 from lprf_tracker.synthetic import crlb_position, line_frame
 
 BACKGROUND = 12.0   # DN: read noise up to 4 DN stays clear of the clip at 0
@@ -164,6 +164,16 @@ def test_reflection_consistent_with_neighbours():
     assert np.all(np.abs(strongest.u[100:110] - 500) < 0.5)
     consistent = detect(img, TrackerConfig(reflections="consistent"))
     assert np.max(np.abs(consistent.u[100:110] - centres[100:110])) < 0.1
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.floats(0, 1000), st.booleans()), min_size=1, max_size=80), st.sampled_from([1, 3, 7, 61]))
+def test_running_median_takes_only_the_rows_with_a_line(rows, size):
+    values, valid = np.array([r[0] for r in rows]), np.array([r[1] for r in rows])
+    median = running_median_of_rows(values, valid, size)
+    for i in range(len(rows)):
+        near = [values[j] for j in range(max(0, i - size // 2), min(len(rows), i + size // 2 + 1)) if valid[j]]
+        assert (np.isnan(median[i]) if not near else median[i] == pytest.approx(np.median(near)))
 
 
 def test_colour_bayer_and_laser_off():
