@@ -77,18 +77,32 @@ class Artifact:
         if "planes" in spec:
             try:
                 rows = np.array(spec["planes"], float)
-                assert rows.ndim == 2 and rows.shape[1] == 4 and len(rows) >= 4
-            except (ValueError, TypeError, AssertionError):
-                raise EvaluationError("artifact planes: give at least 4 rows [nx, ny, nz, offset_mm]") from None
+            except (ValueError, TypeError, OverflowError):
+                rows = None
+            if (rows is None or rows.ndim != 2 or rows.shape[1] != 4 or len(rows) < 4 or not np.all(np.isfinite(rows))
+                    or np.any(np.linalg.norm(rows[:, :3], axis=1) == 0)):
+                raise EvaluationError("artifact planes: give at least 4 rows [nx, ny, nz, offset_mm] of finite "
+                                      "numbers, each normal non-zero")
             faces = spec.get("faces") or [f"face {k}" for k in range(len(rows))]
-            if len(faces) != len(rows):
-                raise EvaluationError(f"artifact: {len(faces)} face names for {len(rows)} planes")
-            return cls(str(spec.get("name", "artifact")), rows[:, :3], rows[:, 3] / 1000, list(faces), spec.get("base"))
+            if not isinstance(faces, list) or len(faces) != len(rows):
+                raise EvaluationError(f"artifact faces: give a list of {len(rows)} names, one per plane")
+            base = spec.get("base")
+            if base is not None and (not isinstance(base, int) or isinstance(base, bool) or not 0 <= base < len(rows)):
+                raise EvaluationError(f"artifact base: give the index (0 to {len(rows) - 1}) of the plane the "
+                                      "artifact stands on")
+            return cls(str(spec.get("name", "artifact")), rows[:, :3], rows[:, 3] / 1000, [str(f) for f in faces], base)
         frustum = spec.get("frustum", {}) or {}
+        if not isinstance(frustum, dict):
+            raise EvaluationError("frustum: give a mapping of base_mm, cuboid_mm, top_mm, height_mm")
         unknown = set(frustum) - {"base_mm", "cuboid_mm", "top_mm", "height_mm"}
         if unknown:
             raise EvaluationError(f"frustum: unknown keys {sorted(unknown)}; use base_mm, cuboid_mm, top_mm, height_mm")
-        return cls.frustum(**{k: float(v) for k, v in frustum.items()})
+        sizes = {}
+        for key, value in frustum.items():
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value < 10_000:
+                raise EvaluationError(f"frustum {key}: {value!r} is not a size; give millimetres, > 0")
+            sizes[key] = float(value)
+        return cls.frustum(**sizes)
 
     def edges(self):
         """(i, j) vertex pairs sharing two planes."""

@@ -11,6 +11,7 @@ from hypothesis import given, settings, strategies as st
 from lprf_interfaces.srv import Evaluate
 
 from lprf.cli import main as lprf_main
+from lprf.errors import LprfError
 from lprf.client import call
 from lprf_calibration.calibration_file import Calibration, read_calibration
 from lprf_calibration import geometry as geo
@@ -64,6 +65,29 @@ def test_a_scale_error_shows_in_the_edges_and_any_planar_artifact_works():
     assert result["faces_assigned"] == 6
     errors = {round(e["nominal_mm"]): e["error_mm"] for e in result["edges"]}
     assert errors[120] == pytest.approx(0.6, abs=0.05) and errors[60] == pytest.approx(0.3, abs=0.05)
+
+
+_ANY_VALUE = st.recursive(st.none() | st.booleans() | st.integers(-10**6, 10**6) | st.floats() | st.text(max_size=5),
+                          lambda inner: st.lists(inner, max_size=6) | st.dictionaries(st.text(max_size=8), inner,
+                                                                                      max_size=4), max_leaves=30)
+_BOX = [[0, 0, 1, 40], [0, 0, -1, 0], [1, 0, 0, 60], [-1, 0, 0, 60], [0, 1, 0, 30], [0, -1, 0, 30]]
+
+
+@settings(max_examples=150, deadline=None)
+@given(key=st.sampled_from(["planes", "faces", "base", "name", "frustum", "extra"]), value=_ANY_VALUE,
+       frustum=st.booleans())
+def test_any_artifact_spec_is_read_or_refused_with_a_reason(key, value, frustum):
+    """A user's artifact spec with any one entry replaced by anything YAML can hold: an artifact, or an
+    LprfError naming what to give (never an exception of numpy's, never an assert that -O removes)."""
+    spec = {"frustum": {"base_mm": 150, "top_mm": 70}} if frustum else {"planes": _BOX, "base": 1, "name": "box"}
+    spec[key] = value
+    try:
+        artifact = Artifact.from_spec(spec)
+    except LprfError as e:
+        assert str(e)
+        return
+    assert len(artifact.vertices) >= 4 and len(artifact.faces) == len(artifact.offsets)
+    assert artifact.base is None or 0 <= artifact.base < len(artifact.faces)
 
 
 def test_missing_faces_leave_marked_gaps():
