@@ -15,7 +15,8 @@ Three gaps in rclpy 7.1 and rmw_fastrtps close here:
 - When that answer cannot be sent, rclpy's ActionServer keeps the goal but never runs it: the adopted goal
   would wait forever. ReliableActionServer runs it.
 A service's reply is lost the same way (rclpy logs "failed to send response (timeout)"): `call_resending`
-sends a quick, idempotent request again until one reply comes."""
+sends a quick, idempotent request again until one reply comes. `wait_for_future` is the one wait on a
+reply, a goal's answer or its result that every node and client here uses."""
 from __future__ import annotations
 
 import contextlib
@@ -30,8 +31,37 @@ from rclpy.action.client import ClientGoalHandle
 from rclpy.exceptions import InvalidHandle
 from rclpy.task import Future
 
+from lprf.errors import LprfError
+
 RESEND_EVERY_S = 2.0     # far above a loaded machine's answer time, so an answer in time is never repeated
 RESEND_FOR_S = 30.0      # then the caller's own timeout says the server does not answer
+WAIT_SLICE_S = 0.05      # how often a wait asks whether to give up early (a cancel, a replaced server)
+
+
+def wait_for_future(future: Future, timeout_s: float, what: str, *, abort=None, spin=None, error=LprfError):
+    """The result of `future` (a service's reply, a goal's answer or its result). Waits on the future's
+    own completion; with `spin` (an executor only the calling thread spins) by spinning it meanwhile.
+    Raises `error` with the reason: no answer within `timeout_s` ("no answer from WHAT within T s"), an
+    empty answer ("WHAT failed"), or the reason `abort()` returns (asked every WAIT_SLICE_S while waiting;
+    None: wait on)."""
+    done = threading.Event()
+    future.add_done_callback(lambda _: done.set())
+    deadline = time.monotonic() + timeout_s
+    while not future.done():
+        left = deadline - time.monotonic()
+        if left <= 0:
+            raise error(f"no answer from {what} within {timeout_s:g} s")
+        slice_s = min(left, WAIT_SLICE_S) if abort is not None or spin is not None else left
+        if spin is not None:
+            spin.spin_until_future_complete(future, timeout_sec=slice_s)
+        else:
+            done.wait(slice_s)
+        reason = abort() if abort is not None and not future.done() else None
+        if reason:
+            raise error(reason)
+    if future.result() is None:
+        raise error(f"{what} failed")
+    return future.result()
 
 
 class ReliableActionClient(ActionClient):

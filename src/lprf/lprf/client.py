@@ -10,7 +10,8 @@ import time
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 
-from lprf.actions import RESEND_FOR_S, ActionServerWatch, ReliableActionClient, repeats_end_on_failure, unknown_goal
+from lprf.actions import (RESEND_FOR_S, ActionServerWatch, ReliableActionClient, repeats_end_on_failure, unknown_goal,
+                          wait_for_future)
 from lprf.errors import LprfError
 
 _ids = itertools.count()
@@ -19,14 +20,12 @@ _ids = itertools.count()
 def call(node, srv_type, name, request, timeout=30):
     """Calls a service from a node spun by a background executor; waits on the reply's event, not a sleep."""
     client = node.create_client(srv_type, name)
-    if not client.wait_for_service(timeout_sec=30):
-        raise LprfError(f"no service {name}: is its node running (lprf up)?")
-    future = client.call_async(request)
-    done = threading.Event()
-    future.add_done_callback(lambda _: done.set())
-    if not done.wait(timeout):
-        raise LprfError(f"no reply from {name} within {timeout:g} s")
-    return future.result()
+    try:
+        if not client.wait_for_service(timeout_sec=30):
+            raise LprfError(f"no service {name}: is its node running (lprf up)?")
+        return wait_for_future(client.call_async(request), timeout, name)
+    finally:
+        node.destroy_client(client)
 
 
 def set_string_parameter(node, target_node: str, name: str, value: str, timeout=30):
@@ -95,15 +94,12 @@ class Actions:
     def _wait(self, future, timeout):
         """The future's result; a server that restarted meanwhile (a new one appeared, or it vanished) will
         never answer a goal it did not take, so that ends the wait with an error instead of the timeout."""
-        deadline = time.monotonic() + timeout
-        while not future.done():
-            if time.monotonic() > deadline:
-                raise LprfError(f"no answer from the action server {self.name} within {timeout:g} s")
-            self.executor.spin_until_future_complete(future, timeout_sec=0.5)
-            if not future.done() and self._server_watch is not None and self._server_watch.replaced():
-                raise LprfError(f"the action server {self.name} restarted or stopped while the goal ran; its result "
-                                "is lost (a scan's cuts are recovered by the restarted node: see its log)")
-        return future.result()
+        def replaced():
+            if self._server_watch is not None and self._server_watch.replaced():
+                return (f"the action server {self.name} restarted or stopped while the goal ran; its result is lost "
+                        "(a scan's cuts are recovered by the restarted node: see its log)")
+            return None
+        return wait_for_future(future, timeout, f"the action server {self.name}", abort=replaced, spin=self.executor)
 
     def _feedback(self, message):
         self.feedback.append(message.feedback)

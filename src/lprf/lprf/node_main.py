@@ -1,6 +1,8 @@
-"""How every lprf node process runs: a configuration error is one clear line and exit code 2 (no
-traceback); SIGINT/SIGTERM end it cleanly."""
+"""How every lprf node process runs: a configuration error is one clear line on stderr and exit code 2
+(no traceback); SIGINT/SIGTERM end it cleanly."""
 from __future__ import annotations
+
+import sys
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
@@ -24,7 +26,7 @@ def run_nodes(make_nodes, name: str, threads: int = 3, args=None) -> int:
     try:
         nodes = make_nodes()
     except LprfError as exc:
-        print(f"{name}: error: {exc}")
+        print(f"{name}: error: {exc}", file=sys.stderr)   # where ROS nodes log, and lprf up reads
         rclpy.try_shutdown()
         return 2
     executor = SingleThreadedExecutor() if threads <= 1 else MultiThreadedExecutor(num_threads=threads)

@@ -13,9 +13,11 @@ from rclpy._rclpy_pybind11 import RCLError
 from rclpy.action import ActionServer, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
+from rclpy.task import Future
 
 from lprf.actions import (ActionHandleProxy, ReliableActionClient, ReliableActionServer, call_resending,
-                          repeats_end_on_failure, unknown_goal)
+                          repeats_end_on_failure, unknown_goal, wait_for_future)
+from lprf.errors import LprfError
 
 ACTION = "/test/rotate"
 
@@ -235,3 +237,55 @@ def test_a_request_sent_once_whose_reply_is_lost_times_out(context):
         assert len(switch.requests) == 1
     finally:
         switch.close()
+
+
+class _Aborted(Exception):
+    pass
+
+
+def test_waiting_on_a_future_answers_times_out_gives_up_or_says_it_failed():
+    """wait_for_future, the one wait of every node and client: the answer that comes from another thread,
+    an early end when abort() gives a reason, a timeout naming what did not answer, an empty answer."""
+    answered = Future()
+    threading.Timer(0.1, answered.set_result, ("reply",)).start()
+    assert wait_for_future(answered, 10.0, "the server") == "reply"
+    with pytest.raises(LprfError, match=r"no answer from the table within 0.2 s"):
+        wait_for_future(Future(), 0.2, "the table")
+    asked = []
+    began = time.monotonic()
+    with pytest.raises(_Aborted, match="cancelled"):
+        wait_for_future(Future(), 30.0, "the table", abort=lambda: asked.append(1) or (len(asked) > 3 and "cancelled"),
+                        error=_Aborted)
+    assert time.monotonic() - began < 5.0 and len(asked) == 4
+    empty = Future()
+    empty.set_result(None)
+    with pytest.raises(LprfError, match="the table failed"):
+        wait_for_future(empty, 1.0, "the table")
+
+
+# The rclpy code that lprf.actions overrides or reaches into (private methods and attributes of rclpy
+# 7.1.6), by the SHA-256 of its source: a new rclpy that changes any of it fails here, before a subtle
+# failure elsewhere. Re-read ReliableActionClient and ReliableActionServer against the new code, then
+# record the new prefixes.
+RCLPY_CODE_RELIED_ON = {
+    ("ActionClient", "__init__"): "8278b6f70833d859",            # _pending_goal_requests, _goal_handles, ...
+    ("ActionClient", "send_goal_async"): "380c0aa31d573b61",     # files its future after sending
+    ("ActionClient", "_cancel_goal_async"): "ed87583b96ed433f",  # overridden: sent under the filing lock
+    ("ActionClient", "_get_result_async"): "178d3f56d627de46",   # overridden: sent under the filing lock
+    ("ActionClient", "execute"): "dc8121f004a3e108",             # overridden: late answers dropped
+    ("ActionClient", "_generate_random_uuid"): "b1665784ac4e33c7",
+    ("ActionServer", "__init__"): "c731b966a678cc16",            # _handle and _logger, wrapped
+    ("ActionServer", "_execute_goal_request"): "92fb5a9639462fa0",  # calls _handle.send_goal_response
+}
+
+
+def test_the_rclpy_code_lprf_actions_relies_on_is_unchanged():
+    import hashlib
+    import inspect
+
+    import rclpy.action
+    changed = [f"{cls}.{name}" for (cls, name), digest in RCLPY_CODE_RELIED_ON.items()
+               if hashlib.sha256(inspect.getsource(getattr(getattr(rclpy.action, cls), name)).encode())
+               .hexdigest()[:16] != digest]
+    assert not changed, (f"rclpy changed {', '.join(changed)}, which lprf.actions overrides or relies on: re-read "
+                         "ReliableActionClient and ReliableActionServer against it, then record the new digests")

@@ -1,1 +1,1 @@
-"""Calibration of camera intrinsics, laser plane and table axis. Filled by the calibration issue."""
+"""Calibration of camera intrinsics, laser plane and table axis."""

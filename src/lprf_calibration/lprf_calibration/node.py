@@ -13,7 +13,6 @@ capture tool) is stored like a captured one, and every stored frame, whatever it
 `/lprf/calibration/collected`, so recording that topic records the session (bags/sim_calibration)."""
 from __future__ import annotations
 
-import threading
 from pathlib import Path
 
 import numpy as np
@@ -31,7 +30,7 @@ from sensor_msgs.srv import SetCameraInfo
 from std_srvs.srv import Trigger
 
 from lprf.actions import (RESEND_EVERY_S, RESEND_FOR_S, ReliableActionClient, call_resending, repeats_end_on_failure,
-                          unknown_goal)
+                          unknown_goal, wait_for_future)
 from lprf.errors import LprfError
 from lprf.node_main import DISCOVERY_S, run_node
 from lprf_camera.manifest import MANIFEST_NAME, Manifest, ManifestFrame, read_manifest
@@ -300,10 +299,10 @@ class CalibrationNode(Node):
         for angle in angles_deg:
             goal = RotateTable.Goal(mode=RotateTable.Goal.ABSOLUTE, angle=float(np.radians(angle)))
             with repeats_end_on_failure(self.rotate.send_goal_async(goal)) as answer:
-                handle = self._wait_future(answer, RESEND_FOR_S, "the table did not accept the goal")
+                handle = wait_for_future(answer, RESEND_FOR_S, f"the table (a goal to turn to {angle:g} deg)")
             if not handle.accepted:
                 raise LprfError(f"the table refused to turn to {angle:g} deg")
-            outcome = self._wait_future(handle.get_result_async(), 120.0, f"the table did not reach {angle:g} deg")
+            outcome = wait_for_future(handle.get_result_async(), 120.0, f"the table (turning to {angle:g} deg)")
             if unknown_goal(outcome):
                 raise LprfError(f"the table does not hold the goal to turn to {angle:g} deg (it refused it)")
             if not outcome.result.success:
@@ -324,13 +323,6 @@ class CalibrationNode(Node):
             else:
                 return reply
         raise LprfError(f"capture at {angle:g} deg failed {SETTLE_ATTEMPTS} times: {problem}")
-
-    def _wait_future(self, future, timeout, failure):
-        done = threading.Event()
-        future.add_done_callback(lambda _: done.set())
-        if not done.wait(timeout) or future.result() is None:
-            raise LprfError(f"{failure} within {timeout:g} s")
-        return future.result()
 
     def _collect(self, step, response):
         """One frame from the camera node into session_dir/<step>/."""

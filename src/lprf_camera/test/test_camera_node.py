@@ -145,8 +145,8 @@ def test_missing_device_keeps_the_node_up_with_an_error(processes, ros_node):
 def test_bad_configuration_exits_with_a_clear_message(processes, args, message):
     proc = processes.start("-m", "lprf_camera.node", "--ros-args", *args)
     assert proc.wait(30) == 2
-    out = proc.stdout.read()
-    assert message in out and "Traceback" not in processes.log(proc)
+    out = processes.log(proc)
+    assert message in out and "Traceback" not in out and not proc.stdout.read()
 
 
 def test_folder_manifest_naming_missing_files(processes, ros_node, tmp_path):

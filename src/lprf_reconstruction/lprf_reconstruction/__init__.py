@@ -1,1 +1,1 @@
-"""Triangulation, scans, export and precision evaluation. Filled by the reconstruction issue."""
+"""Triangulation, scans, export and precision evaluation."""

@@ -9,6 +9,7 @@ import bisect
 import math
 import threading
 import time
+from typing import NamedTuple
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +27,7 @@ from sensor_msgs.msg import PointCloud2, PointField
 from std_srvs.srv import SetBool
 
 from lprf.actions import (RESEND_FOR_S, ActionServerWatch, ReliableActionClient, ReliableActionServer,
-                          call_resending, repeats_end_on_failure, unknown_goal)
+                          call_resending, repeats_end_on_failure, unknown_goal, wait_for_future)
 from lprf.errors import LprfError
 from lprf.node_main import DISCOVERY_S, run_node
 from lprf_calibration.calibration_file import read_calibration
@@ -46,6 +47,14 @@ FEEDBACK_PERIOD_S = 0.2
 def _range(description, lo, hi):
     return ParameterDescriptor(description=description,
                                floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi, step=0.0)])
+
+
+class Cut(NamedTuple):
+    """A tracked line, triangulated in the camera frame."""
+    stamp: float                 # s, the image's
+    camera_points: np.ndarray    # (n, 3) m
+    intensity: np.ndarray        # (n,) the line's peak values
+    laser_off_subtracted: bool
 
 
 class ScanAborted(Exception):
@@ -103,7 +112,7 @@ class ReconstructionNode(Node):
         self._lock = threading.Condition()
         self.state_stamps: list[float] = []   # the table states (s, rad), for angle matching
         self.state_angles: list[float] = []
-        self._last_cut = None                         # (stamp s, camera-frame points, intensity) of the newest line
+        self._last_cut: Cut | None = None             # the newest line
         self._scan_lines: list | None = None          # continuous scan: its lines, awaiting their angles
         self.scan: ScanCloud | None = None            # the running or last scan
         self.scan_partial = False
@@ -228,7 +237,7 @@ class ReconstructionNode(Node):
                 if self._scan_running and self._tracker_sequence is not None and msg.frame_sequence <= self._tracker_sequence:
                     self.interruptions.append(f"the tracker restarted (its line count began again) at {stamp:.3f} s")
                 self._tracker_sequence = msg.frame_sequence
-                self._last_cut = (stamp, camera_points, intensity, msg.laser_off_subtracted)
+                self._last_cut = Cut(stamp, camera_points, intensity, msg.laser_off_subtracted)
                 if self._scan_lines is not None:
                     self._scan_lines.append(self._last_cut)
                 self._lock.notify_all()
@@ -343,19 +352,13 @@ class ReconstructionNode(Node):
     def _wait(self, future, timeout, what, handle=None, server=None):
         """A future's result; with a scan's handle, a cancel request ends the wait early; with an
         ActionServerWatch, so does the goal's server being replaced (its answer will never come)."""
-        done = threading.Event()
-        future.add_done_callback(lambda _: done.set())
-        deadline = time.monotonic() + timeout
-        while not done.wait(0.05):
+        def abort():
             if handle is not None and handle.is_cancel_requested:
-                raise ScanAborted("cancelled")
-            if time.monotonic() > deadline:
-                raise ScanAborted(f"no answer from {what} within {timeout:g} s")
+                return "cancelled"
             if server is not None and server.replaced():
-                raise ScanAborted(f"{what} node stopped during the turn (restarted?); its motion is unknown")
-        if future.result() is None:
-            raise ScanAborted(f"{what} failed")
-        return future.result()
+                return f"{what} node stopped during the turn (restarted?); its motion is unknown"
+            return None
+        return wait_for_future(future, timeout, what, abort=abort, error=ScanAborted)
 
     def _turn(self, handle, angle, speed=0.0, on_feedback=None, timeout=600.0):
         """Turns the table to `angle` (rad, absolute); returns the encoder's final angle. A cancel stops the
@@ -395,7 +398,8 @@ class ReconstructionNode(Node):
             rest = self.get_clock().now().nanoseconds * 1e-9 + self.get_parameter("scan.settle_s").value
             deadline = time.monotonic() + timeout + self.get_parameter("scan.settle_s").value
             with self._lock:
-                while self._last_cut is None or self._last_cut[0] < rest or (laser_off and not self._last_cut[3]):
+                while (self._last_cut is None or self._last_cut.stamp < rest
+                       or (laser_off and not self._last_cut.laser_off_subtracted)):
                     if handle.is_cancel_requested:
                         raise ScanAborted("cancelled")
                     if time.monotonic() > deadline:
@@ -403,8 +407,8 @@ class ReconstructionNode(Node):
                                           "(are the camera and tracker running, and the laser on?"
                                           + (" scan.laser_off needs the camera's laser_off_every)" if laser_off else ")"))
                     self._lock.wait(0.05)
-                _, camera_points, intensity, _ = self._last_cut
-            self._add_cut(model, filters, camera_points, intensity, final)
+                cut = self._last_cut
+            self._add_cut(model, filters, cut.camera_points, cut.intensity, final)
             progress.report(final)
 
     def _continuous_scan(self, handle, model, filters, goal, progress):
@@ -440,7 +444,7 @@ class ReconstructionNode(Node):
         """Adds the buffered lines whose angle the table states now bracket (every line of the motion)."""
         if wait_states:   # lines exposed before the end, and the states after them, may still be on their way
             with self._lock:
-                self._lock.wait_for(lambda: self._last_cut and self._last_cut[0] > ended,
+                self._lock.wait_for(lambda: self._last_cut and self._last_cut.stamp > ended,
                                     self.get_parameter("scan.line_timeout_s").value)
                 self._lock.wait_for(lambda: self.state_stamps and self.state_stamps[-1] >= ended, 1.0)
         with self._lock:
@@ -448,17 +452,16 @@ class ReconstructionNode(Node):
             newest = self.state_stamps[-1] if self.state_stamps else -math.inf
         keep = []
         for line in lines:
-            stamp, camera_points, intensity, _ = line
-            if stamp < started or (ended is not None and stamp > ended):
+            if line.stamp < started or (ended is not None and line.stamp > ended):
                 continue
-            if stamp > newest and ended is None:
+            if line.stamp > newest and ended is None:
                 keep.append(line)     # its angle is not bracketed yet
                 continue
-            angle = self._state_angle(stamp)
+            angle = self._state_angle(line.stamp)
             if angle is None:
-                self.get_logger().warn(f"a line at {stamp:.3f} s has no table state near it; left out")
+                self.get_logger().warn(f"a line at {line.stamp:.3f} s has no table state near it; left out")
                 continue
-            self._add_cut(model, filters, camera_points, intensity, angle)
+            self._add_cut(model, filters, line.camera_points, line.intensity, angle)
         with self._lock:
             if self._scan_lines is not None:
                 self._scan_lines[:0] = keep

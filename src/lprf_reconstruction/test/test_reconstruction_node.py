@@ -110,7 +110,7 @@ def test_lines_of_another_size_are_dropped(frame_and_calibration, processes, ros
 def test_bad_configuration_exits_with_the_reason(frame_and_calibration, processes):
     _, calib = frame_and_calibration
     proc = processes.start("-m", "lprf_reconstruction.node", "--ros-args", "-p", "calibration_file:=/nonexistent.yaml")
-    assert proc.wait(60) == 2 and "does not exist" in proc.stdout.read()
+    assert proc.wait(60) == 2 and "does not exist" in processes.log(proc)
     proc = processes.start("-m", "lprf_reconstruction.node", "--ros-args", "-p", f"calibration_file:={calib}",
                            "-p", "frame:=robot")
-    assert proc.wait(60) == 2 and "use one of camera, table, custom" in proc.stdout.read()
+    assert proc.wait(60) == 2 and "use one of camera, table, custom" in processes.log(proc)

@@ -1,1 +1,1 @@
-"""Rotary table: drivers (PiKRON MARS 8 over serial) and the table node. Filled by the camera/table issue."""
+"""Rotary table: drivers (PiKRON MARS 8 over serial) and the table node."""

@@ -112,5 +112,5 @@ def test_node_stays_up_on_a_port_that_is_not_a_mars8(processes, ros_node, tmp_pa
 def test_unknown_backend_exits_with_a_clear_message(processes):
     proc = processes.start("-m", "lprf_table.node", "--ros-args", "-p", "backend:=nope")
     assert proc.wait(30) == 2
-    out = proc.stdout.read()
-    assert "unknown backend 'nope'" in out and "mars8" in out
+    out = processes.log(proc)
+    assert "unknown backend 'nope'" in out and "mars8" in out and not proc.stdout.read()
