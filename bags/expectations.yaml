@@ -7,7 +7,7 @@ sim_cube_lines:
   volume_radius_mm: 130.0           # the table top farther out is not part of the cube scene's truth
 sim_calibration:                    # src/lprf_calibration/test/test_calibration_bag_replay.py
   camera_views_used: 20             # every camera view's board found
-  # The limits of `make demo` at the same 648x486 (lprf.demo.ground_truth_summary), against the truth.
+  # The limits of `make demo` at the same 648x486 (lprf_bringup.demo.ground_truth_summary), against the truth.
   focal_length_error_percent: 0.2
   laser_plane_normal_error_deg: 0.1
   table_axis_direction_error_deg: 0.1

@@ -18,8 +18,8 @@ import numpy as np
 
 from lprf_calibration import geometry as geo, steps
 from lprf_calibration.refine import refine
-from lprf_camera.calibration_set import render_calibration_set
-from lprf_camera.sim import Rig
+from lprf_sim.calibration_set import render_calibration_set
+from lprf_sim import Rig
 
 
 def truth_of(folder):

@@ -32,7 +32,7 @@ def cpu_seconds(pid):
 
 
 def make_folder(path, frames=8):
-    from lprf_camera.manifest import Manifest, ManifestFrame
+    from lprf.manifest import Manifest, ManifestFrame
     rng = np.random.default_rng(1)
     manifest = Manifest()
     for i in range(frames):

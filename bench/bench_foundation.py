@@ -85,7 +85,7 @@ def bench_bags(frames):
 
 
 def bench_render():
-    from lprf_camera.sim import Renderer, Rig, scene as scenes
+    from lprf_sim import Renderer, Rig, scene as scenes
     print("\nVirtual LPRF render time (cube scene, laser on, noise and speckle)")
     print(f"{'resolution':14s} {'baseline ms':>12s} {'render ms':>10s}")
     for scale in (1.0, 0.5, 0.25):

@@ -25,7 +25,7 @@ import numpy as np
 from bench_calibration import rendered_session, session_arguments
 from lprf.cli import main as lprf_main
 from lprf_calibration.calibration_file import Calibration, read_calibration
-from lprf_camera.sim import scene as scenes
+from lprf_sim import scene as scenes
 from lprf_reconstruction.core import Model, in_table_frame_of
 from lprf_reconstruction.evaluation import Artifact
 from lprf_reconstruction.ply import read_ply

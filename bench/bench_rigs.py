@@ -11,7 +11,7 @@
 the axis). Default 0: any board of the issue's range (the laser step no longer needs white squares wider
 than the line: it divides the board's albedo out).
 
-Each rig is drawn by lprf_camera.sim.random_rigs.draw_rig (every dimension from a wide range, see RANGES
+Each rig is drawn by lprf_sim.random_rigs.draw_rig (every dimension from a wide range, see RANGES
 there; invalid rigs are drawn again), then:
 
 1. rendered, once, into --data/<rig>_<key>/ (key: a hash of the rig and its session plan, so a re-run
@@ -85,11 +85,11 @@ from lprf.cli import main as lprf_main
 from lprf.fileio import write_json
 from lprf_calibration import geometry as geo
 from lprf_calibration.calibration_file import Calibration, read_calibration
-from lprf_camera.calibration_set import render_calibration_set
-from lprf_camera.cli import write_png
-from lprf_camera.manifest import Manifest, ManifestFrame, read_manifest
-from lprf_camera.sim import Renderer, scene as scenes
-from lprf_camera.sim.random_rigs import PRESETS, draw_rigs, preset
+from lprf_sim.calibration_set import render_calibration_set
+from lprf.fileio import write_png
+from lprf.manifest import Manifest, ManifestFrame, read_manifest
+from lprf_sim import Renderer, scene as scenes
+from lprf_sim.random_rigs import PRESETS, draw_rigs, preset
 from lprf_reconstruction.core import Model, in_table_frame_of
 from lprf_reconstruction.ply import read_ply
 

@@ -104,7 +104,7 @@ def main():
                         help="one run, e.g. 2592x1944 composed 30")
     args = parser.parse_args()
     from lprf_calibration.calibration_file import Calibration
-    from lprf_camera.sim import Renderer, Rig, scene as scenes
+    from lprf_sim import Renderer, Rig, scene as scenes
     from lprf_tracker import TrackerConfig, detect
 
     domains = iter(range(150 + os.getpid() % 30 * 2, 232))

@@ -179,7 +179,7 @@ def grid(rows):
 def virtual_lprf_accuracy(scale=0.5):
     """The auto-tuned tracker on virtual LPRF frames (table scene, one line per row) against their ground
     truth. The CRLB takes the truth's line width and peak, and the sensor's read, shot and quantisation noise."""
-    from lprf_camera.sim import Renderer, Rig, scene as scenes
+    from lprf_sim import Renderer, Rig, scene as scenes
     base = Rig().scaled(scale).with_overrides({"sensor.optics_blur_px": 0.0, "sensor.ambient_dn": 20})
     probe = Renderer(base).render(scenes.table_scene(), 0.0, noise=False).truth["line"]
     px_per_sheet_sigma = np.median(probe["sigma_px"]) / base.laser.sigma

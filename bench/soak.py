@@ -33,7 +33,7 @@ def rss_mib(pid) -> float:
 def profile_at(fps: float, folder: Path, composed: bool) -> Path:
     """The sim profile with the camera at `fps`, no laser-off strobe (every frame a line); `composed`:
     camera and tracker in one process (lprf_tracker.composed), the images off the wire."""
-    from lprf.bringup import PROFILES
+    from lprf_bringup.bringup import PROFILES
     params = yaml.safe_load((PROFILES / "sim.params.yaml").read_text())
     params["lprf_camera"]["ros__parameters"].update(frame_rate=float(fps), laser_off_every=0)
     (folder / "soak.params.yaml").write_text(yaml.safe_dump(params))
@@ -59,7 +59,7 @@ def main():
 
     from lprf.client import set_string_parameter
     from lprf_calibration.calibration_file import Calibration
-    from lprf_camera.sim import Renderer, Rig, scene as scenes
+    from lprf_sim import Renderer, Rig, scene as scenes
 
     work = Path(tempfile.mkdtemp(prefix="lprf-soak-"))
     calibration = work / "calib.yaml"
@@ -67,7 +67,7 @@ def main():
         calibration)
     env = dict(os.environ, ROS_DOMAIN_ID=os.environ.get("ROS_DOMAIN_ID", str(150 + os.getpid() % 50)))
     os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
-    from lprf.bringup import UpProcess
+    from lprf_bringup.bringup import UpProcess
     up = UpProcess(profile_at(args.fps, work, args.composed), work / "run", work / "out", env)
     try:     # the node set stops however this ends
         up.wait_up()

@@ -6,11 +6,10 @@ setup(
     name=package_name,
     version="0.1.0",
     packages=find_packages(exclude=["test"]),
-    package_data={"": ["*.xml", "profiles/*.yaml"]},
+    package_data={"": ["*.xml"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
-        ("share/" + package_name + "/config", ["config/lprf.rviz"]),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -18,5 +17,5 @@ setup(
     maintainer_email="lprf@example.org",
     description="Shared pieces of the lprf laser plane range finder: the lprf command, atomic files, MCAP bags.",
     license="Apache-2.0",
-    entry_points={"console_scripts": ["lprf = lprf.cli:main", "lprf_live_view = lprf.live_view:main"]},
+    entry_points={"console_scripts": ["lprf = lprf.cli:main"]},
 )

@@ -8,18 +8,22 @@
   <license>Apache-2.0</license>
 
   <exec_depend>lprf</exec_depend>
-  <exec_depend>lprf_camera</exec_depend>
   <exec_depend>lprf_tracker</exec_depend>
   <exec_depend>std_srvs</exec_depend>
-  <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>lprf_interfaces</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>lprf_sim</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
+  <test_depend>python3-yaml</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -3,20 +3,22 @@
 <package format="3">
   <name>lprf_camera</name>
   <version>0.1.0</version>
-  <description>Camera node and the virtual LPRF (simulator with ground truth).</description>
+  <description>The camera node and its backends (OpenCV, pylon, image folder, the virtual LPRF).</description>
   <maintainer email="lprf@example.org">lprf developers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>lprf</exec_depend>
+  <exec_depend>lprf_sim</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
-  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>lprf_interfaces</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
-  <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>python3-serial</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

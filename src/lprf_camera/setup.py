@@ -15,7 +15,7 @@ setup(
     zip_safe=True,
     maintainer="lprf developers",
     maintainer_email="lprf@example.org",
-    description="Camera node and the virtual LPRF (simulator with ground truth).",
+    description="The camera node and its backends (OpenCV, pylon, image folder, the virtual LPRF).",
     license="Apache-2.0",
     entry_points={"console_scripts": ["camera_node = lprf_camera.node:main"]},
 )

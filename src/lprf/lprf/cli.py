@@ -4,20 +4,28 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
+import pkgutil
 import sys
 
 from lprf.errors import LprfError
 
-# Modules that contribute subcommands: each has register(subparsers); groups first, then their extensions.
-COMMAND_MODULES = ("lprf.bringup", "lprf.demo", "lprf.bag.cli", "lprf.live_view", "lprf_camera.cli", "lprf_tracker.cli", "lprf_table.cli", "lprf_calibration.cli",
-                   "lprf_reconstruction.cli")
+# The base package's own command groups, which other packages' commands extend (`lprf bag ...`).
+BASE_COMMAND_MODULES = ("lprf.bag.cli",)
+
+
+def command_modules() -> list:
+    """The modules that add subcommands: the base package's, then the `cli` module of every lprf_*
+    package on the path, in name order. A package joins the command by having one; nothing here names it."""
+    packages = sorted({m.name for m in pkgutil.iter_modules() if m.name.startswith("lprf_") and m.ispkg})
+    return [*BASE_COMMAND_MODULES, *(f"{name}.cli" for name in packages if importlib.util.find_spec(f"{name}.cli"))]
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="lprf", description="Laser plane range finder tools.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for name in COMMAND_MODULES:
+    for name in command_modules():
         importlib.import_module(name).register(sub)
     return parser
 

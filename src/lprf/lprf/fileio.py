@@ -72,3 +72,31 @@ def read_yaml(path, what: str = "file", error=LprfError):
         raise error(f"{what} {path} cannot be read: {exc.strerror}") from None
     except yaml.YAMLError as exc:
         raise error(f"{path} is not valid YAML: {exc}") from None
+
+
+def write_png(path, image):
+    """PNG of the rendered image (RGB for colour), stored in OpenCV's channel order (BGR)."""
+    import cv2
+    if image.ndim == 3:
+        image = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
+    ok, data = cv2.imencode(".png", image)
+    if not ok:
+        raise LprfError(f"could not encode {path} as PNG")
+    write_bytes(path, data.tobytes())
+
+
+def read_image(path):
+    """An 8-bit mono image, or RGB (OpenCV reads colour as BGR; the tracker's red channel is channel 0)."""
+    import cv2
+    import numpy as np
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise LprfError(f"{path} is not a readable image")
+    if image.dtype != np.uint8:
+        raise LprfError(f"{path}: {image.dtype} images are not supported; use 8-bit images")
+    channels = 1 if image.ndim == 2 else image.shape[2]
+    if channels == 1:
+        return image.reshape(image.shape[:2])
+    if channels in (3, 4):
+        return cv2.cvtColor(image, cv2.COLOR_BGR2RGB if channels == 3 else cv2.COLOR_BGRA2RGB)
+    raise LprfError(f"{path} has {channels} channels; use mono or colour (RGB) images")

@@ -213,7 +213,7 @@ def test_bad_remaps_are_refused_with_the_reason(processes, rule, words):
 
 
 def test_calibration_from_folders_refuses_bad_input_with_the_reason(tmp_path, processes):
-    from lprf_camera.manifest import Manifest, ManifestFrame
+    from lprf.manifest import Manifest, ManifestFrame
     import cv2
     laser = tmp_path / "laser"
     laser.mkdir()

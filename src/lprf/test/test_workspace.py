@@ -42,11 +42,16 @@ def test_python_packages_build_with_plain_colcon(tmp_path):
         capture_output=True, text=True, timeout=600, cwd=tmp_path)
     assert result.returncode == 0, result.stdout + result.stderr
     install = tmp_path / "install"
-    for pkg in ("lprf", "lprf_camera", "lprf_table", "lprf_tracker", "lprf_calibration", "lprf_reconstruction"):
+    for pkg in ("lprf", "lprf_sim", "lprf_bringup", "lprf_camera", "lprf_table", "lprf_tracker", "lprf_calibration",
+                "lprf_reconstruction"):
         assert (install / pkg / "share/ament_index/resource_index/packages" / pkg).is_file()
     assert (install / "lprf/lib/lprf/lprf").is_file()
-    site = install / "lprf_camera/lib/python3.11/site-packages"
-    assert (site / "lprf_camera/sim/render.py").is_file()
+    assert (install / "lprf_sim/lib/python3.11/site-packages/lprf_sim/render.py").is_file()
+    bringup = install / "lprf_bringup"
+    assert (bringup / "lib/python3.11/site-packages/lprf_bringup/profiles/sim.yaml").is_file()
+    assert (bringup / "share/lprf_bringup/launch/lprf.launch.py").is_file()
+    assert (bringup / "share/lprf_bringup/config/lprf.rviz").is_file()
+    assert (bringup / "lib/lprf_bringup/lprf_live_view").is_file()
     assert (install / "lprf/lib/python3.11/site-packages/lprf/fastdds_profiles.xml").is_file()
 
 
@@ -85,7 +90,7 @@ def test_sim_render_writes_frames_truth_and_manifest(tmp_path):
                              "--scale", "0.2", "--laser", "pair", "--angles", "0,10"],
                             capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr
-    from lprf_camera.manifest import read_manifest
+    from lprf.manifest import read_manifest
     manifest = read_manifest(tmp_path)
     assert manifest.board == {"cols": 8, "rows": 7, "square_mm": 35.0}
     assert [f.table_angle_deg for f in manifest.frames] == [0.0, 10.0]

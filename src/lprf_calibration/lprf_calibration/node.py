@@ -33,8 +33,8 @@ from lprf.actions import (RESEND_EVERY_S, RESEND_FOR_S, ReliableActionClient, ca
                           unknown_goal, wait_for_future)
 from lprf.errors import LprfError
 from lprf.node_main import DISCOVERY_S, run_node
-from lprf_camera.manifest import MANIFEST_NAME, Manifest, ManifestFrame, read_manifest
-from lprf_camera.ros_convert import camera_info_msg, image_array
+from lprf.manifest import MANIFEST_NAME, Manifest, ManifestFrame, read_manifest
+from lprf.ros_convert import camera_info_msg, image_array
 
 from . import refine, steps
 from .board import Board, find_corners

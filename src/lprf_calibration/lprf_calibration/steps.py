@@ -9,7 +9,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from lprf_camera.manifest import read_manifest
+from lprf.fileio import read_image
+from lprf.manifest import read_manifest
 from . import geometry as geo
 from .board import Board, CalibrationError, edge_width_px, find_corners, sampled_poses
 
@@ -87,21 +88,6 @@ def check_image_size(viewset: ViewSet, calibrated_size: tuple):
         raise CalibrationError(f"the images in {viewset.folder} are {viewset.image_size[0]}x{viewset.image_size[1]} but "
                                f"the camera was calibrated at {calibrated_size[0]}x{calibrated_size[1]}; use images of "
                                "the same camera mode")
-
-
-def read_image(path: Path) -> np.ndarray:
-    """An 8-bit mono image, or RGB (OpenCV reads colour as BGR; the tracker's red channel is channel 0)."""
-    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if image is None:
-        raise CalibrationError(f"{path} is not a readable image")
-    if image.dtype != np.uint8:
-        raise CalibrationError(f"{path}: {image.dtype} images are not supported; use 8-bit images")
-    channels = 1 if image.ndim == 2 else image.shape[2]
-    if channels == 1:
-        return image.reshape(image.shape[:2])
-    if channels in (3, 4):
-        return cv2.cvtColor(image, cv2.COLOR_BGR2RGB if channels == 3 else cv2.COLOR_BGRA2RGB)
-    raise CalibrationError(f"{path} has {channels} channels; use mono or colour (RGB) images")
 
 
 def detect_boards(viewset: ViewSet, warnings: list) -> list:

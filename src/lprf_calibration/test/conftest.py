@@ -2,8 +2,8 @@
 import pytest
 
 from lprf.cli import main as lprf_main
-from lprf_camera.calibration_set import render_calibration_set
-from lprf_camera.sim import Rig
+from lprf_sim.calibration_set import render_calibration_set
+from lprf_sim import Rig
 
 
 @pytest.fixture(scope="session")

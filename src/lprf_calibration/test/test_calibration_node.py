@@ -77,7 +77,7 @@ def test_table_axis_collected_by_turning_the_table(processes, ros_node, tmp_path
     from sensor_msgs.msg import CameraInfo
     from rclpy.qos import qos_profile_sensor_data
     from lprf.camera_yaml import write_camera_yaml
-    from lprf_camera.sim import Renderer, Rig
+    from lprf_sim import Renderer, Rig
     renderer = Renderer(Rig().scaled(0.25))
     camera = renderer.camera
     # The camera step is tested above; here the camera model is the simulator's own.

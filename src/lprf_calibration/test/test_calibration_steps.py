@@ -11,11 +11,12 @@ import pytest
 import yaml
 
 from lprf.camera_yaml import read_camera_yaml
+from lprf.fileio import read_image
 from lprf.cli import main as lprf_main
 from lprf_calibration import geometry as geo, steps
 from lprf_calibration.calibration_file import read_calibration
-from lprf_camera.calibration_set import render_calibration_set
-from lprf_camera.sim import Rig
+from lprf_sim.calibration_set import render_calibration_set
+from lprf_sim import Rig
 
 
 def truth(folder):
@@ -56,8 +57,8 @@ def test_a_small_dim_board_is_found_at_twice_the_size_and_noise_is_not_a_board()
     """Where the search at the image's own size misses the board, the search at twice the size finds it and
     its corners agree with the truth; grids that the detector returns on noise, or scrambled, are refused."""
     from lprf_calibration import board as boards
-    from lprf_camera.sim import Renderer, scene as scenes
-    from lprf_camera.sim.random_rigs import BASE_PARAMETERS, build_rig
+    from lprf_sim import Renderer, scene as scenes
+    from lprf_sim.random_rigs import BASE_PARAMETERS, build_rig
     drawn = build_rig({**BASE_PARAMETERS, **SMALL_DIM_BOARD}, 400_000, "small_dim_board")
     renderer = Renderer(drawn.rig)
     board = boards.Board(13, 8, 11.84)
@@ -93,12 +94,12 @@ def test_a_small_board_in_a_dark_scene_is_found_on_a_crop_with_accurate_corners(
     the sub-pixel window chosen for its blurred 9 px squares puts the corners near the truth (1 px RMS off
     with the window of 0.6 of the spacing alone)."""
     from lprf_calibration import board as boards
-    from lprf_camera.sim.random_rigs import BASE_PARAMETERS, build_rig
+    from lprf_sim.random_rigs import BASE_PARAMETERS, build_rig
     drawn = build_rig({**BASE_PARAMETERS, **DARK_SURROUND_BOARD}, 400_000, "dark_surround")
     render_calibration_set(drawn.rig, tmp_path, log=lambda m: None, steps=("laser",), **drawn.plan.calibration_set_kwargs())
     board = boards.Board(14, 5, 9.764)
     for off in sorted((tmp_path / "laser").glob("*_off.png")):
-        gray = boards.to_gray(steps.read_image(off))
+        gray = boards.to_gray(read_image(off))
         assert boards._search_chessboard(gray, board.inner, boards.detection_scale(gray)) is None   # the hard case
         corners, ids = boards.find_corners(gray, board)
         truth_points = np.array(json.loads(Path(str(off).replace("_off.png", ".truth.json")).read_text())["board"]["image_points"])
@@ -216,7 +217,7 @@ def test_a_table_angle_far_from_the_boards_turn_is_refused(session, tmp_path, ca
     """One table view's recorded angle 20 deg off (a wrong manifest entry, a slipped board): the axis step
     refuses, naming the view, instead of an axis bent by it."""
     from lprf_calibration.board import CalibrationError
-    from lprf_camera.manifest import read_manifest
+    from lprf.manifest import read_manifest
     cam = calibrated[0]
     shutil.copytree(session / "table", tmp_path / "table")
     manifest = read_manifest(tmp_path / "table")
@@ -554,9 +555,9 @@ def test_the_camera_fit_converges_under_strong_barrel():
 
     import cv2
     from lprf_calibration.board import Board
-    from lprf_camera.calibration_set import session_poses
-    from lprf_camera.sim import Renderer, scene as scenes
-    from lprf_camera.sim.random_rigs import preset
+    from lprf_sim.calibration_set import session_poses
+    from lprf_sim import Renderer, scene as scenes
+    from lprf_sim.random_rigs import preset
     drawn = preset("strong_barrel", 400_000, 12)
     plan, renderer = drawn.plan.calibration_set_kwargs(), Renderer(drawn.rig)
     camera = renderer.camera

@@ -9,8 +9,8 @@ import pytest
 
 from lprf_calibration import geometry as geo, refine, steps
 from lprf_calibration.board import CalibrationError
-from lprf_camera.calibration_set import render_calibration_set
-from lprf_camera.sim.random_rigs import preset
+from lprf_sim.calibration_set import render_calibration_set
+from lprf_sim.random_rigs import preset
 
 MAX_PIXELS = 330_000          # about 640x512: small, so the hard cases render in seconds
 HONEST_SIGMAS = 4.0           # a true error beyond this many stated sigmas is a dishonest uncertainty
@@ -125,7 +125,7 @@ def test_a_dark_board_is_flagged_with_the_remedy(tmp_path):
     says so and what to do (light the board, expose longer), and its plane lies within its stated
     uncertainty of the truth (measured on the exact camera, so the figure is the laser step's own)."""
     from lprf_calibration.calibration_file import Calibration
-    from lprf_camera.sim.random_rigs import BASE_PARAMETERS, build_rig
+    from lprf_sim.random_rigs import BASE_PARAMETERS, build_rig
     drawn = build_rig({**BASE_PARAMETERS, "ambient_dn": 5.0}, MAX_PIXELS, "dark_board")
     render_calibration_set(drawn.rig, tmp_path, log=lambda m: None,
                            **{**drawn.plan.calibration_set_kwargs(), "camera_views": 3, "table_angles": (0.0,)})

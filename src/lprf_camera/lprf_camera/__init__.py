@@ -1,1 +1,1 @@
-"""Camera node backends and the virtual LPRF (lprf_camera.sim)."""
+"""The camera node and its backends: OpenCV, pylon, an image folder, and the virtual LPRF (lprf_sim)."""

@@ -152,7 +152,7 @@ class OpenCVBackend(CameraBackend):
 
 
 class FolderBackend(CameraBackend):
-    """An image folder with a manifest.yaml (lprf_camera.manifest): each frame with its stamp, table
+    """An image folder with a manifest.yaml (lprf.manifest): each frame with its stamp, table
     angle and laser state; laser off serves a frame's laser_off image."""
 
     def __init__(self, settings: Settings, folder: str, loop: bool = True):
@@ -161,7 +161,7 @@ class FolderBackend(CameraBackend):
         self.index = 0
 
     def open(self):
-        from .manifest import read_manifest
+        from lprf.manifest import read_manifest
         self.manifest = read_manifest(self.folder)
         self._pacer = Pacer(self.settings.frame_rate)
         self._cache = {}
@@ -210,7 +210,7 @@ class SimBackend(CameraBackend):
 
     @staticmethod
     def build_scene(name: str):
-        from .sim import scene as scenes
+        from lprf_sim import scene as scenes
         builders = {"cube": scenes.cube_scene, "table": scenes.table_scene, "ballbar": scenes.ballbar_scene,
                     "cloth": scenes.cloth_scene, "board_on_table": scenes.centred_board_on_table_scene}
         if name not in builders:
@@ -224,7 +224,7 @@ class SimBackend(CameraBackend):
         self.scene_name = name
 
     def open(self):
-        from .sim import Renderer, Rig
+        from lprf_sim import Renderer, Rig
         scene = self.build_scene(self.scene_name)
         fmt = "bayer_rggb8" if self.settings.pixel_format == "bayer_rggb8" else \
             "mono8" if self.settings.pixel_format == "mono8" or self.settings.laser_channel else "rgb8"

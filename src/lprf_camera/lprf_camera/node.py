@@ -26,7 +26,7 @@ from lprf.node_main import run_node
 from .backends import (BACKENDS, PIXEL_FORMATS, CameraError, FolderBackend, OpenCVBackend, PylonBackend, Settings,
                        SimBackend)
 from .laser import LaserSwitch
-from .ros_convert import ENCODINGS, OPTICAL_FRAME, camera_info_dict, camera_info_msg, image_msg, stamp_from_seconds
+from lprf.ros_convert import ENCODINGS, OPTICAL_FRAME, camera_info_dict, camera_info_msg, image_msg, stamp_from_seconds
 
 
 def make_backend(node) -> object:

@@ -15,8 +15,8 @@ from std_srvs.srv import SetBool
 
 from lprf.camera_yaml import write_camera_yaml
 from lprf.client import Watch, call, set_string_parameter
-from lprf_camera.manifest import Manifest, ManifestFrame
-from lprf_camera.sim import Renderer, Rig, scene as scenes
+from lprf.manifest import Manifest, ManifestFrame
+from lprf_sim import Renderer, Rig, scene as scenes
 
 
 def as_array(msg):

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import yaml
 
-from lprf.artifacts import FRUSTUM_FACES, frustum_planes, polyhedron_vertices
+from lprf_sim.artifacts import FRUSTUM_FACES, frustum_planes, polyhedron_vertices
 from lprf.errors import LprfError
 from lprf_calibration import geometry as geo
 

@@ -31,7 +31,7 @@ from lprf.actions import (RESEND_FOR_S, ActionServerWatch, ReliableActionClient,
 from lprf.errors import LprfError
 from lprf.node_main import DISCOVERY_S, run_node
 from lprf_calibration.calibration_file import read_calibration
-from lprf_camera.ros_convert import seconds_from_stamp
+from lprf.ros_convert import seconds_from_stamp
 
 from .core import (CAMERA_FRAME, CLOUD_DTYPE, TABLE_FRAME, Model, ReconstructionError, angle_at, check_image_size,
                    cloud_array, quaternion_matrix, to_table, triangulate)

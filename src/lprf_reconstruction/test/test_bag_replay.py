@@ -15,7 +15,7 @@ from std_msgs.msg import String
 
 from lprf.bag import BagReader
 from lprf_calibration.calibration_file import Calibration
-from lprf_camera.sim import scene as scenes
+from lprf_sim import scene as scenes
 from lprf_reconstruction.core import CLOUD_DTYPE
 
 ROOT = Path(__file__).resolve().parents[3]

@@ -8,7 +8,7 @@ import pytest
 
 from lprf.cli import main as lprf_main
 from lprf_calibration.calibration_file import Calibration
-from lprf_camera.sim import scene as scenes
+from lprf_sim import scene as scenes
 from lprf_reconstruction.ply import read_ply
 
 YAW, X, Y = 0.3, 0.01, -0.02

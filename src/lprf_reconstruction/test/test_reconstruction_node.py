@@ -9,7 +9,7 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import PointCloud2
 
 from lprf_calibration.calibration_file import Calibration
-from lprf_camera.sim import Renderer, Rig, scene as scenes
+from lprf_sim import Renderer, Rig, scene as scenes
 from lprf_reconstruction.core import CLOUD_DTYPE, quaternion_matrix
 
 

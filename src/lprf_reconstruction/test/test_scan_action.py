@@ -18,7 +18,7 @@ from sensor_msgs.msg import PointCloud2
 from lprf.client import Actions, Watch, call, set_string_parameter
 from lprf.testing import SimProcess
 from lprf_calibration.calibration_file import Calibration
-from lprf_camera.sim import Renderer, Rig, scene as scenes
+from lprf_sim import Renderer, Rig, scene as scenes
 from lprf_reconstruction.core import CLOUD_DTYPE
 from lprf_reconstruction.ply import read_ply
 

@@ -32,9 +32,9 @@ def run_lines_from_folder(args):
     from std_msgs.msg import Header, String
 
     from lprf.bag import BagWriter
-    from lprf_calibration.steps import read_image
-    from lprf_camera.manifest import read_manifest
-    from lprf_camera.ros_convert import OPTICAL_FRAME, stamp_from_seconds
+    from lprf.fileio import read_image
+    from lprf.manifest import read_manifest
+    from lprf.ros_convert import OPTICAL_FRAME, stamp_from_seconds
 
     from .core import TrackerConfig, detect
     from .node import line_msg

@@ -14,7 +14,7 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
 
 from lprf.node_main import run_node
-from lprf_camera.ros_convert import image_array, image_msg, seconds_from_stamp
+from lprf.ros_convert import image_array, image_msg, seconds_from_stamp
 
 from lprf.camera_yaml import read_camera_yaml
 from lprf.errors import LprfError

@@ -194,7 +194,7 @@ def test_composed_camera_and_tracker_keep_images_off_the_wire(processes, ros_nod
     while /lprf/image_raw has no subscriber and carries no image."""
     from diagnostic_msgs.msg import DiagnosticArray
 
-    from lprf_camera.sim import Renderer, Rig, scene as scenes
+    from lprf_sim import Renderer, Rig, scene as scenes
     watch = Watch(ros_node, LaserLine, "/lprf/laser_line", keep=True)
     processes.start("-m", "lprf_tracker.composed", "--ros-args", "-p", "backend:=sim", "-p", "sim_scale:=0.25",
                     "-p", "sim_noise:=false", "-p", "frame_rate:=20.0", "-p", "undistort:=false")

@@ -1,4 +1,4 @@
-"""The node set on a real ROS 2 install: `ros2 launch launch/lprf.launch.py profile:=sim` (or hardware, or
+"""The node set on a real ROS 2 install: `ros2 launch lprf_bringup lprf.launch.py profile:=sim` (or hardware, or
 a profile YAML). It reads the same profile and parameter file as `lprf up`, so the two cannot drift; ROS's
 launch supervises (respawn) instead of lprf up."""
 from launch import LaunchDescription
@@ -6,7 +6,7 @@ from launch.actions import DeclareLaunchArgument, ExecuteProcess, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from lprf.bringup import load_profile, ros_package_and_executable
+from lprf_bringup.bringup import load_profile, ros_package_and_executable
 
 
 def _processes(context):

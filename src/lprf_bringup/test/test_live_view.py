@@ -203,7 +203,7 @@ def test_bad_port_rate_or_parameter_is_one_clear_line_and_exit_code_2(processes)
         ([sys.executable, "-m", "lprf.cli", "live-view", "--max-image-rate", "0"], "max image rate 0.0: give a positive"),
         ([sys.executable, "-m", "lprf.cli", "live-view", "--port", str(busy)],
          f"cannot serve on 127.0.0.1:{busy}: .*Address already in use"),
-        ([sys.executable, "-m", "lprf.live_view", "--ros-args", "-p", "port:=abc"], "expecting type 'INTEGER'"),
+        ([sys.executable, "-m", "lprf_bringup.live_view", "--ros-args", "-p", "port:=abc"], "expecting type 'INTEGER'"),
     ]
     try:
         for argv, message in cases:
@@ -223,7 +223,7 @@ def test_bad_port_rate_or_parameter_is_one_clear_line_and_exit_code_2(processes)
     (1000.0, 1.0, 0.5, 1),  # a burst: one
 ])
 def test_the_image_rate_limit_passes_the_rate_on_average(fps, rate, seconds, expected):
-    from lprf.live_view import RateLimit
+    from lprf_bringup.live_view import RateLimit
     limit = RateLimit(rate)
     frames = [round(5e9 + i * 1e9 / fps) for i in range(int(seconds * fps))]
     passed = [t for t in frames if limit.due(t)]
@@ -248,7 +248,7 @@ def rviz_displays(config):
 
 def test_the_rviz_config_shows_topics_the_nodes_publish_in_the_table_frame():
     from lprf_reconstruction.core import TABLE_FRAME
-    config = yaml.safe_load((ROOT / "src" / "lprf" / "config" / "lprf.rviz").read_text())
+    config = yaml.safe_load((ROOT / "src" / "lprf_bringup" / "config" / "lprf.rviz").read_text())
     assert config["Visualization Manager"]["Global Options"]["Fixed Frame"] == TABLE_FRAME
     displays = {topic["Value"]: (cls, topic) for cls, topic in rviz_displays(config) if topic}
     published = published_topics()
@@ -261,16 +261,16 @@ def test_the_rviz_config_shows_topics_the_nodes_publish_in_the_table_frame():
     for topic in ("/lprf/cloud", "/lprf/image_raw"):
         assert displays[topic][1]["Reliability Policy"] == "Best Effort", topic
     assert displays["/lprf/scan"][1]["Durability Policy"] == "Transient Local"
-    assert '["config/lprf.rviz"]' in (ROOT / "src" / "lprf" / "setup.py").read_text()
+    assert '["config/lprf.rviz"]' in (ROOT / "src" / "lprf_bringup" / "setup.py").read_text()
 
 
 def test_a_profile_can_add_the_live_view_as_a_node(tmp_path):
-    from lprf.bringup import load_profile, ros_package_and_executable
-    (tmp_path / "rig.yaml").write_text("nodes:\n  live_view: {module: lprf.live_view, executable: lprf_live_view}\n")
+    from lprf_bringup.bringup import load_profile, ros_package_and_executable
+    (tmp_path / "rig.yaml").write_text("nodes:\n  live_view: {module: lprf_bringup.live_view, executable: lprf_live_view}\n")
     spec = load_profile(str(tmp_path / "rig.yaml"), tmp_path, tmp_path).processes[0]
-    assert spec.argv[:2] == ["-m", "lprf.live_view"]
+    assert spec.argv[:2] == ["-m", "lprf_bringup.live_view"]
     package, executable = ros_package_and_executable(spec)
-    assert f'"{executable} = lprf.live_view:main"' in (ROOT / "src" / package / "setup.py").read_text()
+    assert f'"{executable} = lprf_bringup.live_view:main"' in (ROOT / "src" / package / "setup.py").read_text()
 
 
 def test_committed_bags_hold_what_the_foxglove_app_opens():

@@ -78,7 +78,7 @@ class Graph:
     """The sim node set started by `lprf up`, and a node here to talk to it."""
 
     def __init__(self, out: Path, env: dict):
-        from lprf.bringup import UpProcess
+        from lprf_bringup.bringup import UpProcess
         self.up = UpProcess("sim", out / "run", out, env)
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
@@ -132,8 +132,8 @@ def run_demo(args) -> int:
 
     from lprf.client import Actions, call, set_string_parameter
     from lprf.pictures import cloud_picture
-    from lprf_camera.calibration_set import render_calibration_set
-    from lprf_camera.sim import Rig
+    from lprf_sim.calibration_set import render_calibration_set
+    from lprf_sim import Rig
     from lprf_reconstruction.ply import read_ply, read_scan_metadata
 
     out = Path(args.out).resolve()
@@ -234,7 +234,7 @@ def _sim_scale() -> float:
     """The virtual camera's binning in the sim profile: the board views must come from the same camera."""
     import yaml
 
-    from lprf.bringup import load_profile
+    from lprf_bringup.bringup import load_profile
     profile = load_profile("sim", ".", ".")
     return float(yaml.safe_load(profile.parameters.read_text())["lprf_camera"]["ros__parameters"]["sim_scale"])
 
@@ -260,7 +260,7 @@ def ground_truth_summary(points, scan_metadata, calibration_path, truth, axis_re
     errors; the scan's distance to the true cube and table in the true table frame."""
     from lprf_calibration import geometry as geo
     from lprf_calibration.calibration_file import read_calibration
-    from lprf_camera.sim import scene as scenes
+    from lprf_sim import scene as scenes
     from lprf_reconstruction.core import Model, in_table_frame_of
 
     calibration = read_calibration(calibration_path, need=("laser_plane", "table_axis"))

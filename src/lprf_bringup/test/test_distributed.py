@@ -17,7 +17,7 @@ from sensor_msgs.msg import PointCloud2
 
 from lprf.bag import BagReader
 from lprf_calibration.calibration_file import Calibration
-from lprf_camera.sim import Renderer, Rig, scene as scenes
+from lprf_sim import Renderer, Rig, scene as scenes
 from lprf.testing import stop_processes
 from lprf_reconstruction.core import CLOUD_DTYPE
 

@@ -6,7 +6,7 @@ import pytest
 from scipy import ndimage
 from hypothesis import given, settings, strategies as st
 
-from lprf_camera.sim import PinholeCamera, Renderer, Rig, SimParameterError, scene as scenes
+from lprf_sim import PinholeCamera, Renderer, Rig, SimParameterError, scene as scenes
 
 
 def quiet_rig(scale=0.5, **overrides):

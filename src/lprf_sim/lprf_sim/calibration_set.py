@@ -17,8 +17,10 @@ import numpy as np
 
 from lprf.errors import LprfError
 
-from .manifest import Manifest, ManifestFrame
-from .sim import Renderer, scene as scenes
+from lprf.manifest import Manifest, ManifestFrame
+
+from . import scene as scenes
+from .render import Renderer
 
 
 def _board_pose(rotation, centre_in_camera, board):
@@ -291,8 +293,7 @@ def render_calibration_set(rig, out, board=(12, 9, 0.015), camera_views=20, lase
     camera_poses), `camera_edge_fraction` (that fraction of the camera views slid to touch an image edge or
     corner), `camera_max_tilt_deg`, `camera_max_roll_deg`, `laser_plan` (LaserPosePlan: how the laser
     boards are tilted, rolled, and where the line crosses them)."""
-    from .cli import write_png
-    from lprf.fileio import write_json
+    from lprf.fileio import write_json, write_png
 
     renderer = Renderer(rig)
     cols, rows, square = board

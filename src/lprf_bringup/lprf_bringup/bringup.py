@@ -11,7 +11,7 @@ The profile (see profiles/sim.yaml):
     devices: [{path: /dev/ttyUSB0, what: text}]   # must exist before anything starts
     helpers: {NAME: {command: [ARGS for python], ready: LINE PREFIX}}
     nodes: {NAME: {module: PYTHON MODULE, executable: CONSOLE SCRIPT, needs: [HELPER], set: {PARAM: VALUE}}}
-`${run_dir}` and `${output_dir}` in commands and `set` values are replaced for the run. launch/lprf.launch.py
+`${run_dir}` and `${output_dir}` in commands and `set` values are replaced for the run. src/lprf_bringup/launch/lprf.launch.py
 reads the same profile through `load_profile` and `node_arguments`."""
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from lprf.dds_shm import remove_zombie_files
+from lprf_bringup.dds_shm import remove_zombie_files
 from lprf.errors import LprfError
 from lprf.fileio import read_yaml, write_text
 
@@ -311,7 +311,7 @@ class Supervisor:
         return False
 
     def _remove_dead_shared_memory(self):
-        """What dead processes left in /dev/shm would make their restarts deaf (see lprf.dds_shm)."""
+        """What dead processes left in /dev/shm would make their restarts deaf (see lprf_bringup.dds_shm)."""
         removed = remove_zombie_files()
         if removed:
             self.say(f"removed {removed} Fast DDS shared-memory port(s)/segment(s) of processes that are gone")

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from lprf.bringup import UpProcess, available_profiles, load_profile, ros_package_and_executable
+from lprf_bringup.bringup import UpProcess, available_profiles, load_profile, ros_package_and_executable
 from lprf.errors import LprfError
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -139,7 +139,7 @@ def test_nodes_killed_during_scans_are_restarted_and_nothing_saved_is_lost(ros_e
 
     from lprf.client import Actions, call, set_string_parameter
     from lprf_calibration.calibration_file import Calibration
-    from lprf_camera.sim import Renderer, Rig, scene as scenes
+    from lprf_sim import Renderer, Rig, scene as scenes
 
     def digest(path):
         return hashlib.sha256(Path(path).read_bytes()).hexdigest()
@@ -215,7 +215,7 @@ def test_shared_memory_of_dead_participants_is_removed_and_live_ones_kept(tmp_pa
     """The rule of `fastdds shm clean`: a port or segment none of whose lock files is held has no owner."""
     import fcntl
 
-    from lprf.dds_shm import remove_zombie_files
+    from lprf_bringup.dds_shm import remove_zombie_files
     files = ["fastrtps_port7411", "fastrtps_port7411_el", "sem.fastrtps_port7411_mutex",      # dead port
              "fastrtps_0123456789abcdef", "fastrtps_0123456789abcdef_el",                        # dead segment
              "fastrtps_port7413", "fastrtps_port7413_el", "fastrtps_port7413_sl",               # live: _el held

@@ -1,5 +1,5 @@
-"""The random-rig sampler of the campaign (lprf_camera.sim.random_rigs) and the session options it needs
-(lprf_camera.calibration_set): every drawn rig valid, the ranges reached, the draw deterministic, the
+"""The random-rig sampler of the campaign (lprf_sim.random_rigs) and the session options it needs
+(lprf_sim.calibration_set): every drawn rig valid, the ranges reached, the draw deterministic, the
 named hard cases valid and what they claim, the laser boards placed where a plan says (checked against
 the rendered ground truth)."""
 import json
@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pytest
 
-from lprf_camera.calibration_set import (LaserPosePlan, camera_poses, laser_line_on_board, laser_lit_fraction,
+from lprf_sim.calibration_set import (LaserPosePlan, camera_poses, laser_line_on_board, laser_lit_fraction,
                                          laser_poses, render_calibration_set)
-from lprf_camera.sim import Renderer, Rig, scene as scenes
-from lprf_camera.sim.random_rigs import (PRESETS, RANGES, InvalidRig, build_rig, check_rig, draw_parameters, draw_rig,
+from lprf_sim import Renderer, Rig, scene as scenes
+from lprf_sim.random_rigs import (PRESETS, RANGES, InvalidRig, build_rig, check_rig, draw_parameters, draw_rig,
                                          draw_rigs, preset, preset_parameters, render_scale)
 
 CAP = 400_000
@@ -217,8 +217,8 @@ def test_default_options_give_the_default_session():
 def test_points_outside_the_field_of_view_are_not_in_view_through_a_folding_distortion():
     """Strong barrel with k2 < 0 folds back beyond the field of view: a point 35 degrees off the axis
     projects near the image centre, yet the camera cannot see it (the campaign found a board placed there)."""
-    from lprf_camera.calibration_set import field_radius, in_view
-    from lprf_camera.sim import PinholeCamera
+    from lprf_sim.calibration_set import field_radius, in_view
+    from lprf_sim import PinholeCamera
     cam = PinholeCamera(693, 577, 1352.0, 1352.0, 346.0, 288.0, -1.4267, -1.554)
     point = np.array([[0.7, 0.0, 1.0]])
     uv = cam.project(point)[0]
@@ -244,7 +244,7 @@ def test_laser_plan_heights_spread_the_lines_in_the_plane():
 
 
 def test_a_line_lost_in_the_noise_or_too_dim_is_refused():
-    from lprf_camera.sim.random_rigs import check_cube_line, difference_noise_dn
+    from lprf_sim.random_rigs import check_cube_line, difference_noise_dn
     base = preset_parameters("wide_line")
     noisy = build_rig(dict(base, ambient_dn=200.0, peak_dn=60.0, electrons_per_dn=4.0), max_pixels=82_000)
     assert difference_noise_dn(noisy.rig, 150.0, 40.0) > difference_noise_dn(preset("wide_line").rig, 150.0, 40.0)

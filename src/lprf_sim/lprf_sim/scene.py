@@ -9,7 +9,7 @@ from functools import cached_property
 
 import numpy as np
 
-from lprf.artifacts import frustum_planes, polyhedron_vertices
+from .artifacts import frustum_planes, polyhedron_vertices
 from lprf.errors import LprfError
 
 from .camera import SimParameterError
@@ -408,7 +408,7 @@ def table_scene(table_radius=0.175, albedo=0.6) -> Scene:
 
 
 def frustum_cube(base=0.150, cuboid_height=0.050, top=0.070, height=0.090, albedos=None) -> ConvexPolyhedron:
-    """The thesis artifact (lprf.artifacts.frustum_planes). Faces: 0 top, 1 bottom, 2-5 vertical sides
+    """The thesis artifact (lprf_sim.artifacts.frustum_planes). Faces: 0 top, 1 bottom, 2-5 vertical sides
     (+x, -x, +y, -y), 6-9 sloped sides (+x, -x, +y, -y)."""
     try:
         normals, offsets = frustum_planes(base, cuboid_height, top, height)

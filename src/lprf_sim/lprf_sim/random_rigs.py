@@ -264,7 +264,7 @@ def _normalised_extent(rig: Rig) -> tuple:
 def build_rig(p: dict, max_pixels=None, name="rig", cube_angles=12) -> DrawnRig:
     """The Rig and SessionPlan of a parameter dict (draw_parameters, or a preset). Raises InvalidRig when
     the parameters cannot make a rig (no admissible focal length, a folding distortion...)."""
-    from ..calibration_set import LaserPosePlan
+    from .calibration_set import LaserPosePlan
 
     p = dict(p)
     scale = render_scale(p["width"], p["height"], max_pixels)
@@ -357,7 +357,7 @@ def build_rig(p: dict, max_pixels=None, name="rig", cube_angles=12) -> DrawnRig:
 
 # ---- checks ----------------------------------------------------------------------------------------
 def _in_image(cam: PinholeCamera, pts: np.ndarray, margin: float) -> bool:
-    from ..calibration_set import in_view
+    from .calibration_set import in_view
     return bool(np.all(in_view(cam, pts, margin)))
 
 
@@ -366,7 +366,7 @@ def check_rig(drawn: DrawnRig, quick_render=True, min_square_sigmas=0.0):
     `min_square_sigmas` > 0 also refuses boards whose squares (at the axis) are narrower than that many
     sigmas of the line in the image (a board chosen for the line, as a laser step that keeps only points
     inside white squares needs); 0: any board."""
-    from ..calibration_set import session_poses
+    from .calibration_set import session_poses
 
     rig, plan, d = drawn.rig, drawn.plan, drawn.derived
     renderer = Renderer(rig)
