@@ -894,8 +894,6 @@ def report_file(path: Path) -> int:
         return 2
     print(f"{path}: {len(results)} of the run's rigs finished")
     report(results, args, saved.get("elapsed_s", 0.0))
-    if args.retake_camera:
-        report_retake(results)
     return 0
 
 

@@ -35,31 +35,32 @@ from lprf.errors import LprfError
 
 RESEND_EVERY_S = 2.0     # far above a loaded machine's answer time, so an answer in time is never repeated
 RESEND_FOR_S = 30.0      # then the caller's own timeout says the server does not answer
-WAIT_SLICE_S = 0.05      # how often a wait asks whether to give up early (a cancel, a replaced server)
+WAIT_SLICE_S = 0.05      # how often a wait asks whether to give up early (a cancel, a replaced server) ...
+SPIN_SLICE_S = 0.5       # ... or, spinning, returns from the executor to ask
 
 
 def wait_for_future(future: Future, timeout_s: float, what: str, *, abort=None, spin=None, error=LprfError):
     """The result of `future` (a service's reply, a goal's answer or its result). Waits on the future's
     own completion; with `spin` (an executor only the calling thread spins) by spinning it meanwhile.
     Raises `error` with the reason: no answer within `timeout_s` ("no answer from WHAT within T s"), an
-    empty answer ("WHAT failed"), or the reason `abort()` returns (asked every WAIT_SLICE_S while waiting;
-    None: wait on)."""
+    empty or cancelled answer ("WHAT failed"), or the reason `abort()` returns (asked every WAIT_SLICE_S
+    while waiting, SPIN_SLICE_S while spinning; None: wait on)."""
     done = threading.Event()
     future.add_done_callback(lambda _: done.set())
     deadline = time.monotonic() + timeout_s
-    while not future.done():
+    while not (future.done() or future.cancelled()):
         left = deadline - time.monotonic()
         if left <= 0:
             raise error(f"no answer from {what} within {timeout_s:g} s")
-        slice_s = min(left, WAIT_SLICE_S) if abort is not None or spin is not None else left
         if spin is not None:
-            spin.spin_until_future_complete(future, timeout_sec=slice_s)
+            # Each spin call adds a wake-up callback to the executor: slices no shorter than needed.
+            spin.spin_until_future_complete(future, timeout_sec=min(left, SPIN_SLICE_S))
         else:
-            done.wait(slice_s)
+            done.wait(min(left, WAIT_SLICE_S) if abort is not None else left)
         reason = abort() if abort is not None and not future.done() else None
         if reason:
             raise error(reason)
-    if future.result() is None:
+    if future.cancelled() or future.result() is None:
         raise error(f"{what} failed")
     return future.result()
 

@@ -261,6 +261,29 @@ def test_waiting_on_a_future_answers_times_out_gives_up_or_says_it_failed():
     empty.set_result(None)
     with pytest.raises(LprfError, match="the table failed"):
         wait_for_future(empty, 1.0, "the table")
+    cancelled = Future()
+    threading.Timer(0.1, cancelled.cancel).start()
+    began = time.monotonic()
+    with pytest.raises(LprfError, match="the table failed"):
+        wait_for_future(cancelled, 30.0, "the table")
+    assert time.monotonic() - began < 5.0
+
+
+def test_waiting_on_a_future_while_spinning_an_executor(context):
+    """The spin= path (lprf.client.Actions): the executor runs the callback that answers the future."""
+    from rclpy.executors import SingleThreadedExecutor
+    node = rclpy.create_node("wait_spinner", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    try:
+        answered = Future(executor=executor)
+        node.create_timer(0.2, lambda: answered.done() or answered.set_result("from the executor"))
+        assert wait_for_future(answered, 10.0, "the timer", spin=executor) == "from the executor"
+        with pytest.raises(LprfError, match="gone"):
+            wait_for_future(Future(executor=executor), 10.0, "the timer", spin=executor, abort=lambda: "gone")
+    finally:
+        executor.shutdown()
+        node.destroy_node()
 
 
 # The rclpy code that lprf.actions overrides or reaches into (private methods and attributes of rclpy
@@ -276,6 +299,8 @@ RCLPY_CODE_RELIED_ON = {
     ("ActionClient", "_generate_random_uuid"): "b1665784ac4e33c7",
     ("ActionServer", "__init__"): "c731b966a678cc16",            # _handle and _logger, wrapped
     ("ActionServer", "_execute_goal_request"): "92fb5a9639462fa0",  # calls _handle.send_goal_response
+    ("ClientGoalHandle", "__init__"): "d069114332fef221",       # built for an adopted goal
+    ("Client", "remove_pending_request"): "e25a1c61fc7e438f",   # call_resending drops its unanswered sends
 }
 
 
@@ -284,8 +309,11 @@ def test_the_rclpy_code_lprf_actions_relies_on_is_unchanged():
     import inspect
 
     import rclpy.action
+    import rclpy.action.client
+    import rclpy.client
+    classes = {"ActionClient": rclpy.action.ActionClient, "ActionServer": rclpy.action.ActionServer,
+               "ClientGoalHandle": rclpy.action.client.ClientGoalHandle, "Client": rclpy.client.Client}
     changed = [f"{cls}.{name}" for (cls, name), digest in RCLPY_CODE_RELIED_ON.items()
-               if hashlib.sha256(inspect.getsource(getattr(getattr(rclpy.action, cls), name)).encode())
-               .hexdigest()[:16] != digest]
+               if hashlib.sha256(inspect.getsource(getattr(classes[cls], name)).encode()).hexdigest()[:16] != digest]
     assert not changed, (f"rclpy changed {', '.join(changed)}, which lprf.actions overrides or relies on: re-read "
                          "ReliableActionClient and ReliableActionServer against it, then record the new digests")

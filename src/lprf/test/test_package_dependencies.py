@@ -19,8 +19,28 @@ THIRD_PARTY_KEYS = {
 # Imported only where present, each behind a check that says what is missing (an optional extra).
 OPTIONAL = {"pypylon"}
 BASE = "lprf"
-# Declared though never imported: the nodes lprf_bringup's profiles start by module name.
-RUN_BY_NAME = {"lprf_bringup": {"lprf_camera", "lprf_table", "lprf_tracker"}}
+# Needed at run time, never imported by name: message packages the bags and the live view load from a
+# type name ("lprf_interfaces/msg/LaserLine").
+LOADED_BY_TYPE_NAME = {"lprf": {"lprf_interfaces"}}
+
+
+def started_by_profiles() -> set:
+    """The packages whose modules lprf_bringup's profiles start (`module:` of a node, `-m` of a helper)."""
+    import yaml
+    found = set()
+    for path in (SRC / "lprf_bringup" / "lprf_bringup" / "profiles").glob("*.yaml"):
+        profile = yaml.safe_load(path.read_text())
+        if "nodes" not in profile:
+            continue
+        found |= {node["module"].split(".")[0] for node in profile["nodes"].values()}
+        for helper in (profile.get("helpers") or {}).values():
+            command = helper["command"]
+            found |= {command[i + 1].split(".")[0] for i, word in enumerate(command[:-1]) if word == "-m"}
+    return found
+
+
+def used_without_import(package: str) -> set:
+    return LOADED_BY_TYPE_NAME.get(package, set()) | (started_by_profiles() if package == "lprf_bringup" else set())
 
 
 def python_packages():
@@ -29,9 +49,11 @@ def python_packages():
 
 
 def declared(package: str) -> dict:
+    """{"run": exec (and plain) dependencies, "test": those and the test dependencies, "test_only": the latter}."""
     root = ET.parse(SRC / package / "package.xml").getroot()
     run = {e.text.strip() for e in root if e.tag in ("depend", "exec_depend")}
-    return {"run": run, "test": run | {e.text.strip() for e in root if e.tag == "test_depend"}}
+    test_only = {e.text.strip() for e in root if e.tag == "test_depend"}
+    return {"run": run, "test": run | test_only, "test_only": test_only - run}
 
 
 def imports(files) -> dict:
@@ -82,32 +104,48 @@ def test_every_import_is_declared_in_package_xml():
     assert not problems, "\n".join(problems)
 
 
-def test_nothing_is_declared_that_is_not_imported():
-    unused = []
+def unused(package: str, code, tests, deps) -> list:
+    """Declared but not needed: an exec dependency that the package's code does not use, a test
+    dependency that its tests do not."""
+    by_code = {key_of(name) for name in imports(code)} | used_without_import(package)
+    by_tests = {key_of(name) for name in imports(tests)}
+    return ([f"{package}: <exec_depend>{key}</exec_depend>, but its code does not import it"
+             + (" (only its tests do: make it a test_depend)" if key in by_tests else "")
+             for key in sorted(deps["run"] - by_code)]
+            + [f"{package}: <test_depend>{key}</test_depend>, but its tests do not import it"
+               for key in sorted(deps["test_only"] - by_tests)])
+
+
+def test_nothing_is_declared_that_is_not_needed():
+    problems = []
     for package in python_packages():
-        files = [*code_files(package), *sorted((SRC / package / "test").rglob("*.py"))]
-        used = {key_of(name) for name in imports(files)} | RUN_BY_NAME.get(package, set())
-        unused += [f"{package}: {key} is declared in package.xml but nothing imports it"
-                   for key in sorted(declared(package)["test"] - used)]
-    assert not unused, "\n".join(unused)
+        problems += unused(package, code_files(package), sorted((SRC / package / "test").rglob("*.py")),
+                           declared(package))
+    assert not problems, "\n".join(problems)
 
 
-def test_no_import_cycle_between_packages_and_the_base_imports_none():
-    ours = set(python_packages())
-    graph = {p: sorted(n for n in imports(code_files(p)) if n in ours and n != p) for p in ours}
-    assert graph[BASE] == [], f"the base package {BASE} imports {graph[BASE]}: move that code into a package above it"
-    cycles = []
+def cycles(graph: dict) -> list:
+    """Every cycle of a package -> packages it imports graph, as 'a -> b -> a'."""
+    found = set()
 
     def visit(package, path):
-        for dep in graph[package]:
+        for dep in graph.get(package, ()):
             if dep in path:
-                cycles.append(" -> ".join([*path[path.index(dep):], dep]))
+                found.add(" -> ".join([*path[path.index(dep):], dep]))
             else:
                 visit(dep, [*path, dep])
 
-    for package in sorted(ours):
+    for package in sorted(graph):
         visit(package, [package])
-    assert not cycles, "import cycles between packages:\n" + "\n".join(sorted(set(cycles)))
+    return sorted(found)
+
+
+def test_no_import_cycle_between_packages_and_the_base_imports_none():
+    """From the code's imports; the `lprf` command's discovery of `lprf_*.cli` modules names none."""
+    ours = set(python_packages())
+    graph = {p: sorted(n for n in imports(code_files(p)) if n in ours and n != p) for p in ours}
+    assert graph[BASE] == [], f"the base package {BASE} imports {graph[BASE]}: move that code into a package above it"
+    assert not cycles(graph), "import cycles between packages:\n" + "\n".join(cycles(graph))
 
 
 def test_the_checker_sees_an_undeclared_import(tmp_path):
@@ -118,3 +156,19 @@ def test_the_checker_sees_an_undeclared_import(tmp_path):
     missing = undeclared("lprf_x", [source], {"python3-numpy"})
     assert len(missing) == 2 and "imports scipy; declare <exec_depend>python3-scipy" in missing[0] \
         and "imports lprf_table; declare <exec_depend>lprf_table" in missing[1], missing
+
+
+def test_the_checker_sees_unneeded_declarations_and_cycles(tmp_path):
+    code, tests = tmp_path / "code.py", tmp_path / "test_code.py"
+    code.write_text("import numpy\n")
+    tests.write_text("import yaml\nimport numpy\n")
+    deps = {"run": {"python3-numpy", "python3-yaml", "python3-scipy"}, "test_only": {"python3-hypothesis"}}
+    problems = unused("lprf_x", [code], [tests], deps)
+    assert problems == ["lprf_x: <exec_depend>python3-scipy</exec_depend>, but its code does not import it",
+                        "lprf_x: <exec_depend>python3-yaml</exec_depend>, but its code does not import it (only its "
+                        "tests do: make it a test_depend)",
+                        "lprf_x: <test_depend>python3-hypothesis</test_depend>, but its tests do not import it"], problems
+    assert cycles({"a": ["b"], "b": ["c"], "c": ["a"], "d": ["a"]}) == ["a -> b -> c -> a", "b -> c -> a -> b",
+                                                                          "c -> a -> b -> c"]
+    assert cycles({"a": ["b"], "b": [], "c": ["a", "b"]}) == []
+    assert {"lprf_camera", "lprf_table", "lprf_tracker", "lprf_calibration", "lprf_reconstruction"} <= started_by_profiles()

@@ -1,4 +1,4 @@
-"""`lprf live-view` (`python -m lprf_bringup.live_view`, `ros2 run lprf lprf_live_view`): the graph's clouds, images,
+"""`lprf live-view` (`python -m lprf_bringup.live_view`, `ros2 run lprf_bringup lprf_live_view`): the graph's clouds, images,
 laser lines and table state, live in the Foxglove app over a Foxglove WebSocket server (foxglove-sdk).
 
 Messages stay serialised: each topic is taken from DDS as raw CDR bytes and sent on a channel with message

@@ -20,6 +20,8 @@ ANGLE_MATCH_DEG = 8.0       # a fitted plane is a face when its normal is this c
 OFFSET_MATCH_M = 0.005      # ... and its offset this close
 MIN_POINTS = 50            # points a scan needs at all
 MIN_FACE_POINTS = 20       # points a plane needs to be fitted
+MAX_SPEC_VALUE = 1e6       # an artifact spec's numbers (mm, or normal components) lie below this
+MIN_NORMAL_LENGTH = 1e-6   # ... and its normals are no shorter
 # A surface's points cluster well inside the RANSAC threshold (their noise is a fraction of it); points
 # near a plane by chance fill it evenly (std = threshold / sqrt(3) = 0.58 threshold).
 EVEN_SPREAD = 0.45
@@ -79,10 +81,11 @@ class Artifact:
                 rows = np.array(spec["planes"], float)
             except (ValueError, TypeError, OverflowError):
                 rows = None
-            if (rows is None or rows.ndim != 2 or rows.shape[1] != 4 or len(rows) < 4 or not np.all(np.isfinite(rows))
-                    or np.any(np.linalg.norm(rows[:, :3], axis=1) == 0)):
-                raise EvaluationError("artifact planes: give at least 4 rows [nx, ny, nz, offset_mm] of finite "
-                                      "numbers, each normal non-zero")
+            if (rows is None or rows.ndim != 2 or rows.shape[1] != 4 or len(rows) < 4
+                    or not np.all(np.abs(rows) < MAX_SPEC_VALUE)
+                    or np.any(np.linalg.norm(rows[:, :3], axis=1) < MIN_NORMAL_LENGTH)):
+                raise EvaluationError(f"artifact planes: give at least 4 rows [nx, ny, nz, offset_mm] of numbers "
+                                      f"below {MAX_SPEC_VALUE:g}, each normal of length {MIN_NORMAL_LENGTH:g} or more")
             faces = spec.get("faces") or [f"face {k}" for k in range(len(rows))]
             if not isinstance(faces, list) or len(faces) != len(rows):
                 raise EvaluationError(f"artifact faces: give a list of {len(rows)} names, one per plane")
@@ -91,6 +94,8 @@ class Artifact:
                 raise EvaluationError(f"artifact base: give the index (0 to {len(rows) - 1}) of the plane the "
                                       "artifact stands on")
             return cls(str(spec.get("name", "artifact")), rows[:, :3], rows[:, 3] / 1000, [str(f) for f in faces], base)
+        if "faces" in spec or "base" in spec:
+            raise EvaluationError("artifact: faces and base go with planes: [...]; the frustum names its own")
         frustum = spec.get("frustum", {}) or {}
         if not isinstance(frustum, dict):
             raise EvaluationError("frustum: give a mapping of base_mm, cuboid_mm, top_mm, height_mm")
@@ -99,10 +104,12 @@ class Artifact:
             raise EvaluationError(f"frustum: unknown keys {sorted(unknown)}; use base_mm, cuboid_mm, top_mm, height_mm")
         sizes = {}
         for key, value in frustum.items():
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value < 10_000:
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value < MAX_SPEC_VALUE:
                 raise EvaluationError(f"frustum {key}: {value!r} is not a size; give millimetres, > 0")
             sizes[key] = float(value)
-        return cls.frustum(**sizes)
+        artifact = cls.frustum(**sizes)
+        artifact.name = str(spec.get("name", artifact.name))
+        return artifact
 
     def edges(self):
         """(i, j) vertex pairs sharing two planes."""

@@ -73,9 +73,14 @@ _ANY_VALUE = st.recursive(st.none() | st.booleans() | st.integers(-10**6, 10**6)
 _BOX = [[0, 0, 1, 40], [0, 0, -1, 0], [1, 0, 0, 60], [-1, 0, 0, 60], [0, 1, 0, 30], [0, -1, 0, 30]]
 
 
-@settings(max_examples=150, deadline=None)
-@given(key=st.sampled_from(["planes", "faces", "base", "name", "frustum", "extra"]), value=_ANY_VALUE,
-       frustum=st.booleans())
+_SIZES = st.dictionaries(st.sampled_from(["base_mm", "cuboid_mm", "top_mm", "height_mm"]),
+                         _ANY_VALUE | st.floats(-1e7, 1e7) | st.integers(-10, 500), max_size=4)
+_PLANES = st.lists(st.lists(st.floats() | st.integers(-10**9, 10**9), min_size=3, max_size=5), min_size=1, max_size=8)
+
+
+@settings(max_examples=200, deadline=None)
+@given(key=st.sampled_from(["planes", "faces", "base", "name", "frustum", "extra"]),
+       value=_ANY_VALUE | _SIZES | _PLANES, frustum=st.booleans())
 def test_any_artifact_spec_is_read_or_refused_with_a_reason(key, value, frustum):
     """A user's artifact spec with any one entry replaced by anything YAML can hold: an artifact, or an
     LprfError naming what to give (never an exception of numpy's, never an assert that -O removes)."""
@@ -88,6 +93,7 @@ def test_any_artifact_spec_is_read_or_refused_with_a_reason(key, value, frustum)
         return
     assert len(artifact.vertices) >= 4 and len(artifact.faces) == len(artifact.offsets)
     assert artifact.base is None or 0 <= artifact.base < len(artifact.faces)
+    assert np.allclose(np.linalg.norm(artifact.normals, axis=1), 1.0) and np.all(np.isfinite(artifact.offsets))
 
 
 def test_missing_faces_leave_marked_gaps():

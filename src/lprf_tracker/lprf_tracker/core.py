@@ -650,16 +650,18 @@ def _choose_window(config: TrackerConfig, rough_sigma: float, plateau: np.ndarra
     return auto_window(rough_sigma, extra, across), source + (f", saturated plateau {extra:.0f} px" if extra else "")
 
 
-def running_median_of_rows(values: np.ndarray, valid: np.ndarray, size: int) -> np.ndarray:
-    """Per row, the median of `values` over the valid rows among the `size` (odd) centred on it; NaN where
-    none is valid. (scipy's median_filter is undefined on NaN, which is how rows without a line would
-    have to enter it.)"""
+def running_median_of_rows(values: np.ndarray, valid: np.ndarray, size: int, rows=None) -> np.ndarray:
+    """The median of `values` over the valid rows among the `size` (odd) centred on each of `rows` (a
+    mask or indices; default every row); NaN where none is valid. (scipy's median_filter is undefined on
+    NaN, which is how rows without a line would have to enter it.)"""
+    if size < 1 or size % 2 == 0:
+        raise ValueError(f"size {size}: give an odd number of rows")
     half = size // 2
     padded = np.pad(np.where(valid, values, np.nan).astype(np.float64), half, constant_values=np.nan)
     windows = np.lib.stride_tricks.sliding_window_view(padded, size)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)    # "All-NaN slice": a stretch without a line
-        return np.nanmedian(windows, axis=1)
+        return np.nanmedian(windows if rows is None else windows[rows], axis=1)
 
 
 def _reflection_rows(data, peak_col, peak_val, line_rows):
@@ -671,9 +673,9 @@ def _reflection_rows(data, peak_col, peak_val, line_rows):
         masked[n, np.clip(peak_col + k, 0, data.shape[1] - 1)] = 0
     second = np.argmax(masked, axis=1)
     second_val = masked[n, second]
-    # The line of the neighbouring rows (a reflection must span fewer than half of them).
-    reference = running_median_of_rows(peak_col, line_rows, REFLECTION_REFERENCE_ROWS)
-    reference = np.where(np.isfinite(reference), reference, peak_col)
-    take = line_rows & (second_val > 0.3 * (peak_val.astype(np.float64) + 1)) \
-        & (np.abs(second - reference) + 2 < np.abs(peak_col - reference))
+    take = line_rows & (second_val > 0.3 * (peak_val.astype(np.float64) + 1))
+    # The line of the neighbouring rows (a reflection must span fewer than half of them), where it matters.
+    reference = running_median_of_rows(peak_col, line_rows, REFLECTION_REFERENCE_ROWS, take)
+    reference = np.where(np.isfinite(reference), reference, peak_col[take])
+    take[take] = np.abs(second[take] - reference) + 2 < np.abs(peak_col[take] - reference)
     return take, second, second_val

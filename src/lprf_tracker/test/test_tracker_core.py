@@ -174,6 +174,10 @@ def test_running_median_takes_only_the_rows_with_a_line(rows, size):
     for i in range(len(rows)):
         near = [values[j] for j in range(max(0, i - size // 2), min(len(rows), i + size // 2 + 1)) if valid[j]]
         assert (np.isnan(median[i]) if not near else median[i] == pytest.approx(np.median(near)))
+    some = valid.copy()    # asked at some rows only: the same medians there
+    assert np.array_equal(running_median_of_rows(values, valid, size, some), median[some], equal_nan=True)
+    with pytest.raises(ValueError, match="odd"):
+        running_median_of_rows(values, valid, size + 1)
 
 
 def test_colour_bayer_and_laser_off():
