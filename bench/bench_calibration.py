@@ -16,7 +16,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from lprf_calibration import geometry as geo, steps
+from lprf import geometry as geo
+from lprf_calibration import steps
 from lprf_calibration.refine import refine
 from lprf_sim.calibration_set import render_calibration_set
 from lprf_sim import Rig

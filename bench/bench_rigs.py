@@ -83,7 +83,7 @@ from scipy.optimize import least_squares
 
 from lprf.cli import main as lprf_main
 from lprf.fileio import write_json
-from lprf_calibration import geometry as geo
+from lprf import geometry as geo
 from lprf_calibration.calibration_file import Calibration, read_calibration
 from lprf_sim.calibration_set import render_calibration_set
 from lprf.fileio import write_png

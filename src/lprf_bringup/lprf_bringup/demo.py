@@ -258,7 +258,7 @@ def _set_scene(node, scene: str):
 def ground_truth_summary(points, scan_metadata, calibration_path, truth, axis_reply, evaluations) -> dict:
     """The calibration and the scan against the simulator's truth: focal length, laser plane and axis
     errors; the scan's distance to the true cube and table in the true table frame."""
-    from lprf_calibration import geometry as geo
+    from lprf import geometry as geo
     from lprf_calibration.calibration_file import read_calibration
     from lprf_sim import scene as scenes
     from lprf_reconstruction.core import Model, in_table_frame_of

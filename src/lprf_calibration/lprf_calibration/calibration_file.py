@@ -8,10 +8,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from lprf import geometry as geo
 from lprf.camera_yaml import read_camera_yaml, write_camera_yaml
 from lprf.fileio import plain
 
-from . import geometry as geo
 from .board import CalibrationError
 
 FORMAT_VERSION = 1

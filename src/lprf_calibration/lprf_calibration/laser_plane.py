@@ -11,9 +11,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from lprf import geometry as geo
 from lprf_tracker import TrackerConfig, detect
 
-from . import geometry as geo
 from .board import Board, CalibrationError, sampled_poses, to_gray
 
 MIN_LASER_POINTS_PER_POSE = 20

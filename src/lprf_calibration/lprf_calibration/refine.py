@@ -25,7 +25,7 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.sparse import lil_matrix
 
-from . import geometry as geo
+from lprf import geometry as geo
 from .board import CalibrationError
 from .steps import axis_at_table_top, board_x_at_zero
 

@@ -3,10 +3,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from lprf import geometry as geo
 from lprf.fileio import write_bytes
 from lprf.pictures import png_bytes, pyplot
 
-from . import geometry as geo
 
 
 def _figure(ncols, title):

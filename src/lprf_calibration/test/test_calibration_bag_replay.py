@@ -14,10 +14,10 @@ from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
 
+from lprf import geometry as geo
 from lprf.bag import BagReader
 from lprf.bag.ros import compare, start_recording
 from lprf.client import call
-from lprf_calibration import geometry as geo
 
 ROOT = Path(__file__).resolve().parents[3]
 BAG = ROOT / "bags" / "sim_calibration"

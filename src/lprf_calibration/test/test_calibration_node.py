@@ -8,8 +8,8 @@ import yaml
 from lprf_interfaces.srv import CalibrateCamera, CalibrateLaserPlane, CalibrateTableAxis, LoadCalibration, SaveCalibration
 from std_srvs.srv import Trigger
 
+from lprf import geometry as geo
 from lprf.client import call
-from lprf_calibration import geometry as geo
 from lprf_calibration.calibration_file import read_calibration
 
 

@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 import yaml
 
+from lprf import geometry as geo
 from lprf.camera_yaml import read_camera_yaml
 from lprf.fileio import read_image
 from lprf.cli import main as lprf_main
-from lprf_calibration import geometry as geo, steps
+from lprf_calibration import steps
 from lprf_calibration.calibration_file import read_calibration
 from lprf_sim.calibration_set import render_calibration_set
 from lprf_sim import Rig

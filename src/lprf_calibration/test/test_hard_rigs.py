@@ -7,7 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from lprf_calibration import geometry as geo, refine, steps
+from lprf import geometry as geo
+from lprf_calibration import refine, steps
 from lprf_calibration.board import CalibrationError
 from lprf_sim.calibration_set import render_calibration_set
 from lprf_sim.random_rigs import preset

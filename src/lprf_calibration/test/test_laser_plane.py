@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from lprf_calibration import geometry as geo
-from lprf_calibration.geometry import fit_plane_weighted
+from lprf import geometry as geo
+from lprf.geometry import fit_plane_weighted
 from lprf_calibration.laser_plane import _residual_split, _undetermined_advice, plane_std_mm, robust_plane
 
 

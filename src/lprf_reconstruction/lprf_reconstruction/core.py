@@ -10,8 +10,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from lprf import geometry as geo
 from lprf.errors import LprfError
-from lprf_calibration import geometry as geo
 from lprf_calibration.calibration_file import Calibration
 
 TABLE_FRAME = "lprf_table"

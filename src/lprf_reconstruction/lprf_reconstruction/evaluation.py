@@ -13,8 +13,8 @@ import numpy as np
 import yaml
 
 from lprf_sim.artifacts import FRUSTUM_FACES, frustum_planes, polyhedron_vertices
+from lprf import geometry as geo
 from lprf.errors import LprfError
-from lprf_calibration import geometry as geo
 
 ANGLE_MATCH_DEG = 8.0       # a fitted plane is a face when its normal is this close to the face's
 OFFSET_MATCH_M = 0.005      # ... and its offset this close
