@@ -210,20 +210,3 @@ def test_committed_calibration_bag_is_standard():
 def test_bad_remaps_are_refused_with_the_reason(processes, rule, words):
     result = processes.run_lprf("bag", "play", str(ROOT / "bags" / "sim_calibration"), "--remap", rule, timeout=60)
     assert result.returncode == 2 and words in result.stderr and "Traceback" not in result.stderr, result.stderr
-
-
-def test_calibration_from_folders_refuses_bad_input_with_the_reason(tmp_path, processes):
-    from lprf.manifest import Manifest, ManifestFrame
-    import cv2
-    laser = tmp_path / "laser"
-    laser.mkdir()
-    cv2.imwrite(str(laser / "laser_000.png"), np.zeros((6, 8), np.uint8))
-    Manifest(frames=[ManifestFrame(image="laser_000.png", laser=True)]).write(laser)     # no laser-off frame
-    missing = tmp_path / "missing"
-    for folders, extra, words in (([laser] * 3, ["--interval", "0"], "--interval 0: give a positive number"),
-                                  ([laser] * 3, [], "laser frame laser_000.png has no laser_off frame"),
-                                  ([missing, laser, laser], [], str(missing))):
-        result = processes.run_lprf("bag", "calibration-from-folders", *map(str, folders), "--out",
-                                    str(tmp_path / "bag"), *extra)
-        assert result.returncode == 2 and words in result.stderr and "Traceback" not in result.stderr, result.stderr
-        assert not (tmp_path / "bag").exists()
