@@ -67,6 +67,7 @@ class CalibrationNode(Node):
             self.declare_parameter(name, [0.0], d(description="calibration result (set by the node; changes refused)"))
         self.calibration: Calibration | None = None
         self.step_results = {}   # this session's step-wise results, for the joint refinement
+        self.camera_coverage = steps.CameraCoverage()
         # rclpy refuses read-only parameters even to their own node, so results are guarded by a callback instead.
         self._publishing_results = False
         self.add_on_set_parameters_callback(self._guard_results)
@@ -391,11 +392,9 @@ class CalibrationNode(Node):
             corners = find_corners(image if step != "laser" else image_array(reply.laser_off_image), board)
             message += "; board found" if corners is not None else "; NO board found in this frame"
             if step == "camera":
-                views = steps.load_views(folder, board)
-                usable = steps.detect_boards(views, [])
-                cov = steps.coverage(usable, board, views.image_size)
+                cov, found = self.camera_coverage.add(folder, board, corners, image.shape[1::-1])
                 message += ("; coverage x {:.0%} y {:.0%} size {:.0%} skew {:.0%}".format(*cov)
-                            + ("; enough" if min(cov) >= 0.9 and len(usable) >= steps.RECOMMENDED_CAMERA_VIEWS else ""))
+                            + ("; enough" if min(cov) >= 0.9 and found >= steps.RECOMMENDED_CAMERA_VIEWS else ""))
         except LprfError as exc:
             message += f"; warning: {exc}"
         return message

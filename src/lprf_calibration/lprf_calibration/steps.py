@@ -155,11 +155,37 @@ def view_coverage(view: View, board: Board, image_size) -> tuple:
 
 def coverage(views, board, image_size) -> tuple:
     """Per measure, the span covered by the views over the span that counts as enough, capped at 1."""
-    if not views:
+    return coverage_of([view_coverage(v, board, image_size) for v in views])
+
+
+def coverage_of(measures) -> tuple:
+    """coverage() from the views' own measures (view_coverage)."""
+    if not len(measures):
         return (0.0, 0.0, 0.0, 0.0)
-    measures = np.array([view_coverage(v, board, image_size) for v in views])
+    measures = np.asarray(measures)
     span = measures.max(axis=0) - measures.min(axis=0)
     return tuple(float(min(1.0, s / r)) for s, r in zip(span, COVERAGE_RANGES))
+
+
+class CameraCoverage:
+    """The coverage of camera folders whose views are collected one by one: each new view's board is
+    measured once, from the corners found when it was stored; only a folder met for the first time (frames
+    stored before, another board or image size) is searched whole."""
+
+    def __init__(self):
+        self._measures = {}
+
+    def add(self, folder: Path, board: Board, corners, image_size) -> tuple:
+        """(coverage, views with a board) once the newest view of `folder` (already stored there), whose
+        board search gave `corners` ((corners, ids) or None), is counted."""
+        key = (Path(folder).resolve(), board.describe(), tuple(image_size))
+        if key not in self._measures:
+            views = load_views(folder, board)
+            self._measures[key] = [view_coverage(v, board, views.image_size) for v in detect_boards(views, [])]
+        elif corners is not None:
+            view = View(name="", image=None, corners=corners[0], ids=corners[1])
+            self._measures[key].append(view_coverage(view, board, image_size))
+        return coverage_of(self._measures[key]), len(self._measures[key])
 
 
 def calibrated_region(corner_sets, image_size) -> dict:

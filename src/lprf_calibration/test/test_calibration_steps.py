@@ -14,7 +14,7 @@ from lprf import geometry as geo
 from lprf.camera_yaml import read_camera_yaml
 from lprf.fileio import read_image
 from lprf.cli import main as lprf_main
-from lprf_calibration import steps
+from lprf_calibration import board as boards, steps
 from lprf_calibration.calibration_file import read_calibration
 from lprf_sim.calibration_set import render_calibration_set
 from lprf_sim import Rig
@@ -57,7 +57,6 @@ SMALL_DIM_BOARD = {"width": 1997, "height": 1123, "camera_distance_m": 0.675, "e
 def test_a_small_dim_board_is_found_at_twice_the_size_and_noise_is_not_a_board():
     """Where the search at the image's own size misses the board, the search at twice the size finds it and
     its corners agree with the truth; grids that the detector returns on noise, or scrambled, are refused."""
-    from lprf_calibration import board as boards
     from lprf_sim import Renderer, scene as scenes
     from lprf_sim.random_rigs import BASE_PARAMETERS, build_rig
     drawn = build_rig({**BASE_PARAMETERS, **SMALL_DIM_BOARD}, 400_000, "small_dim_board")
@@ -94,7 +93,6 @@ def test_a_small_board_in_a_dark_scene_is_found_on_a_crop_with_accurate_corners(
     """Where neither detector finds the board on the whole image, the crop around the bright board does, and
     the sub-pixel window chosen for its blurred 9 px squares puts the corners near the truth (1 px RMS off
     with the window of 0.6 of the spacing alone)."""
-    from lprf_calibration import board as boards
     from lprf_sim.random_rigs import BASE_PARAMETERS, build_rig
     drawn = build_rig({**BASE_PARAMETERS, **DARK_SURROUND_BOARD}, 400_000, "dark_surround")
     render_calibration_set(drawn.rig, tmp_path, log=lambda m: None, steps=("laser",), **drawn.plan.calibration_set_kwargs())
@@ -369,6 +367,30 @@ def test_views_without_a_board_are_skipped_and_named(session, tmp_path):
     cv2.imwrite(str(folder / "camera_003.png"), np.full((972, 1296), 128, np.uint8))
     cal = steps.calibrate_camera(steps.load_views(folder))
     assert "camera_003.png" in cal.skipped and any("camera_003.png" in w for w in cal.warnings)
+
+
+def test_coverage_collected_view_by_view_is_that_of_the_whole_folder(session, tmp_path):
+    """The calibration node's coverage (CameraCoverage: each stored view measured once, from the corners
+    found when it was stored) against the whole folder searched again; a blank view counts for nothing."""
+    import cv2
+    source = steps.load_views(session / "camera")
+    board, size = source.board, source.image_size
+    folder = copy_folder(session / "camera", tmp_path / "growing", frames=[0, 1])
+    tally = steps.CameraCoverage()
+    assert tally.add(folder, board, None, size)[1] == 2      # a folder met first: searched whole
+    manifest = yaml.safe_load((folder / "manifest.yaml").read_text())
+    every = yaml.safe_load((session / "camera" / "manifest.yaml").read_text())["frames"]
+    for k, frame in enumerate(every[2:8], start=2):
+        image = read_image(folder / frame["image"])
+        if k == 5:                                              # no board in this one
+            image = np.full_like(image, 128)
+            cv2.imwrite(str(folder / frame["image"]), image)
+        manifest["frames"].append(frame)
+        (folder / "manifest.yaml").write_text(yaml.safe_dump(manifest))
+        counted = tally.add(folder, board, boards.find_corners(image, board), size)
+    whole = steps.detect_boards(steps.load_views(folder, board), [])
+    assert counted[1] == len(whole) == 7
+    assert counted[0] == pytest.approx(steps.coverage(whole, board, size))
 
 
 def test_bad_laser_data(session, camera_file, tmp_path):
