@@ -35,3 +35,17 @@ def test_bag_info_of_a_missing_bag_is_one_clear_line(tmp_path):
     result = subprocess.run([sys.executable, "-m", "lprf.cli", "bag", "info", str(tmp_path / "missing")],
                             capture_output=True, text=True, timeout=120)
     assert result.returncode == 2 and "Traceback" not in result.stderr and "does not exist" in result.stderr
+
+
+def test_nothing_in_the_repository_refers_to_a_file_outside_it():
+    """A user's clone has only the repository: no path may climb out of it (as ../shared/ once did)."""
+    tracked = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
+    outside = []
+    for name in tracked:
+        path = ROOT / name
+        if path.suffix in {".png", ".mcap", ".db3", ".ply"} or not path.is_file() or path == Path(__file__).resolve():
+            continue
+        text = path.read_text(errors="replace")
+        if "../shared" in text or "/work/" in text:
+            outside.append(name)
+    assert not outside, f"these files name paths outside the repository: {outside}"
