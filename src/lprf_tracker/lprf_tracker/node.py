@@ -4,6 +4,8 @@ What the tracker chose for the last frame (window, line width, read and shot noi
 from) is on /diagnostics every second, and logged when the window changes."""
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import cv2
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -99,11 +101,11 @@ class TrackerNode(Node):
     def _search_config(self, config) -> TrackerConfig:
         if not self.get_parameter("crop_to_calibrated_region").value:
             return config
-        if self.calibration is None or not self.calibration[2]:
+        if self.calibration is None or not self.calibration.region:
             self.get_logger().warn("crop_to_calibrated_region is set but calibration_file gives no calibrated region; "
                                    "searching the whole image", throttle_duration_sec=10.0)
             return config
-        return TrackerConfig(**{**vars(config), "roi": roi_from_region(self.calibration[2], config.scan)})
+        return TrackerConfig(**{**vars(config), "roi": roi_from_region(self.calibration.region, config.scan)})
 
     def _on_info(self, msg):
         self.set_camera_model(msg.k, msg.d)
@@ -171,7 +173,7 @@ class TrackerNode(Node):
         self.sequence += 1
         self._note_tuning(points.tuning)
         self.points = len(points.u)
-        camera = self.camera or (self.calibration[:2] if self.calibration else None)
+        camera = self.camera or (self.calibration.camera if self.calibration else None)
         out = line_msg(points, header, (image.shape[1], image.shape[0]), config.scan, self.sequence,
                        camera if self.get_parameter("undistort").value else None,
                        self.table_angle, background is not None)
@@ -228,13 +230,19 @@ def line_msg(points, header, size, scan, sequence, camera=None, table_angle=None
     return out
 
 
-def load_calibration(path: str):
-    """(camera matrix, distortion, calibrated region or None) from an lprf calibration file; None for ''."""
+class TrackerCalibration(NamedTuple):
+    """What the tracker takes from an lprf calibration file."""
+    camera: tuple              # (camera matrix, distortion), to undistort the line
+    region: dict | None        # the calibrated region, to crop the search to
+
+
+def load_calibration(path: str) -> TrackerCalibration | None:
+    """The tracker's part of an lprf calibration file; None for ''."""
     if not path:
         return None
     data = read_camera_yaml(path)
-    region = (data["extra"].get("lprf") or {}).get("calibrated_region")
-    return np.array(data["camera_matrix"], float), np.array(data["distortion_coefficients"], float), region
+    return TrackerCalibration((np.array(data["camera_matrix"], float), np.array(data["distortion_coefficients"], float)),
+                              (data["extra"].get("lprf") or {}).get("calibrated_region"))
 
 
 def main(args=None):
