@@ -5,10 +5,10 @@ SHELL := /bin/bash
 setup:
 	@bash tools/setup.sh
 
-# Test files spread over pytest-xdist workers, one per core (at most 4): each file stays on one worker, so
-# its module fixtures (rendered scenes) are made once.
+# The linter first (pyproject.toml), then the test files spread over pytest-xdist workers, one per core (at
+# most 4): each file stays on one worker, so its module fixtures (rendered scenes) are made once.
 test: setup
-	@source tools/env.sh && python -m pytest --numprocesses=auto --maxprocesses=4 --dist=loadfile
+	@source tools/env.sh && ruff check . && python -m pytest --numprocesses=auto --maxprocesses=4 --dist=loadfile
 
 demo: setup
 	@bash tools/demo.sh

@@ -19,8 +19,8 @@ import numpy as np
 from lprf import geometry as geo
 from lprf_calibration import steps
 from lprf_calibration.refine import refine
-from lprf_sim.calibration_set import render_calibration_set
 from lprf_sim import Rig
+from lprf_sim.calibration_set import render_calibration_set
 
 
 def truth_of(folder):

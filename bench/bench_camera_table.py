@@ -136,6 +136,7 @@ def bench_camera(seconds, env):
 def bench_table(env, samples=300):
     import rclpy
     from lprf_interfaces.msg import TableState
+
     from lprf_table.mars8 import Mars8Backend
     from lprf_table.mars8_sim import Mars8Simulator
     tmp = Path(tempfile.mkdtemp())

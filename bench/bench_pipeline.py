@@ -22,13 +22,14 @@ import time
 
 import numpy as np
 
-from bench_calibration import rendered_session, session_arguments
 from lprf.cli import main as lprf_main
 from lprf_calibration.calibration_file import Calibration, read_calibration
-from lprf_sim import scene as scenes
 from lprf_reconstruction.core import Model, in_table_frame_of
 from lprf_reconstruction.evaluation import Artifact
 from lprf_reconstruction.ply import read_ply
+from lprf_sim import scene as scenes
+
+from bench_calibration import rendered_session, session_arguments
 
 EDGE_M = 0.001
 

@@ -12,11 +12,11 @@ import numpy as np
 from builtin_interfaces.msg import Time
 
 from lprf_calibration.calibration_file import Calibration
-from lprf_sim import Renderer, Rig
 from lprf_reconstruction.core import Model, cloud_array, to_table, triangulate
 from lprf_reconstruction.node import cloud_msg
 from lprf_reconstruction.ply import write_scan
 from lprf_reconstruction.scan import ScanCloud
+from lprf_sim import Renderer, Rig
 
 
 def model():

@@ -81,17 +81,16 @@ import cv2
 import numpy as np
 from scipy.optimize import least_squares
 
-from lprf.cli import main as lprf_main
-from lprf.fileio import write_json
 from lprf import geometry as geo
-from lprf_calibration.calibration_file import Calibration, read_calibration
-from lprf_sim.calibration_set import render_calibration_set
-from lprf.fileio import write_png
+from lprf.cli import main as lprf_main
+from lprf.fileio import write_json, write_png
 from lprf.manifest import Manifest, ManifestFrame, read_manifest
-from lprf_sim import Renderer, scene as scenes
-from lprf_sim.random_rigs import PRESETS, draw_rigs, preset
+from lprf_calibration.calibration_file import Calibration, read_calibration
 from lprf_reconstruction.core import Model, in_table_frame_of
 from lprf_reconstruction.ply import read_ply
+from lprf_sim import Renderer, scene as scenes
+from lprf_sim.calibration_set import render_calibration_set
+from lprf_sim.random_rigs import PRESETS, draw_rigs, preset
 
 GOALS = {"normal_deg": 0.1, "offset_mm": 0.1, "axis_deg": 0.05, "axis_mm": 0.1, "scan_ratio": 2.5}
 GOAL_STEPS = {"normal_deg": "laser_plane", "offset_mm": "laser_plane", "axis_deg": "table_axis", "axis_mm": "table_axis",

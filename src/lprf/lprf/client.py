@@ -10,8 +10,14 @@ import time
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 
-from lprf.actions import (RESEND_FOR_S, ActionServerWatch, ReliableActionClient, repeats_end_on_failure, unknown_goal,
-                          wait_for_future)
+from lprf.actions import (
+    RESEND_FOR_S,
+    ActionServerWatch,
+    ReliableActionClient,
+    repeats_end_on_failure,
+    unknown_goal,
+    wait_for_future,
+)
 from lprf.errors import LprfError
 
 _ids = itertools.count()

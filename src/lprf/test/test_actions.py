@@ -15,8 +15,15 @@ from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.task import Future
 
-from lprf.actions import (ActionHandleProxy, ReliableActionClient, ReliableActionServer, call_resending,
-                          repeats_end_on_failure, unknown_goal, wait_for_future)
+from lprf.actions import (
+    ActionHandleProxy,
+    ReliableActionClient,
+    ReliableActionServer,
+    call_resending,
+    repeats_end_on_failure,
+    unknown_goal,
+    wait_for_future,
+)
 from lprf.errors import LprfError
 
 ACTION = "/test/rotate"

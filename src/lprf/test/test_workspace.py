@@ -3,15 +3,22 @@ import subprocess
 import sys
 from pathlib import Path
 
-
 ROOT = Path(__file__).resolve().parents[3]
 
 
 def test_interfaces_import_and_carry_their_fields():
     from lprf_interfaces.action import RotateTable, Scan
     from lprf_interfaces.msg import LaserLine, TableState
-    from lprf_interfaces.srv import (CalibrateCamera, CalibrateLaserPlane, CalibrateTableAxis, Capture, Evaluate,
-                                     LoadCalibration, SaveCalibration, SaveScan)
+    from lprf_interfaces.srv import (
+        CalibrateCamera,
+        CalibrateLaserPlane,
+        CalibrateTableAxis,
+        Capture,
+        Evaluate,
+        LoadCalibration,
+        SaveCalibration,
+        SaveScan,
+    )
 
     line = LaserLine(image_width=2592, image_height=1944, scan_direction=LaserLine.SCAN_ROWS)
     line.u = [1.5, 2.5]

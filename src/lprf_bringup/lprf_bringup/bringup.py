@@ -25,9 +25,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from lprf_bringup.dds_shm import remove_zombie_files
 from lprf.errors import LprfError
 from lprf.fileio import read_yaml, write_text
+from lprf_bringup.dds_shm import remove_zombie_files
 
 PROFILES = Path(__file__).resolve().parent / "profiles"
 FIRST_BACKOFF_S = 1.0

@@ -127,14 +127,13 @@ def _checked(reply, what):
 
 def run_demo(args) -> int:
     from lprf_interfaces.action import Scan
-    from lprf_interfaces.srv import (CalibrateCamera, CalibrateLaserPlane, CalibrateTableAxis, Evaluate,
-                                     SaveCalibration)
+    from lprf_interfaces.srv import CalibrateCamera, CalibrateLaserPlane, CalibrateTableAxis, Evaluate, SaveCalibration
 
     from lprf.client import Actions, call, set_string_parameter
     from lprf.pictures import cloud_picture
-    from lprf_sim.calibration_set import render_calibration_set
-    from lprf_sim import Rig
     from lprf_reconstruction.ply import read_ply, read_scan_metadata
+    from lprf_sim import Rig
+    from lprf_sim.calibration_set import render_calibration_set
 
     out = Path(args.out).resolve()
     try:
@@ -260,8 +259,8 @@ def ground_truth_summary(points, scan_metadata, calibration_path, truth, axis_re
     errors; the scan's distance to the true cube and table in the true table frame."""
     from lprf import geometry as geo
     from lprf_calibration.calibration_file import read_calibration
-    from lprf_sim import scene as scenes
     from lprf_reconstruction.core import Model, in_table_frame_of
+    from lprf_sim import scene as scenes
 
     calibration = read_calibration(calibration_path, need=("laser_plane", "table_axis"))
     k_true = np.array(truth["camera"]["camera_matrix"])

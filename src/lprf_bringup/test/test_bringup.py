@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from lprf_bringup.bringup import UpProcess, available_profiles, load_profile, ros_package_and_executable
 from lprf.errors import LprfError
+from lprf_bringup.bringup import UpProcess, available_profiles, load_profile, ros_package_and_executable
 
 ROOT = Path(__file__).resolve().parents[3]
 

@@ -16,10 +16,10 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import PointCloud2
 
 from lprf.bag import BagReader
-from lprf_calibration.calibration_file import Calibration
-from lprf_sim import Renderer, Rig, scene as scenes
 from lprf.testing import stop_processes
+from lprf_calibration.calibration_file import Calibration
 from lprf_reconstruction.core import CLOUD_DTYPE
+from lprf_sim import Renderer, Rig, scene as scenes
 
 ROOT = Path(__file__).resolve().parents[3]
 CAMERA_FRAME = "lprf_camera_optical_frame"    # the camera's images and lines; the reconstruction's clouds too

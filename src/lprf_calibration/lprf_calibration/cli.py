@@ -148,10 +148,9 @@ def run_session_to_bag(args):
     from std_msgs.msg import String
 
     from lprf.bag import BagWriter
+    from lprf.fileio import read_image
     from lprf.manifest import read_manifest
     from lprf.ros_convert import image_msg, stamp_from_seconds
-
-    from lprf.fileio import read_image
 
     if not args.interval > 0:
         raise LprfError(f"--interval {args.interval:g}: give a positive number of seconds")

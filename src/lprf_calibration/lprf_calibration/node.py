@@ -19,8 +19,14 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from lprf_interfaces.action import RotateTable
 from lprf_interfaces.msg import CalibrationFrame
-from lprf_interfaces.srv import (Capture, CalibrateCamera, CalibrateLaserPlane, CalibrateTableAxis, LoadCalibration,
-                                 SaveCalibration)
+from lprf_interfaces.srv import (
+    CalibrateCamera,
+    CalibrateLaserPlane,
+    CalibrateTableAxis,
+    Capture,
+    LoadCalibration,
+    SaveCalibration,
+)
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
@@ -29,11 +35,18 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.srv import SetCameraInfo
 from std_srvs.srv import Trigger
 
-from lprf.actions import (RESEND_EVERY_S, RESEND_FOR_S, ReliableActionClient, call_resending, repeats_end_on_failure,
-                          unknown_goal, wait_for_future)
+from lprf.actions import (
+    RESEND_EVERY_S,
+    RESEND_FOR_S,
+    ReliableActionClient,
+    call_resending,
+    repeats_end_on_failure,
+    unknown_goal,
+    wait_for_future,
+)
 from lprf.errors import LprfError
-from lprf.node_main import DISCOVERY_S, run_node
 from lprf.manifest import MANIFEST_NAME, Manifest, ManifestFrame, read_manifest
+from lprf.node_main import DISCOVERY_S, run_node
 from lprf.ros_convert import camera_info_msg, image_array
 
 from . import refine, steps
@@ -363,6 +376,7 @@ class CalibrationNode(Node):
     def _store(self, step, reply, folder: Path | None = None) -> str:
         """Stores a Capture reply or a CalibrationFrame (the same fields) and publishes it as collected."""
         import cv2
+
         from lprf.fileio import write_bytes
         folder = folder or Path(self.get_parameter("session_dir").value) / step
         folder.mkdir(parents=True, exist_ok=True)

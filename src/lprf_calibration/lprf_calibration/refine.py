@@ -26,8 +26,10 @@ from scipy.optimize import least_squares
 from scipy.sparse import lil_matrix
 
 from lprf import geometry as geo
+
 from .board import CalibrationError
 from .steps import axis_at_table_top, board_x_at_zero
+
 
 class InconsistentCalibration(CalibrationError):
     """Neither the step-wise nor the joint solution fits the data: the calibration must be refused."""

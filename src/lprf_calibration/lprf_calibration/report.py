@@ -8,7 +8,6 @@ from lprf.fileio import write_bytes
 from lprf.pictures import png_bytes, pyplot
 
 
-
 def _figure(ncols, title):
     plt = pyplot()
     fig, axes = plt.subplots(1, ncols, figsize=(6 * ncols, 4.8))

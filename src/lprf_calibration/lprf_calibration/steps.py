@@ -12,6 +12,7 @@ import numpy as np
 from lprf import geometry as geo
 from lprf.fileio import read_image
 from lprf.manifest import read_manifest
+
 from .board import Board, CalibrationError, edge_width_px, find_corners, sampled_poses
 
 MIN_CAMERA_VIEWS = 6          # 9 intrinsic parameters + 6 per view: fewer views leave the distortion unstable

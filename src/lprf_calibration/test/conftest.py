@@ -2,8 +2,8 @@
 import pytest
 
 from lprf.cli import main as lprf_main
-from lprf_sim.calibration_set import render_calibration_set
 from lprf_sim import Rig
+from lprf_sim.calibration_set import render_calibration_set
 
 
 @pytest.fixture(scope="session")

@@ -5,7 +5,13 @@ import json
 
 import numpy as np
 import yaml
-from lprf_interfaces.srv import CalibrateCamera, CalibrateLaserPlane, CalibrateTableAxis, LoadCalibration, SaveCalibration
+from lprf_interfaces.srv import (
+    CalibrateCamera,
+    CalibrateLaserPlane,
+    CalibrateTableAxis,
+    LoadCalibration,
+    SaveCalibration,
+)
 from std_srvs.srv import Trigger
 
 from lprf import geometry as geo
@@ -74,8 +80,9 @@ def test_table_axis_collected_by_turning_the_table(processes, ros_node, tmp_path
     """The whole live path: the calibration node turns the table node (MARS 8 simulator on a pty) through
     the angles, captures from the camera node (virtual LPRF, board lying on the table) at each, calibrates
     the axis; loading a calibration pushes the camera model to the camera node's CameraInfo."""
-    from sensor_msgs.msg import CameraInfo
     from rclpy.qos import qos_profile_sensor_data
+    from sensor_msgs.msg import CameraInfo
+
     from lprf.camera_yaml import write_camera_yaml
     from lprf_sim import Renderer, Rig
     renderer = Renderer(Rig().scaled(0.25))

@@ -1,10 +1,10 @@
 """The three calibration steps and `lprf calibrate` on a rendered calibration session, against the
 virtual LPRF's ground truth; and every kind of bad input: a clear error, a non-zero exit, nothing written."""
 import json
-from pathlib import Path
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,12 +12,12 @@ import yaml
 
 from lprf import geometry as geo
 from lprf.camera_yaml import read_camera_yaml
-from lprf.fileio import read_image
 from lprf.cli import main as lprf_main
+from lprf.fileio import read_image
 from lprf_calibration import board as boards, steps
 from lprf_calibration.calibration_file import read_calibration
-from lprf_sim.calibration_set import render_calibration_set
 from lprf_sim import Rig
+from lprf_sim.calibration_set import render_calibration_set
 
 
 def truth(folder):
@@ -34,8 +34,9 @@ def calibrated(session):
 
 
 def test_corners_are_found_in_the_canonical_order(session):
-    from lprf_calibration.board import Board, find_corners
     import cv2
+
+    from lprf_calibration.board import Board, find_corners
     for folder in ("camera", "table"):
         for path in sorted((session / folder).glob("*_00[0-3].png")):
             image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
@@ -118,6 +119,7 @@ def test_a_board_poses_covariance_matches_its_scatter_over_noisy_corners():
     """pose_covariance, from one view's corner residuals, agrees with the scatter of the pose solved again
     over many draws of the corners' noise (0.2 px), on every axis of rotation and translation."""
     import cv2
+
     from lprf_calibration.board import Board, pose_covariance
     board = Board(9, 7, 20.0)
     k = np.array([[1400.0, 0, 640], [0, 1400.0, 480], [0, 0, 1]])
@@ -144,6 +146,7 @@ def test_the_camera_models_covariance_matches_its_scatter_over_noisy_corners():
     intrinsic_spread propagates to a ray near the image corner, where the distortion terms compensate each
     other, matches that ray's scatter."""
     import cv2
+
     from lprf_calibration.board import Board
     board, size = Board(9, 7, 20.0), (660, 490)
     k_true = np.array([[900.0, 0, 335], [0, 905.0, 240], [0, 0, 1]])
@@ -215,8 +218,8 @@ def test_an_image_fitting_far_worse_is_left_out_and_named(session, tmp_path):
 def test_a_table_angle_far_from_the_boards_turn_is_refused(session, tmp_path, calibrated):
     """One table view's recorded angle 20 deg off (a wrong manifest entry, a slipped board): the axis step
     refuses, naming the view, instead of an axis bent by it."""
-    from lprf_calibration.board import CalibrationError
     from lprf.manifest import read_manifest
+    from lprf_calibration.board import CalibrationError
     cam = calibrated[0]
     shutil.copytree(session / "table", tmp_path / "table")
     manifest = read_manifest(tmp_path / "table")
@@ -438,6 +441,7 @@ def test_charuco_boards_partly_in_view(charuco_session):
     """ChArUco corners are found in views where the board is cut by the image border and agree with the
     truth; the camera and axis steps use such views; the laser step refuses ChArUco with the reason."""
     import cv2
+
     from lprf_calibration.board import Board, find_corners
     board = Board(12, 9, 15, "charuco", 11)
     errors, partial = [], 0
@@ -468,6 +472,7 @@ def test_a_small_piece_of_a_charuco_board_is_found(charuco_session):
     """A view that shows only a piece of the board (as at the image's edge): a 3x3 block of its corners
     with the squares around them is found, at the true positions."""
     import cv2
+
     from lprf_calibration.board import Board, find_corners
     board = Board(12, 9, 15, "charuco", 11)
     for path in sorted((charuco_session / "camera").glob("camera_*.png")):    # the first view of the whole board
@@ -577,9 +582,10 @@ def test_the_camera_fit_converges_under_strong_barrel():
     from types import SimpleNamespace
 
     import cv2
+
     from lprf_calibration.board import Board
-    from lprf_sim.calibration_set import session_poses
     from lprf_sim import Renderer, scene as scenes
+    from lprf_sim.calibration_set import session_poses
     from lprf_sim.random_rigs import preset
     drawn = preset("strong_barrel", 400_000, 12)
     plan, renderer = drawn.plan.calibration_set_kwargs(), Renderer(drawn.rig)

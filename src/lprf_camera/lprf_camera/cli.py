@@ -28,7 +28,6 @@ def run_folder_to_bag(args):
     from std_msgs.msg import String
 
     from lprf.bag import BagWriter
-
     from lprf.manifest import read_manifest
     from lprf.ros_convert import camera_info_msg, image_msg, stamp_from_seconds
 

@@ -15,18 +15,26 @@ from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
-from std_msgs.msg import Header
 from sensor_msgs.srv import SetCameraInfo
+from std_msgs.msg import Header
 from std_srvs.srv import SetBool
 
 from lprf.camera_yaml import read_camera_yaml
 from lprf.errors import LprfError
 from lprf.node_main import run_node
-
-from .backends import (BACKENDS, PIXEL_FORMATS, CameraError, FolderBackend, OpenCVBackend, PylonBackend, Settings,
-                       SimBackend)
-from .laser import LaserSwitch
 from lprf.ros_convert import ENCODINGS, OPTICAL_FRAME, camera_info_dict, camera_info_msg, image_msg, stamp_from_seconds
+
+from .backends import (
+    BACKENDS,
+    PIXEL_FORMATS,
+    CameraError,
+    FolderBackend,
+    OpenCVBackend,
+    PylonBackend,
+    Settings,
+    SimBackend,
+)
+from .laser import LaserSwitch
 
 
 def make_backend(node) -> object:

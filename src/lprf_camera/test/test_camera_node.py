@@ -4,7 +4,6 @@ import time
 
 import cv2
 import numpy as np
-
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from lprf_interfaces.msg import TableState

@@ -60,9 +60,9 @@ def register(sub):
 
 
 def run_reconstruct(args):
-    from lprf_calibration.calibration_file import read_calibration
     from lprf.fileio import read_image
     from lprf.manifest import read_manifest
+    from lprf_calibration.calibration_file import read_calibration
     from lprf_tracker import TrackerConfig, detect
     from lprf_tracker.core import roi_from_region
 

@@ -12,9 +12,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import yaml
 
-from lprf_sim.artifacts import FRUSTUM_FACES, frustum_planes, polyhedron_vertices
 from lprf import geometry as geo
 from lprf.errors import LprfError
+from lprf_sim.artifacts import FRUSTUM_FACES, frustum_planes, polyhedron_vertices
 
 ANGLE_MATCH_DEG = 8.0       # a fitted plane is a face when its normal is this close to the face's
 OFFSET_MATCH_M = 0.005      # ... and its offset this close
@@ -286,10 +286,10 @@ def assign_faces(artifact: Artifact, normals: np.ndarray, offsets: np.ndarray):
         fitted = normals[i] @ normals[j]
         if abs(fitted) > 0.99:
             continue
-        for k, l in itertools.permutations(range(len(m)), 2):
-            if abs(m[k] @ m[l] - fitted) > 0.05:
+        for a_face, b_face in itertools.permutations(range(len(m)), 2):
+            if abs(m[a_face] @ m[b_face] - fitted) > 0.05:
                 continue
-            r = _rotation_from_pairs(m[k], m[l], normals[i], normals[j])
+            r = _rotation_from_pairs(m[a_face], m[b_face], normals[i], normals[j])
             cos = normals @ (m @ r.T).T                   # fitted x faces
             rows, cols = linear_sum_assignment(-cos)
             good = cos[rows, cols] > cos_match

@@ -158,8 +158,14 @@ def evaluate_scan(kind: str, scan_path, out_dir, artifact_yaml: str = "", calibr
     Returns (report path, figures, checks)."""
     from lprf_calibration.calibration_file import read_calibration
 
-    from .evaluation import (Artifact, EvaluationError, evaluate_artifact, evaluate_ballbar, evaluate_plane,
-                             parse_mapping)
+    from .evaluation import (
+        Artifact,
+        EvaluationError,
+        evaluate_artifact,
+        evaluate_ballbar,
+        evaluate_plane,
+        parse_mapping,
+    )
     from .ply import read_ply
 
     if kind not in KINDS:

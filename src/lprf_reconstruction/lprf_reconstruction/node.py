@@ -9,8 +9,8 @@ import bisect
 import math
 import threading
 import time
-from typing import NamedTuple
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import rclpy
@@ -26,18 +26,45 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profi
 from sensor_msgs.msg import PointCloud2, PointField
 from std_srvs.srv import SetBool
 
-from lprf.actions import (RESEND_FOR_S, ActionServerWatch, ReliableActionClient, ReliableActionServer,
-                          call_resending, repeats_end_on_failure, unknown_goal, wait_for_future)
+from lprf.actions import (
+    RESEND_FOR_S,
+    ActionServerWatch,
+    ReliableActionClient,
+    ReliableActionServer,
+    call_resending,
+    repeats_end_on_failure,
+    unknown_goal,
+    wait_for_future,
+)
 from lprf.errors import LprfError
 from lprf.node_main import DISCOVERY_S, run_node
-from lprf_calibration.calibration_file import read_calibration
 from lprf.ros_convert import seconds_from_stamp
+from lprf_calibration.calibration_file import read_calibration
 
-from .core import (CAMERA_FRAME, CLOUD_DTYPE, TABLE_FRAME, Model, ReconstructionError, angle_at, check_image_size,
-                   cloud_array, quaternion_matrix, to_table, triangulate)
+from .core import (
+    CAMERA_FRAME,
+    CLOUD_DTYPE,
+    TABLE_FRAME,
+    Model,
+    ReconstructionError,
+    angle_at,
+    check_image_size,
+    cloud_array,
+    quaternion_matrix,
+    to_table,
+    triangulate,
+)
 from .ply import write_scan
-from .scan import (JOURNAL_SUFFIX, Filters, ScanCloud, ScanJournal, check_continuous, merge_double_coverage,
-                   recover_journal, step_angles)
+from .scan import (
+    JOURNAL_SUFFIX,
+    Filters,
+    ScanCloud,
+    ScanJournal,
+    check_continuous,
+    merge_double_coverage,
+    recover_journal,
+    step_angles,
+)
 
 FRAMES = ("camera", "table", "custom")
 STATE_HISTORY_S = 120.0

@@ -15,8 +15,8 @@ from std_msgs.msg import String
 
 from lprf.bag import BagReader
 from lprf_calibration.calibration_file import Calibration
-from lprf_sim import scene as scenes
 from lprf_reconstruction.core import CLOUD_DTYPE
+from lprf_sim import scene as scenes
 
 ROOT = Path(__file__).resolve().parents[3]
 BAG = ROOT / "bags" / "sim_cube_lines"

@@ -6,9 +6,15 @@ from hypothesis import given, settings, strategies as st
 
 from lprf import geometry as geo
 from lprf_calibration.calibration_file import Calibration
+from lprf_reconstruction.core import (
+    Model,
+    ReconstructionError,
+    check_image_size,
+    table_to_camera,
+    to_table,
+    triangulate,
+)
 from lprf_sim import Renderer, Rig, scene as scenes
-from lprf_reconstruction.core import (Model, ReconstructionError, check_image_size, table_to_camera, to_table,
-                                       triangulate)
 
 
 def truth_calibration(truth) -> Calibration:

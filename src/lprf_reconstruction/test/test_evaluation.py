@@ -12,11 +12,10 @@ from lprf_interfaces.srv import Evaluate
 
 from lprf import geometry as geo
 from lprf.cli import main as lprf_main
-from lprf.errors import LprfError
 from lprf.client import call
+from lprf.errors import LprfError
 from lprf_calibration.calibration_file import Calibration, read_calibration
-from lprf_reconstruction.evaluation import (Artifact, EvaluationError, evaluate_artifact, evaluate_plane,
-                                           parse_mapping)
+from lprf_reconstruction.evaluation import Artifact, EvaluationError, evaluate_artifact, evaluate_plane, parse_mapping
 from lprf_reconstruction.ply import write_ply
 
 

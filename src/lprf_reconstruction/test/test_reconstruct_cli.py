@@ -8,8 +8,8 @@ import pytest
 
 from lprf.cli import main as lprf_main
 from lprf_calibration.calibration_file import Calibration
-from lprf_sim import scene as scenes
 from lprf_reconstruction.ply import read_ply
+from lprf_sim import scene as scenes
 
 YAW, X, Y = 0.3, 0.01, -0.02
 
@@ -85,6 +85,7 @@ def test_bad_reconstruction_input(scan, tmp_path):
 
 def test_angles_out_of_order_warn_and_missing_angles_are_refused(scan, tmp_path):
     import shutil
+
     import yaml
     folder = tmp_path / "shuffled"
     shutil.copytree(scan, folder)

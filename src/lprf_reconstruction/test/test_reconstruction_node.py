@@ -9,8 +9,8 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import PointCloud2
 
 from lprf_calibration.calibration_file import Calibration
-from lprf_sim import Renderer, Rig, scene as scenes
 from lprf_reconstruction.core import CLOUD_DTYPE, quaternion_matrix
+from lprf_sim import Renderer, Rig, scene as scenes
 
 
 @pytest.fixture(scope="module")

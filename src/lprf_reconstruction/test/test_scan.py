@@ -7,10 +7,17 @@ import pytest
 
 from lprf.cli import main as lprf_main
 from lprf_calibration.calibration_file import Calibration
-from lprf_sim import scene as scenes
 from lprf_reconstruction.core import CLOUD_DTYPE, ReconstructionError, cloud_array
 from lprf_reconstruction.ply import read_ply
-from lprf_reconstruction.scan import Filters, ScanCloud, ScanJournal, merge_double_coverage, recover_journal, step_angles
+from lprf_reconstruction.scan import (
+    Filters,
+    ScanCloud,
+    ScanJournal,
+    merge_double_coverage,
+    recover_journal,
+    step_angles,
+)
+from lprf_sim import scene as scenes
 
 
 def test_step_plans_cover_the_range_and_refuse_nonsense():

@@ -18,9 +18,9 @@ from sensor_msgs.msg import PointCloud2
 from lprf.client import Actions, Watch, call, set_string_parameter
 from lprf.testing import SimProcess
 from lprf_calibration.calibration_file import Calibration
-from lprf_sim import Renderer, Rig, scene as scenes
 from lprf_reconstruction.core import CLOUD_DTYPE
 from lprf_reconstruction.ply import read_ply
+from lprf_sim import Renderer, Rig, scene as scenes
 
 CUBE = scenes.cube_scene()          # what the sim camera's `cube` scene shows
 VOLUME = ["-p", "scan.volume_radius_mm:=130.0", "-p", "scan.volume_height_mm:=120.0"]

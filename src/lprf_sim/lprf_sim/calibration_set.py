@@ -16,7 +16,6 @@ from pathlib import Path
 import numpy as np
 
 from lprf.errors import LprfError
-
 from lprf.manifest import Manifest, ManifestFrame
 
 from . import scene as scenes

@@ -37,10 +37,10 @@ import numpy as np
 from lprf.errors import LprfError
 from lprf.fileio import plain
 
+from . import scene as scenes
 from .camera import PinholeCamera, SimParameterError
 from .render import Renderer
 from .rig import AxisPlacement, CameraPlacement, LaserConfig, Rig, SensorConfig
-from . import scene as scenes
 
 
 class InvalidRig(LprfError):

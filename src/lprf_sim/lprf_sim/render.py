@@ -98,15 +98,15 @@ class Renderer:
         p, nrm = points[near], normals[near]
         to_source = self.laser_source - p
         rng = np.linalg.norm(to_source, axis=1)
-        l = to_source / rng[:, None]
-        cos_i = np.einsum("ij,ij->i", nrm, l)  # normals face the camera: the laser must light that side
-        from_source = -l - (-l @ self.laser_normal)[:, None] * self.laser_normal
+        toward_source = to_source / rng[:, None]
+        cos_i = np.einsum("ij,ij->i", nrm, toward_source)  # normals face the camera: the laser must light that side
+        from_source = -toward_source - (-toward_source @ self.laser_normal)[:, None] * self.laser_normal
         from_source /= np.linalg.norm(from_source, axis=1, keepdims=True)
         in_fan = from_source @ self._fan_centre >= np.cos(np.radians(self.rig.laser.fan_angle_deg) / 2)
         lit = (cos_i > 0) & in_fan
         if np.any(lit):
             idx = np.nonzero(lit)[0]
-            shadow, _ = self.trace(scene, poses, p[idx] + 1e-7 * nrm[idx], l[idx])
+            shadow, _ = self.trace(scene, poses, p[idx] + 1e-7 * nrm[idx], toward_source[idx])
             lit[idx[shadow.t < rng[idx] - 1e-6]] = False
         gauss = np.exp(-0.5 * (dist[near] / sigma) ** 2)
         value = self.rig.laser.peak_dn * albedo[near] * (self._reference_range / rng) * gauss * np.clip(cos_i, 0, None)

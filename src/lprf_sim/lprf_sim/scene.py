@@ -9,9 +9,9 @@ from functools import cached_property
 
 import numpy as np
 
-from .artifacts import frustum_planes, polyhedron_vertices
 from lprf.errors import LprfError
 
+from .artifacts import frustum_planes, polyhedron_vertices
 from .camera import SimParameterError
 
 MISS = np.inf

@@ -7,11 +7,28 @@ import json
 import numpy as np
 import pytest
 
-from lprf_sim.calibration_set import (LaserPosePlan, camera_poses, laser_line_on_board, laser_lit_fraction,
-                                         laser_poses, render_calibration_set)
 from lprf_sim import Renderer, Rig, scene as scenes
-from lprf_sim.random_rigs import (PRESETS, RANGES, InvalidRig, build_rig, check_rig, draw_parameters, draw_rig,
-                                         draw_rigs, preset, preset_parameters, render_scale)
+from lprf_sim.calibration_set import (
+    LaserPosePlan,
+    camera_poses,
+    laser_line_on_board,
+    laser_lit_fraction,
+    laser_poses,
+    render_calibration_set,
+)
+from lprf_sim.random_rigs import (
+    PRESETS,
+    RANGES,
+    InvalidRig,
+    build_rig,
+    check_rig,
+    draw_parameters,
+    draw_rig,
+    draw_rigs,
+    preset,
+    preset_parameters,
+    render_scale,
+)
 
 CAP = 400_000
 
@@ -217,8 +234,8 @@ def test_default_options_give_the_default_session():
 def test_points_outside_the_field_of_view_are_not_in_view_through_a_folding_distortion():
     """Strong barrel with k2 < 0 folds back beyond the field of view: a point 35 degrees off the axis
     projects near the image centre, yet the camera cannot see it (the campaign found a board placed there)."""
-    from lprf_sim.calibration_set import field_radius, in_view
     from lprf_sim import PinholeCamera
+    from lprf_sim.calibration_set import field_radius, in_view
     cam = PinholeCamera(693, 577, 1352.0, 1352.0, 346.0, 288.0, -1.4267, -1.554)
     point = np.array([[0.7, 0.0, 1.0]])
     uv = cam.project(point)[0]

@@ -3,8 +3,8 @@
 import cv2
 import numpy as np
 import pytest
-from scipy import ndimage
 from hypothesis import given, settings, strategies as st
+from scipy import ndimage
 
 from lprf_sim import PinholeCamera, Renderer, Rig, SimParameterError, scene as scenes
 

@@ -11,8 +11,15 @@ import time
 
 import serial
 
-from .backend import (FAULT_CONTROLLER, FAULT_DISCONNECTED, FAULT_PROTOCOL, FAULT_TIMEOUT, TableBackend,
-                      TableError, TableStatus)
+from .backend import (
+    FAULT_CONTROLLER,
+    FAULT_DISCONNECTED,
+    FAULT_PROTOCOL,
+    FAULT_TIMEOUT,
+    TableBackend,
+    TableError,
+    TableStatus,
+)
 
 ST_ERROR = 0x8
 ST_MOVING = 0x10

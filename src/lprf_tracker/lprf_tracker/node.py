@@ -15,11 +15,10 @@ from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
 
-from lprf.node_main import run_node
-from lprf.ros_convert import image_array, image_msg, seconds_from_stamp
-
 from lprf.camera_yaml import read_camera_yaml
 from lprf.errors import LprfError
+from lprf.node_main import run_node
+from lprf.ros_convert import image_array, image_msg, seconds_from_stamp
 
 from .core import AUTO_READ_NOISE, AUTO_SHOT_NOISE, AUTO_WINDOW, TrackerConfig, TrackerError, detect, roi_from_region
 
