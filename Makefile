@@ -5,10 +5,13 @@ SHELL := /bin/bash
 setup:
 	@bash tools/setup.sh
 
-# The linter first (pyproject.toml), then the test files spread over pytest-xdist workers, one per core (at
-# most 4): each file stays on one worker, so its module fixtures (rendered scenes) are made once.
+# The linter first (pyproject.toml); then the in-process tests, their files spread over pytest-xdist workers,
+# one per core (at most 4; a file stays on one worker, so its rendered scenes are made once); then the tests
+# that run a ROS graph of processes (marker graph), one at a time.
 test: setup
-	@source tools/env.sh && ruff check . && python -m pytest --numprocesses=auto --maxprocesses=4 --dist=loadfile
+	@source tools/env.sh && ruff check . \
+	  && python -m pytest -m "not graph" --numprocesses=auto --maxprocesses=4 --dist=loadfile \
+	  && python -m pytest -m graph
 
 demo: setup
 	@bash tools/demo.sh

@@ -12,6 +12,18 @@ ROOT = Path(__file__).resolve().parent
 _domains = itertools.count()
 
 
+# Tests with these fixtures run a ROS graph of processes over DDS (marker `graph`): `make test` runs them one
+# at a time, after the in-process tests, which it spreads over the cores. A graph test's timing (frames per
+# second of a simulated camera, a node's restart) holds on a loaded machine, not with a core taken from it.
+GRAPH_FIXTURES = {"processes", "ros_env", "ros_node"}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if GRAPH_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.graph)
+
+
 def _next_domain() -> int:
     """A DDS domain for the next test: pytest-xdist's workers (`make test` runs two) each draw from a
     block of domains of their own, so that two tests running at once never share one; within the block

@@ -676,8 +676,8 @@ def verdict(result) -> dict:
     warnings = lp.get("warnings") or []
     # A miss counts as flagged only by a warning of the step that made the missed figure (any for the scan).
     flagged = ["error" in lp or any(w.startswith(GOAL_STEPS[g]) for w in warnings) for g in missed]
-    return {"missed": missed, "warned": bool(warnings) or "error" in lp, "silent_miss": not all(flagged),
-            "failed": "error" in lp or "error" in result}
+    return {"missed": missed, "warned": bool(warnings) or "error" in lp,
+            "silent_miss": not all(flagged) and not not_run(result), "failed": "error" in lp or "error" in result}
 
 
 def _worker(job):
@@ -703,7 +703,17 @@ def stats(v):
     return f"{np.median(finite):9.4f} {np.percentile(finite, 95):9.4f} {np.max(finite):9.4f} {len(finite):3d}"
 
 
+def not_run(result) -> bool:
+    """A rig the benchmark could not take to lprf at all (the simulator refused to render it): a defect of
+    the draw, reported apart, never a miss of lprf's."""
+    return "error" in result and not result.get("lprf")
+
+
 def report(results, args, elapsed):
+    unrun = [r for r in results if not_run(r)]
+    results = [r for r in results if not not_run(r)]
+    for r in unrun:
+        print(f"not run: {r['name']} ({r['key']}): {r['error']}")
     n = len(results)
     print(f"\nRandom-rig campaign: {n} rig(s), seed {args.seed}, rendered at <= {args.max_pixels or 'the drawn'} px "
           f"({'capped' if args.max_pixels else 'uncapped'}), {args.cube_angles} cube angles; {elapsed / 60:.1f} min")
