@@ -45,8 +45,10 @@ def test_bag_info_of_a_missing_bag_is_one_clear_line(tmp_path):
 
 
 def test_nothing_in_the_repository_refers_to_a_file_outside_it():
-    """A user's clone has only the repository: no path may climb out of it (as ../shared/ once did)."""
-    tracked = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
+    """A user's clone has only the repository: no file may name the folder beside it that the project's
+    reference material came from (../shared/), nor this machine's work folder."""
+    tracked = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, text=True,
+                             check=True).stdout.split("\0")
     outside = []
     for name in tracked:
         path = ROOT / name

@@ -170,23 +170,27 @@ def coverage_of(measures) -> tuple:
 
 class CameraCoverage:
     """The coverage of camera folders whose views are collected one by one: each new view's board is
-    measured once, from the corners found when it was stored; only a folder met for the first time (frames
-    stored before, another board or image size) is searched whole."""
+    measured once, from the corners found when it was stored. A folder is searched whole when it is met
+    for the first time (frames stored before, another board or image size) or when its manifest no longer
+    holds just one frame more than was counted (frames removed, the folder made anew)."""
 
     def __init__(self):
-        self._measures = {}
+        self._counted = {}   # key -> (frames in the manifest, the coverage measures of those with a board)
 
     def add(self, folder: Path, board: Board, corners, image_size) -> tuple:
         """(coverage, views with a board) once the newest view of `folder` (already stored there), whose
         board search gave `corners` ((corners, ids) or None), is counted."""
         key = (Path(folder).resolve(), board.describe(), tuple(image_size))
-        if key not in self._measures:
+        frames = len(read_manifest(folder).frames)
+        seen, measures = self._counted.get(key, (None, None))
+        if seen != frames - 1:
             views = load_views(folder, board)
-            self._measures[key] = [view_coverage(v, board, views.image_size) for v in detect_boards(views, [])]
+            measures = [view_coverage(v, board, views.image_size) for v in detect_boards(views, [])]
         elif corners is not None:
             view = View(name="", image=None, corners=corners[0], ids=corners[1])
-            self._measures[key].append(view_coverage(view, board, image_size))
-        return coverage_of(self._measures[key]), len(self._measures[key])
+            measures = [*measures, view_coverage(view, board, image_size)]
+        self._counted[key] = (frames, measures)
+        return coverage_of(measures), len(measures)
 
 
 def calibrated_region(corner_sets, image_size) -> dict:

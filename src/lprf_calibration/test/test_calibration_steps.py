@@ -394,6 +394,9 @@ def test_coverage_collected_view_by_view_is_that_of_the_whole_folder(session, tm
     whole = steps.detect_boards(steps.load_views(folder, board), [])
     assert counted[1] == len(whole) == 7
     assert counted[0] == pytest.approx(steps.coverage(whole, board, size))
+    manifest["frames"] = manifest["frames"][:3]               # frames removed behind its back: counted anew
+    (folder / "manifest.yaml").write_text(yaml.safe_dump(manifest))
+    assert tally.add(folder, board, None, size)[1] == 3
 
 
 def test_bad_laser_data(session, camera_file, tmp_path):
