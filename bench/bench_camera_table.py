@@ -22,6 +22,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from lprf import names
+
 ROOT = Path(__file__).resolve().parents[1]
 TICK = os.sysconf("SC_CLK_TCK")
 
@@ -46,7 +48,7 @@ import sys, time, numpy as np, rclpy
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Image
 rclpy.init(); node = rclpy.create_node('bare_publisher')
-pub = node.create_publisher(Image, '/lprf/image_raw', qos_profile_sensor_data)
+pub = node.create_publisher(Image, "/lprf/image_raw", qos_profile_sensor_data)
 msg = Image(width=2592, height=1944, encoding='mono8', step=2592)
 msg.data = np.random.default_rng(1).integers(0, 255, 2592 * 1944, dtype=np.uint8).tobytes()
 rate, seconds = float(sys.argv[1]), float(sys.argv[2])
@@ -75,7 +77,7 @@ class Listener:
         self.images = 0
         self.diag = []  # (monotonic time, {key: value}) of the camera node
         qos = QoSProfile(depth=10, reliability=qos_profile_sensor_data.reliability, history=qos_profile_sensor_data.history)
-        self.node.create_subscription(Image, "/lprf/image_raw", self._on_image, qos)
+        self.node.create_subscription(Image, names.absolute(names.IMAGE_RAW), self._on_image, qos)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
@@ -178,7 +180,7 @@ def bench_table(env, samples=300):
         if moving.is_set() and count != last_count[0] and count in appeared:
             latencies.append((now - appeared[count]) * 1000)
         last_count[0] = count
-    sub_node.create_subscription(TableState, "/lprf/table/state", on_state, 50)
+    sub_node.create_subscription(TableState, names.absolute(names.TABLE_STATE), on_state, 50)
     from rclpy.executors import SingleThreadedExecutor
     ex = SingleThreadedExecutor(context=context)
     ex.add_node(sub_node)

@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from lprf import names
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -28,18 +30,18 @@ def make_source(path, frames, fps, width=2592, height=1944):
     rng = np.random.default_rng(0)
     base = rng.integers(0, 255, width * height, dtype=np.uint8)
     with BagWriter(path) as bag:
-        bag.add_topic("/lprf/image_raw", "sensor_msgs/msg/Image")
+        bag.add_topic(names.absolute(names.IMAGE_RAW), "sensor_msgs/msg/Image")
         for i in range(frames):
             img = Image(width=width, height=height, encoding="mono8", step=width)
             img.header.stamp.sec = i
             img.data = np.roll(base, i).tobytes()
-            bag.write("/lprf/image_raw", serialize_message(img), 1_000_000_000 + i * period)
+            bag.write(names.absolute(names.IMAGE_RAW), serialize_message(img), 1_000_000_000 + i * period)
     return path
 
 
 def record_run(source, frames, extra, env):
     out = Path(tempfile.mkdtemp()) / "rec"
-    rec = subprocess.Popen([sys.executable, "-m", "lprf.cli", "bag", "record", "/lprf/image_raw", "-o", str(out),
+    rec = subprocess.Popen([sys.executable, "-m", "lprf.cli", "bag", "record", names.absolute(names.IMAGE_RAW), "-o", str(out),
                             "--max-messages", str(frames), "--duration", "120"], env=env,
                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     subprocess.run([sys.executable, "-m", "lprf.cli", "bag", "play", str(source), "--wait-for-subscribers", "1",

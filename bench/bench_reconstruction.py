@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 from builtin_interfaces.msg import Time
 
+from lprf import names
 from lprf_calibration.calibration_file import Calibration
 from lprf_reconstruction.core import Model, cloud_array, to_table, triangulate
 from lprf_reconstruction.node import cloud_msg
@@ -51,10 +52,10 @@ def main():
 
     def full():
         p = to_table(m, triangulate(m, u, v), 0.5)
-        cloud_msg(cloud_array(p, peak, 0.5), stamp, "lprf_table")
+        cloud_msg(cloud_array(p, peak, 0.5), stamp, names.TABLE_FRAME)
 
     def baseline():
-        cloud_msg(cloud_array(points, peak, 0.5), stamp, "lprf_table")
+        cloud_msg(cloud_array(points, peak, 0.5), stamp, names.TABLE_FRAME)
 
     print(f"{'step':52s} {'min ms':>8s} {'median ms':>10s}")
     for name, fn in (("LaserLine 1944 points -> PointCloud2 (distorted, table)", full),
@@ -65,7 +66,7 @@ def main():
     for cuts in (1000,):
         with tempfile.TemporaryDirectory() as tmp:
             t = time.perf_counter()
-            cloud = ScanCloud("lprf_table")
+            cloud = ScanCloud(names.TABLE_FRAME)
             for a in np.linspace(0, 2 * np.pi, cuts, endpoint=False):
                 cloud.add(cloud_array(to_table(m, triangulate(m, u, v), a), peak, a), a)
             write_scan(Path(tmp) / "scan.ply", cloud.records(), cloud.metadata())

@@ -7,9 +7,9 @@ Gaussian, read noise and Poisson shot noise), independent of the simulator.
 
     source tools/env.sh && python bench/bench_tracker.py [--rows 4000] [--repeats 50] [--no-virtual]
 
-(about 2.5 minutes here; --no-virtual leaves out the virtual LPRF frames: 1 minute). Measured (README,
-"Benchmarks / Tracker"): 5 MP in 2.40 ms unsaturated and 2.61 ms saturated (min; fixed 9 px before: 1.61 and
-6.18 ms); RMS/CRLB 0.98-1.04 over the whole grid (fixed 9 px: up to 4.21, 3-point parabola: up to 21.3).
+(about 2.5 minutes here; --no-virtual leaves out the virtual LPRF frames: 1 minute). Measured (docs/benchmarks.md,
+"Tracker"): 5 MP in 2.27 ms unsaturated and 2.35 ms saturated (min; fixed 9 px before: 1.58 and
+5.07 ms); RMS/CRLB 0.98-1.04 over the whole grid (fixed 9 px: up to 4.21, 3-point parabola: up to 21.3).
 
 - Speed: ms per 5 MP (2592x1944) frame on one core (numpy's argmax and reductions are single-threaded), a line
   of sigma 2 px at 150 DN (unsaturated) and at 400 DN (its top clipped at 255 over about 4 px); min and

@@ -6,6 +6,8 @@ from __future__ import annotations
 import threading
 import time
 
+from lprf import names
+
 
 class Probe:
     """Subscribes the node to the lines, the clouds and the diagnostics, and counts them."""
@@ -17,9 +19,9 @@ class Probe:
         from sensor_msgs.msg import PointCloud2
         self.lock = threading.Lock()
         self.reset()
-        node.create_subscription(LaserLine, "/lprf/laser_line", self._line, 500)
+        node.create_subscription(LaserLine, names.absolute(names.LASER_LINE), self._line, 500)
         # Best effort as published, but deep: this process is a consumer, not the thing measured.
-        node.create_subscription(PointCloud2, "/lprf/cloud", self._cloud,
+        node.create_subscription(PointCloud2, names.absolute(names.CLOUD), self._cloud,
                                  QoSProfile(depth=500, reliability=ReliabilityPolicy.BEST_EFFORT))
         node.create_subscription(DiagnosticArray, "/diagnostics", self._diagnostics, 10)
 

@@ -35,7 +35,7 @@ def profile_at(fps: float, folder: Path, composed: bool) -> Path:
     camera and tracker in one process (lprf_tracker.composed), the images off the wire."""
     from lprf_bringup.bringup import PROFILES
     params = yaml.safe_load((PROFILES / "sim.params.yaml").read_text())
-    params["lprf_camera"]["ros__parameters"].update(frame_rate=float(fps), laser_off_every=0)
+    params["/**/lprf_camera"]["ros__parameters"].update(frame_rate=float(fps), laser_off_every=0)
     (folder / "soak.params.yaml").write_text(yaml.safe_dump(params))
     profile = yaml.safe_load((PROFILES / "sim.yaml").read_text())
     profile["parameters"] = "soak.params.yaml"

@@ -1,7 +1,7 @@
 # The project environment: sourced by the Makefile, ./lprf, the tests and every node process, so that
 # rclpy finds the ROS 2 wheels' libraries without re-executing the interpreter (ros-wheels-bootstrapper
 # does that unless _ROS_WHEELS_BOOTSTRAP_COMPLETE=1 and LD_LIBRARY_PATH are already set).
-# With a real ROS install, source /opt/ros/jazzy/setup.bash and install/setup.bash instead (README).
+# With a real ROS install, source /opt/ros/jazzy/setup.bash and install/setup.bash instead (docs/environment.md).
 LPRF_ROOT="$(cd "$(dirname "${BASH_SOURCE[0]:-$0}")/.." && pwd)"
 LPRF_VENV="${LPRF_VENV:-$LPRF_ROOT/.venv}"
 export LPRF_ROOT LPRF_VENV
@@ -20,7 +20,7 @@ export CMAKE_PREFIX_PATH="$_lprf_ifaces:$LPRF_VENV"
 export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
 # Fast DDS: shared memory large enough for 5 MP images, quick acknowledgements (see the file).
 export FASTRTPS_DEFAULT_PROFILES_FILE="${FASTRTPS_DEFAULT_PROFILES_FILE:-$LPRF_ROOT/src/lprf/lprf/fastdds_profiles.xml}"
-# DDS discovery stays on this machine unless the user widens it (SUBNET beside a robot; see README).
+# DDS discovery stays on this machine unless the user widens it (SUBNET beside a robot; see docs/environment.md).
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 # The Python packages run from their sources; the interfaces from the colcon install space.
 _lprf_py="$_lprf_ifaces/lib/python3.11/site-packages"

@@ -10,6 +10,7 @@ import time
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 
+from lprf import names
 from lprf.actions import (
     RESEND_FOR_S,
     ActionServerWatch,
@@ -35,13 +36,14 @@ def call(node, srv_type, name, request, timeout=30):
 
 
 def set_string_parameter(node, target_node: str, name: str, value: str, timeout=30):
-    """Sets a string parameter of a running node; returns rcl_interfaces' SetParametersResult (its
-    `successful` and `reason` say whether the node took it)."""
+    """Sets a string parameter of a running node (its name relative to the default namespace, lprf_camera,
+    or absolute); returns rcl_interfaces' SetParametersResult (its `successful` and `reason` say whether
+    the node took it)."""
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters
     request = SetParameters.Request(parameters=[Parameter(name=name, value=ParameterValue(
         type=ParameterType.PARAMETER_STRING, string_value=value))])
-    return call(node, SetParameters, f"/{target_node}/set_parameters", request, timeout).results[0]
+    return call(node, SetParameters, names.absolute(f"{target_node}/set_parameters"), request, timeout).results[0]
 
 
 class Watch:

@@ -74,10 +74,11 @@ def read_yaml(path, what: str = "file", error=LprfError):
         raise error(f"{path} is not valid YAML: {exc}") from None
 
 
-def write_png(path, image):
-    """PNG of the rendered image (RGB for colour), stored in OpenCV's channel order (BGR)."""
+def write_png(path, image, rgb: bool = True):
+    """PNG of an image, stored in OpenCV's channel order (BGR), which read_image turns back into RGB.
+    `rgb`: a colour image's channels are in RGB order (False: already BGR, e.g. a bgr8 ROS image)."""
     import cv2
-    if image.ndim == 3:
+    if image.ndim == 3 and rgb:
         image = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
     ok, data = cv2.imencode(".png", image)
     if not ok:

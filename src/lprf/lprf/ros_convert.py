@@ -5,8 +5,9 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from sensor_msgs.msg import CameraInfo, Image
 
+from lprf import names
+
 ENCODINGS = {"mono8": 1, "rgb8": 3, "bgr8": 3, "bayer_rggb8": 1}
-OPTICAL_FRAME = "lprf_camera_optical_frame"
 
 
 def stamp_from_seconds(seconds: float) -> Time:
@@ -18,7 +19,7 @@ def seconds_from_stamp(stamp: Time) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
 
-def image_msg(image: np.ndarray, encoding: str, stamp: Time, frame_id: str = OPTICAL_FRAME) -> Image:
+def image_msg(image: np.ndarray, encoding: str, stamp: Time, frame_id: str = names.CAMERA_OPTICAL_FRAME) -> Image:
     channels = ENCODINGS[encoding]
     if image.dtype != np.uint8 or image.ndim != (3 if channels == 3 else 2):
         raise ValueError(f"{encoding} needs a uint8 array of {'HxWx3' if channels == 3 else 'HxW'}, got {image.dtype} {image.shape}")
@@ -33,7 +34,7 @@ def image_msg(image: np.ndarray, encoding: str, stamp: Time, frame_id: str = OPT
     return msg
 
 
-def camera_info_msg(camera: dict, stamp: Time, frame_id: str = OPTICAL_FRAME) -> CameraInfo:
+def camera_info_msg(camera: dict, stamp: Time, frame_id: str = names.CAMERA_OPTICAL_FRAME) -> CameraInfo:
     """From the simulator's truth['camera'] (or a calibration with the same keys)."""
     msg = CameraInfo()
     msg.header.stamp = stamp

@@ -11,7 +11,8 @@ from lprf_bringup.bringup import load_profile, ros_package_and_executable
 
 def _processes(context):
     profile = load_profile(LaunchConfiguration("profile").perform(context), LaunchConfiguration("run_dir").perform(context),
-                           LaunchConfiguration("output_dir").perform(context))
+                           LaunchConfiguration("output_dir").perform(context),
+                           LaunchConfiguration("namespace").perform(context))
     actions = []
     for spec in profile.processes:
         if spec.helper:
@@ -28,5 +29,6 @@ def generate_launch_description():
         DeclareLaunchArgument("profile", default_value="sim", description="sim, hardware or a profile YAML"),
         DeclareLaunchArgument("run_dir", default_value="lprf_run"),
         DeclareLaunchArgument("output_dir", default_value="lprf_output"),
+        DeclareLaunchArgument("namespace", default_value="/lprf", description="the nodes' namespace (two rigs: two)"),
         OpaqueFunction(function=_processes),
     ])

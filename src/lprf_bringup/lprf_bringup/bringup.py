@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -25,6 +26,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from lprf import names
 from lprf.errors import LprfError
 from lprf.fileio import read_yaml, write_text
 from lprf_bringup.dds_shm import remove_zombie_files
@@ -73,8 +75,9 @@ def available_profiles() -> list:
     return sorted(p.stem for p in PROFILES.glob("*.yaml") if not p.name.endswith(".params.yaml"))
 
 
-def load_profile(name_or_path: str, run_dir, output_dir) -> Profile:
-    """Reads and checks a profile; substitutes ${run_dir} and ${output_dir}."""
+def load_profile(name_or_path: str, run_dir, output_dir, namespace: str | None = None) -> Profile:
+    """Reads and checks a profile; substitutes ${run_dir} and ${output_dir}. `namespace`: the nodes' namespace
+    (default /lprf: every name /lprf/...)."""
     path = profile_path(name_or_path)
     data = read_yaml(path, "profile")
     if not isinstance(data, dict) or not isinstance(data.get("nodes"), dict) or not data["nodes"]:
@@ -83,6 +86,7 @@ def load_profile(name_or_path: str, run_dir, output_dir) -> Profile:
     if unknown:
         raise LprfError(f"profile {path}: unknown keys {sorted(unknown)}")
     values = {"run_dir": str(Path(run_dir).resolve()), "output_dir": str(Path(output_dir).resolve())}
+    namespace = checked_namespace(namespace)
     parameters = _parameters_file(path, data)
     helpers = data.get("helpers") or {}
     processes = []
@@ -101,7 +105,7 @@ def load_profile(name_or_path: str, run_dir, output_dir) -> Profile:
         overrides = {k: _substitute(str(v), values) if isinstance(v, str) else v
                      for k, v in (spec.get("set") or {}).items()}
         module = str(spec["module"])
-        processes.append(ProcessSpec(name, ["-m", module, *node_arguments(parameters, overrides)], needs=needs,
+        processes.append(ProcessSpec(name, ["-m", module, *node_arguments(parameters, overrides, namespace)], needs=needs,
                                      executable=str(spec.get("executable") or
                                                     module.split(".")[0].removeprefix("lprf_") + "_node")))
     devices = data.get("devices") or []
@@ -112,9 +116,18 @@ def load_profile(name_or_path: str, run_dir, output_dir) -> Profile:
                    processes)
 
 
-def node_arguments(parameters: Path | None, overrides: dict) -> list:
-    """The --ros-args of a node: the profile's parameter file, then its own `set` values."""
-    args = ["--ros-args"]
+def checked_namespace(namespace: str | None) -> str:
+    """A namespace for the node set, in its ROS form (/rig_a), or a clear error."""
+    ns = names.namespace(namespace)
+    if not re.fullmatch(r"(/[A-Za-z_][A-Za-z0-9_]*)+", ns):
+        raise LprfError(f"namespace '{namespace}': give a ROS name such as rig_a or /cell_2/rig_a (letters, "
+                        "digits and underscores, each part starting with a letter or an underscore)")
+    return ns
+
+
+def node_arguments(parameters: Path | None, overrides: dict, namespace: str = names.DEFAULT_NAMESPACE) -> list:
+    """The --ros-args of a node: its namespace, the profile's parameter file, then its own `set` values."""
+    args = ["--ros-args", "-r", f"__ns:={namespace}"]
     if parameters:
         args += ["--params-file", str(parameters)]
     for key, value in overrides.items():
@@ -143,7 +156,14 @@ def _parameters_file(path: Path, data: dict) -> Path | None:
         raise LprfError(f"profile {path}: its parameter file {file} does not exist")
     params = read_yaml(file, "parameter file")
     if not isinstance(params, dict) or not all(isinstance(v, dict) and "ros__parameters" in v for v in params.values()):
-        raise LprfError(f"{file} is not a ROS 2 parameter file (NODE_NAME: {{ros__parameters: {{...}}}})")
+        raise LprfError(f"{file} is not a ROS 2 parameter file (/**/NODE_NAME: {{ros__parameters: {{...}}}})")
+    # A bare node name matches that node in the root namespace only, and the lprf nodes run in /lprf (or
+    # the namespace given): its parameters would be dropped without a word.
+    bare = [key for key in params if not str(key).startswith("/")]
+    if bare:
+        raise LprfError(f"{file}: {', '.join(map(str, bare))} would match only a node in the root namespace, and "
+                        f"the lprf nodes run in {names.DEFAULT_NAMESPACE} or the namespace given: write "
+                        f"{', '.join(f'/**/{key}' for key in bare)} (any namespace) instead")
     return file
 
 
@@ -333,10 +353,11 @@ class UpProcess:
     """`lprf up` as a child process whose output is read line by line: how the demo, the soak and the
     tests start a node set and wait for what it says."""
 
-    def __init__(self, profile, run_dir, output_dir, env: dict | None = None):
+    def __init__(self, profile, run_dir, output_dir, env: dict | None = None, namespace: str | None = None):
         from lprf.process_output import OutputLines
         self.proc = subprocess.Popen([sys.executable, "-m", "lprf.cli", "up", str(profile), "--run-dir", str(run_dir),
-                                      "--output-dir", str(output_dir)], env=env, stdout=subprocess.PIPE,
+                                      "--output-dir", str(output_dir), "--namespace", names.namespace(namespace)],
+                                     env=env, stdout=subprocess.PIPE,
                                      stderr=subprocess.STDOUT, text=True)
         self.run_dir = Path(run_dir)
         self.output = OutputLines(self.proc.stdout)
@@ -365,7 +386,7 @@ class UpProcess:
 
 def run_up(args) -> int:
     run_dir = Path(args.run_dir)
-    profile = load_profile(args.profile, run_dir, args.output_dir)
+    profile = load_profile(args.profile, run_dir, args.output_dir, args.namespace)
     if args.print:
         for spec in profile.processes:
             print(f"{spec.name}: {sys.executable} {' '.join(spec.argv)}")
@@ -385,5 +406,8 @@ def register(sub):
                     help=f"an embedded profile ({', '.join(available_profiles())}) or a profile YAML file")
     up.add_argument("--run-dir", default="lprf_run", help="logs, status.json and run-time files (the pty)")
     up.add_argument("--output-dir", default="lprf_output", help="scans and calibration sessions (${output_dir})")
+    up.add_argument("--namespace", default=names.DEFAULT_NAMESPACE,
+                    help=f"the nodes' namespace (default {names.DEFAULT_NAMESPACE}): every topic, service and action "
+                         "is under it, and the frame ids are prefixed with it; two rigs on one ROS graph need two")
     up.add_argument("--print", action="store_true", help="print the command lines and exit")
     up.set_defaults(handler=run_up)

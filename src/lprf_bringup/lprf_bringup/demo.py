@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lprf import names
 from lprf.errors import LprfError
 from lprf.fileio import write_bytes, write_text
 
@@ -32,7 +33,7 @@ SCAN_STEP_DEG = 10.0
 TABLE_AXIS_ANGLES = [float(a) for a in range(0, 360, 30)]
 BOARD = (12, 9, 0.015)      # the calibration node's board in the sim profile (sim.params.yaml)
 # What a robot stack would keep of a scan: the lines, the table's motion and the clouds (no images).
-RECORDED_TOPICS = ["/lprf/laser_line", "/lprf/table/state", "/lprf/cloud", "/lprf/scan"]
+RECORDED_TOPICS = [names.absolute(n) for n in (names.LASER_LINE, names.TABLE_STATE, names.CLOUD, names.SCAN_CLOUD)]
 
 
 class Step:
@@ -84,7 +85,7 @@ class Graph:
         from rclpy.executors import SingleThreadedExecutor
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
-        self.node = rclpy.create_node(f"lprf_demo_{os.getpid()}", context=self.context)
+        self.node = rclpy.create_node(f"lprf_demo_{os.getpid()}", namespace=names.DEFAULT_NAMESPACE, context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.spinner = threading.Thread(target=self.executor.spin, daemon=True)
@@ -158,26 +159,26 @@ def run_demo(args) -> int:
         step.done(f"{out / 'calibration_views'}")
 
         step = Step(2, "calibrate the camera (/lprf/calibration/calibrate_camera)")
-        camera = _checked(call(node, CalibrateCamera, "/lprf/calibration/calibrate_camera",
+        camera = _checked(call(node, CalibrateCamera, names.CALIBRATE_CAMERA,
                                CalibrateCamera.Request(source_dir=str(folders["camera"])), timeout=300), "camera step")
         step.done(f"RMS reprojection {camera.rms_reprojection_px:.3f} px on {len(camera.images_used)} views",
                   camera.warnings)
 
         step = Step(3, "calibrate the laser plane (/lprf/calibration/calibrate_laser_plane)")
-        laser = _checked(call(node, CalibrateLaserPlane, "/lprf/calibration/calibrate_laser_plane",
+        laser = _checked(call(node, CalibrateLaserPlane, names.CALIBRATE_LASER_PLANE,
                               CalibrateLaserPlane.Request(source_dir=str(folders["laser"])), timeout=300), "laser step")
         step.done(f"fit RMS {laser.fit_rms_mm:.4f} mm over {laser.poses_used} poses, normal +- "
                   f"{laser.normal_std_deg:.4f} deg, distance +- {laser.distance_std_mm:.4f} mm", laser.warnings)
 
         step = Step(4, f"calibrate the table axis live: turn the table to {len(TABLE_AXIS_ANGLES)} angles and capture")
         _set_scene(node, "board_on_table")
-        axis = _checked(call(node, CalibrateTableAxis, "/lprf/calibration/calibrate_table_axis",
+        axis = _checked(call(node, CalibrateTableAxis, names.CALIBRATE_TABLE_AXIS,
                              CalibrateTableAxis.Request(capture_angles_deg=TABLE_AXIS_ANGLES), timeout=600), "axis step")
         step.done(f"rigid-rotation residual {axis.residual_mm:.4f} mm", axis.warnings)
 
         step = Step(5, "save the calibration and load it into the reconstruction node")
         calibration = out / "calibration.yaml"
-        _checked(call(node, SaveCalibration, "/lprf/calibration/save", SaveCalibration.Request(path=str(calibration))),
+        _checked(call(node, SaveCalibration, names.SAVE_CALIBRATION, SaveCalibration.Request(path=str(calibration))),
                  "saving the calibration")
         result = set_string_parameter(node, "lprf_reconstruction", "calibration_file", str(calibration))
         if not result.successful:
@@ -188,7 +189,7 @@ def run_demo(args) -> int:
         step = Step(6, f"scan the thesis cube through 360 degrees (/lprf/scan, {cuts} cuts), recorded to a bag")
         _set_scene(node, "cube")
         recorder = graph.record(out / "scan_bag", RECORDED_TOPICS)
-        scans = Actions(node, Scan, "/lprf/scan")
+        scans = Actions(node, Scan, names.SCAN)
         scans.on_feedback = lambda f: step.progress(f.percent / 100.0, f"{f.cuts} cuts, {f.points} points")
         handle = scans.send(Scan.Goal(mode=Scan.Goal.STEP, start_angle=0.0,
                                       end_angle=math.radians(360.0 - SCAN_STEP_DEG), step=math.radians(SCAN_STEP_DEG),
@@ -202,7 +203,7 @@ def run_demo(args) -> int:
         step = Step(7, "evaluate the scan (/lprf/evaluate: cube, and the table top as a plane)")
         evaluations = {}
         for kind, folder in (("cube", "evaluation_cube"), ("plane", "evaluation_table_top")):
-            reply = _checked(call(node, Evaluate, "/lprf/evaluate", Evaluate.Request(
+            reply = _checked(call(node, Evaluate, names.EVALUATE, Evaluate.Request(
                 kind=kind, scan_path=scan.path, calibration_path=str(calibration), output_dir=str(out / folder)),
                 timeout=300), f"the {kind} evaluation")
             evaluations[kind] = json.loads(reply.figures_json)
@@ -235,7 +236,7 @@ def _sim_scale() -> float:
 
     from lprf_bringup.bringup import load_profile
     profile = load_profile("sim", ".", ".")
-    return float(yaml.safe_load(profile.parameters.read_text())["lprf_camera"]["ros__parameters"]["sim_scale"])
+    return float(yaml.safe_load(profile.parameters.read_text())["/**/lprf_camera"]["ros__parameters"]["sim_scale"])
 
 
 def _count(text: str) -> float:

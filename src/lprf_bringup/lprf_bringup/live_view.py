@@ -12,8 +12,9 @@ from __future__ import annotations
 import math
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
+from lprf import names
 from lprf.errors import LprfError
 
 NODE_NAME = "lprf_live_view"
@@ -27,19 +28,19 @@ BACKLOG_MESSAGES = 256
 
 @dataclass(frozen=True)
 class Forward:
-    topic: str
+    topic: str                # relative: resolved in the live view node's namespace
     type_name: str
     qos: str                  # a key of _qos_profiles()
     image: bool = False       # rate-limited to max_image_rate
 
 
 FORWARDS = (
-    Forward("/lprf/cloud", "sensor_msgs/msg/PointCloud2", "sensor_data"),
-    Forward("/lprf/scan", "sensor_msgs/msg/PointCloud2", "latched"),
-    Forward("/lprf/image_raw", "sensor_msgs/msg/Image", "sensor_data", image=True),
-    Forward("/lprf/image_laser_off", "sensor_msgs/msg/Image", "sensor_data", image=True),
-    Forward("/lprf/laser_line", "lprf_interfaces/msg/LaserLine", "lines"),
-    Forward("/lprf/table/state", "lprf_interfaces/msg/TableState", "state"),
+    Forward(names.CLOUD, "sensor_msgs/msg/PointCloud2", "sensor_data"),
+    Forward(names.SCAN_CLOUD, "sensor_msgs/msg/PointCloud2", "latched"),
+    Forward(names.IMAGE_RAW, "sensor_msgs/msg/Image", "sensor_data", image=True),
+    Forward(names.IMAGE_LASER_OFF, "sensor_msgs/msg/Image", "sensor_data", image=True),
+    Forward(names.LASER_LINE, "lprf_interfaces/msg/LaserLine", "lines"),
+    Forward(names.TABLE_STATE, "lprf_interfaces/msg/TableState", "state"),
 )
 
 
@@ -99,17 +100,18 @@ class LiveView:
             raise LprfError(f"{exc} (host: a string, port: an integer, max_image_rate: a number like 5.0)") from None
         check_settings(host, port, rate)
         self.qos = _qos_profiles()
-        self.types = {f.topic: message_class(f.type_name) for f in FORWARDS}
+        forwards = [replace(f, topic=node.resolve_topic_name(f.topic)) for f in FORWARDS]
+        self.types = {f.topic: message_class(f.type_name) for f in forwards}
         self.lock = threading.Lock()
-        self.forwards = {f.topic: f for f in FORWARDS}
-        self.viewers = {f.topic: set() for f in FORWARDS}      # Foxglove client ids subscribed to the topic
+        self.forwards = {f.topic: f for f in forwards}
+        self.viewers = {f.topic: set() for f in forwards}      # Foxglove client ids subscribed to the topic
         self.subscriptions = {}
-        self.image_rates = {f.topic: RateLimit(rate) for f in FORWARDS if f.image}
+        self.image_rates = {f.topic: RateLimit(rate) for f in forwards if f.image}
         self.closed = False
         self.channels = {f.topic: foxglove.Channel(
             f.topic, message_encoding="cdr",
             schema=foxglove.Schema(name=f.type_name, encoding="ros2msg", data=schema_text(f.type_name).encode()))
-            for f in FORWARDS}
+            for f in forwards}
         try:
             self.server = foxglove.start_server(name="lprf", host=host, port=port, server_listener=_Listener(self),
                                                 message_backlog_size=BACKLOG_MESSAGES)
@@ -190,7 +192,7 @@ def make_node(overrides: dict | None = None):
     import rclpy
     from rclpy.parameter import Parameter
     overrides = [Parameter(name, value=value) for name, value in (overrides or {}).items()]
-    node = rclpy.create_node(NODE_NAME, parameter_overrides=overrides)
+    node = rclpy.create_node(NODE_NAME, namespace=names.DEFAULT_NAMESPACE, parameter_overrides=overrides)
     try:
         LiveView(node)
     except LprfError:
@@ -209,7 +211,8 @@ def run_live_view(args) -> int:
     check_settings(args.host, args.port, args.max_image_rate)    # before ROS starts: a clear `lprf: error:`
     from lprf.node_main import run_nodes
     overrides = {"host": args.host, "port": args.port, "max_image_rate": float(args.max_image_rate)}
-    return run_nodes(lambda: [make_node(overrides)], "lprf live-view", threads=1, args=[])
+    ros_args = ["--ros-args", "-r", f"__ns:={names.namespace(args.namespace)}"]
+    return run_nodes(lambda: [make_node(overrides)], "lprf live-view", threads=1, args=ros_args)
 
 
 def register(sub):
@@ -222,6 +225,8 @@ def register(sub):
     view.add_argument("--max-image-rate", type=float, default=DEFAULT_MAX_IMAGE_RATE, metavar="HZ",
                       help="images forwarded per second and topic, the rest dropped "
                            f"(default {DEFAULT_MAX_IMAGE_RATE:g})")
+    view.add_argument("--namespace", default=names.DEFAULT_NAMESPACE,
+                      help=f"the node set's namespace (default {names.DEFAULT_NAMESPACE}; see lprf up --namespace)")
     view.set_defaults(handler=run_live_view)
 
 

@@ -25,7 +25,7 @@ def test_embedded_profiles_name_standard_parameter_files_and_real_executables(tm
         profile = load_profile(name, tmp_path / "run", tmp_path / "out")
         params = yaml.safe_load(profile.parameters.read_text())
         nodes = [spec for spec in profile.processes if not spec.helper]
-        assert {f"lprf_{spec.name}" for spec in nodes} == set(params)
+        assert {f"/**/lprf_{spec.name}" for spec in nodes} == set(params)
         assert all(set(v) == {"ros__parameters"} for v in params.values())
         for spec in nodes:
             package, executable = ros_package_and_executable(spec)
@@ -53,6 +53,29 @@ def test_bad_profiles_are_refused_with_the_reason(tmp_path, text, words):
     (tmp_path / "p.yaml").write_text(text)
     with pytest.raises(LprfError, match=re.escape(words)):
         load_profile(str(tmp_path / "p.yaml"), tmp_path, tmp_path)
+
+
+def test_a_parameter_file_keyed_by_a_bare_node_name_is_refused_with_the_fix(tmp_path):
+    """A bare key matches only a node in the root namespace: the nodes, in /lprf, would silently drop it."""
+    (tmp_path / "p.params.yaml").write_text("lprf_camera:\n  ros__parameters:\n    backend: sim\n")
+    (tmp_path / "p.yaml").write_text("parameters: p.params.yaml\nnodes: {camera: {module: lprf_camera.node}}\n")
+    with pytest.raises(LprfError, match=re.escape("write /**/lprf_camera (any namespace) instead")):
+        load_profile(str(tmp_path / "p.yaml"), tmp_path, tmp_path)
+
+
+@pytest.mark.parametrize("given, expected", [(None, "/lprf"), ("rig_a", "/rig_a"), ("/cell_2/rig_b/", "/cell_2/rig_b")])
+def test_every_node_of_a_profile_runs_in_the_namespace_given(tmp_path, given, expected):
+    profile = load_profile("sim", tmp_path / "run", tmp_path / "out", given)
+    for spec in profile.processes:
+        if not spec.helper:
+            ros_args = spec.argv[spec.argv.index("--ros-args") + 1:]
+            assert ros_args[:2] == ["-r", f"__ns:={expected}"], spec.argv
+
+
+@pytest.mark.parametrize("bad", ["2rig", "rig-a", "rig a", "/rig//a"])
+def test_a_namespace_that_is_no_ros_name_is_refused(tmp_path, bad):
+    with pytest.raises(LprfError, match="give a ROS name such as rig_a"):
+        load_profile("sim", tmp_path / "run", tmp_path / "out", bad)
 
 
 def seconds(stamp):
@@ -108,7 +131,7 @@ def test_the_sim_node_set_comes_up_survives_sigkill_and_stops_cleanly(ros_env, r
 
 
 def test_a_configuration_error_stops_the_set_with_the_nodes_message(ros_env, tmp_path):
-    (tmp_path / "p.params.yaml").write_text("lprf_camera:\n  ros__parameters:\n    backend: nonsense\n")
+    (tmp_path / "p.params.yaml").write_text("/**/lprf_camera:\n  ros__parameters:\n    backend: nonsense\n")
     (tmp_path / "p.yaml").write_text("parameters: p.params.yaml\nnodes:\n  camera: {module: lprf_camera.node}\n")
     result = subprocess.run([sys.executable, "-m", "lprf.cli", "up", str(tmp_path / "p.yaml"), "--run-dir",
                              str(tmp_path / "run"), "--output-dir", str(tmp_path / "out")], env=ros_env, cwd=ROOT,

@@ -13,7 +13,6 @@ import time
 from pathlib import Path
 
 import pytest
-import yaml
 
 from lprf.process_output import OutputLines
 
@@ -230,38 +229,6 @@ def test_the_image_rate_limit_passes_the_rate_on_average(fps, rate, seconds, exp
     assert abs(len(passed) - expected) <= 1, len(passed)
     # Never two in one slot's window: any two passed frames one interval apart or more, give or take a frame.
     assert all(b - a >= 1e9 / rate - 1e9 / fps for a, b in zip(passed, passed[1:]))
-
-
-def published_topics() -> set:
-    """Every topic a node of the project publishes, from the source (create_publisher and ActionServer)."""
-    topics = set()
-    for path in ROOT.glob("src/*/*/**/*.py"):
-        if "test" not in path.parts:
-            topics |= set(re.findall(r'create_publisher\(\s*\w+,\s*"([^"]+)"', path.read_text()))
-    return topics
-
-
-def rviz_displays(config):
-    for display in config["Visualization Manager"]["Displays"]:
-        yield display["Class"], display.get("Topic", {})
-
-
-def test_the_rviz_config_shows_topics_the_nodes_publish_in_the_table_frame():
-    from lprf_reconstruction.core import TABLE_FRAME
-    config = yaml.safe_load((ROOT / "src" / "lprf_bringup" / "config" / "lprf.rviz").read_text())
-    assert config["Visualization Manager"]["Global Options"]["Fixed Frame"] == TABLE_FRAME
-    displays = {topic["Value"]: (cls, topic) for cls, topic in rviz_displays(config) if topic}
-    published = published_topics()
-    assert {"/lprf/cloud", "/lprf/scan", "/lprf/image_raw"} <= published      # the search found the publishers
-    assert set(displays) <= published, set(displays) - published
-    assert displays["/lprf/cloud"][0] == displays["/lprf/scan"][0] == "rviz_default_plugins/PointCloud2"
-    assert displays["/lprf/image_raw"][0] == "rviz_default_plugins/Image"
-    assert "rviz_default_plugins/TF" in [cls for cls, _ in rviz_displays(config)]
-    # A reliable subscriber does not match the sensor-data (best effort) publishers; the scan is latched.
-    for topic in ("/lprf/cloud", "/lprf/image_raw"):
-        assert displays[topic][1]["Reliability Policy"] == "Best Effort", topic
-    assert displays["/lprf/scan"][1]["Durability Policy"] == "Transient Local"
-    assert '["config/lprf.rviz"]' in (ROOT / "src" / "lprf_bringup" / "setup.py").read_text()
 
 
 def test_a_profile_can_add_the_live_view_as_a_node(tmp_path):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from lprf import names
 from lprf.errors import LprfError
 
 
@@ -169,11 +170,11 @@ def run_session_to_bag(args):
                 raise LprfError(f"{folder}/manifest.yaml: table frame {frame.image} has no table_angle_deg")
             frames.append((step, folder, frame))
     with BagWriter(args.out, compression="zstd") as bag:
-        bag.add_topic("/lprf/calibration/collected", "lprf_interfaces/msg/CalibrationFrame")
+        bag.add_topic(names.absolute(names.CALIBRATION_COLLECTED), "lprf_interfaces/msg/CalibrationFrame")
         truth = next((folder / frame.truth for _, folder, frame in frames if frame.truth), None)
         if truth is not None:    # the simulator's ground truth (the rig's camera, laser plane and table pose)
-            bag.add_topic("/lprf/sim/truth", "std_msgs/msg/String")
-            bag.write("/lprf/sim/truth", serialize_message(String(data=truth.read_text())), int(round(args.start * 1e9)))
+            bag.add_topic(names.absolute(names.SIM_TRUTH), "std_msgs/msg/String")
+            bag.write(names.absolute(names.SIM_TRUTH), serialize_message(String(data=truth.read_text())), int(round(args.start * 1e9)))
         for i, (step, folder, frame) in enumerate(frames):
             t = args.start + i * args.interval
             stamp = stamp_from_seconds(t)
@@ -183,7 +184,7 @@ def run_session_to_bag(args):
                 msg.laser_off_image = image(folder, frame.laser_off, stamp)
             if step == "table":
                 msg.table_angle_valid, msg.table_angle = True, math.radians(frame.table_angle_deg)
-            bag.write("/lprf/calibration/collected", serialize_message(msg), int(round(t * 1e9)))
+            bag.write(names.absolute(names.CALIBRATION_COLLECTED), serialize_message(msg), int(round(t * 1e9)))
     counts = {step: sum(1 for s, _, _ in frames if s == step) for step in ("camera", "laser", "table")}
     print(f"wrote {len(frames)} calibration frame(s) ({counts['camera']} camera, {counts['laser']} laser, "
           f"{counts['table']} table) into {args.out}")

@@ -35,6 +35,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.srv import SetCameraInfo
 from std_srvs.srv import Trigger
 
+from lprf import names
 from lprf.actions import (
     RESEND_EVERY_S,
     RESEND_FOR_S,
@@ -60,7 +61,7 @@ SETTLED_DEG = 0.05   # a captured frame's table angle within this of where the t
 
 class CalibrationNode(Node):
     def __init__(self):
-        super().__init__("lprf_calibration")
+        super().__init__("lprf_calibration", namespace=names.DEFAULT_NAMESPACE)
         d = ParameterDescriptor
         self.declare_parameter("board_cols", 8, d(description="board squares along x (not inner corners)"))
         self.declare_parameter("board_rows", 7, d(description="board squares along y"))
@@ -89,20 +90,20 @@ class CalibrationNode(Node):
             self._apply(read_calibration(path))
         work = MutuallyExclusiveCallbackGroup()  # one calibration at a time
         clients = ReentrantCallbackGroup()
-        self.capture = self.create_client(Capture, "/lprf/camera/capture", callback_group=clients)
-        self.set_camera_info = self.create_client(SetCameraInfo, "/lprf/camera/set_camera_info", callback_group=clients)
-        self.rotate = ReliableActionClient(self, RotateTable, "/lprf/table/rotate", callback_group=clients)
-        self.create_service(CalibrateCamera, "/lprf/calibration/calibrate_camera", self._camera, callback_group=work)
-        self.create_service(CalibrateLaserPlane, "/lprf/calibration/calibrate_laser_plane", self._laser, callback_group=work)
-        self.create_service(CalibrateTableAxis, "/lprf/calibration/calibrate_table_axis", self._table, callback_group=work)
-        self.create_service(SaveCalibration, "/lprf/calibration/save", self._save, callback_group=work)
-        self.create_service(LoadCalibration, "/lprf/calibration/load", self._load, callback_group=work)
+        self.capture = self.create_client(Capture, names.CAMERA_CAPTURE, callback_group=clients)
+        self.set_camera_info = self.create_client(SetCameraInfo, names.CAMERA_SET_CAMERA_INFO, callback_group=clients)
+        self.rotate = ReliableActionClient(self, RotateTable, names.TABLE_ROTATE, callback_group=clients)
+        self.create_service(CalibrateCamera, names.CALIBRATE_CAMERA, self._camera, callback_group=work)
+        self.create_service(CalibrateLaserPlane, names.CALIBRATE_LASER_PLANE, self._laser, callback_group=work)
+        self.create_service(CalibrateTableAxis, names.CALIBRATE_TABLE_AXIS, self._table, callback_group=work)
+        self.create_service(SaveCalibration, names.SAVE_CALIBRATION, self._save, callback_group=work)
+        self.create_service(LoadCalibration, names.LOAD_CALIBRATION, self._load, callback_group=work)
         # Keep all: a frame waits while a calibration or an earlier frame's board search runs, and none is dropped.
         every = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
-        self.collected_pub = self.create_publisher(CalibrationFrame, "/lprf/calibration/collected", every)
-        self.create_subscription(CalibrationFrame, "/lprf/calibration/frame", self._on_frame, every, callback_group=work)
+        self.collected_pub = self.create_publisher(CalibrationFrame, names.CALIBRATION_COLLECTED, every)
+        self.create_subscription(CalibrationFrame, names.CALIBRATION_FRAME, self._on_frame, every, callback_group=work)
         for step in STEP_FOLDERS:
-            self.create_service(Trigger, f"/lprf/calibration/collect_{step}",
+            self.create_service(Trigger, names.collect_service(step),
                                 lambda req, res, step=step: self._collect(step, res), callback_group=work)
 
     # ---- helpers --------------------------------------------------------------------------------------
@@ -375,9 +376,7 @@ class CalibrationNode(Node):
 
     def _store(self, step, reply, folder: Path | None = None) -> str:
         """Stores a Capture reply or a CalibrationFrame (the same fields) and publishes it as collected."""
-        import cv2
-
-        from lprf.fileio import write_bytes
+        from lprf.fileio import write_png
         folder = folder or Path(self.get_parameter("session_dir").value) / step
         folder.mkdir(parents=True, exist_ok=True)
         board = self._parameter_board()
@@ -386,12 +385,8 @@ class CalibrationNode(Node):
         frame = ManifestFrame(image=f"{stem}.png", laser=step == "laser")
         image = image_array(reply.image)
         for name, img in ((frame.image, image), (f"{stem}_off.png", image_array(reply.laser_off_image) if step == "laser" else None)):
-            if img is None:
-                continue
-            # PNGs hold colour in OpenCV's BGR order; the folder reader turns it back into RGB.
-            if img.ndim == 3 and reply.image.encoding == "rgb8":
-                img = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
-            write_bytes(folder / name, cv2.imencode(".png", img)[1].tobytes())
+            if img is not None:
+                write_png(folder / name, img, rgb=reply.image.encoding == "rgb8")
         if step == "laser":
             frame.laser_off = f"{stem}_off.png"
         if step == "table":

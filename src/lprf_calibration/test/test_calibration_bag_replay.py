@@ -74,7 +74,7 @@ def test_replayed_calibration_session_calibrates_within_expectations(processes, 
     # The joint refinement after the table step changed the camera model: compare the node's final result.
     from rcl_interfaces.srv import GetParameters
     names = ["result.fx", "result.laser_plane", "result.axis_point", "result.axis_direction"]
-    values = call(ros_node, GetParameters, "/lprf_calibration/get_parameters", GetParameters.Request(names=names)).values
+    values = call(ros_node, GetParameters, "/lprf/lprf_calibration/get_parameters", GetParameters.Request(names=names)).values
     fx = values[0].double_value
     normal, point, direction = (np.array(v.double_array_value) for v in values[1:])
     normal = normal[:3]

@@ -46,7 +46,7 @@ def test_services_calibrate_save_and_load(session, processes, ros_node, tmp_path
     a = np.array([axis.axis_direction.x, axis.axis_direction.y, axis.axis_direction.z])
     assert geo.angle_between_deg(a, np.array(truth(session / "table")["table_axis"]["direction"])) < 0.05
     from rcl_interfaces.srv import GetParameters
-    params = call(ros_node, GetParameters, "/lprf_calibration/get_parameters",
+    params = call(ros_node, GetParameters, "/lprf/lprf_calibration/get_parameters",
                   GetParameters.Request(names=["result.fx", "result.axis_direction"])).values
     assert abs(params[0].double_value / k_true[0, 0] - 1) < 0.001
     assert geo.angle_between_deg(np.array(params[1].double_array_value),

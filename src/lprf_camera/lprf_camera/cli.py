@@ -3,9 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import cv2
-
-from lprf.errors import LprfError
+from lprf import names
 
 
 def register(sub):
@@ -28,28 +26,25 @@ def run_folder_to_bag(args):
     from std_msgs.msg import String
 
     from lprf.bag import BagWriter
+    from lprf.fileio import read_image
     from lprf.manifest import read_manifest
     from lprf.ros_convert import camera_info_msg, image_msg, stamp_from_seconds
 
     folder = Path(args.folder)
     manifest = read_manifest(folder)
     with BagWriter(args.out, compression=args.compression) as bag:
-        bag.add_topic("/lprf/image_raw", "sensor_msgs/msg/Image")
-        bag.add_topic("/lprf/camera_info", "sensor_msgs/msg/CameraInfo")
+        bag.add_topic(names.absolute(names.IMAGE_RAW), "sensor_msgs/msg/Image")
+        bag.add_topic(names.absolute(names.CAMERA_INFO), "sensor_msgs/msg/CameraInfo")
         for i, frame in enumerate(manifest.frames):
-            image = cv2.imread(str(folder / frame.image), cv2.IMREAD_UNCHANGED)
-            if image is None:
-                raise LprfError(f"{folder / frame.image} is not a readable image")
+            image = read_image(folder / frame.image)
             encoding = "mono8" if image.ndim == 2 else "rgb8"
-            if image.ndim == 3:
-                image = cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
             t = args.start + (frame.stamp if frame.stamp is not None else i / 14.0)
             stamp = stamp_from_seconds(t)
             ns = int(round(t * 1e9))
-            bag.write("/lprf/image_raw", serialize_message(image_msg(image, encoding, stamp)), ns)
+            bag.write(names.absolute(names.IMAGE_RAW), serialize_message(image_msg(image, encoding, stamp)), ns)
             if frame.truth:
                 truth = json.loads((folder / frame.truth).read_text())
-                bag.write("/lprf/camera_info", serialize_message(camera_info_msg(truth["camera"], stamp)), ns)
-                bag.add_topic("/lprf/sim/truth", "std_msgs/msg/String")
-                bag.write("/lprf/sim/truth", serialize_message(String(data=json.dumps(truth))), ns)
+                bag.write(names.absolute(names.CAMERA_INFO), serialize_message(camera_info_msg(truth["camera"], stamp)), ns)
+                bag.add_topic(names.absolute(names.SIM_TRUTH), "std_msgs/msg/String")
+                bag.write(names.absolute(names.SIM_TRUTH), serialize_message(String(data=json.dumps(truth))), ns)
     print(f"wrote {bag.message_count} message(s) from {len(manifest.frames)} frame(s) into {args.out}")

@@ -19,10 +19,11 @@ from sensor_msgs.srv import SetCameraInfo
 from std_msgs.msg import Header
 from std_srvs.srv import SetBool
 
+from lprf import names
 from lprf.camera_yaml import read_camera_yaml
 from lprf.errors import LprfError
 from lprf.node_main import run_node
-from lprf.ros_convert import ENCODINGS, OPTICAL_FRAME, camera_info_dict, camera_info_msg, image_msg, stamp_from_seconds
+from lprf.ros_convert import ENCODINGS, camera_info_dict, camera_info_msg, image_msg, stamp_from_seconds
 
 from .backends import (
     BACKENDS,
@@ -69,7 +70,7 @@ CAPTURE_TIMEOUT_S = 5.0
 
 class CameraNode(Node):
     def __init__(self):
-        super().__init__("lprf_camera")
+        super().__init__("lprf_camera", namespace=names.DEFAULT_NAMESPACE)
         d = ParameterDescriptor
         self.declare_parameter("backend", "sim", d(description=f"image source: {', '.join(BACKENDS)}"))
         self.declare_parameter("device", "0", d(description="opencv: index, path, file or URL; pylon: serial (empty: first)"))
@@ -84,7 +85,8 @@ class CameraNode(Node):
         self.declare_parameter("roi", [0, 0, 0, 0], d(description="[x, y, width, height]; width 0: the whole sensor"))
         self.declare_parameter("pixel_format", "mono8", d(description=f"one of {', '.join(PIXEL_FORMATS)}"))
         self.declare_parameter("laser_channel", False, d(description="publish a colour camera's red channel as mono8"))
-        self.declare_parameter("frame_id", OPTICAL_FRAME, d(description="frame of the images"))
+        self.declare_parameter("frame_id", names.frame_id(names.CAMERA_OPTICAL_FRAME, self.get_namespace()),
+                               d(description="frame of the images (default: the optical frame in the node's namespace)"))
         self.declare_parameter("qos_depth", 5, d(description="sensor-data QoS depth",
                                integer_range=[IntegerRange(from_value=1, to_value=1000, step=1)]))
         self.declare_parameter("calibration_file", "", d(description="camera_calibration_parsers YAML; empty: uncalibrated"))
@@ -111,9 +113,9 @@ class CameraNode(Node):
         depth = self.get_parameter("qos_depth").value
         qos = QoSProfile(history=qos_profile_sensor_data.history, depth=depth,
                          reliability=qos_profile_sensor_data.reliability, durability=qos_profile_sensor_data.durability)
-        self.image_pub = self.create_publisher(Image, "/lprf/image_raw", qos)
-        self.info_pub = self.create_publisher(CameraInfo, "/lprf/camera_info", qos)
-        self.laser_off_pub = self.create_publisher(Image, "/lprf/image_laser_off", qos)
+        self.image_pub = self.create_publisher(Image, names.IMAGE_RAW, qos)
+        self.info_pub = self.create_publisher(CameraInfo, names.CAMERA_INFO, qos)
+        self.laser_off_pub = self.create_publisher(Image, names.IMAGE_LASER_OFF, qos)
         self.laser_off_every = self.get_parameter("laser_off_every").value
         self._since_laser_off = 0
         self._laser_lock = threading.Lock()    # a capture or a strobe switches the laser, not both at once
@@ -122,11 +124,11 @@ class CameraNode(Node):
         self.frame_consumer = self.laser_off_consumer = None
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         group = ReentrantCallbackGroup()
-        self.create_service(Capture, "/lprf/camera/capture", self._capture, callback_group=group)
-        self.create_service(SetBool, "/lprf/camera/set_laser", self._set_laser, callback_group=group)
+        self.create_service(Capture, names.CAMERA_CAPTURE, self._capture, callback_group=group)
+        self.create_service(SetBool, names.CAMERA_SET_LASER, self._set_laser, callback_group=group)
         # camera_info_manager's convention: calibration tools push a new model to the running camera.
-        self.create_service(SetCameraInfo, "/lprf/camera/set_camera_info", self._set_camera_info, callback_group=group)
-        self.create_subscription(TableState, "/lprf/table/state", self._on_table_state, 10,
+        self.create_service(SetCameraInfo, names.CAMERA_SET_CAMERA_INFO, self._set_camera_info, callback_group=group)
+        self.create_subscription(TableState, names.TABLE_STATE, self._on_table_state, 10,
                                  callback_group=group)
         self.create_timer(1.0, self._publish_diagnostics, callback_group=group)
 

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lprf import names
 from lprf.errors import LprfError
 
 
@@ -66,7 +67,7 @@ def run_reconstruct(args):
     from lprf_tracker import TrackerConfig, detect
     from lprf_tracker.core import roi_from_region
 
-    from .core import CAMERA_FRAME, TABLE_FRAME, Model, check_image_size, cloud_array, to_table, triangulate
+    from .core import Model, check_image_size, cloud_array, to_table, triangulate
     from .ply import write_scan
     from .scan import Filters, ScanCloud, merge_double_coverage
 
@@ -96,7 +97,7 @@ def run_reconstruct(args):
     if args.merge_mm < 0:
         raise LprfError("--merge-mm takes a distance in mm >= 0")
     started = time.perf_counter()
-    cloud = ScanCloud(TABLE_FRAME if args.frame == "table" else CAMERA_FRAME)
+    cloud = ScanCloud(names.TABLE_FRAME if args.frame == "table" else names.CAMERA_OPTICAL_FRAME)
     for frame in manifest.frames:
         image = read_image(folder / frame.image)
         check_image_size(model, image.shape[1], image.shape[0])

@@ -14,9 +14,6 @@ from lprf import geometry as geo
 from lprf.errors import LprfError
 from lprf_calibration.calibration_file import Calibration
 
-TABLE_FRAME = "lprf_table"
-CAMERA_FRAME = "lprf_camera_optical_frame"
-
 
 class ReconstructionError(LprfError):
     pass

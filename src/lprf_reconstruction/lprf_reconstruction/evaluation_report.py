@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lprf import names
 from lprf.fileio import write_bytes, write_text
 from lprf.pictures import cloud_picture, png_bytes, pyplot
 
@@ -219,7 +220,7 @@ def _in_calibrated_region(scan_path, cloud, points, calibration) -> tuple:
     each point goes back to the camera frame at its cut's table angle and through the camera model."""
     from lprf_calibration.steps import in_calibrated_region
 
-    from .core import CAMERA_FRAME, TABLE_FRAME, Model, image_points, table_to_camera
+    from .core import Model, image_points, table_to_camera
     from .ply import read_scan_metadata
 
     if calibration is None:
@@ -230,9 +231,9 @@ def _in_calibrated_region(scan_path, cloud, points, calibration) -> tuple:
     metadata = read_scan_metadata(scan_path)
     frame = metadata.get("frame_id")
     model = Model.from_calibration(calibration, float(metadata.get("board_thickness_mm", 0.0)))
-    if frame == CAMERA_FRAME:
+    if names.is_frame(frame, names.CAMERA_OPTICAL_FRAME):
         camera = points
-    elif frame == TABLE_FRAME and model.has_table and "angle" in cloud:
+    elif names.is_frame(frame, names.TABLE_FRAME) and model.has_table and "angle" in cloud:
         camera = np.empty_like(points)
         angles = cloud["angle"]
         for angle in np.unique(angles):
@@ -240,7 +241,7 @@ def _in_calibrated_region(scan_path, cloud, points, calibration) -> tuple:
             camera[at] = table_to_camera(model, points[at], float(angle))
     else:
         return None, (f"the scan's frame ({frame or 'not recorded beside it'}) and fields do not say where each "
-                      f"point was seen: crop needs a {CAMERA_FRAME} scan, or a {TABLE_FRAME} scan with an angle "
+                      f"point was seen: crop needs a {names.CAMERA_OPTICAL_FRAME} scan, or a {names.TABLE_FRAME} scan with an angle "
                       "field and a calibration with the table axis.")
     return in_calibrated_region(image_points(model, camera), region), None
 

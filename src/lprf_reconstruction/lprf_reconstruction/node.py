@@ -26,6 +26,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profi
 from sensor_msgs.msg import PointCloud2, PointField
 from std_srvs.srv import SetBool
 
+from lprf import names
 from lprf.actions import (
     RESEND_FOR_S,
     ActionServerWatch,
@@ -42,9 +43,7 @@ from lprf.ros_convert import seconds_from_stamp
 from lprf_calibration.calibration_file import read_calibration
 
 from .core import (
-    CAMERA_FRAME,
     CLOUD_DTYPE,
-    TABLE_FRAME,
     Model,
     ReconstructionError,
     angle_at,
@@ -90,7 +89,7 @@ class ScanAborted(Exception):
 
 class ReconstructionNode(Node):
     def __init__(self):
-        super().__init__("lprf_reconstruction")
+        super().__init__("lprf_reconstruction", namespace=names.DEFAULT_NAMESPACE)
         d = ParameterDescriptor
         self.declare_parameter("calibration_file", "", d(
             description="lprf calibration YAML (laser plane; table axis for the table frame and scans); may be set "
@@ -123,7 +122,9 @@ class ReconstructionNode(Node):
         self.frame = value("frame").value
         if self.frame not in FRAMES:
             raise LprfError(f"frame '{self.frame}': use one of {', '.join(FRAMES)}")
-        self.frame_id = {"camera": CAMERA_FRAME, "table": TABLE_FRAME}.get(self.frame, value("output_frame_id").value)
+        self.table_frame = names.frame_id(names.TABLE_FRAME, self.get_namespace())
+        self.frame_id = {"camera": names.frame_id(names.CAMERA_OPTICAL_FRAME, self.get_namespace()),
+                         "table": self.table_frame}.get(self.frame, value("output_frame_id").value)
         rotation, translation = value("output_rotation").value, value("output_translation").value
         if len(rotation) != 4 or np.linalg.norm(rotation) < 1e-9 or len(translation) != 3:
             raise LprfError("output_rotation needs a quaternion [x, y, z, w] and output_translation [x, y, z]")
@@ -150,29 +151,29 @@ class ReconstructionNode(Node):
         self._scan_running = False
         self._scan_start_lock = threading.Lock()
 
-        self.cloud_pub = self.create_publisher(PointCloud2, "/lprf/cloud", qos_profile_sensor_data)
+        self.cloud_pub = self.create_publisher(PointCloud2, names.CLOUD, qos_profile_sensor_data)
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
-        self.scan_pub = self.create_publisher(PointCloud2, "/lprf/scan", latched)
+        self.scan_pub = self.create_publisher(PointCloud2, names.SCAN_CLOUD, latched)
         # The stream (lines and table states in, clouds out) runs at the frame rate on a node of its own,
         # spun by a single-threaded executor in a thread of its own: rclpy's multi-threaded executor, which
         # the scan action and the services need, costs several times more per message (measured: 300
         # lines/s gave 100 clouds/s through it).
-        self.stream = rclpy.create_node("lprf_reconstruction_stream", context=self.context,
+        self.stream = rclpy.create_node("lprf_reconstruction_stream", namespace=self.get_namespace(), context=self.context,
                                         start_parameter_services=False)
-        self.stream.create_subscription(LaserLine, "/lprf/laser_line", self._on_line, 50)
-        self.stream.create_subscription(TableState, "/lprf/table/state", self._on_state, 50)
+        self.stream.create_subscription(LaserLine, names.LASER_LINE, self._on_line, 50)
+        self.stream.create_subscription(TableState, names.TABLE_STATE, self._on_state, 50)
         self._stream_executor = SingleThreadedExecutor(context=self.context)
         self._stream_executor.add_node(self.stream)
         self._stream_thread = threading.Thread(target=self._spin_stream, name="reconstruction-stream", daemon=True)
         self._stream_thread.start()
         clients = ReentrantCallbackGroup()
-        self.rotate = ReliableActionClient(self, RotateTable, "/lprf/table/rotate", callback_group=clients)
-        self.set_laser = self.create_client(SetBool, "/lprf/camera/set_laser", callback_group=clients)
+        self.rotate = ReliableActionClient(self, RotateTable, names.TABLE_ROTATE, callback_group=clients)
+        self.set_laser = self.create_client(SetBool, names.CAMERA_SET_LASER, callback_group=clients)
         # Reentrant: a second goal runs at once and is refused with the reason, instead of queueing silently.
-        ReliableActionServer(self, Scan, "/lprf/scan", self._execute_scan, callback_group=ReentrantCallbackGroup(),
+        ReliableActionServer(self, Scan, names.SCAN, self._execute_scan, callback_group=ReentrantCallbackGroup(),
                      cancel_callback=lambda _: CancelResponse.ACCEPT)
-        self.create_service(SaveScan, "/lprf/save_scan", self._save_scan, callback_group=clients)
-        self.create_service(Evaluate, "/lprf/evaluate", self._evaluate, callback_group=MutuallyExclusiveCallbackGroup())
+        self.create_service(SaveScan, names.SAVE_SCAN, self._save_scan, callback_group=clients)
+        self.create_service(Evaluate, names.EVALUATE, self._evaluate, callback_group=MutuallyExclusiveCallbackGroup())
         self._recover_interrupted_scans()
 
     def _spin_stream(self):
@@ -297,7 +298,7 @@ class ReconstructionNode(Node):
                 handle.abort()
                 return result
             self._scan_running = True
-        self.scan, self.scan_partial = ScanCloud(TABLE_FRAME), False
+        self.scan, self.scan_partial = ScanCloud(self.table_frame), False
         self.scan_settings = {"mode": "step" if goal.mode == Scan.Goal.STEP else "continuous",
                               "start_deg": math.degrees(goal.start_angle), "end_deg": math.degrees(goal.end_angle),
                               "step_deg": math.degrees(goal.step), "speed_deg_s": math.degrees(goal.speed),
@@ -391,7 +392,7 @@ class ReconstructionNode(Node):
         """Turns the table to `angle` (rad, absolute); returns the encoder's final angle. A cancel stops the
         table; a table fault aborts the scan with the table's reason."""
         goal = RotateTable.Goal(mode=RotateTable.Goal.ABSOLUTE, angle=float(angle), speed=float(speed))
-        server = ActionServerWatch(self, "/lprf/table/rotate")
+        server = ActionServerWatch(self, names.TABLE_ROTATE)
         with repeats_end_on_failure(self.rotate.send_goal_async(goal, feedback_callback=on_feedback)) as answer:
             table = self._wait(answer, RESEND_FOR_S, "the table", handle, server)
         if not table.accepted:
@@ -528,7 +529,7 @@ class ReconstructionNode(Node):
 
     def _finish_scan(self, output_path):
         path, records, merged = self._write_scan(output_path, self.scan_partial)
-        self.scan_pub.publish(cloud_msg(records, self.get_clock().now().to_msg(), TABLE_FRAME))
+        self.scan_pub.publish(cloud_msg(records, self.get_clock().now().to_msg(), self.table_frame))
         return path, len(records), merged
 
     def _save_scan(self, request, response):

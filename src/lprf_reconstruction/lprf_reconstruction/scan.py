@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from lprf import names
+
 from .core import CLOUD_DTYPE, ReconstructionError, in_scan_volume, off_table_top
 
 MAX_STEPS = 100_000
@@ -159,7 +161,7 @@ def recover_journal(path) -> tuple:
         settings = json.loads(line)
     except ValueError:
         raise ReconstructionError(f"{path} is not a scan journal") from None
-    cloud = ScanCloud(settings.get("frame_id", "lprf_table"))
+    cloud = ScanCloud(settings.get("frame_id", names.TABLE_FRAME))
     if "started" in settings:
         cloud.started = datetime.datetime.fromisoformat(settings["started"])
     offset = 0

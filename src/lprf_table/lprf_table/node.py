@@ -19,6 +19,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
+from lprf import names
 from lprf.actions import ReliableActionServer
 from lprf.node_main import run_node
 
@@ -35,7 +36,7 @@ def _float(node, name, default, lo, hi, text):
 
 class TableNode(Node):
     def __init__(self):
-        super().__init__("lprf_table")
+        super().__init__("lprf_table", namespace=names.DEFAULT_NAMESPACE)
         p = self.declare_parameter
         self.port = p("port", "sim", ParameterDescriptor(
             description="serial device of the controller (e.g. /dev/ttyACM0); 'sim' starts the built-in MARS 8 simulator")).value
@@ -78,14 +79,14 @@ class TableNode(Node):
         self._motion_lock = threading.Lock()
         self._connect_lock = threading.Lock()
 
-        self.state_pub = self.create_publisher(TableState, "/lprf/table/state", 10)
-        self.joint_pub = self.create_publisher(JointState, "/lprf/table/joint_states", 10)
+        self.state_pub = self.create_publisher(TableState, names.TABLE_STATE, 10)
+        self.joint_pub = self.create_publisher(JointState, names.TABLE_JOINT_STATES, 10)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(1.0, self._publish_diagnostics, callback_group=MutuallyExclusiveCallbackGroup())
         work = ReentrantCallbackGroup()
-        self.create_service(Trigger, "/lprf/table/home", self._home, callback_group=work)
-        self.create_service(Trigger, "/lprf/table/stop", self._stop, callback_group=work)
-        self.action = ReliableActionServer(self, RotateTable, "/lprf/table/rotate", self._execute,
+        self.create_service(Trigger, names.TABLE_HOME, self._home, callback_group=work)
+        self.create_service(Trigger, names.TABLE_STOP, self._stop, callback_group=work)
+        self.action = ReliableActionServer(self, RotateTable, names.TABLE_ROTATE, self._execute,
                                    cancel_callback=lambda _: CancelResponse.ACCEPT, callback_group=work)
         self._try_connect()
         # The state is polled by a thread of its own on a fixed schedule: executor timers drift under load.
@@ -160,7 +161,7 @@ class TableNode(Node):
     def _publish_state(self):
         stamp = self.get_clock().now().to_msg()
         self.state.header.stamp = stamp
-        self.state.header.frame_id = "lprf_table"
+        self.state.header.frame_id = names.frame_id(names.TABLE_FRAME, self.get_namespace())
         self.state_pub.publish(self.state)
         joint = JointState(name=["lprf_table_joint"], position=[self.state.angle], velocity=[self.state.velocity])
         joint.header.stamp = stamp

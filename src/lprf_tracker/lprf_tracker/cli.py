@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from lprf import names
 from lprf.errors import LprfError
 
 
@@ -34,7 +35,7 @@ def run_lines_from_folder(args):
     from lprf.bag import BagWriter
     from lprf.fileio import read_image
     from lprf.manifest import read_manifest
-    from lprf.ros_convert import OPTICAL_FRAME, stamp_from_seconds
+    from lprf.ros_convert import stamp_from_seconds
 
     from .core import TrackerConfig, detect
     from .node import line_msg
@@ -45,8 +46,8 @@ def run_lines_from_folder(args):
     if any(f.table_angle_deg is None for f in manifest.frames):
         raise LprfError(f"{folder}/manifest.yaml: every frame needs table_angle_deg for the table's state")
     with BagWriter(args.out, compression="zstd") as bag:
-        bag.add_topic("/lprf/laser_line", "lprf_interfaces/msg/LaserLine")
-        bag.add_topic("/lprf/table/state", "lprf_interfaces/msg/TableState")
+        bag.add_topic(names.absolute(names.LASER_LINE), "lprf_interfaces/msg/LaserLine")
+        bag.add_topic(names.absolute(names.TABLE_STATE), "lprf_interfaces/msg/TableState")
         for i, frame in enumerate(manifest.frames):
             image = read_image(folder / frame.image)
             if i == 0:
@@ -58,18 +59,18 @@ def run_lines_from_folder(args):
             def state(dt):
                 """The table at rest at the frame's angle around its exposure, as in a step scan."""
                 msg = TableState(angle=angle, velocity=0.0, target=angle, homed=True)
-                msg.header = Header(stamp=stamp_from_seconds(t + dt), frame_id="lprf_table")
-                bag.write("/lprf/table/state", serialize_message(msg), ns + int(round(dt * 1e9)))
+                msg.header = Header(stamp=stamp_from_seconds(t + dt), frame_id=names.TABLE_FRAME)
+                bag.write(names.absolute(names.TABLE_STATE), serialize_message(msg), ns + int(round(dt * 1e9)))
 
             state(-0.02)
             state(0.0)
             points = detect(image, config, laser_off=off).found()
-            header = Header(stamp=stamp_from_seconds(t), frame_id=OPTICAL_FRAME)
+            header = Header(stamp=stamp_from_seconds(t), frame_id=names.CAMERA_OPTICAL_FRAME)
             line = line_msg(points, header, (image.shape[1], image.shape[0]), config.scan, i + 1, None, angle, off is not None)
-            bag.write("/lprf/laser_line", serialize_message(line), ns)
+            bag.write(names.absolute(names.LASER_LINE), serialize_message(line), ns)
             if frame.truth:
-                bag.add_topic("/lprf/sim/truth", "std_msgs/msg/String")
+                bag.add_topic(names.absolute(names.SIM_TRUTH), "std_msgs/msg/String")
                 truth = json.loads((folder / frame.truth).read_text())
-                bag.write("/lprf/sim/truth", serialize_message(String(data=json.dumps(truth))), ns)
+                bag.write(names.absolute(names.SIM_TRUTH), serialize_message(String(data=json.dumps(truth))), ns)
             state(0.02)
     print(f"wrote {bag.message_count} message(s) from {len(manifest.frames)} frame(s) into {args.out}")

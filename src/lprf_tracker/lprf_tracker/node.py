@@ -15,6 +15,7 @@ from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
 
+from lprf import names
 from lprf.camera_yaml import read_camera_yaml
 from lprf.errors import LprfError
 from lprf.node_main import run_node
@@ -28,7 +29,7 @@ PARAMETERS = ("scan", "window", "min_peak", "min_snr", "saturation", "reflection
 
 class TrackerNode(Node):
     def __init__(self, subscribe_images: bool = True):
-        super().__init__("lprf_tracker")
+        super().__init__("lprf_tracker", namespace=names.DEFAULT_NAMESPACE)
         d = TrackerConfig()
         self.declare_parameter("scan", d.scan, ParameterDescriptor(description="rows (line runs vertically) or columns"))
         self.declare_parameter("window", d.window, ParameterDescriptor(
@@ -66,15 +67,15 @@ class TrackerNode(Node):
         self.tuning = None         # what the last frame's fit used (lprf_tracker.core.Tuning)
         self.points = 0            # in the last line
         # Lines are small and every one is a cut of the scan: reliable (best-effort subscribers match too).
-        self.line_pub = self.create_publisher(LaserLine, "/lprf/laser_line", 50)
-        self.debug_pub = self.create_publisher(Image, "/lprf/tracker/debug_image", qos_profile_sensor_data)
+        self.line_pub = self.create_publisher(LaserLine, names.LASER_LINE, 50)
+        self.debug_pub = self.create_publisher(Image, names.TRACKER_DEBUG_IMAGE, qos_profile_sensor_data)
         # Composed with the camera, images and the camera model come by hand, not over DDS: a CameraInfo per
         # frame through the executor cost more than the tracking (648x486 at 300 fps fell to 7 fps).
         if subscribe_images:
-            self.create_subscription(Image, "/lprf/image_raw", self._on_image, qos_profile_sensor_data)
-            self.create_subscription(Image, "/lprf/image_laser_off", self._on_laser_off, qos_profile_sensor_data)
-            self.create_subscription(CameraInfo, "/lprf/camera_info", self._on_info, qos_profile_sensor_data)
-        self.create_subscription(TableState, "/lprf/table/state", self._on_table, 10)
+            self.create_subscription(Image, names.IMAGE_RAW, self._on_image, qos_profile_sensor_data)
+            self.create_subscription(Image, names.IMAGE_LASER_OFF, self._on_laser_off, qos_profile_sensor_data)
+            self.create_subscription(CameraInfo, names.CAMERA_INFO, self._on_info, qos_profile_sensor_data)
+        self.create_subscription(TableState, names.TABLE_STATE, self._on_table, 10)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(1.0, self._publish_diagnostics)
 

@@ -78,7 +78,7 @@ def test_replayed_bag_lines_match_the_ground_truth(processes, ros_node, undistor
 
 def test_live_parameters_are_checked(processes, ros_node):
     processes.start("-m", "lprf_tracker.node")
-    client = ros_node.create_client(SetParameters, "/lprf_tracker/set_parameters")
+    client = ros_node.create_client(SetParameters, "/lprf/lprf_tracker/set_parameters")
     assert client.wait_for_service(timeout_sec=30)
 
     def set_parameter(name, value):
