@@ -10,10 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "lprf_reconstruction" / "test"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "lprf_inspection" / "test"))
 from test_evaluation import sample_artifact  # noqa: E402
 
-from lprf_reconstruction.evaluation import Artifact, evaluate_artifact, least_squares_plane  # noqa: E402
+from lprf_inspection.evaluation import Artifact, evaluate_artifact, least_squares_plane  # noqa: E402
 
 
 def main():

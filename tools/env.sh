@@ -24,7 +24,7 @@ export FASTRTPS_DEFAULT_PROFILES_FILE="${FASTRTPS_DEFAULT_PROFILES_FILE:-$LPRF_R
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 # The Python packages run from their sources; the interfaces from the colcon install space.
 _lprf_py="$_lprf_ifaces/lib/python3.11/site-packages"
-for _p in lprf lprf_sim lprf_bringup lprf_camera lprf_table lprf_tracker lprf_calibration lprf_reconstruction; do
+for _p in lprf lprf_sim lprf_bringup lprf_camera lprf_table lprf_tracker lprf_calibration lprf_reconstruction lprf_inspection; do
   _lprf_py="$_lprf_py:$LPRF_ROOT/src/$_p"
 done
 case ":${PYTHONPATH:-}:" in

@@ -3,7 +3,7 @@
 <package format="3">
   <name>lprf_reconstruction</name>
   <version>0.1.0</version>
-  <description>Triangulated cuts on /lprf/cloud, 360-degree scans, export and precision evaluation.</description>
+  <description>Triangulated cuts on /lprf/cloud, 360-degree scans and export.</description>
   <maintainer email="lprf@example.org">lprf developers</maintainer>
   <license>Apache-2.0</license>
 
@@ -14,16 +14,16 @@
   <exec_depend>lprf_interfaces</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>lprf_sim</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>std_srvs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
   <test_depend>std_msgs</test_depend>
+  <test_depend>lprf_sim</test_depend>
+  <test_depend>python3-yaml</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

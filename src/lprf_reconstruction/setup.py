@@ -15,7 +15,7 @@ setup(
     zip_safe=True,
     maintainer="lprf developers",
     maintainer_email="lprf@example.org",
-    description="Triangulated cuts on /lprf/cloud, 360-degree scans, export and precision evaluation.",
+    description="Triangulated cuts on /lprf/cloud, 360-degree scans and export.",
     license="Apache-2.0",
     entry_points={"console_scripts": ["reconstruction_node = lprf_reconstruction.node:main"]},
 )

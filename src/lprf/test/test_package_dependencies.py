@@ -171,4 +171,5 @@ def test_the_checker_sees_unneeded_declarations_and_cycles(tmp_path):
     assert cycles({"a": ["b"], "b": ["c"], "c": ["a"], "d": ["a"]}) == ["a -> b -> c -> a", "b -> c -> a -> b",
                                                                           "c -> a -> b -> c"]
     assert cycles({"a": ["b"], "b": [], "c": ["a", "b"]}) == []
-    assert {"lprf_camera", "lprf_table", "lprf_tracker", "lprf_calibration", "lprf_reconstruction"} <= started_by_profiles()
+    assert {"lprf_camera", "lprf_table", "lprf_tracker", "lprf_calibration", "lprf_reconstruction",
+            "lprf_inspection"} <= started_by_profiles()

@@ -11,7 +11,7 @@ from lprf import names
 from lprf_calibration.node import STEP_FOLDERS
 
 ROOT = Path(__file__).resolve().parents[3]
-NODES = ("camera", "table", "tracker", "calibration", "reconstruction")
+NODES = ("camera", "table", "tracker", "calibration", "reconstruction", "inspection")
 # The call, the role it gives its node, and where its name is among the arguments.
 CALLS = {"create_publisher": ("publishes", 1), "create_subscription": ("subscribes", 1),
          "create_service": ("serves", 1), "ReliableActionServer": ("serves", 2),

@@ -16,7 +16,7 @@ def test_python_packages_build_with_plain_colcon(tmp_path):
     assert result.returncode == 0, result.stdout + result.stderr
     install = tmp_path / "install"
     for pkg in ("lprf", "lprf_sim", "lprf_bringup", "lprf_camera", "lprf_table", "lprf_tracker", "lprf_calibration",
-                "lprf_reconstruction"):
+                "lprf_reconstruction", "lprf_inspection"):
         assert (install / pkg / "share/ament_index/resource_index/packages" / pkg).is_file()
     assert (install / "lprf/lib/lprf/lprf").is_file()
     assert (install / "lprf_sim/lib/python3.11/site-packages/lprf_sim/render.py").is_file()

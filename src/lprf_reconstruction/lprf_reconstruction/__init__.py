@@ -1,1 +1,1 @@
-"""Triangulation, scans, export and precision evaluation."""
+"""Triangulation, scans and export."""

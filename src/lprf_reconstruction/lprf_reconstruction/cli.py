@@ -38,21 +38,6 @@ def register(sub):
                      help="table frame: merge the double coverage (a point seen again from the other half-turn "
                           "within this distance is averaged into the first, not kept twice); 0: off")
     rec.set_defaults(handler=run_reconstruct)
-    ev = sub.add_parser("evaluate", help="precision evaluation of a scan: plane, cube or ballbar",
-                        description="Fits the artifact automatically and writes report.md (the thesis's tables), "
-                                    "figures.json (every figure) and PNG figures into --out; checks the figures "
-                                    "against acceptance limits (exit 0 either way; see the report's Checks).")
-    ev.add_argument("kind", choices=("plane", "cube", "ballbar"))
-    ev.add_argument("scan", help="PLY (lprf reconstruct, or a saved scan)")
-    ev.add_argument("--out", required=True, help="report folder")
-    ev.add_argument("--calibration", default="",
-                    help="the calibration the scan was made with (ballbar: a scale-corrected copy is written)")
-    ev.add_argument("--artifact", default="", metavar="YAML",
-                    help="artifact parameters, a YAML file or inline text: threshold_mm; plane: patch_mm; cube: "
-                         "frustum: {base_mm, cuboid_mm, top_mm, height_mm} or planes: [[nx, ny, nz, offset_mm], ...]; "
-                         "ballbar: distance_mm, radius_mm; limits: {plane_std_mm, angle_std_deg, edge_error_mm, "
-                         "ballbar_error_mm}")
-    ev.set_defaults(handler=run_evaluate)
     view = sub.add_parser("view", help="render a PLY point cloud to a PNG picture")
     view.add_argument("ply")
     view.add_argument("--out", required=True, help="PNG to write")
@@ -127,22 +112,6 @@ def _volume(text):
     if radius <= 0 or height <= 0:
         raise LprfError(f"--volume '{text}': radius and height must be positive")
     return radius / 1000.0, height / 1000.0
-
-
-def run_evaluate(args):
-    from .evaluation_report import evaluate_scan
-
-    text = args.artifact
-    if text and Path(text).suffix in (".yaml", ".yml"):
-        try:
-            text = Path(text).read_text()
-        except OSError as exc:
-            raise LprfError(f"--artifact {args.artifact}: {exc.strerror}") from None
-    started = time.perf_counter()
-    report, _, checks = evaluate_scan(args.kind, args.scan, args.out, text, args.calibration)
-    failed = [name for name, c in checks.items() if not c["pass"]]
-    print(f"{args.kind}: wrote {report} in {time.perf_counter() - started:.1f} s; "
-          + (f"{len(failed)} check(s) failed: {', '.join(failed)}" if failed else f"all {len(checks)} checks pass"))
 
 
 def run_view(args):

@@ -16,10 +16,10 @@ import numpy as np
 import rclpy
 from lprf_interfaces.action import RotateTable, Scan
 from lprf_interfaces.msg import LaserLine, TableState
-from lprf_interfaces.srv import Evaluate, SaveScan
+from lprf_interfaces.srv import SaveScan
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.action import CancelResponse
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
@@ -173,7 +173,6 @@ class ReconstructionNode(Node):
         ReliableActionServer(self, Scan, names.SCAN, self._execute_scan, callback_group=ReentrantCallbackGroup(),
                      cancel_callback=lambda _: CancelResponse.ACCEPT)
         self.create_service(SaveScan, names.SAVE_SCAN, self._save_scan, callback_group=clients)
-        self.create_service(Evaluate, names.EVALUATE, self._evaluate, callback_group=MutuallyExclusiveCallbackGroup())
         self._recover_interrupted_scans()
 
     def _spin_stream(self):
@@ -547,34 +546,6 @@ class ReconstructionNode(Node):
             return response
         response.success, response.path, response.point_count, response.partial = True, str(path), len(records), partial
         response.message = f"saved {len(records)} points to {path}" + (" (partial scan)" if partial else "")
-        return response
-
-
-    def _evaluate(self, request, response):
-        """Evaluates a PLY (empty scan_path: the last scan, saved first) into output_dir (empty: beside it)."""
-        import json
-
-        from .evaluation_report import evaluate_scan
-        try:
-            path = request.scan_path
-            if not path:
-                if self.scan is None:
-                    raise LprfError("no scan_path and no scan yet: give a PLY or run /lprf/scan first")
-                saved = self._save_scan(SaveScan.Request(), SaveScan.Response())
-                if not saved.success:
-                    raise LprfError(saved.message)
-                path = saved.path
-            out = request.output_dir or str(Path(path).with_suffix("")) + f"_{request.kind}_evaluation"
-            report, figures, checks = evaluate_scan(request.kind, path, out, request.artifact_yaml,
-                                                    request.calibration_path or self.calibration_path)
-        except (LprfError, OSError) as exc:
-            response.message = str(exc)
-            return response
-        failed = [name for name, c in checks.items() if not c["pass"]]
-        response.success, response.report_path = True, str(report)
-        response.figures_json = json.dumps({**figures, "checks": checks}, default=float)
-        response.message = f"{request.kind}: {report}; " + (f"failed: {', '.join(failed)}" if failed else
-                                                            f"all {len(checks)} checks pass")
         return response
 
 

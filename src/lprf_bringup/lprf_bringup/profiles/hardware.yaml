@@ -20,3 +20,5 @@ nodes:
   reconstruction:
     module: lprf_reconstruction.node
     set: {scan.output_dir: "${output_dir}/scans"}
+  inspection:
+    module: lprf_inspection.node

@@ -152,12 +152,29 @@ KINDS = ("plane", "cube", "ballbar")
 LIMITS = {"plane_std_mm": 0.05, "angle_std_deg": 0.05, "edge_error_mm": 0.2, "ballbar_error_mm": 0.05}
 
 
+def default_report_dir(scan_path, kind: str) -> str:
+    """Where a scan's evaluation goes when no folder is given: beside it (scan_cube_evaluation/)."""
+    return str(Path(scan_path).with_suffix("")) + f"_{kind}_evaluation"
+
+
+def scan_calibration(scan_path) -> str:
+    """The calibration a scan was made with, as its metadata records it ('' when it does not)."""
+    from lprf_reconstruction.ply import read_scan_metadata
+    return str(read_scan_metadata(scan_path).get("calibration") or "")
+
+
+def checks_summary(checks: dict) -> str:
+    failed = [name for name, check in checks.items() if not check["pass"]]
+    return f"{len(failed)} check(s) failed: {', '.join(failed)}" if failed else f"all {len(checks)} checks pass"
+
+
 def evaluate_scan(kind: str, scan_path, out_dir, artifact_yaml: str = "", calibration_path: str = "") -> tuple:
     """Reads the scan, evaluates it as `kind` with the artifact's parameters (YAML: threshold_mm; plane:
     patch_mm; cube: frustum: {...} or planes: [...]; ballbar: distance_mm, radius_mm; limits: {...}),
     writes the report folder. A ball bar with a calibration also writes the scale-corrected calibration.
     Returns (report path, figures, checks)."""
     from lprf_calibration.calibration_file import read_calibration
+    from lprf_reconstruction.ply import read_ply
 
     from .evaluation import (
         Artifact,
@@ -167,7 +184,6 @@ def evaluate_scan(kind: str, scan_path, out_dir, artifact_yaml: str = "", calibr
         evaluate_plane,
         parse_mapping,
     )
-    from .ply import read_ply
 
     if kind not in KINDS:
         raise EvaluationError(f"kind '{kind}': use one of {', '.join(KINDS)}")
@@ -219,9 +235,8 @@ def _in_calibrated_region(scan_path, cloud, points, calibration) -> tuple:
     """(mask of the points seen inside the calibration's region of the image, None), or (None, why not):
     each point goes back to the camera frame at its cut's table angle and through the camera model."""
     from lprf_calibration.steps import in_calibrated_region
-
-    from .core import Model, image_points, table_to_camera
-    from .ply import read_scan_metadata
+    from lprf_reconstruction.core import Model, image_points, table_to_camera
+    from lprf_reconstruction.ply import read_scan_metadata
 
     if calibration is None:
         return None, "give the calibration (--calibration) to crop."

@@ -2,21 +2,26 @@
 its exact calibration, errors injected into the calibration (they must show, not be absorbed), bad input,
 and the Evaluate service over DDS."""
 import json
+import math
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
+from lprf_interfaces.action import Scan
 from lprf_interfaces.srv import Evaluate
 
 from lprf import geometry as geo
 from lprf.cli import main as lprf_main
-from lprf.client import call
+from lprf.client import Actions, call
 from lprf.errors import LprfError
+from lprf.testing import SimProcess
 from lprf_calibration.calibration_file import Calibration, read_calibration
-from lprf_reconstruction.evaluation import Artifact, EvaluationError, evaluate_artifact, evaluate_plane, parse_mapping
-from lprf_reconstruction.ply import write_ply
+from lprf_inspection.evaluation import Artifact, EvaluationError, evaluate_artifact, evaluate_plane, parse_mapping
+from lprf_inspection.evaluation_report import scan_calibration
+from lprf_reconstruction.ply import read_ply, write_ply
 
 
 def sample_artifact(artifact, yaw, shift, noise, rng, per_face=1500, table=True):
@@ -231,6 +236,7 @@ def test_bad_evaluation_input(rendered, tmp_path):
 
 
 def test_evaluate_service(rendered, processes, ros_node, tmp_path):
+    processes.start("-m", "lprf_inspection.node")
     processes.start("-m", "lprf_reconstruction.node", "--ros-args", "-p",
                     f"calibration_file:={rendered['cube'] / 'c.yaml'}")
     request = Evaluate.Request(kind="cube", scan_path=str(rendered["cube"] / "scan.ply"), output_dir=str(tmp_path))
@@ -242,3 +248,34 @@ def test_evaluate_service(rendered, processes, ros_node, tmp_path):
                            (Evaluate.Request(kind="cube"), "no scan yet")):
         reply = call(ros_node, Evaluate, "/lprf/evaluate", request)
         assert not reply.success and words in reply.message, reply.message
+
+
+def test_evaluate_service_with_no_scan_path_takes_the_reconstruction_nodes_last_scan(rendered, processes, ros_node,
+                                                                                    tmp_path):
+    """The whole graph: a step scan of the cube, then Evaluate with nothing but the kind. The scan is saved
+    first, its report goes beside it, and its calibration is the one the scan was made with."""
+    calibration = rendered["cube"] / "c.yaml"
+    sim = SimProcess(processes, tmp_path / "ttyMARS8")
+    processes.start("-m", "lprf_table.node", "--ros-args", "-p", f"port:={sim.link}", "-p", "speed_deg_s:=360.0",
+                    "-p", "acceleration_deg_s2:=1440.0")
+    # As the sim profile scans: laser-off frames subtracted, so that the cube's dim top face keeps its cuts.
+    processes.start("-m", "lprf_camera.node", "--ros-args", "-p", "backend:=sim", "-p", "sim_scene:=cube",
+                    "-p", "sim_scale:=0.25", "-p", "frame_rate:=10.0", "-p", "laser_off_every:=3")
+    processes.start("-m", "lprf_tracker.node", "--ros-args", "-p", "min_peak:=20.0")
+    processes.start("-m", "lprf_reconstruction.node", "--ros-args", "-p", f"calibration_file:={calibration}",
+                    "-p", f"scan.output_dir:={tmp_path / 'scans'}", "-p", "scan.settle_s:=0.2", "-p", "scan.laser_off:=true",
+                    "-p", "scan.volume_radius_mm:=130.0", "-p", "scan.volume_height_mm:=120.0")
+    processes.start("-m", "lprf_inspection.node")
+    scans = Actions(ros_node, Scan, "/lprf/scan")
+    result = scans.result(scans.send(Scan.Goal(mode=Scan.Goal.STEP, start_angle=0.0, end_angle=math.radians(330.0),
+                                               step=math.radians(30.0))), timeout=300)
+    assert result.success and result.cut_count == 12, result.message
+    reply = call(ros_node, Evaluate, "/lprf/evaluate", Evaluate.Request(kind="cube"), timeout=180)
+    assert reply.success, reply.message
+    report = Path(reply.report_path).parent
+    scan = report.parent / (report.name.removesuffix("_cube_evaluation") + ".ply")
+    assert report.parent == tmp_path / "scans" and report.name.endswith("_cube_evaluation"), reply.report_path
+    assert scan_calibration(scan) == str(calibration)
+    # The report is of that scan (how well a live scan meets the targets is not this test's concern: the
+    # rendered scans above are).
+    assert json.loads(reply.figures_json)["points"] == len(read_ply(scan)["x"]) == result.point_count

@@ -1,0 +1,63 @@
+"""The inspection node: serves evaluate (lprf_interfaces/Evaluate), the precision evaluation of a scan
+against a known artifact, which lprf_inspection.evaluation_report carries out. An empty scan_path evaluates
+the reconstruction node's last scan, saved first through its save_scan service; an empty calibration_path
+takes the calibration the scan was made with, from the scan's metadata."""
+from __future__ import annotations
+
+import json
+
+from lprf_interfaces.srv import Evaluate, SaveScan
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.node import Node
+
+from lprf import names
+from lprf.actions import call_resending
+from lprf.errors import LprfError
+from lprf.node_main import DISCOVERY_S, run_node
+
+from .evaluation_report import checks_summary, default_report_dir, evaluate_scan, scan_calibration
+
+# Saving a scan of millions of points writes tens of megabytes: allow it time, and send the request once.
+SAVE_TIMEOUT_S = 120.0
+
+
+class InspectionNode(Node):
+    def __init__(self):
+        super().__init__("lprf_inspection", namespace=names.DEFAULT_NAMESPACE)
+        self.save_scan = self.create_client(SaveScan, names.SAVE_SCAN, callback_group=ReentrantCallbackGroup())
+        self.create_service(Evaluate, names.EVALUATE, self._evaluate, callback_group=MutuallyExclusiveCallbackGroup())
+
+    def _last_scan(self) -> str:
+        """The reconstruction node's last scan, saved now; its path."""
+        if not self.save_scan.wait_for_service(timeout_sec=DISCOVERY_S):
+            raise LprfError(f"no scan_path, and {self.save_scan.srv_name} is not available: give a PLY, or start "
+                            "the reconstruction node and run a scan")
+        reply = call_resending(self.save_scan, SaveScan.Request(), SAVE_TIMEOUT_S, resend_every_s=SAVE_TIMEOUT_S)
+        if reply is None:
+            raise LprfError(f"no scan_path, and {self.save_scan.srv_name} did not answer within {SAVE_TIMEOUT_S:g} s")
+        if not reply.success:
+            raise LprfError(f"no scan_path, and the last scan could not be saved: {reply.message}")
+        return reply.path
+
+    def _evaluate(self, request, response):
+        try:
+            path = request.scan_path or self._last_scan()
+            out = request.output_dir or default_report_dir(path, request.kind)
+            report, figures, checks = evaluate_scan(request.kind, path, out, request.artifact_yaml,
+                                                    request.calibration_path or scan_calibration(path))
+        except (LprfError, OSError) as exc:
+            response.message = str(exc)
+            return response
+        response.success, response.report_path = True, str(report)
+        response.figures_json = json.dumps({**figures, "checks": checks}, default=float)
+        response.message = f"{request.kind}: {report}; {checks_summary(checks)}"
+        return response
+
+
+def main(args=None):
+    # Three threads: the evaluate callback waits on the save_scan reply, which another thread takes.
+    return run_node(InspectionNode, "lprf_inspection", threads=3, args=args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
