@@ -1,5 +1,5 @@
 SHELL := /bin/bash
-.PHONY: setup test demo clean
+.PHONY: setup test test-fast demo clean
 
 # Creates .venv with the pinned packages and builds lprf_interfaces; a no-op when up to date.
 setup:
@@ -12,6 +12,12 @@ test: setup
 	@source tools/env.sh && ruff check . \
 	  && python -m pytest -m "not graph" --numprocesses=auto --maxprocesses=4 --dist=loadfile \
 	  && python -m pytest -m graph
+
+# The linter and the quick in-process tests only (neither marker graph nor slow): under a minute, for the
+# edit-test loop. make test runs everything.
+test-fast: setup
+	@source tools/env.sh && ruff check . \
+	  && python -m pytest -m "not graph and not slow" --numprocesses=auto --maxprocesses=4 --dist=loadfile
 
 demo: setup
 	@bash tools/demo.sh

@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 
 from lprf import geometry as geo
-from lprf_calibration import steps
+from lprf_calibration import board_views, camera_step, laser_plane, table_step
 from lprf_calibration.refine import refine
 from lprf_sim import Rig
 from lprf_sim.calibration_set import render_calibration_set
@@ -59,13 +59,13 @@ def main():
 
     times = {}
     t = time.perf_counter()
-    cam = steps.calibrate_camera(steps.load_views(data / "camera"))
+    cam = camera_step.calibrate_camera(board_views.load_views(data / "camera"))
     times[f"camera ({len(cam.views)} views used)"] = time.perf_counter() - t
     t = time.perf_counter()
-    laser = steps.calibrate_laser_plane(steps.load_views(data / "laser"), cam.camera_matrix, cam.distortion)
+    laser = laser_plane.calibrate_laser_plane(board_views.load_views(data / "laser"), cam.camera_matrix, cam.distortion)
     times[f"laser plane ({len(laser.pose_points)} pairs)"] = time.perf_counter() - t
     t = time.perf_counter()
-    axis = steps.calibrate_table_axis(steps.load_views(data / "table", need_angles=True), cam.camera_matrix, cam.distortion)
+    axis = table_step.calibrate_table_axis(board_views.load_views(data / "table", need_angles=True), cam.camera_matrix, cam.distortion)
     times[f"table axis ({len(axis.views)} views)"] = time.perf_counter() - t
     t = time.perf_counter()
     joint = refine(cam, laser, axis)

@@ -24,8 +24,8 @@ import numpy as np
 
 from lprf.cli import main as lprf_main
 from lprf_calibration.calibration_file import Calibration, read_calibration
-from lprf_reconstruction.core import Model, in_table_frame_of
 from lprf_inspection.evaluation import Artifact
+from lprf_reconstruction.core import Model, in_table_frame_of
 from lprf_reconstruction.ply import read_ply
 from lprf_sim import scene as scenes
 

@@ -13,6 +13,7 @@
   <exec_depend>lprf_tracker</exec_depend>
   <exec_depend>lprf_calibration</exec_depend>
   <exec_depend>lprf_reconstruction</exec_depend>
+  <exec_depend>lprf_inspection</exec_depend>
   <exec_depend>foxglove-sdk</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>

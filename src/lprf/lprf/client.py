@@ -36,14 +36,17 @@ def call(node, srv_type, name, request, timeout=30):
 
 
 def set_string_parameter(node, target_node: str, name: str, value: str, timeout=30):
-    """Sets a string parameter of a running node (its name relative to the default namespace, lprf_camera,
-    or absolute); returns rcl_interfaces' SetParametersResult (its `successful` and `reason` say whether
-    the node took it)."""
+    """Sets a string parameter of a running node (its name absolute, or relative to the calling node's
+    namespace, or to the default one when the caller is in the root namespace); returns rcl_interfaces'
+    SetParametersResult (its `successful` and `reason` say whether the node took it)."""
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters
     request = SetParameters.Request(parameters=[Parameter(name=name, value=ParameterValue(
         type=ParameterType.PARAMETER_STRING, string_value=value))])
-    return call(node, SetParameters, names.absolute(f"{target_node}/set_parameters"), request, timeout).results[0]
+    caller = node.get_namespace()
+    service = (f"{target_node}/set_parameters" if target_node.startswith("/") else
+               names.absolute(f"{target_node}/set_parameters", None if caller == "/" else caller))
+    return call(node, SetParameters, service, request, timeout).results[0]
 
 
 class Watch:
@@ -89,7 +92,9 @@ class Actions:
 
     def __init__(self, ros_node, action_type, name):
         self.name = name
-        self.node = rclpy.create_node(f"lprf_actions_{os.getpid()}_{next(_ids)}", context=ros_node.context)
+        # In the caller's namespace: relative action names resolve as the caller's own do.
+        self.node = rclpy.create_node(f"lprf_actions_{os.getpid()}_{next(_ids)}", namespace=ros_node.get_namespace(),
+                                      context=ros_node.context)
         self.executor = SingleThreadedExecutor(context=ros_node.context)
         self.executor.add_node(self.node)
         self.client = ReliableActionClient(self.node, action_type, name)

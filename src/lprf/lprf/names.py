@@ -72,4 +72,4 @@ def frame_id(frame: str, ns: str | None = None) -> str:
 
 def is_frame(frame_id: str, frame: str) -> bool:
     """Whether a frame id is `frame` in some namespace (lprf_table, rig_a/lprf_table)."""
-    return frame_id == frame or frame_id.endswith("/" + frame)
+    return isinstance(frame_id, str) and (frame_id == frame or frame_id.endswith("/" + frame))

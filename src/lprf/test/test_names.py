@@ -29,6 +29,7 @@ def test_frames_are_prefixed_outside_the_default_namespace_and_recognised_in_any
     assert names.is_frame("rig_a/lprf_table", names.TABLE_FRAME) and names.is_frame("lprf_table", names.TABLE_FRAME)
     assert not names.is_frame("lprf_table_2", names.TABLE_FRAME)
     assert not names.is_frame(names.CAMERA_OPTICAL_FRAME, names.TABLE_FRAME)
+    assert not names.is_frame(None, names.TABLE_FRAME)
 
 
 def test_every_name_is_relative():
@@ -37,13 +38,13 @@ def test_every_name_is_relative():
 
 
 def test_no_package_spells_a_name_of_the_node_set_itself():
-    """A "/lprf/..." literal outside lprf.names would not follow the namespace (tests and docs may use them:
-    they check the defaults)."""
+    """A "/lprf/..." (or "/lprf_node/...") literal outside lprf.names would not follow the namespace (tests
+    and docs may use them: they check the defaults)."""
     found = []
     for path in sorted(ROOT.glob("src/*/*/**/*.py")) + sorted(ROOT.glob("bench/*.py")):
-        if "test" in path.relative_to(ROOT).parts[2:-1] or path.name.startswith("test_"):
+        if "test" in path.relative_to(ROOT).parts[2:-1] or path.name.startswith("test_") or path.name == "names.py":
             continue
         for node in ast.walk(ast.parse(path.read_text(), str(path))):
-            if isinstance(node, ast.Constant) and isinstance(node.value, str) and node.value.startswith("/lprf/"):
+            if isinstance(node, ast.Constant) and isinstance(node.value, str) and node.value.startswith("/lprf"):
                 found.append(f"{path.relative_to(ROOT)}:{node.lineno}: {node.value!r}")
     assert not found, "use lprf.names instead:\n" + "\n".join(found)

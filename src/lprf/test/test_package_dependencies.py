@@ -140,6 +140,12 @@ def cycles(graph: dict) -> list:
     return sorted(found)
 
 
+def test_every_package_the_profiles_start_is_declared_by_lprf_bringup():
+    """lprf up starts their modules without importing them: no import shows the dependency."""
+    missing = started_by_profiles() - declared("lprf_bringup")["run"]
+    assert not missing, f"lprf_bringup/package.xml: add <exec_depend> for {sorted(missing)}"
+
+
 def test_no_import_cycle_between_packages_and_the_base_imports_none():
     """From the code's imports; the `lprf` command's discovery of `lprf_*.cli` modules names none."""
     ours = set(python_packages())

@@ -6,6 +6,7 @@ from launch.actions import DeclareLaunchArgument, ExecuteProcess, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
+from lprf import names
 from lprf_bringup.bringup import load_profile, ros_package_and_executable
 
 
@@ -29,6 +30,6 @@ def generate_launch_description():
         DeclareLaunchArgument("profile", default_value="sim", description="sim, hardware or a profile YAML"),
         DeclareLaunchArgument("run_dir", default_value="lprf_run"),
         DeclareLaunchArgument("output_dir", default_value="lprf_output"),
-        DeclareLaunchArgument("namespace", default_value="/lprf", description="the nodes' namespace (two rigs: two)"),
+        DeclareLaunchArgument("namespace", default_value=names.DEFAULT_NAMESPACE, description="the nodes' namespace (two rigs: two)"),
         OpaqueFunction(function=_processes),
     ])

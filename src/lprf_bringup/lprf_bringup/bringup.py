@@ -384,8 +384,17 @@ class UpProcess:
             return self.proc.wait()
 
 
+def default_folders(namespace: str | None) -> tuple:
+    """lprf up's run and output folders when none are given: lprf_run/ and lprf_output/, with the namespace
+    in their names outside the default one, so that two rigs never share a scan journal or a pty."""
+    ns = checked_namespace(namespace)
+    suffix = "" if ns == names.DEFAULT_NAMESPACE else "_" + ns.strip("/").replace("/", "_")
+    return f"lprf_run{suffix}", f"lprf_output{suffix}"
+
+
 def run_up(args) -> int:
-    run_dir = Path(args.run_dir)
+    run_default, output_default = default_folders(args.namespace)
+    run_dir, args.output_dir = Path(args.run_dir or run_default), args.output_dir or output_default
     profile = load_profile(args.profile, run_dir, args.output_dir, args.namespace)
     if args.print:
         for spec in profile.processes:
@@ -404,8 +413,10 @@ def register(sub):
                         description=__doc__.split("\n\n")[0])
     up.add_argument("profile", nargs="?", default="sim",
                     help=f"an embedded profile ({', '.join(available_profiles())}) or a profile YAML file")
-    up.add_argument("--run-dir", default="lprf_run", help="logs, status.json and run-time files (the pty)")
-    up.add_argument("--output-dir", default="lprf_output", help="scans and calibration sessions (${output_dir})")
+    up.add_argument("--run-dir", help="logs, status.json and run-time files (the pty); default lprf_run, or "
+                                      "lprf_run_NAME with --namespace NAME")
+    up.add_argument("--output-dir", help="scans and calibration sessions (${output_dir}); default lprf_output, or "
+                                         "lprf_output_NAME with --namespace NAME")
     up.add_argument("--namespace", default=names.DEFAULT_NAMESPACE,
                     help=f"the nodes' namespace (default {names.DEFAULT_NAMESPACE}): every topic, service and action "
                          "is under it, and the frame ids are prefixed with it; two rigs on one ROS graph need two")

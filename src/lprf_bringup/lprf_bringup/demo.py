@@ -149,7 +149,7 @@ def run_demo(args) -> int:
     graph = Graph(out, env)
     try:
         graph.wait_up()
-        step.done("camera, table (MARS 8 simulator on a pty), tracker, calibration, reconstruction up")
+        step.done("camera, table (MARS 8 simulator on a pty), tracker, calibration, reconstruction, inspection up")
         node = graph.node
 
         step = Step(1, "render board views for the camera and laser steps")

@@ -210,8 +210,9 @@ def main(args=None) -> int:
 def run_live_view(args) -> int:
     check_settings(args.host, args.port, args.max_image_rate)    # before ROS starts: a clear `lprf: error:`
     from lprf.node_main import run_nodes
+    from lprf_bringup.bringup import checked_namespace
     overrides = {"host": args.host, "port": args.port, "max_image_rate": float(args.max_image_rate)}
-    ros_args = ["--ros-args", "-r", f"__ns:={names.namespace(args.namespace)}"]
+    ros_args = ["--ros-args", "-r", f"__ns:={checked_namespace(args.namespace)}"]
     return run_nodes(lambda: [make_node(overrides)], "lprf live-view", threads=1, args=ros_args)
 
 

@@ -73,6 +73,12 @@ def test_every_node_of_a_profile_runs_in_the_namespace_given(tmp_path, given, ex
             assert ros_args[:2] == ["-r", f"__ns:={expected}"], spec.argv
 
 
+def test_two_rigs_get_folders_of_their_own():
+    from lprf_bringup.bringup import default_folders
+    assert default_folders(None) == default_folders("/lprf") == ("lprf_run", "lprf_output")
+    assert default_folders("cell_2/rig_b") == ("lprf_run_cell_2_rig_b", "lprf_output_cell_2_rig_b")
+
+
 @pytest.mark.parametrize("bad", ["2rig", "rig-a", "rig a", "/rig//a"])
 def test_a_namespace_that_is_no_ros_name_is_refused(tmp_path, bad):
     with pytest.raises(LprfError, match="give a ROS name such as rig_a"):
@@ -101,7 +107,8 @@ def test_the_sim_node_set_comes_up_survives_sigkill_and_stops_cleanly(ros_env, r
     try:
         up.wait_up(timeout=60)
         status = up.status()
-        assert set(status) == {"mars8_sim", "camera", "table", "tracker", "calibration", "reconstruction"}
+        assert set(status) == {"mars8_sim", "camera", "table", "tracker", "calibration", "reconstruction",
+                               "inspection"}
         images = Watch(ros_node, Image, "/lprf/image_raw", qos_profile_sensor_data)
         lines = Watch(ros_node, LaserLine, "/lprf/laser_line")
         states = Watch(ros_node, TableState, "/lprf/table/state")

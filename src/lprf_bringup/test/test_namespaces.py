@@ -57,10 +57,6 @@ def start_rig(processes, tmp_path, namespace, calibration):
         processes.start(*spec.argv)
 
 
-def points_of(path):
-    return np.column_stack([read_ply(str(path))[k] for k in "xyz"])
-
-
 def test_two_rigs_in_one_domain_each_scan_gets_only_its_own_rigs_lines(calibration, processes, ros_node, tmp_path):
     lines = {}
     for namespace in RIGS:

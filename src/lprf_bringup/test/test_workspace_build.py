@@ -3,6 +3,12 @@ runs the command with every package's subcommands."""
 import subprocess
 from pathlib import Path
 
+import pytest
+
+# Rendered sessions and scans, or subprocesses: make test-fast leaves the module out.
+pytestmark = pytest.mark.slow
+
+
 ROOT = Path(__file__).resolve().parents[3]
 
 

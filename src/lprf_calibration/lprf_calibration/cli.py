@@ -69,7 +69,7 @@ def parse_board(text):
 
 def run(args):
     # The step modules load OpenCV and the tracker: only for this command, not for every `lprf` start.
-    from . import report, steps
+    from . import board_views, camera_step, laser_plane, report, table_step
     from .calibration_file import Calibration, read_calibration
     board = parse_board(args.board)
     out = Path(args.out)
@@ -77,27 +77,27 @@ def run(args):
         raise LprfError(f"--out {out}: the folder {out.parent} does not exist")
     report_path = Path(args.report) if args.report else out.with_suffix(f".{args.step}.png")
     if args.step == "camera":
-        views = steps.load_views(args.dir, board)
-        result = steps.calibrate_camera(views)
+        views = board_views.load_views(args.dir, board)
+        result = camera_step.calibrate_camera(views)
         calibration = Calibration(result.camera_dict())
-        calibration.update("camera", steps.camera_section(result))
+        calibration.update("camera", camera_step.camera_section(result))
         calibration.update("calibrated_region", result.region)
-        summary = steps.camera_summary(result)
+        summary = camera_step.camera_summary(result)
         draw = report.camera_report
     else:
         calibration = read_calibration(args.calibration)
-        views = steps.load_views(args.dir, board, need_angles=args.step == "table")
-        steps.check_image_size(views, (calibration.camera["width"], calibration.camera["height"]))
+        views = board_views.load_views(args.dir, board, need_angles=args.step == "table")
+        board_views.check_image_size(views, (calibration.camera["width"], calibration.camera["height"]))
         if args.step == "laser":
-            result = steps.calibrate_laser_plane(views, calibration.camera_matrix, calibration.distortion,
+            result = laser_plane.calibrate_laser_plane(views, calibration.camera_matrix, calibration.distortion,
                                                  intrinsic_cov=calibration.intrinsic_cov)
-            calibration.update("laser_plane", steps.laser_section(result))
-            summary, draw = steps.laser_summary(result), report.laser_report
+            calibration.update("laser_plane", laser_plane.laser_section(result))
+            summary, draw = laser_plane.laser_summary(result), report.laser_report
         else:
-            result = steps.calibrate_table_axis(views, calibration.camera_matrix, calibration.distortion,
+            result = table_step.calibrate_table_axis(views, calibration.camera_matrix, calibration.distortion,
                                                  calibration.intrinsic_cov)
-            calibration.update("table_axis", steps.table_section(result))
-            summary, draw = steps.table_summary(result), report.table_report
+            calibration.update("table_axis", table_step.table_section(result))
+            summary, draw = table_step.table_summary(result), report.table_report
     print(summary)
     if calibration.superseded:
         print(f"  warning: the joint refinement in {args.calibration}: {calibration.superseded}")
@@ -107,28 +107,28 @@ def run(args):
 
 
 def run_all(args):
-    from . import refine, report, steps
+    from . import board_views, camera_step, laser_plane, refine, report, table_step
     from .calibration_file import Calibration
     board = parse_board(args.board)
     out = Path(args.out)
     if not out.parent.is_dir():
         raise LprfError(f"--out {out}: the folder {out.parent} does not exist")
-    camera = steps.calibrate_camera(steps.load_views(args.camera_dir, board))
+    camera = camera_step.calibrate_camera(board_views.load_views(args.camera_dir, board))
     k, dist = camera.camera_matrix, camera.distortion
-    laser_views = steps.load_views(args.laser_dir, board)
-    table_views = steps.load_views(args.table_dir, board, need_angles=True)
+    laser_views = board_views.load_views(args.laser_dir, board)
+    table_views = board_views.load_views(args.table_dir, board, need_angles=True)
     for views in (laser_views, table_views):
-        steps.check_image_size(views, camera.image_size)
-    laser = steps.calibrate_laser_plane(laser_views, k, dist, intrinsic_cov=camera.intrinsic_cov)
-    table = steps.calibrate_table_axis(table_views, k, dist, camera.intrinsic_cov)
+        board_views.check_image_size(views, camera.image_size)
+    laser = laser_plane.calibrate_laser_plane(laser_views, k, dist, intrinsic_cov=camera.intrinsic_cov)
+    table = table_step.calibrate_table_axis(table_views, k, dist, camera.intrinsic_cov)
     joint = refine.refine(camera, laser, table)
     calibration = Calibration(camera.camera_dict())
-    calibration.update("camera", steps.camera_section(camera))
+    calibration.update("camera", camera_step.camera_section(camera))
     calibration.update("calibrated_region", camera.region)
-    calibration.update("laser_plane", steps.laser_section(laser))
-    calibration.update("table_axis", steps.table_section(table))
+    calibration.update("laser_plane", laser_plane.laser_section(laser))
+    calibration.update("table_axis", table_step.table_section(table))
     refine.apply_joint(calibration, joint, camera)
-    for text in (steps.camera_summary(camera), steps.laser_summary(laser), steps.table_summary(table),
+    for text in (camera_step.camera_summary(camera), laser_plane.laser_summary(laser), table_step.table_summary(table),
                  refine.joint_summary(joint)):
         print(text)
     calibration.write(out)

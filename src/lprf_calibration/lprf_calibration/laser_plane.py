@@ -373,7 +373,7 @@ def calibrate_laser_plane(viewset, camera_matrix, distortion, tracker: TrackerCo
     formal one, the spread when each pose is left out in turn and the spread when every board pose moves by
     its own uncertainty, combined with what the camera model's uncertainty `intrinsic_cov` moves it by), and
     the checks that refuse or warn when the fit is out of line with the line's width and the board's size."""
-    from .steps import detect_boards, solve_pose
+    from .board_views import detect_boards, solve_pose
     if viewset.board.charuco:
         raise CalibrationError(f"{viewset.folder}: the laser step needs a plain chessboard (pattern: chessboard); "
                                "ChArUco markers in the white squares break up the laser line's profile")
@@ -488,7 +488,8 @@ def _require_poses(used, viewset, not_found, left_out):
 def _plane_intrinsic_spread(views, board, n, d, weights, camera_matrix, distortion, intrinsic_cov):
     """(normal deg, distance mm) that the camera model's uncertainty moves the plane by: the same image
     points, board poses solved again and the plane fitted again for each move of intrinsic_spread."""
-    from .steps import View, intrinsic_spread, solve_pose
+    from .board_views import View, solve_pose
+    from .camera_step import intrinsic_spread
     e1, e2 = geo.perpendicular_basis(n)
 
     def estimate(k, dist):

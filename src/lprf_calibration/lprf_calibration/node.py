@@ -50,7 +50,7 @@ from lprf.manifest import MANIFEST_NAME, Manifest, ManifestFrame, read_manifest
 from lprf.node_main import DISCOVERY_S, run_node
 from lprf.ros_convert import camera_info_msg, image_array
 
-from . import refine, steps
+from . import board_views, camera_step, laser_plane, refine, table_step
 from .board import Board, find_corners
 from .calibration_file import Calibration, read_calibration
 
@@ -81,7 +81,7 @@ class CalibrationNode(Node):
             self.declare_parameter(name, [0.0], d(description="calibration result (set by the node; changes refused)"))
         self.calibration: Calibration | None = None
         self.step_results = {}   # this session's step-wise results, for the joint refinement
-        self.camera_coverage = steps.CameraCoverage()
+        self.camera_coverage = camera_step.CameraCoverage()
         # rclpy refuses read-only parameters even to their own node, so results are guarded by a callback instead.
         self._publishing_results = False
         self.add_on_set_parameters_callback(self._guard_results)
@@ -126,19 +126,20 @@ class CalibrationNode(Node):
 
     def _views(self, request, folder: Path, calibration: Calibration, need_angles=False):
         """The frames of a laser or table step, of the size the camera was calibrated at."""
-        views = steps.load_views(folder, self._board(request, folder), need_angles=need_angles)
-        steps.check_image_size(views, (calibration.camera["width"], calibration.camera["height"]))
+        views = board_views.load_views(folder, self._board(request, folder), need_angles=need_angles)
+        board_views.check_image_size(views, (calibration.camera["width"], calibration.camera["height"]))
         return views
 
     def _need_camera(self):
         if self.calibration is None:
-            raise LprfError("no camera calibration yet: call /lprf/calibration/calibrate_camera or /lprf/calibration/load first")
+            raise LprfError(f"no camera calibration yet: call {self.resolve_service_name(names.CALIBRATE_CAMERA)} or "
+                            f"{self.resolve_service_name(names.LOAD_CALIBRATION)} first")
         return self.calibration
 
     def _guard_results(self, params):
         if not self._publishing_results and any(p.name.startswith("result.") for p in params):
             return SetParametersResult(successful=False, reason="result.* parameters are set by the calibration; "
-                                       "call a calibrate service or /lprf/calibration/load")
+                                       f"call a calibrate service or {self.resolve_service_name(names.LOAD_CALIBRATION)}")
         return SetParametersResult(successful=True)
 
     def _call(self, client, request, timeout, quick=False):
@@ -186,7 +187,7 @@ class CalibrationNode(Node):
     def _camera(self, request, response):
         try:
             folder = self._folder(request, "camera")
-            result = steps.calibrate_camera(steps.load_views(folder, self._board(request, folder)))
+            result = camera_step.calibrate_camera(board_views.load_views(folder, self._board(request, folder)))
         except LprfError as exc:
             response.success, response.message = False, str(exc)
             return response
@@ -195,12 +196,12 @@ class CalibrationNode(Node):
             # The plane, the axis and their joint refinement belong to the camera model replaced here.
             calibration.lprf = {k: v for k, v in self.calibration.lprf.items()
                                 if k not in ("laser_plane", "table_axis", "joint_refinement")}
-        calibration.update("camera", steps.camera_section(result))
+        calibration.update("camera", camera_step.camera_section(result))
         calibration.update("calibrated_region", result.region)
         self.step_results = {"camera": result}
         self._apply(calibration)
         k = result.camera_matrix
-        response.success, response.message = True, steps.camera_summary(result) + "\n" + self._push_camera_info()
+        response.success, response.message = True, camera_step.camera_summary(result) + "\n" + self._push_camera_info()
         response.camera_info.width, response.camera_info.height = result.image_size
         response.camera_info.k = k.ravel().tolist()
         response.camera_info.d = result.distortion.tolist()
@@ -219,15 +220,15 @@ class CalibrationNode(Node):
         try:
             calibration = self._need_camera()
             views = self._views(request, self._folder(request, "laser"), calibration)
-            result = steps.calibrate_laser_plane(views, calibration.camera_matrix, calibration.distortion,
+            result = laser_plane.calibrate_laser_plane(views, calibration.camera_matrix, calibration.distortion,
                                                  intrinsic_cov=calibration.intrinsic_cov)
         except LprfError as exc:
             response.success, response.message = False, str(exc)
             return response
-        calibration.update("laser_plane", steps.laser_section(result))
+        calibration.update("laser_plane", laser_plane.laser_section(result))
         self.step_results["laser"] = result
         self._apply(calibration)
-        response.success, response.message = True, steps.laser_summary(result)
+        response.success, response.message = True, laser_plane.laser_summary(result)
         response.plane = [*result.normal.tolist(), result.d]
         response.fit_rms_mm, response.normal_std_deg = result.fit_rms_mm, result.normal_std_deg
         response.distance_std_mm, response.poses_used = result.distance_std_mm, len(result.pose_points)
@@ -240,13 +241,13 @@ class CalibrationNode(Node):
             folder = (self._collect_at_angles(list(request.capture_angles_deg)) if len(request.capture_angles_deg)
                       else self._folder(request, "table"))
             views = self._views(request, folder, calibration, need_angles=True)
-            result = steps.calibrate_table_axis(views, calibration.camera_matrix, calibration.distortion,
+            result = table_step.calibrate_table_axis(views, calibration.camera_matrix, calibration.distortion,
                                                  calibration.intrinsic_cov)
         except LprfError as exc:
             response.success, response.message = False, str(exc)
             return response
-        calibration.update("table_axis", steps.table_section(result))
-        response.message = steps.table_summary(result)
+        calibration.update("table_axis", table_step.table_section(result))
+        response.message = table_step.table_summary(result)
         point, direction, refined = result.point, result.direction, False
         camera, laser = self.step_results.get("camera"), self.step_results.get("laser")
         if self.get_parameter("joint_refinement").value and camera and laser:
@@ -308,7 +309,8 @@ class CalibrationNode(Node):
             raise LprfError(f"capture_angles_deg has {len(angles_deg)} angle(s); give at least 3 (better 8+), spread "
                             "over 90 degrees or more")
         if not self.rotate.wait_for_server(timeout_sec=DISCOVERY_S):
-            raise LprfError("the table node's /lprf/table/rotate action is not available; start lprf_table")
+            raise LprfError(f"the table node's {self.resolve_topic_name(names.TABLE_ROTATE)} action is not available; "
+                            "start lprf_table")
         stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%S")
         folder = Path(self.get_parameter("session_dir").value) / f"table_{stamp}"
         for angle in angles_deg:
@@ -372,7 +374,8 @@ class CalibrationNode(Node):
                 return
             except (LprfError, ValueError) as exc:   # ValueError: a malformed image
                 problem = str(exc)
-        self.get_logger().error(f"calibration frame on /lprf/calibration/frame not stored: {problem}")
+        self.get_logger().error(f"calibration frame on {self.resolve_topic_name(names.CALIBRATION_FRAME)} not stored: "
+                                f"{problem}")
 
     def _store(self, step, reply, folder: Path | None = None) -> str:
         """Stores a Capture reply or a CalibrationFrame (the same fields) and publishes it as collected."""
@@ -403,7 +406,7 @@ class CalibrationNode(Node):
             if step == "camera":
                 cov, found = self.camera_coverage.add(folder, board, corners, image.shape[1::-1])
                 message += ("; coverage x {:.0%} y {:.0%} size {:.0%} skew {:.0%}".format(*cov)
-                            + ("; enough" if min(cov) >= 0.9 and found >= steps.RECOMMENDED_CAMERA_VIEWS else ""))
+                            + ("; enough" if min(cov) >= 0.9 and found >= camera_step.RECOMMENDED_CAMERA_VIEWS else ""))
         except LprfError as exc:
             message += f"; warning: {exc}"
         return message

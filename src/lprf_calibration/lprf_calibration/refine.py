@@ -28,7 +28,7 @@ from scipy.sparse import lil_matrix
 from lprf import geometry as geo
 
 from .board import CalibrationError
-from .steps import axis_at_table_top, board_x_at_zero
+from .table_step import axis_at_table_top, board_x_at_zero
 
 
 class InconsistentCalibration(CalibrationError):

@@ -1,6 +1,7 @@
 """The calibration file's reader on hand-edited files: any value in any of the fields its readers take is
 either read or refused with a CalibrationError naming the field; no other exception escapes."""
 import numpy as np
+import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings, strategies as st
 
@@ -31,6 +32,7 @@ values = st.recursive(st.none() | st.booleans() | st.floats(allow_nan=True, allo
                                                                                   max_size=9), max_leaves=100)
 
 
+@pytest.mark.slow
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(field=st.sampled_from(FIELDS + [(section, None) for section in ("camera", "laser_plane", "table_axis")]),
        value=values)

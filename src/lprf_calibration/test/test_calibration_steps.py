@@ -14,10 +14,13 @@ from lprf import geometry as geo
 from lprf.camera_yaml import read_camera_yaml
 from lprf.cli import main as lprf_main
 from lprf.fileio import read_image
-from lprf_calibration import board as boards, steps
+from lprf_calibration import board, board as boards, board_views, camera_step, laser_plane, table_step
 from lprf_calibration.calibration_file import read_calibration
 from lprf_sim import Rig
 from lprf_sim.calibration_set import render_calibration_set
+
+# Rendered sessions and scans, or subprocesses: make test-fast leaves the module out.
+pytestmark = pytest.mark.slow
 
 
 def truth(folder):
@@ -26,9 +29,9 @@ def truth(folder):
 
 @pytest.fixture(scope="session")
 def calibrated(session):
-    cam = steps.calibrate_camera(steps.load_views(session / "camera"))
-    laser = steps.calibrate_laser_plane(steps.load_views(session / "laser"), cam.camera_matrix, cam.distortion)
-    axis = steps.calibrate_table_axis(steps.load_views(session / "table", need_angles=True), cam.camera_matrix,
+    cam = camera_step.calibrate_camera(board_views.load_views(session / "camera"))
+    laser = laser_plane.calibrate_laser_plane(board_views.load_views(session / "laser"), cam.camera_matrix, cam.distortion)
+    axis = table_step.calibrate_table_axis(board_views.load_views(session / "table", need_angles=True), cam.camera_matrix,
                                       cam.distortion)
     return cam, laser, axis
 
@@ -130,8 +133,8 @@ def test_a_board_poses_covariance_matches_its_scatter_over_noisy_corners():
     rng = np.random.default_rng(3)
     poses, covariances = [], []
     for _ in range(300):
-        view = steps.View("v", None, corners=clean + rng.normal(0, 0.2, clean.shape), ids=np.arange(len(obj)))
-        steps.solve_pose(view, board, k, dist)
+        view = board_views.View("v", None, corners=clean + rng.normal(0, 0.2, clean.shape), ids=np.arange(len(obj)))
+        board_views.solve_pose(view, board, k, dist)
         poses.append(np.concatenate([cv2.Rodrigues(view.rotation)[0].ravel(), view.translation]))
         covariances.append(pose_covariance(view, board, k, dist))
     scatter = np.var(np.array(poses), axis=0)
@@ -165,7 +168,7 @@ def test_the_camera_models_covariance_matches_its_scatter_over_noisy_corners():
         return geo.rays(np.array([[15.0, 12.0]]), k, dist)[0][:2]
     distances, rays, spreads = [], [], []
     for _ in range(60):
-        views = [steps.View(f"v{i}", None, corners=uv + rng.normal(0, 0.15, uv.shape), ids=np.arange(len(obj)))
+        views = [board_views.View(f"v{i}", None, corners=uv + rng.normal(0, 0.15, uv.shape), ids=np.arange(len(obj)))
                  for i, uv in enumerate(clean)]
         fit = cv2.calibrateCameraExtended([obj.astype(np.float32)] * len(views),
                                           [v.corners.astype(np.float32) for v in views], size, None, None,
@@ -173,12 +176,12 @@ def test_the_camera_models_covariance_matches_its_scatter_over_noisy_corners():
         k, dist, opencv_std = fit[1], fit[2].ravel()[:5], fit[5].ravel()[:9]
         for view, rvec, tvec in zip(views, fit[3], fit[4]):
             view.rotation, view.translation = cv2.Rodrigues(rvec)[0], tvec.ravel()
-        cov = steps.intrinsic_covariance(views, board, k, dist)
+        cov = camera_step.intrinsic_covariance(views, board, k, dist)
         assert np.array_equal(cov, cov.T) and np.allclose(np.sqrt(np.diag(cov)), opencv_std, rtol=0.01)
         error = np.concatenate([[k[0, 0] - 900, k[1, 1] - 905, k[0, 2] - 335, k[1, 2] - 240], dist - d_true])
         distances.append(error @ np.linalg.solve(cov, error))
         rays.append(corner_ray(k, dist))
-        spreads.append(steps.intrinsic_spread(corner_ray, k, dist, cov))
+        spreads.append(camera_step.intrinsic_spread(corner_ray, k, dist, cov))
     assert 7.0 < np.mean(distances) < 11.5, np.mean(distances)    # chi-square, 9 degrees: 9 +- 0.55
     ratio = np.mean(spreads, axis=0) / np.std(rays, axis=0)
     assert np.all(np.abs(ratio - 1) < 0.25), ratio
@@ -207,7 +210,7 @@ def test_an_image_fitting_far_worse_is_left_out_and_named(session, tmp_path):
     y, x = np.mgrid[0:image.shape[0], 0:image.shape[1]].astype(np.float32)
     rippled = cv2.remap(image, x + np.sin(2 * np.pi * y / 120.0).astype(np.float32), y, cv2.INTER_CUBIC)
     cv2.imwrite(str(path), rippled)
-    cam = steps.calibrate_camera(steps.load_views(tmp_path / "camera"))
+    cam = camera_step.calibrate_camera(board_views.load_views(tmp_path / "camera"))
     assert "camera_004.png" in cam.left_out and "camera_004.png" not in cam.per_image_px
     assert any("left out" in w and "camera_004.png" in w for w in cam.warnings)
     k_true = np.array(truth(session / "camera")["camera"]["camera_matrix"])
@@ -226,7 +229,7 @@ def test_a_table_angle_far_from_the_boards_turn_is_refused(session, tmp_path, ca
     manifest.frames[3].table_angle_deg += 20.0
     manifest.write(tmp_path / "table")
     with pytest.raises(CalibrationError, match=f"disagrees .* by (1[5-9]|2[0-5])\\.[0-9] deg at {manifest.frames[3].image}"):
-        steps.calibrate_table_axis(steps.load_views(tmp_path / "table", need_angles=True), cam.camera_matrix,
+        table_step.calibrate_table_axis(board_views.load_views(tmp_path / "table", need_angles=True), cam.camera_matrix,
                                    cam.distortion)
 
 
@@ -368,7 +371,7 @@ def test_views_without_a_board_are_skipped_and_named(session, tmp_path):
     import cv2
     folder = copy_folder(session / "camera", tmp_path / "blank")
     cv2.imwrite(str(folder / "camera_003.png"), np.full((972, 1296), 128, np.uint8))
-    cal = steps.calibrate_camera(steps.load_views(folder))
+    cal = camera_step.calibrate_camera(board_views.load_views(folder))
     assert "camera_003.png" in cal.skipped and any("camera_003.png" in w for w in cal.warnings)
 
 
@@ -376,10 +379,10 @@ def test_coverage_collected_view_by_view_is_that_of_the_whole_folder(session, tm
     """The calibration node's coverage (CameraCoverage: each stored view measured once, from the corners
     found when it was stored) against the whole folder searched again; a blank view counts for nothing."""
     import cv2
-    source = steps.load_views(session / "camera")
+    source = board_views.load_views(session / "camera")
     board, size = source.board, source.image_size
     folder = copy_folder(session / "camera", tmp_path / "growing", frames=[0, 1])
-    tally = steps.CameraCoverage()
+    tally = camera_step.CameraCoverage()
     assert tally.add(folder, board, None, size)[1] == 2      # a folder met first: searched whole
     manifest = yaml.safe_load((folder / "manifest.yaml").read_text())
     every = yaml.safe_load((session / "camera" / "manifest.yaml").read_text())["frames"]
@@ -391,9 +394,9 @@ def test_coverage_collected_view_by_view_is_that_of_the_whole_folder(session, tm
         manifest["frames"].append(frame)
         (folder / "manifest.yaml").write_text(yaml.safe_dump(manifest))
         counted = tally.add(folder, board, boards.find_corners(image, board), size)
-    whole = steps.detect_boards(steps.load_views(folder, board), [])
+    whole = board_views.detect_boards(board_views.load_views(folder, board), [])
     assert counted[1] == len(whole) == 7
-    assert counted[0] == pytest.approx(steps.coverage(whole, board, size))
+    assert counted[0] == pytest.approx(camera_step.coverage(whole, board, size))
     manifest["frames"] = manifest["frames"][:3]               # frames removed behind its back: counted anew
     (folder / "manifest.yaml").write_text(yaml.safe_dump(manifest))
     assert tally.add(folder, board, None, size)[1] == 3
@@ -458,17 +461,17 @@ def test_charuco_boards_partly_in_view(charuco_session):
         errors.append(np.linalg.norm(corners - np.array(t["image_points"])[ids], axis=1))
     errors = np.concatenate(errors)
     assert partial >= 3 and np.sqrt(np.mean(errors ** 2)) < 0.2 and np.percentile(errors, 99) < 0.6
-    cam = steps.calibrate_camera(steps.load_views(charuco_session / "camera"))
+    cam = camera_step.calibrate_camera(board_views.load_views(charuco_session / "camera"))
     assert cam.coverage[0] == 1.0 and cam.coverage[1] == 1.0
     assert sum(len(v.ids) < board.corner_count for v in cam.views) >= 3   # partial views are used
     k_true = np.array(truth(charuco_session / "camera")["camera"]["camera_matrix"])
     assert abs(cam.camera_matrix[0, 0] / k_true[0, 0] - 1) < 0.001
-    axis = steps.calibrate_table_axis(steps.load_views(charuco_session / "table", need_angles=True), cam.camera_matrix,
+    axis = table_step.calibrate_table_axis(board_views.load_views(charuco_session / "table", need_angles=True), cam.camera_matrix,
                                       cam.distortion)
     a_true = np.array(truth(charuco_session / "table")["table_axis"]["direction"])
     assert geo.angle_between_deg(a_true, axis.direction) < 0.1
     with pytest.raises(Exception, match="plain chessboard"):
-        steps.calibrate_laser_plane(steps.load_views(charuco_session / "table"), cam.camera_matrix, cam.distortion)
+        laser_plane.calibrate_laser_plane(board_views.load_views(charuco_session / "table"), cam.camera_matrix, cam.distortion)
 
 
 def test_a_small_piece_of_a_charuco_board_is_found(charuco_session):
@@ -520,9 +523,9 @@ def test_colour_laser_frames_use_the_red_channel(session, calibrated, tmp_path):
     rig = Rig().scaled(0.5).with_overrides({"sensor.pixel_format": "rgb8"})
     render_calibration_set(rig, tmp_path, camera_views=0, laser_poses_count=3, table_angles=(), seed=11,
                            log=lambda m: None)
-    views = steps.load_views(tmp_path / "laser")
+    views = board_views.load_views(tmp_path / "laser")
     assert views.views[0].image.ndim == 3
-    laser = steps.calibrate_laser_plane(views, cam.camera_matrix, cam.distortion)
+    laser = laser_plane.calibrate_laser_plane(views, cam.camera_matrix, cam.distortion)
     plane = truth(tmp_path / "laser")["laser_plane"]
     assert geo.angle_between_deg(np.array(plane["normal"]), laser.normal) < 0.05
     assert abs(abs(laser.d) - abs(plane["d"])) * 1000 < 0.2
@@ -556,14 +559,14 @@ def test_in_calibrated_region_against_the_hull_of_the_corners():
     rng = np.random.default_rng(5)
     theta = rng.uniform(0, 2 * np.pi, 400)
     corners = np.column_stack([320 + 100 * np.cos(theta), 240 + 100 * np.sin(theta)])
-    region = steps.calibrated_region([corners], (640, 480))
+    region = camera_step.calibrated_region([corners], (640, 480))
     probes = rng.uniform(0, 640, (5000, 2))
     radius = np.linalg.norm(probes - [320, 240], axis=1)
-    inside = steps.in_calibrated_region(probes, region)
+    inside = camera_step.in_calibrated_region(probes, region)
     assert inside[radius < 98].all() and not inside[radius > 100.01].any()
-    assert steps.in_calibrated_region(np.array([[320.0, 240.0]]), {"hull": region["hull"][::-1]}).all()
-    with pytest.raises(steps.CalibrationError, match="fewer than 3"):
-        steps.in_calibrated_region(probes, {"hull": [[0, 0], [1, 1]]})
+    assert camera_step.in_calibrated_region(np.array([[320.0, 240.0]]), {"hull": region["hull"][::-1]}).all()
+    with pytest.raises(board.CalibrationError, match="fewer than 3"):
+        camera_step.in_calibrated_region(probes, {"hull": [[0, 0], [1, 1]]})
 
 
 def test_with_laser_plane_scales_and_tilts_a_copy():
@@ -609,10 +612,10 @@ def test_the_camera_fit_converges_under_strong_barrel():
             if np.all((corners > 0) & (corners < np.array(size) - 1)):     # a chessboard is found whole
                 views.append(SimpleNamespace(ids=np.arange(board.corner_count),
                                              corners=corners + rng.normal(0, 0.05, corners.shape)))
-        rms, k, dist, rvecs, tvecs, _ = steps._opencv_calibration(views, SimpleNamespace(board=board, image_size=size))
+        rms, k, dist, rvecs, tvecs, _ = camera_step._opencv_calibration(views, SimpleNamespace(board=board, image_size=size))
         for view, rvec, tvec in zip(views, rvecs, tvecs):
             view.rotation, view.translation = cv2.Rodrigues(rvec)[0], tvec.ravel()
-        std = np.sqrt(np.diag(steps.intrinsic_covariance(views, board, k, dist.ravel()[:5])))
+        std = np.sqrt(np.diag(camera_step.intrinsic_covariance(views, board, k, dist.ravel()[:5])))
         fx_error = k[0, 0] - k_true[0, 0]
         assert rms < 0.08 and abs(fx_error) < 3 * std[0] and abs(fx_error) / k_true[0, 0] < 0.0015, (
             seed, rms, fx_error / k_true[0, 0], std[0] / k_true[0, 0])

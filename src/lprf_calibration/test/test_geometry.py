@@ -5,7 +5,7 @@ import numpy as np
 from hypothesis import given, settings, strategies as st
 
 from lprf import geometry as geo
-from lprf_calibration.steps import camera_frame_motion
+from lprf_calibration.table_step import camera_frame_motion
 
 unit = st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1)).filter(lambda v: np.linalg.norm(v) > 0.2).map(
     lambda v: np.array(v) / np.linalg.norm(v))

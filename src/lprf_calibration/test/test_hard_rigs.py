@@ -8,10 +8,14 @@ import numpy as np
 import pytest
 
 from lprf import geometry as geo
-from lprf_calibration import refine, steps
+from lprf_calibration import board_views, camera_step, laser_plane, refine, table_step
 from lprf_calibration.board import CalibrationError
 from lprf_sim.calibration_set import render_calibration_set
 from lprf_sim.random_rigs import preset
+
+# Rendered sessions and scans, or subprocesses: make test-fast leaves the module out.
+pytestmark = pytest.mark.slow
+
 
 MAX_PIXELS = 330_000          # about 640x512: small, so the hard cases render in seconds
 HONEST_SIGMAS = 4.0           # a true error beyond this many stated sigmas is a dishonest uncertainty
@@ -42,10 +46,10 @@ def truth(folder):
 
 
 def calibrate(out):
-    camera = steps.calibrate_camera(steps.load_views(out / "camera"))
+    camera = camera_step.calibrate_camera(board_views.load_views(out / "camera"))
     k, dist = camera.camera_matrix, camera.distortion
-    laser = steps.calibrate_laser_plane(steps.load_views(out / "laser"), k, dist, intrinsic_cov=camera.intrinsic_cov)
-    table = steps.calibrate_table_axis(steps.load_views(out / "table", need_angles=True), k, dist, camera.intrinsic_cov)
+    laser = laser_plane.calibrate_laser_plane(board_views.load_views(out / "laser"), k, dist, intrinsic_cov=camera.intrinsic_cov)
+    table = table_step.calibrate_table_axis(board_views.load_views(out / "table", need_angles=True), k, dist, camera.intrinsic_cov)
     return camera, laser, table, refine.refine(camera, laser, table)
 
 
@@ -95,10 +99,10 @@ def test_a_small_board_is_refused_or_flagged_with_what_to_do(tmp_path):
     trusted from it, and the step must say so (refuse with the remedy, or warn) instead of a silent plane."""
     drawn = preset("small_board", max_pixels=MAX_PIXELS)
     render_calibration_set(drawn.rig, tmp_path, log=lambda m: None, **drawn.plan.calibration_set_kwargs())
-    camera = steps.calibrate_camera(steps.load_views(tmp_path / "camera"))
+    camera = camera_step.calibrate_camera(board_views.load_views(tmp_path / "camera"))
     assert any("small" in w for w in camera.warnings)
     try:
-        laser = steps.calibrate_laser_plane(steps.load_views(tmp_path / "laser"), camera.camera_matrix,
+        laser = laser_plane.calibrate_laser_plane(board_views.load_views(tmp_path / "laser"), camera.camera_matrix,
                                             camera.distortion, intrinsic_cov=camera.intrinsic_cov)
     except CalibrationError as exc:
         assert "poses" in str(exc) or "board" in str(exc)
@@ -132,7 +136,7 @@ def test_a_dark_board_is_flagged_with_the_remedy(tmp_path):
                            **{**drawn.plan.calibration_set_kwargs(), "camera_views": 3, "table_angles": (0.0,)})
     exact = Calibration.from_sim_truth(truth(tmp_path / "laser"))
     try:
-        laser = steps.calibrate_laser_plane(steps.load_views(tmp_path / "laser"), exact.camera_matrix, exact.distortion)
+        laser = laser_plane.calibrate_laser_plane(board_views.load_views(tmp_path / "laser"), exact.camera_matrix, exact.distortion)
     except CalibrationError as exc:
         assert "light the board more" in str(exc)
         return

@@ -29,6 +29,7 @@ def plane_points(rng, normal, d, poses=4, per_pose=150, noise_m=2e-5):
     return points, np.array(pose_of_point), np.full(len(points), 0.1), motion
 
 
+@pytest.mark.slow
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 2 ** 31 - 1), fraction=st.floats(0.0, 0.08), tilt=st.floats(-60, 60))
 def test_gross_errors_are_rejected_and_do_not_pull_the_plane(seed, fraction, tilt):
@@ -106,6 +107,7 @@ def test_a_misfit_is_split_into_the_lines_own_scatter_and_the_poses_disagreement
     assert abs(trend - true_trend) < 0.1 * true_trend + 2 * fitted_noise, (trend, true_trend)
 
 
+@pytest.mark.slow
 def test_each_kind_of_surface_gets_its_own_shared_noise():
     """Half the points (the black squares') scatter 1 mm off the plane, ten times the 0.1 mm of the others
     (0.02 mm their tracker's figure): each kind's shared sigma is found, and weighted by them the plane is

@@ -370,7 +370,7 @@ class CameraNode(Node):
         return response
 
     def _publish_diagnostics(self):
-        status = DiagnosticStatus(name="lprf_camera: camera", hardware_id=self.description or self.backend.__class__.__name__)
+        status = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: camera", hardware_id=self.description or self.backend.__class__.__name__)
         status.level = DiagnosticStatus.OK if self.connected else DiagnosticStatus.ERROR
         status.message = self.status_text
         window = self._rate_window

@@ -57,7 +57,7 @@ def test_folder_backend_streams_captures_and_drops_malformed(folder, processes, 
     info = infos.wait_for_all(bool, 30)[0]
     assert info.k[0] == 100 and info.d[0] == pytest.approx(0.1) and info.distortion_model == "plumb_bob"
     diag = diags.wait_for_all(lambda m: any(dict((v.key, v.value) for v in d.status[0].values).get("dropped_malformed", "0") != "0"
-                                    for d in m if d.status and d.status[0].name.startswith("lprf_camera")))
+                                    for d in m if d.status and d.status[0].name.startswith("/lprf/lprf_camera")))
     assert diag
     pair = call(ros_node, Capture, "/lprf/camera/capture", Capture.Request(laser=Capture.Request.LASER_OFF_ON_PAIR))
     assert pair.success, pair.message
@@ -120,7 +120,7 @@ def test_opencv_backend_reads_a_video_file(processes, ros_node, tmp_path):
     # At the end of the file the source is gone; the node reconnects by itself and streams on.
     images.wait_for_all(lambda m: len(m) >= 45)
     reconnects = lambda d: int(dict((v.key, v.value) for v in d.status[0].values).get("reconnects", 0))  # noqa: E731
-    assert diags.wait_for_all(lambda m: any(d.status and d.status[0].name.startswith("lprf_camera") and reconnects(d) >= 1
+    assert diags.wait_for_all(lambda m: any(d.status and d.status[0].name.startswith("/lprf/lprf_camera") and reconnects(d) >= 1
                                     for d in m))
 
 
@@ -128,9 +128,9 @@ def test_missing_device_keeps_the_node_up_with_an_error(processes, ros_node):
     proc = processes.start("-m", "lprf_camera.node", "--ros-args", "-p", "backend:=opencv",
                            "-p", "device:=/dev/video-missing", "-p", "reconnect_period_s:=0.2")
     diags = Watch(ros_node, DiagnosticArray, "/diagnostics", 10, keep=True)
-    msgs = diags.wait_for_all(lambda m: any(d.status and d.status[0].name.startswith("lprf_camera") and d.status[0].level == DiagnosticStatus.ERROR
+    msgs = diags.wait_for_all(lambda m: any(d.status and d.status[0].name.startswith("/lprf/lprf_camera") and d.status[0].level == DiagnosticStatus.ERROR
                                     for d in m))
-    status = [d.status[0] for d in msgs if d.status and d.status[0].name.startswith("lprf_camera")][-1]
+    status = [d.status[0] for d in msgs if d.status and d.status[0].name.startswith("/lprf/lprf_camera")][-1]
     assert "cannot open '/dev/video-missing'" in status.message
     assert proc.poll() is None
 

@@ -234,7 +234,7 @@ def evaluate_scan(kind: str, scan_path, out_dir, artifact_yaml: str = "", calibr
 def _in_calibrated_region(scan_path, cloud, points, calibration) -> tuple:
     """(mask of the points seen inside the calibration's region of the image, None), or (None, why not):
     each point goes back to the camera frame at its cut's table angle and through the camera model."""
-    from lprf_calibration.steps import in_calibrated_region
+    from lprf_calibration.camera_step import in_calibrated_region
     from lprf_reconstruction.core import Model, image_points, table_to_camera
     from lprf_reconstruction.ply import read_scan_metadata
 
@@ -244,7 +244,7 @@ def _in_calibrated_region(scan_path, cloud, points, calibration) -> tuple:
     if not region:
         return None, "the calibration has no calibrated region (run the camera step)."
     metadata = read_scan_metadata(scan_path)
-    frame = metadata.get("frame_id")
+    frame = str(metadata.get("frame_id") or "")
     model = Model.from_calibration(calibration, float(metadata.get("board_thickness_mm", 0.0)))
     if names.is_frame(frame, names.CAMERA_OPTICAL_FRAME):
         camera = points

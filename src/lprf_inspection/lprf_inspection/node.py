@@ -15,7 +15,7 @@ from lprf.actions import call_resending
 from lprf.errors import LprfError
 from lprf.node_main import DISCOVERY_S, run_node
 
-from .evaluation_report import checks_summary, default_report_dir, evaluate_scan, scan_calibration
+from .evaluation_report import KINDS, checks_summary, default_report_dir, evaluate_scan, scan_calibration
 
 # Saving a scan of millions of points writes tens of megabytes: allow it time, and send the request once.
 SAVE_TIMEOUT_S = 120.0
@@ -41,16 +41,19 @@ class InspectionNode(Node):
 
     def _evaluate(self, request, response):
         try:
+            if request.kind not in KINDS:      # before a last scan is saved for nothing
+                raise LprfError(f"kind '{request.kind}': use one of {', '.join(KINDS)}")
             path = request.scan_path or self._last_scan()
             out = request.output_dir or default_report_dir(path, request.kind)
-            report, figures, checks = evaluate_scan(request.kind, path, out, request.artifact_yaml,
-                                                    request.calibration_path or scan_calibration(path))
+            calibration = request.calibration_path or scan_calibration(path)
+            report, figures, checks = evaluate_scan(request.kind, path, out, request.artifact_yaml, calibration)
         except (LprfError, OSError) as exc:
             response.message = str(exc)
             return response
         response.success, response.report_path = True, str(report)
         response.figures_json = json.dumps({**figures, "checks": checks}, default=float)
-        response.message = f"{request.kind}: {report}; {checks_summary(checks)}"
+        response.message = (f"{request.kind}: {report} (calibration: {calibration or 'none'}); "
+                            f"{checks_summary(checks)}")
         return response
 
 

@@ -23,6 +23,9 @@ from lprf_inspection.evaluation import Artifact, EvaluationError, evaluate_artif
 from lprf_inspection.evaluation_report import scan_calibration
 from lprf_reconstruction.ply import read_ply, write_ply
 
+# Rendered sessions and scans, or subprocesses: make test-fast leaves the module out.
+pytestmark = pytest.mark.slow
+
 
 def sample_artifact(artifact, yaw, shift, noise, rng, per_face=1500, table=True):
     """Points on every face but the base, and on the table around it; the artifact turned by yaw, moved."""
@@ -275,7 +278,7 @@ def test_evaluate_service_with_no_scan_path_takes_the_reconstruction_nodes_last_
     report = Path(reply.report_path).parent
     scan = report.parent / (report.name.removesuffix("_cube_evaluation") + ".ply")
     assert report.parent == tmp_path / "scans" and report.name.endswith("_cube_evaluation"), reply.report_path
-    assert scan_calibration(scan) == str(calibration)
+    assert scan_calibration(scan) == str(calibration) and f"(calibration: {calibration})" in reply.message
     # The report is of that scan (how well a live scan meets the targets is not this test's concern: the
     # rendered scans above are).
     assert json.loads(reply.figures_json)["points"] == len(read_ply(scan)["x"]) == result.point_count

@@ -273,7 +273,7 @@ class ReconstructionNode(Node):
             if self.frame == "table":
                 if angle is None:
                     raise ReconstructionError("no table angle for this line (neither in the LaserLine nor from "
-                                              "/lprf/table/state at its stamp)")
+                                          f"{self.resolve_topic_name(names.TABLE_STATE)} at its stamp)")
                 points = to_table(model, points, angle)
             elif self.frame == "custom":
                 rotation, translation = self.output
@@ -338,7 +338,7 @@ class ReconstructionNode(Node):
             result.success = outcome == "succeeded"
         except (LprfError, OSError) as exc:
             result.message = (f"{message}; " if message else "") + f"the scan could not be saved ({exc}); it is kept: " \
-                "call /lprf/save_scan with another path"
+                f"call {self.resolve_service_name(names.SAVE_SCAN)} with another path"
             outcome = "aborted"
         self.get_logger().info(result.message)
         {"succeeded": handle.succeed, "canceled": handle.canceled, "aborted": handle.abort}[outcome]()
@@ -353,7 +353,7 @@ class ReconstructionNode(Node):
                                       "calibration with laser plane and table axis (lprf calibrate all)")
         if not model.has_table:
             raise ReconstructionError(f"{self.calibration_path} has no table axis: run the table step "
-                                      "(/lprf/calibration/calibrate_table_axis) before scanning")
+                                      f"({self.resolve_service_name(names.CALIBRATE_TABLE_AXIS)}) before scanning")
         if goal.mode == Scan.Goal.STEP:
             step_angles(goal.start_angle, goal.end_angle, goal.step)
         elif goal.mode == Scan.Goal.CONTINUOUS:
@@ -364,7 +364,8 @@ class ReconstructionNode(Node):
             raise ReconstructionError(f"output_path '{goal.output_path}' must end in .ply")
         filters = self._filters()
         if not self.rotate.wait_for_server(timeout_sec=DISCOVERY_S):
-            raise ReconstructionError("the table node's /lprf/table/rotate action is not available; start lprf_table")
+            raise ReconstructionError(f"the table node's {self.resolve_topic_name(names.TABLE_ROTATE)} action is not "
+                                      "available; start lprf_table")
         return model, filters
 
     def _switch_laser_on(self):
@@ -372,7 +373,7 @@ class ReconstructionNode(Node):
         if self.set_laser.wait_for_service(timeout_sec=1.0):
             reply = call_resending(self.set_laser, SetBool.Request(data=True), 10.0)
             if reply is None:
-                raise ScanAborted("no answer from the laser switch (/lprf/camera/set_laser) within 10 s")
+                raise ScanAborted(f"no answer from the laser switch ({self.set_laser.srv_name}) within 10 s")
             if not reply.success:
                 raise ScanAborted(f"the laser could not be switched on: {reply.message}")
 
@@ -533,7 +534,7 @@ class ReconstructionNode(Node):
 
     def _save_scan(self, request, response):
         if self.scan is None:
-            response.message = "there is no scan yet: run the /lprf/scan action first"
+            response.message = f"there is no scan yet: run the {self.resolve_topic_name(names.SCAN)} action first"
             return response
         if request.path and not request.path.endswith(".ply"):
             response.message = f"path '{request.path}' must end in .ply"

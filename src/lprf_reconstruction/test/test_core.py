@@ -30,6 +30,7 @@ def cube_frames():
     return [(angle, renderer.render(scene, angle, noise=False).truth) for angle in np.radians([0, 50, 130, 250])]
 
 
+@pytest.mark.slow
 def test_triangulated_true_line_points_are_the_true_surface_points(cube_frames):
     for _, truth in cube_frames:
         model = Model.from_calibration(truth_calibration(truth))

@@ -11,6 +11,10 @@ from lprf_calibration.calibration_file import Calibration
 from lprf_reconstruction.ply import read_ply
 from lprf_sim import scene as scenes
 
+# Rendered sessions and scans, or subprocesses: make test-fast leaves the module out.
+pytestmark = pytest.mark.slow
+
+
 YAW, X, Y = 0.3, 0.01, -0.02
 
 

@@ -60,6 +60,7 @@ def test_merge_averages_the_surface_seen_twice_and_keeps_the_rest():
     assert merge_double_coverage(cloud.records(), 0.0)[1] == 0
 
 
+@pytest.mark.slow
 def test_table_top_is_seen_twice_in_a_full_turn_and_merged(tmp_path):
     """The thesis's observation (Sec. 5.2): with the axis in the middle of the image a full turn gives two
     points for one spot of the table top; --merge-mm keeps one, closer to the truth. (The default rig's

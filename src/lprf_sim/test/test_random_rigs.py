@@ -63,6 +63,7 @@ def test_parameters_cover_their_ranges():
     assert all((d["board_cols"] + d["board_rows"]) % 2 == 1 for d in draws if not d["charuco"])
 
 
+@pytest.mark.slow
 def test_every_drawn_rig_is_valid_and_the_valid_rigs_span_the_ranges(drawn):
     for d in drawn:
         check_rig(d, quick_render=False)   # raises InvalidRig otherwise
@@ -145,6 +146,7 @@ def test_hard_presets_are_valid_and_deterministic(name):
         assert shrink < -0.15                  # barrel: the corner is pulled in by more than 15 %
 
 
+@pytest.mark.slow
 def test_diagonal_laser_line_runs_along_the_board_diagonal_in_the_rendered_truth(tmp_path):
     """The diagonal preset's laser set, rendered small (~320x256): in every pair's ground truth, the line's
     3D points on the board, taken into the board frame, run along one of the board's diagonals through

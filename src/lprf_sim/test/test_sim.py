@@ -65,6 +65,7 @@ def test_default_rig_is_the_thesis_rig():
     assert 25 <= angle <= 35
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scene_name", ["table", "board_laser"])
 def test_noise_free_line_centre_matches_truth(scene_name):
     rig = quiet_rig(0.5)
@@ -121,6 +122,7 @@ def test_truth_points_lie_on_the_laser_plane_and_the_cube():
     assert on_table.sum() > 20 and np.max(np.abs(h)) < 1e-9
 
 
+@pytest.mark.slow
 def test_truth_pixels_match_opencv_projection_of_truth_points():
     renderer = Renderer(Rig().scaled(0.15))
     frame = renderer.render(scenes.cloth_scene(), np.radians(10))
@@ -131,6 +133,7 @@ def test_truth_pixels_match_opencv_projection_of_truth_points():
     assert np.max(np.abs(uv[:, 0] - np.column_stack([line["u"], line["v"]]))) < 1e-6
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("tilt", [(0, 0), (20, -25)])
 def test_chessboard_corners_found_at_true_positions(tilt):
     renderer = Renderer(Rig().scaled(0.5).with_overrides({"sensor.ambient_dn": 200}))
@@ -166,6 +169,7 @@ def test_supersampling_converges():
     assert np.max(np.abs(centres[0] - centres[1])) < 0.005
 
 
+@pytest.mark.slow
 def test_noise_speckle_saturation_and_formats():
     rig = Rig().scaled(0.25).with_overrides({"laser.peak_dn": 400, "laser.speckle_contrast": 0.8})
     frame = Renderer(rig).render(scenes.table_scene(), 0.0, seed=3)
@@ -183,6 +187,7 @@ def test_noise_speckle_saturation_and_formats():
     assert bayer.image.shape == (486, 648)
 
 
+@pytest.mark.slow
 def test_other_geometry_any_rig():
     """Another LPRF: a small camera close to the object, tilted axis, laser from the other side."""
     rig = Rig(width=1280, height=960, focal_length_mm=6.0, pixel_pitch_um=3.75, k1=0.02, k2=0.0).with_overrides(

@@ -20,6 +20,7 @@ def test_cli_bad_input_gets_a_clear_error(tmp_path, args, message):
     assert message in result.stderr
 
 
+@pytest.mark.slow
 def test_sim_render_writes_frames_truth_and_manifest(tmp_path):
     result = subprocess.run([sys.executable, "-m", "lprf.cli", "sim", "render", "board", "--out", str(tmp_path),
                              "--scale", "0.2", "--laser", "pair", "--angles", "0,10"],

@@ -168,7 +168,7 @@ class TableNode(Node):
         self.joint_pub.publish(joint)
 
     def _publish_diagnostics(self):
-        status = DiagnosticStatus(name="lprf_table: rotary table", hardware_id=self.port)
+        status = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: rotary table", hardware_id=self.port)
         if self.state.fault_code == FAULT_NONE:
             status.level, status.message = DiagnosticStatus.OK, "connected"
         else:

@@ -25,6 +25,7 @@ def table(sim):
     b.close()
 
 
+@pytest.mark.slow
 def test_transcript_home_move_90_query(sim):
     """The bytes the driver sends are exactly the protocol's: connect, home, move 90 degrees, query."""
     b = Mars8Backend(str(sim.link))
@@ -62,6 +63,7 @@ def test_fail_garbage_and_resync(sim, table):
     assert table.wait_motion(10) and table.position() == 0
 
 
+@pytest.mark.slow
 def test_silence_times_out_and_recovers(sim, table):
     sim.inject("silence")
     with pytest.raises(TableError, match="no answer"):

@@ -191,7 +191,7 @@ class TrackerNode(Node):
         self.tuning = tuning
 
     def _publish_diagnostics(self):
-        status = DiagnosticStatus(name="lprf_tracker: tracker", hardware_id="lprf_tracker", level=DiagnosticStatus.OK,
+        status = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: tracker", hardware_id="lprf_tracker", level=DiagnosticStatus.OK,
                                   message="tracking" if self.tuning else "no frame yet")
         values = {"frames": str(self.sequence), "dropped": str(self.dropped),
                   "points in the last line": str(self.points)}

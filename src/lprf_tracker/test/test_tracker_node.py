@@ -116,9 +116,9 @@ def test_tuning_on_diagnostics(processes, ros_node):
         pub.publish(msg)
         if lines.wait_for(lambda m: True, 0.1):
             break
-    report = diagnostics.wait_for(lambda m: any(s.name == "lprf_tracker: tracker" and any(
+    report = diagnostics.wait_for(lambda m: any(s.name == "/lprf/lprf_tracker: tracker" and any(
         v.key == "window px" for v in s.values) for s in m.status), 30)
-    values = {v.key: v.value for s in report.status if s.name == "lprf_tracker: tracker" for v in s.values}
+    values = {v.key: v.value for s in report.status if s.name == "/lprf/lprf_tracker: tracker" for v in s.values}
     assert int(values["window px"]) in (17, 19, 21) and values["window from"].startswith("6 x line sigma")
     assert float(values["line sigma px"]) == pytest.approx(3.0, rel=0.05)
     assert values["read noise from"].startswith("measured") and values["shot noise from"].startswith("estimated")
@@ -208,7 +208,7 @@ def test_composed_camera_and_tracker_keep_images_off_the_wire(processes, ros_nod
     first = lines[0].frame_sequence
     assert [m.frame_sequence for m in lines[:5]] == list(range(first, first + 5))
     diagnostics = Watch(ros_node, DiagnosticArray, "/diagnostics")
-    camera = diagnostics.wait_for(lambda m: any(s.name.startswith("lprf_camera") for s in m.status), 10)
+    camera = diagnostics.wait_for(lambda m: any(s.name.startswith("/lprf/lprf_camera") for s in m.status), 10)
     values = {v.key: int(v.value) for s in camera.status for v in s.values if v.key in ("frames", "published")}
     assert values["frames"] >= 10 and values["published"] == 0
     assert ros_node.count_subscribers("/lprf/image_raw") == 0

@@ -1,5 +1,5 @@
 # The virtual LPRF: the simulated camera (thesis rig, 648x486 binned) and the MARS 8 simulator on a pty,
-# with the table, tracker, calibration and reconstruction nodes. `lprf up` (and src/lprf_bringup/launch/lprf.launch.py)
+# with the table, tracker, calibration, reconstruction and inspection nodes. `lprf up` (and src/lprf_bringup/launch/lprf.launch.py)
 # read this file; the nodes' parameters are in the ROS 2 parameter file it names.
 description: virtual LPRF (simulated camera, MARS 8 simulator on a pty)
 parameters: sim.params.yaml
