@@ -1,5 +1,6 @@
 """Shared test fixtures: ROS processes spawned with the project environment and a ROS_DOMAIN_ID of
 their own, so that concurrent runs and tests never hear each other."""
+
 import itertools
 import os
 import subprocess
@@ -58,10 +59,16 @@ class Processes:
         if "stderr" not in kwargs:
             path = self.log_dir / f"{len(self.running):02d}_{Path(args[1] if args[0] == '-m' else args[0]).name}.log"
             log = kwargs["stderr"] = path.open("w")
-        proc = subprocess.Popen([sys.executable, *args], env=self.env, stdout=kwargs.pop("stdout", subprocess.PIPE),
-                                text=True, cwd=ROOT, **kwargs)
+        proc = subprocess.Popen(
+            [sys.executable, *args],
+            env=self.env,
+            stdout=kwargs.pop("stdout", subprocess.PIPE),
+            text=True,
+            cwd=ROOT,
+            **kwargs,
+        )
         if log:
-            log.close()       # the child holds its own descriptor
+            log.close()  # the child holds its own descriptor
             self.logs[proc] = path
         self.running.append(proc)
         return proc
@@ -71,8 +78,11 @@ class Processes:
         return self.logs[proc].read_text(errors="replace")
 
     def tails(self, lines=30) -> str:
-        return "\n".join(f"--- {' '.join(proc.args[1:4])} (exit {proc.poll()}), {path}:\n"
-                         + "\n".join(self.log(proc).splitlines()[-lines:]) for proc, path in self.logs.items())
+        return "\n".join(
+            f"--- {' '.join(proc.args[1:4])} (exit {proc.poll()}), {path}:\n"
+            + "\n".join(self.log(proc).splitlines()[-lines:])
+            for proc, path in self.logs.items()
+        )
 
     def lprf(self, *args, **kwargs):
         """Starts `lprf ...` in the background."""
@@ -80,11 +90,18 @@ class Processes:
 
     def run_lprf(self, *args, timeout=120):
         """Runs `lprf ...` to its end; returns the CompletedProcess (text)."""
-        return subprocess.run([sys.executable, "-m", "lprf.cli", *args], env=self.env, capture_output=True,
-                              text=True, timeout=timeout, cwd=ROOT)
+        return subprocess.run(
+            [sys.executable, "-m", "lprf.cli", *args],
+            env=self.env,
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            cwd=ROOT,
+        )
 
     def stop_all(self):
         from lprf.testing import stop_processes
+
         stop_processes(self.running)
 
 
@@ -111,6 +128,7 @@ def ros_node(ros_env):
 
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
+
     os.environ["ROS_DOMAIN_ID"] = ros_env["ROS_DOMAIN_ID"]
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     context = rclpy.Context()

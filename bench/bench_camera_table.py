@@ -8,6 +8,7 @@
 2. Table state latency, encoder change to /lprf/table/state received here: the MARS 8 simulator runs in
    this process and logs when each encoder count appeared. Baseline: one APA? round trip on the serial line.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -35,6 +36,7 @@ def cpu_seconds(pid):
 
 def make_folder(path, frames=8):
     from lprf.manifest import Manifest, ManifestFrame
+
     rng = np.random.default_rng(1)
     manifest = Manifest()
     for i in range(frames):
@@ -71,12 +73,15 @@ class Listener:
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import QoSProfile, qos_profile_sensor_data
         from sensor_msgs.msg import Image
+
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
         self.node = rclpy.create_node("bench_listener", context=self.context)
         self.images = 0
         self.diag = []  # (monotonic time, {key: value}) of the camera node
-        qos = QoSProfile(depth=10, reliability=qos_profile_sensor_data.reliability, history=qos_profile_sensor_data.history)
+        qos = QoSProfile(
+            depth=10, reliability=qos_profile_sensor_data.reliability, history=qos_profile_sensor_data.history
+        )
         self.node.create_subscription(Image, names.absolute(names.IMAGE_RAW), self._on_image, qos)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
         self.executor = SingleThreadedExecutor(context=self.context)
@@ -96,6 +101,7 @@ class Listener:
 
     def close(self):
         import rclpy
+
         self.node.destroy_node()
         rclpy.shutdown(context=self.context)
 
@@ -104,19 +110,39 @@ def bench_camera(seconds, env):
     print(f"\nCamera: 2592x1944 mono8 at 30 fps to a subscriber in another process ({seconds:.0f} s)")
     print(f"{'publisher':34s} {'published':>9s} {'received':>9s} {'delivered':>9s} {'fps':>6s} {'CPU ms/frame':>12s}")
     listen = Listener()
-    bare = subprocess.Popen([sys.executable, "-c", BARE_PUBLISHER, "30", str(seconds)], env=env,
-                            stdout=subprocess.PIPE, text=True)
+    bare = subprocess.Popen(
+        [sys.executable, "-c", BARE_PUBLISHER, "30", str(seconds)], env=env, stdout=subprocess.PIPE, text=True
+    )
     listen.spin_for(seconds + 60, until=lambda: bare.poll() is not None)
     listen.spin_for(1.0)  # frames still in flight
     sent = int(bare.stdout.read())
-    print(f"{'baseline: bare rclpy publisher':34s} {sent:9d} {listen.images:9d} {100 * listen.images / sent:8.2f}% "
-          f"{sent / seconds:6.1f} {'':>12s}")
+    print(
+        f"{'baseline: bare rclpy publisher':34s} {sent:9d} {listen.images:9d} {100 * listen.images / sent:8.2f}% "
+        f"{sent / seconds:6.1f} {'':>12s}"
+    )
     listen.images = 0
     with tempfile.TemporaryDirectory() as tmp:
         make_folder(Path(tmp))
-        node = subprocess.Popen([sys.executable, "-m", "lprf_camera.node", "--ros-args", "-p", "backend:=folder",
-                                 "-p", f"folder:={tmp}", "-p", "frame_rate:=30.0", "-p", "qos_depth:=10"], env=env,
-                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        node = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "lprf_camera.node",
+                "--ros-args",
+                "-p",
+                "backend:=folder",
+                "-p",
+                f"folder:={tmp}",
+                "-p",
+                "frame_rate:=30.0",
+                "-p",
+                "qos_depth:=10",
+            ],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         listen.spin_for(120, until=lambda: any(d[1].get("published", "0") != "0" for d in listen.diag))
         first = (cpu_seconds(node.pid), len(listen.diag))
         listen.spin_for(seconds)
@@ -130,8 +156,10 @@ def bench_camera(seconds, env):
         frames = int(d1[1]["frames"]) - int(d0[1]["frames"])
         fps = frames / (d1[0] - d0[0])
         cpu_ms = (last[0] - first[0]) / frames * 1000
-        print(f"{'lprf_camera node (folder backend)':34s} {sent:9d} {listen.images:9d} "
-              f"{100 * listen.images / sent:8.2f}% {fps:6.1f} {cpu_ms:12.1f}")
+        print(
+            f"{'lprf_camera node (folder backend)':34s} {sent:9d} {listen.images:9d} "
+            f"{100 * listen.images / sent:8.2f}% {fps:6.1f} {cpu_ms:12.1f}"
+        )
     listen.close()
 
 
@@ -141,6 +169,7 @@ def bench_table(env, samples=300):
 
     from lprf_table.mars8 import Mars8Backend
     from lprf_table.mars8_sim import Mars8Simulator
+
     tmp = Path(tempfile.mkdtemp())
     sim = Mars8Simulator(tmp / "tty").start()
     appeared = {}
@@ -150,6 +179,7 @@ def bench_table(env, samples=300):
         original(dt)
         count = int(sim.axes["A"].position // 1)
         appeared.setdefault(count, time.monotonic())
+
     sim._advance = advance
     # Baseline: one query round trip on the line.
     b = Mars8Backend(str(sim.link))
@@ -160,8 +190,12 @@ def bench_table(env, samples=300):
         b.position()
         trips.append((time.perf_counter() - t) * 1000)
     b.close()
-    node = subprocess.Popen([sys.executable, "-m", "lprf_table.node", "--ros-args", "-p", f"port:={sim.link}",
-                             "-p", "speed_deg_s:=20.0"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    node = subprocess.Popen(
+        [sys.executable, "-m", "lprf_table.node", "--ros-args", "-p", f"port:={sim.link}", "-p", "speed_deg_s:=20.0"],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     context = rclpy.Context()
     rclpy.init(context=context)
     sub_node = rclpy.create_node("bench_table", context=context)
@@ -180,8 +214,10 @@ def bench_table(env, samples=300):
         if moving.is_set() and count != last_count[0] and count in appeared:
             latencies.append((now - appeared[count]) * 1000)
         last_count[0] = count
+
     sub_node.create_subscription(TableState, names.absolute(names.TABLE_STATE), on_state, 50)
     from rclpy.executors import SingleThreadedExecutor
+
     ex = SingleThreadedExecutor(context=context)
     ex.add_node(sub_node)
     while not connected.is_set():
@@ -200,8 +236,14 @@ def bench_table(env, samples=300):
     rclpy.shutdown(context=context)
     print("\nTable state latency: encoder count change -> TableState received in another process")
     print(f"{'measure':36s} {'p50 ms':>8s} {'p99 ms':>8s} {'max ms':>8s}")
-    print(f"{'baseline: APA? round trip (19200 Bd)':36s} {np.percentile(trips, 50):8.1f} {np.percentile(trips, 99):8.1f} {max(trips):8.1f}")
-    print(f"{'encoder -> /lprf/table/state':36s} {np.percentile(latencies, 50):8.1f} {np.percentile(latencies, 99):8.1f} {max(latencies):8.1f}")
+    print(
+        f"{'baseline: APA? round trip (19200 Bd)':36s} {np.percentile(trips, 50):8.1f} "
+        f"{np.percentile(trips, 99):8.1f} {max(trips):8.1f}"
+    )
+    print(
+        f"{'encoder -> /lprf/table/state':36s} {np.percentile(latencies, 50):8.1f} "
+        f"{np.percentile(latencies, 99):8.1f} {max(latencies):8.1f}"
+    )
 
 
 if __name__ == "__main__":

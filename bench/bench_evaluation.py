@@ -1,6 +1,7 @@
 """Speed of the precision evaluation on a 2-million-point cube scan (points sampled on the thesis cube's
 faces and the table around it, 0.05 mm noise). Baseline in the same run: one least-squares plane through
 all the points (the least any evaluation must do: read every point once)."""
+
 from __future__ import annotations
 
 import resource
@@ -31,7 +32,10 @@ def main():
     name = f"cube evaluation, {len(points) / 1e6:.2f} M points ({result['faces_assigned']} faces)"
     print(f"{name:58s} {seconds:7.2f}")
     print(f"{'baseline: one least-squares plane through all points':58s} {baseline:7.2f}")
-    print(f"largest edge error {worst:.4f} mm; peak RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")
+    print(
+        f"largest edge error {worst:.4f} mm; peak RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} "
+        "MiB"
+    )
 
 
 if __name__ == "__main__":

@@ -3,6 +3,7 @@ virtual LPRF's render time. Prints tables; the baselines are measured in the sam
 
     source tools/env.sh && python bench/bench_foundation.py [--frames 70]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -26,6 +27,7 @@ def make_source(path, frames, fps, width=2592, height=1944):
     from sensor_msgs.msg import Image
 
     from lprf.bag import BagWriter
+
     period = int(1e9 / fps)
     rng = np.random.default_rng(0)
     base = rng.integers(0, 255, width * height, dtype=np.uint8)
@@ -41,13 +43,35 @@ def make_source(path, frames, fps, width=2592, height=1944):
 
 def record_run(source, frames, extra, env):
     out = Path(tempfile.mkdtemp()) / "rec"
-    rec = subprocess.Popen([sys.executable, "-m", "lprf.cli", "bag", "record", names.absolute(names.IMAGE_RAW), "-o", str(out),
-                            "--max-messages", str(frames), "--duration", "120"], env=env,
-                           stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-    subprocess.run([sys.executable, "-m", "lprf.cli", "bag", "play", str(source), "--wait-for-subscribers", "1",
-                           *extra], env=env, capture_output=True, text=True)
+    rec = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "lprf.cli",
+            "bag",
+            "record",
+            names.absolute(names.IMAGE_RAW),
+            "-o",
+            str(out),
+            "--max-messages",
+            str(frames),
+            "--duration",
+            "120",
+        ],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    subprocess.run(
+        [sys.executable, "-m", "lprf.cli", "bag", "play", str(source), "--wait-for-subscribers", "1", *extra],
+        env=env,
+        capture_output=True,
+        text=True,
+    )
     rec.wait(180)
     from lprf.bag import BagReader
+
     times = [m.publish_time for m in BagReader(out).messages()] if out.exists() else []
     size = sum(f.stat().st_size for f in out.glob("*.mcap")) if out.exists() else 0
     shutil.rmtree(out.parent, ignore_errors=True)
@@ -78,7 +102,11 @@ def bench_bags(frames):
     print(f"{'mode':28s} {'sent':>6s} {'recorded':>9s} {'lost':>6s} {'fps':>8s} {'MB/s':>8s}   (rates: as published)")
     mb_s = disk_baseline(frames)
     print(f"{'baseline: plain file write':28s} {frames:6d} {frames:9d} {0:6d} {mb_s / 5.04:8.1f} {mb_s:8.1f}")
-    for label, fps, extra in (("14 fps (thesis camera)", 14, []), ("30 fps", 30, []), ("drain (as fast as acked)", 30, ["--drain"])):
+    for label, fps, extra in (
+        ("14 fps (thesis camera)", 14, []),
+        ("30 fps", 30, []),
+        ("drain (as fast as acked)", 30, ["--drain"]),
+    ):
         source = make_source(tmp / f"src_{label[:2]}", frames, fps)
         got, span, size = record_run(source, frames, extra, env)
         rate = (got - 1) / span
@@ -88,6 +116,7 @@ def bench_bags(frames):
 
 def bench_render():
     from lprf_sim import Renderer, Rig, scene as scenes
+
     print("\nVirtual LPRF render time (cube scene, laser on, noise and speckle)")
     print(f"{'resolution':14s} {'baseline ms':>12s} {'render ms':>10s}")
     for scale in (1.0, 0.5, 0.25):

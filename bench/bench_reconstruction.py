@@ -1,6 +1,7 @@
 """Reconstruction speed: one LaserLine of 1,944 points -> PointCloud2 (triangulation, the table frame and the
 message), and assembling a 1,000-cut scan into a PLY, with the peak RSS for a 2-million-point scan.
 Baseline in the same run: packing already-computed points into a PointCloud2 (the message alone)."""
+
 from __future__ import annotations
 
 import resource
@@ -23,12 +24,24 @@ from lprf_sim import Renderer, Rig
 def model():
     renderer = Renderer(Rig())
     cam, table = renderer.camera, renderer.camera_from_table
-    return Model.from_calibration(Calibration(
-        {"width": cam.width, "height": cam.height, "camera_matrix": cam.matrix.tolist(),
-         "distortion_coefficients": cam.distortion.tolist()},
-        {"laser_plane": {"normal": renderer.laser_normal.tolist(), "d_m": renderer.laser_d},
-         "table_axis": {"point_m": table[:3, 3].tolist(), "direction": table[:3, 2].tolist(),
-                        "x_axis_at_zero": table[:3, 0].tolist()}}))
+    return Model.from_calibration(
+        Calibration(
+            {
+                "width": cam.width,
+                "height": cam.height,
+                "camera_matrix": cam.matrix.tolist(),
+                "distortion_coefficients": cam.distortion.tolist(),
+            },
+            {
+                "laser_plane": {"normal": renderer.laser_normal.tolist(), "d_m": renderer.laser_d},
+                "table_axis": {
+                    "point_m": table[:3, 3].tolist(),
+                    "direction": table[:3, 2].tolist(),
+                    "x_axis_at_zero": table[:3, 0].tolist(),
+                },
+            },
+        )
+    )
 
 
 def timed(fn, repeats):
@@ -58,8 +71,10 @@ def main():
         cloud_msg(cloud_array(points, peak, 0.5), stamp, names.TABLE_FRAME)
 
     print(f"{'step':52s} {'min ms':>8s} {'median ms':>10s}")
-    for name, fn in (("LaserLine 1944 points -> PointCloud2 (distorted, table)", full),
-                     ("baseline: pack computed points into PointCloud2", baseline)):
+    for name, fn in (
+        ("LaserLine 1944 points -> PointCloud2 (distorted, table)", full),
+        ("baseline: pack computed points into PointCloud2", baseline),
+    ):
         lo, med = timed(fn, 300)
         print(f"{name:52s} {lo:8.3f} {med:10.3f}")
 
@@ -72,8 +87,10 @@ def main():
             write_scan(Path(tmp) / "scan.ply", cloud.records(), cloud.metadata())
             seconds = time.perf_counter() - t
             size = (Path(tmp) / "scan.ply").stat().st_size
-        print(f"{cuts} cuts x {rows} points ({cloud.points / 1e6:.2f} M) assembled + PLY written: {seconds:.2f} s, "
-              f"{size / 1e6:.0f} MB; peak RSS so far {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")
+        print(
+            f"{cuts} cuts x {rows} points ({cloud.points / 1e6:.2f} M) assembled + PLY written: {seconds:.2f} s, "
+            f"{size / 1e6:.0f} MB; peak RSS so far {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB"
+        )
 
 
 if __name__ == "__main__":

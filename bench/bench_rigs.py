@@ -64,6 +64,7 @@ Output: per-metric distributions (median, 95th percentile, worst) for lprf and t
 the fraction of rigs meeting each goal, the five worst rigs with their parameters and lprf's warnings, the
 count of silent misses, and per-rig times; all per-rig results in --data/results_seed<S>_n<N>.json. A rig
 whose calibration (or anything else) raises is recorded with the message, not a crash."""
+
 from __future__ import annotations
 
 import argparse
@@ -93,8 +94,13 @@ from lprf_sim.calibration_set import render_calibration_set
 from lprf_sim.random_rigs import PRESETS, draw_rigs, preset
 
 GOALS = {"normal_deg": 0.1, "offset_mm": 0.1, "axis_deg": 0.05, "axis_mm": 0.1, "scan_ratio": 2.5}
-GOAL_STEPS = {"normal_deg": "laser_plane", "offset_mm": "laser_plane", "axis_deg": "table_axis", "axis_mm": "table_axis",
-              "scan_ratio": ""}   # the calibration file's section whose warnings flag a miss ("" any)
+GOAL_STEPS = {
+    "normal_deg": "laser_plane",
+    "offset_mm": "laser_plane",
+    "axis_deg": "table_axis",
+    "axis_mm": "table_axis",
+    "scan_ratio": "",
+}  # the calibration file's section whose warnings flag a miss ("" any)
 METRICS = [  # key, label, goal key
     ("normal_deg", "laser normal (deg)", "normal_deg"),
     ("offset_mm", "laser offset |d| (mm)", "offset_mm"),
@@ -106,9 +112,9 @@ METRICS = [  # key, label, goal key
     ("scan_rigid_mm", "scan RMS after rigid fit (mm)", None),
     ("scan_ratio", "scan / exact-calibration floor", "scan_ratio"),
 ]
-PEAK_THRESHOLD_DN = 20.0   # the baseline's 3-point peak: a row's maximum below this is no line
-BOARD_THICKNESS_MM = 3.0   # the simulator's board lying on the table (scene.board_on_table_scene)
-VOLUME_MM = (180.0, 160.0) # every scan cropped to this cylinder (radius, height) of its own table frame
+PEAK_THRESHOLD_DN = 20.0  # the baseline's 3-point peak: a row's maximum below this is no line
+BOARD_THICKNESS_MM = 3.0  # the simulator's board lying on the table (scene.board_on_table_scene)
+VOLUME_MM = (180.0, 160.0)  # every scan cropped to this cylinder (radius, height) of its own table frame
 VOLUME = f"{VOLUME_MM[0]:g},{VOLUME_MM[1]:g}"
 RENDER_SESSION_DONE = "rendered.json"
 
@@ -149,8 +155,13 @@ def render_scan(drawn, out: Path):
     seed = drawn.plan.seed * 1000 + 500
     for i, angle in enumerate(drawn.plan.cube_angles):
         stem = f"frame_{i:04d}"
-        frame = ManifestFrame(image=f"{stem}.png", laser_off=f"{stem}_off.png", table_angle_deg=float(angle), laser=True,
-                              truth=f"{stem}.truth.json" if i == 0 else None)
+        frame = ManifestFrame(
+            image=f"{stem}.png",
+            laser_off=f"{stem}_off.png",
+            table_angle_deg=float(angle),
+            laser=True,
+            truth=f"{stem}.truth.json" if i == 0 else None,
+        )
         off = renderer.render(scene, math.radians(angle), laser_on=False, seed=seed + 2 * i + 1)
         write_png(out / frame.laser_off, off.image)
         shot = renderer.render(scene, math.radians(angle), laser_on=True, seed=seed + 2 * i)
@@ -204,14 +215,17 @@ def calibration_errors(normal, d, point, direction, k, truth) -> dict:
     # the measured volume; d is taken at the camera's origin, where a tilt about the volume moves it by the
     # working distance times the angle (0.26 mm for 0.05 deg at 0.3 m).
     centre = p_true - (n_true @ p_true + d_true) * n_true
-    return {"normal_deg": geo.angle_between_deg(n_true, normal),
-            "offset_mm": abs(abs(d) - abs(d_true)) * 1000.0,
-            "offset_signed_mm": (abs(d) - abs(d_true)) * 1000.0,
-            "plane_at_table_mm": abs(normal @ centre + d) * 1000.0,
-            "axis_deg": geo.angle_between_deg(a_true, np.asarray(direction, float)),
-            "axis_mm": float(geo.point_line_distance(np.asarray(point, float), p_true, a_true)[0] * 1000.0),
-            "fx_pct": abs(k[0][0] / k_true[0, 0] - 1) * 100.0,
-            "cx_px": float(k[0][2] - k_true[0, 2]), "cy_px": float(k[1][2] - k_true[1, 2])}
+    return {
+        "normal_deg": geo.angle_between_deg(n_true, normal),
+        "offset_mm": abs(abs(d) - abs(d_true)) * 1000.0,
+        "offset_signed_mm": (abs(d) - abs(d_true)) * 1000.0,
+        "plane_at_table_mm": abs(normal @ centre + d) * 1000.0,
+        "axis_deg": geo.angle_between_deg(a_true, np.asarray(direction, float)),
+        "axis_mm": float(geo.point_line_distance(np.asarray(point, float), p_true, a_true)[0] * 1000.0),
+        "fx_pct": abs(k[0][0] / k_true[0, 0] - 1) * 100.0,
+        "cx_px": float(k[0][2] - k_true[0, 2]),
+        "cy_px": float(k[1][2] - k_true[1, 2]),
+    }
 
 
 def camera_z(calibration: Calibration, truth) -> dict:
@@ -220,15 +234,22 @@ def camera_z(calibration: Calibration, truth) -> dict:
     std, k, k_true = calibration.intrinsic_std, calibration.camera_matrix, np.array(truth["camera"]["camera_matrix"])
     if std is None:
         return {}
-    return {f"{name}_z": float((k[i, j] - k_true[i, j]) / std[s]) for name, (i, j), s in
-            (("fx", (0, 0), 0), ("cx", (0, 2), 2), ("cy", (1, 2), 3)) if std[s] > 0}
+    return {
+        f"{name}_z": float((k[i, j] - k_true[i, j]) / std[s])
+        for name, (i, j), s in (("fx", (0, 0), 0), ("cx", (0, 2), 2), ("cy", (1, 2), 3))
+        if std[s] > 0
+    }
 
 
 def stated_z(sections, errors) -> dict:
     """The laser plane's and the axis's errors over the standard deviations their steps stated."""
     laser, std = sections.get("laser_plane") or {}, (sections.get("table_axis") or {}).get("std") or {}
-    stated = {"normal_deg": laser.get("normal_std_deg"), "offset_mm": laser.get("distance_std_mm"),
-              "axis_deg": std.get("direction_deg"), "axis_mm": std.get("position_mm")}
+    stated = {
+        "normal_deg": laser.get("normal_std_deg"),
+        "offset_mm": laser.get("distance_std_mm"),
+        "axis_deg": std.get("direction_deg"),
+        "axis_mm": std.get("position_mm"),
+    }
     return {f"{key}_z": errors[key] / sd for key, sd in stated.items() if sd and key in errors}
 
 
@@ -241,9 +262,14 @@ def calibration_file_errors(calibration: Calibration, truth) -> dict:
     stepwise = (calibration.lprf.get("joint_refinement") or {}).get("stepwise")
     if stepwise:
         try:
-            errors["stepwise"] = calibration_errors(stepwise["laser_plane"]["normal"], stepwise["laser_plane"]["d_m"],
-                                                    stepwise["table_axis"]["point_m"], stepwise["table_axis"]["direction"],
-                                                    stepwise["camera_matrix"], truth)
+            errors["stepwise"] = calibration_errors(
+                stepwise["laser_plane"]["normal"],
+                stepwise["laser_plane"]["d_m"],
+                stepwise["table_axis"]["point_m"],
+                stepwise["table_axis"]["direction"],
+                stepwise["camera_matrix"],
+                truth,
+            )
         except (KeyError, TypeError, ValueError):
             pass
     kept = (calibration.lprf.get("joint_refinement") or {}).get("kept")
@@ -263,8 +289,11 @@ def scan_figures(points, scene) -> dict:
     if len(points) == 0:
         return {"points": 0, "scan_table_mm": math.inf, "scan_rigid_mm": math.inf}
     d = scene.surface_distance(points) * 1000.0
-    return {"points": int(len(points)), "scan_table_mm": float(np.sqrt(np.mean(d ** 2))),
-            "scan_rigid_mm": rigid_fit_rms(points, scene)}
+    return {
+        "points": int(len(points)),
+        "scan_table_mm": float(np.sqrt(np.mean(d**2))),
+        "scan_rigid_mm": rigid_fit_rms(points, scene),
+    }
 
 
 def rigid_fit_rms(points, scene, sample=4000) -> float:
@@ -280,7 +309,7 @@ def rigid_fit_rms(points, scene, sample=4000) -> float:
 
     sol = least_squares(residuals, np.zeros(6), method="trf", x_scale=1.0, max_nfev=200)
     d = scene.surface_distance(moved(sol.x, points)) * 1000.0
-    return float(np.sqrt(np.mean(d ** 2)))
+    return float(np.sqrt(np.mean(d**2)))
 
 
 def lprf_pipeline(drawn, folder: Path, truth, scene, result):
@@ -288,8 +317,19 @@ def lprf_pipeline(drawn, folder: Path, truth, scene, result):
     work.mkdir(exist_ok=True)
     calib = work / "lprf.yaml"
     t = time.perf_counter()
-    code, out, err = run_lprf(["calibrate", "all", session / "camera", session / "laser", session / "table",
-                               "--out", calib, "--report-dir", work / "reports"])
+    code, out, err = run_lprf(
+        [
+            "calibrate",
+            "all",
+            session / "camera",
+            session / "laser",
+            session / "table",
+            "--out",
+            calib,
+            "--report-dir",
+            work / "reports",
+        ]
+    )
     result["times"]["lprf_calibrate"] = time.perf_counter() - t
     (work / "lprf_calibrate.log").write_text(out + err)
     if code != 0:
@@ -303,7 +343,7 @@ def lprf_pipeline(drawn, folder: Path, truth, scene, result):
             errors = calibration_errors([0, 0, 1], 0.0, [0, 0, 0], [0, 0, 1], camera.camera_matrix.tolist(), truth)
             result["lprf"]["camera_only"] = {k: errors[k] for k in ("fx_pct", "cx_px", "cy_px")}
             result["lprf"].update(camera_z(camera, truth))
-        except Exception:   # noqa: BLE001 - no camera file: the camera step failed
+        except Exception:  # noqa: BLE001 - no camera file: the camera step failed
             pass
         return
     calibration = read_calibration(calib)
@@ -311,8 +351,20 @@ def lprf_pipeline(drawn, folder: Path, truth, scene, result):
     lp["warnings"] = lprf_warnings(calibration, out)
     t = time.perf_counter()
     # The tracker tunes itself (window from the line width it measures): nothing from the truth.
-    code, out, err = run_lprf(["reconstruct", folder / "cube", "--calibration", calib, "--out", work / "lprf.ply",
-                               "--board-thickness-mm", BOARD_THICKNESS_MM, "--volume", VOLUME])
+    code, out, err = run_lprf(
+        [
+            "reconstruct",
+            folder / "cube",
+            "--calibration",
+            calib,
+            "--out",
+            work / "lprf.ply",
+            "--board-thickness-mm",
+            BOARD_THICKNESS_MM,
+            "--volume",
+            VOLUME,
+        ]
+    )
     result["times"]["lprf_reconstruct"] = time.perf_counter() - t
     if code != 0:
         lp.update(error=(err.strip().splitlines() or [f"exit {code}"])[-1], failed_step="reconstruct")
@@ -321,8 +373,8 @@ def lprf_pipeline(drawn, folder: Path, truth, scene, result):
     result["lprf"] = lp
 
 
-RETAKE_VIEWS_FACTOR, RETAKE_MAX_VIEWS = 2, 48   # the camera session retaken with twice its views (at most 48)
-RETAKE_EDGE_FRACTION = 0.5                      # half of them slid to touch the image's edges and corners
+RETAKE_VIEWS_FACTOR, RETAKE_MAX_VIEWS = 2, 48  # the camera session retaken with twice its views (at most 48)
+RETAKE_EDGE_FRACTION = 0.5  # half of them slid to touch the image's edges and corners
 
 
 def retake_camera_pipeline(drawn, folder: Path, truth, scene, result):
@@ -363,15 +415,27 @@ def diagnose_steps(session: Path, work: Path) -> dict:
     out["camera_rms_px"] = (calibration.lprf.get("camera") or {}).get("rms_reprojection_px")
     failed = []
     for step in ("laser", "table"):
-        code, stdout, err = run_lprf(["calibrate", step, session / step, "--calibration", cam, "--out",
-                                      work / f"{step}_only.yaml", "--report", work / f"{step}.png"])
+        code, stdout, err = run_lprf(
+            [
+                "calibrate",
+                step,
+                session / step,
+                "--calibration",
+                cam,
+                "--out",
+                work / f"{step}_only.yaml",
+                "--report",
+                work / f"{step}.png",
+            ]
+        )
         if code != 0:
             out[step] = (err.strip().splitlines() or [f"exit {code}"])[-1]
             failed.append(step)
         else:
             section = "laser_plane" if step == "laser" else "table_axis"
-            out[f"{step}_warnings"] = list((read_calibration(work / f"{step}_only.yaml").lprf.get(section) or {})
-                                           .get("warnings", []))
+            out[f"{step}_warnings"] = list(
+                (read_calibration(work / f"{step}_only.yaml").lprf.get(section) or {}).get("warnings", [])
+            )
     out["failed_step"] = failed[0] if failed else "joint"
     return out
 
@@ -382,8 +446,9 @@ def floor_pipeline(drawn, folder, truth, scene, result):
     exact = work / "exact.yaml"
     Calibration.from_sim_truth(truth).write(exact)
     t = time.perf_counter()
-    code, out, err = run_lprf(["reconstruct", folder / "cube", "--calibration", exact, "--out", work / "exact.ply",
-                               "--volume", VOLUME])
+    code, out, err = run_lprf(
+        ["reconstruct", folder / "cube", "--calibration", exact, "--out", work / "exact.ply", "--volume", VOLUME]
+    )
     result["times"]["floor_reconstruct"] = time.perf_counter() - t
     if code != 0:
         result["floor"] = {"error": (err.strip().splitlines() or [f"exit {code}"])[-1]}
@@ -403,8 +468,9 @@ def true_camera_pipeline(drawn, folder, truth, scene, result):
     t = time.perf_counter()
     for step, section in (("laser", "laser_plane"), ("table", "table_axis")):
         out = work / f"{step}_on_exact_camera.yaml"
-        code, stdout, err = run_lprf(["calibrate", step, folder / "session" / step, "--calibration", camera,
-                                      "--out", out])
+        code, stdout, err = run_lprf(
+            ["calibrate", step, folder / "session" / step, "--calibration", camera, "--out", out]
+        )
         if code != 0:
             figures[f"{step}_error"] = (err.strip().splitlines() or [f"exit {code}"])[-1]
             continue
@@ -437,8 +503,12 @@ def gray_image(path) -> np.ndarray:
 
 def baseline_board(manifest):
     board = manifest.board
-    return (int(board["cols"]), int(board["rows"]), float(board["square_mm"]) / 1000.0,
-            float(board.get("marker_mm", 0.0)) / 1000.0 if board.get("pattern") == "charuco" else 0.0)
+    return (
+        int(board["cols"]),
+        int(board["rows"]),
+        float(board["square_mm"]) / 1000.0,
+        float(board.get("marker_mm", 0.0)) / 1000.0 if board.get("pattern") == "charuco" else 0.0,
+    )
 
 
 def baseline_corners(gray, board):
@@ -447,6 +517,7 @@ def baseline_corners(gray, board):
     inner = (cols - 1, rows - 1)
     if marker:
         from lprf.charuco import charuco_board
+
         cb = charuco_board(cols, rows, square, marker, "DICT_5X5_100")
         corners, ids, _, _ = cv2.aruco.CharucoDetector(cb).detectBoard(gray)
         if ids is None or len(ids) < 6:
@@ -459,16 +530,26 @@ def baseline_corners(gray, board):
     corners = corners.reshape(-1, 2)
     spacing = float(np.min(np.linalg.norm(np.diff(corners.reshape(inner[1], inner[0], 2), axis=1), axis=2)))
     half = int(max(2, min(11, spacing / 2 - 1)))
-    corners = cv2.cornerSubPix(gray, corners.reshape(-1, 1, 2), (half, half), (-1, -1),
-                               (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 0.001)).reshape(-1, 2)
+    corners = cv2.cornerSubPix(
+        gray,
+        corners.reshape(-1, 1, 2),
+        (half, half),
+        (-1, -1),
+        (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 0.001),
+    ).reshape(-1, 2)
     # The dark square first (as the thesis's asymmetric board is read): reverse the order otherwise.
     ic = inner[0]
     first = corners[[0, 1, ic, ic + 1]].mean(axis=0)
-    second = corners[[1, 2, ic + 1, ic + 2]].mean(axis=0) if ic >= 3 else corners[[ic, ic + 1, 2 * ic, 2 * ic + 1]].mean(axis=0)
+    second = (
+        corners[[1, 2, ic + 1, ic + 2]].mean(axis=0)
+        if ic >= 3
+        else corners[[ic, ic + 1, 2 * ic, 2 * ic + 1]].mean(axis=0)
+    )
 
     def at(p):
         x, y = int(round(p[0])), int(round(p[1]))
-        return float(gray[max(y - 1, 0):y + 2, max(x - 1, 0):x + 2].mean())
+        return float(gray[max(y - 1, 0) : y + 2, max(x - 1, 0) : x + 2].mean())
+
     if at(first) > at(second):
         corners = corners[::-1].copy()
     gx, gy = np.meshgrid(np.arange(inner[0]), np.arange(inner[1]))
@@ -532,8 +613,14 @@ def baseline_calibrate(session: Path):
     manifest = read_manifest(session / "laser")
     lboard = baseline_board(manifest)
     cols, rows, square, _ = lboard
-    outline = np.array([[-square, -square, 0], [(cols - 1) * square, -square, 0],
-                        [(cols - 1) * square, (rows - 1) * square, 0], [-square, (rows - 1) * square, 0]])
+    outline = np.array(
+        [
+            [-square, -square, 0],
+            [(cols - 1) * square, -square, 0],
+            [(cols - 1) * square, (rows - 1) * square, 0],
+            [-square, (rows - 1) * square, 0],
+        ]
+    )
     points = []
     for frame in manifest.frames:
         off = gray_image(session / "laser" / frame.laser_off)
@@ -597,8 +684,18 @@ def baseline_calibrate(session: Path):
     plane_n /= np.linalg.norm(plane_n)
     plane_d = -float(np.mean([plane_n @ t for _, _, t in views]))
     top = point - direction * (plane_n @ point + plane_d) / (plane_n @ direction)
-    return {"camera_matrix": k, "distortion": dist, "rms_px": float(rms), "views": len(obj), "normal": normal, "d": d,
-            "laser_points": int(len(points)), "axis_point": top, "axis_direction": direction, "table_views": len(views)}
+    return {
+        "camera_matrix": k,
+        "distortion": dist,
+        "rms_px": float(rms),
+        "views": len(obj),
+        "normal": normal,
+        "d": d,
+        "laser_points": int(len(points)),
+        "axis_point": top,
+        "axis_direction": direction,
+        "table_views": len(views),
+    }
 
 
 def baseline_scan(cal, cube: Path, truth) -> np.ndarray:
@@ -631,8 +728,9 @@ def baseline_pipeline(drawn, folder, truth, scene, result):
         result["baseline"] = {"error": str(exc)}
         result["times"]["baseline"] = time.perf_counter() - t
         return
-    bl = calibration_errors(cal["normal"], cal["d"], cal["axis_point"], cal["axis_direction"],
-                            cal["camera_matrix"].tolist(), truth)
+    bl = calibration_errors(
+        cal["normal"], cal["d"], cal["axis_point"], cal["axis_direction"], cal["camera_matrix"].tolist(), truth
+    )
     bl.update(scan_figures(baseline_scan(cal, folder / "cube", truth), scene))
     bl.update(views=cal["views"], laser_points=cal["laser_points"], table_views=cal["table_views"])
     result["baseline"] = bl
@@ -642,22 +740,35 @@ def baseline_pipeline(drawn, folder, truth, scene, result):
 # ---- one rig -----------------------------------------------------------------------------------------
 def run_rig(drawn, data: Path, log=print, retake_camera=False) -> dict:
     folder = data / f"{drawn.name}_{drawn.key}"
-    result = {"name": drawn.name, "key": drawn.key, "folder": str(folder), "description": drawn.describe(),
-              "rig": drawn.to_dict(), "times": {}}
+    result = {
+        "name": drawn.name,
+        "key": drawn.key,
+        "folder": str(folder),
+        "description": drawn.describe(),
+        "rig": drawn.to_dict(),
+        "times": {},
+    }
     started = time.perf_counter()
     try:
         result["times"].update(render_rig(drawn, folder, log))
         truth = json.loads((folder / "cube" / "frame_0000.truth.json").read_text())
         scene = scenes.cube_scene(table_radius=drawn.rig.table_radius)
-        stages = [("lprf", lprf_pipeline), ("floor", floor_pipeline), ("true_camera", true_camera_pipeline),
-                  ("baseline", baseline_pipeline)] + ([("retake_camera", retake_camera_pipeline)] if retake_camera else [])
+        stages = [
+            ("lprf", lprf_pipeline),
+            ("floor", floor_pipeline),
+            ("true_camera", true_camera_pipeline),
+            ("baseline", baseline_pipeline),
+        ] + ([("retake_camera", retake_camera_pipeline)] if retake_camera else [])
         for name, stage in stages:
             try:
                 stage(drawn, folder, truth, scene, result)
-            except Exception as exc:   # noqa: BLE001 - a failing rig is a result, not a crash
-                result[name] = {"error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc(limit=4),
-                                **({"warnings": []} if name == "lprf" else {})}
-    except Exception as exc:   # noqa: BLE001
+            except Exception as exc:  # noqa: BLE001 - a failing rig is a result, not a crash
+                result[name] = {
+                    "error": f"{type(exc).__name__}: {exc}",
+                    "traceback": traceback.format_exc(limit=4),
+                    **({"warnings": []} if name == "lprf" else {}),
+                }
+    except Exception as exc:  # noqa: BLE001
         result["error"] = f"{type(exc).__name__}: {exc}"
         result["traceback"] = traceback.format_exc(limit=6)
     for side in ("lprf", "baseline", "retake_camera"):
@@ -676,13 +787,17 @@ def verdict(result) -> dict:
     warnings = lp.get("warnings") or []
     # A miss counts as flagged only by a warning of the step that made the missed figure (any for the scan).
     flagged = ["error" in lp or any(w.startswith(GOAL_STEPS[g]) for w in warnings) for g in missed]
-    return {"missed": missed, "warned": bool(warnings) or "error" in lp,
-            "silent_miss": not all(flagged) and not not_run(result), "failed": "error" in lp or "error" in result}
+    return {
+        "missed": missed,
+        "warned": bool(warnings) or "error" in lp,
+        "silent_miss": not all(flagged) and not not_run(result),
+        "failed": "error" in lp or "error" in result,
+    }
 
 
 def _worker(job):
     drawn, data, retake_camera = job
-    log = lambda m: None   # noqa: E731
+    log = lambda m: None  # noqa: E731
     return run_rig(drawn, Path(data), log, retake_camera)
 
 
@@ -715,14 +830,20 @@ def report(results, args, elapsed):
     for r in unrun:
         print(f"not run: {r['name']} ({r['key']}): {r['error']}")
     n = len(results)
-    print(f"\nRandom-rig campaign: {n} rig(s), seed {args.seed}, rendered at <= {args.max_pixels or 'the drawn'} px "
-          f"({'capped' if args.max_pixels else 'uncapped'}), {args.cube_angles} cube angles; {elapsed / 60:.1f} min")
-    print("\nper figure: median, 95th percentile and worst over the rigs with a value (n: how many; a failed "
-          "calibration has none),\nthe fraction of all rigs within the goal (a failure counts as a miss), and of "
-          "the rigs where lprf is better than the baseline")
-    print(f"\n{'figure':34s} {'lprf: median':>12s} {'p95':>9s} {'worst':>9s} {'n':>3s}   "
-          f"{'baseline: median':>16s} {'p95':>9s} {'worst':>9s} {'n':>3s}  {'goal':>6s} {'lprf ok':>8s} {'base ok':>8s} "
-          f"{'lprf<base':>9s}")
+    print(
+        f"\nRandom-rig campaign: {n} rig(s), seed {args.seed}, rendered at <= {args.max_pixels or 'the drawn'} px "
+        f"({'capped' if args.max_pixels else 'uncapped'}), {args.cube_angles} cube angles; {elapsed / 60:.1f} min"
+    )
+    print(
+        "\nper figure: median, 95th percentile and worst over the rigs with a value (n: how many; a failed "
+        "calibration has none),\nthe fraction of all rigs within the goal (a failure counts as a miss), and of "
+        "the rigs where lprf is better than the baseline"
+    )
+    print(
+        f"\n{'figure':34s} {'lprf: median':>12s} {'p95':>9s} {'worst':>9s} {'n':>3s}   "
+        f"{'baseline: median':>16s} {'p95':>9s} {'worst':>9s} {'n':>3s}  {'goal':>6s} {'lprf ok':>8s} {'base ok':>8s} "
+        f"{'lprf<base':>9s}"
+    )
     for key, label, goal in METRICS:
         a, b = values(results, "lprf", key), values(results, "baseline", key)
         limit = GOALS.get(goal) if goal else None
@@ -730,19 +851,27 @@ def report(results, args, elapsed):
         ok_b = f"{np.mean(b <= limit):7.0%}" if limit else "      -"
         both = np.isfinite(a) | np.isfinite(b)
         ahead = f"{np.mean(a[both] < b[both]):8.0%}" if both.any() else "       -"
-        print(f"{label:34s} {stats(a):>36s}   {stats(b):>40s}  {limit if limit else '':>6} {ok_a:>8s} {ok_b:>8s} {ahead:>9s}")
+        print(
+            f"{label:34s} {stats(a):>36s}   {stats(b):>40s}  {limit if limit else '':>6} {ok_a:>8s} {ok_b:>8s} "
+            f"{ahead:>9s}"
+        )
     fl = values(results, "floor", "scan_table_mm")
     print(f"{'floor: exact calibration (mm)':34s} {stats(fl):>36s}")
     print("\nlprf's laser and table steps on the exact camera model (what the camera step's error costs):")
     for key, label, goal in METRICS[:5]:
         a = values(results, "true_camera", key)
-        print(f"{label:34s} {stats(a):>36s}" + (f"   goal {GOALS[goal]:<6} ok {np.mean(a <= GOALS[goal]):4.0%}" if goal else ""))
+        print(
+            f"{label:34s} {stats(a):>36s}"
+            + (f"   goal {GOALS[goal]:<6} ok {np.mean(a <= GOALS[goal]):4.0%}" if goal else "")
+        )
     for key in ("normal_deg_z", "offset_mm_z", "axis_deg_z", "axis_mm_z"):
         print(f"  |{key}|: {stats(np.abs(values(results, 'true_camera', key)))}")
     refused = [s for r in results for s in ("laser", "table") if f"{s}_error" in (r.get("true_camera") or {})]
     print(f"refused on the exact camera: laser {refused.count('laser')}, table {refused.count('table')}")
-    print("\neach estimate's error over the standard deviation lprf states for it (|z| about 1: the uncertainty is "
-          "honest; far above: it claims more than it knows):")
+    print(
+        "\neach estimate's error over the standard deviation lprf states for it (|z| about 1: the uncertainty is "
+        "honest; far above: it claims more than it knows):"
+    )
     for key in ("fx_z", "cx_z", "cy_z", "normal_deg_z", "offset_mm_z", "axis_deg_z", "axis_mm_z"):
         z = np.abs(values(results, "lprf", key))
         print(f"  |{key}|: {stats(z)}")
@@ -759,22 +888,28 @@ def report(results, args, elapsed):
     met = sum(1 for v in verdicts if not v["missed"])
     failed = [r for r in results if r["verdict"]["failed"]]
     silent = [r for r in results if r["verdict"]["silent_miss"]]
-    print(f"\nall goals met on {met}/{n} rigs ({met / max(n, 1):.0%}); lprf failed (error) on {len(failed)}; "
-          f"baseline failed on {sum(1 for r in results if 'error' in (r.get('baseline') or {}))}; "
-          f"warned on {sum(1 for v in verdicts if v['warned'])}")
-    print(f"silent misses (a goal missed, no warning): {len(silent)}"
-          + (": " + ", ".join(f"{r['name']} ({', '.join(r['verdict']['missed'])})" for r in silent) if silent else ""))
+    print(
+        f"\nall goals met on {met}/{n} rigs ({met / max(n, 1):.0%}); lprf failed (error) on {len(failed)}; "
+        f"baseline failed on {sum(1 for r in results if 'error' in (r.get('baseline') or {}))}; "
+        f"warned on {sum(1 for v in verdicts if v['warned'])}"
+    )
+    print(
+        f"silent misses (a goal missed, no warning): {len(silent)}"
+        + (": " + ", ".join(f"{r['name']} ({', '.join(r['verdict']['missed'])})" for r in silent) if silent else "")
+    )
     for r in failed:
         lp = r.get("lprf") or {}
         msg = lp.get("error") or r.get("error")
         extra = ""
         if "camera_only" in lp:
-            extra = f" [camera alone: fx {lp['camera_only']['fx_pct']:.3f} %, {len(lp.get('camera_warnings', []))} warning(s)]"
+            warned = len(lp.get("camera_warnings", []))
+            extra = f" [camera alone: fx {lp['camera_only']['fx_pct']:.3f} %, {warned} warning(s)]"
         print(f"  failed: {r['name']} ({lp.get('failed_step', '?')}): {msg}{extra}")
 
     def badness(r):
         lp = r.get("lprf") or {}
         return max((lp.get(g, math.inf) / limit for g, limit in GOALS.items()), default=math.inf)
+
     print("\nthe five worst rigs (largest value / goal over the goals):")
     for r in sorted(results, key=badness, reverse=True)[:5]:
         lp, bl = r.get("lprf") or {}, r.get("baseline") or {}
@@ -782,15 +917,20 @@ def report(results, args, elapsed):
         if "error" in lp:
             print(f"  lprf: ERROR ({lp.get('failed_step', '?')}) {lp['error']}")
             if "camera_only" in lp:
-                print(f"  lprf camera step alone: fx {lp['camera_only']['fx_pct']:.3f} %, cx {lp['camera_only']['cx_px']:+.2f} "
-                      f"cy {lp['camera_only']['cy_px']:+.2f} px; " + "; ".join(lp.get("camera_warnings", [])))
+                print(
+                    f"  lprf camera step alone: fx {lp['camera_only']['fx_pct']:.3f} %, cx "
+                    f"{lp['camera_only']['cx_px']:+.2f} "
+                    f"cy {lp['camera_only']['cy_px']:+.2f} px; " + "; ".join(lp.get("camera_warnings", []))
+                )
         else:
             print("  lprf:     " + figures_line(lp) + (f"  kept {lp['kept']}" if lp.get("kept") else ""))
         if "stepwise" in lp:
             print("  stepwise: " + figures_line(lp["stepwise"]))
         print("  baseline: " + (f"ERROR {bl['error']}" if "error" in bl else figures_line(bl)))
-        print(f"  floor {(r.get('floor') or {}).get('scan_table_mm', math.nan):.4f} mm; missed: "
-              f"{', '.join(r['verdict']['missed']) or 'none'}")
+        print(
+            f"  floor {(r.get('floor') or {}).get('scan_table_mm', math.nan):.4f} mm; missed: "
+            f"{', '.join(r['verdict']['missed']) or 'none'}"
+        )
         for w in lp.get("warnings", []):
             print(f"  warning: {w}")
     times = np.array([r["times"].get("total", math.nan) for r in results])
@@ -798,24 +938,31 @@ def report(results, args, elapsed):
     for r in results:
         for k, v in r["times"].items():
             parts.setdefault(k, []).append(v)
-    print("\nper-rig time (s): " + ", ".join(f"{k} {np.median(v):.1f}" for k, v in parts.items() if k != "total")
-          + f"; total median {np.nanmedian(times):.1f}, max {np.nanmax(times):.1f} (renders cached: a re-run skips them)")
+    print(
+        "\nper-rig time (s): "
+        + ", ".join(f"{k} {np.median(v):.1f}" for k, v in parts.items() if k != "total")
+        + f"; total median {np.nanmedian(times):.1f}, max {np.nanmax(times):.1f} (renders cached: a re-run skips them)"
+    )
 
 
 def report_retake(results):
     """lprf on the first camera session and on the retaken one, side by side, over the same rigs."""
     done = [r for r in results if "retake_camera" in r]
     first, again = [r.get("lprf") or {} for r in done], [r["retake_camera"] for r in done]
-    print(f"\nthe camera session retaken ({RETAKE_VIEWS_FACTOR} x the views, at most {RETAKE_MAX_VIEWS}, "
-          f"{RETAKE_EDGE_FRACTION:.0%} at the image edges; laser and table sessions kept), {len(done)} rigs: "
-          f"lprf calibrated {sum('error' not in f for f in first)} on the first take, "
-          f"{sum('error' not in f for f in again)} on the retake")
-    print(f"{'figure':34s} {'first: median':>13s} {'p95':>9s} {'worst':>9s} {'n':>3s}   {'retake: median':>14s} "
-          f"{'p95':>9s} {'worst':>9s} {'n':>3s}  {'goal':>6s} {'first ok':>8s} {'retake ok':>9s}")
+    print(
+        f"\nthe camera session retaken ({RETAKE_VIEWS_FACTOR} x the views, at most {RETAKE_MAX_VIEWS}, "
+        f"{RETAKE_EDGE_FRACTION:.0%} at the image edges; laser and table sessions kept), {len(done)} rigs: "
+        f"lprf calibrated {sum('error' not in f for f in first)} on the first take, "
+        f"{sum('error' not in f for f in again)} on the retake"
+    )
+    print(
+        f"{'figure':34s} {'first: median':>13s} {'p95':>9s} {'worst':>9s} {'n':>3s}   {'retake: median':>14s} "
+        f"{'p95':>9s} {'worst':>9s} {'n':>3s}  {'goal':>6s} {'first ok':>8s} {'retake ok':>9s}"
+    )
     for key, label, goal in METRICS:
         a, b = values(done, "lprf", key), values(done, "retake_camera", key)
         limit = GOALS.get(goal) if goal else None
-        oks = (f"{np.mean(a <= limit):8.0%} {np.mean(b <= limit):9.0%}" if limit else f"{'-':>8s} {'-':>9s}")
+        oks = f"{np.mean(a <= limit):8.0%} {np.mean(b <= limit):9.0%}" if limit else f"{'-':>8s} {'-':>9s}"
         print(f"{label:34s} {stats(a):>37s}   {stats(b):>38s}  {limit if limit else '':>6} {oks}")
     met = sum(1 for f in again if all(f.get(g, math.inf) <= limit for g, limit in GOALS.items()))
     print(f"all goals met on the retake: {met}/{len(done)}")
@@ -825,7 +972,17 @@ def report_retake(results):
 
 
 def figures_line(f) -> str:
-    keys = ("normal_deg", "offset_mm", "plane_at_table_mm", "axis_deg", "axis_mm", "fx_pct", "scan_table_mm", "scan_rigid_mm", "scan_ratio")
+    keys = (
+        "normal_deg",
+        "offset_mm",
+        "plane_at_table_mm",
+        "axis_deg",
+        "axis_mm",
+        "fx_pct",
+        "scan_table_mm",
+        "scan_rigid_mm",
+        "scan_ratio",
+    )
     short = ("n", "d", "pl", "ax", "axp", "fx%", "scan", "rigid", "ratio")
     return " ".join(f"{s} {f[k]:.4f}" for k, s in zip(keys, short) if k in f and f[k] is not None)
 
@@ -840,23 +997,37 @@ def main(argv=None):
     parser.add_argument("--cube-angles", type=int, default=12, help="cube scan: laser-off/on pairs over a turn")
     parser.add_argument("--presets", action="store_true", help="add the named hard cases of random_rigs.PRESETS")
     parser.add_argument("--only", action="append", default=[], help="run only these rigs (names; repeatable)")
-    parser.add_argument("--cached-only", action="store_true",
-                        help="only the rigs already rendered under --data (a report of a campaign cut short)")
-    parser.add_argument("--retake-camera", action="store_true",
-                        help="also retake each rig's camera session with twice the views, half at the image edges, "
-                             "and run lprf again (the laser and table sessions kept)")
-    parser.add_argument("--min-square-sigmas", type=float, default=0.0,
-                        help="draw only boards whose squares span at least this many line sigmas (0: any board)")
-    parser.add_argument("--report", metavar="RESULTS_JSON",
-                        help="print the report of a results file written by an earlier run (also one cut short)")
+    parser.add_argument(
+        "--cached-only",
+        action="store_true",
+        help="only the rigs already rendered under --data (a report of a campaign cut short)",
+    )
+    parser.add_argument(
+        "--retake-camera",
+        action="store_true",
+        help="also retake each rig's camera session with twice the views, half at the image edges, "
+        "and run lprf again (the laser and table sessions kept)",
+    )
+    parser.add_argument(
+        "--min-square-sigmas",
+        type=float,
+        default=0.0,
+        help="draw only boards whose squares span at least this many line sigmas (0: any board)",
+    )
+    parser.add_argument(
+        "--report",
+        metavar="RESULTS_JSON",
+        help="print the report of a results file written by an earlier run (also one cut short)",
+    )
     args = parser.parse_args(argv)
     if args.report:
         return report_file(Path(args.report))
     data = Path(args.data)
     data.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
-    rigs = draw_rigs(args.rigs, args.seed, args.max_pixels or None, args.cube_angles,
-                     min_square_sigmas=args.min_square_sigmas)
+    rigs = draw_rigs(
+        args.rigs, args.seed, args.max_pixels or None, args.cube_angles, min_square_sigmas=args.min_square_sigmas
+    )
     if args.presets:
         rigs += [preset(name, args.max_pixels or None, args.cube_angles) for name in PRESETS]
     if args.only:
@@ -864,22 +1035,32 @@ def main(argv=None):
     if args.cached_only:
         rigs = [r for r in rigs if (data / f"{r.name}_{r.key}" / RENDER_SESSION_DONE).exists()]
     if not rigs:
-        print(f"no rig to run: none of the {args.rigs} drawn{' (and the presets)' if args.presets else ''} "
-              f"{'is rendered under ' + str(data) if args.cached_only else 'matches --only'}", file=sys.stderr)
+        print(
+            f"no rig to run: none of the {args.rigs} drawn{' (and the presets)' if args.presets else ''} "
+            f"{'is rendered under ' + str(data) if args.cached_only else 'matches --only'}",
+            file=sys.stderr,
+        )
         return 2
-    print(f"drew {len(rigs)} rig(s) in {time.perf_counter() - started:.1f} s "
-          f"({sum(r.derived.get('tries', 1) - 1 for r in rigs)} invalid draws rejected)", flush=True)
-    path = data / (f"results_seed{args.seed}_n{args.rigs}{'_presets' if args.presets else ''}"
-                   f"{f'_sq{args.min_square_sigmas:g}' if args.min_square_sigmas else ''}"
-                   f"{'_cached' if args.cached_only else ''}{'_retake' if args.retake_camera else ''}.json")
+    print(
+        f"drew {len(rigs)} rig(s) in {time.perf_counter() - started:.1f} s "
+        f"({sum(r.derived.get('tries', 1) - 1 for r in rigs)} invalid draws rejected)",
+        flush=True,
+    )
+    path = data / (
+        f"results_seed{args.seed}_n{args.rigs}{'_presets' if args.presets else ''}"
+        f"{f'_sq{args.min_square_sigmas:g}' if args.min_square_sigmas else ''}"
+        f"{'_cached' if args.cached_only else ''}{'_retake' if args.retake_camera else ''}.json"
+    )
     results = []
 
     def record(result):
         """Keeps every finished rig on disk at once: a run cut short still has a report (--report)."""
         results.append(result)
         print(progress_line(result, len(results), len(rigs)), flush=True)
-        write_json(path, {"arguments": vars(args), "goals": GOALS, "results": results,
-                          "elapsed_s": time.perf_counter() - started})
+        write_json(
+            path,
+            {"arguments": vars(args), "goals": GOALS, "results": results, "elapsed_s": time.perf_counter() - started},
+        )
 
     if args.jobs > 1:
         with multiprocessing.get_context("fork").Pool(args.jobs) as pool:
@@ -898,8 +1079,11 @@ def report_file(path: Path) -> int:
         saved = json.loads(path.read_text())
         args, results = argparse.Namespace(**saved["arguments"]), saved["results"]
     except (OSError, ValueError, KeyError, TypeError) as e:
-        print(f"bench_rigs: {path} is not a results file of this benchmark ({e}); give the "
-              f"results_seed*.json that a run wrote under its --data folder", file=sys.stderr)
+        print(
+            f"bench_rigs: {path} is not a results file of this benchmark ({e}); give the "
+            f"results_seed*.json that a run wrote under its --data folder",
+            file=sys.stderr,
+        )
         return 2
     print(f"{path}: {len(results)} of the run's rigs finished")
     report(results, args, saved.get("elapsed_s", 0.0))

@@ -22,6 +22,7 @@ Gaussian, read noise and Poisson shot noise), independent of the simulator.
 - Saturated lines: RMS over the bound of the same line unclipped, and over the bound of its unclipped pixels
   alone (what any estimator that leaves clipped pixels out can reach).
 - Virtual LPRF frames (1296x972, table top, per-row truth; the auto-tuned tracker) and pixel locking."""
+
 from __future__ import annotations
 
 import argparse
@@ -33,7 +34,7 @@ import numpy as np
 from lprf_tracker import detect
 from lprf_tracker.synthetic import crlb_position, gaussian_profile, line_frame
 
-BACKGROUND = 12.0       # DN: read noise up to 4 DN stays clear of the clip at 0
+BACKGROUND = 12.0  # DN: read noise up to 4 DN stays clear of the clip at 0
 PHASES = np.linspace(0.0, 1.0, 21)
 
 
@@ -62,11 +63,11 @@ def fixed_window_baseline(img, window=9, saturation=255):
     diff = img[::step_r, 1::step_c].astype(np.int16) - img[::step_r, 0:-1:step_c]
     noise = max(1.4826 * np.median(np.abs(diff - np.median(diff))) / np.sqrt(2.0), 0.5)
     usable = ~saturated & (signal > 0.5)
-    w = np.where(usable, signal * signal / noise ** 2, 0.0)
+    w = np.where(usable, signal * signal / noise**2, 0.0)
     y = np.log(np.maximum(signal, 0.5))
     x = offsets.astype(np.float32)
-    s0, s1, s2, s3, s4 = ((w * x ** k).sum(1) for k in range(5))
-    t0, t1, t2 = ((w * x ** k * y).sum(1) for k in range(3))
+    s0, s1, s2, s3, s4 = ((w * x**k).sum(1) for k in range(5))
+    t0, t1, t2 = ((w * x**k * y).sum(1) for k in range(3))
     det = s4 * (s2 * s0 - s1 * s1) - s3 * (s3 * s0 - s1 * s2) + s2 * (s3 * s1 - s2 * s2)
     with np.errstate(divide="ignore", invalid="ignore"):
         a = (t2 * (s2 * s0 - s1 * s1) - s3 * (t1 * s0 - s1 * t0) + s2 * (t1 * s1 - s2 * t0)) / det
@@ -104,16 +105,33 @@ def auto_tuned(img):
     return r.u, r.valid
 
 
-METHODS = {"auto-tuned": auto_tuned, "fixed 9 px (before)": fixed_window_baseline, "3-point parabola": three_point_parabola}
-SPEED = {**METHODS, "centre of mass (Horus)": centre_of_mass, "numpy row argmax": lambda img: (np.argmax(img, axis=1), None)}
+METHODS = {
+    "auto-tuned": auto_tuned,
+    "fixed 9 px (before)": fixed_window_baseline,
+    "3-point parabola": three_point_parabola,
+}
+SPEED = {
+    **METHODS,
+    "centre of mass (Horus)": centre_of_mass,
+    "numpy row argmax": lambda img: (np.argmax(img, axis=1), None),
+}
 
 
 def frame(sigma, amplitude, read_noise, electrons_per_dn, rows, width=640, seed=1):
     """A line at every sub-pixel phase (random per row, on a slow tilt) and its true centres."""
     rng = np.random.default_rng(seed)
     centres = width / 2 + rng.uniform(-0.5, 0.5, rows) + np.linspace(-20, 20, rows)
-    return line_frame(rows, width, centres, sigma, amplitude, background=BACKGROUND, noise=read_noise, seed=seed,
-                      electrons_per_dn=electrons_per_dn), centres
+    return line_frame(
+        rows,
+        width,
+        centres,
+        sigma,
+        amplitude,
+        background=BACKGROUND,
+        noise=read_noise,
+        seed=seed,
+        electrons_per_dn=electrons_per_dn,
+    ), centres
 
 
 def row_bounds(sigma, amplitude, read_noise, electrons_per_dn, centres, unclipped_only=False):
@@ -121,16 +139,20 @@ def row_bounds(sigma, amplitude, read_noise, electrons_per_dn, centres, unclippe
     background); `unclipped_only`: from the pixels whose noise-free value stays 2 sigma below 255."""
     read = np.hypot(read_noise, 1 / np.sqrt(12))
     if not unclipped_only:
-        bounds = [crlb_position(sigma, amplitude, read, p, half_width=40, electrons_per_dn=electrons_per_dn,
-                                background=BACKGROUND) for p in PHASES]
+        bounds = [
+            crlb_position(
+                sigma, amplitude, read, p, half_width=40, electrons_per_dn=electrons_per_dn, background=BACKGROUND
+            )
+            for p in PHASES
+        ]
     else:
         x = np.arange(-40, 41, dtype=np.float64)
         s = np.sqrt(2.0) * sigma
         bounds = []
         for p in PHASES:
-            derivative = amplitude * (np.exp(-((x - 0.5 - p) / s) ** 2) - np.exp(-((x + 0.5 - p) / s) ** 2))
+            derivative = amplitude * (np.exp(-(((x - 0.5 - p) / s) ** 2)) - np.exp(-(((x + 0.5 - p) / s) ** 2)))
             value = BACKGROUND + gaussian_profile(x, p, sigma, amplitude)
-            variance = read ** 2 + value / electrons_per_dn
+            variance = read**2 + value / electrons_per_dn
             kept = value + 2 * np.sqrt(variance) < 255
             bounds.append(1.0 / np.sqrt(np.sum(derivative[kept] ** 2 / variance[kept])))
     return np.interp(centres % 1.0, PHASES, bounds)
@@ -142,7 +164,12 @@ def measure(u, ok, centres, bounds):
     if not use.any():
         return float("nan"), float("nan"), float("nan"), 0.0
     e = (u - centres)[use]
-    return float(np.sqrt(np.mean(e ** 2))), float(np.mean(e)), float(np.sqrt(np.mean((e / bounds[use]) ** 2))), float(use.mean())
+    return (
+        float(np.sqrt(np.mean(e**2))),
+        float(np.mean(e)),
+        float(np.sqrt(np.mean((e / bounds[use]) ** 2))),
+        float(use.mean()),
+    )
 
 
 def timing(repeats, block=4):
@@ -152,11 +179,15 @@ def timing(repeats, block=4):
     falls on each alike); the slow centre of mass with a fifth of them."""
     h, w = 1944, 2592
     centres = w / 2 + np.linspace(0, 30, h) + 0.3
-    frames = {"unsaturated": line_frame(h, w, centres, 2.0, 150.0, background=BACKGROUND, noise=2.0, electrons_per_dn=10.0),
-              "saturated": line_frame(h, w, centres, 2.0, 400.0, background=BACKGROUND, noise=2.0, electrons_per_dn=10.0)}
+    frames = {
+        "unsaturated": line_frame(h, w, centres, 2.0, 150.0, background=BACKGROUND, noise=2.0, electrons_per_dn=10.0),
+        "saturated": line_frame(h, w, centres, 2.0, 400.0, background=BACKGROUND, noise=2.0, electrons_per_dn=10.0),
+    }
     times = {(f, m): [] for f in frames for m in SPEED}
-    for rounds, methods in ((repeats, [m for m in SPEED if m != "centre of mass (Horus)"]),
-                            (max(1, repeats // 5), ["centre of mass (Horus)"])):
+    for rounds, methods in (
+        (repeats, [m for m in SPEED if m != "centre of mass (Horus)"]),
+        (max(1, repeats // 5), ["centre of mass (Horus)"]),
+    ):
         for _ in range(-(-rounds // (block - 1))):
             for f, img in frames.items():
                 for m in methods:
@@ -180,6 +211,7 @@ def virtual_lprf_accuracy(scale=0.5):
     """The auto-tuned tracker on virtual LPRF frames (table scene, one line per row) against their ground
     truth. The CRLB takes the truth's line width and peak, and the sensor's read, shot and quantisation noise."""
     from lprf_sim import Renderer, Rig, scene as scenes
+
     base = Rig().scaled(scale).with_overrides({"sensor.optics_blur_px": 0.0, "sensor.ambient_dn": 20})
     probe = Renderer(base).render(scenes.table_scene(), 0.0, noise=False).truth["line"]
     px_per_sheet_sigma = np.median(probe["sigma_px"]) / base.laser.sigma
@@ -200,25 +232,45 @@ def virtual_lprf_accuracy(scale=0.5):
                 # nor to rows whose noise-free peak comes within 3 noise sigmas of 255.
                 whole = np.array(truth["edge_clearance_px"]) > 3 * np.array(truth["sigma_px"]) + 1
                 centre = np.rint(truth["u"]).astype(int)
-                peak_dn = np.max([shot.radiance[v, np.clip(centre + k, 0, shot.radiance.shape[1] - 1)] for k in (-1, 0, 1)], axis=0)
-                whole &= peak_dn + 3 * np.sqrt(read ** 2 + peak_dn / gain) < 255
+                peak_dn = np.max(
+                    [shot.radiance[v, np.clip(centre + k, 0, shot.radiance.shape[1] - 1)] for k in (-1, 0, 1)], axis=0
+                )
+                whole &= peak_dn + 3 * np.sqrt(read**2 + peak_dn / gain) < 255
                 ok = r.valid[v] & whole
                 e = (r.u[v] - np.array(truth["u"]))[ok]
                 background = 20 * 0.6 + rig.sensor.black_level_dn  # the table under ambient light
-                bounds = np.array([crlb_position(w, a, np.hypot(read, 1 / np.sqrt(12)), u % 1.0, electrons_per_dn=gain,
-                                                 background=background)
-                                   for w, a, u in zip(np.array(truth["sigma_px"])[ok], np.array(truth["laser_dn"])[ok],
-                                                      np.array(truth["u"])[ok])])
-                rows.append((float(np.median(truth["sigma_px"])), float(np.median(truth["laser_dn"])), read,
-                             float(np.sqrt(np.mean(e ** 2))), float(np.mean(e)), float(np.sqrt(np.mean((e / bounds) ** 2))),
-                             r.tuning.window, r.tuning.shot_noise * gain))
+                bounds = np.array(
+                    [
+                        crlb_position(
+                            w, a, np.hypot(read, 1 / np.sqrt(12)), u % 1.0, electrons_per_dn=gain, background=background
+                        )
+                        for w, a, u in zip(
+                            np.array(truth["sigma_px"])[ok], np.array(truth["laser_dn"])[ok], np.array(truth["u"])[ok]
+                        )
+                    ]
+                )
+                rows.append(
+                    (
+                        float(np.median(truth["sigma_px"])),
+                        float(np.median(truth["laser_dn"])),
+                        read,
+                        float(np.sqrt(np.mean(e**2))),
+                        float(np.mean(e)),
+                        float(np.sqrt(np.mean((e / bounds) ** 2))),
+                        r.tuning.window,
+                        r.tuning.shot_noise * gain,
+                    )
+                )
     return rows
 
 
 def pixel_locking(sigma=1.0, amplitude=180.0):
     phases = np.linspace(-0.5, 0.5, 101)
     img = line_frame(len(phases), 200, 100 + phases, sigma, amplitude, noise=0.0)
-    return phases, {name: method(img)[0] - (100 + phases) for name, method in {**METHODS, "centre of mass (Horus)": centre_of_mass}.items()}
+    return phases, {
+        name: method(img)[0] - (100 + phases)
+        for name, method in {**METHODS, "centre of mass (Horus)": centre_of_mass}.items()
+    }
 
 
 def main():
@@ -238,10 +290,19 @@ def main():
     for f, t in tuning.items():
         print(f"  auto-tuned on the {f} frame: window {t.window} px ({t.window_from})")
 
-    print(f"\nAccuracy, {args.rows} rows per case at every sub-pixel phase, {BACKGROUND:g} DN background, Poisson shot noise")
-    print("(RMS px, bias px, RMS/CRLB; auto-tuned choices: window px, line sigma / truth, read noise / truth, shot noise / truth)")
+    print(
+        f"\nAccuracy, {args.rows} rows per case at every sub-pixel phase, {BACKGROUND:g} DN background, Poisson shot "
+        "noise"
+    )
+    print(
+        "(RMS px, bias px, RMS/CRLB; auto-tuned choices: window px, line sigma / truth, read noise / truth, shot "
+        "noise / truth)"
+    )
     header = "".join(f" | {name:^26s}" for name in METHODS)
-    print(f"{'sigma':>5s} {'peak':>4s} {'read':>4s} {'e/DN':>4s}{header} | {'win':>3s} {'sig':>5s} {'rdn':>5s} {'shot':>5s}")
+    print(
+        f"{'sigma':>5s} {'peak':>4s} {'read':>4s} {'e/DN':>4s}{header} | {'win':>3s} {'sig':>5s} {'rdn':>5s} "
+        f"{'shot':>5s}"
+    )
     worst = {name: 0.0 for name in METHODS}
     for sigma, amplitude, read_noise, electrons_per_dn in grid(args.rows):
         img, centres = frame(sigma, amplitude, read_noise, electrons_per_dn, args.rows)
@@ -252,14 +313,18 @@ def main():
             worst[name] = max(worst[name], ratio)
             cells += f" | {rms:8.4f} {bias:+8.4f} {ratio:7.2f}"
         t = detect(img).tuning
-        truth_noise = np.sqrt(read_noise ** 2 + 1 / 12 + BACKGROUND / electrons_per_dn)
-        print(f"{sigma:5.1f} {amplitude:4.0f} {read_noise:4.0f} {electrons_per_dn:4.0f}{cells} | {t.window:3d} "
-              f"{t.line_sigma_px / np.hypot(sigma, np.sqrt(1 / 12)):5.3f} {t.read_noise_dn / truth_noise:5.3f} "
-              f"{t.shot_noise * electrons_per_dn:5.2f}")
+        truth_noise = np.sqrt(read_noise**2 + 1 / 12 + BACKGROUND / electrons_per_dn)
+        print(
+            f"{sigma:5.1f} {amplitude:4.0f} {read_noise:4.0f} {electrons_per_dn:4.0f}{cells} | {t.window:3d} "
+            f"{t.line_sigma_px / np.hypot(sigma, np.sqrt(1 / 12)):5.3f} {t.read_noise_dn / truth_noise:5.3f} "
+            f"{t.shot_noise * electrons_per_dn:5.2f}"
+        )
     print("largest RMS/CRLB over the grid: " + ", ".join(f"{name} {ratio:.2f}" for name, ratio in worst.items()))
 
-    print("\nSaturated lines (read noise 1 DN, 10 e/DN): fraction of rows found, RMS px, RMS / the unclipped line's CRLB,"
-          " RMS / the CRLB of its unclipped pixels")
+    print(
+        "\nSaturated lines (read noise 1 DN, 10 e/DN): fraction of rows found, RMS px, RMS / the unclipped line's CRLB,"
+        " RMS / the CRLB of its unclipped pixels"
+    )
     print(f"{'sigma':>5s} {'peak':>5s} {'clipped px':>10s}" + "".join(f" | {name:^30s}" for name in list(METHODS)[:2]))
     for sigma in (0.8, 1.5, 2.0, 2.5, 3.5, 5.0):
         for amplitude in (400.0, 600.0, 1000.0):
@@ -274,9 +339,14 @@ def main():
             print(f"{sigma:5.1f} {amplitude:5.0f} {(img == 255).sum(1).mean():10.1f}{cells}")
 
     if not args.no_virtual:
-        print("\nAuto-tuned on virtual LPRF frames (1296x972, table top, per-row truth, shot + read noise; rows with\n"
-              "whole, unsaturated profiles; the CRLB per row for its own width, peak and phase)")
-        print(f"{'sigma':>6s} {'peak':>6s} {'read':>5s} {'RMS px':>8s} {'bias px':>8s} {'RMS/CRLB':>9s} {'window':>6s} {'shot/truth':>10s}")
+        print(
+            "\nAuto-tuned on virtual LPRF frames (1296x972, table top, per-row truth, shot + read noise; rows with\n"
+            "whole, unsaturated profiles; the CRLB per row for its own width, peak and phase)"
+        )
+        print(
+            f"{'sigma':>6s} {'peak':>6s} {'read':>5s} {'RMS px':>8s} {'bias px':>8s} {'RMS/CRLB':>9s} {'window':>6s} "
+            f"{'shot/truth':>10s}"
+        )
         for sigma, amp, read, rms, bias, ratio, window, shot in virtual_lprf_accuracy():
             print(f"{sigma:6.2f} {amp:6.0f} {read:5.1f} {rms:8.4f} {bias:+8.4f} {ratio:9.2f} {window:6d} {shot:10.2f}")
 
@@ -285,8 +355,10 @@ def main():
     for name, b in bias.items():
         print(f"{name:26s} {np.nanmax(np.abs(b)):8.4f} px")
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     fig, ax = plt.subplots(figsize=(7, 4))
     for name, b in bias.items():
         ax.plot(phases, b, label=name)

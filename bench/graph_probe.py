@@ -1,6 +1,7 @@
 """What the benchmarks count at the end of the graph, in their own process: the lines and clouds that
 arrive (image stamp and latency of each), lines lost (gaps in the tracker's sequence), and the camera's
 frame count from its diagnostics (with their stamps, so frames and lines are counted over one interval)."""
+
 from __future__ import annotations
 
 import threading
@@ -17,18 +18,23 @@ class Probe:
         from lprf_interfaces.msg import LaserLine
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import PointCloud2
+
         self.lock = threading.Lock()
         self.reset()
         node.create_subscription(LaserLine, names.absolute(names.LASER_LINE), self._line, 500)
         # Best effort as published, but deep: this process is a consumer, not the thing measured.
-        node.create_subscription(PointCloud2, names.absolute(names.CLOUD), self._cloud,
-                                 QoSProfile(depth=500, reliability=ReliabilityPolicy.BEST_EFFORT))
+        node.create_subscription(
+            PointCloud2,
+            names.absolute(names.CLOUD),
+            self._cloud,
+            QoSProfile(depth=500, reliability=ReliabilityPolicy.BEST_EFFORT),
+        )
         node.create_subscription(DiagnosticArray, "/diagnostics", self._diagnostics, 10)
 
     def reset(self):
         with self.lock:
-            self.lines, self.clouds, self.gaps, self.sequence = [], [], 0, None     # (image stamp, latency s)
-            self.frame_counts = []      # (diagnostics stamp s, frames grabbed so far)
+            self.lines, self.clouds, self.gaps, self.sequence = [], [], 0, None  # (image stamp, latency s)
+            self.frame_counts = []  # (diagnostics stamp s, frames grabbed so far)
 
     def _line(self, msg):
         now = time.time()
@@ -66,5 +72,7 @@ class Probe:
     def between(self, start: float, end: float) -> tuple:
         """(line latencies, cloud latencies) in s of the frames exposed in [start, end) (system clock)."""
         with self.lock:
-            return ([latency for t, latency in self.lines if start <= t < end],
-                    [latency for t, latency in self.clouds if start <= t < end])
+            return (
+                [latency for t, latency in self.lines if start <= t < end],
+                [latency for t, latency in self.clouds if start <= t < end],
+            )

@@ -2,12 +2,14 @@
 
 The table stands still, so the virtual camera serves its cached frame at the full rate and the run
 measures the graph, not the renderer: camera -> tracker -> reconstruction -> this subscriber. Counted:
-frames the camera grabbed (its diagnostics) and those no line came from, LaserLines received (reliable; a gap in frame_sequence is
+frames the camera grabbed (its diagnostics) and those no line came from, LaserLines received (reliable; a gap in
+frame_sequence is
 a lost line), clouds received (one per line), the latency from an image's stamp to its cloud here, and
 each process's RSS after a warm-up and at the end.
 
     source tools/env.sh && python bench/soak.py [--minutes 10] [--fps 30] [--composed]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -34,6 +36,7 @@ def profile_at(fps: float, folder: Path, composed: bool) -> Path:
     """The sim profile with the camera at `fps`, no laser-off strobe (every frame a line); `composed`:
     camera and tracker in one process (lprf_tracker.composed), the images off the wire."""
     from lprf_bringup.bringup import PROFILES
+
     params = yaml.safe_load((PROFILES / "sim.params.yaml").read_text())
     params["/**/lprf_camera"]["ros__parameters"].update(frame_rate=float(fps), laser_off_every=0)
     (folder / "soak.params.yaml").write_text(yaml.safe_dump(params))
@@ -64,12 +67,14 @@ def main():
     work = Path(tempfile.mkdtemp(prefix="lprf-soak-"))
     calibration = work / "calib.yaml"
     Calibration.from_sim_truth(Renderer(Rig().scaled(0.25)).render(scenes.cube_scene(), 0.0, noise=False).truth).write(
-        calibration)
+        calibration
+    )
     env = dict(os.environ, ROS_DOMAIN_ID=os.environ.get("ROS_DOMAIN_ID", str(150 + os.getpid() % 50)))
     os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
     from lprf_bringup.bringup import UpProcess
+
     up = UpProcess(profile_at(args.fps, work, args.composed), work / "run", work / "out", env)
-    try:     # the node set stops however this ends
+    try:  # the node set stops however this ends
         up.wait_up()
         rclpy.init()
         node = rclpy.create_node("lprf_soak")
@@ -79,7 +84,7 @@ def main():
         assert set_string_parameter(node, "lprf_reconstruction", "calibration_file", str(calibration)).successful
         probe = Probe(node)
         pids = {name: s["pid"] for name, s in up.status().items()}
-        time.sleep(WARM_UP_S)     # a benchmark's warm-up, not a wait for an event
+        time.sleep(WARM_UP_S)  # a benchmark's warm-up, not a wait for an event
         start_rss = {name: rss_mib(pid) for name, pid in pids.items()}
         probe.reset()
         window_start = time.time()
@@ -89,7 +94,7 @@ def main():
             print(f"  {elapsed:5.0f} s: {len(probe.lines) / elapsed:5.1f} lines/s, {probe.gaps} lost lines", flush=True)
         window_end = time.time()
         end_rss = {name: rss_mib(pid) for name, pid in pids.items()}
-        time.sleep(0.5)           # the last lines and clouds of the window arrive
+        time.sleep(0.5)  # the last lines and clouds of the window arrive
         elapsed = window_end - window_start
         frames, unseen = probe.frames_without_line(window_end)
         line_latencies, cloud_latencies = probe.between(window_start, window_end)
@@ -102,12 +107,17 @@ def main():
     print(f"{'frames grabbed':22s} {frames:8d}")
     for name, value in (("lines received", lines), ("clouds received", clouds)):
         print(f"{name:22s} {value:8d} {value / elapsed:7.1f}")
-    print(f"lost lines (sequence gaps): {probe.gaps}; frames without a line: {unseen}; "
-          f"lines without a cloud: {lines - clouds}")
+    print(
+        f"lost lines (sequence gaps): {probe.gaps}; frames without a line: {unseen}; "
+        f"lines without a cloud: {lines - clouds}"
+    )
     import numpy as np
+
     ms = np.array(cloud_latencies) * 1000
-    print(f"latency, image stamp -> /lprf/cloud here: p50 {np.percentile(ms, 50):.1f} ms, p99 "
-          f"{np.percentile(ms, 99):.1f} ms, max {ms.max():.1f} ms")
+    print(
+        f"latency, image stamp -> /lprf/cloud here: p50 {np.percentile(ms, 50):.1f} ms, p99 "
+        f"{np.percentile(ms, 99):.1f} ms, max {ms.max():.1f} ms"
+    )
     print(f"\n{'process':16s} {'RSS start MiB':>14s} {'RSS end MiB':>12s}")
     for name in pids:
         print(f"{name:16s} {start_rss[name]:14.1f} {end_rss[name]:12.1f}")

@@ -3,7 +3,7 @@
 <package format="3">
   <name>lprf_inspection</name>
   <version>0.1.0</version>
-  <description>Inspection of scans: precision evaluation against known artifacts, its reports and the Evaluate service.</description>
+  <description>Inspection of scans: precision evaluation against known artifacts, its reports, the Evaluate service.</description>
   <maintainer email="lprf@example.org">lprf developers</maintainer>
   <license>Apache-2.0</license>
 

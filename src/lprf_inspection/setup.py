@@ -15,7 +15,7 @@ setup(
     zip_safe=True,
     maintainer="lprf developers",
     maintainer_email="lprf@example.org",
-    description="Inspection of scans: precision evaluation against known artifacts, its reports and the Evaluate service.",
+    description="Inspection of scans: precision evaluation against known artifacts, its reports, the Evaluate service.",
     license="Apache-2.0",
     entry_points={"console_scripts": ["inspection_node = lprf_inspection.node:main"]},
 )

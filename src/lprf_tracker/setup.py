@@ -17,5 +17,7 @@ setup(
     maintainer_email="lprf@example.org",
     description="Sub-pixel laser line tracker.",
     license="Apache-2.0",
-    entry_points={"console_scripts": ["tracker_node = lprf_tracker.node:main", "camera_tracker_node = lprf_tracker.composed:main"]},
+    entry_points={
+        "console_scripts": ["tracker_node = lprf_tracker.node:main", "camera_tracker_node = lprf_tracker.composed:main"]
+    },
 )

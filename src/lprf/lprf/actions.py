@@ -17,6 +17,7 @@ Three gaps in rclpy 7.1 and rmw_fastrtps close here:
 A service's reply is lost the same way (rclpy logs "failed to send response (timeout)"): `call_resending`
 sends a quick, idempotent request again until one reply comes. `wait_for_future` is the one wait on a
 reply, a goal's answer or its result that every node and client here uses."""
+
 from __future__ import annotations
 
 import contextlib
@@ -33,10 +34,10 @@ from rclpy.task import Future
 
 from lprf.errors import LprfError
 
-RESEND_EVERY_S = 2.0     # far above a loaded machine's answer time, so an answer in time is never repeated
-RESEND_FOR_S = 30.0      # then the caller's own timeout says the server does not answer
-WAIT_SLICE_S = 0.05      # how often a wait asks whether to give up early (a cancel, a replaced server) ...
-SPIN_SLICE_S = 0.5       # ... or, spinning, returns from the executor to ask
+RESEND_EVERY_S = 2.0  # far above a loaded machine's answer time, so an answer in time is never repeated
+RESEND_FOR_S = 30.0  # then the caller's own timeout says the server does not answer
+WAIT_SLICE_S = 0.05  # how often a wait asks whether to give up early (a cancel, a replaced server) ...
+SPIN_SLICE_S = 0.5  # ... or, spinning, returns from the executor to ask
 
 
 def wait_for_future(future: Future, timeout_s: float, what: str, *, abort=None, spin=None, error=LprfError):
@@ -69,9 +70,9 @@ class ReliableActionClient(ActionClient):
     def __init__(self, *args, resend_every_s=RESEND_EVERY_S, resend_for_s=RESEND_FOR_S, **kwargs):
         super().__init__(*args, **kwargs)
         self._filing = threading.Lock()
-        self._answering = threading.RLock()   # one answer per goal: its sends' responses are taken in turn
+        self._answering = threading.RLock()  # one answer per goal: its sends' responses are taken in turn
         self.resend_every_s, self.resend_for_s = resend_every_s, resend_for_s
-        self._superseded = set()     # sequence numbers of sends whose goal was answered by another send
+        self._superseded = set()  # sequence numbers of sends whose goal was answered by another send
 
     def send_goal_async(self, goal, feedback_callback=None, goal_uuid=None):
         """A Future of the goal's handle, like rclpy's; the goal is sent again under its ID every
@@ -103,7 +104,7 @@ class ReliableActionClient(ActionClient):
             while not stop.wait(self.resend_every_s) and time.monotonic() < deadline:
                 try:
                     send_once()
-                except (InvalidHandle, RCLError):    # the client's node or context is gone: nobody waits
+                except (InvalidHandle, RCLError):  # the client's node or context is gone: nobody waits
                     return
 
         stop = threading.Event()
@@ -117,7 +118,8 @@ class ReliableActionClient(ActionClient):
         """The handle of a goal whose repeat the server refused: the first send reached it and only its
         answer was lost (or the server refused the goal; then the result's status is STATUS_UNKNOWN)."""
         response = self._action_type.Impl.SendGoalService.Response(
-            accepted=True, stamp=self._node.get_clock().now().to_msg())
+            accepted=True, stamp=self._node.get_clock().now().to_msg()
+        )
         handle = ClientGoalHandle(self, goal_id, response)
         self._goal_handles[bytes(goal_id.uuid)] = weakref.ref(handle)
         return handle
@@ -137,7 +139,7 @@ class ReliableActionClient(ActionClient):
             return super()._get_result_async(*args, **kwargs)
 
     async def execute(self, taken_data):
-        with self._filing:     # a request sent just before its response arrived is filed by now
+        with self._filing:  # a request sent just before its response arrived is filed by now
             pass
         goal = taken_data.pop("goal", None)
         if goal is not None:
@@ -145,7 +147,7 @@ class ReliableActionClient(ActionClient):
                 sequence, response = goal
                 goal_id = self._goal_sequence_number_to_goal_id.get(sequence)
                 adopted = response.accepted and goal_id is not None and bytes(goal_id.uuid) in self._goal_handles
-                if sequence in self._superseded or adopted:     # a late answer: the goal has one
+                if sequence in self._superseded or adopted:  # a late answer: the goal has one
                     self._superseded.discard(sequence)
                     if adopted:
                         self._supersede(self._pending_goal_requests[sequence])
@@ -168,7 +170,7 @@ def call_resending(client, request, timeout_s: float, resend_every_s: float = RE
         while True:
             try:
                 send = client.call_async(request)
-            except (InvalidHandle, RCLError):   # the client's node or context is gone: no reply will come
+            except (InvalidHandle, RCLError):  # the client's node or context is gone: no reply will come
                 return None
             send.add_done_callback(lambda _: done.set())
             sends.append(send)
@@ -232,8 +234,9 @@ class _AnswerFailureTolerant(ActionHandleProxy):
         try:
             self.inner.send_goal_response(header, response)
         except RCLError as exc:
-            self._logger.warning(f"a goal's answer could not be sent ({exc}); the goal runs, and the client's repeat "
-                                 "of its ID finds it")
+            self._logger.warning(
+                f"a goal's answer could not be sent ({exc}); the goal runs, and the client's repeat of its ID finds it"
+            )
 
 
 def unknown_goal(outcome) -> bool:

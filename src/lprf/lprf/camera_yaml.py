@@ -1,6 +1,7 @@
 """Camera calibration files in the camera_calibration_parsers YAML format (what ROS's camera_calibration
 writes and camera_info_manager reads): image_width, image_height, camera_name, camera_matrix,
 distortion_model, distortion_coefficients, rectification_matrix, projection_matrix."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -34,23 +35,41 @@ def read_camera_yaml(path) -> dict:
     try:
         k = _matrix(data, "camera_matrix", 3, 3)
         d = np.asarray(data["distortion_coefficients"]["data"], dtype=float)
-        out = {"width": int(data["image_width"]), "height": int(data["image_height"]),
-               "camera_name": str(data.get("camera_name", "lprf_camera")), "camera_matrix": k.tolist(),
-               "distortion_model": str(data.get("distortion_model", "plumb_bob")),
-               "distortion_coefficients": d.tolist(),
-               "rectification_matrix": (_matrix(data, "rectification_matrix", 3, 3) if "rectification_matrix" in data
-                                        else np.eye(3)).tolist(),
-               "projection_matrix": (_matrix(data, "projection_matrix", 3, 4) if "projection_matrix" in data
-                                     else np.hstack([k, np.zeros((3, 1))])).tolist()}
+        out = {
+            "width": int(data["image_width"]),
+            "height": int(data["image_height"]),
+            "camera_name": str(data.get("camera_name", "lprf_camera")),
+            "camera_matrix": k.tolist(),
+            "distortion_model": str(data.get("distortion_model", "plumb_bob")),
+            "distortion_coefficients": d.tolist(),
+            "rectification_matrix": (
+                _matrix(data, "rectification_matrix", 3, 3) if "rectification_matrix" in data else np.eye(3)
+            ).tolist(),
+            "projection_matrix": (
+                _matrix(data, "projection_matrix", 3, 4)
+                if "projection_matrix" in data
+                else np.hstack([k, np.zeros((3, 1))])
+            ).tolist(),
+        }
     except (KeyError, TypeError, ValueError, LprfError) as exc:
-        raise LprfError(f"{path} is not a complete camera calibration ({exc}); it needs image_width, image_height, "
-                        "camera_matrix and distortion_coefficients") from None
+        raise LprfError(
+            f"{path} is not a complete camera calibration ({exc}); it needs image_width, image_height, "
+            "camera_matrix and distortion_coefficients"
+        ) from None
     out["extra"] = {k: v for k, v in data.items() if k not in CAMERA_KEYS}
     return out
 
 
-CAMERA_KEYS = ("image_width", "image_height", "camera_name", "camera_matrix", "distortion_model",
-               "distortion_coefficients", "rectification_matrix", "projection_matrix")
+CAMERA_KEYS = (
+    "image_width",
+    "image_height",
+    "camera_name",
+    "camera_matrix",
+    "distortion_model",
+    "distortion_coefficients",
+    "rectification_matrix",
+    "projection_matrix",
+)
 
 
 def camera_yaml_text(camera: dict, extra: dict | None = None) -> str:
@@ -58,13 +77,16 @@ def camera_yaml_text(camera: dict, extra: dict | None = None) -> str:
     d = [float(x) for x in camera["distortion_coefficients"]]
     r = np.asarray(camera.get("rectification_matrix", np.eye(3)), float)
     p = np.asarray(camera.get("projection_matrix", np.hstack([k, np.zeros((3, 1))])), float)
-    data = {"image_width": int(camera["width"]), "image_height": int(camera["height"]),
-            "camera_name": camera.get("camera_name", "lprf_camera"),
-            "camera_matrix": {"rows": 3, "cols": 3, "data": k.ravel().tolist()},
-            "distortion_model": camera.get("distortion_model", "plumb_bob"),
-            "distortion_coefficients": {"rows": 1, "cols": len(d), "data": d},
-            "rectification_matrix": {"rows": 3, "cols": 3, "data": r.ravel().tolist()},
-            "projection_matrix": {"rows": 3, "cols": 4, "data": p.ravel().tolist()}}
+    data = {
+        "image_width": int(camera["width"]),
+        "image_height": int(camera["height"]),
+        "camera_name": camera.get("camera_name", "lprf_camera"),
+        "camera_matrix": {"rows": 3, "cols": 3, "data": k.ravel().tolist()},
+        "distortion_model": camera.get("distortion_model", "plumb_bob"),
+        "distortion_coefficients": {"rows": 1, "cols": len(d), "data": d},
+        "rectification_matrix": {"rows": 3, "cols": 3, "data": r.ravel().tolist()},
+        "projection_matrix": {"rows": 3, "cols": 4, "data": p.ravel().tolist()},
+    }
     data.update(extra or {})
     return yaml.safe_dump(data, sort_keys=False)
 

@@ -1,5 +1,6 @@
 """The `lprf` command: one entry point; each package adds its subcommands through a `register` function
 in its `cli` module. Works offline on files, without a running ROS graph."""
+
 from __future__ import annotations
 
 import argparse

@@ -1,5 +1,6 @@
 """Calling the graph's services and actions from a node in this process (the demo, tools, the tests):
 waits on events, never sleeps; a missing server or a late reply is an LprfError saying which."""
+
 from __future__ import annotations
 
 import itertools
@@ -41,11 +42,16 @@ def set_string_parameter(node, target_node: str, name: str, value: str, timeout=
     SetParametersResult (its `successful` and `reason` say whether the node took it)."""
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters
-    request = SetParameters.Request(parameters=[Parameter(name=name, value=ParameterValue(
-        type=ParameterType.PARAMETER_STRING, string_value=value))])
+
+    request = SetParameters.Request(
+        parameters=[Parameter(name=name, value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value))]
+    )
     caller = node.get_namespace()
-    service = (f"{target_node}/set_parameters" if target_node.startswith("/") else
-               names.absolute(f"{target_node}/set_parameters", None if caller == "/" else caller))
+    service = (
+        f"{target_node}/set_parameters"
+        if target_node.startswith("/")
+        else names.absolute(f"{target_node}/set_parameters", None if caller == "/" else caller)
+    )
     return call(node, SetParameters, service, request, timeout).results[0]
 
 
@@ -93,25 +99,30 @@ class Actions:
     def __init__(self, ros_node, action_type, name):
         self.name = name
         # In the caller's namespace: relative action names resolve as the caller's own do.
-        self.node = rclpy.create_node(f"lprf_actions_{os.getpid()}_{next(_ids)}", namespace=ros_node.get_namespace(),
-                                      context=ros_node.context)
+        self.node = rclpy.create_node(
+            f"lprf_actions_{os.getpid()}_{next(_ids)}", namespace=ros_node.get_namespace(), context=ros_node.context
+        )
         self.executor = SingleThreadedExecutor(context=ros_node.context)
         self.executor.add_node(self.node)
         self.client = ReliableActionClient(self.node, action_type, name)
         self.feedback = []
         self.on_feedback = None
-        self._server_watch = None     # of the goal in flight
+        self._server_watch = None  # of the goal in flight
         if not self.client.wait_for_server(timeout_sec=20):
             raise LprfError(f"no action server {name}: is its node running (lprf up)?")
 
     def _wait(self, future, timeout):
         """The future's result; a server that restarted meanwhile (a new one appeared, or it vanished) will
         never answer a goal it did not take, so that ends the wait with an error instead of the timeout."""
+
         def replaced():
             if self._server_watch is not None and self._server_watch.replaced():
-                return (f"the action server {self.name} restarted or stopped while the goal ran; its result is lost "
-                        "(a scan's cuts are recovered by the restarted node: see its log)")
+                return (
+                    f"the action server {self.name} restarted or stopped while the goal ran; its result is lost "
+                    "(a scan's cuts are recovered by the restarted node: see its log)"
+                )
             return None
+
         return wait_for_future(future, timeout, f"the action server {self.name}", abort=replaced, spin=self.executor)
 
     def _feedback(self, message):

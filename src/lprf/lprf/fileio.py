@@ -1,5 +1,6 @@
 """Files written so that a reader never sees a partial one: write beside, flush, fsync, rename; YAML files
 read with one clear error for a missing, unreadable or malformed file; and values made plain for them."""
+
 from __future__ import annotations
 
 import json
@@ -47,6 +48,7 @@ def plain(value):
     import dataclasses
 
     import numpy as np
+
     if isinstance(value, dict):
         return {str(k): plain(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
@@ -63,6 +65,7 @@ def plain(value):
 def read_yaml(path, what: str = "file", error=LprfError):
     """The content of a YAML file; a missing, unreadable or malformed one raises `error`, saying which."""
     import yaml
+
     path = Path(path)
     try:
         return yaml.safe_load(path.read_text())
@@ -78,6 +81,7 @@ def write_png(path, image, rgb: bool = True):
     """PNG of an image, stored in OpenCV's channel order (BGR), which read_image turns back into RGB.
     `rgb`: a colour image's channels are in RGB order (False: already BGR, e.g. a bgr8 ROS image)."""
     import cv2
+
     if image.ndim == 3 and rgb:
         image = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
     ok, data = cv2.imencode(".png", image)
@@ -90,6 +94,7 @@ def read_image(path):
     """An 8-bit mono image, or RGB (OpenCV reads colour as BGR; the tracker's red channel is channel 0)."""
     import cv2
     import numpy as np
+
     image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if image is None:
         raise LprfError(f"{path} is not a readable image")

@@ -2,6 +2,7 @@
 
 Conventions: poses map board coordinates into the camera optical frame, X_c = R X_b + t. A plane is
 (n, d) with unit normal n and n . X + d = 0. An axis is a point on it and a unit direction."""
+
 from __future__ import annotations
 
 import cv2
@@ -19,9 +20,14 @@ def rays(points_px: np.ndarray, camera_matrix: np.ndarray, distortion: np.ndarra
     """Undistorted viewing rays [x, y, 1] of image points (N x 2)."""
     if len(points_px) == 0:
         return np.zeros((0, 3))
-    normalised = cv2.undistortPointsIter(np.asarray(points_px, np.float64).reshape(-1, 1, 2), camera_matrix,
-                                         distortion, None, None,
-                                         (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12))
+    normalised = cv2.undistortPointsIter(
+        np.asarray(points_px, np.float64).reshape(-1, 1, 2),
+        camera_matrix,
+        distortion,
+        None,
+        None,
+        (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12),
+    )
     return np.column_stack([normalised.reshape(-1, 2), np.ones(len(points_px))])
 
 
@@ -120,9 +126,9 @@ def fit_circle_3d(points: np.ndarray) -> tuple:
     e1, e2 = perpendicular_basis(n)
     q = np.column_stack([(points - centre0) @ e1, (points - centre0) @ e2])
     a = np.column_stack([2 * q, np.ones(len(q))])
-    sol, *_ = np.linalg.lstsq(a, (q ** 2).sum(axis=1), rcond=None)
+    sol, *_ = np.linalg.lstsq(a, (q**2).sum(axis=1), rcond=None)
     cx, cy = sol[:2]
-    radius = float(np.sqrt(sol[2] + cx ** 2 + cy ** 2))
+    radius = float(np.sqrt(sol[2] + cx**2 + cy**2))
     residual = float(np.sqrt(np.mean((np.hypot(q[:, 0] - cx, q[:, 1] - cy) - radius) ** 2)))
     return centre0 + cx * e1 + cy * e2, n, radius, residual
 

@@ -10,6 +10,7 @@ output and the offline calibration and reconstruction commands:
         laser: true                              # optional: whether the laser was on in `image`
         truth: frame_0000.truth.json             # optional: simulator ground truth
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -62,8 +63,10 @@ def read_manifest(folder) -> Manifest:
     if not folder.is_dir():
         raise ManifestError(f"{folder} is not a folder; give a folder holding images and {MANIFEST_NAME}")
     if not path.is_file():
-        raise ManifestError(f"{path} is missing; a data folder needs a {MANIFEST_NAME} listing its frames "
-                            "(see `lprf sim render --help` for one that writes it)")
+        raise ManifestError(
+            f"{path} is missing; a data folder needs a {MANIFEST_NAME} listing its frames "
+            "(see `lprf sim render --help` for one that writes it)"
+        )
     data = read_yaml(path, "manifest", ManifestError)
     if not isinstance(data, dict) or not isinstance(data.get("frames"), list) or not data["frames"]:
         raise ManifestError(f"{path} needs a non-empty `frames:` list")

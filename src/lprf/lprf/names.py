@@ -5,6 +5,7 @@ run side by side on one ROS graph and anything can be remapped the ROS way. A no
 DEFAULT_NAMESPACE unless it is started with `--ros-args -r __ns:=/rig_a` (what `lprf up --namespace rig_a`
 does); by default every name is therefore /lprf/... . Frame ids get the namespace as a prefix when it is not
 the default one (rig_a/lprf_table), so that two rigs' frames stay apart on one TF tree."""
+
 from __future__ import annotations
 
 DEFAULT_NAMESPACE = "/lprf"
@@ -21,7 +22,7 @@ CALIBRATION_FRAME = "calibration/frame"
 CALIBRATION_COLLECTED = "calibration/collected"
 CLOUD = "cloud"
 SCAN_CLOUD = "scan"
-SIM_TRUTH = "sim/truth"          # bags made from the virtual LPRF: its ground truth
+SIM_TRUTH = "sim/truth"  # bags made from the virtual LPRF: its ground truth
 
 # Services
 CAMERA_CAPTURE = "camera/capture"

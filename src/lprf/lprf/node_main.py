@@ -1,5 +1,6 @@
 """How every lprf node process runs: a configuration error is one clear line on stderr and exit code 2
 (no traceback); SIGINT/SIGTERM end it cleanly."""
+
 from __future__ import annotations
 
 import sys
@@ -26,7 +27,7 @@ def run_nodes(make_nodes, name: str, threads: int = 3, args=None) -> int:
     try:
         nodes = make_nodes()
     except LprfError as exc:
-        print(f"{name}: error: {exc}", file=sys.stderr)   # where ROS nodes log, and lprf up reads
+        print(f"{name}: error: {exc}", file=sys.stderr)  # where ROS nodes log, and lprf up reads
         rclpy.try_shutdown()
         return 2
     executor = SingleThreadedExecutor() if threads <= 1 else MultiThreadedExecutor(num_threads=threads)

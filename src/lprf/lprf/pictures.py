@@ -1,5 +1,6 @@
 """Figures without a display (matplotlib's Agg backend), as PNG bytes, and the one 3D point-cloud picture
 that `lprf view` and the evaluation reports share."""
+
 from __future__ import annotations
 
 import io
@@ -9,8 +10,10 @@ import numpy as np
 
 def pyplot():
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     return plt
 
 
@@ -21,8 +24,16 @@ def png_bytes(fig, dpi=100) -> bytes:
     return buffer.getvalue()
 
 
-def cloud_picture(points_mm: np.ndarray, values: np.ndarray, title: str, max_points: int, cmap="viridis",
-                  limits=None, label=None, equal_axes=False) -> bytes:
+def cloud_picture(
+    points_mm: np.ndarray,
+    values: np.ndarray,
+    title: str,
+    max_points: int,
+    cmap="viridis",
+    limits=None,
+    label=None,
+    equal_axes=False,
+) -> bytes:
     """A 3D scatter of points (mm) coloured by values, subsampled to max_points; `limits` (lo, hi) fixes the
     colour range, `label` adds a colour bar, `equal_axes` keeps the three axes at one scale."""
     if len(points_mm) > max_points:
@@ -31,7 +42,9 @@ def cloud_picture(points_mm: np.ndarray, values: np.ndarray, title: str, max_poi
     fig = pyplot().figure(figsize=(8, 7))
     ax = fig.add_subplot(projection="3d")
     lo, hi = limits if limits else (None, None)
-    scatter = ax.scatter(points_mm[:, 0], points_mm[:, 1], points_mm[:, 2], c=values, s=0.3, cmap=cmap, vmin=lo, vmax=hi)
+    scatter = ax.scatter(
+        points_mm[:, 0], points_mm[:, 1], points_mm[:, 2], c=values, s=0.3, cmap=cmap, vmin=lo, vmax=hi
+    )
     if label:
         fig.colorbar(scatter, ax=ax, label=label, shrink=0.7)
     if equal_axes and len(points_mm):

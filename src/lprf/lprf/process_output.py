@@ -1,5 +1,6 @@
 """A child process's output, read line by line in threads, and a way to wait for a line: how `lprf up`'s
 callers (the demo, the soak, the tests) and the node tests follow what a process says."""
+
 from __future__ import annotations
 
 import queue
@@ -36,12 +37,16 @@ class OutputLines:
             try:
                 line = self._lines.get(timeout=max(0.0, deadline - time.monotonic()))
             except queue.Empty:
-                raise LprfError(f"no line matching {pattern!r} within {timeout:g} s; the output so far:\n"
-                                + "\n".join(self.seen[-30:])) from None
+                raise LprfError(
+                    f"no line matching {pattern!r} within {timeout:g} s; the output so far:\n"
+                    + "\n".join(self.seen[-30:])
+                ) from None
             if line is None:
                 self._open -= 1
                 if self._open == 0:
-                    raise LprfError(f"the output ended before a line matching {pattern!r}:\n" + "\n".join(self.seen[-30:]))
+                    raise LprfError(
+                        f"the output ended before a line matching {pattern!r}:\n" + "\n".join(self.seen[-30:])
+                    )
                 continue
             self.seen.append(line)
             if match := re.search(pattern, line):

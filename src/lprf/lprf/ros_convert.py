@@ -1,4 +1,5 @@
 """Conversions between numpy images / simulator ground truth and ROS messages (sensor_msgs)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -22,7 +23,9 @@ def seconds_from_stamp(stamp: Time) -> float:
 def image_msg(image: np.ndarray, encoding: str, stamp: Time, frame_id: str = names.CAMERA_OPTICAL_FRAME) -> Image:
     channels = ENCODINGS[encoding]
     if image.dtype != np.uint8 or image.ndim != (3 if channels == 3 else 2):
-        raise ValueError(f"{encoding} needs a uint8 array of {'HxWx3' if channels == 3 else 'HxW'}, got {image.dtype} {image.shape}")
+        raise ValueError(
+            f"{encoding} needs a uint8 array of {'HxWx3' if channels == 3 else 'HxW'}, got {image.dtype} {image.shape}"
+        )
     msg = Image()
     msg.header.stamp = stamp
     msg.header.frame_id = frame_id
@@ -53,8 +56,13 @@ def camera_info_msg(camera: dict, stamp: Time, frame_id: str = names.CAMERA_OPTI
 
 def camera_info_dict(msg: CameraInfo) -> dict:
     """The inverse of camera_info_msg: the camera model a CameraInfo carries, in the calibration-file keys."""
-    return {"width": int(msg.width), "height": int(msg.height), "camera_matrix": np.reshape(msg.k, (3, 3)).tolist(),
-            "distortion_model": msg.distortion_model or "plumb_bob", "distortion_coefficients": [float(x) for x in msg.d]}
+    return {
+        "width": int(msg.width),
+        "height": int(msg.height),
+        "camera_matrix": np.reshape(msg.k, (3, 3)).tolist(),
+        "distortion_model": msg.distortion_model or "plumb_bob",
+        "distortion_coefficients": [float(x) for x in msg.d],
+    }
 
 
 def image_array(msg: Image) -> np.ndarray:
@@ -69,5 +77,5 @@ def image_array(msg: Image) -> np.ndarray:
     data = np.frombuffer(msg.data, np.uint8)
     if data.size < msg.step * msg.height:
         raise ValueError(f"{data.size} data bytes for {msg.height} rows of step {msg.step}")
-    rows = data[:msg.step * msg.height].reshape(msg.height, msg.step)[:, :msg.width * channels]
+    rows = data[: msg.step * msg.height].reshape(msg.height, msg.step)[:, : msg.width * channels]
     return rows.reshape(msg.height, msg.width, channels) if channels == 3 else rows

@@ -1,5 +1,6 @@
 """Helpers shared by the node tests (they talk to nodes in other processes over DDS); calling
 services and actions and watching topics is in lprf.client."""
+
 from __future__ import annotations
 
 import json

@@ -3,6 +3,7 @@ to be sent the way rmw_fastrtps fails them to a client it has not matched yet, o
 still runs exactly once and the caller gets its handle, its feedback and its result; a goal the server
 refused says so. rclpy's own ActionServer never runs such a goal (the test says so, and fails when rclpy
 changes it)."""
+
 import threading
 import time
 
@@ -81,8 +82,14 @@ class Graph:
             handle.succeed()
             return RotateTable.Result(success=True, final_angle=handle.request.angle)
 
-        self.server = server_class(self.server_node, RotateTable, ACTION, execute, goal_callback=on_goal,
-                                   callback_group=ReentrantCallbackGroup())
+        self.server = server_class(
+            self.server_node,
+            RotateTable,
+            ACTION,
+            execute,
+            goal_callback=on_goal,
+            callback_group=ReentrantCallbackGroup(),
+        )
         if server_class is ReliableActionServer:
             self.answers = self.server._handle.inner = AnswerDropper(self.server._handle.inner, drop)
         else:
@@ -118,6 +125,7 @@ def graph(context):
     def make(**kwargs):
         graphs.append(Graph(context, **kwargs))
         return graphs[-1]
+
     yield make
     for made in graphs:
         made.close()
@@ -132,7 +140,7 @@ def test_a_goal_whose_answers_are_lost_runs_once_and_answers(graph, drop):
     outcome = g.wait(handle.get_result_async())
     assert not unknown_goal(outcome) and outcome.result.success and outcome.result.final_angle == 1.5
     assert g.executions == [1.5]
-    assert len(g.goals) == 1            # the repeats were refused as duplicates, not run through the callback
+    assert len(g.goals) == 1  # the repeats were refused as duplicates, not run through the callback
     assert [f.feedback.angle for f in feedback] == [0.75]
 
 
@@ -140,7 +148,7 @@ def test_an_answer_in_time_is_not_repeated(graph):
     g = graph()
     handle = g.wait(g.client.send_goal_async(RotateTable.Goal(angle=0.5)))
     g.wait(handle.get_result_async())
-    time.sleep(3 * g.client.resend_every_s)     # the time in which a repeat would have gone out
+    time.sleep(3 * g.client.resend_every_s)  # the time in which a repeat would have gone out
     assert g.answers.answers == 1 and g.executions == [0.5]
 
 
@@ -153,7 +161,7 @@ def test_a_late_answer_still_runs_the_goal_once(graph):
     assert handle.accepted
     assert g.wait(handle.get_result_async()).result.final_angle == 2.0
     deadline = time.monotonic() + 10
-    while g.answers.answers < 2 and time.monotonic() < deadline:   # the repeats, answered after the result
+    while g.answers.answers < 2 and time.monotonic() < deadline:  # the repeats, answered after the result
         time.sleep(0.05)
     assert g.answers.answers >= 2 and g.executions == [2.0]
 
@@ -175,7 +183,7 @@ def test_rclpys_own_server_never_runs_a_goal_whose_answer_failed(graph):
     """What ReliableActionServer mends: rclpy keeps the goal and drops it on the floor. When this fails,
     rclpy has changed, and ReliableActionServer may no longer be needed (or may run a goal twice)."""
     g = graph(drop=1, server_class=ActionServer)
-    handle = g.wait(g.client.send_goal_async(RotateTable.Goal(angle=1.0)))   # adopted from the refused repeat
+    handle = g.wait(g.client.send_goal_async(RotateTable.Goal(angle=1.0)))  # adopted from the refused repeat
     assert handle.accepted
     done = threading.Event()
     handle.get_result_async().add_done_callback(lambda _: done.set())
@@ -183,7 +191,7 @@ def test_rclpys_own_server_never_runs_a_goal_whose_answer_failed(graph):
 
 
 def test_abandoning_the_answer_ends_the_repeats(graph):
-    g = graph(drop=100)                # no answer ever gets through
+    g = graph(drop=100)  # no answer ever gets through
     with pytest.raises(TimeoutError), repeats_end_on_failure(g.client.send_goal_async(RotateTable.Goal(angle=1.0))):
         time.sleep(2.5 * g.client.resend_every_s)
         raise TimeoutError("the caller's wait ends")
@@ -198,6 +206,7 @@ class ReplyDropper:
 
     def __init__(self, context, drop):
         from std_srvs.srv import SetBool
+
         self.requests, self.drop = [], drop
         self.server_node = rclpy.create_node("switch_server", context=context)
         self.client_node = rclpy.create_node("switch_client", context=context)
@@ -206,6 +215,7 @@ class ReplyDropper:
             self.requests.append(request.data)
             response.success = True
             return response
+
         service = self.server_node.create_service(SetBool, "/test/switch", switch)
         send = service.send_response
 
@@ -214,6 +224,7 @@ class ReplyDropper:
                 self.drop -= 1
                 return
             send(response, header)
+
         service.send_response = send_or_lose
         self.client = self.client_node.create_client(SetBool, "/test/switch")
         self.request = SetBool.Request(data=True)
@@ -230,8 +241,8 @@ def test_a_quick_request_whose_replies_are_lost_is_answered(context, drop):
     try:
         reply = call_resending(switch.client, switch.request, timeout_s=20, resend_every_s=0.5)
         assert reply is not None and reply.success
-        assert len(switch.requests) >= drop + 1     # more only when a reply took longer than the interval
-        assert not switch.client._pending_requests      # the lost sends are not kept waiting
+        assert len(switch.requests) >= drop + 1  # more only when a reply took longer than the interval
+        assert not switch.client._pending_requests  # the lost sends are not kept waiting
     finally:
         switch.close()
 
@@ -261,8 +272,13 @@ def test_waiting_on_a_future_answers_times_out_gives_up_or_says_it_failed():
     asked = []
     began = time.monotonic()
     with pytest.raises(_Aborted, match="cancelled"):
-        wait_for_future(Future(), 30.0, "the table", abort=lambda: asked.append(1) or (len(asked) > 3 and "cancelled"),
-                        error=_Aborted)
+        wait_for_future(
+            Future(),
+            30.0,
+            "the table",
+            abort=lambda: asked.append(1) or (len(asked) > 3 and "cancelled"),
+            error=_Aborted,
+        )
     assert time.monotonic() - began < 5.0 and len(asked) == 4
     empty = Future()
     empty.set_result(None)
@@ -279,6 +295,7 @@ def test_waiting_on_a_future_answers_times_out_gives_up_or_says_it_failed():
 def test_waiting_on_a_future_while_spinning_an_executor(context):
     """The spin= path (lprf.client.Actions): the executor runs the callback that answers the future."""
     from rclpy.executors import SingleThreadedExecutor
+
     node = rclpy.create_node("wait_spinner", context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
@@ -298,16 +315,16 @@ def test_waiting_on_a_future_while_spinning_an_executor(context):
 # failure elsewhere. Re-read ReliableActionClient and ReliableActionServer against the new code, then
 # record the new prefixes.
 RCLPY_CODE_RELIED_ON = {
-    ("ActionClient", "__init__"): "8278b6f70833d859",            # _pending_goal_requests, _goal_handles, ...
-    ("ActionClient", "send_goal_async"): "380c0aa31d573b61",     # files its future after sending
+    ("ActionClient", "__init__"): "8278b6f70833d859",  # _pending_goal_requests, _goal_handles, ...
+    ("ActionClient", "send_goal_async"): "380c0aa31d573b61",  # files its future after sending
     ("ActionClient", "_cancel_goal_async"): "ed87583b96ed433f",  # overridden: sent under the filing lock
-    ("ActionClient", "_get_result_async"): "178d3f56d627de46",   # overridden: sent under the filing lock
-    ("ActionClient", "execute"): "dc8121f004a3e108",             # overridden: late answers dropped
+    ("ActionClient", "_get_result_async"): "178d3f56d627de46",  # overridden: sent under the filing lock
+    ("ActionClient", "execute"): "dc8121f004a3e108",  # overridden: late answers dropped
     ("ActionClient", "_generate_random_uuid"): "b1665784ac4e33c7",
-    ("ActionServer", "__init__"): "c731b966a678cc16",            # _handle and _logger, wrapped
+    ("ActionServer", "__init__"): "c731b966a678cc16",  # _handle and _logger, wrapped
     ("ActionServer", "_execute_goal_request"): "92fb5a9639462fa0",  # calls _handle.send_goal_response
-    ("ClientGoalHandle", "__init__"): "d069114332fef221",       # built for an adopted goal
-    ("Client", "remove_pending_request"): "e25a1c61fc7e438f",   # call_resending drops its unanswered sends
+    ("ClientGoalHandle", "__init__"): "d069114332fef221",  # built for an adopted goal
+    ("Client", "remove_pending_request"): "e25a1c61fc7e438f",  # call_resending drops its unanswered sends
 }
 
 
@@ -318,9 +335,19 @@ def test_the_rclpy_code_lprf_actions_relies_on_is_unchanged():
     import rclpy.action
     import rclpy.action.client
     import rclpy.client
-    classes = {"ActionClient": rclpy.action.ActionClient, "ActionServer": rclpy.action.ActionServer,
-               "ClientGoalHandle": rclpy.action.client.ClientGoalHandle, "Client": rclpy.client.Client}
-    changed = [f"{cls}.{name}" for (cls, name), digest in RCLPY_CODE_RELIED_ON.items()
-               if hashlib.sha256(inspect.getsource(getattr(classes[cls], name)).encode()).hexdigest()[:16] != digest]
-    assert not changed, (f"rclpy changed {', '.join(changed)}, which lprf.actions overrides or relies on: re-read "
-                         "ReliableActionClient and ReliableActionServer against it, then record the new digests")
+
+    classes = {
+        "ActionClient": rclpy.action.ActionClient,
+        "ActionServer": rclpy.action.ActionServer,
+        "ClientGoalHandle": rclpy.action.client.ClientGoalHandle,
+        "Client": rclpy.client.Client,
+    }
+    changed = [
+        f"{cls}.{name}"
+        for (cls, name), digest in RCLPY_CODE_RELIED_ON.items()
+        if hashlib.sha256(inspect.getsource(getattr(classes[cls], name)).encode()).hexdigest()[:16] != digest
+    ]
+    assert not changed, (
+        f"rclpy changed {', '.join(changed)}, which lprf.actions overrides or relies on: re-read "
+        "ReliableActionClient and ReliableActionServer against it, then record the new digests"
+    )

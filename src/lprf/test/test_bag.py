@@ -1,5 +1,6 @@
 """Bags: rosbag2-compatible on disk (checked with the independent rosbags reader), recorded from and
 played into a live graph of separate processes over DDS, with nothing lost."""
+
 import json
 from pathlib import Path
 
@@ -76,6 +77,7 @@ def test_committed_lines_bag_is_standard_and_on_the_true_line():
     """The lines bag (the tracker's LaserLine, a custom type) reads with rosbags from the schema it
     carries, and its points lie on the simulator's true line."""
     from rosbags.highlevel import AnyReader
+
     with AnyReader([ROOT / "bags" / "sim_cube_lines"]) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
         assert counts["/lprf/laser_line"] == counts["/lprf/sim/truth"] == 36
@@ -176,8 +178,9 @@ def test_topic_filter_and_loop(tmp_path, processes):
     source = make_bag(tmp_path / "source", frames=4)
     out = tmp_path / "recorded"
     recorder = processes.lprf("bag", "record", "/note", "/cam/image", "-o", str(out), "--max-messages", "12")
-    player = processes.lprf("bag", "play", str(source), "--topics", "/note", "--loop", "--drain",
-                            "--wait-for-subscribers", "1")
+    player = processes.lprf(
+        "bag", "play", str(source), "--topics", "/note", "--loop", "--drain", "--wait-for-subscribers", "1"
+    )
     assert recorder.wait(60) == 0, processes.log(recorder)
     player.terminate()
     assert player.wait(30) == 0  # SIGTERM ends a looping player cleanly
@@ -191,22 +194,33 @@ def test_committed_calibration_bag_is_standard():
     """The calibration session's bag (a custom type nesting sensor_msgs/Image) reads with rosbags from the
     schema it carries: 20 camera views, 4 laser-off/on pairs, 12 table frames at their angles, mono images."""
     from rosbags.highlevel import AnyReader
+
     with AnyReader([ROOT / "bags" / "sim_calibration"]) as reader:
-        frames = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()
-                  if c.topic == "/lprf/calibration/collected"]
+        frames = [
+            reader.deserialize(raw, c.msgtype)
+            for c, _, raw in reader.messages()
+            if c.topic == "/lprf/calibration/collected"
+        ]
     assert [f.step for f in frames] == ["camera"] * 20 + ["laser"] * 4 + ["table"] * 12
     assert all(f.image.encoding == "mono8" and len(f.image.data) == f.image.width * f.image.height for f in frames)
-    assert all(len(f.laser_off_image.data) == (f.image.width * f.image.height if f.step == "laser" else 0)
-               for f in frames)
+    assert all(
+        len(f.laser_off_image.data) == (f.image.width * f.image.height if f.step == "laser" else 0) for f in frames
+    )
     table = [f for f in frames if f.step == "table"]
     assert all(f.table_angle_valid for f in table)
     assert np.allclose(np.degrees([f.table_angle for f in table]), np.arange(0, 360, 30))
 
 
-@pytest.mark.parametrize("rule, words", [("/a/b", "write FROM:=TO"), ("lprf:=/x", "write FROM:=TO"),
-                                         ("/lprf/calibration/collected:=/a b", "write FROM:=TO"),
-                                         ("/lprf/calibration/collected:=/lprf/sim/truth", "two of the bag's topics on one"),
-                                         ("/lprf/nothing:=/x", "which this play does not publish")])
+@pytest.mark.parametrize(
+    "rule, words",
+    [
+        ("/a/b", "write FROM:=TO"),
+        ("lprf:=/x", "write FROM:=TO"),
+        ("/lprf/calibration/collected:=/a b", "write FROM:=TO"),
+        ("/lprf/calibration/collected:=/lprf/sim/truth", "two of the bag's topics on one"),
+        ("/lprf/nothing:=/x", "which this play does not publish"),
+    ],
+)
 def test_bad_remaps_are_refused_with_the_reason(processes, rule, words):
     result = processes.run_lprf("bag", "play", str(ROOT / "bags" / "sim_calibration"), "--remap", rule, timeout=60)
     assert result.returncode == 2 and words in result.stderr and "Traceback" not in result.stderr, result.stderr

@@ -1,4 +1,5 @@
 """The node set's names: relative, spelt in lprf.names only, resolved in a namespace, frames prefixed."""
+
 import ast
 from pathlib import Path
 
@@ -9,8 +10,10 @@ from lprf import names
 ROOT = Path(__file__).resolve().parents[3]
 
 
-@pytest.mark.parametrize("given, expected", [(None, "/lprf"), ("", "/lprf"), ("rig_a", "/rig_a"), ("/rig_a/", "/rig_a"),
-                                             ("cell/rig_b", "/cell/rig_b")])
+@pytest.mark.parametrize(
+    "given, expected",
+    [(None, "/lprf"), ("", "/lprf"), ("rig_a", "/rig_a"), ("/rig_a/", "/rig_a"), ("cell/rig_b", "/cell/rig_b")],
+)
 def test_a_namespace_takes_its_ros_form(given, expected):
     assert names.namespace(given) == expected
 

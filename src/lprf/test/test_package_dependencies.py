@@ -1,5 +1,6 @@
 """Every package's package.xml declares exactly what its code imports, and no two packages import each
 other, however indirectly: read from the sources (ast), not from what happens to be installed."""
+
 import ast
 import sys
 import xml.etree.ElementTree as ET
@@ -10,11 +11,22 @@ SRC = ROOT / "src"
 
 # Import names that are not ROS package names, and the rosdep key that provides each.
 THIRD_PARTY_KEYS = {
-    "numpy": "python3-numpy", "scipy": "python3-scipy", "cv2": "python3-opencv", "yaml": "python3-yaml",
-    "matplotlib": "python3-matplotlib", "serial": "python3-serial", "mcap": "python3-mcap",
-    "zstandard": "python3-zstandard", "mcap_ros2": "python3-mcap-ros2-support", "foxglove": "foxglove-sdk", "pytest": "python3-pytest",
-    "hypothesis": "python3-hypothesis", "rosbags": "python3-rosbags", "websockets": "python3-websockets",
-    "pypylon": "pypylon", "setuptools": "python3-setuptools",
+    "numpy": "python3-numpy",
+    "scipy": "python3-scipy",
+    "cv2": "python3-opencv",
+    "yaml": "python3-yaml",
+    "matplotlib": "python3-matplotlib",
+    "serial": "python3-serial",
+    "mcap": "python3-mcap",
+    "zstandard": "python3-zstandard",
+    "mcap_ros2": "python3-mcap-ros2-support",
+    "foxglove": "foxglove-sdk",
+    "pytest": "python3-pytest",
+    "hypothesis": "python3-hypothesis",
+    "rosbags": "python3-rosbags",
+    "websockets": "python3-websockets",
+    "pypylon": "pypylon",
+    "setuptools": "python3-setuptools",
 }
 # Imported only where present, each behind a check that says what is missing (an optional extra).
 OPTIONAL = {"pypylon"}
@@ -27,6 +39,7 @@ LOADED_BY_TYPE_NAME = {"lprf": {"lprf_interfaces"}}
 def started_by_profiles() -> set:
     """The packages whose modules lprf_bringup's profiles start (`module:` of a node, `-m` of a helper)."""
     import yaml
+
     found = set()
     for path in (SRC / "lprf_bringup" / "lprf_bringup" / "profiles").glob("*.yaml"):
         profile = yaml.safe_load(path.read_text())
@@ -44,8 +57,7 @@ def used_without_import(package: str) -> set:
 
 
 def python_packages():
-    return sorted(p.parent.name for p in SRC.glob("*/package.xml")
-                  if (p.parent / "setup.py").exists())
+    return sorted(p.parent.name for p in SRC.glob("*/package.xml") if (p.parent / "setup.py").exists())
 
 
 def declared(package: str) -> dict:
@@ -91,7 +103,9 @@ def undeclared(package: str, files, declared_keys) -> list:
             continue
         if key not in declared_keys:
             tag = "test_depend" if "test" in Path(where).parts[:3] else "exec_depend"
-            missing.append(f"{package}: {where} imports {name}; declare <{tag}>{key}</{tag}> in src/{package}/package.xml")
+            missing.append(
+                f"{package}: {where} imports {name}; declare <{tag}>{key}</{tag}> in src/{package}/package.xml"
+            )
     return missing
 
 
@@ -109,18 +123,22 @@ def unused(package: str, code, tests, deps) -> list:
     dependency that its tests do not."""
     by_code = {key_of(name) for name in imports(code)} | used_without_import(package)
     by_tests = {key_of(name) for name in imports(tests)}
-    return ([f"{package}: <exec_depend>{key}</exec_depend>, but its code does not import it"
-             + (" (only its tests do: make it a test_depend)" if key in by_tests else "")
-             for key in sorted(deps["run"] - by_code)]
-            + [f"{package}: <test_depend>{key}</test_depend>, but its tests do not import it"
-               for key in sorted(deps["test_only"] - by_tests)])
+    return [
+        f"{package}: <exec_depend>{key}</exec_depend>, but its code does not import it"
+        + (" (only its tests do: make it a test_depend)" if key in by_tests else "")
+        for key in sorted(deps["run"] - by_code)
+    ] + [
+        f"{package}: <test_depend>{key}</test_depend>, but its tests do not import it"
+        for key in sorted(deps["test_only"] - by_tests)
+    ]
 
 
 def test_nothing_is_declared_that_is_not_needed():
     problems = []
     for package in python_packages():
-        problems += unused(package, code_files(package), sorted((SRC / package / "test").rglob("*.py")),
-                           declared(package))
+        problems += unused(
+            package, code_files(package), sorted((SRC / package / "test").rglob("*.py")), declared(package)
+        )
     assert not problems, "\n".join(problems)
 
 
@@ -131,7 +149,7 @@ def cycles(graph: dict) -> list:
     def visit(package, path):
         for dep in graph.get(package, ()):
             if dep in path:
-                found.add(" -> ".join([*path[path.index(dep):], dep]))
+                found.add(" -> ".join([*path[path.index(dep) :], dep]))
             else:
                 visit(dep, [*path, dep])
 
@@ -157,11 +175,15 @@ def test_no_import_cycle_between_packages_and_the_base_imports_none():
 def test_the_checker_sees_an_undeclared_import(tmp_path):
     """The check itself can fail: a file importing scipy and lprf_table, where only numpy is declared."""
     source = tmp_path / "mod.py"
-    source.write_text("import os\nimport numpy\nimport scipy.ndimage\nfrom lprf_table.mars8 import Mars8\n"
-                      "from . import sibling\n")
+    source.write_text(
+        "import os\nimport numpy\nimport scipy.ndimage\nfrom lprf_table.mars8 import Mars8\nfrom . import sibling\n"
+    )
     missing = undeclared("lprf_x", [source], {"python3-numpy"})
-    assert len(missing) == 2 and "imports scipy; declare <exec_depend>python3-scipy" in missing[0] \
-        and "imports lprf_table; declare <exec_depend>lprf_table" in missing[1], missing
+    assert (
+        len(missing) == 2
+        and "imports scipy; declare <exec_depend>python3-scipy" in missing[0]
+        and "imports lprf_table; declare <exec_depend>lprf_table" in missing[1]
+    ), missing
 
 
 def test_the_checker_sees_unneeded_declarations_and_cycles(tmp_path):
@@ -170,12 +192,23 @@ def test_the_checker_sees_unneeded_declarations_and_cycles(tmp_path):
     tests.write_text("import yaml\nimport numpy\n")
     deps = {"run": {"python3-numpy", "python3-yaml", "python3-scipy"}, "test_only": {"python3-hypothesis"}}
     problems = unused("lprf_x", [code], [tests], deps)
-    assert problems == ["lprf_x: <exec_depend>python3-scipy</exec_depend>, but its code does not import it",
-                        "lprf_x: <exec_depend>python3-yaml</exec_depend>, but its code does not import it (only its "
-                        "tests do: make it a test_depend)",
-                        "lprf_x: <test_depend>python3-hypothesis</test_depend>, but its tests do not import it"], problems
-    assert cycles({"a": ["b"], "b": ["c"], "c": ["a"], "d": ["a"]}) == ["a -> b -> c -> a", "b -> c -> a -> b",
-                                                                          "c -> a -> b -> c"]
+    assert problems == [
+        "lprf_x: <exec_depend>python3-scipy</exec_depend>, but its code does not import it",
+        "lprf_x: <exec_depend>python3-yaml</exec_depend>, but its code does not import it (only its "
+        "tests do: make it a test_depend)",
+        "lprf_x: <test_depend>python3-hypothesis</test_depend>, but its tests do not import it",
+    ], problems
+    assert cycles({"a": ["b"], "b": ["c"], "c": ["a"], "d": ["a"]}) == [
+        "a -> b -> c -> a",
+        "b -> c -> a -> b",
+        "c -> a -> b -> c",
+    ]
     assert cycles({"a": ["b"], "b": [], "c": ["a", "b"]}) == []
-    assert {"lprf_camera", "lprf_table", "lprf_tracker", "lprf_calibration", "lprf_reconstruction",
-            "lprf_inspection"} <= started_by_profiles()
+    assert {
+        "lprf_camera",
+        "lprf_table",
+        "lprf_tracker",
+        "lprf_calibration",
+        "lprf_reconstruction",
+        "lprf_inspection",
+    } <= started_by_profiles()

@@ -11,8 +11,10 @@ The profile (see profiles/sim.yaml):
     devices: [{path: /dev/ttyUSB0, what: text}]   # must exist before anything starts
     helpers: {NAME: {command: [ARGS for python], ready: LINE PREFIX}}
     nodes: {NAME: {module: PYTHON MODULE, executable: CONSOLE SCRIPT, needs: [HELPER], set: {PARAM: VALUE}}}
-`${run_dir}` and `${output_dir}` in commands and `set` values are replaced for the run. src/lprf_bringup/launch/lprf.launch.py
+`${run_dir}` and `${output_dir}` in commands and `set` values are replaced for the run.
+src/lprf_bringup/launch/lprf.launch.py
 reads the same profile through `load_profile` and `node_arguments`."""
+
 from __future__ import annotations
 
 import json
@@ -34,20 +36,20 @@ from lprf_bringup.dds_shm import remove_zombie_files
 PROFILES = Path(__file__).resolve().parent / "profiles"
 FIRST_BACKOFF_S = 1.0
 MAX_BACKOFF_S = 30.0
-HEALTHY_AFTER_S = 30.0       # a process that ran this long starts again from the first back-off
+HEALTHY_AFTER_S = 30.0  # a process that ran this long starts again from the first back-off
 READY_TIMEOUT_S = 20.0
 STOP_TIMEOUT_S = 10.0
-CONFIGURATION_ERROR = 2      # what every lprf node exits with on bad parameters (lprf.node_main)
+CONFIGURATION_ERROR = 2  # what every lprf node exits with on bad parameters (lprf.node_main)
 
 
 @dataclass
 class ProcessSpec:
     name: str
-    argv: list                      # after `python`
-    ready: str = ""                 # helpers: the line that says it is up
+    argv: list  # after `python`
+    ready: str = ""  # helpers: the line that says it is up
     needs: list = field(default_factory=list)
     helper: bool = False
-    executable: str = ""            # nodes: the console script `ros2 launch` runs
+    executable: str = ""  # nodes: the console script `ros2 launch` runs
 
 
 @dataclass
@@ -57,7 +59,7 @@ class Profile:
     description: str
     parameters: Path | None
     devices: list
-    processes: list                 # helpers first, then nodes, in the file's order
+    processes: list  # helpers first, then nodes, in the file's order
 
 
 def profile_path(name_or_path: str) -> Path:
@@ -66,8 +68,9 @@ def profile_path(name_or_path: str) -> Path:
         return PROFILES / f"{name_or_path}.yaml"
     path = Path(name_or_path)
     if not path.is_file():
-        raise LprfError(f"profile '{name_or_path}': neither an embedded profile ({', '.join(available_profiles())}) "
-                        "nor a YAML file")
+        raise LprfError(
+            f"profile '{name_or_path}': neither an embedded profile ({', '.join(available_profiles())}) nor a YAML file"
+        )
     return path
 
 
@@ -93,8 +96,11 @@ def load_profile(name_or_path: str, run_dir, output_dir, namespace: str | None =
     for name, spec in helpers.items():
         if not isinstance(spec, dict) or not isinstance(spec.get("command"), list):
             raise LprfError(f"profile {path}: helper '{name}' needs `command: [ARGS]` (arguments to python)")
-        processes.append(ProcessSpec(name, [_substitute(str(a), values) for a in spec["command"]],
-                                     str(spec.get("ready", "")), helper=True))
+        processes.append(
+            ProcessSpec(
+                name, [_substitute(str(a), values) for a in spec["command"]], str(spec.get("ready", "")), helper=True
+            )
+        )
     for name, spec in data["nodes"].items():
         if not isinstance(spec, dict) or not spec.get("module"):
             raise LprfError(f"profile {path}: node '{name}' needs `module:` (e.g. lprf_camera.node)")
@@ -102,26 +108,39 @@ def load_profile(name_or_path: str, run_dir, output_dir, namespace: str | None =
         missing = [n for n in needs if n not in helpers]
         if missing:
             raise LprfError(f"profile {path}: node '{name}' needs {missing}, which are not helpers of the profile")
-        overrides = {k: _substitute(str(v), values) if isinstance(v, str) else v
-                     for k, v in (spec.get("set") or {}).items()}
+        overrides = {
+            k: _substitute(str(v), values) if isinstance(v, str) else v for k, v in (spec.get("set") or {}).items()
+        }
         module = str(spec["module"])
-        processes.append(ProcessSpec(name, ["-m", module, *node_arguments(parameters, overrides, namespace)], needs=needs,
-                                     executable=str(spec.get("executable") or
-                                                    module.split(".")[0].removeprefix("lprf_") + "_node")))
+        processes.append(
+            ProcessSpec(
+                name,
+                ["-m", module, *node_arguments(parameters, overrides, namespace)],
+                needs=needs,
+                executable=str(spec.get("executable") or module.split(".")[0].removeprefix("lprf_") + "_node"),
+            )
+        )
     devices = data.get("devices") or []
     if not all(isinstance(d, dict) and d.get("path") for d in devices):
         raise LprfError(f"profile {path}: each device needs `path:` (and `what:`)")
-    return Profile(path.stem, path, str(data.get("description", "")), parameters,
-                   [{"path": _substitute(str(d["path"]), values), "what": str(d.get("what", ""))} for d in devices],
-                   processes)
+    return Profile(
+        path.stem,
+        path,
+        str(data.get("description", "")),
+        parameters,
+        [{"path": _substitute(str(d["path"]), values), "what": str(d.get("what", ""))} for d in devices],
+        processes,
+    )
 
 
 def checked_namespace(namespace: str | None) -> str:
     """A namespace for the node set, in its ROS form (/rig_a), or a clear error."""
     ns = names.namespace(namespace)
     if not re.fullmatch(r"(/[A-Za-z_][A-Za-z0-9_]*)+", ns):
-        raise LprfError(f"namespace '{namespace}': give a ROS name such as rig_a or /cell_2/rig_a (letters, "
-                        "digits and underscores, each part starting with a letter or an underscore)")
+        raise LprfError(
+            f"namespace '{namespace}': give a ROS name such as rig_a or /cell_2/rig_a (letters, "
+            "digits and underscores, each part starting with a letter or an underscore)"
+        )
     return ns
 
 
@@ -144,8 +163,10 @@ def ros_package_and_executable(spec: ProcessSpec) -> tuple:
 def check_devices(profile: Profile):
     missing = [d for d in profile.devices if not Path(d["path"]).exists()]
     if missing:
-        raise LprfError("; ".join(f"{d['path']} does not exist ({d['what'] or 'a device of the profile'})" for d in missing)
-                        + f". Connect it, or change the path in a copy of {profile.path} and run `lprf up COPY.yaml`")
+        raise LprfError(
+            "; ".join(f"{d['path']} does not exist ({d['what'] or 'a device of the profile'})" for d in missing)
+            + f". Connect it, or change the path in a copy of {profile.path} and run `lprf up COPY.yaml`"
+        )
 
 
 def _parameters_file(path: Path, data: dict) -> Path | None:
@@ -161,9 +182,11 @@ def _parameters_file(path: Path, data: dict) -> Path | None:
     # the namespace given): its parameters would be dropped without a word.
     bare = [key for key in params if not str(key).startswith("/")]
     if bare:
-        raise LprfError(f"{file}: {', '.join(map(str, bare))} would match only a node in the root namespace, and "
-                        f"the lprf nodes run in {names.DEFAULT_NAMESPACE} or the namespace given: write "
-                        f"{', '.join(f'/**/{key}' for key in bare)} (any namespace) instead")
+        raise LprfError(
+            f"{file}: {', '.join(map(str, bare))} would match only a node in the root namespace, and "
+            f"the lprf nodes run in {names.DEFAULT_NAMESPACE} or the namespace given: write "
+            f"{', '.join(f'/**/{key}' for key in bare)} (any namespace) instead"
+        )
     return file
 
 
@@ -201,9 +224,15 @@ class Supervised:
         log = open(self.log_path, "a", buffering=1)
         log.write(f"---- {time.strftime('%Y-%m-%d %H:%M:%S')} start {' '.join(self.spec.argv)}\n")
         self.ready.clear()
-        self.proc = subprocess.Popen([sys.executable, *self.spec.argv], env=self.env, stdin=subprocess.DEVNULL,
-                                     stdout=subprocess.PIPE if self.spec.ready else log,
-                                     stderr=subprocess.STDOUT, text=True, start_new_session=True)
+        self.proc = subprocess.Popen(
+            [sys.executable, *self.spec.argv],
+            env=self.env,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE if self.spec.ready else log,
+            stderr=subprocess.STDOUT,
+            text=True,
+            start_new_session=True,
+        )
         self.started_at = time.monotonic()
         if self.spec.ready:
             threading.Thread(target=self._copy_output, args=(self.proc, log), daemon=True).start()
@@ -268,14 +297,21 @@ class Supervisor:
         return "status: " + ", ".join(parts)
 
     def write_status(self):
-        status = {name: {"pid": p.proc.pid if p.running else None, "restarts": p.restarts,
-                         "log": str(p.log_path), "last_exit": p.last_exit} for name, p in self.procs.items()}
+        status = {
+            name: {
+                "pid": p.proc.pid if p.running else None,
+                "restarts": p.restarts,
+                "log": str(p.log_path),
+                "last_exit": p.last_exit,
+            }
+            for name, p in self.procs.items()
+        }
         write_text(self.run_dir / "status.json", json.dumps(status, indent=1) + "\n")
 
     def _start(self, p: Supervised) -> bool:
         for need in p.spec.needs:
             if not self.procs[need].ready.wait(READY_TIMEOUT_S):
-                p.next_start = time.monotonic() + p.backoff      # tried again, like a process that stopped
+                p.next_start = time.monotonic() + p.backoff  # tried again, like a process that stopped
                 self.say(f"{p.spec.name} waits for {need}, which is not ready; trying again in {p.backoff:g} s")
                 return False
         p.start()
@@ -312,8 +348,10 @@ class Supervisor:
             code = p.proc.returncode
             p.last_exit = exit_reason(code)
             if code == CONFIGURATION_ERROR and not p.spec.helper:
-                self.failure = (f"{p.spec.name} stopped with a configuration error (restarting cannot help):\n"
-                                f"{p.last_lines()}\n(log: {p.log_path})")
+                self.failure = (
+                    f"{p.spec.name} stopped with a configuration error (restarting cannot help):\n"
+                    f"{p.last_lines()}\n(log: {p.log_path})"
+                )
                 return True
             if now - p.started_at > HEALTHY_AFTER_S:
                 p.backoff = FIRST_BACKOFF_S
@@ -355,10 +393,26 @@ class UpProcess:
 
     def __init__(self, profile, run_dir, output_dir, env: dict | None = None, namespace: str | None = None):
         from lprf.process_output import OutputLines
-        self.proc = subprocess.Popen([sys.executable, "-m", "lprf.cli", "up", str(profile), "--run-dir", str(run_dir),
-                                      "--output-dir", str(output_dir), "--namespace", names.namespace(namespace)],
-                                     env=env, stdout=subprocess.PIPE,
-                                     stderr=subprocess.STDOUT, text=True)
+
+        self.proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "lprf.cli",
+                "up",
+                str(profile),
+                "--run-dir",
+                str(run_dir),
+                "--output-dir",
+                str(output_dir),
+                "--namespace",
+                names.namespace(namespace),
+            ],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
         self.run_dir = Path(run_dir)
         self.output = OutputLines(self.proc.stdout)
 
@@ -409,16 +463,29 @@ def run_up(args) -> int:
 
 
 def register(sub):
-    up = sub.add_parser("up", help="start the node set from a profile and supervise it",
-                        description=__doc__.split("\n\n")[0])
-    up.add_argument("profile", nargs="?", default="sim",
-                    help=f"an embedded profile ({', '.join(available_profiles())}) or a profile YAML file")
-    up.add_argument("--run-dir", help="logs, status.json and run-time files (the pty); default lprf_run, or "
-                                      "lprf_run_NAME with --namespace NAME")
-    up.add_argument("--output-dir", help="scans and calibration sessions (${output_dir}); default lprf_output, or "
-                                         "lprf_output_NAME with --namespace NAME")
-    up.add_argument("--namespace", default=names.DEFAULT_NAMESPACE,
-                    help=f"the nodes' namespace (default {names.DEFAULT_NAMESPACE}): every topic, service and action "
-                         "is under it, and the frame ids are prefixed with it; two rigs on one ROS graph need two")
+    up = sub.add_parser(
+        "up", help="start the node set from a profile and supervise it", description=__doc__.split("\n\n")[0]
+    )
+    up.add_argument(
+        "profile",
+        nargs="?",
+        default="sim",
+        help=f"an embedded profile ({', '.join(available_profiles())}) or a profile YAML file",
+    )
+    up.add_argument(
+        "--run-dir",
+        help="logs, status.json and run-time files (the pty); default lprf_run, or lprf_run_NAME with --namespace NAME",
+    )
+    up.add_argument(
+        "--output-dir",
+        help="scans and calibration sessions (${output_dir}); default lprf_output, or "
+        "lprf_output_NAME with --namespace NAME",
+    )
+    up.add_argument(
+        "--namespace",
+        default=names.DEFAULT_NAMESPACE,
+        help=f"the nodes' namespace (default {names.DEFAULT_NAMESPACE}): every topic, service and action "
+        "is under it, and the frame ids are prefixed with it; two rigs on one ROS graph need two",
+    )
     up.add_argument("--print", action="store_true", help="print the command lines and exit")
     up.set_defaults(handler=run_up)

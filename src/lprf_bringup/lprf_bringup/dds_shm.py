@@ -7,6 +7,7 @@ same port: it may fail to open it ("Failed init_port fastrtps_portN: open_and_lo
 hears nothing, while the other nodes keep writing into the dead port (seen here: a restarted tracker got
 no images; Fast-DDS issue #5469). The supervisor removes such files before it restarts a process, by the
 rule of Fast DDS's own `fastdds shm clean`: a lock file that nobody holds belongs to a dead owner."""
+
 from __future__ import annotations
 
 import contextlib
@@ -48,7 +49,7 @@ def remove_zombie_files(shm_dir: Path = SHM_DIR, min_age_s: float = STARTING_S) 
                     if now - os.fstat(fd).st_mtime < min_age_s:
                         raise BlockingIOError("starting")
                     fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except OSError:     # held by a live owner, just made, gone meanwhile, or not ours to open
+            except OSError:  # held by a live owner, just made, gone meanwhile, or not ours to open
                 continue
             for leftover in (base, *lock_names, f"sem.{base}_mutex"):
                 with contextlib.suppress(OSError):

@@ -11,6 +11,7 @@ It starts the `sim` node set (`lprf up sim`), then, as a user beside the rig wou
   5. evaluates the scan (/lprf/evaluate: the cube, and the table top around it as a plane);
   6. renders the scan, and compares everything with the simulator's ground truth.
 Everything lands in one folder; a summary is printed and written as summary.md and summary.json."""
+
 from __future__ import annotations
 
 import json
@@ -31,7 +32,7 @@ from lprf.fileio import write_bytes, write_text
 
 SCAN_STEP_DEG = 10.0
 TABLE_AXIS_ANGLES = [float(a) for a in range(0, 360, 30)]
-BOARD = (12, 9, 0.015)      # the calibration node's board in the sim profile (sim.params.yaml)
+BOARD = (12, 9, 0.015)  # the calibration node's board in the sim profile (sim.params.yaml)
 # What a robot stack would keep of a scan: the lines, the table's motion and the clouds (no images).
 RECORDED_TOPICS = [names.absolute(n) for n in (names.LASER_LINE, names.TABLE_STATE, names.CLOUD, names.SCAN_CLOUD)]
 
@@ -69,8 +70,11 @@ class Step:
         """The step's result, and the warnings its service gave: what a user must read on their own rig."""
         self._done.set()
         self._thread.join()
-        print(f"\r  {self.label}: {text} ({time.monotonic() - self.started:.1f} s)" +
-              ("\033[K" if sys.stdout.isatty() else ""), flush=True)
+        print(
+            f"\r  {self.label}: {text} ({time.monotonic() - self.started:.1f} s)"
+            + ("\033[K" if sys.stdout.isatty() else ""),
+            flush=True,
+        )
         for warning in warnings:
             print(f"     warning: {warning}", flush=True)
 
@@ -80,12 +84,16 @@ class Graph:
 
     def __init__(self, out: Path, env: dict):
         from lprf_bringup.bringup import UpProcess
+
         self.up = UpProcess("sim", out / "run", out, env)
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
+
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
-        self.node = rclpy.create_node(f"lprf_demo_{os.getpid()}", namespace=names.DEFAULT_NAMESPACE, context=self.context)
+        self.node = rclpy.create_node(
+            f"lprf_demo_{os.getpid()}", namespace=names.DEFAULT_NAMESPACE, context=self.context
+        )
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.spinner = threading.Thread(target=self.executor.spin, daemon=True)
@@ -100,6 +108,7 @@ class Graph:
     def record(self, bag: Path, topics: list):
         """`lprf bag record` in its own process, returned once it subscribes to every topic."""
         from lprf.bag.ros import start_recording
+
         return start_recording(bag, topics), bag
 
     def stop_recording(self, recorder) -> str:
@@ -116,6 +125,7 @@ class Graph:
         self.executor.shutdown()
         self.node.destroy_node()
         import rclpy
+
         rclpy.try_shutdown(context=self.context)
         self.up.stop()
 
@@ -154,32 +164,63 @@ def run_demo(args) -> int:
 
         step = Step(1, "render board views for the camera and laser steps")
         rig = Rig().scaled(_sim_scale())
-        folders = render_calibration_set(rig, out / "calibration_views", BOARD, table_angles=(),
-                                         log=lambda text: step.progress(_count(text), text))
+        folders = render_calibration_set(
+            rig, out / "calibration_views", BOARD, table_angles=(), log=lambda text: step.progress(_count(text), text)
+        )
         step.done(f"{out / 'calibration_views'}")
 
         step = Step(2, "calibrate the camera (/lprf/calibration/calibrate_camera)")
-        camera = _checked(call(node, CalibrateCamera, names.CALIBRATE_CAMERA,
-                               CalibrateCamera.Request(source_dir=str(folders["camera"])), timeout=300), "camera step")
-        step.done(f"RMS reprojection {camera.rms_reprojection_px:.3f} px on {len(camera.images_used)} views",
-                  camera.warnings)
+        camera = _checked(
+            call(
+                node,
+                CalibrateCamera,
+                names.CALIBRATE_CAMERA,
+                CalibrateCamera.Request(source_dir=str(folders["camera"])),
+                timeout=300,
+            ),
+            "camera step",
+        )
+        step.done(
+            f"RMS reprojection {camera.rms_reprojection_px:.3f} px on {len(camera.images_used)} views", camera.warnings
+        )
 
         step = Step(3, "calibrate the laser plane (/lprf/calibration/calibrate_laser_plane)")
-        laser = _checked(call(node, CalibrateLaserPlane, names.CALIBRATE_LASER_PLANE,
-                              CalibrateLaserPlane.Request(source_dir=str(folders["laser"])), timeout=300), "laser step")
-        step.done(f"fit RMS {laser.fit_rms_mm:.4f} mm over {laser.poses_used} poses, normal +- "
-                  f"{laser.normal_std_deg:.4f} deg, distance +- {laser.distance_std_mm:.4f} mm", laser.warnings)
+        laser = _checked(
+            call(
+                node,
+                CalibrateLaserPlane,
+                names.CALIBRATE_LASER_PLANE,
+                CalibrateLaserPlane.Request(source_dir=str(folders["laser"])),
+                timeout=300,
+            ),
+            "laser step",
+        )
+        step.done(
+            f"fit RMS {laser.fit_rms_mm:.4f} mm over {laser.poses_used} poses, normal +- "
+            f"{laser.normal_std_deg:.4f} deg, distance +- {laser.distance_std_mm:.4f} mm",
+            laser.warnings,
+        )
 
         step = Step(4, f"calibrate the table axis live: turn the table to {len(TABLE_AXIS_ANGLES)} angles and capture")
         _set_scene(node, "board_on_table")
-        axis = _checked(call(node, CalibrateTableAxis, names.CALIBRATE_TABLE_AXIS,
-                             CalibrateTableAxis.Request(capture_angles_deg=TABLE_AXIS_ANGLES), timeout=600), "axis step")
+        axis = _checked(
+            call(
+                node,
+                CalibrateTableAxis,
+                names.CALIBRATE_TABLE_AXIS,
+                CalibrateTableAxis.Request(capture_angles_deg=TABLE_AXIS_ANGLES),
+                timeout=600,
+            ),
+            "axis step",
+        )
         step.done(f"rigid-rotation residual {axis.residual_mm:.4f} mm", axis.warnings)
 
         step = Step(5, "save the calibration and load it into the reconstruction node")
         calibration = out / "calibration.yaml"
-        _checked(call(node, SaveCalibration, names.SAVE_CALIBRATION, SaveCalibration.Request(path=str(calibration))),
-                 "saving the calibration")
+        _checked(
+            call(node, SaveCalibration, names.SAVE_CALIBRATION, SaveCalibration.Request(path=str(calibration))),
+            "saving the calibration",
+        )
         result = set_string_parameter(node, "lprf_reconstruction", "calibration_file", str(calibration))
         if not result.successful:
             raise LprfError(f"the reconstruction node refused the calibration: {result.reason}")
@@ -191,9 +232,15 @@ def run_demo(args) -> int:
         recorder = graph.record(out / "scan_bag", RECORDED_TOPICS)
         scans = Actions(node, Scan, names.SCAN)
         scans.on_feedback = lambda f: step.progress(f.percent / 100.0, f"{f.cuts} cuts, {f.points} points")
-        handle = scans.send(Scan.Goal(mode=Scan.Goal.STEP, start_angle=0.0,
-                                      end_angle=math.radians(360.0 - SCAN_STEP_DEG), step=math.radians(SCAN_STEP_DEG),
-                                      output_path=str(out / "scan.ply")))
+        handle = scans.send(
+            Scan.Goal(
+                mode=Scan.Goal.STEP,
+                start_angle=0.0,
+                end_angle=math.radians(360.0 - SCAN_STEP_DEG),
+                step=math.radians(SCAN_STEP_DEG),
+                output_path=str(out / "scan.ply"),
+            )
+        )
         scan = scans.result(handle, timeout=900)
         recorded = graph.stop_recording(recorder)
         if not scan.success:
@@ -203,17 +250,30 @@ def run_demo(args) -> int:
         step = Step(7, "evaluate the scan (/lprf/evaluate: cube, and the table top as a plane)")
         evaluations = {}
         for kind, folder in (("cube", "evaluation_cube"), ("plane", "evaluation_table_top")):
-            reply = _checked(call(node, Evaluate, names.EVALUATE, Evaluate.Request(
-                kind=kind, scan_path=scan.path, calibration_path=str(calibration), output_dir=str(out / folder)),
-                timeout=300), f"the {kind} evaluation")
+            reply = _checked(
+                call(
+                    node,
+                    Evaluate,
+                    names.EVALUATE,
+                    Evaluate.Request(
+                        kind=kind, scan_path=scan.path, calibration_path=str(calibration), output_dir=str(out / folder)
+                    ),
+                    timeout=300,
+                ),
+                f"the {kind} evaluation",
+            )
             evaluations[kind] = json.loads(reply.figures_json)
         step.done(f"reports in {out / 'evaluation_cube'} and {out / 'evaluation_table_top'}")
 
         step = Step(8, "render the scan and compare with the ground truth")
         cloud = read_ply(scan.path)
         points = np.column_stack([cloud["x"], cloud["y"], cloud["z"]])
-        write_bytes(out / "scan.png", cloud_picture(points * 1000, points[:, 2] * 1000,
-                                                    f"scan of the cube: {len(points)} points", 200_000, equal_axes=True))
+        write_bytes(
+            out / "scan.png",
+            cloud_picture(
+                points * 1000, points[:, 2] * 1000, f"scan of the cube: {len(points)} points", 200_000, equal_axes=True
+            ),
+        )
         truth = json.loads(sorted(folders["camera"].glob("*.truth.json"))[0].read_text())
         summary = ground_truth_summary(points, read_scan_metadata(scan.path), calibration, truth, axis, evaluations)
         summary["duration_s"] = round(time.monotonic() - started, 1)
@@ -225,8 +285,10 @@ def run_demo(args) -> int:
     write_text(out / "summary.md", text + "\n")
     print("\n" + text)
     failed = [k for k, c in summary["checks"].items() if not c["pass"]]
-    print(f"\nlprf demo: {len(summary['checks']) - len(failed)} of {len(summary['checks'])} checks pass in "
-          f"{summary['duration_s']:.0f} s; everything is in {out}")
+    print(
+        f"\nlprf demo: {len(summary['checks']) - len(failed)} of {len(summary['checks'])} checks pass in "
+        f"{summary['duration_s']:.0f} s; everything is in {out}"
+    )
     return 1 if failed else 0
 
 
@@ -235,6 +297,7 @@ def _sim_scale() -> float:
     import yaml
 
     from lprf_bringup.bringup import load_profile
+
     profile = load_profile("sim", ".", ".")
     return float(yaml.safe_load(profile.parameters.read_text())["/**/lprf_camera"]["ros__parameters"]["sim_scale"])
 
@@ -250,6 +313,7 @@ def _count(text: str) -> float:
 
 def _set_scene(node, scene: str):
     from lprf.client import set_string_parameter
+
     result = set_string_parameter(node, "lprf_camera", "sim_scene", scene)
     if not result.successful:
         raise LprfError(f"the camera node did not change its scene to {scene}: {result.reason}")
@@ -279,7 +343,7 @@ def ground_truth_summary(points, scan_metadata, calibration_path, truth, axis_re
         "laser plane normal error (deg)": geo.angle_between_deg(normal, np.array(truth["laser_plane"]["normal"])),
         "table axis direction error (deg)": geo.angle_between_deg(direction, pose[:3, 2]),
         "table axis position error (mm)": float(geo.point_line_distance(pose[:3, 3], point, direction)[0] * 1000),
-        "scan RMS distance to the true surfaces (mm)": float(np.sqrt(np.mean(distance_mm ** 2))),
+        "scan RMS distance to the true surfaces (mm)": float(np.sqrt(np.mean(distance_mm**2))),
         "scan points beyond 0.5 mm of the true surfaces (%)": float(np.mean(distance_mm > 0.5) * 100),
         "table top plane std (mm)": plane["std_mm"],
         "cube faces found": float(cube["faces_assigned"]),
@@ -289,30 +353,56 @@ def ground_truth_summary(points, scan_metadata, calibration_path, truth, axis_re
     # At 648x486 a pixel spans four times the 5 MP rig's footprint. The scan limits are twice the 5 MP
     # targets (RMS 0.1, plane std 0.05, edge 0.2 mm, angle std 0.05 deg); the calibration limits are
     # the calibration node's tests' (the axis at 648x486; focal length and laser plane at 1296x972, doubled).
-    limits = {"focal length error (%)": 0.2, "laser plane normal error (deg)": 0.1,
-              "table axis direction error (deg)": 0.1, "table axis position error (mm)": 0.4,
-              "scan RMS distance to the true surfaces (mm)": 0.2,
-              "scan points beyond 0.5 mm of the true surfaces (%)": 1.0, "table top plane std (mm)": 0.1,
-              "largest cube edge error (mm)": 0.4, "largest cube angle-group std (deg)": 0.1}
-    checks = {name: {"value": float(figures[name]), "limit": limit, "pass": bool(figures[name] <= limit)}
-              for name, limit in limits.items()}
-    checks["cube faces found"] = {"value": figures["cube faces found"], "limit": float(cube["faces_total"]),
-                                  "pass": cube["faces_assigned"] == cube["faces_total"]}
-    return {"points": int(len(points)), "figures": {k: float(v) for k, v in figures.items()}, "checks": checks,
-            "axis_residual_mm": float(axis_reply.residual_mm)}
+    limits = {
+        "focal length error (%)": 0.2,
+        "laser plane normal error (deg)": 0.1,
+        "table axis direction error (deg)": 0.1,
+        "table axis position error (mm)": 0.4,
+        "scan RMS distance to the true surfaces (mm)": 0.2,
+        "scan points beyond 0.5 mm of the true surfaces (%)": 1.0,
+        "table top plane std (mm)": 0.1,
+        "largest cube edge error (mm)": 0.4,
+        "largest cube angle-group std (deg)": 0.1,
+    }
+    checks = {
+        name: {"value": float(figures[name]), "limit": limit, "pass": bool(figures[name] <= limit)}
+        for name, limit in limits.items()
+    }
+    checks["cube faces found"] = {
+        "value": figures["cube faces found"],
+        "limit": float(cube["faces_total"]),
+        "pass": cube["faces_assigned"] == cube["faces_total"],
+    }
+    return {
+        "points": int(len(points)),
+        "figures": {k: float(v) for k, v in figures.items()},
+        "checks": checks,
+        "axis_residual_mm": float(axis_reply.residual_mm),
+    }
 
 
 def summary_text(summary: dict) -> str:
-    lines = ["# lprf demo: the virtual LPRF, calibrated and scanned through the graph", "",
-             f"{summary['points']} points; {summary['duration_s']:.0f} s in all. Errors against the simulator's "
-             "ground truth.", "", "| figure | value | limit | result |", "|---|---|---|---|"]
+    lines = [
+        "# lprf demo: the virtual LPRF, calibrated and scanned through the graph",
+        "",
+        f"{summary['points']} points; {summary['duration_s']:.0f} s in all. Errors against the simulator's "
+        "ground truth.",
+        "",
+        "| figure | value | limit | result |",
+        "|---|---|---|---|",
+    ]
     for name, check in summary["checks"].items():
-        lines.append(f"| {name} | {check['value']:.4f} | {check['limit']:g} | {'pass' if check['pass'] else '**FAIL**'} |")
+        lines.append(
+            f"| {name} | {check['value']:.4f} | {check['limit']:g} | {'pass' if check['pass'] else '**FAIL**'} |"
+        )
     return "\n".join(lines)
 
 
 def register(sub):
-    demo = sub.add_parser("demo", help="the main job on the virtual LPRF, through the running node set",
-                          description=__doc__.split("\n\n")[0])
+    demo = sub.add_parser(
+        "demo",
+        help="the main job on the virtual LPRF, through the running node set",
+        description=__doc__.split("\n\n")[0],
+    )
     demo.add_argument("--out", default="out/demo", help="output folder (scan, calibration, reports, pictures)")
     demo.set_defaults(handler=run_demo)

@@ -1,4 +1,5 @@
-"""`lprf live-view` (`python -m lprf_bringup.live_view`, `ros2 run lprf_bringup lprf_live_view`): the graph's clouds, images,
+"""`lprf live-view` (`python -m lprf_bringup.live_view`, `ros2 run lprf_bringup lprf_live_view`): the graph's clouds,
+images,
 laser lines and table state, live in the Foxglove app over a Foxglove WebSocket server (foxglove-sdk).
 
 Messages stay serialised: each topic is taken from DDS as raw CDR bytes and sent on a channel with message
@@ -7,6 +8,7 @@ carry), as Foxglove's own ROS 2 bridge does, so the app decodes them natively. A
 ROS side only while a Foxglove client subscribes to its channel, so the camera still converts no image
 while nobody looks (it publishes lazily). Images are forwarded at most `max_image_rate` times a second
 each; the other frames are dropped."""
+
 from __future__ import annotations
 
 import math
@@ -28,10 +30,10 @@ BACKLOG_MESSAGES = 256
 
 @dataclass(frozen=True)
 class Forward:
-    topic: str                # relative: resolved in the live view node's namespace
+    topic: str  # relative: resolved in the live view node's namespace
     type_name: str
-    qos: str                  # a key of _qos_profiles()
-    image: bool = False       # rate-limited to max_image_rate
+    qos: str  # a key of _qos_profiles()
+    image: bool = False  # rate-limited to max_image_rate
 
 
 FORWARDS = (
@@ -46,11 +48,13 @@ FORWARDS = (
 
 def _qos_profiles() -> dict:
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+
     return {
         "sensor_data": qos_profile_sensor_data,
         # The reconstruction node latches the last accumulated scan (reliable, transient local, depth 1).
-        "latched": QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                              reliability=ReliabilityPolicy.RELIABLE),
+        "latched": QoSProfile(
+            depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE
+        ),
         "lines": QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE),
         "state": QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE),
     }
@@ -91,6 +95,7 @@ class LiveView:
 
         from lprf.bag.msgdef import schema_text
         from lprf.bag.ros import message_class
+
         self.node = node
         try:
             host = node.declare_parameter("host", DEFAULT_HOST).value
@@ -104,28 +109,42 @@ class LiveView:
         self.types = {f.topic: message_class(f.type_name) for f in forwards}
         self.lock = threading.Lock()
         self.forwards = {f.topic: f for f in forwards}
-        self.viewers = {f.topic: set() for f in forwards}      # Foxglove client ids subscribed to the topic
+        self.viewers = {f.topic: set() for f in forwards}  # Foxglove client ids subscribed to the topic
         self.subscriptions = {}
         self.image_rates = {f.topic: RateLimit(rate) for f in forwards if f.image}
         self.closed = False
-        self.channels = {f.topic: foxglove.Channel(
-            f.topic, message_encoding="cdr",
-            schema=foxglove.Schema(name=f.type_name, encoding="ros2msg", data=schema_text(f.type_name).encode()))
-            for f in forwards}
+        self.channels = {
+            f.topic: foxglove.Channel(
+                f.topic,
+                message_encoding="cdr",
+                schema=foxglove.Schema(name=f.type_name, encoding="ros2msg", data=schema_text(f.type_name).encode()),
+            )
+            for f in forwards
+        }
         try:
-            self.server = foxglove.start_server(name="lprf", host=host, port=port, server_listener=_Listener(self),
-                                                message_backlog_size=BACKLOG_MESSAGES)
+            self.server = foxglove.start_server(
+                name="lprf",
+                host=host,
+                port=port,
+                server_listener=_Listener(self),
+                message_backlog_size=BACKLOG_MESSAGES,
+            )
         except RuntimeError as exc:
             for channel in self.channels.values():
                 channel.close()
             reason = str(exc).removeprefix("FoxgloveError: ")
-            raise LprfError(f"cannot serve on {host}:{port}: {reason}. Is another live view or program using "
-                            "it? Choose another port (--port, or -p port:=N)") from None
+            raise LprfError(
+                f"cannot serve on {host}:{port}: {reason}. Is another live view or program using "
+                "it? Choose another port (--port, or -p port:=N)"
+            ) from None
         self.url = f"ws://{f'[{host}]' if ':' in host else host}:{self.server.port}"
         # A closure, not a bound method: the context keeps only weak references to methods.
         node.context.on_shutdown(lambda: self.close())
-        print(f"lprf live-view: serving {', '.join(self.forwards)} on {self.url} "
-              f"(open in Foxglove: Open connection → Foxglove WebSocket → {self.url})", flush=True)
+        print(
+            f"lprf live-view: serving {', '.join(self.forwards)} on {self.url} "
+            f"(open in Foxglove: Open connection → Foxglove WebSocket → {self.url})",
+            flush=True,
+        )
 
     def viewer_subscribed(self, client_id: int, topic: str):
         with self.lock:
@@ -146,6 +165,7 @@ class LiveView:
 
     def _subscribe(self, forward: Forward):
         from rclpy.event_handler import SubscriptionEventCallbacks
+
         channel, topic = self.channels[forward.topic], forward.topic
         clock, logger = self.node.get_clock(), self.node.get_logger()
 
@@ -157,8 +177,14 @@ class LiveView:
         def matched(info):
             logger.info(f"{topic}: forwarding from {info.current_count} publisher(s)")
 
-        return self.node.create_subscription(self.types[topic], topic, forward_message, self.qos[forward.qos],
-                                             raw=True, event_callbacks=SubscriptionEventCallbacks(matched=matched))
+        return self.node.create_subscription(
+            self.types[topic],
+            topic,
+            forward_message,
+            self.qos[forward.qos],
+            raw=True,
+            event_callbacks=SubscriptionEventCallbacks(matched=matched),
+        )
 
     def _image_due(self, topic: str) -> bool:
         with self.lock:
@@ -191,6 +217,7 @@ def make_node(overrides: dict | None = None):
     """The node with its live view (kept alive by the node's context), once rclpy is initialised."""
     import rclpy
     from rclpy.parameter import Parameter
+
     overrides = [Parameter(name, value=value) for name, value in (overrides or {}).items()]
     node = rclpy.create_node(NODE_NAME, namespace=names.DEFAULT_NAMESPACE, parameter_overrides=overrides)
     try:
@@ -203,31 +230,50 @@ def make_node(overrides: dict | None = None):
 
 def main(args=None) -> int:
     from lprf.node_main import run_nodes
+
     # One thread: no callback waits on another (see lprf.node_main; the images come at the frame rate).
     return run_nodes(lambda: [make_node()], NODE_NAME, threads=1, args=args)
 
 
 def run_live_view(args) -> int:
-    check_settings(args.host, args.port, args.max_image_rate)    # before ROS starts: a clear `lprf: error:`
+    check_settings(args.host, args.port, args.max_image_rate)  # before ROS starts: a clear `lprf: error:`
     from lprf.node_main import run_nodes
     from lprf_bringup.bringup import checked_namespace
+
     overrides = {"host": args.host, "port": args.port, "max_image_rate": float(args.max_image_rate)}
     ros_args = ["--ros-args", "-r", f"__ns:={checked_namespace(args.namespace)}"]
     return run_nodes(lambda: [make_node(overrides)], "lprf live-view", threads=1, args=ros_args)
 
 
 def register(sub):
-    view = sub.add_parser("live-view", help="stream the live graph to the Foxglove app (Foxglove WebSocket server)",
-                          description=__doc__.split("\n\n")[0])
-    view.add_argument("--host", default=DEFAULT_HOST, help=f"address to listen on (default {DEFAULT_HOST}: this "
-                      "machine only; 0.0.0.0: every interface)")
-    view.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"TCP port (default {DEFAULT_PORT}, Foxglove's; "
-                      "0: any free port, printed)")
-    view.add_argument("--max-image-rate", type=float, default=DEFAULT_MAX_IMAGE_RATE, metavar="HZ",
-                      help="images forwarded per second and topic, the rest dropped "
-                           f"(default {DEFAULT_MAX_IMAGE_RATE:g})")
-    view.add_argument("--namespace", default=names.DEFAULT_NAMESPACE,
-                      help=f"the node set's namespace (default {names.DEFAULT_NAMESPACE}; see lprf up --namespace)")
+    view = sub.add_parser(
+        "live-view",
+        help="stream the live graph to the Foxglove app (Foxglove WebSocket server)",
+        description=__doc__.split("\n\n")[0],
+    )
+    view.add_argument(
+        "--host",
+        default=DEFAULT_HOST,
+        help=f"address to listen on (default {DEFAULT_HOST}: this machine only; 0.0.0.0: every interface)",
+    )
+    view.add_argument(
+        "--port",
+        type=int,
+        default=DEFAULT_PORT,
+        help=f"TCP port (default {DEFAULT_PORT}, Foxglove's; 0: any free port, printed)",
+    )
+    view.add_argument(
+        "--max-image-rate",
+        type=float,
+        default=DEFAULT_MAX_IMAGE_RATE,
+        metavar="HZ",
+        help=f"images forwarded per second and topic, the rest dropped (default {DEFAULT_MAX_IMAGE_RATE:g})",
+    )
+    view.add_argument(
+        "--namespace",
+        default=names.DEFAULT_NAMESPACE,
+        help=f"the node set's namespace (default {names.DEFAULT_NAMESPACE}; see lprf up --namespace)",
+    )
     view.set_defaults(handler=run_live_view)
 
 

@@ -1,6 +1,7 @@
 """`lprf up`: profiles and the ROS 2 parameter files they name; the supervised node set over DDS (every
 node up with the profile's parameters, a SIGKILLed node or helper started again, a clean stop on SIGTERM);
 configuration errors and missing devices reported at once."""
+
 import json
 import os
 import re
@@ -38,17 +39,20 @@ def test_embedded_profiles_name_standard_parameter_files_and_real_executables(tm
     assert [s.name for s in sim.processes][0] == "mars8_sim"
 
 
-@pytest.mark.parametrize("text, words", [
-    ("nodes: {}", "give `nodes:`"),
-    ("nodes: {camera: {module: lprf_camera.node}}\nextra: 1", "unknown keys"),
-    ("nodes: {camera: {}}", "needs `module:`"),
-    ("nodes: {table: {module: lprf_table.node, needs: [sim]}}", "not helpers"),
-    ("nodes: {camera: {module: m, set: {a: '${home}'}}}", "only ${run_dir} and ${output_dir}"),
-    ("parameters: none.yaml\nnodes: {camera: {module: m}}", "does not exist"),
-    ("parameters: bad.params.yaml\nnodes: {camera: {module: m}}", "not a ROS 2 parameter file"),
-    ("nodes: [1, 2", "is not valid YAML"),
-    ("devices: [{what: x}]\nnodes: {camera: {module: m}}", "needs `path:`"),
-])
+@pytest.mark.parametrize(
+    "text, words",
+    [
+        ("nodes: {}", "give `nodes:`"),
+        ("nodes: {camera: {module: lprf_camera.node}}\nextra: 1", "unknown keys"),
+        ("nodes: {camera: {}}", "needs `module:`"),
+        ("nodes: {table: {module: lprf_table.node, needs: [sim]}}", "not helpers"),
+        ("nodes: {camera: {module: m, set: {a: '${home}'}}}", "only ${run_dir} and ${output_dir}"),
+        ("parameters: none.yaml\nnodes: {camera: {module: m}}", "does not exist"),
+        ("parameters: bad.params.yaml\nnodes: {camera: {module: m}}", "not a ROS 2 parameter file"),
+        ("nodes: [1, 2", "is not valid YAML"),
+        ("devices: [{what: x}]\nnodes: {camera: {module: m}}", "needs `path:`"),
+    ],
+)
 def test_bad_profiles_are_refused_with_the_reason(tmp_path, text, words):
     (tmp_path / "bad.params.yaml").write_text("camera: {backend: sim}\n")
     (tmp_path / "p.yaml").write_text(text)
@@ -69,12 +73,13 @@ def test_every_node_of_a_profile_runs_in_the_namespace_given(tmp_path, given, ex
     profile = load_profile("sim", tmp_path / "run", tmp_path / "out", given)
     for spec in profile.processes:
         if not spec.helper:
-            ros_args = spec.argv[spec.argv.index("--ros-args") + 1:]
+            ros_args = spec.argv[spec.argv.index("--ros-args") + 1 :]
             assert ros_args[:2] == ["-r", f"__ns:={expected}"], spec.argv
 
 
 def test_two_rigs_get_folders_of_their_own():
     from lprf_bringup.bringup import default_folders
+
     assert default_folders(None) == default_folders("/lprf") == ("lprf_run", "lprf_output")
     assert default_folders("cell_2/rig_b") == ("lprf_run_cell_2_rig_b", "lprf_output_cell_2_rig_b")
 
@@ -103,12 +108,12 @@ def test_the_sim_node_set_comes_up_survives_sigkill_and_stops_cleanly(ros_env, r
     from sensor_msgs.msg import Image
 
     from lprf.client import Watch
+
     up = UpProcess("sim", tmp_path / "run", tmp_path / "out", ros_env)
     try:
         up.wait_up(timeout=60)
         status = up.status()
-        assert set(status) == {"mars8_sim", "camera", "table", "tracker", "calibration", "reconstruction",
-                               "inspection"}
+        assert set(status) == {"mars8_sim", "camera", "table", "tracker", "calibration", "reconstruction", "inspection"}
         images = Watch(ros_node, Image, "/lprf/image_raw", qos_profile_sensor_data)
         lines = Watch(ros_node, LaserLine, "/lprf/laser_line")
         states = Watch(ros_node, TableState, "/lprf/table/state")
@@ -133,7 +138,7 @@ def test_the_sim_node_set_comes_up_survives_sigkill_and_stops_cleanly(ros_env, r
     assert code == 0
     up.expect("lprf up: stopped", timeout=5)
     assert not any(alive(pid) for pid in pids)
-    assert not (tmp_path / "run" / "ttyMARS8").exists()        # the simulator removed its link
+    assert not (tmp_path / "run" / "ttyMARS8").exists()  # the simulator removed its link
     logs = {p.stem for p in (tmp_path / "run" / "logs").glob("*.log")}
     assert logs == set(status) and "restart" not in (tmp_path / "run" / "logs" / "camera.log").read_text()
 
@@ -141,18 +146,50 @@ def test_the_sim_node_set_comes_up_survives_sigkill_and_stops_cleanly(ros_env, r
 def test_a_configuration_error_stops_the_set_with_the_nodes_message(ros_env, tmp_path):
     (tmp_path / "p.params.yaml").write_text("/**/lprf_camera:\n  ros__parameters:\n    backend: nonsense\n")
     (tmp_path / "p.yaml").write_text("parameters: p.params.yaml\nnodes:\n  camera: {module: lprf_camera.node}\n")
-    result = subprocess.run([sys.executable, "-m", "lprf.cli", "up", str(tmp_path / "p.yaml"), "--run-dir",
-                             str(tmp_path / "run"), "--output-dir", str(tmp_path / "out")], env=ros_env, cwd=ROOT,
-                            capture_output=True, text=True, timeout=60)
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "lprf.cli",
+            "up",
+            str(tmp_path / "p.yaml"),
+            "--run-dir",
+            str(tmp_path / "run"),
+            "--output-dir",
+            str(tmp_path / "out"),
+        ],
+        env=ros_env,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert result.returncode == 2, result.stdout + result.stderr
-    assert "camera stopped with a configuration error" in result.stderr and "unknown backend 'nonsense'" in result.stderr
+    assert (
+        "camera stopped with a configuration error" in result.stderr and "unknown backend 'nonsense'" in result.stderr
+    )
     assert "Traceback" not in result.stderr + result.stdout
 
 
 def test_a_missing_device_fails_fast(ros_env, tmp_path):
-    result = subprocess.run([sys.executable, "-m", "lprf.cli", "up", "hardware", "--run-dir", str(tmp_path / "run"),
-                             "--output-dir", str(tmp_path / "out")], env=ros_env, cwd=ROOT, capture_output=True,
-                            text=True, timeout=30)
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "lprf.cli",
+            "up",
+            "hardware",
+            "--run-dir",
+            str(tmp_path / "run"),
+            "--output-dir",
+            str(tmp_path / "out"),
+        ],
+        env=ros_env,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
     assert result.returncode == 2 and "/dev/ttyUSB0 does not exist" in result.stderr
     assert "Traceback" not in result.stderr and not (tmp_path / "run" / "logs").exists()
 
@@ -177,7 +214,8 @@ def test_nodes_killed_during_scans_are_restarted_and_nothing_saved_is_lost(ros_e
 
     calibration = tmp_path / "calib.yaml"
     Calibration.from_sim_truth(Renderer(Rig().scaled(0.25)).render(scenes.cube_scene(), 0.0, noise=False).truth).write(
-        calibration)
+        calibration
+    )
     up = UpProcess("sim", tmp_path / "run", tmp_path / "out", ros_env)
     try:
         up.wait_up(timeout=60)
@@ -185,8 +223,15 @@ def test_nodes_killed_during_scans_are_restarted_and_nothing_saved_is_lost(ros_e
 
         def step_scan(name, kill=None, cuts_before_kill=2):
             scans = Actions(ros_node, Scan, "/lprf/scan")
-            handle = scans.send(Scan.Goal(mode=Scan.Goal.STEP, start_angle=0.0, end_angle=math.radians(300.0),
-                                          step=math.radians(60.0), output_path=str(tmp_path / name)))
+            handle = scans.send(
+                Scan.Goal(
+                    mode=Scan.Goal.STEP,
+                    start_angle=0.0,
+                    end_angle=math.radians(300.0),
+                    step=math.radians(60.0),
+                    output_path=str(tmp_path / name),
+                )
+            )
             if kill:
                 assert scans.spin_until(lambda: scans.feedback and scans.feedback[-1].cuts >= cuts_before_kill, 120)
                 os.kill(up.status()[kill]["pid"], signal.SIGKILL)
@@ -199,12 +244,21 @@ def test_nodes_killed_during_scans_are_restarted_and_nothing_saved_is_lost(ros_e
         _, tracker_killed = step_scan("tracker.ply", kill="tracker")
         assert tracker_killed.success and tracker_killed.cut_count == 6, tracker_killed.message
         assert "the tracker restarted" in tracker_killed.message
-        assert "the tracker restarted" in json.loads(Path(tracker_killed.path + ".json").read_text())["interruptions"][0]
+        assert (
+            "the tracker restarted" in json.loads(Path(tracker_killed.path + ".json").read_text())["interruptions"][0]
+        )
         up.expect(r"tracker restarted \(pid \d+, restart 1\)", timeout=5)
 
         scans = Actions(ros_node, Scan, "/lprf/scan")
-        handle = scans.send(Scan.Goal(mode=Scan.Goal.CONTINUOUS, start_angle=0.0, end_angle=math.radians(270.0),
-                                      speed=math.radians(30.0), output_path=str(tmp_path / "table.ply")))
+        handle = scans.send(
+            Scan.Goal(
+                mode=Scan.Goal.CONTINUOUS,
+                start_angle=0.0,
+                end_angle=math.radians(270.0),
+                speed=math.radians(30.0),
+                output_path=str(tmp_path / "table.ply"),
+            )
+        )
         assert scans.spin_until(lambda: any(f.angle > math.radians(20.0) for f in scans.feedback), 60)
         os.kill(up.status()["table"]["pid"], signal.SIGKILL)
         table_killed = scans.result(handle, timeout=120)
@@ -214,8 +268,15 @@ def test_nodes_killed_during_scans_are_restarted_and_nothing_saved_is_lost(ros_e
         up.expect(r"table restarted \(pid \d+, restart 1\)", timeout=30)
 
         scans = Actions(ros_node, Scan, "/lprf/scan")
-        handle = scans.send(Scan.Goal(mode=Scan.Goal.STEP, start_angle=0.0, end_angle=math.radians(300.0),
-                                      step=math.radians(60.0), output_path=str(tmp_path / "own.ply")))
+        handle = scans.send(
+            Scan.Goal(
+                mode=Scan.Goal.STEP,
+                start_angle=0.0,
+                end_angle=math.radians(300.0),
+                step=math.radians(60.0),
+                output_path=str(tmp_path / "own.ply"),
+            )
+        )
         assert scans.spin_until(lambda: scans.feedback and scans.feedback[-1].cuts >= 2, 120)
         cuts_seen = scans.feedback[-1].cuts
         os.kill(up.status()["reconstruction"]["pid"], signal.SIGKILL)
@@ -226,8 +287,9 @@ def test_nodes_killed_during_scans_are_restarted_and_nothing_saved_is_lost(ros_e
         # again (saving is idempotent) until the restarted node answers.
         for attempt in range(4):
             try:
-                again = call(ros_node, SaveScan, "/lprf/save_scan", SaveScan.Request(path=str(tmp_path / "again.ply")),
-                             15)
+                again = call(
+                    ros_node, SaveScan, "/lprf/save_scan", SaveScan.Request(path=str(tmp_path / "again.ply")), 15
+                )
                 break
             except LprfError:
                 if attempt == 3:
@@ -247,18 +309,28 @@ def test_shared_memory_of_dead_participants_is_removed_and_live_ones_kept(tmp_pa
     import fcntl
 
     from lprf_bringup.dds_shm import remove_zombie_files
-    files = ["fastrtps_port7411", "fastrtps_port7411_el", "sem.fastrtps_port7411_mutex",      # dead port
-             "fastrtps_0123456789abcdef", "fastrtps_0123456789abcdef_el",                        # dead segment
-             "fastrtps_port7413", "fastrtps_port7413_el", "fastrtps_port7413_sl",               # live: _el held
-             "fastrtps_fedcba9876543210", "fastrtps_fedcba9876543210_el",                        # live segment
-             "other_file", "fastrtps_port7415_el.bak"]
+
+    files = [
+        "fastrtps_port7411",
+        "fastrtps_port7411_el",
+        "sem.fastrtps_port7411_mutex",  # dead port
+        "fastrtps_0123456789abcdef",
+        "fastrtps_0123456789abcdef_el",  # dead segment
+        "fastrtps_port7413",
+        "fastrtps_port7413_el",
+        "fastrtps_port7413_sl",  # live: _el held
+        "fastrtps_fedcba9876543210",
+        "fastrtps_fedcba9876543210_el",  # live segment
+        "other_file",
+        "fastrtps_port7415_el.bak",
+    ]
     for name in files:
         (tmp_path / name).write_bytes(b"")
     held = [open(tmp_path / name, "ab") for name in ("fastrtps_port7413_el", "fastrtps_fedcba9876543210_el")]
     try:
-        for lock in held:     # a live owner's flock, as Fast DDS holds it
+        for lock in held:  # a live owner's flock, as Fast DDS holds it
             fcntl.flock(lock, fcntl.LOCK_SH)
-        assert remove_zombie_files(tmp_path) == 0          # just made: their owners may be starting
+        assert remove_zombie_files(tmp_path) == 0  # just made: their owners may be starting
         old = time.time() - 60
         for name in files:
             os.utime(tmp_path / name, (old, old))

@@ -2,6 +2,7 @@
 node and a bag recorder in another, a veth pair the only link between them and DDS on UDPv4 alone. The
 clouds recorded on the far host lie on the simulator's true cube; no node maps Fast DDS shared memory, and
 the LaserLine each cloud was made from is found in the UDP datagrams captured on the far end of the veth."""
+
 import json
 import os
 import shutil
@@ -22,8 +23,8 @@ from lprf_reconstruction.core import CLOUD_DTYPE
 from lprf_sim import Renderer, Rig, scene as scenes
 
 ROOT = Path(__file__).resolve().parents[3]
-CAMERA_FRAME = "lprf_camera_optical_frame"    # the camera's images and lines; the reconstruction's clouds too
-CUBE = scenes.cube_scene()          # what the sim camera's default `cube` scene shows
+CAMERA_FRAME = "lprf_camera_optical_frame"  # the camera's images and lines; the reconstruction's clouds too
+CUBE = scenes.cube_scene()  # what the sim camera's default `cube` scene shows
 CLOUDS = 5
 
 # src/lprf/lprf/fastdds_profiles.xml without its shared-memory transport: both namespaces see the same
@@ -111,7 +112,7 @@ def two_hosts():
         pytest.skip("network namespaces need root")
     if shutil.which("ip") is None:
         pytest.skip("iproute2's `ip` is not installed")
-    tag = os.getpid()               # unique per run; interface names stay within 15 characters
+    tag = os.getpid()  # unique per run; interface names stay within 15 characters
     near = Host(f"lprf_near{tag}", f"lprfn{tag}", "10.231.0.1")
     far = Host(f"lprf_far{tag}", f"lprff{tag}", "10.231.0.2")
     made = []
@@ -144,9 +145,14 @@ class NamespacedProcesses:
     def start(self, host, name, *args, pipe=False):
         """`pipe`: stdout to a pipe of the test's, stderr alone to the log."""
         with open(self.log_dir / f"{name}.log", "w") as log:
-            proc = subprocess.Popen(["ip", "netns", "exec", host.netns, sys.executable, *args], env=self.env,
-                                    stdout=subprocess.PIPE if pipe else log, stderr=log if pipe else subprocess.STDOUT,
-                                    cwd=ROOT, text=True)
+            proc = subprocess.Popen(
+                ["ip", "netns", "exec", host.netns, sys.executable, *args],
+                env=self.env,
+                stdout=subprocess.PIPE if pipe else log,
+                stderr=log if pipe else subprocess.STDOUT,
+                cwd=ROOT,
+                text=True,
+            )
         self.running[name] = proc
         return proc
 
@@ -187,7 +193,7 @@ def read_datagrams(path):
     data, datagrams, at = path.read_bytes(), [], 0
     while at < len(data):
         (size,) = struct.unpack_from("<I", data, at)
-        datagrams.append(data[at + 4:at + 4 + size])
+        datagrams.append(data[at + 4 : at + 4 + size])
         at += 4 + size
     return datagrams
 
@@ -198,9 +204,9 @@ def carries_line_of(datagram, cloud, width, height):
     1, there)."""
     frame_id = CAMERA_FRAME.encode() + b"\0"
     header = struct.pack("<iII", cloud.header.stamp.sec, cloud.header.stamp.nanosec, len(frame_id)) + frame_id
-    size_at = -(-len(header) // 4) * 4                     # CDR aligns the uint32 that follows
+    size_at = -(-len(header) // 4) * 4  # CDR aligns the uint32 that follows
     at = datagram.find(header)
-    return at >= 0 and datagram[at + size_at:at + size_at + 8] == struct.pack("<II", width, height)
+    return at >= 0 and datagram[at + size_at : at + size_at + 8] == struct.pack("<II", width, height)
 
 
 @pytest.mark.timeout(180)
@@ -213,13 +219,36 @@ def test_clouds_reach_the_far_host_over_the_veth_alone(two_hosts, graph, tmp_pat
     capture = graph.start(far, "capture", "-c", UDP_CAPTURE, far.veth, str(tmp_path / "far_veth.udp"), pipe=True)
     assert capture.stdout.readline() == "capturing\n", graph.tails()
 
-    graph.start(near, "camera", "-m", "lprf_camera.node", "--ros-args", "-p", "backend:=sim",
-                "-p", "sim_scale:=0.25", "-p", "frame_rate:=10.0")
+    graph.start(
+        near,
+        "camera",
+        "-m",
+        "lprf_camera.node",
+        "--ros-args",
+        "-p",
+        "backend:=sim",
+        "-p",
+        "sim_scale:=0.25",
+        "-p",
+        "frame_rate:=10.0",
+    )
     graph.start(near, "tracker", "-m", "lprf_tracker.node", "--ros-args", "-p", "min_peak:=20.0")
-    graph.start(far, "reconstruction", "-m", "lprf_reconstruction.node", "--ros-args",
-                "-p", f"calibration_file:={calibration}")
-    recorder = graph.start(far, "recorder", "-m", "lprf.cli", "bag", "record", "/lprf/cloud",
-                           "-o", str(tmp_path / "far"), "--max-messages", str(CLOUDS))
+    graph.start(
+        far, "reconstruction", "-m", "lprf_reconstruction.node", "--ros-args", "-p", f"calibration_file:={calibration}"
+    )
+    recorder = graph.start(
+        far,
+        "recorder",
+        "-m",
+        "lprf.cli",
+        "bag",
+        "record",
+        "/lprf/cloud",
+        "-o",
+        str(tmp_path / "far"),
+        "--max-messages",
+        str(CLOUDS),
+    )
     try:
         assert recorder.wait(150) == 0, graph.tails()
     except subprocess.TimeoutExpired:
@@ -236,13 +265,15 @@ def test_clouds_reach_the_far_host_over_the_veth_alone(two_hosts, graph, tmp_pat
     assert len(messages) == CLOUDS and {m.topic for m in messages} == {"/lprf/cloud"}
     clouds = [deserialize_message(m.data, PointCloud2) for m in messages]
     width, height = truth["camera"]["width"], truth["camera"]["height"]
-    assert not carries_line_of(messages[0].data, clouds[0], width, height)   # a cloud is not taken for its line
+    assert not carries_line_of(messages[0].data, clouds[0], width, height)  # a cloud is not taken for its line
     carriers = [[d for d in datagrams if carries_line_of(d, cloud, width, height)] for cloud in clouds]
     cloud_bytes = sum(len(c.data) for c in clouds)
     line_bytes = sum(len(found[0]) for found in carriers if found)
-    print(f"\nfar veth {far.veth}: {rx} bytes received, {len(datagrams)} UDP datagrams "
-          f"({sum(map(len, datagrams))} bytes); the {CLOUDS} clouds' lines in {sum(map(bool, carriers))} of them "
-          f"({line_bytes} bytes); the clouds: {cloud_bytes} bytes, {[c.width for c in clouds]} points")
+    print(
+        f"\nfar veth {far.veth}: {rx} bytes received, {len(datagrams)} UDP datagrams "
+        f"({sum(map(len, datagrams))} bytes); the {CLOUDS} clouds' lines in {sum(map(bool, carriers))} of them "
+        f"({line_bytes} bytes); the clouds: {cloud_bytes} bytes, {[c.width for c in clouds]} points"
+    )
 
     # The data took the veth: no node mapped Fast DDS shared memory, and the LaserLine of every cloud came in
     # a UDP datagram on the far end of the veth, as large as the cloud at least (a line point is five
@@ -253,17 +284,19 @@ def test_clouds_reach_the_far_host_over_the_veth_alone(two_hosts, graph, tmp_pat
     assert rx >= line_bytes >= cloud_bytes, (rx, line_bytes, cloud_bytes)
 
     stamps = [c.header.stamp.sec + c.header.stamp.nanosec * 1e-9 for c in clouds]
-    assert np.all(np.diff(stamps) > 0), stamps            # a live stream of frames, not one message again
+    assert np.all(np.diff(stamps) > 0), stamps  # a live stream of frames, not one message again
     camera_from_table = np.array(truth["camera_from_table"])
     for cloud in clouds:
-        assert cloud.header.frame_id == CAMERA_FRAME          # the reconstruction node's default frame: camera
+        assert cloud.header.frame_id == CAMERA_FRAME  # the reconstruction node's default frame: camera
         assert [f.name for f in cloud.fields] == list(CLOUD_DTYPE.names) and cloud.point_step == CLOUD_DTYPE.itemsize
         records = np.frombuffer(bytes(cloud.data), CLOUD_DTYPE)
         # Most rows of the true line (the tracker drops some at min_peak 20 in the noise).
         assert len(records) > len(truth["line"]["xyz"]) / 2, (len(records), len(truth["line"]["xyz"]))
         in_camera = np.column_stack([records["x"], records["y"], records["z"], np.ones(len(records))]).astype(float)
-        in_table = np.linalg.solve(camera_from_table, in_camera.T).T[:, :3]   # no table node: it stands at 0
+        in_table = np.linalg.solve(camera_from_table, in_camera.T).T[:, :3]  # no table node: it stands at 0
         distance = CUBE.surface_distance(in_table) * 1000
         # The exact calibration leaves the tracker's noise: test_scan_action's bound for the cube's cuts.
-        assert np.sqrt(np.mean(distance ** 2)) < 0.1 and np.mean(distance > 0.5) < 0.01, (
-            np.sqrt(np.mean(distance ** 2)), np.mean(distance > 0.5))
+        assert np.sqrt(np.mean(distance**2)) < 0.1 and np.mean(distance > 0.5) < 0.01, (
+            np.sqrt(np.mean(distance**2)),
+            np.mean(distance > 0.5),
+        )

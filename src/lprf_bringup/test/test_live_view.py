@@ -1,6 +1,7 @@
 """The Foxglove live view (`lprf live-view`) as the Foxglove app sees it: a WebSocket client speaking the
 Foxglove WebSocket protocol to the real process, fed over DDS; its bad input; the RViz config against the
 topics the nodes publish; and the committed bags holding what the Foxglove app needs to open them."""
+
 import contextlib
 import json
 import re
@@ -17,8 +18,8 @@ import pytest
 from lprf.process_output import OutputLines
 
 ROOT = Path(__file__).resolve().parents[3]
-SUBPROTOCOL = "foxglove.sdk.v1"          # the one foxglove-sdk's server accepts
-MESSAGE_DATA = 0x01                      # binary opcode: subscription id (u32), log time (u64), payload
+SUBPROTOCOL = "foxglove.sdk.v1"  # the one foxglove-sdk's server accepts
+MESSAGE_DATA = 0x01  # binary opcode: subscription id (u32), log time (u64), payload
 
 
 class FoxgloveClient:
@@ -26,8 +27,8 @@ class FoxgloveClient:
 
     def __init__(self, ws):
         self.ws = ws
-        self.channels = {}                  # topic -> the advertised channel (id, encoding, schema...)
-        self.subscriptions = {}             # subscription id -> topic
+        self.channels = {}  # topic -> the advertised channel (id, encoding, schema...)
+        self.subscriptions = {}  # subscription id -> topic
 
     def wait_for_channels(self, topics, timeout=10):
         deadline = time.monotonic() + timeout
@@ -42,8 +43,9 @@ class FoxgloveClient:
     def subscribe(self, topic):
         sub_id = len(self.subscriptions) + 1
         self.subscriptions[sub_id] = topic
-        self.ws.send(json.dumps({"op": "subscribe",
-                                 "subscriptions": [{"id": sub_id, "channelId": self.channels[topic]["id"]}]}))
+        self.ws.send(
+            json.dumps({"op": "subscribe", "subscriptions": [{"id": sub_id, "channelId": self.channels[topic]["id"]}]})
+        )
 
     def receive(self, topic, timeout=20):
         """The next message on `topic`: (log time ns, payload)."""
@@ -59,6 +61,7 @@ class FoxgloveClient:
 @contextlib.contextmanager
 def foxglove_client(url):
     from websockets.sync.client import connect
+
     with connect(url, subprotocols=[SUBPROTOCOL], max_size=None, open_timeout=10) as ws:
         yield FoxgloveClient(ws)
 
@@ -81,25 +84,37 @@ class Matches:
 
 def matched_publisher(node, msg_type, topic, qos):
     from rclpy.event_handler import PublisherEventCallbacks
+
     matches = Matches()
-    return node.create_publisher(msg_type, topic, qos, event_callbacks=PublisherEventCallbacks(matched=matches)), matches
+    return node.create_publisher(
+        msg_type, topic, qos, event_callbacks=PublisherEventCallbacks(matched=matches)
+    ), matches
 
 
 def start_view(processes, *args):
     proc = processes.lprf("live-view", "--port", "0", *args, stderr=subprocess.PIPE)
     out = OutputLines(proc.stdout, proc.stderr)
-    url = out.expect(r"on (ws://127\.0\.0\.1:\d+) \(open in Foxglove: Open connection → Foxglove WebSocket", 30,
-                     seen_too=True).group(1)
+    url = out.expect(
+        r"on (ws://127\.0\.0\.1:\d+) \(open in Foxglove: Open connection → Foxglove WebSocket", 30, seen_too=True
+    ).group(1)
     return out, url
 
 
 def cloud(n=7):
     import numpy as np
     from sensor_msgs.msg import PointCloud2, PointField
+
     points = np.arange(n * 3, dtype="<f4").reshape(n, 3) / 1000.0
-    msg = PointCloud2(height=1, width=n, is_bigendian=False, is_dense=True, point_step=12, row_step=12 * n,
-                      fields=[PointField(name=a, offset=4 * i, datatype=PointField.FLOAT32, count=1)
-                              for i, a in enumerate("xyz")], data=points.tobytes())
+    msg = PointCloud2(
+        height=1,
+        width=n,
+        is_bigendian=False,
+        is_dense=True,
+        point_step=12,
+        row_step=12 * n,
+        fields=[PointField(name=a, offset=4 * i, datatype=PointField.FLOAT32, count=1) for i, a in enumerate("xyz")],
+        data=points.tobytes(),
+    )
     msg.header.frame_id = "lprf_table"
     msg.header.stamp.sec, msg.header.stamp.nanosec = 1234, 567
     return msg
@@ -115,15 +130,27 @@ def test_a_foxglove_client_gets_the_cloud_and_lines_as_published_with_their_ros2
     from sensor_msgs.msg import PointCloud2
 
     from lprf.bag.msgdef import schema_text
+
     out, url = start_view(processes)
     cloud_pub, cloud_matches = matched_publisher(ros_node, PointCloud2, "/lprf/cloud", qos_profile_sensor_data)
-    line_pub, line_matches = matched_publisher(ros_node, LaserLine, "/lprf/laser_line",
-                                               QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
+    line_pub, line_matches = matched_publisher(
+        ros_node, LaserLine, "/lprf/laser_line", QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+    )
     with foxglove_client(url) as client:
-        channels = client.wait_for_channels(["/lprf/cloud", "/lprf/scan", "/lprf/image_raw", "/lprf/image_laser_off",
-                                             "/lprf/laser_line", "/lprf/table/state"])
-        for topic, type_name in (("/lprf/cloud", "sensor_msgs/msg/PointCloud2"),
-                                 ("/lprf/laser_line", "lprf_interfaces/msg/LaserLine")):
+        channels = client.wait_for_channels(
+            [
+                "/lprf/cloud",
+                "/lprf/scan",
+                "/lprf/image_raw",
+                "/lprf/image_laser_off",
+                "/lprf/laser_line",
+                "/lprf/table/state",
+            ]
+        )
+        for topic, type_name in (
+            ("/lprf/cloud", "sensor_msgs/msg/PointCloud2"),
+            ("/lprf/laser_line", "lprf_interfaces/msg/LaserLine"),
+        ):
             assert channels[topic]["encoding"] == "cdr"
             assert channels[topic]["schemaEncoding"] == "ros2msg"
             assert channels[topic]["schemaName"] == type_name
@@ -138,9 +165,18 @@ def test_a_foxglove_client_gets_the_cloud_and_lines_as_published_with_their_ros2
             assert matches.wait_for(lambda n: n == 1), f"the view's {topic} subscription never matched"
 
         sent_cloud = cloud()
-        sent_line = LaserLine(image_width=648, image_height=486, u=[10.5, 11.25], v=[3.0, 4.0],
-                              peak_intensity=[200.0, 180.0], width=[1.5, 1.6], quality=[1.0, 0.9],
-                              table_angle_valid=True, table_angle=0.5, frame_sequence=42)
+        sent_line = LaserLine(
+            image_width=648,
+            image_height=486,
+            u=[10.5, 11.25],
+            v=[3.0, 4.0],
+            peak_intensity=[200.0, 180.0],
+            width=[1.5, 1.6],
+            quality=[1.0, 0.9],
+            table_angle_valid=True,
+            table_angle=0.5,
+            frame_sequence=42,
+        )
         sent_line.header.frame_id = "lprf_camera_optical_frame"
         before = time.time_ns()
         cloud_pub.publish(sent_cloud)
@@ -151,8 +187,12 @@ def test_a_foxglove_client_gets_the_cloud_and_lines_as_published_with_their_ros2
         assert deserialize_message(line_payload, LaserLine) == sent_line
         assert before - 1e9 < cloud_time < time.time_ns() + 1e9 and before - 1e9 < line_time < time.time_ns() + 1e9
         # The app decodes with the advertised schema alone (it has no lprf_interfaces): so does mcap-ros2.
-        schema = Schema(id=1, name="lprf_interfaces/msg/LaserLine", encoding="ros2msg",
-                        data=channels["/lprf/laser_line"]["schema"].encode())
+        schema = Schema(
+            id=1,
+            name="lprf_interfaces/msg/LaserLine",
+            encoding="ros2msg",
+            data=channels["/lprf/laser_line"]["schema"].encode(),
+        )
         decoded = DecoderFactory().decoder_for("cdr", schema)(line_payload)
         assert list(decoded.u) == [10.5, 11.25] and decoded.frame_sequence == 42
         assert decoded.header.frame_id == "lprf_camera_optical_frame"
@@ -180,7 +220,7 @@ def test_images_are_forwarded_at_most_at_the_rate_and_unsubscribed_when_no_viewe
         # A burst well within one second: the view forwards one of it (its reader queue keeps the last 5).
         for seq in range(10):
             image_pub.publish(image(seq))
-        time.sleep(1.2)                         # the rate's interval passes: no event marks it
+        time.sleep(1.2)  # the rate's interval passes: no event marks it
         image_pub.publish(image(100))
         stamps = []
         while 100 not in stamps:
@@ -199,9 +239,14 @@ def test_bad_port_rate_or_parameter_is_one_clear_line_and_exit_code_2(processes)
     busy = listening.getsockname()[1]
     cases = [
         ([sys.executable, "-m", "lprf.cli", "live-view", "--port", "70000"], "port 70000: give a TCP port"),
-        ([sys.executable, "-m", "lprf.cli", "live-view", "--max-image-rate", "0"], "max image rate 0.0: give a positive"),
-        ([sys.executable, "-m", "lprf.cli", "live-view", "--port", str(busy)],
-         f"cannot serve on 127.0.0.1:{busy}: .*Address already in use"),
+        (
+            [sys.executable, "-m", "lprf.cli", "live-view", "--max-image-rate", "0"],
+            "max image rate 0.0: give a positive",
+        ),
+        (
+            [sys.executable, "-m", "lprf.cli", "live-view", "--port", str(busy)],
+            f"cannot serve on 127.0.0.1:{busy}: .*Address already in use",
+        ),
         ([sys.executable, "-m", "lprf_bringup.live_view", "--ros-args", "-p", "port:=abc"], "expecting type 'INTEGER'"),
     ]
     try:
@@ -215,14 +260,18 @@ def test_bad_port_rate_or_parameter_is_one_clear_line_and_exit_code_2(processes)
         listening.close()
 
 
-@pytest.mark.parametrize("fps, rate, seconds, expected", [
-    (7.5, 5.0, 10, 50),     # a little faster than the limit: the limit, not every other frame
-    (14.0, 5.0, 10, 50),
-    (3.0, 5.0, 10, 30),     # slower: every frame
-    (1000.0, 1.0, 0.5, 1),  # a burst: one
-])
+@pytest.mark.parametrize(
+    "fps, rate, seconds, expected",
+    [
+        (7.5, 5.0, 10, 50),  # a little faster than the limit: the limit, not every other frame
+        (14.0, 5.0, 10, 50),
+        (3.0, 5.0, 10, 30),  # slower: every frame
+        (1000.0, 1.0, 0.5, 1),  # a burst: one
+    ],
+)
 def test_the_image_rate_limit_passes_the_rate_on_average(fps, rate, seconds, expected):
     from lprf_bringup.live_view import RateLimit
+
     limit = RateLimit(rate)
     frames = [round(5e9 + i * 1e9 / fps) for i in range(int(seconds * fps))]
     passed = [t for t in frames if limit.due(t)]
@@ -233,7 +282,10 @@ def test_the_image_rate_limit_passes_the_rate_on_average(fps, rate, seconds, exp
 
 def test_a_profile_can_add_the_live_view_as_a_node(tmp_path):
     from lprf_bringup.bringup import load_profile, ros_package_and_executable
-    (tmp_path / "rig.yaml").write_text("nodes:\n  live_view: {module: lprf_bringup.live_view, executable: lprf_live_view}\n")
+
+    (tmp_path / "rig.yaml").write_text(
+        "nodes:\n  live_view: {module: lprf_bringup.live_view, executable: lprf_live_view}\n"
+    )
     spec = load_profile(str(tmp_path / "rig.yaml"), tmp_path, tmp_path).processes[0]
     assert spec.argv[:2] == ["-m", "lprf_bringup.live_view"]
     package, executable = ros_package_and_executable(spec)
@@ -244,6 +296,7 @@ def test_committed_bags_hold_what_the_foxglove_app_opens():
     """The ros2 MCAP profile, CDR messages, and ros2msg schemas that decode every message on their own."""
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
+
     bags = sorted(ROOT.glob("bags/*/*.mcap"))
     assert bags
     for path in bags:

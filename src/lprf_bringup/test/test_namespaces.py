@@ -1,6 +1,7 @@
 """Two rigs on one ROS graph: two virtual LPRF node sets in one DDS domain, started from one profile in the
 namespaces rig_a and rig_b (what `lprf up --namespace` does), each showing the thesis cube. Each rig's scan
 holds only its own camera's lines, and its frames carry its namespace."""
+
 import math
 
 import numpy as np
@@ -62,10 +63,15 @@ def test_two_rigs_in_one_domain_each_scan_gets_only_its_own_rigs_lines(calibrati
     for namespace in RIGS:
         start_rig(processes, tmp_path, namespace, calibration)
         lines[namespace] = Watch(ros_node, LaserLine, f"/{namespace}/laser_line", keep=True)
-    for namespace in RIGS:       # one after the other: the other rig's table rests meanwhile, its camera streams
+    for namespace in RIGS:  # one after the other: the other rig's table rests meanwhile, its camera streams
         scans = Actions(ros_node, Scan, f"/{namespace}/scan")
-        goal = Scan.Goal(mode=Scan.Goal.STEP, start_angle=0.0, end_angle=math.radians(300.0),
-                         step=math.radians(STEP_DEG), output_path=str(tmp_path / f"{namespace}.ply"))
+        goal = Scan.Goal(
+            mode=Scan.Goal.STEP,
+            start_angle=0.0,
+            end_angle=math.radians(300.0),
+            step=math.radians(STEP_DEG),
+            output_path=str(tmp_path / f"{namespace}.ply"),
+        )
         result = scans.result(scans.send(goal), timeout=180)
         assert result.success and result.cut_count == 6, (namespace, result.message)
         points = np.column_stack([read_ply(result.path)[k] for k in "xyz"])

@@ -1,6 +1,7 @@
 """The node graph as the nodes' sources declare it (every publisher, subscription, service, client and
 action, its name resolved in the default namespace), and the two pictures of it that must not drift: the
 README's diagram and the RViz config."""
+
 import ast
 import re
 from pathlib import Path
@@ -13,9 +14,14 @@ from lprf_calibration.node import STEP_FOLDERS
 ROOT = Path(__file__).resolve().parents[3]
 NODES = ("camera", "table", "tracker", "calibration", "reconstruction", "inspection")
 # The call, the role it gives its node, and where its name is among the arguments.
-CALLS = {"create_publisher": ("publishes", 1), "create_subscription": ("subscribes", 1),
-         "create_service": ("serves", 1), "ReliableActionServer": ("serves", 2),
-         "create_client": ("calls", 1), "ReliableActionClient": ("calls", 2)}
+CALLS = {
+    "create_publisher": ("publishes", 1),
+    "create_subscription": ("subscribes", 1),
+    "create_service": ("serves", 1),
+    "ReliableActionServer": ("serves", 2),
+    "create_client": ("calls", 1),
+    "ReliableActionClient": ("calls", 2),
+}
 
 
 def _names_of(argument) -> list:
@@ -24,7 +30,7 @@ def _names_of(argument) -> list:
     if isinstance(argument, ast.Call) and getattr(argument.func, "attr", "") == "collect_service":
         return [names.absolute(names.collect_service(step)) for step in STEP_FOLDERS]
     if isinstance(argument, ast.Constant) and argument.value.startswith("/"):
-        return [argument.value]      # a global name (/diagnostics)
+        return [argument.value]  # a global name (/diagnostics)
     raise AssertionError(f"a name the graph cannot read: {ast.unparse(argument)}")
 
 
@@ -47,8 +53,8 @@ def code_graph() -> dict:
 def readme_graph() -> dict:
     """The same, read from the mermaid diagram between the node-graph markers of README.md."""
     text = (ROOT / "README.md").read_text()
-    block = text[text.index("<!-- node-graph:begin -->"):text.index("<!-- node-graph:end -->")]
-    shapes = {}          # a diagram id: the names it stands for (topics, services, actions)
+    block = text[text.index("<!-- node-graph:begin -->") : text.index("<!-- node-graph:end -->")]
+    shapes = {}  # a diagram id: the names it stands for (topics, services, actions)
     for ident, label in re.findall(r'^\s*(\w+)\s*(?:\(\[|\{\{|\[\[)"([^"]+)"', block, re.M):
         shapes[ident] = set(label.split("<br>"))
     graph = {node: {role: set() for role, _ in CALLS.values()} for node in NODES}
@@ -78,9 +84,14 @@ def test_the_readmes_diagram_is_the_graph_of_the_code():
     code, drawn = code_graph(), readme_graph()
     for node in NODES:
         for role in code[node]:
-            assert drawn[node][role] == code[node][role], (node, role, "drawn but not in the code:",
-                                                           drawn[node][role] - code[node][role], "in the code, not drawn:",
-                                                           code[node][role] - drawn[node][role])
+            assert drawn[node][role] == code[node][role], (
+                node,
+                role,
+                "drawn but not in the code:",
+                drawn[node][role] - code[node][role],
+                "in the code, not drawn:",
+                code[node][role] - drawn[node][role],
+            )
 
 
 def test_the_rviz_config_shows_topics_the_nodes_publish_in_the_table_frame():

@@ -6,6 +6,7 @@ columns, z perpendicular to the board, away from the camera that sees its face. 
 corners in one canonical order: the square inside the first four corners is dark. With an odd number of
 squares in total (cols + rows odd) that fixes the board's 180-degree ambiguity, which the table-axis step
 needs (every view must report the same corner first)."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -26,18 +27,20 @@ PATTERNS = ("chessboard", "charuco")
 
 @dataclass(frozen=True)
 class Board:
-    cols: int = 8            # squares along x
-    rows: int = 7            # squares along y
+    cols: int = 8  # squares along x
+    rows: int = 7  # squares along y
     square_mm: float = 35.0
     pattern: str = "chessboard"
-    marker_mm: float = 0.0   # ChArUco: the markers' side
+    marker_mm: float = 0.0  # ChArUco: the markers' side
     dictionary: str = DEFAULT_DICTIONARY
-    margin_mm: float = 0.0   # the plain border around the squares (0: unknown, only the squares are trusted)
+    margin_mm: float = 0.0  # the plain border around the squares (0: unknown, only the squares are trusted)
 
     def __post_init__(self):
         if self.cols < 3 or self.rows < 3:
-            raise CalibrationError(f"board {self.cols}x{self.rows} squares: a chessboard needs at least 3x3 squares "
-                                   "(counts are squares, not inner corners)")
+            raise CalibrationError(
+                f"board {self.cols}x{self.rows} squares: a chessboard needs at least 3x3 squares "
+                "(counts are squares, not inner corners)"
+            )
         if not self.square_mm > 0:
             raise CalibrationError(f"board square {self.square_mm} mm: the square size must be positive")
         if not self.margin_mm >= 0:
@@ -45,20 +48,29 @@ class Board:
         if self.pattern not in PATTERNS:
             raise CalibrationError(f"board pattern '{self.pattern}': use one of {', '.join(PATTERNS)}")
         if self.charuco:
-            self.charuco_board()   # checks the marker size and the dictionary
+            self.charuco_board()  # checks the marker size and the dictionary
 
     @classmethod
     def from_dict(cls, data: dict) -> "Board":
         try:
             pattern = str(data.get("pattern", "chessboard"))
             marker = float(data["marker_mm"]) if pattern == "charuco" else 0.0
-            return cls(int(data["cols"]), int(data["rows"]), float(data["square_mm"]), pattern, marker,
-                       str(data.get("dictionary", DEFAULT_DICTIONARY)), float(data.get("margin_mm", 0.0)))
+            return cls(
+                int(data["cols"]),
+                int(data["rows"]),
+                float(data["square_mm"]),
+                pattern,
+                marker,
+                str(data.get("dictionary", DEFAULT_DICTIONARY)),
+                float(data.get("margin_mm", 0.0)),
+            )
         except (KeyError, TypeError, ValueError):
-            raise CalibrationError(f"board {data!r}: give cols, rows (squares) and square_mm, e.g. "
-                                   "{cols: 8, rows: 7, square_mm: 35}, optionally margin_mm (its plain border); a ChArUco "
-                                   "board also pattern: charuco, "
-                                   "marker_mm and optionally dictionary") from None
+            raise CalibrationError(
+                f"board {data!r}: give cols, rows (squares) and square_mm, e.g. "
+                "{cols: 8, rows: 7, square_mm: 35}, optionally margin_mm (its plain border); a ChArUco "
+                "board also pattern: charuco, "
+                "marker_mm and optionally dictionary"
+            ) from None
 
     def to_dict(self) -> dict:
         data = {"cols": self.cols, "rows": self.rows, "square_mm": self.square_mm}
@@ -74,7 +86,9 @@ class Board:
 
     def charuco_board(self):
         try:
-            return charuco_board(self.cols, self.rows, self.square_mm / 1000.0, self.marker_mm / 1000.0, self.dictionary)
+            return charuco_board(
+                self.cols, self.rows, self.square_mm / 1000.0, self.marker_mm / 1000.0, self.dictionary
+            )
         except LprfError as exc:
             raise CalibrationError(str(exc)) from None
 
@@ -108,11 +122,13 @@ class Board:
     def describe(self) -> str:
         kind = f" ChArUco ({self.marker_mm:g} mm {self.dictionary} markers)" if self.charuco else ""
         margin = f", {self.margin_mm:g} mm margin" if self.margin_mm else ""
-        return (f"{self.cols}x{self.rows} squares of {self.square_mm:g} mm{kind}{margin} "
-                f"({self.inner[0]}x{self.inner[1]} inner corners)")
+        return (
+            f"{self.cols}x{self.rows} squares of {self.square_mm:g} mm{kind}{margin} "
+            f"({self.inner[0]}x{self.inner[1]} inner corners)"
+        )
 
 
-POSE_SAMPLES = 64   # Monte Carlo draws of the board poses: their spread is known to about 9 %
+POSE_SAMPLES = 64  # Monte Carlo draws of the board poses: their spread is known to about 9 %
 
 
 def pose_covariance(view, board: Board, camera_matrix, distortion) -> np.ndarray:
@@ -123,7 +139,7 @@ def pose_covariance(view, board: Board, camera_matrix, distortion) -> np.ndarray
     rvec = cv2.Rodrigues(view.rotation)[0]
     projected, jacobian = cv2.projectPoints(obj, rvec, view.translation.reshape(3, 1), camera_matrix, distortion)
     residual = projected.reshape(-1, 2) - view.corners
-    variance = float(np.sum(residual ** 2) / max(residual.size - 6, 1))
+    variance = float(np.sum(residual**2) / max(residual.size - 6, 1))
     j = jacobian[:, :6]
     return variance * np.linalg.pinv(j.T @ j)
 
@@ -150,7 +166,7 @@ def to_gray(image: np.ndarray) -> np.ndarray:
     return cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) if image.ndim == 3 else image
 
 
-DETECTION_SIZE = 800   # px: larger images are searched at this size, then refined at full resolution
+DETECTION_SIZE = 800  # px: larger images are searched at this size, then refined at full resolution
 
 
 def detection_scale(gray: np.ndarray) -> float:
@@ -161,17 +177,17 @@ def detection_scale(gray: np.ndarray) -> float:
 # give its pose (12 left out 15 of 24 views of a 6x5 board partly out of view in the campaign, 6 left 3).
 MIN_CHARUCO_CORNERS = 6
 MAX_GRID_BEND = 0.25  # a corner's distance from its neighbours' midpoint over their distance (_grid_is_regular)
-MIN_SQUARE_CONTRAST_SIGMAS = 3.0   # the dark and light squares' median levels apart by this many noise sigmas
-MIN_SQUARES_ON_THEIR_SIDE = 0.8    # and this fraction of the squares on their colour's side of midway
-LARGER_WINDOW_GAIN = 0.95          # a larger sub-pixel window is taken when its corners fit this much better
-LOCAL_GRID_SPAN = 5                # corners per side of the blocks the sub-pixel window is judged on
-MIN_REGION_PX = 400                # a bright region searched for a board covers this many pixels at least ...
-MAX_REGION_OF_IMAGE = 0.5          # ... and its crop at most this fraction of the image (else the whole-image
-                                   # searches had it)
-BRIGHT_REGIONS_SEARCHED = 3        # the largest ones
-SUBPIXEL_WINDOWS_OF_SPACING = (0.3, 0.4, 0.5)   # cornerSubPix half-windows tried, over a corner's distance to
-                                                # its nearest neighbour (a half-window of 0.6 of it failed on
-                                                # strong barrel: 2 px off)
+MIN_SQUARE_CONTRAST_SIGMAS = 3.0  # the dark and light squares' median levels apart by this many noise sigmas
+MIN_SQUARES_ON_THEIR_SIDE = 0.8  # and this fraction of the squares on their colour's side of midway
+LARGER_WINDOW_GAIN = 0.95  # a larger sub-pixel window is taken when its corners fit this much better
+LOCAL_GRID_SPAN = 5  # corners per side of the blocks the sub-pixel window is judged on
+MIN_REGION_PX = 400  # a bright region searched for a board covers this many pixels at least ...
+MAX_REGION_OF_IMAGE = 0.5  # ... and its crop at most this fraction of the image (else the whole-image
+# searches had it)
+BRIGHT_REGIONS_SEARCHED = 3  # the largest ones
+SUBPIXEL_WINDOWS_OF_SPACING = (0.3, 0.4, 0.5)  # cornerSubPix half-windows tried, over a corner's distance to
+# its nearest neighbour (a half-window of 0.6 of it failed on
+# strong barrel: 2 px off)
 
 
 def find_corners(image: np.ndarray, board: Board):
@@ -182,7 +198,8 @@ def find_corners(image: np.ndarray, board: Board):
     Chessboards: sub-pixel inner corners in canonical order.
     The classic detector first, the sector-based one as the fallback (robust to blur and to a laser line
     across the board), both on the image reduced to DETECTION_SIZE (a failing search at 5 MP takes
-    seconds); then cornerSubPix at full resolution with a window of 0.6-1.0 of each corner's spacing (_subpixel_by_spacing)
+    seconds); then cornerSubPix at full resolution with a window of 0.6-1.0 of each corner's spacing
+    (_subpixel_by_spacing)
     (measured on the virtual LPRF at half resolution: 0.048 px RMS, against 0.25 px for the sector-based detector's own
     sub-pixel step)."""
     gray = to_gray(image)
@@ -236,7 +253,7 @@ def _squares_alternate(gray, corners, board) -> bool:
     a, b = np.median(levels[parity]), np.median(levels[~parity])
     x0, y0 = np.floor(corners.min(axis=0)).astype(int)
     x1, y1 = np.ceil(corners.max(axis=0)).astype(int) + 1
-    patch = gray[max(y0, 0):y1, max(x0, 0):x1].astype(float)
+    patch = gray[max(y0, 0) : y1, max(x0, 0) : x1].astype(float)
     # The pixel noise from neighbouring pixels' differences (robust to the squares' edges).
     noise = 1.4826 * np.median(np.abs(np.diff(patch, axis=1))) / np.sqrt(2) if patch.shape[1] > 1 else 0.0
     if abs(a - b) <= MIN_SQUARE_CONTRAST_SIGMAS * max(noise, 0.5):
@@ -253,13 +270,16 @@ def _search_chessboard(gray, inner, scale):
     if scale == 1.0:
         resized = gray
     else:
-        resized = cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_CUBIC)
+        resized = cv2.resize(
+            gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_CUBIC
+        )
     try:
-        found, corners = cv2.findChessboardCorners(resized, inner,
-                                                   flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
+        found, corners = cv2.findChessboardCorners(
+            resized, inner, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+        )
         if not found:
             found, corners = cv2.findChessboardCornersSB(resized, inner, flags=cv2.CALIB_CB_NORMALIZE_IMAGE)
-    except cv2.error:   # an image too small for the detectors' filters (a few pixels): no board in it
+    except cv2.error:  # an image too small for the detectors' filters (a few pixels): no board in it
         return None
     if not found:
         return None
@@ -278,13 +298,18 @@ def _search_bright_regions(gray, inner):
     bright = cv2.morphologyEx(bright, cv2.MORPH_CLOSE, np.ones((closing, closing), np.uint8))
     count, _, stats, _ = cv2.connectedComponentsWithStats(bright)
     h, w = gray.shape
-    regions = sorted((stats[k] for k in range(1, count)
-                      if MIN_REGION_PX <= stats[k][cv2.CC_STAT_AREA] <= MAX_REGION_OF_IMAGE * h * w),
-                     key=lambda st: -st[cv2.CC_STAT_AREA])
+    regions = sorted(
+        (
+            stats[k]
+            for k in range(1, count)
+            if MIN_REGION_PX <= stats[k][cv2.CC_STAT_AREA] <= MAX_REGION_OF_IMAGE * h * w
+        ),
+        key=lambda st: -st[cv2.CC_STAT_AREA],
+    )
     for x, y, rw, rh, _ in regions[:BRIGHT_REGIONS_SEARCHED]:
         pad = int(0.25 * max(rw, rh)) + 8
         x0, y0, x1, y1 = max(x - pad, 0), max(y - pad, 0), min(x + rw + pad, w), min(y + rh + pad, h)
-        if (x1 - x0) * (y1 - y0) > MAX_REGION_OF_IMAGE * h * w:   # the whole-image searches cover it
+        if (x1 - x0) * (y1 - y0) > MAX_REGION_OF_IMAGE * h * w:  # the whole-image searches cover it
             continue
         crop = np.ascontiguousarray(gray[y0:y1, x0:x1])
         for scale in (detection_scale(crop), 2.0 * detection_scale(crop)):
@@ -335,7 +360,10 @@ def _local_homography_rms(corners, board, span=LOCAL_GRID_SPAN) -> float:
     squares, count = 0.0, 0
     for r in range(ir - rows + 1):
         for c in range(ic - cols + 1):
-            source, target = plane[r:r + rows, c:c + cols].reshape(-1, 2), grid[r:r + rows, c:c + cols].reshape(-1, 2)
+            source, target = (
+                plane[r : r + rows, c : c + cols].reshape(-1, 2),
+                grid[r : r + rows, c : c + cols].reshape(-1, 2),
+            )
             homography, _ = cv2.findHomography(source, target)
             if homography is None:
                 return np.inf
@@ -351,12 +379,13 @@ def _find_charuco(gray, board):
     if ids is None or len(ids) < MIN_CHARUCO_CORNERS:
         return None
     grid = np.column_stack(np.divmod(ids.ravel(), board.inner[0])).astype(float)
-    if np.linalg.matrix_rank(grid - grid.mean(axis=0)) < 2:   # all on one board line (a row, column or diagonal)
+    if np.linalg.matrix_rank(grid - grid.mean(axis=0)) < 2:  # all on one board line (a row, column or diagonal)
         return None
     order = np.argsort(ids.ravel())
     corners = corners.reshape(-1, 2)[order].astype(np.float32)
     # ChArUco corners are chessboard corners: cornerSubPix sharpens them too, with its window kept inside
-    # the white border between the corner and the nearest markers (a marker edge in the window biases it; measured: 0.70 px RMS from the detector, 0.10 px after).
+    # the white border between the corner and the nearest markers (a marker edge in the window biases it; measured:
+    # 0.70 px RMS from the detector, 0.10 px after).
     spacing = np.sqrt(cv2.contourArea(cv2.convexHull(corners)) / max(len(corners) - 1, 1))
     border = (board.square_mm - board.marker_mm) / (2 * board.square_mm) * spacing
     return _subpixel(gray, corners, min(spacing / 4, 0.45 * border)), ids.ravel()[order].astype(int)
@@ -364,8 +393,13 @@ def _find_charuco(gray, board):
 
 def _subpixel(gray, corners, half_window):
     half = int(np.clip(half_window, 2, 25))
-    refined = cv2.cornerSubPix(gray, corners.reshape(-1, 1, 2).astype(np.float32), (half, half), (-1, -1),
-                               (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-4))
+    refined = cv2.cornerSubPix(
+        gray,
+        corners.reshape(-1, 1, 2).astype(np.float32),
+        (half, half),
+        (-1, -1),
+        (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-4),
+    )
     return refined.reshape(-1, 2).astype(np.float64)
 
 
@@ -381,7 +415,7 @@ def edge_width_px(image: np.ndarray, board: Board, corners: np.ndarray) -> float
 
 def _canonical(gray, corners, board):
     ic, ir = board.inner
-    if ic < 3 and ir < 3:   # one square inside the corners: no neighbour to compare with
+    if ic < 3 and ir < 3:  # one square inside the corners: no neighbour to compare with
         return corners
     first = corners[[0, 1, ic, ic + 1]].mean(axis=0)
     # The neighbouring square, of the other colour: to the right, or below on a board one square wide inside.
@@ -396,5 +430,5 @@ def sample_gray(gray, point) -> float:
     """The mean of the 3x3 pixels around an image point (0 outside the image)."""
     x, y = int(round(point[0])), int(round(point[1]))
     h, w = gray.shape
-    patch = gray[max(y - 1, 0):min(y + 2, h), max(x - 1, 0):min(x + 2, w)]
+    patch = gray[max(y - 1, 0) : min(y + 2, h), max(x - 1, 0) : min(x + 2, w)]
     return float(patch.mean()) if patch.size else 0.0

@@ -1,5 +1,6 @@
 """Board views from image folders: reading a folder and its manifest, finding the board in each view, and
 the board's pose in a view. What every calibration step starts from."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -20,13 +21,13 @@ class View:
     image: np.ndarray
     laser_off: np.ndarray | None = None
     table_angle_deg: float | None = None
-    corners: np.ndarray | None = None    # the inner corners found (N x 2) ...
-    ids: np.ndarray | None = None        # ... and their indices in Board.object_points()
-    rotation: np.ndarray | None = None   # board -> camera
+    corners: np.ndarray | None = None  # the inner corners found (N x 2) ...
+    ids: np.ndarray | None = None  # ... and their indices in Board.object_points()
+    rotation: np.ndarray | None = None  # board -> camera
     translation: np.ndarray | None = None
-    laser_uv: np.ndarray | None = None   # the laser points kept on the board (laser step), ...
-    laser_std_px: np.ndarray | None = None   # ... their position standard deviations across the line ...
-    laser_scan: str = "rows"             # ... and the tracker's scan direction for them
+    laser_uv: np.ndarray | None = None  # the laser points kept on the board (laser step), ...
+    laser_std_px: np.ndarray | None = None  # ... their position standard deviations across the line ...
+    laser_scan: str = "rows"  # ... and the tracker's scan direction for them
 
 
 @dataclass
@@ -34,7 +35,7 @@ class ViewSet:
     folder: Path
     board: Board
     views: list
-    image_size: tuple   # (width, height)
+    image_size: tuple  # (width, height)
     skipped: list = field(default_factory=list)
 
 
@@ -44,14 +45,18 @@ def load_views(folder, board: Board | None = None, need_angles=False) -> ViewSet
     manifest = read_manifest(folder)
     if board is None:
         if not manifest.board:
-            raise CalibrationError(f"{folder}/manifest.yaml has no `board:` entry; add board: {{cols: 8, rows: 7, "
-                                   "square_mm: 35}} (squares) or give the board explicitly")
+            raise CalibrationError(
+                f"{folder}/manifest.yaml has no `board:` entry; add board: {{cols: 8, rows: 7, "
+                "square_mm: 35}} (squares) or give the board explicitly"
+            )
         board = Board.from_dict(manifest.board)
     views, size = [], None
     for frame in manifest.frames:
         if need_angles and frame.table_angle_deg is None:
-            raise CalibrationError(f"{folder}: frame {frame.image} has no table_angle_deg; the table-axis step needs "
-                                   "the commanded angle of every frame")
+            raise CalibrationError(
+                f"{folder}: frame {frame.image} has no table_angle_deg; the table-axis step needs "
+                "the commanded angle of every frame"
+            )
         image = read_image(folder / frame.image)
         off = read_image(folder / frame.laser_off) if frame.laser_off else None
         for name, img in ((frame.image, image), (frame.laser_off, off)):
@@ -61,8 +66,10 @@ def load_views(folder, board: Board | None = None, need_angles=False) -> ViewSet
             if size is None:
                 size = shape
             elif shape != size:
-                raise CalibrationError(f"{folder / name} is {shape[0]}x{shape[1]} but the first image is "
-                                       f"{size[0]}x{size[1]}; all images of a calibration come from one camera mode")
+                raise CalibrationError(
+                    f"{folder / name} is {shape[0]}x{shape[1]} but the first image is "
+                    f"{size[0]}x{size[1]}; all images of a calibration come from one camera mode"
+                )
         views.append(View(frame.image, image, off, frame.table_angle_deg))
     return ViewSet(folder, board, views, size)
 
@@ -70,9 +77,11 @@ def load_views(folder, board: Board | None = None, need_angles=False) -> ViewSet
 def check_image_size(viewset: ViewSet, calibrated_size: tuple):
     """The later steps need images of the size the camera was calibrated at."""
     if viewset.image_size != tuple(calibrated_size):
-        raise CalibrationError(f"the images in {viewset.folder} are {viewset.image_size[0]}x{viewset.image_size[1]} but "
-                               f"the camera was calibrated at {calibrated_size[0]}x{calibrated_size[1]}; use images of "
-                               "the same camera mode")
+        raise CalibrationError(
+            f"the images in {viewset.folder} are {viewset.image_size[0]}x{viewset.image_size[1]} but "
+            f"the camera was calibrated at {calibrated_size[0]}x{calibrated_size[1]}; use images of "
+            "the same camera mode"
+        )
 
 
 def detect_boards(viewset: ViewSet, warnings: list) -> list:
@@ -87,8 +96,10 @@ def detect_boards(viewset: ViewSet, warnings: list) -> list:
             view.corners, view.ids = detection
             found.append(view)
     if viewset.skipped:
-        warnings.append(f"no {viewset.board.describe()} board found in {len(viewset.skipped)} image(s), skipped: "
-                        + ", ".join(viewset.skipped))
+        warnings.append(
+            f"no {viewset.board.describe()} board found in {len(viewset.skipped)} image(s), skipped: "
+            + ", ".join(viewset.skipped)
+        )
     return found
 
 
@@ -98,13 +109,22 @@ def solve_pose(view: View, board: Board, camera_matrix, distortion):
     try:
         ok, rvec, tvec = cv2.solvePnP(obj, view.corners, camera_matrix, distortion, flags=cv2.SOLVEPNP_IPPE)
         if ok:
-            rvec, tvec = cv2.solvePnPRefineLM(obj, view.corners, camera_matrix, distortion, rvec, tvec,
-                                              criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12))
+            rvec, tvec = cv2.solvePnPRefineLM(
+                obj,
+                view.corners,
+                camera_matrix,
+                distortion,
+                rvec,
+                tvec,
+                criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12),
+            )
     except cv2.error:
         ok = False
     if not ok or not (np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec))):
-        raise CalibrationError(f"{view.name}: the board's pose could not be solved (PnP); the corners found do not "
-                               "span the board (leave the view out, or show more of the board)")
+        raise CalibrationError(
+            f"{view.name}: the board's pose could not be solved (PnP); the corners found do not "
+            "span the board (leave the view out, or show more of the board)"
+        )
     view.rotation, view.translation = cv2.Rodrigues(rvec)[0], tvec.ravel()
 
 

@@ -1,6 +1,7 @@
 """The calibration file: one YAML whose camera part is in the camera_calibration_parsers format (so other
 ROS tools read it) and whose `lprf:` part holds the laser plane, the table axis, the calibrated region,
 their uncertainties and the date. Written atomically: a reader sees the old file or the new one."""
+
 from __future__ import annotations
 
 import datetime
@@ -19,7 +20,7 @@ FORMAT_VERSION = 1
 
 @dataclass
 class Calibration:
-    camera: dict                        # the camera_calibration_parsers part
+    camera: dict  # the camera_calibration_parsers part
     lprf: dict = field(default_factory=dict)
 
     @property
@@ -61,11 +62,22 @@ class Calibration:
         """The virtual LPRF's exact model (a frame's ground truth) as a calibration: for testing what comes
         after the calibration, and as the reference the calibration is measured against."""
         cam, table, plane = truth["camera"], np.array(truth["camera_from_table"]), truth["laser_plane"]
-        return cls({"width": cam["width"], "height": cam["height"], "camera_matrix": cam["camera_matrix"],
-                    "distortion_coefficients": cam["distortion_coefficients"]},
-                   {"laser_plane": {"normal": plane["normal"], "d_m": plane["d"]},
-                    "table_axis": {"point_m": table[:3, 3].tolist(), "direction": table[:3, 2].tolist(),
-                                   "x_axis_at_zero": table[:3, 0].tolist()}})
+        return cls(
+            {
+                "width": cam["width"],
+                "height": cam["height"],
+                "camera_matrix": cam["camera_matrix"],
+                "distortion_coefficients": cam["distortion_coefficients"],
+            },
+            {
+                "laser_plane": {"normal": plane["normal"], "d_m": plane["d"]},
+                "table_axis": {
+                    "point_m": table[:3, 3].tolist(),
+                    "direction": table[:3, 2].tolist(),
+                    "x_axis_at_zero": table[:3, 0].tolist(),
+                },
+            },
+        )
 
     def with_laser_plane(self, scale: float = 1.0, tilt_deg: float = 0.0) -> "Calibration":
         """A copy whose laser plane has its distance d times `scale` (triangulated points scale with d, eq.
@@ -82,8 +94,10 @@ class Calibration:
         now = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
         joint = self.lprf.get("joint_refinement")
         if section in ("laser_plane", "table_axis") and isinstance(joint, dict):
-            joint["superseded"] = (f"{section} calibrated again on {now}, after this joint refinement: this record "
-                                   "describes the earlier values; run `lprf calibrate all` to refine them jointly again")
+            joint["superseded"] = (
+                f"{section} calibrated again on {now}, after this joint refinement: this record "
+                "describes the earlier values; run `lprf calibrate all` to refine them jointly again"
+            )
         self.lprf[section] = values
         self.lprf["version"] = FORMAT_VERSION
         self.lprf.setdefault("dates", {})[section] = now
@@ -109,8 +123,9 @@ def read_calibration(path, need=()) -> Calibration:
     missing = [n for n in need if n not in lprf]
     if missing:
         steps = {"laser_plane": "lprf calibrate laser", "table_axis": "lprf calibrate table"}
-        raise CalibrationError(f"{path} has no {', '.join(missing)} yet; run " + " and ".join(steps[m] for m in missing)
-                               + " first")
+        raise CalibrationError(
+            f"{path} has no {', '.join(missing)} yet; run " + " and ".join(steps[m] for m in missing) + " first"
+        )
     return Calibration(camera, lprf)
 
 
@@ -124,8 +139,10 @@ def _check_sections(path, lprf: dict):
             try:
                 value = np.asarray(lprf[section][name], dtype=float)
             except (KeyError, TypeError, ValueError, OverflowError):
-                raise CalibrationError(f"{path}: lprf.{section}.{name} is missing or not numeric; re-run the "
-                                       f"{section.replace('_', ' ')} step") from None
+                raise CalibrationError(
+                    f"{path}: lprf.{section}.{name} is missing or not numeric; re-run the "
+                    f"{section.replace('_', ' ')} step"
+                ) from None
             if value.size != size or not np.all(np.isfinite(value)):
                 raise CalibrationError(f"{path}: lprf.{section}.{name} needs {size} finite number(s)")
     camera = lprf.get("camera", {})
@@ -138,19 +155,25 @@ def _check_sections(path, lprf: dict):
         except (TypeError, ValueError, OverflowError):
             numeric = False
         if not numeric:
-            raise CalibrationError(f"{path}: lprf.camera.intrinsic_std needs a finite number for each of fx, fy, cx, "
-                                   "cy, k1, k2, p1, p2, k3; re-run the camera step, or delete it")
+            raise CalibrationError(
+                f"{path}: lprf.camera.intrinsic_std needs a finite number for each of fx, fy, cx, "
+                "cy, k1, k2, p1, p2, k3; re-run the camera step, or delete it"
+            )
     if camera.get("intrinsic_covariance") is not None:
         try:
             cov = np.asarray(camera["intrinsic_covariance"], dtype=float)
         except (TypeError, ValueError, OverflowError):
             cov = None
         if cov is None or cov.shape != (9, 9) or not np.all(np.isfinite(cov)):
-            raise CalibrationError(f"{path}: lprf.camera.intrinsic_covariance needs 9 x 9 finite numbers (fx, fy, "
-                                   "cx, cy, k1, k2, p1, p2, k3); re-run the camera step, or delete it")
+            raise CalibrationError(
+                f"{path}: lprf.camera.intrinsic_covariance needs 9 x 9 finite numbers (fx, fy, "
+                "cx, cy, k1, k2, p1, p2, k3); re-run the camera step, or delete it"
+            )
         # Judged on the correlations: the variances differ by orders (px^2 against k3's).
         scale = np.sqrt(np.clip(np.diag(cov), 0.0, None))
         corr = cov / np.maximum(np.outer(scale, scale), 1e-300)
         if np.abs(corr - corr.T).max() > 1e-4 or np.linalg.eigvalsh(0.5 * (corr + corr.T)).min() < -1e-6:
-            raise CalibrationError(f"{path}: lprf.camera.intrinsic_covariance is not a covariance (symmetric, no "
-                                   "negative variance in any direction); re-run the camera step, or delete it")
+            raise CalibrationError(
+                f"{path}: lprf.camera.intrinsic_covariance is not a covariance (symmetric, no "
+                "negative variance in any direction); re-run the camera step, or delete it"
+            )

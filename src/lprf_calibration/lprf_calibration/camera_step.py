@@ -1,6 +1,7 @@
 """The camera step (thesis Sec. 3.1): intrinsics and distortion from board views, with the checks that decide
 whether the views can give a trustworthy model (coverage, view outliers, weak data), its uncertainty,
 its calibration-file section and printed summary."""
+
 from __future__ import annotations
 
 import itertools
@@ -16,13 +17,18 @@ from lprf.manifest import read_manifest
 from .board import Board, CalibrationError, edge_width_px
 from .board_views import View, ViewSet, detect_boards, load_views
 
-MIN_CAMERA_VIEWS = 6          # 9 intrinsic parameters + 6 per view: fewer views leave the distortion unstable
+MIN_CAMERA_VIEWS = 6  # 9 intrinsic parameters + 6 per view: fewer views leave the distortion unstable
 RECOMMENDED_CAMERA_VIEWS = 12
-OUTLIER_VIEW_RATIO = 2.5      # a view whose corners fit worse than this times the median view's is left out
-CALIBRATION_RESTARTS = 4   # OpenCV's solver started again from its own result, at most this often
-RESTART_GAIN = 1e-3        # while a restart lowers the RMS by more than this fraction
-SMALL_BOARD_SIZE = 0.15   # a board covering less of the image (sqrt of its area's share) is small
-COVERAGE_RANGES = (0.7, 0.7, 0.4, 0.5)  # x, y, size, skew spans that count as full coverage (as ROS's camera_calibration)
+OUTLIER_VIEW_RATIO = 2.5  # a view whose corners fit worse than this times the median view's is left out
+CALIBRATION_RESTARTS = 4  # OpenCV's solver started again from its own result, at most this often
+RESTART_GAIN = 1e-3  # while a restart lowers the RMS by more than this fraction
+SMALL_BOARD_SIZE = 0.15  # a board covering less of the image (sqrt of its area's share) is small
+COVERAGE_RANGES = (
+    0.7,
+    0.7,
+    0.4,
+    0.5,
+)  # x, y, size, skew spans that count as full coverage (as ROS's camera_calibration)
 
 
 @dataclass
@@ -32,22 +38,28 @@ class CameraCalibration:
     image_size: tuple
     rms_px: float
     per_image_px: dict
-    intrinsic_std: np.ndarray      # fx, fy, cx, cy, k1, k2, p1, p2, k3
-    intrinsic_cov: np.ndarray      # their 9 x 9 covariance (correlations: fx with the distortion, cx with p1 ...)
-    coverage: tuple                # x, y, size, skew in [0, 1]
-    region: dict                   # rows / columns spanned by the calibration corners, and their hull
+    intrinsic_std: np.ndarray  # fx, fy, cx, cy, k1, k2, p1, p2, k3
+    intrinsic_cov: np.ndarray  # their 9 x 9 covariance (correlations: fx with the distortion, cx with p1 ...)
+    coverage: tuple  # x, y, size, skew in [0, 1]
+    region: dict  # rows / columns spanned by the calibration corners, and their hull
     views: list
     skipped: list
     warnings: list
     board: Board
-    left_out: dict = field(default_factory=dict)   # image -> its corners' RMS (px), left out as fitting far worse
+    left_out: dict = field(default_factory=dict)  # image -> its corners' RMS (px), left out as fitting far worse
 
     def camera_dict(self, name="lprf_camera") -> dict:
         k = self.camera_matrix
-        return {"width": self.image_size[0], "height": self.image_size[1], "camera_name": name,
-                "camera_matrix": k.tolist(), "distortion_model": "plumb_bob",
-                "distortion_coefficients": self.distortion.tolist(), "rectification_matrix": np.eye(3).tolist(),
-                "projection_matrix": np.hstack([k, np.zeros((3, 1))]).tolist()}
+        return {
+            "width": self.image_size[0],
+            "height": self.image_size[1],
+            "camera_name": name,
+            "camera_matrix": k.tolist(),
+            "distortion_model": "plumb_bob",
+            "distortion_coefficients": self.distortion.tolist(),
+            "rectification_matrix": np.eye(3).tolist(),
+            "projection_matrix": np.hstack([k, np.zeros((3, 1))]).tolist(),
+        }
 
 
 def view_coverage(view: View, board: Board, image_size) -> tuple:
@@ -57,7 +69,7 @@ def view_coverage(view: View, board: Board, image_size) -> tuple:
     w, h = image_size
     plane = board.object_points()[:, :2]
     homography = cv2.findHomography(plane[view.ids], view.corners)[0]
-    if homography is None:   # degenerate corners (find_corners refuses collinear ones): measure what was found
+    if homography is None:  # degenerate corners (find_corners refuses collinear ones): measure what was found
         outline = view.corners[[0, 0, -1, -1]]
     else:
         outline = cv2.perspectiveTransform(board.outline(plane).reshape(-1, 1, 2), homography).reshape(-1, 2)
@@ -91,7 +103,7 @@ class CameraCoverage:
     holds just one frame more than was counted (frames removed, the folder made anew)."""
 
     def __init__(self):
-        self._counted = {}   # key -> (frames in the manifest, the coverage measures of those with a board)
+        self._counted = {}  # key -> (frames in the manifest, the coverage measures of those with a board)
 
     def add(self, folder: Path, board: Board, corners, image_size) -> tuple:
         """(coverage, views with a board) once the newest view of `folder` (already stored there), whose
@@ -112,10 +124,12 @@ class CameraCoverage:
 def calibrated_region(corner_sets, image_size) -> dict:
     points = np.vstack(corner_sets)
     hull = cv2.convexHull(points.astype(np.float32)).reshape(-1, 2)
-    return {"rows": [float(points[:, 1].min()), float(points[:, 1].max())],
-            "columns": [float(points[:, 0].min()), float(points[:, 0].max())],
-            "hull": hull.astype(float).round(2).tolist(),
-            "image_fraction": float(cv2.contourArea(hull) / (image_size[0] * image_size[1]))}
+    return {
+        "rows": [float(points[:, 1].min()), float(points[:, 1].max())],
+        "columns": [float(points[:, 0].min()), float(points[:, 0].max())],
+        "hull": hull.astype(float).round(2).tolist(),
+        "image_fraction": float(cv2.contourArea(hull) / (image_size[0] * image_size[1])),
+    }
 
 
 def in_calibrated_region(image_points: np.ndarray, region: dict) -> np.ndarray:
@@ -144,9 +158,11 @@ def calibrate_camera(viewset: ViewSet) -> CameraCalibration:
     warnings = []
     views = detect_boards(viewset, warnings)
     if len(views) < MIN_CAMERA_VIEWS:
-        raise CalibrationError(f"only {len(views)} usable image(s) of the board in {viewset.folder}; the camera "
-                               f"calibration needs at least {MIN_CAMERA_VIEWS} (better {RECOMMENDED_CAMERA_VIEWS}+) at "
-                               "varied distances, tilts and image positions")
+        raise CalibrationError(
+            f"only {len(views)} usable image(s) of the board in {viewset.folder}; the camera "
+            f"calibration needs at least {MIN_CAMERA_VIEWS} (better {RECOMMENDED_CAMERA_VIEWS}+) at "
+            "varied distances, tilts and image positions"
+        )
     rms, k, dist, rvecs, tvecs, per_view = _opencv_calibration(views, viewset)
     # Views fitting far worse than the others (blur, a moving board) pull the intrinsics with the weight of
     # good ones (OpenCV weighs every corner alike): they are left out, and the camera calibrated again.
@@ -162,14 +178,17 @@ def calibrate_camera(viewset: ViewSet) -> CameraCalibration:
         if len(rest) >= MIN_CAMERA_VIEWS:
             try:
                 rerun = _opencv_calibration(rest, viewset)
-            except CalibrationError:   # the first result stands
+            except CalibrationError:  # the first result stands
                 why_kept = "as the camera could not be calibrated without them"
         if rerun is None:
-            warnings.append(f"image(s) {fitting} kept, {why_kept}: {named}; retake them (blur, a moving board, a "
-                            "reflection)")
+            warnings.append(
+                f"image(s) {fitting} kept, {why_kept}: {named}; retake them (blur, a moving board, a reflection)"
+            )
         else:
             left_out = {v.name: float(e) for v, e, w in zip(views, per_view, worse) if w}
-            warnings.append(f"{len(left_out)} image(s) left out, {fitting}: {named} (blur, a moving board, a reflection)")
+            warnings.append(
+                f"{len(left_out)} image(s) left out, {fitting}: {named} (blur, a moving board, a reflection)"
+            )
             views = rest
             rms, k, dist, rvecs, tvecs, per_view = rerun
     for view, rvec, tvec in zip(views, rvecs, tvecs):
@@ -180,11 +199,22 @@ def calibrate_camera(viewset: ViewSet) -> CameraCalibration:
     # Its diagonal is OpenCV's stdDeviationsIntrinsics, except where OpenCV's pseudo-inverse of the whole
     # problem drops a poorly determined direction (k3 on a narrow field: 2000 times smaller on a campaign rig).
     intrinsic_cov = intrinsic_covariance(views, viewset.board, k, dist)
-    return CameraCalibration(k, dist, viewset.image_size, float(rms),
-                             {v.name: float(e) for v, e in zip(views, per_view.ravel())},
-                             np.sqrt(np.diag(intrinsic_cov)), intrinsic_cov, cov,
-                             calibrated_region([v.corners for v in views], viewset.image_size), views,
-                             list(viewset.skipped), warnings, viewset.board, left_out)
+    return CameraCalibration(
+        k,
+        dist,
+        viewset.image_size,
+        float(rms),
+        {v.name: float(e) for v, e in zip(views, per_view.ravel())},
+        np.sqrt(np.diag(intrinsic_cov)),
+        intrinsic_cov,
+        cov,
+        calibrated_region([v.corners for v in views], viewset.image_size),
+        views,
+        list(viewset.skipped),
+        warnings,
+        viewset.board,
+        left_out,
+    )
 
 
 def _opencv_calibration(views, viewset) -> tuple:
@@ -198,19 +228,30 @@ def _opencv_calibration(views, viewset) -> tuple:
     best, k, dist, flags = None, None, None, 0
     try:
         for _ in range(CALIBRATION_RESTARTS + 1):
-            fit = cv2.calibrateCameraExtended(objects, images, viewset.image_size, k, dist, flags=flags,
-                                              criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12))
+            fit = cv2.calibrateCameraExtended(
+                objects,
+                images,
+                viewset.image_size,
+                k,
+                dist,
+                flags=flags,
+                criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12),
+            )
             if best is not None and not fit[0] < best[0] * (1 - RESTART_GAIN):
                 break
             best, k, dist, flags = fit, fit[1].copy(), fit[2].copy(), cv2.CALIB_USE_INTRINSIC_GUESS
     except cv2.error as exc:
         if best is None:
-            raise CalibrationError(f"OpenCV's calibration failed on these views ({exc.err}); take views with the "
-                                   "board tilted and at different positions") from None
+            raise CalibrationError(
+                f"OpenCV's calibration failed on these views ({exc.err}); take views with the "
+                "board tilted and at different positions"
+            ) from None
     rms, k, dist, rvecs, tvecs, _, _, per_view = best
     if not np.all(np.isfinite(k)) or k[0, 0] <= 0 or k[1, 1] <= 0:
-        raise CalibrationError("the calibration did not converge to a valid camera (non-finite or negative focal "
-                               "length); the views do not constrain it: tilt the board more, cover the image")
+        raise CalibrationError(
+            "the calibration did not converge to a valid camera (non-finite or negative focal "
+            "length); the views do not constrain it: tilt the board more, cover the image"
+        )
     return rms, k, dist, rvecs, tvecs, per_view
 
 
@@ -223,8 +264,9 @@ def intrinsic_covariance(views, board: Board, camera_matrix, distortion) -> np.n
     normal, residuals, count = np.zeros((9, 9)), 0.0, 0
     for v in views:
         rvec = cv2.Rodrigues(v.rotation)[0]
-        projected, jac = cv2.projectPoints(obj[v.ids].astype(np.float64), rvec, v.translation.astype(np.float64),
-                                           camera_matrix, distortion)
+        projected, jac = cv2.projectPoints(
+            obj[v.ids].astype(np.float64), rvec, v.translation.astype(np.float64), camera_matrix, distortion
+        )
         pose, intr = jac[:, :6], jac[:, 6:15]
         cross = intr.T @ pose
         normal += intr.T @ intr - cross @ np.linalg.solve(pose.T @ pose, cross.T)
@@ -232,7 +274,7 @@ def intrinsic_covariance(views, board: Board, camera_matrix, distortion) -> np.n
         count += v.corners.size
     dof = count - 9 - 6 * len(views)
     cov = np.linalg.pinv(normal) * residuals / max(dof, 1)
-    return 0.5 * (cov + cov.T)     # the pseudo-inverse leaves it asymmetric by up to 2e-5 (relative)
+    return 0.5 * (cov + cov.T)  # the pseudo-inverse leaves it asymmetric by up to 2e-5 (relative)
 
 
 def small_board_views(views, viewset) -> list:
@@ -247,20 +289,25 @@ def _weak_data_warnings(views, viewset, cov, warnings):
     normals = np.array([v.rotation[:, 2] for v in views])
     spread = max(geo.angle_between_deg(a, b) for a, b in itertools.combinations(normals, 2)) if len(views) > 1 else 0.0
     if spread < 15.0:
-        warnings.append(f"the board poses are nearly parallel (normals within {spread:.1f} deg); tilt the board "
-                        "by 20-40 degrees in different directions, or the focal length is poorly determined")
+        warnings.append(
+            f"the board poses are nearly parallel (normals within {spread:.1f} deg); tilt the board "
+            "by 20-40 degrees in different directions, or the focal length is poorly determined"
+        )
     names = ("x", "y", "size", "skew")
     weak = [f"{n} {c:.0%}" for n, c in zip(names, cov) if c < 0.5]
     if weak:
-        warnings.append("weak coverage of the image by the board (" + ", ".join(weak) + "): move the board to the "
-                        "image edges and corners, nearer and farther, and tilt it")
+        warnings.append(
+            "weak coverage of the image by the board (" + ", ".join(weak) + "): move the board to the "
+            "image edges and corners, nearer and farther, and tilt it"
+        )
     small = small_board_views(views, viewset)
     if small:
         warnings.append(f"the board is small in {len(small)} image(s) ({', '.join(small[:5])}): bring it closer")
     # Edges widen with the board's tilt too; a view is blurred when its edges are much wider than the others'.
     whole = [v for v in views if not viewset.board.charuco]
-    widths = np.array([edge_width_px(v.laser_off if v.laser_off is not None else v.image, viewset.board, v.corners)
-                       for v in whole])
+    widths = np.array(
+        [edge_width_px(v.laser_off if v.laser_off is not None else v.image, viewset.board, v.corners) for v in whole]
+    )
     limit = max(5.0, 1.6 * float(np.median(widths))) if len(widths) else 0.0
     blurred = [f"{v.name} ({w:.1f} px)" for v, w in zip(whole, widths) if w > limit]
     if blurred:
@@ -274,8 +321,8 @@ def with_intrinsics(camera_matrix, distortion, deltas):
     k[1, 1] += deltas[1]
     k[0, 2] += deltas[2]
     k[1, 2] += deltas[3]
-    moved = min(len(dist), len(deltas) - 4)    # a model of more coefficients keeps the rest
-    dist[:moved] += deltas[4:4 + moved]
+    moved = min(len(dist), len(deltas) - 4)  # a model of more coefficients keeps the rest
+    dist[:moved] += deltas[4 : 4 + moved]
     return k, dist
 
 
@@ -289,11 +336,11 @@ def intrinsic_spread(estimate, camera_matrix, distortion, intrinsic_cov):
     if intrinsic_cov is None:
         return None
     cov = np.asarray(intrinsic_cov, float)
-    cov = np.diag(cov ** 2) if cov.ndim == 1 else cov
+    cov = np.diag(cov**2) if cov.ndim == 1 else cov
     size = 4 + len(np.ravel(distortion))
     cov = cov[:size, :size]
     scale = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-    held = scale > 0          # intrinsics the calibration held fixed move nowhere
+    held = scale > 0  # intrinsics the calibration held fixed move nowhere
     if not held.any():
         return np.zeros_like(np.asarray(estimate(camera_matrix, distortion), float))
     # On the correlation matrix (the units differ by orders); rounding's tiny negative eigenvalues dropped.
@@ -312,23 +359,34 @@ def intrinsic_spread(estimate, camera_matrix, distortion, intrinsic_cov):
 # ---- what each step stores and prints -----------------------------------------------------------------
 def camera_section(cal: CameraCalibration) -> dict:
     names = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
-    return {"board": cal.board.to_dict(), "rms_reprojection_px": cal.rms_px, "per_image_px": cal.per_image_px,
-            "intrinsic_std": dict(zip(names, cal.intrinsic_std.tolist())),
-            "intrinsic_covariance": cal.intrinsic_cov.tolist(),
-            "coverage": dict(zip(("x", "y", "size", "skew"), cal.coverage)), "images_used": len(cal.views),
-            "images_skipped": cal.skipped, "images_left_out_px": cal.left_out, "warnings": cal.warnings}
+    return {
+        "board": cal.board.to_dict(),
+        "rms_reprojection_px": cal.rms_px,
+        "per_image_px": cal.per_image_px,
+        "intrinsic_std": dict(zip(names, cal.intrinsic_std.tolist())),
+        "intrinsic_covariance": cal.intrinsic_cov.tolist(),
+        "coverage": dict(zip(("x", "y", "size", "skew"), cal.coverage)),
+        "images_used": len(cal.views),
+        "images_skipped": cal.skipped,
+        "images_left_out_px": cal.left_out,
+        "warnings": cal.warnings,
+    }
 
 
 def camera_summary(cal: CameraCalibration) -> str:
     k, std = cal.camera_matrix, cal.intrinsic_std
     worst = max(cal.per_image_px.items(), key=lambda kv: kv[1])
-    return "\n".join([
-        f"camera: {len(cal.views)} image(s) used, {len(cal.skipped)} skipped; board {cal.board.describe()}",
-        f"  fx {k[0, 0]:.2f} +- {std[0]:.2f}  fy {k[1, 1]:.2f} +- {std[1]:.2f}  cx {k[0, 2]:.2f} +- {std[2]:.2f}  "
-        f"cy {k[1, 2]:.2f} +- {std[3]:.2f} px",
-        "  distortion k1 k2 p1 p2 k3: " + " ".join(f"{x:+.5f}" for x in cal.distortion),
-        f"  reprojection RMS {cal.rms_px:.3f} px (worst image {worst[0]}: {worst[1]:.3f} px)",
-        "  coverage x {:.0%} y {:.0%} size {:.0%} skew {:.0%}".format(*cal.coverage),
-        f"  calibrated region: rows {cal.region['rows'][0]:.0f}-{cal.region['rows'][1]:.0f}, columns "
-        f"{cal.region['columns'][0]:.0f}-{cal.region['columns'][1]:.0f} ({cal.region['image_fraction']:.0%} of the image)"]
-        + [f"  warning: {w}" for w in cal.warnings])
+    return "\n".join(
+        [
+            f"camera: {len(cal.views)} image(s) used, {len(cal.skipped)} skipped; board {cal.board.describe()}",
+            f"  fx {k[0, 0]:.2f} +- {std[0]:.2f}  fy {k[1, 1]:.2f} +- {std[1]:.2f}  cx {k[0, 2]:.2f} +- {std[2]:.2f}  "
+            f"cy {k[1, 2]:.2f} +- {std[3]:.2f} px",
+            "  distortion k1 k2 p1 p2 k3: " + " ".join(f"{x:+.5f}" for x in cal.distortion),
+            f"  reprojection RMS {cal.rms_px:.3f} px (worst image {worst[0]}: {worst[1]:.3f} px)",
+            "  coverage x {:.0%} y {:.0%} size {:.0%} skew {:.0%}".format(*cal.coverage),
+            f"  calibrated region: rows {cal.region['rows'][0]:.0f}-{cal.region['rows'][1]:.0f}, columns "
+            f"{cal.region['columns'][0]:.0f}-{cal.region['columns'][1]:.0f} ({cal.region['image_fraction']:.0%} of "
+            "the image)",
+        ]
+        + [f"  warning: {w}" for w in cal.warnings]
+    )

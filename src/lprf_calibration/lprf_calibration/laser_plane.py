@@ -4,6 +4,7 @@ black squares and the white margin, away from the albedo steps between them), ea
 noise; one plane through the points of all poses by RANSAC and then an iteratively reweighted total least
 squares; every rejected point is counted with its reason, and the fit's quality is judged against what the
 line's width and the board's size allow."""
+
 from __future__ import annotations
 
 import itertools
@@ -17,12 +18,12 @@ from lprf_tracker import TrackerConfig, detect
 from .board import Board, CalibrationError, sampled_poses, to_gray
 
 MIN_LASER_POINTS_PER_POSE = 20
-MIN_LINE_ANGLE_DEG = 2.0      # laser lines of all poses within this of parallel: the plane is not determined
+MIN_LINE_ANGLE_DEG = 2.0  # laser lines of all poses within this of parallel: the plane is not determined
 WARN_LINE_ANGLE_DEG = 10.0
-EDGE_CLEARANCE_SIGMAS = 3.0   # points this many line sigmas (on the board) from the outline (and, on the
-                              # plain difference, from any albedo step) are left out
-OUTLIER_SCALES = 5.0          # a point farther off the plane than this many robust scales is an outlier
-MAX_POSE_OUTLIER_FRACTION = 0.5   # a pose losing more of its points than this has a wrong board pose: left out
+EDGE_CLEARANCE_SIGMAS = 3.0  # points this many line sigmas (on the board) from the outline (and, on the
+# plain difference, from any albedo step) are left out
+OUTLIER_SCALES = 5.0  # a point farther off the plane than this many robust scales is an outlier
+MAX_POSE_OUTLIER_FRACTION = 0.5  # a pose losing more of its points than this has a wrong board pose: left out
 LEFT_OUT_FEW = "in a pose left out for too few points"
 LEFT_OUT_OFF_PLANE = "in a pose left out for most of its points off the plane"
 WARN_OUTLIER_FRACTION = 0.1
@@ -30,21 +31,21 @@ WARN_OUTLIER_FRACTION = 0.1
 # leaves a small fraction of it; residuals of the width itself mean the poses or the camera model are wrong.
 WARN_RMS_OF_LINE_SIGMA = 0.25
 REFUSE_RMS_OF_LINE_SIGMA = 1.0
-REFUSE_RMS_MM = 0.5           # and never a fit RMS of millimetres, whatever the line's width
-WARN_NORMAL_STD_DEG = 0.04    # the goal (0.1 deg) over 2.5: an error past the goal is then a 2.5-sigma event
-REFUSE_NORMAL_STD_DEG = 0.5   # five times the goal: no use to a scan
-MIN_SPREAD_OF_BOARD = 0.03    # the points' RMS spread across their main direction, of the board's shorter side
+REFUSE_RMS_MM = 0.5  # and never a fit RMS of millimetres, whatever the line's width
+WARN_NORMAL_STD_DEG = 0.04  # the goal (0.1 deg) over 2.5: an error past the goal is then a 2.5-sigma event
+REFUSE_NORMAL_STD_DEG = 0.5  # five times the goal: no use to a scan
+MIN_SPREAD_OF_BOARD = 0.03  # the points' RMS spread across their main direction, of the board's shorter side
 WARN_DISTANCE_STD_MM = 0.04  # likewise for the goal of 0.1 mm
-MIN_LINE_COVERAGE = 0.3       # a pose whose points span less of the board than this along the line
+MIN_LINE_COVERAGE = 0.3  # a pose whose points span less of the board than this along the line
 RANSAC_ITERATIONS = 300
-RANSAC_THRESHOLD_SIGMAS = 3.0   # line sigmas on the board: what the RANSAC start counts as on the plane
-EDGE_CLEARANCE_PX = 2.0       # normalised by the albedo: a square edge only disturbs where the lens blurs it
-MIN_AMBIENT_DN = 8.0         # the white squares in the laser-off frame: darker, the albedo is not divided out
+RANSAC_THRESHOLD_SIGMAS = 3.0  # line sigmas on the board: what the RANSAC start counts as on the plane
+EDGE_CLEARANCE_PX = 2.0  # normalised by the albedo: a square edge only disturbs where the lens blurs it
+MIN_AMBIENT_DN = 8.0  # the white squares in the laser-off frame: darker, the albedo is not divided out
 MAX_ALBEDO_GAIN = 20.0
-BAND_SIGMAS = 4.0             # the normalised image is searched this many line sigmas (and a few px) around
-BAND_MARGIN_PX = 3.0          # the line found on the plain difference
-MIN_POINTS_OWN_NOISE = 30      # a kind of surface with this many inliers gets its own shared noise
-DETECTION_SIGMAS = 6.0        # a line's peak must stand this many noise sigmas of the laser-on/off difference
+BAND_SIGMAS = 4.0  # the normalised image is searched this many line sigmas (and a few px) around
+BAND_MARGIN_PX = 3.0  # the line found on the plain difference
+MIN_POINTS_OWN_NOISE = 30  # a kind of surface with this many inliers gets its own shared noise
+DETECTION_SIGMAS = 6.0  # a line's peak must stand this many noise sigmas of the laser-on/off difference
 
 
 @dataclass
@@ -52,37 +53,37 @@ class PoseObservation:
     """The laser points of one board pose and what was left out of them."""
 
     name: str
-    points: np.ndarray        # camera frame, m
-    uv: np.ndarray            # image, px
-    std_px: np.ndarray        # each point's position standard deviation across the line, px
-    motion: np.ndarray        # how the 3D point moves per px across the line (m/px, camera frame)
-    surface: np.ndarray       # 'white', 'black' or 'margin' per point
-    line_sigma_mm: float      # the line's Gaussian sigma on the board
-    line_extent_mm: float     # how much of the line lies on the board (its longest chord through the points)
-    rejected: dict = field(default_factory=dict)   # reason -> count
-    note: str = ""            # why few points could be used, when the image says why (a dark board)
+    points: np.ndarray  # camera frame, m
+    uv: np.ndarray  # image, px
+    std_px: np.ndarray  # each point's position standard deviation across the line, px
+    motion: np.ndarray  # how the 3D point moves per px across the line (m/px, camera frame)
+    surface: np.ndarray  # 'white', 'black' or 'margin' per point
+    line_sigma_mm: float  # the line's Gaussian sigma on the board
+    line_extent_mm: float  # how much of the line lies on the board (its longest chord through the points)
+    rejected: dict = field(default_factory=dict)  # reason -> count
+    note: str = ""  # why few points could be used, when the image says why (a dark board)
 
 
 @dataclass
 class LaserPlaneCalibration:
     normal: np.ndarray
-    d: float                       # metres; n . X + d = 0 in the camera optical frame
-    fit_rms_mm: float              # weighted by each point's inverse variance, as the fit
+    d: float  # metres; n . X + d = 0 in the camera optical frame
+    fit_rms_mm: float  # weighted by each point's inverse variance, as the fit
     normal_std_deg: float
     distance_std_mm: float
-    points: np.ndarray             # the inlier laser points (camera frame, m)
+    points: np.ndarray  # the inlier laser points (camera frame, m)
     pose_of_point: np.ndarray
     views: list
-    pose_points: dict              # pose name -> inlier points
+    pose_points: dict  # pose name -> inlier points
     skipped: list
     warnings: list
     board: Board | None = None
-    point_std_mm: np.ndarray | None = None   # each inlier's standard deviation off the plane, mm
-    rejected: dict = field(default_factory=dict)   # reason -> count, over all poses
-    poses: list = field(default_factory=list)      # per pose: name, points, inliers, rms, mean residual
+    point_std_mm: np.ndarray | None = None  # each inlier's standard deviation off the plane, mm
+    rejected: dict = field(default_factory=dict)  # reason -> count, over all poses
+    poses: list = field(default_factory=list)  # per pose: name, points, inliers, rms, mean residual
     line_sigma_mm: float = 0.0
     jackknife: dict = field(default_factory=dict)  # the spreads behind the uncertainty: poses left out in turn,
-                                                  # from_board_poses, from_camera_model
+    # from_board_poses, from_camera_model
 
     @property
     def residuals_mm(self) -> np.ndarray:
@@ -99,8 +100,9 @@ def line_scan_direction(image, laser_off) -> str:
     return "rows" if spread[0, 0] >= spread[1, 1] else "columns"
 
 
-def observe_pose(view, board: Board, camera_matrix, distortion,
-                 tracker: TrackerConfig | None = None) -> PoseObservation:
+def observe_pose(
+    view, board: Board, camera_matrix, distortion, tracker: TrackerConfig | None = None
+) -> PoseObservation:
     """The laser line on one board pose as 3D points on the board's plane (eq. 3.4), kept where they lie on
     the board (inside its outline, the margin included) and away from every albedo step (square edges, the
     squares' border with the margin, the board's outline): a step inside the profile moves its centre."""
@@ -116,9 +118,11 @@ def observe_pose(view, board: Board, camera_matrix, distortion,
     band = line_band(line) if normalised is not None else None
     note = ""
     if normalised is None and view.laser_off is not None and on_board.any():
-        note = (f"its white squares are {white_level(view, on_board, config.channel):.0f} DN in the laser-off frame, under "
-                f"the {MIN_AMBIENT_DN:g} DN the board's albedo can be divided out at, so the points near the squares' "
-                "edges and most of those on the black squares are lost: light the board more, or expose longer")
+        note = (
+            f"its white squares are {white_level(view, on_board, config.channel):.0f} DN in the laser-off frame, under "
+            f"the {MIN_AMBIENT_DN:g} DN the board's albedo can be divided out at, so the points near the squares' "
+            "edges and most of those on the black squares are lost: light the board more, or expose longer"
+        )
     std_scale = None
     if band is not None:
         # Then the albedo-normalised image, searched only in a band around that line: lifted by the gain,
@@ -137,8 +141,13 @@ def observe_pose(view, board: Board, camera_matrix, distortion,
     std_px = line.position_std
     if std_scale is not None and len(uv):
         # The normalised image's noise grows with the gain that lifted the dark squares.
-        std_px = std_px * std_scale[np.clip(np.round(line.v).astype(int), 0, std_scale.shape[0] - 1),
-                                    np.clip(np.round(line.u).astype(int), 0, std_scale.shape[1] - 1)]
+        std_px = (
+            std_px
+            * std_scale[
+                np.clip(np.round(line.v).astype(int), 0, std_scale.shape[0] - 1),
+                np.clip(np.round(line.u).astype(int), 0, std_scale.shape[1] - 1),
+            ]
+        )
     n, d = geo.board_plane(view.rotation, view.translation)
     across = np.array([1.0, 0.0] if view.laser_scan == "rows" else [0.0, 1.0])
     points = geo.intersect_rays_with_plane(geo.rays(uv, camera_matrix, distortion), n, d)
@@ -156,8 +165,13 @@ def observe_pose(view, board: Board, camera_matrix, distortion,
     x, y = board_xy.T
     finite = np.all(np.isfinite(board_xy), axis=1)
     lo_x, hi_x, lo_y, hi_y = -s - m, ic * s + m, -s - m, ir * s + m
-    on_board = finite & (x > lo_x + outline_clearance) & (x < hi_x - outline_clearance) \
-        & (y > lo_y + outline_clearance) & (y < hi_y - outline_clearance)
+    on_board = (
+        finite
+        & (x > lo_x + outline_clearance)
+        & (x < hi_x - outline_clearance)
+        & (y > lo_y + outline_clearance)
+        & (y < hi_y - outline_clearance)
+    )
     in_squares_x = (x > -s - clearance) & (x < ic * s + clearance)
     in_squares_y = (y > -s - clearance) & (y < ir * s + clearance)
     # Distance to the nearest grid line of the squares (the outer ones border the margin) where it is a step.
@@ -173,8 +187,18 @@ def observe_pose(view, board: Board, camera_matrix, distortion,
     surface = np.where(~inside_squares, "margin", np.where(black, "black", "white"))
     kept = points[keep]
     extent = float(np.max(np.linalg.norm(kept - kept[0], axis=1)) * 1000.0) if len(kept) else 0.0
-    return PoseObservation(view.name, kept, uv[keep], std_px[keep], (moved - points)[keep], surface[keep],
-                           line_sigma_mm, extent, {k: v for k, v in rejected.items() if v}, note)
+    return PoseObservation(
+        view.name,
+        kept,
+        uv[keep],
+        std_px[keep],
+        (moved - points)[keep],
+        surface[keep],
+        line_sigma_mm,
+        extent,
+        {k: v for k, v in rejected.items() if v},
+        note,
+    )
 
 
 def line_band(line) -> np.ndarray | None:
@@ -192,7 +216,7 @@ def line_band(line) -> np.ndarray | None:
         scale = max(1.4826 * float(np.median(np.abs(off[keep]))), 0.5)
         keep = np.abs(off) < 4 * scale
     half = BAND_SIGMAS * float(np.median(found.width[keep])) + BAND_MARGIN_PX + 4 * scale
-    rows, cols = (line.shape if line.scan == "rows" else line.shape[::-1])
+    rows, cols = line.shape if line.scan == "rows" else line.shape[::-1]
     centre = np.polyval(coefficients, np.arange(rows))
     lo, hi = np.floor(along[keep].min()), np.ceil(along[keep].max())
     reach = np.arange(rows)
@@ -204,13 +228,19 @@ def board_mask(view, board: Board, camera_matrix, distortion) -> np.ndarray:
     """The image pixels the board covers (its outline with the margin, or the squares' outline without
     one), from its pose."""
     import cv2
+
     s, m = board.square_mm / 1000.0, board.margin_mm / 1000.0
     ic, ir = board.inner
-    t = np.linspace(0.0, 1.0, 16)[:, None]   # outline sampled along each side: distortion bends the edges
+    t = np.linspace(0.0, 1.0, 16)[:, None]  # outline sampled along each side: distortion bends the edges
     corners = np.array([[-s - m, -s - m], [ic * s + m, -s - m], [ic * s + m, ir * s + m], [-s - m, ir * s + m]])
     outline = np.vstack([a + t * (b - a) for a, b in zip(corners, np.roll(corners, -1, axis=0))])
-    uv = cv2.projectPoints(np.column_stack([outline, np.zeros(len(outline))]), cv2.Rodrigues(view.rotation)[0],
-                           view.translation, camera_matrix, distortion)[0].reshape(-1, 2)
+    uv = cv2.projectPoints(
+        np.column_stack([outline, np.zeros(len(outline))]),
+        cv2.Rodrigues(view.rotation)[0],
+        view.translation,
+        camera_matrix,
+        distortion,
+    )[0].reshape(-1, 2)
     shape = view.image.shape[:2]
     mask = np.zeros(shape, np.uint8)
     cv2.fillPoly(mask, [np.round(uv).astype(np.int32)], 1)
@@ -224,6 +254,7 @@ def albedo_normalised(view, mask, channel="auto", saturation=255):
     MAX_ALBEDO_GAIN). Returns (uint8 image, gain per pixel), or None without a laser-off frame or when the
     ambient light leaves the white squares too dark to divide by."""
     from lprf_tracker.core import to_intensity
+
     if view.laser_off is None:
         return None
     if not mask.any():
@@ -244,6 +275,7 @@ def albedo_normalised(view, mask, channel="auto", saturation=255):
 def white_level(view, mask, channel="auto") -> float:
     """The board's white level (DN) in the laser-off frame: the 90th percentile over the board."""
     from lprf_tracker.core import to_intensity
+
     return float(np.percentile(to_intensity(view.laser_off, channel)[mask], 90))
 
 
@@ -251,6 +283,7 @@ def difference_noise(view) -> float:
     """The noise sigma (DN) of the laser-on minus laser-off image over the board, where the ambient light's
     shot noise of both frames adds up (the line itself, a few per cent of the pixels, does not move the MAD)."""
     import cv2
+
     diff = to_gray(view.image).astype(np.int16) - to_gray(view.laser_off).astype(np.int16)
     mask = np.zeros(diff.shape, np.uint8)
     cv2.fillConvexPoly(mask, cv2.convexHull(view.corners.astype(np.int32)), 1)
@@ -264,6 +297,7 @@ def first_square_is_white(view, board, camera_matrix, distortion) -> bool:
     import cv2
 
     from .board import sample_gray
+
     sq = board.square_mm / 1000.0
     centres = np.array([[0.5 * sq, 0.5 * sq, 0.0], [1.5 * sq, 0.5 * sq, 0.0]])
     uv = cv2.projectPoints(centres, cv2.Rodrigues(view.rotation)[0], view.translation, camera_matrix, distortion)[0]
@@ -309,11 +343,12 @@ def robust_plane(points, pose_of_point, std_px, motion, line_sigma_m, rng, surfa
         residual = points @ n + d
         sigma = np.hypot(point_sigma, shared_sigma(residual, point_sigma, surface, inliers))
         u = residual / (OUTLIER_SCALES * sigma)
-        tukey = np.where(np.abs(u) < 1, (1 - u ** 2) ** 2, 0.0)
+        tukey = np.where(np.abs(u) < 1, (1 - u**2) ** 2, 0.0)
         new_inliers = tukey > 0
-        n_new, d_new = geo.fit_plane_weighted(points[new_inliers], (tukey / sigma ** 2)[new_inliers])
-        converged = (geo.angle_between_deg(n_new, n) < 1e-7 and abs(d_new - d) < 1e-9
-                     and np.array_equal(new_inliers, inliers))
+        n_new, d_new = geo.fit_plane_weighted(points[new_inliers], (tukey / sigma**2)[new_inliers])
+        converged = (
+            geo.angle_between_deg(n_new, n) < 1e-7 and abs(d_new - d) < 1e-9 and np.array_equal(new_inliers, inliers)
+        )
         n, d, inliers = n_new, d_new, new_inliers
         point_sigma = plane_std_mm(n, std_px, motion) / 1000.0
         if converged:
@@ -349,7 +384,7 @@ def common_sigma(residual, point_sigma) -> float:
     lo, hi = 0.0, float(np.max(np.abs(residual))) + 1e-12
     for _ in range(60):
         mid = 0.5 * (lo + hi)
-        if np.median(residual ** 2 / (point_sigma ** 2 + mid ** 2)) > target:
+        if np.median(residual**2 / (point_sigma**2 + mid**2)) > target:
             lo = mid
         else:
             hi = mid
@@ -366,20 +401,24 @@ def plane_uncertainty(points, weights, normal, d, sigma2_unit) -> tuple:
     return float(np.sqrt(cov[0, 0] + cov[1, 1])), float(np.sqrt(cov[2, 2]))
 
 
-def calibrate_laser_plane(viewset, camera_matrix, distortion, tracker: TrackerConfig | None = None,
-                          seed: int = 0, intrinsic_cov=None) -> LaserPlaneCalibration:
+def calibrate_laser_plane(
+    viewset, camera_matrix, distortion, tracker: TrackerConfig | None = None, seed: int = 0, intrinsic_cov=None
+) -> LaserPlaneCalibration:
     """Thesis Sec. 3.4 made robust: the board's pose by PnP, the line's points on the board (observe_pose),
     one robust weighted plane through all poses' points (robust_plane), its uncertainty (the largest of the
     formal one, the spread when each pose is left out in turn and the spread when every board pose moves by
     its own uncertainty, combined with what the camera model's uncertainty `intrinsic_cov` moves it by), and
     the checks that refuse or warn when the fit is out of line with the line's width and the board's size."""
     from .board_views import detect_boards, solve_pose
+
     if viewset.board.charuco:
-        raise CalibrationError(f"{viewset.folder}: the laser step needs a plain chessboard (pattern: chessboard); "
-                               "ChArUco markers in the white squares break up the laser line's profile")
+        raise CalibrationError(
+            f"{viewset.folder}: the laser step needs a plain chessboard (pattern: chessboard); "
+            "ChArUco markers in the white squares break up the laser line's profile"
+        )
     warnings = []
     views = detect_boards(viewset, warnings)
-    left_out = []   # why each pose was left out, for a refusal
+    left_out = []  # why each pose was left out, for a refusal
     observations, used = [], []
     rejected = {}
     for view in views:
@@ -388,11 +427,14 @@ def calibrate_laser_plane(viewset, camera_matrix, distortion, tracker: TrackerCo
         for reason, count in obs.rejected.items():
             rejected[reason] = rejected.get(reason, 0) + count
         if len(obs.points) < MIN_LASER_POINTS_PER_POSE:
-            reasons = ", ".join(f"{count} {reason}" for reason, count in
-                                sorted(obs.rejected.items(), key=lambda item: -item[1])[:2])
-            left_out.append(f"{view.name}: only {len(obs.points)} laser point(s) on the board away from its edges "
-                            f"({reasons or 'no line found'}); pose left out: "
-                            + (obs.note or "is the laser line on the board, and the laser on in this image?"))
+            reasons = ", ".join(
+                f"{count} {reason}" for reason, count in sorted(obs.rejected.items(), key=lambda item: -item[1])[:2]
+            )
+            left_out.append(
+                f"{view.name}: only {len(obs.points)} laser point(s) on the board away from its edges "
+                f"({reasons or 'no line found'}); pose left out: "
+                + (obs.note or "is the laser line on the board, and the laser on in this image?")
+            )
             warnings.append(left_out[-1])
             if len(obs.points):
                 rejected[LEFT_OUT_FEW] = rejected.get(LEFT_OUT_FEW, 0) + len(obs.points)
@@ -417,9 +459,11 @@ def calibrate_laser_plane(viewset, camera_matrix, distortion, tracker: TrackerCo
         worst = int(np.argmax(lost))
         if lost[worst] <= MAX_POSE_OUTLIER_FRACTION:
             break
-        left_out.append(f"{observations[worst].name}: {lost[worst]:.0%} of its laser points lie off the plane the other "
-                        "poses agree on; pose left out (its board pose is wrong: blur, a reflection, or the board moved "
-                        "between the laser-off and laser-on frames)")
+        left_out.append(
+            f"{observations[worst].name}: {lost[worst]:.0%} of its laser points lie off the plane the other "
+            "poses agree on; pose left out (its board pose is wrong: blur, a reflection, or the board moved "
+            "between the laser-off and laser-on frames)"
+        )
         warnings.append(left_out[-1])
         rejected[LEFT_OUT_OFF_PLANE] = rejected.get(LEFT_OUT_OFF_PLANE, 0) + len(observations[worst].points)
         del observations[worst], used[worst]
@@ -433,11 +477,12 @@ def calibrate_laser_plane(viewset, camera_matrix, distortion, tracker: TrackerCo
     pts, kept_poses = points[inliers], pose_of_point[inliers]
     residual = pts @ n + d
     own_mm = plane_std_mm(n, std_px[inliers], motion[inliers])
-    sigma_mm = np.hypot(own_mm, shared_sigma(residual, own_mm / 1000.0, surface[inliers], np.ones(len(pts), bool))
-                        * 1000.0)
+    sigma_mm = np.hypot(
+        own_mm, shared_sigma(residual, own_mm / 1000.0, surface[inliers], np.ones(len(pts), bool)) * 1000.0
+    )
     weights = 1.0 / (sigma_mm / 1000.0) ** 2
     dof = max(len(pts) - 3, 1)
-    sigma2_unit = float(np.sum(weights * residual ** 2) / dof)
+    sigma2_unit = float(np.sum(weights * residual**2) / dof)
     normal_std, distance_std = plane_uncertainty(pts, weights, n, d, sigma2_unit)
     jackknife = _leave_one_pose_out(pts, kept_poses, weights, n, d)
     poses_spread = _board_pose_spread(used, viewset.board, camera_matrix, distortion, weights, n, d, rng)
@@ -451,20 +496,46 @@ def calibrate_laser_plane(viewset, camera_matrix, distortion, tracker: TrackerCo
         jackknife["from_camera_model"] = {"normal_deg": float(model[0]), "distance_mm": float(model[1])}
         normal_std_deg, distance_std_mm = np.hypot(normal_std_deg, model[0]), np.hypot(distance_std_mm, model[1])
     # Weighted: the faint line on the black squares is noisier, and counts for less, as in the fit.
-    fit_rms_mm = float(np.sqrt(np.sum(weights * residual ** 2) / np.sum(weights)) * 1000.0)
+    fit_rms_mm = float(np.sqrt(np.sum(weights * residual**2) / np.sum(weights)) * 1000.0)
     line_sigma_mm = float(np.median([o.line_sigma_mm for o in observations]))
     poses = []
     for k, obs in enumerate(observations):
         r = residual[kept_poses == k] * 1000.0
         surfaces = obs.surface[inliers[pose_of_point == k]]
-        poses.append({"name": obs.name, "points": int(len(obs.points)), "inliers": int(len(r)),
-                      "rms_mm": float(np.sqrt(np.mean(r ** 2))), "mean_mm": float(np.mean(r)),
-                      "line_extent_mm": obs.line_extent_mm, "rejected": obs.rejected,
-                      "surfaces": {s: int(np.sum(surfaces == s)) for s in ("white", "black", "margin") if np.any(surfaces == s)}})
+        poses.append(
+            {
+                "name": obs.name,
+                "points": int(len(obs.points)),
+                "inliers": int(len(r)),
+                "rms_mm": float(np.sqrt(np.mean(r**2))),
+                "mean_mm": float(np.mean(r)),
+                "line_extent_mm": obs.line_extent_mm,
+                "rejected": obs.rejected,
+                "surfaces": {
+                    s: int(np.sum(surfaces == s)) for s in ("white", "black", "margin") if np.any(surfaces == s)
+                },
+            }
+        )
     pose_points = {obs.name: pts[kept_poses == k] for k, obs in enumerate(observations)}
-    result = LaserPlaneCalibration(n, float(d), fit_rms_mm, float(normal_std_deg), float(distance_std_mm), pts, kept_poses,
-                                   used, pose_points, list(viewset.skipped), warnings, viewset.board, sigma_mm, rejected,
-                                   poses, line_sigma_mm, jackknife)
+    result = LaserPlaneCalibration(
+        n,
+        float(d),
+        fit_rms_mm,
+        float(normal_std_deg),
+        float(distance_std_mm),
+        pts,
+        kept_poses,
+        used,
+        pose_points,
+        list(viewset.skipped),
+        warnings,
+        viewset.board,
+        sigma_mm,
+        rejected,
+        poses,
+        line_sigma_mm,
+        jackknife,
+    )
     try:
         _check_plane(result, viewset, outliers, len(points))
     except CalibrationError as exc:
@@ -480,9 +551,11 @@ def _require_poses(used, viewset, not_found, left_out):
     if len(used) < 2:
         why = list(not_found) + left_out[::-1][:3]
         more = f"; and {len(left_out) - 3} pose(s) more" if len(left_out) > 3 else ""
-        raise CalibrationError(f"{len(used)} usable laser pose(s) in {viewset.folder}; the laser plane needs at least 2 "
-                               "(better 3-5) board poses with the laser line across the board, tilted differently"
-                               + (f". Why: {'; '.join(why)}{more}" if why else ""))
+        raise CalibrationError(
+            f"{len(used)} usable laser pose(s) in {viewset.folder}; the laser plane needs at least 2 "
+            "(better 3-5) board poses with the laser line across the board, tilted differently"
+            + (f". Why: {'; '.join(why)}{more}" if why else "")
+        )
 
 
 def _plane_intrinsic_spread(views, board, n, d, weights, camera_matrix, distortion, intrinsic_cov):
@@ -490,6 +563,7 @@ def _plane_intrinsic_spread(views, board, n, d, weights, camera_matrix, distorti
     points, board poses solved again and the plane fitted again for each move of intrinsic_spread."""
     from .board_views import View, solve_pose
     from .camera_step import intrinsic_spread
+
     e1, e2 = geo.perpendicular_basis(n)
 
     def estimate(k, dist):
@@ -501,6 +575,7 @@ def _plane_intrinsic_spread(views, board, n, d, weights, camera_matrix, distorti
             points.append(geo.intersect_rays_with_plane(geo.rays(v.laser_uv, k, dist), bn, bd))
         tilt1, tilt2, shift = _plane_moved(np.vstack(points), weights, n, d, (e1, e2))
         return [np.degrees(tilt1), np.degrees(tilt2), shift * 1000.0]
+
     spread = intrinsic_spread(estimate, camera_matrix, distortion, intrinsic_cov)
     return None if spread is None else (float(np.hypot(spread[0], spread[1])), float(spread[2]))
 
@@ -523,13 +598,19 @@ def _board_pose_spread(views, board, camera_matrix, distortion, weights, n, d, r
     e1, e2 = geo.perpendicular_basis(n)
     tilts, shifts = [], []
     for poses in sampled_poses(views, board, camera_matrix, distortion, rng):
-        points = np.vstack([geo.intersect_rays_with_plane(r, *geo.board_plane(rotation, translation))
-                            for r, (rotation, translation) in zip(rays, poses)])
+        points = np.vstack(
+            [
+                geo.intersect_rays_with_plane(r, *geo.board_plane(rotation, translation))
+                for r, (rotation, translation) in zip(rays, poses)
+            ]
+        )
         *tilt, shift = _plane_moved(points, weights, n, d, (e1, e2))
         tilts.append(tilt)
         shifts.append(shift)
-    return {"normal_deg": float(np.degrees(np.sqrt(np.sum(np.var(tilts, axis=0))))),
-            "distance_mm": float(np.std(shifts) * 1000.0)}
+    return {
+        "normal_deg": float(np.degrees(np.sqrt(np.sum(np.var(tilts, axis=0))))),
+        "distance_mm": float(np.std(shifts) * 1000.0),
+    }
 
 
 def _leave_one_pose_out(points, pose_of_point, weights, n, d) -> dict:
@@ -550,8 +631,12 @@ def _leave_one_pose_out(points, pose_of_point, weights, n, d) -> dict:
     normal = np.sqrt(factor * np.sum((tilts - tilts.mean(0)) ** 2))
     distance = np.sqrt(factor * np.sum((shifts - shifts.mean()) ** 2))
     moved = np.hypot(tilts[:, 0], tilts[:, 1])
-    return {"normal_deg": float(np.degrees(normal)), "distance_mm": float(distance * 1000.0),
-            "most_influential_pose": int(poses[int(np.argmax(moved))]), "its_tilt_deg": float(np.degrees(moved.max()))}
+    return {
+        "normal_deg": float(np.degrees(normal)),
+        "distance_mm": float(distance * 1000.0),
+        "most_influential_pose": int(poses[int(np.argmax(moved))]),
+        "its_tilt_deg": float(np.degrees(moved.max())),
+    }
 
 
 def _undetermined_advice(cal: LaserPlaneCalibration) -> str:
@@ -559,12 +644,16 @@ def _undetermined_advice(cal: LaserPlaneCalibration) -> str:
     moves the plane by more than the limit, the laser poses when what they leave is over it (both may be),
     and otherwise the larger of the two."""
     model_deg = cal.jackknife.get("from_camera_model", {}).get("normal_deg", 0.0)
-    poses_deg = float(np.sqrt(max(cal.normal_std_deg ** 2 - model_deg ** 2, 0.0)))
-    camera = (f"the camera model's uncertainty alone moves it by {model_deg:.2f} deg: calibrate the camera better "
-              "first (more views, the board tilted 20-40 deg in different directions and reaching the image "
-              "corners), then re-run this step")
-    poses = (f"the laser poses leave {poses_deg:.2f} deg: take 4 or more poses with the line across the whole board, "
-             "tilted 20-40 deg apart, and a board that fills more of the image")
+    poses_deg = float(np.sqrt(max(cal.normal_std_deg**2 - model_deg**2, 0.0)))
+    camera = (
+        f"the camera model's uncertainty alone moves it by {model_deg:.2f} deg: calibrate the camera better "
+        "first (more views, the board tilted 20-40 deg in different directions and reaching the image "
+        "corners), then re-run this step"
+    )
+    poses = (
+        f"the laser poses leave {poses_deg:.2f} deg: take 4 or more poses with the line across the whole board, "
+        "tilted 20-40 deg apart, and a board that fills more of the image"
+    )
     over = [text for part, text in ((model_deg, camera), (poses_deg, poses)) if part > REFUSE_NORMAL_STD_DEG]
     return "; and ".join(over) if over else (camera if model_deg > poses_deg else poses)
 
@@ -587,14 +676,20 @@ def _residual_split(cal: LaserPlaneCalibration) -> tuple:
 
 def _misfit_cause(cal: LaserPlaneCalibration) -> str:
     scatter_mm, trend_mm = _residual_split(cal)
-    split = (f"the points scatter {scatter_mm:.3f} mm RMS about each pose's own line, and the poses' lines lie "
-             f"{trend_mm:.3f} mm RMS off one plane (unweighted): ")
+    split = (
+        f"the points scatter {scatter_mm:.3f} mm RMS about each pose's own line, and the poses' lines lie "
+        f"{trend_mm:.3f} mm RMS off one plane (unweighted): "
+    )
     if scatter_mm >= trend_mm:
-        return split + ("the line's centre is found poorly (a faint, wide or speckled line, saturation, or "
-                        "reflections); raise the laser's power or the exposure if the line is faint, lower them if it "
-                        "saturates, focus the laser to a thinner line, or bring the camera closer")
-    return split + ("the board poses or the camera model are wrong; re-run the camera step, and check that the board "
-                    "did not move between the laser-off and laser-on frames")
+        return split + (
+            "the line's centre is found poorly (a faint, wide or speckled line, saturation, or "
+            "reflections); raise the laser's power or the exposure if the line is faint, lower them if it "
+            "saturates, focus the laser to a thinner line, or bring the camera closer"
+        )
+    return split + (
+        "the board poses or the camera model are wrong; re-run the camera step, and check that the board "
+        "did not move between the laser-off and laser-on frames"
+    )
 
 
 def _check_plane(cal: LaserPlaneCalibration, viewset, outliers, total):
@@ -603,69 +698,108 @@ def _check_plane(cal: LaserPlaneCalibration, viewset, outliers, total):
     line_dirs = [np.linalg.svd(p - p.mean(axis=0), full_matrices=False)[2][0] for p in cal.pose_points.values()]
     max_angle = max(geo.angle_between_deg(a, b) for a, b in itertools.combinations(line_dirs, 2))
     if max_angle < MIN_LINE_ANGLE_DEG:
-        raise CalibrationError(f"the laser lines of the {len(line_dirs)} poses are within {max_angle:.2f} deg of parallel "
-                               "in 3D: they do not fix the plane's orientation; tilt the board differently between poses "
-                               f"(lines at least {MIN_LINE_ANGLE_DEG:g} deg apart, better 20+)")
+        raise CalibrationError(
+            f"the laser lines of the {len(line_dirs)} poses are within {max_angle:.2f} deg of parallel "
+            "in 3D: they do not fix the plane's orientation; tilt the board differently between poses "
+            f"(lines at least {MIN_LINE_ANGLE_DEG:g} deg apart, better 20+)"
+        )
     centred = cal.points - cal.points.mean(axis=0)
     s = np.linalg.svd(centred, full_matrices=False)[1]
     spread_mm = s[1] / np.sqrt(len(cal.points)) * 1000.0
     board_mm = min(viewset.board.cols, viewset.board.rows) * viewset.board.square_mm
     if spread_mm < MIN_SPREAD_OF_BOARD * board_mm:
-        raise CalibrationError(f"the laser points are nearly collinear (spread {spread_mm:.2f} mm across their line, "
-                               f"against a board of {board_mm:.0f} mm): move or tilt the board so the lines of the poses "
-                               "lie apart")
+        raise CalibrationError(
+            f"the laser points are nearly collinear (spread {spread_mm:.2f} mm across their line, "
+            f"against a board of {board_mm:.0f} mm): move or tilt the board so the lines of the poses "
+            "lie apart"
+        )
     limit = min(REFUSE_RMS_OF_LINE_SIGMA * cal.line_sigma_mm, REFUSE_RMS_MM)
     if cal.fit_rms_mm > limit:
-        raise CalibrationError(f"the laser plane fit leaves {cal.fit_rms_mm:.3f} mm RMS, against a line {cal.line_sigma_mm:.3f} "
-                               f"mm wide (sigma) on the board (limit {limit:.3f} mm): {_misfit_cause(cal)}")
+        raise CalibrationError(
+            f"the laser plane fit leaves {cal.fit_rms_mm:.3f} mm RMS, against a line {cal.line_sigma_mm:.3f} "
+            f"mm wide (sigma) on the board (limit {limit:.3f} mm): {_misfit_cause(cal)}"
+        )
     warnings = cal.warnings
     if cal.fit_rms_mm > WARN_RMS_OF_LINE_SIGMA * cal.line_sigma_mm:
-        warnings.append(f"the laser plane fit RMS {cal.fit_rms_mm:.4f} mm is {cal.fit_rms_mm / cal.line_sigma_mm:.0%} of the "
-                        "line's sigma on the board; sub-pixel tracking leaves under "
-                        f"{WARN_RMS_OF_LINE_SIGMA:.0%}: check focus, the camera model and the board's flatness")
+        warnings.append(
+            f"the laser plane fit RMS {cal.fit_rms_mm:.4f} mm is {cal.fit_rms_mm / cal.line_sigma_mm:.0%} of the "
+            "line's sigma on the board; sub-pixel tracking leaves under "
+            f"{WARN_RMS_OF_LINE_SIGMA:.0%}: check focus, the camera model and the board's flatness"
+        )
     if total and outliers > WARN_OUTLIER_FRACTION * total:
-        warnings.append(f"{outliers} of {total} laser points ({outliers / total:.0%}) lie off the plane and were left out: "
-                        "reflections or a second line in the images")
+        warnings.append(
+            f"{outliers} of {total} laser points ({outliers / total:.0%}) lie off the plane and were left out: "
+            "reflections or a second line in the images"
+        )
     if max_angle < WARN_LINE_ANGLE_DEG:
-        warnings.append(f"the laser lines of the poses are within {max_angle:.1f} deg of parallel; tilt the board more "
-                        "between poses for a well-determined plane")
+        warnings.append(
+            f"the laser lines of the poses are within {max_angle:.1f} deg of parallel; tilt the board more "
+            "between poses for a well-determined plane"
+        )
     if cal.normal_std_deg > REFUSE_NORMAL_STD_DEG:
-        raise CalibrationError(f"the laser plane is undetermined: its normal is uncertain by {cal.normal_std_deg:.2f} deg "
-                               f"(limit {REFUSE_NORMAL_STD_DEG:g}) over {len(cal.pose_points)} pose(s) and {len(cal.points)} "
-                               f"points; {_undetermined_advice(cal)}")
+        raise CalibrationError(
+            f"the laser plane is undetermined: its normal is uncertain by {cal.normal_std_deg:.2f} deg "
+            f"(limit {REFUSE_NORMAL_STD_DEG:g}) over {len(cal.pose_points)} pose(s) and {len(cal.points)} "
+            f"points; {_undetermined_advice(cal)}"
+        )
     if cal.normal_std_deg > WARN_NORMAL_STD_DEG or cal.distance_std_mm > WARN_DISTANCE_STD_MM:
         jk = cal.jackknife
-        culprit = (f"; leaving out {cal.poses[jk['most_influential_pose']]['name']} tilts it by {jk['its_tilt_deg']:.3f} deg"
-                   if "most_influential_pose" in jk else "")
-        warnings.append(f"the laser plane is uncertain: normal +- {cal.normal_std_deg:.3f} deg, distance +- "
-                        f"{cal.distance_std_mm:.3f} mm (limits {WARN_NORMAL_STD_DEG:g} deg, {WARN_DISTANCE_STD_MM:g} mm)"
-                        f"{culprit}; add poses, tilted further apart, with the line across more of the board")
+        culprit = (
+            f"; leaving out {cal.poses[jk['most_influential_pose']]['name']} tilts it by {jk['its_tilt_deg']:.3f} deg"
+            if "most_influential_pose" in jk
+            else ""
+        )
+        warnings.append(
+            f"the laser plane is uncertain: normal +- {cal.normal_std_deg:.3f} deg, distance +- "
+            f"{cal.distance_std_mm:.3f} mm (limits {WARN_NORMAL_STD_DEG:g} deg, {WARN_DISTANCE_STD_MM:g} mm)"
+            f"{culprit}; add poses, tilted further apart, with the line across more of the board"
+        )
     if len(cal.pose_points) < 3:
-        warnings.append(f"only {len(cal.pose_points)} laser poses: a wrong pose cannot be told from the others; take 4 or more")
-    short = [p["name"] for p in cal.poses
-             if p["line_extent_mm"] < MIN_LINE_COVERAGE * np.hypot(viewset.board.cols, viewset.board.rows) * viewset.board.square_mm]
+        warnings.append(
+            f"only {len(cal.pose_points)} laser poses: a wrong pose cannot be told from the others; take 4 or more"
+        )
+    short = [
+        p["name"]
+        for p in cal.poses
+        if p["line_extent_mm"]
+        < MIN_LINE_COVERAGE * np.hypot(viewset.board.cols, viewset.board.rows) * viewset.board.square_mm
+    ]
     if short:
-        warnings.append(f"the laser line covers little of the board in {', '.join(short)}: centre the board on the line")
+        warnings.append(
+            f"the laser line covers little of the board in {', '.join(short)}: centre the board on the line"
+        )
 
 
 def laser_section(cal: LaserPlaneCalibration) -> dict:
-    return {"normal": cal.normal.tolist(), "d_m": cal.d, "fit_rms_mm": cal.fit_rms_mm,
-            "normal_std_deg": cal.normal_std_deg, "distance_std_mm": cal.distance_std_mm,
-            "line_sigma_mm": cal.line_sigma_mm, "poses": {p["name"]: p for p in cal.poses},
-            "rejected_points": cal.rejected, "images_skipped": cal.skipped, "warnings": cal.warnings,
-            "uncertainty_sources": cal.jackknife}
+    return {
+        "normal": cal.normal.tolist(),
+        "d_m": cal.d,
+        "fit_rms_mm": cal.fit_rms_mm,
+        "normal_std_deg": cal.normal_std_deg,
+        "distance_std_mm": cal.distance_std_mm,
+        "line_sigma_mm": cal.line_sigma_mm,
+        "poses": {p["name"]: p for p in cal.poses},
+        "rejected_points": cal.rejected,
+        "images_skipped": cal.skipped,
+        "warnings": cal.warnings,
+        "uncertainty_sources": cal.jackknife,
+    }
 
 
 def laser_summary(cal: LaserPlaneCalibration) -> str:
     n = cal.normal
-    lines = [f"laser plane: {len(cal.pose_points)} pose(s), {len(cal.points)} points",
-             f"  normal ({n[0]:+.6f}, {n[1]:+.6f}, {n[2]:+.6f}) +- {cal.normal_std_deg:.4f} deg, distance to the camera "
-             f"{abs(cal.d) * 1000:.3f} +- {cal.distance_std_mm:.3f} mm",
-             f"  fit RMS {cal.fit_rms_mm:.4f} mm (the line's sigma on the board: {cal.line_sigma_mm:.3f} mm)"]
+    lines = [
+        f"laser plane: {len(cal.pose_points)} pose(s), {len(cal.points)} points",
+        f"  normal ({n[0]:+.6f}, {n[1]:+.6f}, {n[2]:+.6f}) +- {cal.normal_std_deg:.4f} deg, distance to the camera "
+        f"{abs(cal.d) * 1000:.3f} +- {cal.distance_std_mm:.3f} mm",
+        f"  fit RMS {cal.fit_rms_mm:.4f} mm (the line's sigma on the board: {cal.line_sigma_mm:.3f} mm)",
+    ]
     for p in cal.poses:
         surfaces = ", ".join(f"{v} {k}" for k, v in p["surfaces"].items())
-        lines.append(f"  {p['name']}: {p['inliers']} of {p['points']} points ({surfaces}), RMS {p['rms_mm']:.4f} mm, "
-                     f"mean {p['mean_mm']:+.4f} mm")
+        lines.append(
+            f"  {p['name']}: {p['inliers']} of {p['points']} points ({surfaces}), RMS {p['rms_mm']:.4f} mm, "
+            f"mean {p['mean_mm']:+.4f} mm"
+        )
     if cal.rejected:
         lines.append("  left out: " + "; ".join(f"{v} {k}" for k, v in cal.rejected.items()))
     return "\n".join(lines + [f"  warning: {w}" for w in cal.warnings])

@@ -11,6 +11,7 @@ by its set_camera_info service.
 Frames also come by topic: each CalibrationFrame on `/lprf/calibration/frame` (a bag replay, a remote
 capture tool) is stored like a captured one, and every stored frame, whatever its source, is published on
 `/lprf/calibration/collected`, so recording that topic records the session (bags/sim_calibration)."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -56,7 +57,7 @@ from .calibration_file import Calibration, read_calibration
 
 STEP_FOLDERS = ("camera", "laser", "table")
 SETTLE_ATTEMPTS = 5
-SETTLED_DEG = 0.05   # a captured frame's table angle within this of where the table stopped
+SETTLED_DEG = 0.05  # a captured frame's table angle within this of where the table stopped
 
 
 class CalibrationNode(Node):
@@ -71,16 +72,28 @@ class CalibrationNode(Node):
         self.declare_parameter("dictionary", "DICT_5X5_100", d(description="ChArUco ArUco dictionary"))
         self.declare_parameter("session_dir", "lprf_calibration_session", d(description="where collected frames go"))
         self.declare_parameter("calibration_file", "", d(description="calibration YAML to load at start; empty: none"))
-        self.declare_parameter("joint_refinement", True, d(
-            description="after the table-axis step, refine intrinsics, poses, plane and axis together when this node "
-                        "ran the camera and laser steps in this session"))
-        for name in ("result.fx", "result.fy", "result.cx", "result.cy", "result.rms_px",
-                     "result.laser_plane_fit_rms_mm", "result.axis_residual_mm"):
+        self.declare_parameter(
+            "joint_refinement",
+            True,
+            d(
+                description="after the table-axis step, refine intrinsics, poses, plane and axis together when "
+                "this node ran the camera and laser steps in this session"
+            ),
+        )
+        for name in (
+            "result.fx",
+            "result.fy",
+            "result.cx",
+            "result.cy",
+            "result.rms_px",
+            "result.laser_plane_fit_rms_mm",
+            "result.axis_residual_mm",
+        ):
             self.declare_parameter(name, 0.0, d(description="calibration result (set by the node; changes refused)"))
         for name in ("result.laser_plane", "result.axis_point", "result.axis_direction"):
             self.declare_parameter(name, [0.0], d(description="calibration result (set by the node; changes refused)"))
         self.calibration: Calibration | None = None
-        self.step_results = {}   # this session's step-wise results, for the joint refinement
+        self.step_results = {}  # this session's step-wise results, for the joint refinement
         self.camera_coverage = camera_step.CameraCoverage()
         # rclpy refuses read-only parameters even to their own node, so results are guarded by a callback instead.
         self._publishing_results = False
@@ -103,8 +116,12 @@ class CalibrationNode(Node):
         self.collected_pub = self.create_publisher(CalibrationFrame, names.CALIBRATION_COLLECTED, every)
         self.create_subscription(CalibrationFrame, names.CALIBRATION_FRAME, self._on_frame, every, callback_group=work)
         for step in STEP_FOLDERS:
-            self.create_service(Trigger, names.collect_service(step),
-                                lambda req, res, step=step: self._collect(step, res), callback_group=work)
+            self.create_service(
+                Trigger,
+                names.collect_service(step),
+                lambda req, res, step=step: self._collect(step, res),
+                callback_group=work,
+            )
 
     # ---- helpers --------------------------------------------------------------------------------------
     def _board(self, request, folder: Path) -> Board | None:
@@ -118,8 +135,15 @@ class CalibrationNode(Node):
     def _parameter_board(self, request=None) -> Board:
         def pick(field, default=0):
             return getattr(request, field, default) or self.get_parameter(field).value
-        return Board(int(pick("board_cols")), int(pick("board_rows")), float(pick("square_mm")), pick("pattern", ""),
-                     self.get_parameter("marker_mm").value, self.get_parameter("dictionary").value)
+
+        return Board(
+            int(pick("board_cols")),
+            int(pick("board_rows")),
+            float(pick("square_mm")),
+            pick("pattern", ""),
+            self.get_parameter("marker_mm").value,
+            self.get_parameter("dictionary").value,
+        )
 
     def _folder(self, request, step) -> Path:
         return Path(request.source_dir) if request.source_dir else Path(self.get_parameter("session_dir").value) / step
@@ -132,14 +156,19 @@ class CalibrationNode(Node):
 
     def _need_camera(self):
         if self.calibration is None:
-            raise LprfError(f"no camera calibration yet: call {self.resolve_service_name(names.CALIBRATE_CAMERA)} or "
-                            f"{self.resolve_service_name(names.LOAD_CALIBRATION)} first")
+            raise LprfError(
+                f"no camera calibration yet: call {self.resolve_service_name(names.CALIBRATE_CAMERA)} or "
+                f"{self.resolve_service_name(names.LOAD_CALIBRATION)} first"
+            )
         return self.calibration
 
     def _guard_results(self, params):
         if not self._publishing_results and any(p.name.startswith("result.") for p in params):
-            return SetParametersResult(successful=False, reason="result.* parameters are set by the calibration; "
-                                       f"call a calibrate service or {self.resolve_service_name(names.LOAD_CALIBRATION)}")
+            return SetParametersResult(
+                successful=False,
+                reason="result.* parameters are set by the calibration; "
+                f"call a calibrate service or {self.resolve_service_name(names.LOAD_CALIBRATION)}",
+            )
         return SetParametersResult(successful=True)
 
     def _call(self, client, request, timeout, quick=False):
@@ -154,8 +183,12 @@ class CalibrationNode(Node):
 
     def _push_camera_info(self) -> str:
         """Sends the camera model to the running camera node, so its CameraInfo carries it from now on."""
-        reply, reason = self._call(self.set_camera_info, SetCameraInfo.Request(
-            camera_info=camera_info_msg(self.calibration.camera, Time())), 10.0, quick=True)
+        reply, reason = self._call(
+            self.set_camera_info,
+            SetCameraInfo.Request(camera_info=camera_info_msg(self.calibration.camera, Time())),
+            10.0,
+            quick=True,
+        )
         if reply is None or not reply.success:
             return f"CameraInfo NOT updated: {reason or reply.status_message}"
         return "CameraInfo of the camera node updated"
@@ -163,8 +196,13 @@ class CalibrationNode(Node):
     def _apply(self, calibration: Calibration):
         self.calibration = calibration
         k = calibration.camera_matrix
-        values = {"result.fx": k[0, 0], "result.fy": k[1, 1], "result.cx": k[0, 2], "result.cy": k[1, 2],
-                  "result.rms_px": float(calibration.lprf.get("camera", {}).get("rms_reprojection_px", 0.0))}
+        values = {
+            "result.fx": k[0, 0],
+            "result.fy": k[1, 1],
+            "result.cx": k[0, 2],
+            "result.cy": k[1, 2],
+            "result.rms_px": float(calibration.lprf.get("camera", {}).get("rms_reprojection_px", 0.0)),
+        }
         if calibration.laser_plane:
             n, dist = calibration.laser_plane
             values["result.laser_plane"] = [*n.tolist(), dist]
@@ -175,8 +213,12 @@ class CalibrationNode(Node):
             values["result.axis_residual_mm"] = float(calibration.lprf["table_axis"].get("residual_mm", 0.0))
         self._publishing_results = True
         try:
-            results = self.set_parameters([Parameter(name, value=[float(x) for x in v] if isinstance(v, list) else float(v))
-                                           for name, v in values.items()])
+            results = self.set_parameters(
+                [
+                    Parameter(name, value=[float(x) for x in v] if isinstance(v, list) else float(v))
+                    for name, v in values.items()
+                ]
+            )
         finally:
             self._publishing_results = False
         failed = [r.reason for r in results if not r.successful]
@@ -194,8 +236,11 @@ class CalibrationNode(Node):
         calibration = Calibration(result.camera_dict())
         if self.calibration is not None:
             # The plane, the axis and their joint refinement belong to the camera model replaced here.
-            calibration.lprf = {k: v for k, v in self.calibration.lprf.items()
-                                if k not in ("laser_plane", "table_axis", "joint_refinement")}
+            calibration.lprf = {
+                k: v
+                for k, v in self.calibration.lprf.items()
+                if k not in ("laser_plane", "table_axis", "joint_refinement")
+            }
         calibration.update("camera", camera_step.camera_section(result))
         calibration.update("calibrated_region", result.region)
         self.step_results = {"camera": result}
@@ -211,7 +256,7 @@ class CalibrationNode(Node):
         response.rms_reprojection_px = result.rms_px
         response.per_image_error_px = list(result.per_image_px.values())
         response.images_used = list(result.per_image_px)
-        response.images_skipped = result.skipped + list(result.left_out)   # no board, or fitting far worse
+        response.images_skipped = result.skipped + list(result.left_out)  # no board, or fitting far worse
         response.warnings = result.warnings
         response.coverage = list(result.coverage)
         return response
@@ -220,8 +265,9 @@ class CalibrationNode(Node):
         try:
             calibration = self._need_camera()
             views = self._views(request, self._folder(request, "laser"), calibration)
-            result = laser_plane.calibrate_laser_plane(views, calibration.camera_matrix, calibration.distortion,
-                                                 intrinsic_cov=calibration.intrinsic_cov)
+            result = laser_plane.calibrate_laser_plane(
+                views, calibration.camera_matrix, calibration.distortion, intrinsic_cov=calibration.intrinsic_cov
+            )
         except LprfError as exc:
             response.success, response.message = False, str(exc)
             return response
@@ -238,11 +284,15 @@ class CalibrationNode(Node):
     def _table(self, request, response):
         try:
             calibration = self._need_camera()
-            folder = (self._collect_at_angles(list(request.capture_angles_deg)) if len(request.capture_angles_deg)
-                      else self._folder(request, "table"))
+            folder = (
+                self._collect_at_angles(list(request.capture_angles_deg))
+                if len(request.capture_angles_deg)
+                else self._folder(request, "table")
+            )
             views = self._views(request, folder, calibration, need_angles=True)
-            result = table_step.calibrate_table_axis(views, calibration.camera_matrix, calibration.distortion,
-                                                 calibration.intrinsic_cov)
+            result = table_step.calibrate_table_axis(
+                views, calibration.camera_matrix, calibration.distortion, calibration.intrinsic_cov
+            )
         except LprfError as exc:
             response.success, response.message = False, str(exc)
             return response
@@ -253,7 +303,7 @@ class CalibrationNode(Node):
         if self.get_parameter("joint_refinement").value and camera and laser:
             try:
                 joint = refine.refine(camera, laser, result)
-            except refine.InconsistentCalibration as exc:   # the CLI refuses this too
+            except refine.InconsistentCalibration as exc:  # the CLI refuses this too
                 response.success, response.message = False, str(exc)
                 return response
             except LprfError as exc:
@@ -294,7 +344,7 @@ class CalibrationNode(Node):
     def _load(self, request, response):
         try:
             self._apply(read_calibration(request.path))
-            self.step_results = {}   # a loaded calibration's views are not this session's
+            self.step_results = {}  # a loaded calibration's views are not this session's
         except LprfError as exc:
             response.success, response.message = False, str(exc)
             return response
@@ -305,12 +355,17 @@ class CalibrationNode(Node):
         """Turns the table to each angle (RotateTable) and captures a laser-off frame there, into a new
         session folder (earlier collections are kept)."""
         import datetime
+
         if len(angles_deg) < 3:
-            raise LprfError(f"capture_angles_deg has {len(angles_deg)} angle(s); give at least 3 (better 8+), spread "
-                            "over 90 degrees or more")
+            raise LprfError(
+                f"capture_angles_deg has {len(angles_deg)} angle(s); give at least 3 (better 8+), spread "
+                "over 90 degrees or more"
+            )
         if not self.rotate.wait_for_server(timeout_sec=DISCOVERY_S):
-            raise LprfError(f"the table node's {self.resolve_topic_name(names.TABLE_ROTATE)} action is not available; "
-                            "start lprf_table")
+            raise LprfError(
+                f"the table node's {self.resolve_topic_name(names.TABLE_ROTATE)} action is not available; "
+                "start lprf_table"
+            )
         stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%S")
         folder = Path(self.get_parameter("session_dir").value) / f"table_{stamp}"
         for angle in angles_deg:
@@ -331,7 +386,7 @@ class CalibrationNode(Node):
         """A laser-off frame taken with the table at its final angle: a frame begun while the table still
         moved (or before the camera heard it stop) carries another angle and is taken again, as is a missed one."""
         problem = ""
-        for _ in range(SETTLE_ATTEMPTS):   # a missed frame or one begun before the table stopped is taken again
+        for _ in range(SETTLE_ATTEMPTS):  # a missed frame or one begun before the table stopped is taken again
             reply, reason = self._call(self.capture, Capture.Request(laser=Capture.Request.LASER_OFF), 30.0)
             if reply is None or not reply.success or not reply.table_angle_valid:
                 problem = reason or reply.message or "the frame has no table angle (is the table node running?)"
@@ -343,7 +398,9 @@ class CalibrationNode(Node):
 
     def _collect(self, step, response):
         """One frame from the camera node into session_dir/<step>/."""
-        request = Capture.Request(laser=Capture.Request.LASER_OFF_ON_PAIR if step == "laser" else Capture.Request.LASER_OFF)
+        request = Capture.Request(
+            laser=Capture.Request.LASER_OFF_ON_PAIR if step == "laser" else Capture.Request.LASER_OFF
+        )
         reply, reason = self._call(self.capture, request, 30.0)
         if reply is None or not reply.success:
             response.success, response.message = False, f"capture failed: {reason or reply.message}"
@@ -353,7 +410,7 @@ class CalibrationNode(Node):
             return response
         try:
             response.message = self._store(step, reply)
-        except (LprfError, ValueError) as exc:   # ValueError: a malformed image from the camera
+        except (LprfError, ValueError) as exc:  # ValueError: a malformed image from the camera
             response.success, response.message = False, str(exc)
             return response
         response.success = True
@@ -372,14 +429,16 @@ class CalibrationNode(Node):
             try:
                 self.get_logger().info(self._store(msg.step, msg))
                 return
-            except (LprfError, ValueError) as exc:   # ValueError: a malformed image
+            except (LprfError, ValueError) as exc:  # ValueError: a malformed image
                 problem = str(exc)
-        self.get_logger().error(f"calibration frame on {self.resolve_topic_name(names.CALIBRATION_FRAME)} not stored: "
-                                f"{problem}")
+        self.get_logger().error(
+            f"calibration frame on {self.resolve_topic_name(names.CALIBRATION_FRAME)} not stored: {problem}"
+        )
 
     def _store(self, step, reply, folder: Path | None = None) -> str:
         """Stores a Capture reply or a CalibrationFrame (the same fields) and publishes it as collected."""
         from lprf.fileio import write_png
+
         folder = folder or Path(self.get_parameter("session_dir").value) / step
         folder.mkdir(parents=True, exist_ok=True)
         board = self._parameter_board()
@@ -387,7 +446,10 @@ class CalibrationNode(Node):
         stem = f"{step}_{len(manifest.frames):03d}"
         frame = ManifestFrame(image=f"{stem}.png", laser=step == "laser")
         image = image_array(reply.image)
-        for name, img in ((frame.image, image), (f"{stem}_off.png", image_array(reply.laser_off_image) if step == "laser" else None)):
+        for name, img in (
+            (frame.image, image),
+            (f"{stem}_off.png", image_array(reply.laser_off_image) if step == "laser" else None),
+        ):
             if img is not None:
                 write_png(folder / name, img, rgb=reply.image.encoding == "rgb8")
         if step == "laser":
@@ -396,17 +458,25 @@ class CalibrationNode(Node):
             frame.table_angle_deg = float(np.degrees(reply.table_angle))
         manifest.frames.append(frame)
         manifest.write(folder)
-        self.collected_pub.publish(CalibrationFrame(
-            header=reply.image.header, step=step, image=reply.image, laser_off_image=reply.laser_off_image,
-            table_angle_valid=reply.table_angle_valid, table_angle=reply.table_angle))
+        self.collected_pub.publish(
+            CalibrationFrame(
+                header=reply.image.header,
+                step=step,
+                image=reply.image,
+                laser_off_image=reply.laser_off_image,
+                table_angle_valid=reply.table_angle_valid,
+                table_angle=reply.table_angle,
+            )
+        )
         message = f"{stem}: stored, {len(manifest.frames)} frame(s) in {folder}"
-        try:     # the frame is stored: what the board search finds is advice, not a reason to fail
+        try:  # the frame is stored: what the board search finds is advice, not a reason to fail
             corners = find_corners(image if step != "laser" else image_array(reply.laser_off_image), board)
             message += "; board found" if corners is not None else "; NO board found in this frame"
             if step == "camera":
                 cov, found = self.camera_coverage.add(folder, board, corners, image.shape[1::-1])
-                message += ("; coverage x {:.0%} y {:.0%} size {:.0%} skew {:.0%}".format(*cov)
-                            + ("; enough" if min(cov) >= 0.9 and found >= camera_step.RECOMMENDED_CAMERA_VIEWS else ""))
+                message += "; coverage x {:.0%} y {:.0%} size {:.0%} skew {:.0%}".format(*cov) + (
+                    "; enough" if min(cov) >= 0.9 and found >= camera_step.RECOMMENDED_CAMERA_VIEWS else ""
+                )
         except LprfError as exc:
             message += f"; warning: {exc}"
         return message

@@ -16,6 +16,7 @@ from the covariance s^2 (J^T J)^-1 at the solution.
 The result is kept only where it is no worse than the step-wise one it started from: no kind of observation
 may fit more than WORSE_BY worse than at the start, and all within what sub-pixel measurements allow;
 otherwise the step-wise values stand and the reason is given."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -37,10 +38,10 @@ class InconsistentCalibration(CalibrationError):
 
 MAX_EVALUATIONS = 30
 VERBOSE = 0
-HUBER_SCALE = 2.0            # normalised residuals beyond this count linearly, not quadratically
-OUTLIER_SCALES = 5.0         # normalised residuals beyond this are reported as outliers
-WORSE_BY = 1.05              # a kind of observation fitting this much worse than at the start: not kept
-MAX_CORNER_RMS_PX = 1.0      # sub-pixel corners and lines leave far less; more means a wrong model or data
+HUBER_SCALE = 2.0  # normalised residuals beyond this count linearly, not quadratically
+OUTLIER_SCALES = 5.0  # normalised residuals beyond this are reported as outliers
+WORSE_BY = 1.05  # a kind of observation fitting this much worse than at the start: not kept
+MAX_CORNER_RMS_PX = 1.0  # sub-pixel corners and lines leave far less; more means a wrong model or data
 MAX_LASER_RMS_PX = 1.0
 INTRINSICS = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
 
@@ -54,18 +55,18 @@ class JointCalibration:
     axis_point: np.ndarray
     axis_direction: np.ndarray
     table_plane: tuple
-    x_axis: np.ndarray         # the board's x axis at table angle 0 (camera frame)
+    x_axis: np.ndarray  # the board's x axis at table angle 0 (camera frame)
     angles_deg: np.ndarray
     rms_corner_px: float
     rms_laser_px: float
-    std: dict                  # one-sigma uncertainties: fx..k3 (px / unitless), plane normal (deg), plane d (mm),
-                               # axis direction (deg), axis position (mm)
+    std: dict  # one-sigma uncertainties: fx..k3 (px / unitless), plane normal (deg), plane d (mm),
+    # axis direction (deg), axis position (mm)
     evaluations: int
-    converged: bool            # False: stopped at MAX_EVALUATIONS (the estimate is still the best found)
-    start_rms_corner_px: float = 0.0   # the same residuals at the step-wise start
+    converged: bool  # False: stopped at MAX_EVALUATIONS (the estimate is still the best found)
+    start_rms_corner_px: float = 0.0  # the same residuals at the step-wise start
     start_rms_laser_px: float = 0.0
-    outliers: dict = None      # kind -> count of observations beyond OUTLIER_SCALES
-    kept: str = "joint"        # joint | stepwise: which values the calibration takes
+    outliers: dict = None  # kind -> count of observations beyond OUTLIER_SCALES
+    kept: str = "joint"  # joint | stepwise: which values the calibration takes
     reason: str = ""
     warnings: list = None
 
@@ -88,25 +89,34 @@ def refine(camera, laser, table) -> JointCalibration:
     i_t0 = i_axis + 4
     i_ang = i_t0 + 6
     k = camera.camera_matrix
-    x0 = np.concatenate([[k[0, 0], k[1, 1], k[0, 2], k[1, 2]], camera.distortion,
-                         *[np.r_[cv2.Rodrigues(v.rotation)[0].ravel(), v.translation] for v in free_views],
-                         [0.0, 0.0, d0], [0.0, 0.0, 0.0, 0.0],
-                         cv2.Rodrigues(table_views[0].rotation)[0].ravel(), table_views[0].translation,
-                         np.radians(table.recovered_deg[1:])])
+    x0 = np.concatenate(
+        [
+            [k[0, 0], k[1, 1], k[0, 2], k[1, 2]],
+            camera.distortion,
+            *[np.r_[cv2.Rodrigues(v.rotation)[0].ravel(), v.translation] for v in free_views],
+            [0.0, 0.0, d0],
+            [0.0, 0.0, 0.0, 0.0],
+            cv2.Rodrigues(table_views[0].rotation)[0].ravel(),
+            table_views[0].translation,
+            np.radians(table.recovered_deg[1:]),
+        ]
+    )
     laser_uv = [v.laser_uv for v in laser_views]
     laser_std = [v.laser_std_px for v in laser_views]
 
     def unpack(x):
         kk = np.array([[x[0], 0, x[2]], [0, x[1], x[3]], [0, 0, 1.0]])
         dist = x[4:9]
-        poses = [(cv2.Rodrigues(x[i_free + 6 * j:i_free + 6 * j + 3])[0], x[i_free + 6 * j + 3:i_free + 6 * j + 6])
-                 for j in range(len(free_views))]
+        poses = [
+            (cv2.Rodrigues(x[i_free + 6 * j : i_free + 6 * j + 3])[0], x[i_free + 6 * j + 3 : i_free + 6 * j + 6])
+            for j in range(len(free_views))
+        ]
         n = n0 + x[i_plane] * ne1 + x[i_plane + 1] * ne2
         n /= np.linalg.norm(n)
         a = a0 + x[i_axis] * ae1 + x[i_axis + 1] * ae2
         a /= np.linalg.norm(a)
         p = p0 + x[i_axis + 2] * ae1 + x[i_axis + 3] * ae2
-        r0, t0 = cv2.Rodrigues(x[i_t0:i_t0 + 3])[0], x[i_t0 + 3:i_t0 + 6]
+        r0, t0 = cv2.Rodrigues(x[i_t0 : i_t0 + 3])[0], x[i_t0 + 3 : i_t0 + 6]
         angles = np.r_[0.0, x[i_ang:]]
         table_poses = []
         for theta in angles:
@@ -114,8 +124,11 @@ def refine(camera, laser, table) -> JointCalibration:
             table_poses.append((rot @ r0, rot @ t0 + shift))
         return kk, dist, poses, (n, x[i_plane + 2]), (a, p), table_poses, angles
 
-    objects = {id(v): board.object_points()[v.ids] for views, board in
-               ((cam_views, camera.board), (laser_views, laser.board), (table_views, table.board)) for v in views}
+    objects = {
+        id(v): board.object_points()[v.ids]
+        for views, board in ((cam_views, camera.board), (laser_views, laser.board), (table_views, table.board))
+        for v in views
+    }
 
     def corner_residuals(kk, dist, poses, views):
         out = []
@@ -127,7 +140,7 @@ def refine(camera, laser, table) -> JointCalibration:
     def laser_distances(kk, dist, poses, plane):
         n, d = plane
         out = []
-        for (r, t), uv in zip(poses[len(cam_views):], laser_uv):
+        for (r, t), uv in zip(poses[len(cam_views) :], laser_uv):
             bn, bd = geo.board_plane(r, t)
             pts = geo.intersect_rays_with_plane(geo.rays(uv, kk, dist), bn, bd)
             out.append(pts @ n + d)
@@ -137,8 +150,8 @@ def refine(camera, laser, table) -> JointCalibration:
     kk, dist, poses, plane, _, _, _ = unpack(x0)
     base = laser_distances(kk, dist, poses, plane)
     shifted = []
-    for (r, t), uv, view in zip(poses[len(cam_views):], laser_uv, laser_views):
-        across = [1.0, 0.0] if view.laser_scan == "rows" else [0.0, 1.0]   # the tracker's error is across the line
+    for (r, t), uv, view in zip(poses[len(cam_views) :], laser_uv, laser_views):
+        across = [1.0, 0.0] if view.laser_scan == "rows" else [0.0, 1.0]  # the tracker's error is across the line
         bn, bd = geo.board_plane(r, t)
         pts = geo.intersect_rays_with_plane(geo.rays(uv + across, kk, dist), bn, bd)
         shifted.append(pts @ plane[0] + plane[1])
@@ -168,22 +181,33 @@ def refine(camera, laser, table) -> JointCalibration:
     sparsity[:, :n_int] = 1
     row = 0
     for j in range(len(free_views)):
-        sparsity[row:row + corner_rows[j], i_free + 6 * j:i_free + 6 * j + 6] = 1
+        sparsity[row : row + corner_rows[j], i_free + 6 * j : i_free + 6 * j + 6] = 1
         row += corner_rows[j]
     for j in range(n_tab):
         count = corner_rows[len(free_views) + j]
-        sparsity[row:row + count, i_axis:i_ang] = 1
+        sparsity[row : row + count, i_axis:i_ang] = 1
         if j > 0:
-            sparsity[row:row + count, i_ang + j - 1] = 1
+            sparsity[row : row + count, i_ang + j - 1] = 1
         row += count
     for j, uv in enumerate(laser_uv):
         view = len(cam_views) + j
-        sparsity[row:row + len(uv), i_free + 6 * view:i_free + 6 * view + 6] = 1
-        sparsity[row:row + len(uv), i_plane:i_plane + 3] = 1
+        sparsity[row : row + len(uv), i_free + 6 * view : i_free + 6 * view + 6] = 1
+        sparsity[row : row + len(uv), i_plane : i_plane + 3] = 1
         row += len(uv)
     start = residuals(x0)
-    solution = least_squares(residuals, x0, jac_sparsity=sparsity, method="trf", x_scale="jac", max_nfev=MAX_EVALUATIONS,
-                             xtol=1e-10, ftol=1e-5, loss="huber", f_scale=HUBER_SCALE, verbose=VERBOSE)
+    solution = least_squares(
+        residuals,
+        x0,
+        jac_sparsity=sparsity,
+        method="trf",
+        x_scale="jac",
+        max_nfev=MAX_EVALUATIONS,
+        xtol=1e-10,
+        ftol=1e-5,
+        loss="huber",
+        f_scale=HUBER_SCALE,
+        verbose=VERBOSE,
+    )
     kk, dist, poses, (n, d), (a, p), table_poses, angles = unpack(solution.x)
     res = solution.fun
     inlier = np.abs(res) <= OUTLIER_SCALES
@@ -205,9 +229,25 @@ def refine(camera, laser, table) -> JointCalibration:
     angles_deg = table.commanded_deg + geo.wrap_deg(np.degrees(angles) - table.commanded_deg)
     x_axis = board_x_at_zero(table_poses[0][0], a, table.first_angle_deg)
     fit = _fit_quality(res, start, n_corner_rows, sigma_corner, sigma_laser, laser_weights)
-    joint = JointCalibration(kk, np.asarray(dist), n, float(d), point, a, (plane_n, plane_d), x_axis, angles_deg,
-                             fit["corner"], fit["laser"], std, int(solution.nfev), solution.status > 0,
-                             fit["start_corner"], fit["start_laser"], fit["outliers"])
+    joint = JointCalibration(
+        kk,
+        np.asarray(dist),
+        n,
+        float(d),
+        point,
+        a,
+        (plane_n, plane_d),
+        x_axis,
+        angles_deg,
+        fit["corner"],
+        fit["laser"],
+        std,
+        int(solution.nfev),
+        solution.status > 0,
+        fit["start_corner"],
+        fit["start_laser"],
+        fit["outliers"],
+    )
     _choose(joint)
     return joint
 
@@ -222,15 +262,20 @@ def _fit_quality(res, start, n_corner_rows, sigma_corner, sigma_laser, laser_wei
 
     def corner_rms(r):
         xy = r[:n_corner_rows].reshape(-1, 2)[corner_in] * sigma_corner
-        return float(np.sqrt(np.mean(np.sum(xy ** 2, axis=1))))
+        return float(np.sqrt(np.mean(np.sum(xy**2, axis=1))))
 
     def laser_rms(r):
         # A normalised residual r is r * sigma_laser * std px: weighted by 1 / std^2, the std cancels.
         return float(sigma_laser * np.sqrt(np.sum(r[n_corner_rows:][laser_in] ** 2) / np.sum(laser_weights[laser_in])))
 
     outliers = {"corners": int(np.sum(~corner_in)), "laser points": int(np.sum(~laser_in))}
-    return {"corner": corner_rms(res), "laser": laser_rms(res), "start_corner": corner_rms(start),
-            "start_laser": laser_rms(start), "outliers": {k: v for k, v in outliers.items() if v}}
+    return {
+        "corner": corner_rms(res),
+        "laser": laser_rms(res),
+        "start_corner": corner_rms(start),
+        "start_laser": laser_rms(start),
+        "outliers": {k: v for k, v in outliers.items() if v},
+    }
 
 
 def _choose(joint: JointCalibration):
@@ -238,31 +283,49 @@ def _choose(joint: JointCalibration):
     step-wise start, and within what sub-pixel measurement leaves; refuses when neither fits."""
     joint.warnings = []
     if joint.outliers:
-        joint.warnings.append("the joint refinement left out " + ", ".join(f"{v} {k}" for k, v in joint.outliers.items())
-                              + f" (more than {OUTLIER_SCALES:g} sigmas off)")
+        joint.warnings.append(
+            "the joint refinement left out "
+            + ", ".join(f"{v} {k}" for k, v in joint.outliers.items())
+            + f" (more than {OUTLIER_SCALES:g} sigmas off)"
+        )
     start_ok = joint.start_rms_corner_px <= MAX_CORNER_RMS_PX and joint.start_rms_laser_px <= MAX_LASER_RMS_PX
     joint_ok = joint.rms_corner_px <= MAX_CORNER_RMS_PX and joint.rms_laser_px <= MAX_LASER_RMS_PX
     if not (start_ok or joint_ok):
         raise InconsistentCalibration(
             f"the calibration does not fit its own data: corners {joint.rms_corner_px:.2f} px, laser points "
             f"{joint.rms_laser_px:.2f} px RMS after the joint refinement ({joint.start_rms_corner_px:.2f} and "
-            f"{joint.start_rms_laser_px:.2f} px step-wise; sub-pixel data leaves under {MAX_CORNER_RMS_PX:g} px): a board "
-            "moved during a laser pair, a wrong board definition, or a table that slipped; check the step reports")
-    worse = [f"{kind} {after:.3f} px against {before:.3f} px step-wise"
-             for kind, after, before in (("corners", joint.rms_corner_px, joint.start_rms_corner_px),
-                                         ("laser points", joint.rms_laser_px, joint.start_rms_laser_px))
-             if after > WORSE_BY * before]
+            f"{joint.start_rms_laser_px:.2f} px step-wise; sub-pixel data leaves under {MAX_CORNER_RMS_PX:g} px): a "
+            "board "
+            "moved during a laser pair, a wrong board definition, or a table that slipped; check the step reports"
+        )
+    worse = [
+        f"{kind} {after:.3f} px against {before:.3f} px step-wise"
+        for kind, after, before in (
+            ("corners", joint.rms_corner_px, joint.start_rms_corner_px),
+            ("laser points", joint.rms_laser_px, joint.start_rms_laser_px),
+        )
+        if after > WORSE_BY * before
+    ]
     if not joint_ok:
-        joint.kept, joint.reason = "stepwise", (f"the joint solution leaves corners {joint.rms_corner_px:.2f} px and laser "
-                                                f"points {joint.rms_laser_px:.2f} px RMS, more than sub-pixel data allows")
+        joint.kept, joint.reason = (
+            "stepwise",
+            (
+                f"the joint solution leaves corners {joint.rms_corner_px:.2f} px and laser "
+                f"points {joint.rms_laser_px:.2f} px RMS, more than sub-pixel data allows"
+            ),
+        )
     elif worse:
         joint.kept, joint.reason = "stepwise", "the joint solution fits worse: " + "; ".join(worse)
     else:
-        fits = (f"corners {joint.rms_corner_px:.3f} px against {joint.start_rms_corner_px:.3f}, laser points "
-                f"{joint.rms_laser_px:.3f} px against {joint.start_rms_laser_px:.3f} step-wise: no kind more than "
-                f"{WORSE_BY - 1:.0%} worse")
-        joint.kept, joint.reason = "joint", (fits if joint.converged else
-                                             f"stopped after {joint.evaluations} evaluations before converging; {fits}")
+        fits = (
+            f"corners {joint.rms_corner_px:.3f} px against {joint.start_rms_corner_px:.3f}, laser points "
+            f"{joint.rms_laser_px:.3f} px against {joint.start_rms_laser_px:.3f} step-wise: no kind more than "
+            f"{WORSE_BY - 1:.0%} worse"
+        )
+        joint.kept, joint.reason = (
+            "joint",
+            (fits if joint.converged else f"stopped after {joint.evaluations} evaluations before converging; {fits}"),
+        )
     if joint.kept == "stepwise":
         joint.warnings.append(f"the joint refinement was not kept ({joint.reason}); the step-wise values stand")
 
@@ -276,8 +339,14 @@ def stated_std(joint_std: dict, stepwise: dict) -> dict:
     keeps it: intrinsic_std, laser_plane, table_axis.std)."""
     before = dict(stepwise.get("intrinsic_std") or {})
     laser, axis = stepwise.get("laser_plane") or {}, (stepwise.get("table_axis") or {}).get("std") or {}
-    before.update({"plane_normal_deg": laser.get("normal_std_deg"), "plane_d_mm": laser.get("distance_std_mm"),
-                   "axis_direction_deg": axis.get("direction_deg"), "axis_position_mm": axis.get("position_mm")})
+    before.update(
+        {
+            "plane_normal_deg": laser.get("normal_std_deg"),
+            "plane_d_mm": laser.get("distance_std_mm"),
+            "axis_direction_deg": axis.get("direction_deg"),
+            "axis_position_mm": axis.get("position_mm"),
+        }
+    )
     return {key: float(max(value, before.get(key) or 0.0)) for key, value in joint_std.items()}
 
 
@@ -285,19 +354,32 @@ def apply_joint(calibration, joint: JointCalibration, camera_result):
     """Replaces the step-wise camera model, plane and axis of a Calibration with the jointly refined ones,
     keeping the step-wise values and the uncertainties beside them; where the step-wise values were kept
     (joint.kept), only the refinement's record and its reason are added."""
-    record = {"kept": joint.kept, "reason": joint.reason, "rms_corner_px": joint.rms_corner_px,
-              "rms_laser_px": joint.rms_laser_px, "start_rms_corner_px": joint.start_rms_corner_px,
-              "start_rms_laser_px": joint.start_rms_laser_px, "outliers": joint.outliers or {}, "std": joint.std,
-              "evaluations": joint.evaluations, "converged": joint.converged, "warnings": joint.warnings}
+    record = {
+        "kept": joint.kept,
+        "reason": joint.reason,
+        "rms_corner_px": joint.rms_corner_px,
+        "rms_laser_px": joint.rms_laser_px,
+        "start_rms_corner_px": joint.start_rms_corner_px,
+        "start_rms_laser_px": joint.start_rms_laser_px,
+        "outliers": joint.outliers or {},
+        "std": joint.std,
+        "evaluations": joint.evaluations,
+        "converged": joint.converged,
+        "warnings": joint.warnings,
+    }
     if joint.kept != "joint":
         calibration.update("joint_refinement", record)
         return
-    stepwise = {"camera_matrix": calibration.camera["camera_matrix"],
-                "distortion_coefficients": calibration.camera["distortion_coefficients"],
-                "intrinsic_std": calibration.lprf["camera"].get("intrinsic_std"),
-                "laser_plane": {k: calibration.lprf["laser_plane"].get(k)
-                                for k in ("normal", "d_m", "normal_std_deg", "distance_std_mm", "uncertainty_sources")},
-                "table_axis": {k: calibration.lprf["table_axis"].get(k) for k in ("point_m", "direction", "std")}}
+    stepwise = {
+        "camera_matrix": calibration.camera["camera_matrix"],
+        "distortion_coefficients": calibration.camera["distortion_coefficients"],
+        "intrinsic_std": calibration.lprf["camera"].get("intrinsic_std"),
+        "laser_plane": {
+            k: calibration.lprf["laser_plane"].get(k)
+            for k in ("normal", "d_m", "normal_std_deg", "distance_std_mm", "uncertainty_sources")
+        },
+        "table_axis": {k: calibration.lprf["table_axis"].get(k) for k in ("point_m", "direction", "std")},
+    }
     k = joint.camera_matrix
     calibration.camera.update(camera_result.camera_dict(calibration.camera.get("camera_name", "lprf_camera")))
     calibration.camera["camera_matrix"] = k.tolist()
@@ -308,42 +390,62 @@ def apply_joint(calibration, joint: JointCalibration, camera_result):
     stated = stated_std(joint.std, stepwise)
     calibration.lprf["camera"]["intrinsic_std"] = {name: stated[name] for name in INTRINSICS}
     cov = calibration.lprf["camera"].get("intrinsic_covariance")
-    if cov is not None:   # the camera step's correlations, at the stated sigmas
+    if cov is not None:  # the camera step's correlations, at the stated sigmas
         cov = np.asarray(cov, float)
         before = np.sqrt(np.clip(np.diag(cov), 0.0, None))
         after = np.array([stated[name] for name in INTRINSICS])
         scale = np.divide(after, before, out=np.ones(len(before)), where=before > 0)
         calibration.lprf["camera"]["intrinsic_covariance"] = (cov * np.outer(scale, scale)).tolist()
-    calibration.lprf["laser_plane"].update({"normal": joint.plane_normal.tolist(), "d_m": joint.plane_d,
-                                            "normal_std_deg": stated["plane_normal_deg"],
-                                            "distance_std_mm": stated["plane_d_mm"],
-                                            "uncertainty_sources": {
-                                                "joint_refinement": {"normal_deg": joint.std["plane_normal_deg"],
-                                                                     "distance_mm": joint.std["plane_d_mm"]},
-                                                "stepwise": stepwise["laser_plane"].get("uncertainty_sources")}})
+    calibration.lprf["laser_plane"].update(
+        {
+            "normal": joint.plane_normal.tolist(),
+            "d_m": joint.plane_d,
+            "normal_std_deg": stated["plane_normal_deg"],
+            "distance_std_mm": stated["plane_d_mm"],
+            "uncertainty_sources": {
+                "joint_refinement": {
+                    "normal_deg": joint.std["plane_normal_deg"],
+                    "distance_mm": joint.std["plane_d_mm"],
+                },
+                "stepwise": stepwise["laser_plane"].get("uncertainty_sources"),
+            },
+        }
+    )
     n, d = joint.table_plane
-    calibration.lprf["table_axis"].update({"point_m": joint.axis_point.tolist(), "direction": joint.axis_direction.tolist(),
-                                           "x_axis_at_zero": joint.x_axis.tolist(),
-                                           "table_plane": {"normal": n.tolist(), "d_m": d},
-                                           "recovered_deg": joint.angles_deg.tolist(),
-                                           "std": {"direction_deg": stated["axis_direction_deg"],
-                                                   "position_mm": stated["axis_position_mm"],
-                                                   "from_joint_refinement": {
-                                                       "direction_deg": joint.std["axis_direction_deg"],
-                                                       "position_mm": joint.std["axis_position_mm"]},
-                                                   "stepwise": stepwise["table_axis"].get("std")}})
+    calibration.lprf["table_axis"].update(
+        {
+            "point_m": joint.axis_point.tolist(),
+            "direction": joint.axis_direction.tolist(),
+            "x_axis_at_zero": joint.x_axis.tolist(),
+            "table_plane": {"normal": n.tolist(), "d_m": d},
+            "recovered_deg": joint.angles_deg.tolist(),
+            "std": {
+                "direction_deg": stated["axis_direction_deg"],
+                "position_mm": stated["axis_position_mm"],
+                "from_joint_refinement": {
+                    "direction_deg": joint.std["axis_direction_deg"],
+                    "position_mm": joint.std["axis_position_mm"],
+                },
+                "stepwise": stepwise["table_axis"].get("std"),
+            },
+        }
+    )
     calibration.update("joint_refinement", {**record, "stepwise": stepwise})
 
 
 def joint_summary(joint: JointCalibration) -> str:
     k, s = joint.camera_matrix, joint.std
-    return "\n".join([
-        "joint refinement (intrinsics, poses, laser plane and table axis together):",
-        f"  fx {k[0, 0]:.2f} +- {s['fx']:.2f}  fy {k[1, 1]:.2f} +- {s['fy']:.2f}  cx {k[0, 2]:.2f} +- {s['cx']:.2f}  "
-        f"cy {k[1, 2]:.2f} +- {s['cy']:.2f} px",
-        f"  laser plane normal +- {s['plane_normal_deg']:.4f} deg, distance +- {s['plane_d_mm']:.4f} mm",
-        f"  axis direction +- {s['axis_direction_deg']:.4f} deg, position +- {s['axis_position_mm']:.4f} mm",
-        f"  residuals: corners {joint.rms_corner_px:.3f} px, laser points {joint.rms_laser_px:.3f} px (step-wise "
-        f"{joint.start_rms_corner_px:.3f} and {joint.start_rms_laser_px:.3f} px)",
-        f"  kept: {joint.kept} values ({joint.reason})"]
-        + [f"  warning: {w}" for w in joint.warnings])
+    return "\n".join(
+        [
+            "joint refinement (intrinsics, poses, laser plane and table axis together):",
+            f"  fx {k[0, 0]:.2f} +- {s['fx']:.2f}  fy {k[1, 1]:.2f} +- {s['fy']:.2f}  cx {k[0, 2]:.2f} +- "
+            f"{s['cx']:.2f}  "
+            f"cy {k[1, 2]:.2f} +- {s['cy']:.2f} px",
+            f"  laser plane normal +- {s['plane_normal_deg']:.4f} deg, distance +- {s['plane_d_mm']:.4f} mm",
+            f"  axis direction +- {s['axis_direction_deg']:.4f} deg, position +- {s['axis_position_mm']:.4f} mm",
+            f"  residuals: corners {joint.rms_corner_px:.3f} px, laser points {joint.rms_laser_px:.3f} px (step-wise "
+            f"{joint.start_rms_corner_px:.3f} and {joint.start_rms_laser_px:.3f} px)",
+            f"  kept: {joint.kept} values ({joint.reason})",
+        ]
+        + [f"  warning: {w}" for w in joint.warnings]
+    )

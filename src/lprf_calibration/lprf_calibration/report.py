@@ -1,4 +1,5 @@
 """PNG reports of the calibration steps (matplotlib, no display needed), written atomically."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -38,13 +39,17 @@ def camera_report(cal, path):
     cover.set_xlim(0, w)
     cover.set_ylim(h, 0)
     cover.set_aspect("equal")
-    cover.set_title("corner coverage " + " ".join(f"{n} {c:.0%}" for n, c in zip(("x", "y", "size", "skew"), cal.coverage)))
+    cover.set_title(
+        "corner coverage " + " ".join(f"{n} {c:.0%}" for n, c in zip(("x", "y", "size", "skew"), cal.coverage))
+    )
     cover.legend(fontsize=7)
     _save(fig, path)
 
 
 def laser_report(cal, path):
-    fig, (hist, pts) = _figure(2, f"Laser plane: fit RMS {cal.fit_rms_mm:.4f} mm, normal +- {cal.normal_std_deg:.4f} deg")
+    fig, (hist, pts) = _figure(
+        2, f"Laser plane: fit RMS {cal.fit_rms_mm:.4f} mm, normal +- {cal.normal_std_deg:.4f} deg"
+    )
     hist.hist(cal.residuals_mm, bins=50)
     hist.set_xlabel("distance to the fitted plane (mm)")
     hist.set_ylabel("points")

@@ -1,4 +1,5 @@
 """A rendered calibration session shared by the calibration tests (rendered once per test run)."""
+
 import pytest
 
 from lprf.cli import main as lprf_main
@@ -22,14 +23,20 @@ def camera_file(session, tmp_path_factory):
     return out
 
 
-
-
 @pytest.fixture(scope="session")
 def charuco_session(tmp_path_factory):
     """The same rig with ChArUco camera and table boards (11 mm markers), camera views partly out of the
     image so the corners reach its edges; 12 camera views, 6 table angles, 2 laser poses (chessboard)."""
     out = tmp_path_factory.mktemp("charuco")
     rig = Rig().scaled(0.5).with_overrides({"laser.speckle_contrast": 0.3})
-    render_calibration_set(rig, out, camera_views=12, laser_poses_count=2, table_angles=range(0, 360, 60), seed=3,
-                           log=lambda m: None, charuco_marker=0.011)
+    render_calibration_set(
+        rig,
+        out,
+        camera_views=12,
+        laser_poses_count=2,
+        table_angles=range(0, 360, 60),
+        seed=3,
+        log=lambda m: None,
+        charuco_marker=0.011,
+    )
     return out

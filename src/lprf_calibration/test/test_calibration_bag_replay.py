@@ -3,6 +3,7 @@ the table at 12 angles, 648x486) replayed into a running calibration node over D
 records what the node stored from the live graph: every frame stored, the recording equal to the bag, and
 the three calibration steps on the stored session against the simulator's truth within the stored
 expectations."""
+
 import json
 import signal
 import threading
@@ -39,32 +40,60 @@ def test_replayed_calibration_session_calibrates_within_expectations(processes, 
             stored.append(msg.step)
             arrived.notify_all()
 
-    ros_node.create_subscription(CalibrationFrame, FRAMES, on_stored, 50,
-                                 event_callbacks=SubscriptionEventCallbacks(matched=lambda s: matched.set()))
-    processes.start("-m", "lprf_calibration.node", "--ros-args", "-p", f"session_dir:={tmp_path / 'session'}",
-                    "-p", "board_cols:=12", "-p", "board_rows:=9", "-p", "square_mm:=15.0")
+    ros_node.create_subscription(
+        CalibrationFrame,
+        FRAMES,
+        on_stored,
+        50,
+        event_callbacks=SubscriptionEventCallbacks(matched=lambda s: matched.set()),
+    )
+    processes.start(
+        "-m",
+        "lprf_calibration.node",
+        "--ros-args",
+        "-p",
+        f"session_dir:={tmp_path / 'session'}",
+        "-p",
+        "board_cols:=12",
+        "-p",
+        "board_rows:=9",
+        "-p",
+        "square_mm:=15.0",
+    )
     assert matched.wait(60), "the calibration node's /lprf/calibration/collected never matched"
     recorded = tmp_path / "recorded"
     recorder = start_recording(recorded, [FRAMES], processes.env, timeout=60)
     processes.running.append(recorder)
 
-    played = processes.run_lprf("bag", "play", str(BAG), "--topics", FRAMES, "--remap",
-                                f"{FRAMES}:=/lprf/calibration/frame", "--wait-for-subscribers", "1", timeout=120)
+    played = processes.run_lprf(
+        "bag",
+        "play",
+        str(BAG),
+        "--topics",
+        FRAMES,
+        "--remap",
+        f"{FRAMES}:=/lprf/calibration/frame",
+        "--wait-for-subscribers",
+        "1",
+        timeout=120,
+    )
     assert played.returncode == 0, played.stderr
     with arrived:
         assert arrived.wait_for(lambda: len(stored) >= len(played_steps), 60), f"{len(stored)} of {len(played_steps)}"
-    assert stored == played_steps                      # every frame stored, in order
+    assert stored == played_steps  # every frame stored, in order
     recorder.send_signal(signal.SIGINT)
     assert recorder.wait(30) == 0
-    assert compare(recorded, BAG) == {FRAMES: (len(played_steps), len(played_steps), True)}   # the live recording
+    assert compare(recorded, BAG) == {FRAMES: (len(played_steps), len(played_steps), True)}  # the live recording
 
     camera = call(ros_node, CalibrateCamera, "/lprf/calibration/calibrate_camera", CalibrateCamera.Request(), 300)
     assert camera.success, camera.message
-    laser = call(ros_node, CalibrateLaserPlane, "/lprf/calibration/calibrate_laser_plane",
-                 CalibrateLaserPlane.Request(), 300)
+    laser = call(
+        ros_node, CalibrateLaserPlane, "/lprf/calibration/calibrate_laser_plane", CalibrateLaserPlane.Request(), 300
+    )
     assert laser.success, laser.message
-    axis = call(ros_node, CalibrateTableAxis, "/lprf/calibration/calibrate_table_axis", CalibrateTableAxis.Request(),
-                300)
+    axis = call(
+        ros_node, CalibrateTableAxis, "/lprf/calibration/calibrate_table_axis", CalibrateTableAxis.Request(), 300
+    )
     assert axis.success, axis.message
     assert len(camera.images_used) + len(camera.images_skipped) == played_steps.count("camera")
     assert len(camera.images_used) >= EXPECTED["camera_views_used"]
@@ -73,8 +102,11 @@ def test_replayed_calibration_session_calibrates_within_expectations(processes, 
 
     # The joint refinement after the table step changed the camera model: compare the node's final result.
     from rcl_interfaces.srv import GetParameters
+
     names = ["result.fx", "result.laser_plane", "result.axis_point", "result.axis_direction"]
-    values = call(ros_node, GetParameters, "/lprf/lprf_calibration/get_parameters", GetParameters.Request(names=names)).values
+    values = call(
+        ros_node, GetParameters, "/lprf/lprf_calibration/get_parameters", GetParameters.Request(names=names)
+    ).values
     fx = values[0].double_value
     normal, point, direction = (np.array(v.double_array_value) for v in values[1:])
     normal = normal[:3]
@@ -90,7 +122,6 @@ def test_replayed_calibration_session_calibrates_within_expectations(processes, 
         assert value <= EXPECTED[name], (name, value, errors)
 
 
-
 def test_bad_frames_on_the_topic_are_refused_with_the_reason(processes, ros_node, tmp_path):
     from lprf_interfaces.msg import CalibrationFrame
     from rclpy.event_handler import PublisherEventCallbacks
@@ -104,25 +135,40 @@ def test_bad_frames_on_the_topic_are_refused_with_the_reason(processes, ros_node
             stored.append(msg)
             arrived.notify_all()
 
-    ros_node.create_subscription(CalibrationFrame, FRAMES, on_stored, 50,
-                                 event_callbacks=SubscriptionEventCallbacks(matched=lambda s: heard.set()))
-    publisher = ros_node.create_publisher(CalibrationFrame, "/lprf/calibration/frame", 50,
-                                          event_callbacks=PublisherEventCallbacks(matched=lambda s: listened.set()))
+    ros_node.create_subscription(
+        CalibrationFrame,
+        FRAMES,
+        on_stored,
+        50,
+        event_callbacks=SubscriptionEventCallbacks(matched=lambda s: heard.set()),
+    )
+    publisher = ros_node.create_publisher(
+        CalibrationFrame,
+        "/lprf/calibration/frame",
+        50,
+        event_callbacks=PublisherEventCallbacks(matched=lambda s: listened.set()),
+    )
     node = processes.start("-m", "lprf_calibration.node", "--ros-args", "-p", f"session_dir:={tmp_path / 'session'}")
     assert heard.wait(60) and listened.wait(60), "the calibration node's topics never matched"
     image = Image(width=8, height=6, encoding="mono8", step=8, data=bytes(48))
-    for bad in (CalibrationFrame(step="nonsense", image=image), CalibrationFrame(step="laser", image=image),
-                CalibrationFrame(step="table", image=image),
-                CalibrationFrame(step="camera", image=Image(width=8, height=6, encoding="mono8", step=8, data=bytes(7)))):
+    for bad in (
+        CalibrationFrame(step="nonsense", image=image),
+        CalibrationFrame(step="laser", image=image),
+        CalibrationFrame(step="table", image=image),
+        CalibrationFrame(step="camera", image=Image(width=8, height=6, encoding="mono8", step=8, data=bytes(7))),
+    ):
         publisher.publish(bad)
-    publisher.publish(CalibrationFrame(step="camera", image=image))     # in order after them, from this writer
+    publisher.publish(CalibrationFrame(step="camera", image=image))  # in order after them, from this writer
     with arrived:
         assert arrived.wait_for(lambda: stored, 60), "the good frame was not stored"
     assert [m.step for m in stored] == ["camera"] and len(stored[0].image.data) == 48
     node.terminate()
     node.wait(30)
     log = processes.log(node) + node.stdout.read()
-    for reason in ("step 'nonsense' is none of camera, laser, table", "needs its laser-off frame",
-                   "needs its table angle"):
+    for reason in (
+        "step 'nonsense' is none of camera, laser, table",
+        "needs its laser-off frame",
+        "needs its table angle",
+    ):
         assert reason in log, log
     assert log.count("not stored") == 4 and "Traceback" not in log, log

@@ -1,6 +1,7 @@
 """The calibration node in its own process over DDS: the three services on a rendered session folder
 (checked against ground truth), save / load, bad requests answered with a reason, and frames collected
 from the camera node's Capture into a session folder with the coverage indicator."""
+
 import json
 
 import numpy as np
@@ -24,56 +25,124 @@ def truth(folder):
 
 
 def test_services_calibrate_save_and_load(session, processes, ros_node, tmp_path):
-    processes.start("-m", "lprf_calibration.node", "--ros-args", "-p", "board_cols:=12", "-p", "board_rows:=9",
-                    "-p", "square_mm:=15.0")
-    early = call(ros_node, CalibrateLaserPlane, "/lprf/calibration/calibrate_laser_plane",
-                 CalibrateLaserPlane.Request(source_dir=str(session / "laser")))
+    processes.start(
+        "-m",
+        "lprf_calibration.node",
+        "--ros-args",
+        "-p",
+        "board_cols:=12",
+        "-p",
+        "board_rows:=9",
+        "-p",
+        "square_mm:=15.0",
+    )
+    early = call(
+        ros_node,
+        CalibrateLaserPlane,
+        "/lprf/calibration/calibrate_laser_plane",
+        CalibrateLaserPlane.Request(source_dir=str(session / "laser")),
+    )
     assert not early.success and "calibrate_camera" in early.message
-    cam = call(ros_node, CalibrateCamera, "/lprf/calibration/calibrate_camera",
-               CalibrateCamera.Request(source_dir=str(session / "camera")), timeout=120)
+    cam = call(
+        ros_node,
+        CalibrateCamera,
+        "/lprf/calibration/calibrate_camera",
+        CalibrateCamera.Request(source_dir=str(session / "camera")),
+        timeout=120,
+    )
     assert cam.success, cam.message
     k_true = np.array(truth(session / "camera")["camera"]["camera_matrix"])
     assert abs(cam.camera_info.k[0] / k_true[0, 0] - 1) < 0.001 and cam.camera_info.width == 1296
     assert len(cam.per_image_error_px) == len(cam.images_used) >= 15 and all(0 <= c <= 1 for c in cam.coverage)
-    laser = call(ros_node, CalibrateLaserPlane, "/lprf/calibration/calibrate_laser_plane",
-                 CalibrateLaserPlane.Request(source_dir=str(session / "laser")), timeout=120)
+    laser = call(
+        ros_node,
+        CalibrateLaserPlane,
+        "/lprf/calibration/calibrate_laser_plane",
+        CalibrateLaserPlane.Request(source_dir=str(session / "laser")),
+        timeout=120,
+    )
     assert laser.success, laser.message
-    assert geo.angle_between_deg(np.array(laser.plane[:3]), np.array(truth(session / "laser")["laser_plane"]["normal"])) < 0.05
-    axis = call(ros_node, CalibrateTableAxis, "/lprf/calibration/calibrate_table_axis",
-                CalibrateTableAxis.Request(source_dir=str(session / "table")), timeout=120)
+    assert (
+        geo.angle_between_deg(np.array(laser.plane[:3]), np.array(truth(session / "laser")["laser_plane"]["normal"]))
+        < 0.05
+    )
+    axis = call(
+        ros_node,
+        CalibrateTableAxis,
+        "/lprf/calibration/calibrate_table_axis",
+        CalibrateTableAxis.Request(source_dir=str(session / "table")),
+        timeout=120,
+    )
     assert axis.success, axis.message
-    assert "joint refinement" in axis.message    # this node ran all three steps on one board
+    assert "joint refinement" in axis.message  # this node ran all three steps on one board
     a = np.array([axis.axis_direction.x, axis.axis_direction.y, axis.axis_direction.z])
     assert geo.angle_between_deg(a, np.array(truth(session / "table")["table_axis"]["direction"])) < 0.05
     from rcl_interfaces.srv import GetParameters
-    params = call(ros_node, GetParameters, "/lprf/lprf_calibration/get_parameters",
-                  GetParameters.Request(names=["result.fx", "result.axis_direction"])).values
+
+    params = call(
+        ros_node,
+        GetParameters,
+        "/lprf/lprf_calibration/get_parameters",
+        GetParameters.Request(names=["result.fx", "result.axis_direction"]),
+    ).values
     assert abs(params[0].double_value / k_true[0, 0] - 1) < 0.001
-    assert geo.angle_between_deg(np.array(params[1].double_array_value),
-                                 np.array(truth(session / "table")["table_axis"]["direction"])) < 0.05
+    assert (
+        geo.angle_between_deg(
+            np.array(params[1].double_array_value), np.array(truth(session / "table")["table_axis"]["direction"])
+        )
+        < 0.05
+    )
     out = tmp_path / "calib.yaml"
     saved = call(ros_node, SaveCalibration, "/lprf/calibration/save", SaveCalibration.Request(path=str(out)))
     assert saved.success and read_calibration(out, need=("laser_plane", "table_axis")).laser_plane is not None
-    bad = call(ros_node, LoadCalibration, "/lprf/calibration/load", LoadCalibration.Request(path=str(tmp_path / "no.yaml")))
+    bad = call(
+        ros_node, LoadCalibration, "/lprf/calibration/load", LoadCalibration.Request(path=str(tmp_path / "no.yaml"))
+    )
     assert not bad.success and "does not exist" in bad.message
     assert call(ros_node, LoadCalibration, "/lprf/calibration/load", LoadCalibration.Request(path=str(out))).success
-    nothing = call(ros_node, CalibrateCamera, "/lprf/calibration/calibrate_camera",
-                   CalibrateCamera.Request(source_dir=str(tmp_path / "empty")))
+    nothing = call(
+        ros_node,
+        CalibrateCamera,
+        "/lprf/calibration/calibrate_camera",
+        CalibrateCamera.Request(source_dir=str(tmp_path / "empty")),
+    )
     assert not nothing.success and "not a folder" in nothing.message
 
 
 def test_collecting_frames_from_the_camera_node(session, processes, ros_node, tmp_path):
-    processes.start("-m", "lprf_camera.node", "--ros-args", "-p", "backend:=folder", "-p",
-                    f"folder:={session / 'camera'}", "-p", "frame_rate:=5.0")
-    processes.start("-m", "lprf_calibration.node", "--ros-args", "-p", "board_cols:=12", "-p", "board_rows:=9",
-                    "-p", "square_mm:=15.0", "-p", f"session_dir:={tmp_path / 'session'}")
-    replies = [call(ros_node, Trigger, "/lprf/calibration/collect_camera", Trigger.Request(), timeout=60) for _ in range(3)]
+    processes.start(
+        "-m",
+        "lprf_camera.node",
+        "--ros-args",
+        "-p",
+        "backend:=folder",
+        "-p",
+        f"folder:={session / 'camera'}",
+        "-p",
+        "frame_rate:=5.0",
+    )
+    processes.start(
+        "-m",
+        "lprf_calibration.node",
+        "--ros-args",
+        "-p",
+        "board_cols:=12",
+        "-p",
+        "board_rows:=9",
+        "-p",
+        "square_mm:=15.0",
+        "-p",
+        f"session_dir:={tmp_path / 'session'}",
+    )
+    replies = [
+        call(ros_node, Trigger, "/lprf/calibration/collect_camera", Trigger.Request(), timeout=60) for _ in range(3)
+    ]
     assert all(r.success for r in replies), [r.message for r in replies]
     assert "coverage x" in replies[-1].message
     manifest = yaml.safe_load((tmp_path / "session" / "camera" / "manifest.yaml").read_text())
     assert len(manifest["frames"]) == 3 and manifest["board"]["cols"] == 12
     table = call(ros_node, Trigger, "/lprf/calibration/collect_table", Trigger.Request(), timeout=60)
-    assert not table.success and "table angle" in table.message   # no table node running
+    assert not table.success and "table angle" in table.message  # no table node running
 
 
 def test_table_axis_collected_by_turning_the_table(processes, ros_node, tmp_path):
@@ -85,28 +154,79 @@ def test_table_axis_collected_by_turning_the_table(processes, ros_node, tmp_path
 
     from lprf.camera_yaml import write_camera_yaml
     from lprf_sim import Renderer, Rig
+
     renderer = Renderer(Rig().scaled(0.25))
     camera = renderer.camera
     # The camera step is tested above; here the camera model is the simulator's own.
     calib = tmp_path / "camera.yaml"
-    write_camera_yaml(calib, {"width": camera.width, "height": camera.height, "camera_matrix": camera.matrix.tolist(),
-                              "distortion_coefficients": camera.distortion.tolist()})
-    processes.start("-m", "lprf_table.node", "--ros-args", "-p", "port:=sim", "-p", "speed_deg_s:=360.0",
-                    "-p", "acceleration_deg_s2:=1440.0")
-    processes.start("-m", "lprf_camera.node", "--ros-args", "-p", "backend:=sim", "-p", "sim_scene:=board_on_table",
-                    "-p", "sim_scale:=0.25", "-p", "frame_rate:=4.0")
-    processes.start("-m", "lprf_calibration.node", "--ros-args", "-p", "board_cols:=12", "-p", "board_rows:=9",
-                    "-p", "square_mm:=15.0", "-p", f"session_dir:={tmp_path / 'session'}")
+    write_camera_yaml(
+        calib,
+        {
+            "width": camera.width,
+            "height": camera.height,
+            "camera_matrix": camera.matrix.tolist(),
+            "distortion_coefficients": camera.distortion.tolist(),
+        },
+    )
+    processes.start(
+        "-m",
+        "lprf_table.node",
+        "--ros-args",
+        "-p",
+        "port:=sim",
+        "-p",
+        "speed_deg_s:=360.0",
+        "-p",
+        "acceleration_deg_s2:=1440.0",
+    )
+    processes.start(
+        "-m",
+        "lprf_camera.node",
+        "--ros-args",
+        "-p",
+        "backend:=sim",
+        "-p",
+        "sim_scene:=board_on_table",
+        "-p",
+        "sim_scale:=0.25",
+        "-p",
+        "frame_rate:=4.0",
+    )
+    processes.start(
+        "-m",
+        "lprf_calibration.node",
+        "--ros-args",
+        "-p",
+        "board_cols:=12",
+        "-p",
+        "board_rows:=9",
+        "-p",
+        "square_mm:=15.0",
+        "-p",
+        f"session_dir:={tmp_path / 'session'}",
+    )
     infos = []
     ros_node.create_subscription(CameraInfo, "/lprf/camera_info", infos.append, qos_profile_sensor_data)
-    loaded = call(ros_node, LoadCalibration, "/lprf/calibration/load", LoadCalibration.Request(path=str(calib)), timeout=60)
+    loaded = call(
+        ros_node, LoadCalibration, "/lprf/calibration/load", LoadCalibration.Request(path=str(calib)), timeout=60
+    )
     assert loaded.success and "CameraInfo of the camera node updated" in loaded.message, loaded.message
-    few = call(ros_node, CalibrateTableAxis, "/lprf/calibration/calibrate_table_axis",
-               CalibrateTableAxis.Request(capture_angles_deg=[0.0, 90.0]), timeout=60)
+    few = call(
+        ros_node,
+        CalibrateTableAxis,
+        "/lprf/calibration/calibrate_table_axis",
+        CalibrateTableAxis.Request(capture_angles_deg=[0.0, 90.0]),
+        timeout=60,
+    )
     assert not few.success and "at least 3" in few.message
     angles = [0.0, 60.0, 120.0, 180.0, 240.0, 300.0]
-    axis = call(ros_node, CalibrateTableAxis, "/lprf/calibration/calibrate_table_axis",
-                CalibrateTableAxis.Request(capture_angles_deg=angles), timeout=240)
+    axis = call(
+        ros_node,
+        CalibrateTableAxis,
+        "/lprf/calibration/calibrate_table_axis",
+        CalibrateTableAxis.Request(capture_angles_deg=angles),
+        timeout=240,
+    )
     assert axis.success, axis.message
     point_true, direction_true = renderer.axis_in_camera
     a = np.array([axis.axis_direction.x, axis.axis_direction.y, axis.axis_direction.z])

@@ -1,5 +1,6 @@
 """The thesis's calibration geometry on exact synthetic data: every estimate must come back to the
 construction it was made from (hypothesis draws the planes, axes, poses and cameras)."""
+
 import cv2
 import numpy as np
 from hypothesis import given, settings, strategies as st
@@ -7,8 +8,11 @@ from hypothesis import given, settings, strategies as st
 from lprf import geometry as geo
 from lprf_calibration.table_step import camera_frame_motion
 
-unit = st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1)).filter(lambda v: np.linalg.norm(v) > 0.2).map(
-    lambda v: np.array(v) / np.linalg.norm(v))
+unit = (
+    st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1))
+    .filter(lambda v: np.linalg.norm(v) > 0.2)
+    .map(lambda v: np.array(v) / np.linalg.norm(v))
+)
 
 
 def rotation(rvec):
@@ -31,7 +35,7 @@ def test_rays_through_projected_plane_points_meet_the_plane_at_those_points(norm
     k = np.array([[900.0, 0, 320], [0, 905.0, 240], [0, 0, 1]])
     dist = np.array([-0.1, 0.05, 0.001, -0.001, 0.0])
     uv = cv2.projectPoints(points, np.zeros(3), np.zeros(3), k, dist)[0].reshape(-1, 2)
-    inside = np.all((uv >= 0) & (uv < [640, 480]), axis=1)   # the distortion model holds over the image
+    inside = np.all((uv >= 0) & (uv < [640, 480]), axis=1)  # the distortion model holds over the image
     points, uv = points[inside], uv[inside]
     back = geo.intersect_rays_with_plane(geo.rays(uv, k, dist), normal, d)
     ok = np.isfinite(back[:, 0])
@@ -52,9 +56,15 @@ def test_fit_plane_recovers_the_plane(normal, offset, noise, seed):
 
 
 @settings(max_examples=60, deadline=None)
-@given(direction=unit, px=st.floats(-0.2, 0.2), py=st.floats(-0.2, 0.2), pz=st.floats(0.4, 1.0),
-       board_rvec=st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1)),
-       angles=st.lists(st.floats(-170, 170), min_size=2, max_size=6, unique=True), seed=st.integers(0, 1000))
+@given(
+    direction=unit,
+    px=st.floats(-0.2, 0.2),
+    py=st.floats(-0.2, 0.2),
+    pz=st.floats(0.4, 1.0),
+    board_rvec=st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1)),
+    angles=st.lists(st.floats(-170, 170), min_size=2, max_size=6, unique=True),
+    seed=st.integers(0, 1000),
+)
 def test_axis_from_board_poses_turned_about_it(direction, px, py, pz, board_rvec, angles, seed):
     """Board poses made by turning one pose about a known axis give back that axis and those angles, for one
     pair (the thesis's eigenvector and pseudo-inverse) and for all pairs at once."""

@@ -2,6 +2,7 @@
 rendered small), against the simulator's truth: every estimate lies within a few of its own stated
 standard deviations, and every goal it misses is flagged by a warning of that step (a silent wrong
 answer is the defect these tests exist to catch)."""
+
 import json
 
 import numpy as np
@@ -17,8 +18,8 @@ from lprf_sim.random_rigs import preset
 pytestmark = pytest.mark.slow
 
 
-MAX_PIXELS = 330_000          # about 640x512: small, so the hard cases render in seconds
-HONEST_SIGMAS = 4.0           # a true error beyond this many stated sigmas is a dishonest uncertainty
+MAX_PIXELS = 330_000  # about 640x512: small, so the hard cases render in seconds
+HONEST_SIGMAS = 4.0  # a true error beyond this many stated sigmas is a dishonest uncertainty
 GOALS = {"normal_deg": 0.1, "distance_mm": 0.1, "axis_deg": 0.05, "axis_mm": 0.1}
 
 
@@ -33,6 +34,7 @@ def render_preset(tmp_path_factory):
             done[name] = tmp_path_factory.mktemp(name)
             render_calibration_set(drawn.rig, done[name], log=lambda m: None, **drawn.plan.calibration_set_kwargs())
         return done[name]
+
     return render
 
 
@@ -48,8 +50,12 @@ def truth(folder):
 def calibrate(out):
     camera = camera_step.calibrate_camera(board_views.load_views(out / "camera"))
     k, dist = camera.camera_matrix, camera.distortion
-    laser = laser_plane.calibrate_laser_plane(board_views.load_views(out / "laser"), k, dist, intrinsic_cov=camera.intrinsic_cov)
-    table = table_step.calibrate_table_axis(board_views.load_views(out / "table", need_angles=True), k, dist, camera.intrinsic_cov)
+    laser = laser_plane.calibrate_laser_plane(
+        board_views.load_views(out / "laser"), k, dist, intrinsic_cov=camera.intrinsic_cov
+    )
+    table = table_step.calibrate_table_axis(
+        board_views.load_views(out / "table", need_angles=True), k, dist, camera.intrinsic_cov
+    )
     return camera, laser, table, refine.refine(camera, laser, table)
 
 
@@ -61,15 +67,26 @@ def test_estimates_are_within_their_stated_uncertainty_and_misses_are_flagged(ha
     if n_true @ laser.normal < 0:
         n_true, d_true = -n_true, -d_true
     p_true, a_true = np.array(axis["point"]), np.array(axis["direction"])
-    errors = {"normal_deg": geo.angle_between_deg(n_true, laser.normal), "distance_mm": abs(laser.d - d_true) * 1000,
-              "axis_deg": geo.angle_between_deg(a_true, table.direction),
-              "axis_mm": float(geo.point_line_distance(table.point, p_true, a_true)[0] * 1000)}
-    stated = {"normal_deg": laser.normal_std_deg, "distance_mm": laser.distance_std_mm,
-              "axis_deg": table.std["direction_deg"], "axis_mm": table.std["position_mm"]}
+    errors = {
+        "normal_deg": geo.angle_between_deg(n_true, laser.normal),
+        "distance_mm": abs(laser.d - d_true) * 1000,
+        "axis_deg": geo.angle_between_deg(a_true, table.direction),
+        "axis_mm": float(geo.point_line_distance(table.point, p_true, a_true)[0] * 1000),
+    }
+    stated = {
+        "normal_deg": laser.normal_std_deg,
+        "distance_mm": laser.distance_std_mm,
+        "axis_deg": table.std["direction_deg"],
+        "axis_mm": table.std["position_mm"],
+    }
     for key, error in errors.items():
         assert error <= HONEST_SIGMAS * stated[key], (name, key, error, stated[key])
-    warned = {"normal_deg": laser.warnings, "distance_mm": laser.warnings, "axis_deg": table.warnings,
-              "axis_mm": table.warnings}
+    warned = {
+        "normal_deg": laser.warnings,
+        "distance_mm": laser.warnings,
+        "axis_deg": table.warnings,
+        "axis_mm": table.warnings,
+    }
     for key, error in errors.items():
         if error > GOALS[key]:
             assert any("is uncertain" in w for w in warned[key]), (name, key, error, warned[key])
@@ -102,8 +119,12 @@ def test_a_small_board_is_refused_or_flagged_with_what_to_do(tmp_path):
     camera = camera_step.calibrate_camera(board_views.load_views(tmp_path / "camera"))
     assert any("small" in w for w in camera.warnings)
     try:
-        laser = laser_plane.calibrate_laser_plane(board_views.load_views(tmp_path / "laser"), camera.camera_matrix,
-                                            camera.distortion, intrinsic_cov=camera.intrinsic_cov)
+        laser = laser_plane.calibrate_laser_plane(
+            board_views.load_views(tmp_path / "laser"),
+            camera.camera_matrix,
+            camera.distortion,
+            intrinsic_cov=camera.intrinsic_cov,
+        )
     except CalibrationError as exc:
         assert "poses" in str(exc) or "board" in str(exc)
         return
@@ -113,9 +134,25 @@ def test_a_small_board_is_refused_or_flagged_with_what_to_do(tmp_path):
 
 
 def test_the_joint_result_is_not_kept_when_it_fits_worse():
-    joint = refine.JointCalibration(np.eye(3), np.zeros(5), np.array([0, 0, 1.0]), -0.3, np.zeros(3),
-                                    np.array([0, 0, 1.0]), (np.array([0, 0, 1.0]), 0.0), np.array([1.0, 0, 0]),
-                                    np.zeros(3), 0.05, 0.30, {}, 12, True, 0.06, 0.20, {})
+    joint = refine.JointCalibration(
+        np.eye(3),
+        np.zeros(5),
+        np.array([0, 0, 1.0]),
+        -0.3,
+        np.zeros(3),
+        np.array([0, 0, 1.0]),
+        (np.array([0, 0, 1.0]), 0.0),
+        np.array([1.0, 0, 0]),
+        np.zeros(3),
+        0.05,
+        0.30,
+        {},
+        12,
+        True,
+        0.06,
+        0.20,
+        {},
+    )
     refine._choose(joint)
     assert joint.kept == "stepwise" and "laser points 0.300 px against 0.200 px" in joint.reason
     assert any("not kept" in w for w in joint.warnings)
@@ -131,12 +168,19 @@ def test_a_dark_board_is_flagged_with_the_remedy(tmp_path):
     uncertainty of the truth (measured on the exact camera, so the figure is the laser step's own)."""
     from lprf_calibration.calibration_file import Calibration
     from lprf_sim.random_rigs import BASE_PARAMETERS, build_rig
+
     drawn = build_rig({**BASE_PARAMETERS, "ambient_dn": 5.0}, MAX_PIXELS, "dark_board")
-    render_calibration_set(drawn.rig, tmp_path, log=lambda m: None,
-                           **{**drawn.plan.calibration_set_kwargs(), "camera_views": 3, "table_angles": (0.0,)})
+    render_calibration_set(
+        drawn.rig,
+        tmp_path,
+        log=lambda m: None,
+        **{**drawn.plan.calibration_set_kwargs(), "camera_views": 3, "table_angles": (0.0,)},
+    )
     exact = Calibration.from_sim_truth(truth(tmp_path / "laser"))
     try:
-        laser = laser_plane.calibrate_laser_plane(board_views.load_views(tmp_path / "laser"), exact.camera_matrix, exact.distortion)
+        laser = laser_plane.calibrate_laser_plane(
+            board_views.load_views(tmp_path / "laser"), exact.camera_matrix, exact.distortion
+        )
     except CalibrationError as exc:
         assert "light the board more" in str(exc)
         return
@@ -147,9 +191,24 @@ def test_a_dark_board_is_flagged_with_the_remedy(tmp_path):
 
 def test_the_stated_sigma_after_a_kept_joint_is_never_below_the_stepwise_one():
     """The joint covariance alone understated its errors on random rigs: the file states the larger."""
-    stepwise = {"intrinsic_std": {"fx": 2.0, "cx": 0.1}, "laser_plane": {"normal_std_deg": 0.05, "distance_std_mm": 0.2},
-                "table_axis": {"std": {"direction_deg": 0.01, "position_mm": 0.3}}}
-    joint = {"fx": 1.0, "cx": 0.4, "plane_normal_deg": 0.02, "plane_d_mm": 0.5, "axis_direction_deg": 0.03,
-             "axis_position_mm": 0.1}
-    assert refine.stated_std(joint, stepwise) == {"fx": 2.0, "cx": 0.4, "plane_normal_deg": 0.05, "plane_d_mm": 0.5,
-                                                  "axis_direction_deg": 0.03, "axis_position_mm": 0.3}
+    stepwise = {
+        "intrinsic_std": {"fx": 2.0, "cx": 0.1},
+        "laser_plane": {"normal_std_deg": 0.05, "distance_std_mm": 0.2},
+        "table_axis": {"std": {"direction_deg": 0.01, "position_mm": 0.3}},
+    }
+    joint = {
+        "fx": 1.0,
+        "cx": 0.4,
+        "plane_normal_deg": 0.02,
+        "plane_d_mm": 0.5,
+        "axis_direction_deg": 0.03,
+        "axis_position_mm": 0.1,
+    }
+    assert refine.stated_std(joint, stepwise) == {
+        "fx": 2.0,
+        "cx": 0.4,
+        "plane_normal_deg": 0.05,
+        "plane_d_mm": 0.5,
+        "axis_direction_deg": 0.03,
+        "axis_position_mm": 0.3,
+    }

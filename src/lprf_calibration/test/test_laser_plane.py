@@ -1,5 +1,6 @@
 """The robust laser-plane fit on points with a known plane: gross errors of a few per cent of the points
 (tens of millimetres off, as a wrong peak gives) must neither pull the plane nor go unreported."""
+
 from types import SimpleNamespace
 
 import numpy as np
@@ -31,7 +32,7 @@ def plane_points(rng, normal, d, poses=4, per_pose=150, noise_m=2e-5):
 
 @pytest.mark.slow
 @settings(max_examples=40, deadline=None)
-@given(seed=st.integers(0, 2 ** 31 - 1), fraction=st.floats(0.0, 0.08), tilt=st.floats(-60, 60))
+@given(seed=st.integers(0, 2**31 - 1), fraction=st.floats(0.0, 0.08), tilt=st.floats(-60, 60))
 def test_gross_errors_are_rejected_and_do_not_pull_the_plane(seed, fraction, tilt):
     rng = np.random.default_rng(seed)
     normal = np.array([np.sin(np.radians(tilt)), 0.2, np.cos(np.radians(tilt))])
@@ -39,14 +40,16 @@ def test_gross_errors_are_rejected_and_do_not_pull_the_plane(seed, fraction, til
     d = -0.4
     points, pose_of_point, std_px, motion = plane_points(rng, normal, d)
     bad = rng.random(len(points)) < fraction
-    points[bad] += rng.uniform(0.025, 0.055, int(bad.sum()))[:, None] * rng.choice([-1, 1], int(bad.sum()))[:, None] * normal
+    points[bad] += (
+        rng.uniform(0.025, 0.055, int(bad.sum()))[:, None] * rng.choice([-1, 1], int(bad.sum()))[:, None] * normal
+    )
     n, fitted_d, inliers = robust_plane(points, pose_of_point, std_px, motion, 3e-4, rng)
     if n @ normal < 0:
         n, fitted_d = -n, -fitted_d
     assert geo.angle_between_deg(n, normal) < 0.01
     assert abs(fitted_d - d) < 2e-5
-    assert not np.any(inliers & bad)                  # every gross error is out
-    assert np.mean(inliers[~bad]) > 0.98              # and nearly every good point is in
+    assert not np.any(inliers & bad)  # every gross error is out
+    assert np.mean(inliers[~bad]) > 0.98  # and nearly every good point is in
 
 
 def test_the_plain_fit_is_pulled_by_the_same_errors():
@@ -71,13 +74,16 @@ def test_weights_follow_each_points_noise():
     assert np.allclose(plane_std_mm(normal, np.array([0.1, 0.3]), motion), [0.02, 1e-6], atol=1e-9)
 
 
-@pytest.mark.parametrize("model_deg, total_deg, names", [
-    (0.80, 0.80, ["camera"]),              # rig_037 of the campaign: the exact camera gives 0.013 deg there
-    (0.20, 0.78, ["poses"]),
-    (0.70, 0.95, ["camera", "poses"]),     # both out of line: both retaken
-    (0.60, 1.00, ["camera", "poses"]),     # the poses' part larger, the camera's alone still over the limit
-    (0.40, 0.55, ["camera"]),              # neither over the limit alone: the larger
-])
+@pytest.mark.parametrize(
+    "model_deg, total_deg, names",
+    [
+        (0.80, 0.80, ["camera"]),  # rig_037 of the campaign: the exact camera gives 0.013 deg there
+        (0.20, 0.78, ["poses"]),
+        (0.70, 0.95, ["camera", "poses"]),  # both out of line: both retaken
+        (0.60, 1.00, ["camera", "poses"]),  # the poses' part larger, the camera's alone still over the limit
+        (0.40, 0.55, ["camera"]),  # neither over the limit alone: the larger
+    ],
+)
 def test_an_undetermined_plane_names_what_to_retake(model_deg, total_deg, names):
     cal = SimpleNamespace(normal_std_deg=total_deg, jackknife={"from_camera_model": {"normal_deg": model_deg}})
     advice = _undetermined_advice(cal)
@@ -102,7 +108,7 @@ def test_a_misfit_is_split_into_the_lines_own_scatter_and_the_poses_disagreement
         lifts.append(lift)
     scatter, trend = _residual_split(SimpleNamespace(pose_points=poses, normal=normal, d=d))
     true_trend = np.sqrt(np.mean(np.concatenate(lifts) ** 2)) * 1000
-    fitted_noise = scatter_mm * np.sqrt(3 / 200)      # what a quadratic fit to 200 noisy points takes up
+    fitted_noise = scatter_mm * np.sqrt(3 / 200)  # what a quadratic fit to 200 noisy points takes up
     assert abs(scatter - scatter_mm) < 0.1 * scatter_mm
     assert abs(trend - true_trend) < 0.1 * true_trend + 2 * fitted_noise, (trend, true_trend)
 
@@ -113,6 +119,7 @@ def test_each_kind_of_surface_gets_its_own_shared_noise():
     (0.02 mm their tracker's figure): each kind's shared sigma is found, and weighted by them the plane is
     nearer the truth than with one figure for all."""
     from lprf_calibration.laser_plane import shared_sigma
+
     errors = {"per kind": [], "one for all": []}
     for seed in range(20):
         rng = np.random.default_rng(seed)
@@ -127,7 +134,12 @@ def test_each_kind_of_surface_gets_its_own_shared_noise():
         assert 0.8e-3 < np.median(shared[black]) < 1.25e-3 and 0.8e-4 < np.median(shared[~black]) < 1.25e-4
         n, _, _ = robust_plane(points, pose_of_point, std_px, motion, 3e-4, rng, surface)
         alike, _, _ = robust_plane(points, pose_of_point, std_px, motion, 3e-4, rng)
-        errors["per kind"].append(geo.angle_between_deg(n, normal) if n @ normal > 0 else geo.angle_between_deg(-n, normal))
-        errors["one for all"].append(geo.angle_between_deg(alike, normal) if alike @ normal > 0
-                                     else geo.angle_between_deg(-alike, normal))
-    assert np.sqrt(np.mean(np.square(errors["per kind"]))) < 0.7 * np.sqrt(np.mean(np.square(errors["one for all"]))), errors
+        errors["per kind"].append(
+            geo.angle_between_deg(n, normal) if n @ normal > 0 else geo.angle_between_deg(-n, normal)
+        )
+        errors["one for all"].append(
+            geo.angle_between_deg(alike, normal) if alike @ normal > 0 else geo.angle_between_deg(-alike, normal)
+        )
+    assert np.sqrt(np.mean(np.square(errors["per kind"]))) < 0.7 * np.sqrt(np.mean(np.square(errors["one for all"]))), (
+        errors
+    )

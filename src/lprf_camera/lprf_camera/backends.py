@@ -1,5 +1,6 @@
 """Camera backends behind one small interface: OpenCV devices, Basler cameras (pypylon), image folders
 and the virtual LPRF. Pure Python/numpy; the node (lprf_camera.node) only converts to messages."""
+
 from __future__ import annotations
 
 import abc
@@ -25,18 +26,18 @@ class CameraError(LprfError):
 @dataclass
 class Settings:
     pixel_format: str = "mono8"
-    laser_channel: bool = False       # publish a colour camera's red channel (the laser's) as mono8
+    laser_channel: bool = False  # publish a colour camera's red channel (the laser's) as mono8
     frame_rate: float = 14.0
-    exposure_us: float = 0.0          # 0: leave the camera's setting
-    gain_db: float = -1.0             # < 0: leave the camera's setting
-    roi: tuple = ()                   # (x, y, width, height) or empty: the whole sensor
+    exposure_us: float = 0.0  # 0: leave the camera's setting
+    gain_db: float = -1.0  # < 0: leave the camera's setting
+    roi: tuple = ()  # (x, y, width, height) or empty: the whole sensor
 
 
 @dataclass
 class Frame:
     image: np.ndarray
     encoding: str
-    stamp: float | None = None        # seconds, from the camera's clock when it has one
+    stamp: float | None = None  # seconds, from the camera's clock when it has one
     table_angle: float | None = None  # rad, when the source knows it (folders, the simulator)
     laser_on: bool | None = None
 
@@ -44,7 +45,9 @@ class Frame:
 class CameraBackend(abc.ABC):
     def __init__(self, settings: Settings):
         if settings.pixel_format not in PIXEL_FORMATS:
-            raise CameraError(f"pixel_format '{settings.pixel_format}' is not supported; use one of {', '.join(PIXEL_FORMATS)}")
+            raise CameraError(
+                f"pixel_format '{settings.pixel_format}' is not supported; use one of {', '.join(PIXEL_FORMATS)}"
+            )
         self.settings = settings
         self.laser_on = True
 
@@ -78,11 +81,13 @@ class CameraBackend(abc.ABC):
             x, y, w, h = s.roi
             if x < 0 or y < 0 or w <= 0 or h <= 0 or y + h > image.shape[0] or x + w > image.shape[1]:
                 raise CameraError(f"roi {tuple(s.roi)} does not fit the {image.shape[1]}x{image.shape[0]} image")
-            image = image[y:y + h, x:x + w]
+            image = image[y : y + h, x : x + w]
         if image.ndim == 2:
             if s.pixel_format in ("mono8", "bayer_rggb8"):
                 return np.ascontiguousarray(image), s.pixel_format
-            return cv2.cvtColor(image, cv2.COLOR_GRAY2RGB if s.pixel_format == "rgb8" else cv2.COLOR_GRAY2BGR), s.pixel_format
+            return cv2.cvtColor(
+                image, cv2.COLOR_GRAY2RGB if s.pixel_format == "rgb8" else cv2.COLOR_GRAY2BGR
+            ), s.pixel_format
         if s.laser_channel:
             return np.ascontiguousarray(image[..., 2]), "mono8"  # OpenCV's BGR: index 2 is red
         if s.pixel_format == "mono8":
@@ -120,8 +125,10 @@ class OpenCVBackend(CameraBackend):
         source = int(self.device) if str(self.device).isdigit() else self.device
         capture = cv2.VideoCapture(source)
         if not capture.isOpened():
-            raise CameraError(f"OpenCV cannot open '{self.device}'; give a device index (0), a path (/dev/video0), "
-                              "a video file or a stream URL")
+            raise CameraError(
+                f"OpenCV cannot open '{self.device}'; give a device index (0), a path (/dev/video0), "
+                "a video file or a stream URL"
+            )
         s = self.settings
         if s.frame_rate:
             capture.set(cv2.CAP_PROP_FPS, s.frame_rate)
@@ -162,6 +169,7 @@ class FolderBackend(CameraBackend):
 
     def open(self):
         from lprf.manifest import read_manifest
+
         self.manifest = read_manifest(self.folder)
         self._pacer = Pacer(self.settings.frame_rate)
         self._cache = {}
@@ -201,8 +209,14 @@ class SimBackend(CameraBackend):
     """The virtual LPRF: renders the scene at the current table angle. Rendered frames are cached by
     angle and laser state, so a table standing still costs nothing."""
 
-    def __init__(self, settings: Settings, scene: str = "cube", scale: float = 0.25, overrides: dict | None = None,
-                 noise: bool = True):
+    def __init__(
+        self,
+        settings: Settings,
+        scene: str = "cube",
+        scale: float = 0.25,
+        overrides: dict | None = None,
+        noise: bool = True,
+    ):
         super().__init__(settings)
         self.scene_name, self.scale, self.overrides, self.noise = scene, scale, overrides or {}, noise
         self.table_state = (0.0, 0.0, 0.0)
@@ -211,8 +225,14 @@ class SimBackend(CameraBackend):
     @staticmethod
     def build_scene(name: str):
         from lprf_sim import scene as scenes
-        builders = {"cube": scenes.cube_scene, "table": scenes.table_scene, "ballbar": scenes.ballbar_scene,
-                    "cloth": scenes.cloth_scene, "board_on_table": scenes.centred_board_on_table_scene}
+
+        builders = {
+            "cube": scenes.cube_scene,
+            "table": scenes.table_scene,
+            "ballbar": scenes.ballbar_scene,
+            "cloth": scenes.cloth_scene,
+            "board_on_table": scenes.centred_board_on_table_scene,
+        }
         if name not in builders:
             raise CameraError(f"sim scene '{name}' is unknown; use one of {', '.join(builders)}")
         return builders[name]()
@@ -225,14 +245,20 @@ class SimBackend(CameraBackend):
 
     def open(self):
         from lprf_sim import Renderer, Rig
+
         scene = self.build_scene(self.scene_name)
-        fmt = "bayer_rggb8" if self.settings.pixel_format == "bayer_rggb8" else \
-            "mono8" if self.settings.pixel_format == "mono8" or self.settings.laser_channel else "rgb8"
+        fmt = (
+            "bayer_rggb8"
+            if self.settings.pixel_format == "bayer_rggb8"
+            else "mono8"
+            if self.settings.pixel_format == "mono8" or self.settings.laser_channel
+            else "rgb8"
+        )
         rig = Rig().with_overrides({**self.overrides, "sensor.pixel_format": fmt})
         if self.scale != 1.0:
             rig = rig.scaled(self.scale)
         self.renderer = Renderer(rig)
-        self._scene = (self.scene_name, scene)     # one attribute: the grab thread reads name and scene together
+        self._scene = (self.scene_name, scene)  # one attribute: the grab thread reads name and scene together
         self._pacer = Pacer(self.settings.frame_rate)
         self._cache = {}
         cam = self.renderer.camera
@@ -261,8 +287,15 @@ class SimBackend(CameraBackend):
             image = rendered.image
             if image.ndim == 3:  # the simulator renders RGB
                 image = image if self.settings.pixel_format == "rgb8" else image[..., ::-1].copy()
-            frame = Frame(image, "bayer_rggb8" if image.ndim == 2 and self.settings.pixel_format == "bayer_rggb8"
-                          else ("mono8" if image.ndim == 2 else self.settings.pixel_format), None, angle, laser)
+            frame = Frame(
+                image,
+                "bayer_rggb8"
+                if image.ndim == 2 and self.settings.pixel_format == "bayer_rggb8"
+                else ("mono8" if image.ndim == 2 else self.settings.pixel_format),
+                None,
+                angle,
+                laser,
+            )
             if len(self._cache) > 64:
                 self._cache.clear()
             self._cache[key] = frame
@@ -271,8 +304,13 @@ class SimBackend(CameraBackend):
     def camera_info(self) -> dict:
         """The simulator knows its exact calibration."""
         cam = self.renderer.camera
-        return {"width": cam.width, "height": cam.height, "camera_matrix": cam.matrix.tolist(),
-                "distortion_model": "plumb_bob", "distortion_coefficients": cam.distortion.tolist()}
+        return {
+            "width": cam.width,
+            "height": cam.height,
+            "camera_matrix": cam.matrix.tolist(),
+            "distortion_model": "plumb_bob",
+            "distortion_coefficients": cam.distortion.tolist(),
+        }
 
 
 class PylonBackend(CameraBackend):
@@ -295,8 +333,10 @@ class PylonBackend(CameraBackend):
         if self.serial:
             devices = [d for d in devices if d.GetSerialNumber() == self.serial]
         if not devices:
-            raise CameraError(f"no Basler camera{' with serial ' + self.serial if self.serial else ''} found; "
-                              "check the USB cable (or set PYLON_CAMEMU=1 for an emulated camera)")
+            raise CameraError(
+                f"no Basler camera{' with serial ' + self.serial if self.serial else ''} found; "
+                "check the USB cable (or set PYLON_CAMEMU=1 for an emulated camera)"
+            )
         try:
             camera = pylon.InstantCamera(factory.CreateDevice(devices[0]))
             camera.Open()
@@ -335,7 +375,9 @@ class PylonBackend(CameraBackend):
     def grab(self):
         pylon = self._pylon
         try:
-            result = self.camera.RetrieveResult(int(3000 / self.settings.frame_rate) + 100, pylon.TimeoutHandling_Return)
+            result = self.camera.RetrieveResult(
+                int(3000 / self.settings.frame_rate) + 100, pylon.TimeoutHandling_Return
+            )
         except self._genicam.GenericException as exc:
             raise CameraError(f"the Basler camera stopped delivering: {exc}") from None
         if result is None or not result.IsValid():

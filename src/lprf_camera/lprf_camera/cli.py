@@ -1,4 +1,5 @@
 """`lprf bag from-folder`: an image folder (the camera's folder backend) as a bag."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -8,10 +9,13 @@ from lprf import names
 
 def register(sub):
     from lprf.bag.cli import GROUPS
+
     to_bag = GROUPS["bag"].add_parser(
-        "from-folder", help="write an image folder (with manifest.yaml) as a bag",
+        "from-folder",
+        help="write an image folder (with manifest.yaml) as a bag",
         description="Writes /lprf/image_raw and /lprf/camera_info (and /lprf/sim/truth, the simulator's ground "
-                    "truth as JSON, where the folder has it) with the manifest's stamps.")
+        "truth as JSON, where the folder has it) with the manifest's stamps.",
+    )
     to_bag.add_argument("folder")
     to_bag.add_argument("--out", required=True, help="bag folder to create")
     to_bag.add_argument("--compression", choices=("none", "zstd", "lz4"), default="zstd")
@@ -44,7 +48,9 @@ def run_folder_to_bag(args):
             bag.write(names.absolute(names.IMAGE_RAW), serialize_message(image_msg(image, encoding, stamp)), ns)
             if frame.truth:
                 truth = json.loads((folder / frame.truth).read_text())
-                bag.write(names.absolute(names.CAMERA_INFO), serialize_message(camera_info_msg(truth["camera"], stamp)), ns)
+                bag.write(
+                    names.absolute(names.CAMERA_INFO), serialize_message(camera_info_msg(truth["camera"], stamp)), ns
+                )
                 bag.add_topic(names.absolute(names.SIM_TRUTH), "std_msgs/msg/String")
                 bag.write(names.absolute(names.SIM_TRUTH), serialize_message(String(data=json.dumps(truth))), ns)
     print(f"wrote {bag.message_count} message(s) from {len(manifest.frames)} frame(s) into {args.out}")

@@ -1,4 +1,5 @@
 """Switching the laser on a real rig: by a line on a serial port or a GPIO value file (configurable)."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -29,7 +30,10 @@ class LaserSwitch:
                 self.path.write_text("1\n" if on else "0\n")
             elif self.kind == "serial":
                 import serial
+
                 with serial.Serial(self.port, 9600, timeout=0.5) as line:
                     line.write(((self.on_line if on else self.off_line) + "\n").encode())
         except (OSError, ValueError) as exc:
-            raise CameraError(f"switching the laser {'on' if on else 'off'} through {self.spec} failed: {exc}") from None
+            raise CameraError(
+                f"switching the laser {'on' if on else 'off'} through {self.spec} failed: {exc}"
+            ) from None

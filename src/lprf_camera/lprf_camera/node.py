@@ -1,6 +1,7 @@
 """The camera node: publishes sensor_msgs/Image on /lprf/image_raw and CameraInfo on /lprf/camera_info
 (sensor-data QoS) from one of the backends; serves Capture and the laser switch; reconnects by itself;
 drops and counts malformed frames. Thin: the backends live in lprf_camera.backends."""
+
 from __future__ import annotations
 
 import threading
@@ -43,9 +44,14 @@ def make_backend(node) -> object:
     roi = [int(v) for v in g("roi")]
     if len(roi) != 4:
         raise CameraError(f"roi {roi} must be [x, y, width, height] ([0, 0, 0, 0]: the whole sensor)")
-    settings = Settings(pixel_format=g("pixel_format"), laser_channel=g("laser_channel"), frame_rate=g("frame_rate"),
-                        exposure_us=g("exposure_us"), gain_db=g("gain_db"),
-                        roi=tuple(roi) if roi[2] > 0 and roi[3] > 0 else ())
+    settings = Settings(
+        pixel_format=g("pixel_format"),
+        laser_channel=g("laser_channel"),
+        frame_rate=g("frame_rate"),
+        exposure_us=g("exposure_us"),
+        gain_db=g("gain_db"),
+        roi=tuple(roi) if roi[2] > 0 and roi[3] > 0 else (),
+    )
     kind = g("backend")
     if kind == "opencv":
         return OpenCVBackend(settings, g("device"))
@@ -73,35 +79,82 @@ class CameraNode(Node):
         super().__init__("lprf_camera", namespace=names.DEFAULT_NAMESPACE)
         d = ParameterDescriptor
         self.declare_parameter("backend", "sim", d(description=f"image source: {', '.join(BACKENDS)}"))
-        self.declare_parameter("device", "0", d(description="opencv: index, path, file or URL; pylon: serial (empty: first)"))
+        self.declare_parameter(
+            "device", "0", d(description="opencv: index, path, file or URL; pylon: serial (empty: first)")
+        )
         self.declare_parameter("folder", "", d(description="folder backend: a folder with manifest.yaml"))
         self.declare_parameter("loop", True, d(description="folder backend: start again at the end"))
-        self.declare_parameter("frame_rate", 14.0, d(description="frames per second",
-                               floating_point_range=[FloatingPointRange(from_value=0.1, to_value=1000.0)]))
-        self.declare_parameter("exposure_us", 0.0, d(description="exposure time, us (0: the camera's setting)",
-                               floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e7)]))
-        self.declare_parameter("gain_db", -1.0, d(description="gain, dB (negative: the camera's setting)",
-                               floating_point_range=[FloatingPointRange(from_value=-1.0, to_value=48.0)]))
+        self.declare_parameter(
+            "frame_rate",
+            14.0,
+            d(
+                description="frames per second",
+                floating_point_range=[FloatingPointRange(from_value=0.1, to_value=1000.0)],
+            ),
+        )
+        self.declare_parameter(
+            "exposure_us",
+            0.0,
+            d(
+                description="exposure time, us (0: the camera's setting)",
+                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e7)],
+            ),
+        )
+        self.declare_parameter(
+            "gain_db",
+            -1.0,
+            d(
+                description="gain, dB (negative: the camera's setting)",
+                floating_point_range=[FloatingPointRange(from_value=-1.0, to_value=48.0)],
+            ),
+        )
         self.declare_parameter("roi", [0, 0, 0, 0], d(description="[x, y, width, height]; width 0: the whole sensor"))
         self.declare_parameter("pixel_format", "mono8", d(description=f"one of {', '.join(PIXEL_FORMATS)}"))
         self.declare_parameter("laser_channel", False, d(description="publish a colour camera's red channel as mono8"))
-        self.declare_parameter("frame_id", names.frame_id(names.CAMERA_OPTICAL_FRAME, self.get_namespace()),
-                               d(description="frame of the images (default: the optical frame in the node's namespace)"))
-        self.declare_parameter("qos_depth", 5, d(description="sensor-data QoS depth",
-                               integer_range=[IntegerRange(from_value=1, to_value=1000, step=1)]))
-        self.declare_parameter("calibration_file", "", d(description="camera_calibration_parsers YAML; empty: uncalibrated"))
+        self.declare_parameter(
+            "frame_id",
+            names.frame_id(names.CAMERA_OPTICAL_FRAME, self.get_namespace()),
+            d(description="frame of the images (default: the optical frame in the node's namespace)"),
+        )
+        self.declare_parameter(
+            "qos_depth",
+            5,
+            d(description="sensor-data QoS depth", integer_range=[IntegerRange(from_value=1, to_value=1000, step=1)]),
+        )
+        self.declare_parameter(
+            "calibration_file", "", d(description="camera_calibration_parsers YAML; empty: uncalibrated")
+        )
         self.declare_parameter("laser_switch", "", d(description="'', file:PATH or serial:PORT:ON_LINE:OFF_LINE"))
         self.declare_parameter("reconnect_period_s", 1.0, d(description="retry period while the camera is missing"))
-        self.declare_parameter("laser_off_every", 0, d(
-            description="every N laser-on frames, one frame with the laser off on /lprf/image_laser_off (the tracker "
-                        "subtracts it while the table stands still); 0: never",
-            integer_range=[IntegerRange(from_value=0, to_value=10000, step=1)]))
-        self.declare_parameter("sim_scene", "cube", d(description="sim backend: cube, table, ballbar, cloth, board_on_table "
-                                                                        "(a 12x9-square, 15 mm board centred on the axis)"))
-        self.declare_parameter("sim_scale", 0.25, d(description="sim backend: sensor binning factor (1: 2592x1944)",
-                               floating_point_range=[FloatingPointRange(from_value=0.05, to_value=1.0)]))
+        self.declare_parameter(
+            "laser_off_every",
+            0,
+            d(
+                description="every N laser-on frames, one frame with the laser off on /lprf/image_laser_off (the "
+                "tracker subtracts it while the table stands still); 0: never",
+                integer_range=[IntegerRange(from_value=0, to_value=10000, step=1)],
+            ),
+        )
+        self.declare_parameter(
+            "sim_scene",
+            "cube",
+            d(
+                description="sim backend: cube, table, ballbar, cloth, board_on_table "
+                "(a 12x9-square, 15 mm board centred on the axis)"
+            ),
+        )
+        self.declare_parameter(
+            "sim_scale",
+            0.25,
+            d(
+                description="sim backend: sensor binning factor (1: 2592x1944)",
+                floating_point_range=[FloatingPointRange(from_value=0.05, to_value=1.0)],
+            ),
+        )
         self.declare_parameter("sim_noise", True, d(description="sim backend: shot and read noise"))
-        self.declare_parameter("sim_set", [""], d(description="sim backend: rig overrides NAME=VALUE (empty entries ignored)"))
+        self.declare_parameter(
+            "sim_set", [""], d(description="sim backend: rig overrides NAME=VALUE (empty entries ignored)")
+        )
         self.frame_id = self.get_parameter("frame_id").value
         self.backend = make_backend(self)
         self.add_on_set_parameters_callback(self._on_parameters)
@@ -111,14 +164,18 @@ class CameraNode(Node):
         self.info = read_camera_yaml(path) if path else None
 
         depth = self.get_parameter("qos_depth").value
-        qos = QoSProfile(history=qos_profile_sensor_data.history, depth=depth,
-                         reliability=qos_profile_sensor_data.reliability, durability=qos_profile_sensor_data.durability)
+        qos = QoSProfile(
+            history=qos_profile_sensor_data.history,
+            depth=depth,
+            reliability=qos_profile_sensor_data.reliability,
+            durability=qos_profile_sensor_data.durability,
+        )
         self.image_pub = self.create_publisher(Image, names.IMAGE_RAW, qos)
         self.info_pub = self.create_publisher(CameraInfo, names.CAMERA_INFO, qos)
         self.laser_off_pub = self.create_publisher(Image, names.IMAGE_LASER_OFF, qos)
         self.laser_off_every = self.get_parameter("laser_off_every").value
         self._since_laser_off = 0
-        self._laser_lock = threading.Lock()    # a capture or a strobe switches the laser, not both at once
+        self._laser_lock = threading.Lock()  # a capture or a strobe switches the laser, not both at once
         # In-process consumers (lprf_tracker.composed): called with (image, encoding, header) for each frame
         # and each laser-off frame, before and besides any publishing.
         self.frame_consumer = self.laser_off_consumer = None
@@ -128,8 +185,7 @@ class CameraNode(Node):
         self.create_service(SetBool, names.CAMERA_SET_LASER, self._set_laser, callback_group=group)
         # camera_info_manager's convention: calibration tools push a new model to the running camera.
         self.create_service(SetCameraInfo, names.CAMERA_SET_CAMERA_INFO, self._set_camera_info, callback_group=group)
-        self.create_subscription(TableState, names.TABLE_STATE, self._on_table_state, 10,
-                                 callback_group=group)
+        self.create_subscription(TableState, names.TABLE_STATE, self._on_table_state, 10, callback_group=group)
         self.create_timer(1.0, self._publish_diagnostics, callback_group=group)
 
         self.counts = {"frames": 0, "published": 0, "dropped_malformed": 0, "errors": 0, "reconnects": 0}
@@ -137,7 +193,7 @@ class CameraNode(Node):
         self._clock_offset = None  # camera clock -> node clock, fixed at the first camera stamp
         self._shape = None
         self._rate_window = []
-        self._frame_interval = 0.0   # between the last two frames: a slow source (the simulator) sets the waits
+        self._frame_interval = 0.0  # between the last two frames: a slow source (the simulator) sets the waits
         self._latest = None
         self._frame_cond = threading.Condition()
         self._stop = threading.Event()
@@ -148,8 +204,10 @@ class CameraNode(Node):
         """Only the virtual camera's scene changes while running; the rest is read at start."""
         for parameter in parameters:
             if parameter.name != "sim_scene":
-                return SetParametersResult(successful=False, reason=f"{parameter.name} is read at start: restart the "
-                                                                    "camera node with the new value")
+                return SetParametersResult(
+                    successful=False,
+                    reason=f"{parameter.name} is read at start: restart the camera node with the new value",
+                )
             if not isinstance(self.backend, SimBackend):
                 return SetParametersResult(successful=False, reason="sim_scene applies to the sim backend only")
             try:
@@ -313,7 +371,9 @@ class CameraNode(Node):
     def _capture_locked(self, request, response):
         try:
             if request.laser not in (0, 1, 2, 3):
-                response.message = "laser must be LASER_UNCHANGED (0), LASER_ON (1), LASER_OFF (2) or LASER_OFF_ON_PAIR (3)"
+                response.message = (
+                    "laser must be LASER_UNCHANGED (0), LASER_ON (1), LASER_OFF (2) or LASER_OFF_ON_PAIR (3)"
+                )
                 return response
             if request.laser == Capture.Request.LASER_OFF_ON_PAIR:
                 self._switch_laser(False)
@@ -361,22 +421,30 @@ class CameraNode(Node):
         if not (k[0, 0] > 0 and k[1, 1] > 0):
             response.success, response.status_message = False, "camera_info.k needs positive focal lengths (k[0], k[4])"
         elif shape is not None and (info.width, info.height) != (shape[1], shape[0]):
-            response.success, response.status_message = False, (
-                f"camera_info is for {info.width}x{info.height} but the camera streams {shape[1]}x{shape[0]}; "
-                "calibrate at the streaming resolution")
+            response.success, response.status_message = (
+                False,
+                (
+                    f"camera_info is for {info.width}x{info.height} but the camera streams {shape[1]}x{shape[0]}; "
+                    "calibrate at the streaming resolution"
+                ),
+            )
         else:
             self.info = camera_info_dict(info)
             response.success, response.status_message = True, "camera model updated"
         return response
 
     def _publish_diagnostics(self):
-        status = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: camera", hardware_id=self.description or self.backend.__class__.__name__)
+        status = DiagnosticStatus(
+            name=f"{self.get_fully_qualified_name()}: camera",
+            hardware_id=self.description or self.backend.__class__.__name__,
+        )
         status.level = DiagnosticStatus.OK if self.connected else DiagnosticStatus.ERROR
         status.message = self.status_text
         window = self._rate_window
         rate = (len(window) - 1) / (window[-1] - window[0]) if len(window) > 1 and window[-1] > window[0] else 0.0
-        status.values = [KeyValue(key="frame rate", value=f"{rate:.1f}")] + \
-            [KeyValue(key=k, value=str(v)) for k, v in self.counts.items()]
+        status.values = [KeyValue(key="frame rate", value=f"{rate:.1f}")] + [
+            KeyValue(key=k, value=str(v)) for k, v in self.counts.items()
+        ]
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(msg)

@@ -1,4 +1,5 @@
 """Backend pieces without ROS: conversions, ROI checks, the laser switch."""
+
 import numpy as np
 import pytest
 

@@ -3,6 +3,7 @@ points, least squares, std overall and per square patch), the thesis cube or any
 planes (multi-plane RANSAC, faces assigned automatically, grouped angles, vertices, edge lengths) and a
 ball bar (two spheres, the centre distance and the scale correction it implies). Pure numpy/scipy; every
 figure comes back in plain dicts for the Markdown/JSON report."""
+
 from __future__ import annotations
 
 import itertools
@@ -16,12 +17,12 @@ from lprf import geometry as geo
 from lprf.errors import LprfError
 from lprf_sim.artifacts import FRUSTUM_FACES, frustum_planes, polyhedron_vertices
 
-ANGLE_MATCH_DEG = 8.0       # a fitted plane is a face when its normal is this close to the face's
-OFFSET_MATCH_M = 0.005      # ... and its offset this close
-MIN_POINTS = 50            # points a scan needs at all
-MIN_FACE_POINTS = 20       # points a plane needs to be fitted
-MAX_SPEC_VALUE = 1e6       # an artifact spec's numbers (mm, or normal components) lie below this
-MIN_NORMAL_LENGTH = 1e-6   # ... and its normals are no shorter
+ANGLE_MATCH_DEG = 8.0  # a fitted plane is a face when its normal is this close to the face's
+OFFSET_MATCH_M = 0.005  # ... and its offset this close
+MIN_POINTS = 50  # points a scan needs at all
+MIN_FACE_POINTS = 20  # points a plane needs to be fitted
+MAX_SPEC_VALUE = 1e6  # an artifact spec's numbers (mm, or normal components) lie below this
+MIN_NORMAL_LENGTH = 1e-6  # ... and its normals are no shorter
 # A surface's points cluster well inside the RANSAC threshold (their noise is a fraction of it); points
 # near a plane by chance fill it evenly (std = threshold / sqrt(3) = 0.58 threshold).
 EVEN_SPREAD = 0.45
@@ -46,6 +47,7 @@ def parse_mapping(text: str) -> dict:
 class Artifact:
     """A convex artifact standing on the table: planes n . x = h (outward normals, metres) in its own frame
     (z up, z = 0 its base on the table top); `base` is the face that lies on the table."""
+
     name: str
     normals: np.ndarray
     offsets: np.ndarray
@@ -60,8 +62,10 @@ class Artifact:
         self.offsets = np.asarray(self.offsets, float)
         self.vertices, self.vertex_planes = polyhedron_vertices(self.normals, self.offsets)
         if len(self.vertices) < 4:
-            raise EvaluationError(f"artifact {self.name}: its planes do not bound a solid (found "
-                                  f"{len(self.vertices)} vertices); give outward normals and offsets")
+            raise EvaluationError(
+                f"artifact {self.name}: its planes do not bound a solid (found "
+                f"{len(self.vertices)} vertices); give outward normals and offsets"
+            )
 
     @classmethod
     def frustum(cls, base_mm=150.0, cuboid_mm=50.0, top_mm=70.0, height_mm=90.0) -> "Artifact":
@@ -74,25 +78,35 @@ class Artifact:
         optional `faces: [names]` and `base: index`; empty: the thesis cube."""
         unknown = set(spec) - {"frustum", "planes", "faces", "base", "name"}
         if unknown:
-            raise EvaluationError(f"unknown artifact keys {sorted(unknown)}; use frustum: {{...}} or planes: [...] "
-                                  "(with faces, base, name)")
+            raise EvaluationError(
+                f"unknown artifact keys {sorted(unknown)}; use frustum: {{...}} or planes: [...] "
+                "(with faces, base, name)"
+            )
         if "planes" in spec:
             try:
                 rows = np.array(spec["planes"], float)
             except (ValueError, TypeError, OverflowError):
                 rows = None
-            if (rows is None or rows.ndim != 2 or rows.shape[1] != 4 or len(rows) < 4
-                    or not np.all(np.abs(rows) < MAX_SPEC_VALUE)
-                    or np.any(np.linalg.norm(rows[:, :3], axis=1) < MIN_NORMAL_LENGTH)):
-                raise EvaluationError(f"artifact planes: give at least 4 rows [nx, ny, nz, offset_mm] of numbers "
-                                      f"below {MAX_SPEC_VALUE:g}, each normal of length {MIN_NORMAL_LENGTH:g} or more")
+            if (
+                rows is None
+                or rows.ndim != 2
+                or rows.shape[1] != 4
+                or len(rows) < 4
+                or not np.all(np.abs(rows) < MAX_SPEC_VALUE)
+                or np.any(np.linalg.norm(rows[:, :3], axis=1) < MIN_NORMAL_LENGTH)
+            ):
+                raise EvaluationError(
+                    f"artifact planes: give at least 4 rows [nx, ny, nz, offset_mm] of numbers "
+                    f"below {MAX_SPEC_VALUE:g}, each normal of length {MIN_NORMAL_LENGTH:g} or more"
+                )
             faces = spec.get("faces") or [f"face {k}" for k in range(len(rows))]
             if not isinstance(faces, list) or len(faces) != len(rows):
                 raise EvaluationError(f"artifact faces: give a list of {len(rows)} names, one per plane")
             base = spec.get("base")
             if base is not None and (not isinstance(base, int) or isinstance(base, bool) or not 0 <= base < len(rows)):
-                raise EvaluationError(f"artifact base: give the index (0 to {len(rows) - 1}) of the plane the "
-                                      "artifact stands on")
+                raise EvaluationError(
+                    f"artifact base: give the index (0 to {len(rows) - 1}) of the plane the artifact stands on"
+                )
             return cls(str(spec.get("name", "artifact")), rows[:, :3], rows[:, 3] / 1000, [str(f) for f in faces], base)
         if "faces" in spec or "base" in spec:
             raise EvaluationError("artifact: faces and base go with planes: [...]; the frustum names its own")
@@ -113,8 +127,11 @@ class Artifact:
 
     def edges(self):
         """(i, j) vertex pairs sharing two planes."""
-        return [(i, j) for i, j in itertools.combinations(range(len(self.vertices)), 2)
-                if len(set(self.vertex_planes[i]) & set(self.vertex_planes[j])) >= 2]
+        return [
+            (i, j)
+            for i, j in itertools.combinations(range(len(self.vertices)), 2)
+            if len(set(self.vertex_planes[i]) & set(self.vertex_planes[j])) >= 2
+        ]
 
 
 # ---- fitting ------------------------------------------------------------------------------------------
@@ -127,7 +144,7 @@ def ransac_plane(points: np.ndarray, threshold: float, min_points: int = MIN_POI
     if len(points) < 3:
         return None
     w = min(min_points / len(points), 0.99)
-    iterations = int(np.clip(math.log(0.01) / math.log1p(-w ** 3), 300, 3000))
+    iterations = int(np.clip(math.log(0.01) / math.log1p(-(w**3)), 300, 3000))
     scored = points if len(points) <= sample else points[rng.choice(len(points), sample, replace=False)]
     triples = scored[rng.integers(0, len(scored), (iterations, 3))]
     normals = np.cross(triples[:, 1] - triples[:, 0], triples[:, 2] - triples[:, 0])
@@ -140,7 +157,7 @@ def ransac_plane(points: np.ndarray, threshold: float, min_points: int = MIN_POI
     counts = (np.abs(scored @ normals.T + ds) < threshold).sum(axis=0)
     best = int(np.argmax(counts))
     n, d = normals[best], ds[best]
-    for _ in range(2):   # least squares on the support points, then the support of that plane
+    for _ in range(2):  # least squares on the support points, then the support of that plane
         support = np.abs(points @ n + d) < threshold
         if support.sum() < 3:
             return None
@@ -158,13 +175,14 @@ def fit_sphere(points: np.ndarray):
     """A sphere: algebraic least squares (x.x + D.x + F = 0, linear), then geometric least squares on
     |x - c| - r from there. Returns (centre, radius, rms residual)."""
     from scipy.optimize import least_squares
+
     a = np.column_stack([points, np.ones(len(points))])
     b = -np.einsum("ij,ij->i", points, points)
     sol = np.linalg.lstsq(a, b, rcond=None)[0]
     centre = -sol[:3] / 2
     radius = math.sqrt(max(centre @ centre - sol[3], 1e-18))
     fit = least_squares(lambda p: np.linalg.norm(points - p[:3], axis=1) - p[3], np.r_[centre, radius])
-    return fit.x[:3], float(fit.x[3]), float(np.sqrt(np.mean(fit.fun ** 2)))
+    return fit.x[:3], float(fit.x[3]), float(np.sqrt(np.mean(fit.fun**2)))
 
 
 def multi_plane_ransac(points, threshold, max_planes, min_points, rng=None):
@@ -181,7 +199,7 @@ def multi_plane_ransac(points, threshold, max_planes, min_points, rng=None):
             break
         support, n, d = found
         if np.std(points[remaining[support]] @ n + d) > EVEN_SPREAD * threshold:
-            break    # points filling the threshold evenly lie near a plane by chance: no surface is left
+            break  # points filling the threshold evenly lie near a plane by chance: no surface is left
         planes.append((remaining[support], n, d))
         remaining = remaining[~support]
     if not planes:
@@ -198,8 +216,9 @@ def multi_plane_ransac(points, threshold, max_planes, min_points, rng=None):
 
 
 # ---- plane ----------------------------------------------------------------------------------------------
-def evaluate_plane(points: np.ndarray, threshold=0.0005, patch=0.010, min_patch_points=10,
-                   in_region: np.ndarray | None = None) -> dict:
+def evaluate_plane(
+    points: np.ndarray, threshold=0.0005, patch=0.010, min_patch_points=10, in_region: np.ndarray | None = None
+) -> dict:
     """The thesis's flat-surface experiment (Sec. 5.2): RANSAC support points, the least-squares plane on
     them, the std of their distances to it, overall and per square patch of side `patch` (m) in the plane.
     `in_region` (a mask over the points: seen inside the calibrated region of the image) adds the same
@@ -207,25 +226,34 @@ def evaluate_plane(points: np.ndarray, threshold=0.0005, patch=0.010, min_patch_
     _check_points(points, "plane")
     found = ransac_plane(points, threshold)
     if found is None or found[0].sum() < MIN_POINTS:
-        raise EvaluationError(f"no plane found: fewer than {MIN_POINTS} of {len(points)} points lie within "
-                              f"{threshold * 1000:g} mm of one plane; is this a scan of a flat surface?")
+        raise EvaluationError(
+            f"no plane found: fewer than {MIN_POINTS} of {len(points)} points lie within "
+            f"{threshold * 1000:g} mm of one plane; is this a scan of a flat surface?"
+        )
     support, n, d = found
     basis = np.array(geo.perpendicular_basis(n))
     centre = points[support].mean(axis=0)
     cells = np.floor((points - centre) @ basis.T / patch).astype(int)
     origin = cells[support].min(axis=0)
     shape = tuple(cells[support].max(axis=0) - origin + 1)
-    result = {"kind": "plane", "points": int(len(points)), "normal": n.tolist(), "d_m": float(d),
-              **_plane_statistics(points[support], n, d, cells[support] - origin, shape, min_patch_points),
-              "patch_mm": patch * 1000, "_grid_origin_mm": (origin * patch * 1000).tolist()}
+    result = {
+        "kind": "plane",
+        "points": int(len(points)),
+        "normal": n.tolist(),
+        "d_m": float(d),
+        **_plane_statistics(points[support], n, d, cells[support] - origin, shape, min_patch_points),
+        "patch_mm": patch * 1000,
+        "_grid_origin_mm": (origin * patch * 1000).tolist(),
+    }
     if in_region is not None:
         kept = support & in_region
         if kept.sum() < MIN_POINTS:
             result["cropped"] = {"gap": f"only {int(kept.sum())} support points lie in the calibrated region"}
         else:
             n_kept, d_kept = least_squares_plane(points[kept])
-            result["cropped"] = _plane_statistics(points[kept], n_kept, d_kept, cells[kept] - origin, shape,
-                                                  min_patch_points)
+            result["cropped"] = _plane_statistics(
+                points[kept], n_kept, d_kept, cells[kept] - origin, shape, min_patch_points
+            )
     return result
 
 
@@ -237,23 +265,32 @@ def _plane_statistics(on, n, d, cells, shape, min_patch_points) -> dict:
     counts = np.bincount(flat, minlength=int(np.prod(shape)))
     full = counts >= min_patch_points
     mean = np.bincount(flat, distance, counts.size)[full] / counts[full]
-    square = np.bincount(flat, distance ** 2, counts.size)[full] / counts[full]
+    square = np.bincount(flat, distance**2, counts.size)[full] / counts[full]
     grid = np.full(counts.size, np.nan)
-    grid[full] = np.sqrt(np.maximum(square - mean ** 2, 0.0))
+    grid[full] = np.sqrt(np.maximum(square - mean**2, 0.0))
     grid = grid.reshape(shape) * 1000
-    return {"support_points": int(len(on)), "std_mm": float(np.std(distance) * 1000),
-            "max_abs_mm": float(np.max(np.abs(distance)) * 1000), "patches": int(full.sum()),
-            "patch_std_mm": {"mean": float(np.nanmean(grid)) if full.any() else float("nan"),
-                             "max": float(np.nanmax(grid)) if full.any() else float("nan")},
-            "_grid_mm": grid}
+    return {
+        "support_points": int(len(on)),
+        "std_mm": float(np.std(distance) * 1000),
+        "max_abs_mm": float(np.max(np.abs(distance)) * 1000),
+        "patches": int(full.sum()),
+        "patch_std_mm": {
+            "mean": float(np.nanmean(grid)) if full.any() else float("nan"),
+            "max": float(np.nanmax(grid)) if full.any() else float("nan"),
+        },
+        "_grid_mm": grid,
+    }
 
 
 # ---- cube (any convex artifact) ---------------------------------------------------------------------------
 def _orient(planes, points):
     """Outward normals: the artifact's inside (the mean of the points on all planes but the largest) lies
     behind every plane."""
-    inside = points[np.concatenate([idx for idx, _, _ in planes[1:]])].mean(axis=0) if len(planes) > 1 \
+    inside = (
+        points[np.concatenate([idx for idx, _, _ in planes[1:]])].mean(axis=0)
+        if len(planes) > 1
         else points.mean(axis=0)
+    )
     oriented = []
     for idx, n, d in planes:
         if n @ inside + d > 0:
@@ -279,6 +316,7 @@ def assign_faces(artifact: Artifact, normals: np.ndarray, offsets: np.ndarray):
     offsets) under which the most faces match a fitted plane in direction and position. Returns
     ({face: plane}, R, t)."""
     from scipy.optimize import linear_sum_assignment
+
     m = artifact.normals
     cos_match = math.cos(math.radians(ANGLE_MATCH_DEG))
     best = ((0, 0.0), {}, np.eye(3), np.zeros(3))
@@ -290,7 +328,7 @@ def assign_faces(artifact: Artifact, normals: np.ndarray, offsets: np.ndarray):
             if abs(m[a_face] @ m[b_face] - fitted) > 0.05:
                 continue
             r = _rotation_from_pairs(m[a_face], m[b_face], normals[i], normals[j])
-            cos = normals @ (m @ r.T).T                   # fitted x faces
+            cos = normals @ (m @ r.T).T  # fitted x faces
             rows, cols = linear_sum_assignment(-cos)
             good = cos[rows, cols] > cos_match
             if good.sum() < 3:
@@ -305,8 +343,10 @@ def assign_faces(artifact: Artifact, normals: np.ndarray, offsets: np.ndarray):
                 best = (score, dict(zip(cols[placed].tolist(), rows[placed].tolist())), r, t)
     (count, _), faces, r, t = best
     if count < 3:
-        raise EvaluationError(f"the fitted planes match fewer than 3 faces of the {artifact.name}; is it the "
-                              "artifact that was scanned, and are its dimensions right?")
+        raise EvaluationError(
+            f"the fitted planes match fewer than 3 faces of the {artifact.name}; is it the "
+            "artifact that was scanned, and are its dimensions right?"
+        )
     return faces, r, t
 
 
@@ -317,11 +357,13 @@ def evaluate_artifact(points: np.ndarray, artifact: Artifact, threshold=0.0005, 
     solution) and the edge lengths against nominal (Table 5.2). Faces or vertices that cannot be determined
     are reported as gaps."""
     _check_points(points, artifact.name)
-    planes = multi_plane_ransac(points, threshold, max_planes=len(artifact.faces) + 4, min_points=MIN_FACE_POINTS,
-                                rng=rng)
+    planes = multi_plane_ransac(
+        points, threshold, max_planes=len(artifact.faces) + 4, min_points=MIN_FACE_POINTS, rng=rng
+    )
     if not planes:
-        raise EvaluationError(f"no plane found: fewer than {MIN_FACE_POINTS} points lie within "
-                              f"{threshold * 1000:g} mm of any plane")
+        raise EvaluationError(
+            f"no plane found: fewer than {MIN_FACE_POINTS} points lie within {threshold * 1000:g} mm of any plane"
+        )
     planes = _orient(planes, points)
     normals = np.array([n for _, n, _ in planes])
     offsets = np.array([-d for _, _, d in planes])
@@ -335,8 +377,9 @@ def evaluate_artifact(points: np.ndarray, artifact: Artifact, threshold=0.0005, 
         idx, n, d = planes[faces[k]]
         r = points[idx] @ n + d
         residual[idx] = r * 1000
-        face_rows.append({"face": name, "found": True, "support_points": int(len(idx)),
-                          "std_mm": float(np.std(r) * 1000)})
+        face_rows.append(
+            {"face": name, "found": True, "support_points": int(len(idx)), "std_mm": float(np.std(r) * 1000)}
+        )
     angles = _angle_groups(artifact, faces, normals)
     vertices, vertex_rows = _vertices(artifact, faces, normals, offsets)
     edges = []
@@ -351,11 +394,20 @@ def evaluate_artifact(points: np.ndarray, artifact: Artifact, threshold=0.0005, 
             row["gap"] = f"vertex {' and '.join(missing)} not determined"
         edges.append(row)
     extra = len(planes) - len(faces)
-    return {"kind": artifact.name, "points": int(len(points)), "planes_found": len(planes),
-            "faces_assigned": len(faces), "faces_total": len(artifact.faces), "unassigned_planes": extra,
-            "faces": face_rows, "angle_groups": angles, "vertices": vertex_rows, "edges": edges,
-            "pose": {"rotation": rotation.tolist(), "translation_mm": (translation * 1000).tolist()},
-            "_residual_mm": residual}
+    return {
+        "kind": artifact.name,
+        "points": int(len(points)),
+        "planes_found": len(planes),
+        "faces_assigned": len(faces),
+        "faces_total": len(artifact.faces),
+        "unassigned_planes": extra,
+        "faces": face_rows,
+        "angle_groups": angles,
+        "vertices": vertex_rows,
+        "edges": edges,
+        "pose": {"rotation": rotation.tolist(), "translation_mm": (translation * 1000).tolist()},
+        "_residual_mm": residual,
+    }
 
 
 def _vertex_name(artifact, i):
@@ -368,8 +420,16 @@ def _angle_groups(artifact, faces, normals):
         nominal = round(math.degrees(math.acos(np.clip(artifact.normals[a] @ artifact.normals[b], -1, 1))), 3)
         measured = math.degrees(math.acos(np.clip(normals[faces[a]] @ normals[faces[b]], -1, 1)))
         groups.setdefault(nominal, []).append(measured)
-    return [{"nominal_deg": nominal, "count": len(v), "mean_deg": float(np.mean(v)), "std_deg": float(np.std(v)),
-             "max_error_deg": float(np.max(np.abs(np.array(v) - nominal)))} for nominal, v in sorted(groups.items())]
+    return [
+        {
+            "nominal_deg": nominal,
+            "count": len(v),
+            "mean_deg": float(np.mean(v)),
+            "std_deg": float(np.std(v)),
+            "max_error_deg": float(np.max(np.abs(np.array(v) - nominal))),
+        }
+        for nominal, v in sorted(groups.items())
+    ]
 
 
 def _vertices(artifact, faces, normals, offsets):
@@ -386,7 +446,7 @@ def _vertices(artifact, faces, normals, offsets):
         solutions = []
         for triple in itertools.combinations(through, 3):
             a = normals[[faces[k] for k in triple]]
-            if abs(np.linalg.det(a)) < 1e-3:     # nearly parallel planes: no stable intersection
+            if abs(np.linalg.det(a)) < 1e-3:  # nearly parallel planes: no stable intersection
                 continue
             solutions.append(np.linalg.solve(a, offsets[[faces[k] for k in triple]]))
         if not solutions:
@@ -395,8 +455,14 @@ def _vertices(artifact, faces, normals, offsets):
             continue
         x = np.mean(solutions, axis=0)
         out.append(x)
-        rows.append({"vertex": name, "position_mm": (x * 1000).tolist(), "solutions": len(solutions),
-                     "spread_mm": float(np.max(np.linalg.norm(np.array(solutions) - x, axis=1)) * 1000)})
+        rows.append(
+            {
+                "vertex": name,
+                "position_mm": (x * 1000).tolist(),
+                "solutions": len(solutions),
+                "spread_mm": float(np.max(np.linalg.norm(np.array(solutions) - x, axis=1)) * 1000),
+            }
+        )
     return out, rows
 
 
@@ -409,37 +475,57 @@ def evaluate_ballbar(points: np.ndarray, distance=0.100, radius=0.0125, threshol
     import scipy.sparse as sp
     from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
+
     _check_points(points, "ball bar")
     found = ransac_plane(points, threshold)
     rest = points
     if found is not None and found[0].sum() > 0.2 * len(points):
-        _, n, d = found   # the table top, and its rim and stray points near it
+        _, n, d = found  # the table top, and its rim and stray points near it
         rest = points[np.abs(points @ n + d) > radius / 2]
     # Linked within a sphere diameter: the cuts over one sphere join, the two spheres stay apart.
     if distance < 5 * radius:
-        raise EvaluationError(f"ball bar: centres {distance * 1000:g} mm apart are too close for spheres of "
-                              f"{radius * 1000:g} mm to be told apart (need at least 5 radii)")
+        raise EvaluationError(
+            f"ball bar: centres {distance * 1000:g} mm apart are too close for spheres of "
+            f"{radius * 1000:g} mm to be told apart (need at least 5 radii)"
+        )
     pairs = cKDTree(rest).query_pairs(2 * radius, output_type="ndarray")
     graph = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(rest), len(rest)))
     _, labels = connected_components(graph, directed=False)
     sizes = np.bincount(labels)
     order = np.argsort(sizes)[::-1]
     if len(order) < 2 or sizes[order[1]] < MIN_POINTS:
-        raise EvaluationError(f"the ball bar needs two spheres; found {int(np.sum(sizes >= MIN_POINTS))} cluster(s) of "
-                              f"at least {MIN_POINTS} points off the table")
+        raise EvaluationError(
+            f"the ball bar needs two spheres; found {int(np.sum(sizes >= MIN_POINTS))} cluster(s) of "
+            f"at least {MIN_POINTS} points off the table"
+        )
     spheres = []
     for label in order[:2]:
         centre, r, rms = fit_sphere(rest[labels == label])
         if not 0.8 * radius < r < 1.25 * radius:
-            raise EvaluationError(f"ball bar: a sphere fit gave radius {r * 1000:.2f} mm, not about "
-                                  f"{radius * 1000:g} mm; the scan covers too little of the sphere, or radius_mm "
-                                  "is wrong")
-        spheres.append({"centre_mm": (centre * 1000).tolist(), "radius_mm": r * 1000, "radius_error_mm":
-                        (r - radius) * 1000, "rms_mm": rms * 1000, "points": int(sizes[label])})
+            raise EvaluationError(
+                f"ball bar: a sphere fit gave radius {r * 1000:.2f} mm, not about "
+                f"{radius * 1000:g} mm; the scan covers too little of the sphere, or radius_mm "
+                "is wrong"
+            )
+        spheres.append(
+            {
+                "centre_mm": (centre * 1000).tolist(),
+                "radius_mm": r * 1000,
+                "radius_error_mm": (r - radius) * 1000,
+                "rms_mm": rms * 1000,
+                "points": int(sizes[label]),
+            }
+        )
     measured = float(np.linalg.norm(np.subtract(spheres[0]["centre_mm"], spheres[1]["centre_mm"])))
-    return {"kind": "ballbar", "points": int(len(points)), "spheres": spheres, "nominal_mm": distance * 1000,
-            "distance_mm": measured, "error_mm": measured - distance * 1000,
-            "scale_correction": distance * 1000 / measured}
+    return {
+        "kind": "ballbar",
+        "points": int(len(points)),
+        "spheres": spheres,
+        "nominal_mm": distance * 1000,
+        "distance_mm": measured,
+        "error_mm": measured - distance * 1000,
+        "scale_correction": distance * 1000 / measured,
+    }
 
 
 def _check_points(points, what):

@@ -1,6 +1,7 @@
 """The evaluation's outputs: a Markdown report with the thesis's tables, a JSON file with every figure and
 PNG figures (the patch-std heat map, the fitted planes coloured by residual, the edge errors), all
 written atomically into one folder."""
+
 from __future__ import annotations
 
 import json
@@ -35,8 +36,10 @@ def write_report(result: dict, points: np.ndarray, out_dir, source: str, checks:
         pictures.append(("edges.png", _edge_errors(result)))
     if checks:
         lines += ["", "## Checks", "", "| check | value | limit | result |", "|---|---|---|---|"]
-        lines += [f"| {name} | {c['value']:.4f} | {c['limit']:g} | {'pass' if c['pass'] else '**FAIL**'} |"
-                  for name, c in checks.items()]
+        lines += [
+            f"| {name} | {c['value']:.4f} | {c['limit']:g} | {'pass' if c['pass'] else '**FAIL**'} |"
+            for name, c in checks.items()
+        ]
     lines += ["", *[f"![{name}]({name})" for name, _ in pictures], ""]
     for name, png in pictures:
         write_bytes(out / name, png)
@@ -48,54 +51,93 @@ def write_report(result: dict, points: np.ndarray, out_dir, source: str, checks:
 
 def _plane_section(r):
     cropped = r.get("cropped")
-    columns = [("whole scan", r)] + ([("cropped to the calibrated region", cropped)] if cropped and "gap" not in cropped
-                                     else [])
-    rows = ["## Plane (thesis Sec. 5.2)", "", "| figure | " + " | ".join(name for name, _ in columns) + " |",
-            "|---|" + "---|" * len(columns)]
-    for label, value in (("support points", lambda c: f"{c['support_points']} of {r['points']}"),
-                         ("std of distances to the least-squares plane", lambda c: f"{c['std_mm']:.4f} mm"),
-                         ("largest distance", lambda c: f"{c['max_abs_mm']:.4f} mm"),
-                         (f"patches of {r['patch_mm']:g} mm", lambda c: f"{c['patches']}"),
-                         ("patch std: mean / max", lambda c: f"{c['patch_std_mm']['mean']:.4f} / "
-                                                            f"{c['patch_std_mm']['max']:.4f} mm")):
+    columns = [("whole scan", r)] + (
+        [("cropped to the calibrated region", cropped)] if cropped and "gap" not in cropped else []
+    )
+    rows = [
+        "## Plane (thesis Sec. 5.2)",
+        "",
+        "| figure | " + " | ".join(name for name, _ in columns) + " |",
+        "|---|" + "---|" * len(columns),
+    ]
+    for label, value in (
+        ("support points", lambda c: f"{c['support_points']} of {r['points']}"),
+        ("std of distances to the least-squares plane", lambda c: f"{c['std_mm']:.4f} mm"),
+        ("largest distance", lambda c: f"{c['max_abs_mm']:.4f} mm"),
+        (f"patches of {r['patch_mm']:g} mm", lambda c: f"{c['patches']}"),
+        ("patch std: mean / max", lambda c: f"{c['patch_std_mm']['mean']:.4f} / {c['patch_std_mm']['max']:.4f} mm"),
+    ):
         rows.append(f"| {label} | " + " | ".join(value(c) for _, c in columns) + " |")
     if cropped is None:
-        rows += ["", "Not cropped to the calibrated region: " + r.get("crop_note", "give the calibration "
-                                                                       "(--calibration) to crop.")]
+        rows += [
+            "",
+            "Not cropped to the calibrated region: "
+            + r.get("crop_note", "give the calibration (--calibration) to crop."),
+        ]
     elif "gap" in cropped:
         rows += ["", f"Cropped to the calibrated region: {cropped['gap']}."]
     return rows
 
 
 def _ballbar_section(r):
-    rows = ["## Ball bar", "", "| sphere | centre (mm) | radius (mm) | radius error (mm) | fit RMS (mm) | points |",
-            "|---|---|---|---|---|---|"]
+    rows = [
+        "## Ball bar",
+        "",
+        "| sphere | centre (mm) | radius (mm) | radius error (mm) | fit RMS (mm) | points |",
+        "|---|---|---|---|---|---|",
+    ]
     for k, s in enumerate(r["spheres"]):
         c = ", ".join(f"{x:.3f}" for x in s["centre_mm"])
-        rows.append(f"| {k + 1} | {c} | {s['radius_mm']:.4f} | {s['radius_error_mm']:+.4f} | {s['rms_mm']:.4f} | "
-                    f"{s['points']} |")
-    rows += ["", f"Centre distance {r['distance_mm']:.4f} mm against {r['nominal_mm']:.4f} mm: error "
-             f"{r['error_mm']:+.4f} mm; scale correction factor {r['scale_correction']:.6f}."]
+        rows.append(
+            f"| {k + 1} | {c} | {s['radius_mm']:.4f} | {s['radius_error_mm']:+.4f} | {s['rms_mm']:.4f} | "
+            f"{s['points']} |"
+        )
+    rows += [
+        "",
+        f"Centre distance {r['distance_mm']:.4f} mm against {r['nominal_mm']:.4f} mm: error "
+        f"{r['error_mm']:+.4f} mm; scale correction factor {r['scale_correction']:.6f}.",
+    ]
     return rows
 
 
 def _artifact_section(r):
-    rows = [f"## Faces ({r['faces_assigned']} of {r['faces_total']} found; {r['planes_found']} planes fitted)", "",
-            "| face | support points | std (mm) |", "|---|---|---|"]
-    rows += [f"| {f['face']} | {f['support_points']} | {f['std_mm']:.4f} |" if f["found"] else
-             f"| {f['face']} | — | not found |" for f in r["faces"]]
-    rows += ["", "## Angles between planes (thesis Table 5.1)", "",
-             "| nominal (deg) | pairs | mean (deg) | std (deg) | largest error (deg) |", "|---|---|---|---|---|"]
-    rows += [f"| {g['nominal_deg']:g} | {g['count']} | {g['mean_deg']:.4f} | {g['std_deg']:.4f} | "
-             f"{g['max_error_deg']:.4f} |" for g in r["angle_groups"]]
-    rows += ["", "## Edge lengths (thesis Table 5.2)", "", "| V1 | V2 | nominal (mm) | measured (mm) | error (mm) |",
-             "|---|---|---|---|---|"]
+    rows = [
+        f"## Faces ({r['faces_assigned']} of {r['faces_total']} found; {r['planes_found']} planes fitted)",
+        "",
+        "| face | support points | std (mm) |",
+        "|---|---|---|",
+    ]
+    rows += [
+        f"| {f['face']} | {f['support_points']} | {f['std_mm']:.4f} |"
+        if f["found"]
+        else f"| {f['face']} | — | not found |"
+        for f in r["faces"]
+    ]
+    rows += [
+        "",
+        "## Angles between planes (thesis Table 5.1)",
+        "",
+        "| nominal (deg) | pairs | mean (deg) | std (deg) | largest error (deg) |",
+        "|---|---|---|---|---|",
+    ]
+    rows += [
+        f"| {g['nominal_deg']:g} | {g['count']} | {g['mean_deg']:.4f} | {g['std_deg']:.4f} | {g['max_error_deg']:.4f} |"
+        for g in r["angle_groups"]
+    ]
+    rows += [
+        "",
+        "## Edge lengths (thesis Table 5.2)",
+        "",
+        "| V1 | V2 | nominal (mm) | measured (mm) | error (mm) |",
+        "|---|---|---|---|---|",
+    ]
     for e in r["edges"]:
         if "gap" in e:
             rows.append(f"| {e['v1']} | {e['v2']} | {e['nominal_mm']:.3f} | — | gap: {e['gap']} |")
         else:
-            rows.append(f"| {e['v1']} | {e['v2']} | {e['nominal_mm']:.3f} | {e['measured_mm']:.3f} | "
-                        f"{e['error_mm']:+.3f} |")
+            rows.append(
+                f"| {e['v1']} | {e['v2']} | {e['nominal_mm']:.3f} | {e['measured_mm']:.3f} | {e['error_mm']:+.3f} |"
+            )
     gaps = [v for v in r["vertices"] if "gap" in v]
     if gaps:
         rows += ["", "Vertices not determined: " + "; ".join(f"{v['vertex']}: {v['gap']}" for v in gaps) + "."]
@@ -109,16 +151,29 @@ def _heatmaps(r) -> list:
     if r.get("cropped") and "gap" not in r["cropped"]:
         maps.append(("heatmap_cropped.png", "cropped to the calibrated region", r["cropped"]))
     top = max(float(np.nanmax(m["_grid_mm"])) if np.isfinite(m["_grid_mm"]).any() else 0.0 for _, _, m in maps)
-    return [(name, _heatmap(m["_grid_mm"], r["_grid_origin_mm"], r["patch_mm"], f"{title}: std {m['std_mm']:.4f} mm",
-                            max(top, 1e-6))) for name, title, m in maps]
+    return [
+        (
+            name,
+            _heatmap(
+                m["_grid_mm"], r["_grid_origin_mm"], r["patch_mm"], f"{title}: std {m['std_mm']:.4f} mm", max(top, 1e-6)
+            ),
+        )
+        for name, title, m in maps
+    ]
 
 
 def _heatmap(grid, origin, size, title, top) -> bytes:
     plt = pyplot()
     (u0, v0) = origin
     fig, ax = plt.subplots(figsize=(7, 6))
-    image = ax.imshow(grid.T, origin="lower", cmap="viridis", vmin=0.0, vmax=top,
-                      extent=(u0, u0 + grid.shape[0] * size, v0, v0 + grid.shape[1] * size))
+    image = ax.imshow(
+        grid.T,
+        origin="lower",
+        cmap="viridis",
+        vmin=0.0,
+        vmax=top,
+        extent=(u0, u0 + grid.shape[0] * size, v0, v0 + grid.shape[1] * size),
+    )
     fig.colorbar(image, ax=ax, label="std of the patch (mm)")
     ax.set_xlabel("in-plane u (mm)")
     ax.set_ylabel("in-plane v (mm)")
@@ -129,8 +184,15 @@ def _heatmap(grid, origin, size, title, top) -> bytes:
 def _residual_render(points, residual_mm, label, max_points=150_000) -> bytes:
     ok = np.isfinite(residual_mm)
     limit = max(float(np.percentile(np.abs(residual_mm[ok]), 99)), 1e-6) if ok.any() else 1.0
-    return cloud_picture(points[ok] * 1000, residual_mm[ok], "fitted planes: support points by residual", max_points,
-                         cmap="coolwarm", limits=(-limit, limit), label=label)
+    return cloud_picture(
+        points[ok] * 1000,
+        residual_mm[ok],
+        "fitted planes: support points by residual",
+        max_points,
+        cmap="coolwarm",
+        limits=(-limit, limit),
+        label=label,
+    )
 
 
 def _edge_errors(r) -> bytes:
@@ -160,6 +222,7 @@ def default_report_dir(scan_path, kind: str) -> str:
 def scan_calibration(scan_path) -> str:
     """The calibration a scan was made with, as its metadata records it ('' when it does not)."""
     from lprf_reconstruction.ply import read_scan_metadata
+
     return str(read_scan_metadata(scan_path).get("calibration") or "")
 
 
@@ -200,22 +263,30 @@ def evaluate_scan(kind: str, scan_path, out_dir, artifact_yaml: str = "", calibr
     calibration = read_calibration(calibration_path, need=("laser_plane",)) if calibration_path else None
     if kind == "plane":
         in_region, note = _in_calibrated_region(scan_path, cloud, points, calibration)
-        result = evaluate_plane(points, threshold, _positive(spec.pop("patch_mm", 10.0), "patch_mm") / 1000,
-                                in_region=in_region)
+        result = evaluate_plane(
+            points, threshold, _positive(spec.pop("patch_mm", 10.0), "patch_mm") / 1000, in_region=in_region
+        )
         checks = {"plane std (mm)": _check(result["std_mm"], limits["plane_std_mm"])}
         if note:
             result["crop_note"] = note
         elif "gap" not in result["cropped"]:
             checks["plane std, cropped (mm)"] = _check(result["cropped"]["std_mm"], limits["plane_std_mm"])
     elif kind == "ballbar":
-        result = evaluate_ballbar(points, _positive(spec.pop("distance_mm", 100.0), "distance_mm") / 1000,
-                                  _positive(spec.pop("radius_mm", 12.5), "radius_mm") / 1000, threshold)
+        result = evaluate_ballbar(
+            points,
+            _positive(spec.pop("distance_mm", 100.0), "distance_mm") / 1000,
+            _positive(spec.pop("radius_mm", 12.5), "radius_mm") / 1000,
+            threshold,
+        )
         checks = {"ball-bar distance error (mm)": _check(abs(result["error_mm"]), limits["ballbar_error_mm"])}
     else:
         result = evaluate_artifact(points, Artifact.from_spec(spec), threshold)
         spec = {}
-        checks = {f"angle std, {g['nominal_deg']:g} deg group": _check(g["std_deg"], limits["angle_std_deg"])
-                  for g in result["angle_groups"] if g["count"] > 1}
+        checks = {
+            f"angle std, {g['nominal_deg']:g} deg group": _check(g["std_deg"], limits["angle_std_deg"])
+            for g in result["angle_groups"]
+            if g["count"] > 1
+        }
         errors = [abs(e["error_mm"]) for e in result["edges"] if "error_mm" in e]
         if errors:
             checks["largest edge error (mm)"] = _check(max(errors), limits["edge_error_mm"])
@@ -255,9 +326,12 @@ def _in_calibrated_region(scan_path, cloud, points, calibration) -> tuple:
             at = angles == angle
             camera[at] = table_to_camera(model, points[at], float(angle))
     else:
-        return None, (f"the scan's frame ({frame or 'not recorded beside it'}) and fields do not say where each "
-                      f"point was seen: crop needs a {names.CAMERA_OPTICAL_FRAME} scan, or a {names.TABLE_FRAME} scan with an angle "
-                      "field and a calibration with the table axis.")
+        return None, (
+            f"the scan's frame ({frame or 'not recorded beside it'}) and fields do not say where each "
+            f"point was seen: crop needs a {names.CAMERA_OPTICAL_FRAME} scan, or a {names.TABLE_FRAME} scan with an "
+            "angle "
+            "field and a calibration with the table axis."
+        )
     return in_calibrated_region(image_points(model, camera), region), None
 
 
@@ -274,6 +348,7 @@ def _positive(value, name):
         value = -1.0
     if not value > 0:
         from .evaluation import EvaluationError
+
         raise EvaluationError(f"{name} must be a positive number")
     return value
 

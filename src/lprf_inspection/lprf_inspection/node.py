@@ -2,6 +2,7 @@
 against a known artifact, which lprf_inspection.evaluation_report carries out. An empty scan_path evaluates
 the reconstruction node's last scan, saved first through its save_scan service; an empty calibration_path
 takes the calibration the scan was made with, from the scan's metadata."""
+
 from __future__ import annotations
 
 import json
@@ -30,8 +31,10 @@ class InspectionNode(Node):
     def _last_scan(self) -> str:
         """The reconstruction node's last scan, saved now; its path."""
         if not self.save_scan.wait_for_service(timeout_sec=DISCOVERY_S):
-            raise LprfError(f"no scan_path, and {self.save_scan.srv_name} is not available: give a PLY, or start "
-                            "the reconstruction node and run a scan")
+            raise LprfError(
+                f"no scan_path, and {self.save_scan.srv_name} is not available: give a PLY, or start "
+                "the reconstruction node and run a scan"
+            )
         reply = call_resending(self.save_scan, SaveScan.Request(), SAVE_TIMEOUT_S, resend_every_s=SAVE_TIMEOUT_S)
         if reply is None:
             raise LprfError(f"no scan_path, and {self.save_scan.srv_name} did not answer within {SAVE_TIMEOUT_S:g} s")
@@ -41,7 +44,7 @@ class InspectionNode(Node):
 
     def _evaluate(self, request, response):
         try:
-            if request.kind not in KINDS:      # before a last scan is saved for nothing
+            if request.kind not in KINDS:  # before a last scan is saved for nothing
                 raise LprfError(f"kind '{request.kind}': use one of {', '.join(KINDS)}")
             path = request.scan_path or self._last_scan()
             out = request.output_dir or default_report_dir(path, request.kind)
@@ -52,8 +55,7 @@ class InspectionNode(Node):
             return response
         response.success, response.report_path = True, str(report)
         response.figures_json = json.dumps({**figures, "checks": checks}, default=float)
-        response.message = (f"{request.kind}: {report} (calibration: {calibration or 'none'}); "
-                            f"{checks_summary(checks)}")
+        response.message = f"{request.kind}: {report} (calibration: {calibration or 'none'}); {checks_summary(checks)}"
         return response
 
 

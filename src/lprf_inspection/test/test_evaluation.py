@@ -1,6 +1,7 @@
 """Precision evaluation: synthetic artifacts with known geometry, rendered scans of the virtual LPRF with
 its exact calibration, errors injected into the calibration (they must show, not be absorbed), bad input,
 and the Evaluate service over DDS."""
+
 import json
 import math
 import subprocess
@@ -37,7 +38,7 @@ def sample_artifact(artifact, yaw, shift, noise, rng, per_face=1500, table=True)
         on = [v for v, planes in zip(vertices, artifact.vertex_planes) if k in planes]
         corners = np.array(on)
         weights = rng.dirichlet(np.ones(len(corners)), per_face)
-        points.append(weights @ corners)          # inside the (convex) face
+        points.append(weights @ corners)  # inside the (convex) face
     if table:
         r = rng.uniform(0.11, 0.16, 4000)
         a = rng.uniform(0, 2 * np.pi, 4000)
@@ -59,14 +60,18 @@ def test_cube_faces_are_assigned_automatically_at_any_pose(yaw, x, y):
         assert abs(group["mean_deg"] - group["nominal_deg"]) < 0.02 and group["std_deg"] < 0.02
     assert {g["nominal_deg"] for g in result["angle_groups"]} == {45, 60, 90, 135, 180}
     assert len(result["edges"]) == 20 and all(abs(e["error_mm"]) < 0.05 for e in result["edges"])
-    assert sorted(round(e["nominal_mm"], 3) for e in result["edges"]) == \
-        sorted([150.0] * 8 + [70.0] * 4 + [50.0] * 4 + [69.282] * 4)
+    assert sorted(round(e["nominal_mm"], 3) for e in result["edges"]) == sorted(
+        [150.0] * 8 + [70.0] * 4 + [50.0] * 4 + [69.282] * 4
+    )
     assert np.allclose(result["pose"]["translation_mm"][:2], [x * 1000, y * 1000], atol=0.05)
 
 
 def test_a_scale_error_shows_in_the_edges_and_any_planar_artifact_works():
-    artifact = Artifact.from_spec(parse_mapping(
-        "planes: [[0,0,1,40],[0,0,-1,0],[1,0,0,60],[-1,0,0,60],[0,1,0,30],[0,-1,0,30]]\nbase: 1\nname: box"))
+    artifact = Artifact.from_spec(
+        parse_mapping(
+            "planes: [[0,0,1,40],[0,0,-1,0],[1,0,0,60],[-1,0,0,60],[0,1,0,30],[0,-1,0,30]]\nbase: 1\nname: box"
+        )
+    )
     points = sample_artifact(artifact, 0.4, (0.0, 0.01), 5e-5, np.random.default_rng(1)) * 1.005
     result = evaluate_artifact(points, artifact)
     assert result["faces_assigned"] == 6
@@ -74,20 +79,28 @@ def test_a_scale_error_shows_in_the_edges_and_any_planar_artifact_works():
     assert errors[120] == pytest.approx(0.6, abs=0.05) and errors[60] == pytest.approx(0.3, abs=0.05)
 
 
-_ANY_VALUE = st.recursive(st.none() | st.booleans() | st.integers(-10**6, 10**6) | st.floats() | st.text(max_size=5),
-                          lambda inner: st.lists(inner, max_size=6) | st.dictionaries(st.text(max_size=8), inner,
-                                                                                      max_size=4), max_leaves=30)
+_ANY_VALUE = st.recursive(
+    st.none() | st.booleans() | st.integers(-(10**6), 10**6) | st.floats() | st.text(max_size=5),
+    lambda inner: st.lists(inner, max_size=6) | st.dictionaries(st.text(max_size=8), inner, max_size=4),
+    max_leaves=30,
+)
 _BOX = [[0, 0, 1, 40], [0, 0, -1, 0], [1, 0, 0, 60], [-1, 0, 0, 60], [0, 1, 0, 30], [0, -1, 0, 30]]
 
 
-_SIZES = st.dictionaries(st.sampled_from(["base_mm", "cuboid_mm", "top_mm", "height_mm"]),
-                         _ANY_VALUE | st.floats(-1e7, 1e7) | st.integers(-10, 500), max_size=4)
-_PLANES = st.lists(st.lists(st.floats() | st.integers(-10**9, 10**9), min_size=3, max_size=5), min_size=1, max_size=8)
+_SIZES = st.dictionaries(
+    st.sampled_from(["base_mm", "cuboid_mm", "top_mm", "height_mm"]),
+    _ANY_VALUE | st.floats(-1e7, 1e7) | st.integers(-10, 500),
+    max_size=4,
+)
+_PLANES = st.lists(st.lists(st.floats() | st.integers(-(10**9), 10**9), min_size=3, max_size=5), min_size=1, max_size=8)
 
 
 @settings(max_examples=200, deadline=None)
-@given(key=st.sampled_from(["planes", "faces", "base", "name", "frustum", "extra"]),
-       value=_ANY_VALUE | _SIZES | _PLANES, frustum=st.booleans())
+@given(
+    key=st.sampled_from(["planes", "faces", "base", "name", "frustum", "extra"]),
+    value=_ANY_VALUE | _SIZES | _PLANES,
+    frustum=st.booleans(),
+)
 def test_any_artifact_spec_is_read_or_refused_with_a_reason(key, value, frustum):
     """A user's artifact spec with any one entry replaced by anything YAML can hold: an artifact, or an
     LprfError naming what to give (never an exception of numpy's, never an assert that -O removes)."""
@@ -110,7 +123,7 @@ def test_missing_faces_leave_marked_gaps():
     result = evaluate_artifact(points[~top], artifact)
     assert result["faces_assigned"] == 9 and not result["faces"][0]["found"]
     gaps = [e for e in result["edges"] if "gap" in e]
-    assert len(gaps) == 8 and all("top" in e["gap"] for e in gaps)     # the top ring and the slanted edges
+    assert len(gaps) == 8 and all("top" in e["gap"] for e in gaps)  # the top ring and the slanted edges
 
 
 def test_plane_std_and_patches_against_a_known_noise():
@@ -137,11 +150,19 @@ def rendered(tmp_path_factory):
     ball_angles = ",".join(str(a) for a in [*range(18, 43, 3), *range(198, 223, 3)])
     for kind, angles in (("cube", "0:360:10"), ("table", "0:360:90"), ("ballbar", ball_angles)):
         folder = out / kind
-        assert lprf_main(["sim", "render", kind, "--out", str(folder), "--angles", angles, "--scale", "0.25",
-                          "--laser", "pair"]) == 0
+        assert (
+            lprf_main(
+                ["sim", "render", kind, "--out", str(folder), "--angles", angles, "--scale", "0.25", "--laser", "pair"]
+            )
+            == 0
+        )
         Calibration.from_sim_truth(json.loads((folder / "frame_0000.truth.json").read_text())).write(folder / "c.yaml")
-        assert lprf_main(["reconstruct", str(folder), "--calibration", str(folder / "c.yaml"),
-                          "--out", str(folder / "scan.ply")]) == 0
+        assert (
+            lprf_main(
+                ["reconstruct", str(folder), "--calibration", str(folder / "c.yaml"), "--out", str(folder / "scan.ply")]
+            )
+            == 0
+        )
         scans[kind] = folder
     return scans
 
@@ -159,7 +180,7 @@ def test_rendered_scans_meet_the_targets(rendered, tmp_path):
         assert (tmp_path / "cube" / name).stat().st_size > 0
     assert "Table 5.1" in (tmp_path / "cube" / "report.md").read_text()
     plane = evaluate("plane", rendered["table"], tmp_path / "plane", "--artifact", "patch_mm: 20")
-    assert plane["std_mm"] < 0.1 and plane["patches"] > 10     # 648x486: 4x the default rig's pixel footprint
+    assert plane["std_mm"] < 0.1 and plane["patches"] > 10  # 648x486: 4x the default rig's pixel footprint
     assert (tmp_path / "plane" / "heatmap.png").read_bytes()[:4] == b"\x89PNG"
     ball = evaluate("ballbar", rendered["ballbar"], tmp_path / "ball", "--calibration", rendered["ballbar"] / "c.yaml")
     assert abs(ball["error_mm"]) < 0.05 and ball["scale_correction"] == pytest.approx(1.0, abs=5e-4)
@@ -174,17 +195,33 @@ def test_plane_heat_maps_with_and_without_cropping(rendered, tmp_path):
     folder = rendered["table"]
     exact = read_calibration(folder / "c.yaml")
     width, height = exact.camera["width"], exact.camera["height"]
-    region = {"rows": [400.5, 460.5], "columns": [-1.0, width], "image_fraction": 60 / height,
-              "hull": [[-1.0, 400.5], [width, 400.5], [width, 460.5], [-1.0, 460.5]]}
+    region = {
+        "rows": [400.5, 460.5],
+        "columns": [-1.0, width],
+        "image_fraction": 60 / height,
+        "hull": [[-1.0, 400.5], [width, 400.5], [width, 460.5], [-1.0, 460.5]],
+    }
     calibration = tmp_path / "region.yaml"
     Calibration(exact.camera, {**exact.lprf, "calibrated_region": region}).write(calibration)
     plane = evaluate("plane", folder, tmp_path / "plane", "--calibration", calibration)
-    assert lprf_main(["reconstruct", str(folder), "--calibration", str(calibration), "--crop",
-                      "--out", str(tmp_path / "cropped.ply")]) == 0
+    assert (
+        lprf_main(
+            [
+                "reconstruct",
+                str(folder),
+                "--calibration",
+                str(calibration),
+                "--crop",
+                "--out",
+                str(tmp_path / "cropped.ply"),
+            ]
+        )
+        == 0
+    )
     by_tracker = evaluate("plane", tmp_path, tmp_path / "by_tracker", scan_name="cropped.ply")
     cropped = plane["cropped"]
     assert abs(cropped["support_points"] - by_tracker["support_points"]) <= 0.002 * by_tracker["support_points"]
-    assert cropped["support_points"] < 0.7 * plane["support_points"]     # 60 of the 110 rows
+    assert cropped["support_points"] < 0.7 * plane["support_points"]  # 60 of the 110 rows
     assert cropped["std_mm"] == pytest.approx(by_tracker["std_mm"], rel=0.02)
     assert "plane std, cropped (mm)" in plane["checks"]
     for name in ("heatmap.png", "heatmap_cropped.png"):
@@ -211,8 +248,9 @@ def test_injected_calibration_errors_are_detected(rendered, tmp_path):
 
 
 def run(*args):
-    return subprocess.run([sys.executable, "-m", "lprf.cli", *map(str, args)], capture_output=True, text=True,
-                          timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "lprf.cli", *map(str, args)], capture_output=True, text=True, timeout=120
+    )
 
 
 def test_bad_evaluation_input(rendered, tmp_path):
@@ -222,56 +260,105 @@ def test_bad_evaluation_input(rendered, tmp_path):
     xyz = np.random.default_rng(4).uniform(-0.1, 0.1, (3000, 3))
     write_ply(noise, {"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2]})
     scan = rendered["cube"] / "scan.ply"
-    cases = [(("plane", few), "at least 50"), (("cube", noise), "no plane found"),
-             (("plane", noise, "--artifact", "threshold_mm: 0.01"), "no plane found"),
-             (("cube", scan, "--artifact", "planes: [[0,0,1,10],[0,0,-1,0],[1,0,0,5],[2,0,0,5]]"), "do not bound"),
-             (("cube", scan, "--artifact", "frustum: {base_mm: 50, top_mm: 70}"), "0 < top < base"),
-             (("cube", scan, "--artifact", "sides: 3"), "unknown artifact keys"),
-             (("plane", scan, "--artifact", "patch_mm: -1"), "patch_mm must be a positive"),
-             (("ballbar", rendered["table"] / "scan.ply"), "two spheres"),
-             (("ballbar", rendered["ballbar"] / "scan.ply", "--artifact", "radius_mm: 30"), "too close"),
-             (("cube", tmp_path / "none.ply"), "cannot be read"),
-             (("plane", scan, "--artifact", "[1, 2"), "does not parse")]
+    cases = [
+        (("plane", few), "at least 50"),
+        (("cube", noise), "no plane found"),
+        (("plane", noise, "--artifact", "threshold_mm: 0.01"), "no plane found"),
+        (("cube", scan, "--artifact", "planes: [[0,0,1,10],[0,0,-1,0],[1,0,0,5],[2,0,0,5]]"), "do not bound"),
+        (("cube", scan, "--artifact", "frustum: {base_mm: 50, top_mm: 70}"), "0 < top < base"),
+        (("cube", scan, "--artifact", "sides: 3"), "unknown artifact keys"),
+        (("plane", scan, "--artifact", "patch_mm: -1"), "patch_mm must be a positive"),
+        (("ballbar", rendered["table"] / "scan.ply"), "two spheres"),
+        (("ballbar", rendered["ballbar"] / "scan.ply", "--artifact", "radius_mm: 30"), "too close"),
+        (("cube", tmp_path / "none.ply"), "cannot be read"),
+        (("plane", scan, "--artifact", "[1, 2"), "does not parse"),
+    ]
     for args, words in cases:
         result = run("evaluate", *args, "--out", tmp_path / "out")
-        assert result.returncode == 2 and words in result.stderr and "Traceback" not in result.stderr, \
-            (args, result.stderr)
+        assert result.returncode == 2 and words in result.stderr and "Traceback" not in result.stderr, (
+            args,
+            result.stderr,
+        )
 
 
 def test_evaluate_service(rendered, processes, ros_node, tmp_path):
     processes.start("-m", "lprf_inspection.node")
-    processes.start("-m", "lprf_reconstruction.node", "--ros-args", "-p",
-                    f"calibration_file:={rendered['cube'] / 'c.yaml'}")
+    processes.start(
+        "-m", "lprf_reconstruction.node", "--ros-args", "-p", f"calibration_file:={rendered['cube'] / 'c.yaml'}"
+    )
     request = Evaluate.Request(kind="cube", scan_path=str(rendered["cube"] / "scan.ply"), output_dir=str(tmp_path))
     reply = call(ros_node, Evaluate, "/lprf/evaluate", request, timeout=60)
     assert reply.success and reply.report_path == str(tmp_path / "report.md"), reply.message
     figures = json.loads(reply.figures_json)
     assert figures["faces_assigned"] == 10 and "checks" in figures
-    for request, words in ((Evaluate.Request(kind="sphere", scan_path=request.scan_path), "use one of"),
-                           (Evaluate.Request(kind="cube"), "no scan yet")):
+    for request, words in (
+        (Evaluate.Request(kind="sphere", scan_path=request.scan_path), "use one of"),
+        (Evaluate.Request(kind="cube"), "no scan yet"),
+    ):
         reply = call(ros_node, Evaluate, "/lprf/evaluate", request)
         assert not reply.success and words in reply.message, reply.message
 
 
-def test_evaluate_service_with_no_scan_path_takes_the_reconstruction_nodes_last_scan(rendered, processes, ros_node,
-                                                                                    tmp_path):
+def test_evaluate_service_with_no_scan_path_takes_the_reconstruction_nodes_last_scan(
+    rendered, processes, ros_node, tmp_path
+):
     """The whole graph: a step scan of the cube, then Evaluate with nothing but the kind. The scan is saved
     first, its report goes beside it, and its calibration is the one the scan was made with."""
     calibration = rendered["cube"] / "c.yaml"
     sim = SimProcess(processes, tmp_path / "ttyMARS8")
-    processes.start("-m", "lprf_table.node", "--ros-args", "-p", f"port:={sim.link}", "-p", "speed_deg_s:=360.0",
-                    "-p", "acceleration_deg_s2:=1440.0")
+    processes.start(
+        "-m",
+        "lprf_table.node",
+        "--ros-args",
+        "-p",
+        f"port:={sim.link}",
+        "-p",
+        "speed_deg_s:=360.0",
+        "-p",
+        "acceleration_deg_s2:=1440.0",
+    )
     # As the sim profile scans: laser-off frames subtracted, so that the cube's dim top face keeps its cuts.
-    processes.start("-m", "lprf_camera.node", "--ros-args", "-p", "backend:=sim", "-p", "sim_scene:=cube",
-                    "-p", "sim_scale:=0.25", "-p", "frame_rate:=10.0", "-p", "laser_off_every:=3")
+    processes.start(
+        "-m",
+        "lprf_camera.node",
+        "--ros-args",
+        "-p",
+        "backend:=sim",
+        "-p",
+        "sim_scene:=cube",
+        "-p",
+        "sim_scale:=0.25",
+        "-p",
+        "frame_rate:=10.0",
+        "-p",
+        "laser_off_every:=3",
+    )
     processes.start("-m", "lprf_tracker.node", "--ros-args", "-p", "min_peak:=20.0")
-    processes.start("-m", "lprf_reconstruction.node", "--ros-args", "-p", f"calibration_file:={calibration}",
-                    "-p", f"scan.output_dir:={tmp_path / 'scans'}", "-p", "scan.settle_s:=0.2", "-p", "scan.laser_off:=true",
-                    "-p", "scan.volume_radius_mm:=130.0", "-p", "scan.volume_height_mm:=120.0")
+    processes.start(
+        "-m",
+        "lprf_reconstruction.node",
+        "--ros-args",
+        "-p",
+        f"calibration_file:={calibration}",
+        "-p",
+        f"scan.output_dir:={tmp_path / 'scans'}",
+        "-p",
+        "scan.settle_s:=0.2",
+        "-p",
+        "scan.laser_off:=true",
+        "-p",
+        "scan.volume_radius_mm:=130.0",
+        "-p",
+        "scan.volume_height_mm:=120.0",
+    )
     processes.start("-m", "lprf_inspection.node")
     scans = Actions(ros_node, Scan, "/lprf/scan")
-    result = scans.result(scans.send(Scan.Goal(mode=Scan.Goal.STEP, start_angle=0.0, end_angle=math.radians(330.0),
-                                               step=math.radians(30.0))), timeout=300)
+    result = scans.result(
+        scans.send(
+            Scan.Goal(mode=Scan.Goal.STEP, start_angle=0.0, end_angle=math.radians(330.0), step=math.radians(30.0))
+        ),
+        timeout=300,
+    )
     assert result.success and result.cut_count == 12, result.message
     reply = call(ros_node, Evaluate, "/lprf/evaluate", Evaluate.Request(kind="cube"), timeout=180)
     assert reply.success, reply.message

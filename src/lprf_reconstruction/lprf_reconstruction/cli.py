@@ -1,5 +1,6 @@
 """`lprf reconstruct DIR --calibration calib.yaml --out scan.ply` (offline, on an image folder) and
 `lprf view scan.ply --out scan.png`."""
+
 from __future__ import annotations
 
 import time
@@ -12,31 +13,60 @@ from lprf.errors import LprfError
 
 
 def register(sub):
-    rec = sub.add_parser("reconstruct", help="triangulate an image folder into a point cloud (PLY)",
-                         description="Tracks the laser line in every frame of DIR (manifest.yaml; laser_off images "
-                                     "are subtracted), triangulates it with the calibration's laser plane and turns "
-                                     "each cut by its table_angle_deg into the table frame. Writes a binary PLY "
-                                     "(x, y, z in metres, intensity, angle in rad) and <out>.json with the metadata.")
+    rec = sub.add_parser(
+        "reconstruct",
+        help="triangulate an image folder into a point cloud (PLY)",
+        description="Tracks the laser line in every frame of DIR (manifest.yaml; laser_off images "
+        "are subtracted), triangulates it with the calibration's laser plane and turns "
+        "each cut by its table_angle_deg into the table frame. Writes a binary PLY "
+        "(x, y, z in metres, intensity, angle in rad) and <out>.json with the metadata.",
+    )
     rec.add_argument("dir")
     rec.add_argument("--calibration", required=True)
     rec.add_argument("--out", required=True, help="PLY to write")
-    rec.add_argument("--frame", choices=("table", "camera"), default="table",
-                     help="table: the object frame lprf_table (needs the table axis and per-frame angles); "
-                          "camera: lprf_camera_optical_frame")
-    rec.add_argument("--board-thickness-mm", type=float, default=0.0,
-                     help="thickness of the board used in the axis step: the table top lies this far below it")
+    rec.add_argument(
+        "--frame",
+        choices=("table", "camera"),
+        default="table",
+        help="table: the object frame lprf_table (needs the table axis and per-frame angles); "
+        "camera: lprf_camera_optical_frame",
+    )
+    rec.add_argument(
+        "--board-thickness-mm",
+        type=float,
+        default=0.0,
+        help="thickness of the board used in the axis step: the table top lies this far below it",
+    )
     rec.add_argument("--crop", action="store_true", help="track only the rows the calibration corners covered")
-    rec.add_argument("--window", type=int, default=0, help="tracker fit window, px (odd, >= 5); 0: chosen from the line width")
-    rec.add_argument("--min-peak", type=float, default=15.0,
-                     help="tracker: least line peak above the row's fitted background, DN; without laser-off frames raise it "
-                          "above the brightest ambient-lit edges")
-    rec.add_argument("--volume", metavar="RADIUS_MM,HEIGHT_MM",
-                     help="table frame: keep only points inside this cylinder about the axis (the scanning volume)")
-    rec.add_argument("--remove-table", type=float, metavar="MM",
-                     help="table frame: drop points within this distance of the table top")
-    rec.add_argument("--merge-mm", type=float, default=0.0, metavar="MM",
-                     help="table frame: merge the double coverage (a point seen again from the other half-turn "
-                          "within this distance is averaged into the first, not kept twice); 0: off")
+    rec.add_argument(
+        "--window", type=int, default=0, help="tracker fit window, px (odd, >= 5); 0: chosen from the line width"
+    )
+    rec.add_argument(
+        "--min-peak",
+        type=float,
+        default=15.0,
+        help="tracker: least line peak above the row's fitted background, DN; without laser-off frames raise it "
+        "above the brightest ambient-lit edges",
+    )
+    rec.add_argument(
+        "--volume",
+        metavar="RADIUS_MM,HEIGHT_MM",
+        help="table frame: keep only points inside this cylinder about the axis (the scanning volume)",
+    )
+    rec.add_argument(
+        "--remove-table",
+        type=float,
+        metavar="MM",
+        help="table frame: drop points within this distance of the table top",
+    )
+    rec.add_argument(
+        "--merge-mm",
+        type=float,
+        default=0.0,
+        metavar="MM",
+        help="table frame: merge the double coverage (a point seen again from the other half-turn "
+        "within this distance is averaged into the first, not kept twice); 0: off",
+    )
     rec.set_defaults(handler=run_reconstruct)
     view = sub.add_parser("view", help="render a PLY point cloud to a PNG picture")
     view.add_argument("ply")
@@ -56,15 +86,19 @@ def run_reconstruct(args):
     from .ply import write_scan
     from .scan import Filters, ScanCloud, merge_double_coverage
 
-    calibration = read_calibration(args.calibration, need=("laser_plane",) + (("table_axis",) if args.frame == "table" else ()))
+    calibration = read_calibration(
+        args.calibration, need=("laser_plane",) + (("table_axis",) if args.frame == "table" else ())
+    )
     model = Model.from_calibration(calibration, args.board_thickness_mm)
     folder = Path(args.dir)
     manifest = read_manifest(folder)
     if args.frame == "table":
         missing = [f.image for f in manifest.frames if f.table_angle_deg is None]
         if missing:
-            raise LprfError(f"{len(missing)} frame(s) have no table_angle_deg (first: {missing[0]}); the table frame "
-                            "needs each cut's angle, or use --frame camera")
+            raise LprfError(
+                f"{len(missing)} frame(s) have no table_angle_deg (first: {missing[0]}); the table frame "
+                "needs each cut's angle, or use --frame camera"
+            )
     angles = [f.table_angle_deg for f in manifest.frames if f.table_angle_deg is not None]
     if any(b < a for a, b in zip(angles, angles[1:])):
         print("warning: the table angles are not in increasing order; each cut uses its own angle, as given")
@@ -95,13 +129,22 @@ def run_reconstruct(args):
         ok = filters.keep(points)
         cloud.add(cloud_array(points[ok], line.peak[ok], angle), angle)
     records, merged = merge_double_coverage(cloud.records(), args.merge_mm / 1000.0)
-    metadata = cloud.metadata(points=len(records), source=str(folder), calibration=str(Path(args.calibration).resolve()),
-                              calibration_data=calibration.lprf, board_thickness_mm=args.board_thickness_mm,
-                              cropped=bool(args.crop), merged_points=merged, merge_mm=args.merge_mm,
-                              **filters.describe())
+    metadata = cloud.metadata(
+        points=len(records),
+        source=str(folder),
+        calibration=str(Path(args.calibration).resolve()),
+        calibration_data=calibration.lprf,
+        board_thickness_mm=args.board_thickness_mm,
+        cropped=bool(args.crop),
+        merged_points=merged,
+        merge_mm=args.merge_mm,
+        **filters.describe(),
+    )
     write_scan(args.out, records, metadata)
-    print(f"{cloud.cuts} cut(s), {len(records)} points ({merged} merged) in {time.perf_counter() - started:.1f} s; "
-          f"wrote {args.out} and {args.out}.json ({cloud.frame_id})")
+    print(
+        f"{cloud.cuts} cut(s), {len(records)} points ({merged} merged) in {time.perf_counter() - started:.1f} s; "
+        f"wrote {args.out} and {args.out}.json ({cloud.frame_id})"
+    )
 
 
 def _volume(text):
@@ -128,6 +171,8 @@ def run_view(args):
     xyz = np.column_stack([cloud["x"], cloud["y"], cloud["z"]]) * 1000.0
     if len(xyz) == 0:
         raise LprfError(f"{args.ply} holds no points")
-    write_bytes(args.out, cloud_picture(xyz, xyz[:, 2], f"{Path(args.ply).name}: {len(xyz)} points",
-                                        args.max_points, equal_axes=True))
+    write_bytes(
+        args.out,
+        cloud_picture(xyz, xyz[:, 2], f"{Path(args.ply).name}: {len(xyz)} points", args.max_points, equal_axes=True),
+    )
     print(f"wrote {args.out}")

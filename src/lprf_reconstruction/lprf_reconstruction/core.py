@@ -3,6 +3,7 @@
 calibrated axis into the table (object) frame `lprf_table`: origin where the axis meets the table top (the
 board's face in the axis step, less the board's thickness), z up along the axis, x the board's x axis at
 table angle 0."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -23,18 +24,20 @@ class ReconstructionError(LprfError):
 class Model:
     camera_matrix: np.ndarray
     distortion: np.ndarray
-    image_size: tuple                 # (width, height) the camera was calibrated at
+    image_size: tuple  # (width, height) the camera was calibrated at
     plane_normal: np.ndarray
     plane_d: float
-    axis_point: np.ndarray | None     # on the table top (camera frame, m)
+    axis_point: np.ndarray | None  # on the table top (camera frame, m)
     axis_direction: np.ndarray | None
     table_rotation: np.ndarray | None  # rows: the table frame's axes in camera coordinates
 
     @classmethod
     def from_calibration(cls, calibration: Calibration, board_thickness_mm: float = 0.0) -> "Model":
         if calibration.laser_plane is None:
-            raise ReconstructionError("the calibration has no laser plane: run the laser step "
-                                      "(lprf calibrate laser, or /lprf/calibration/calibrate_laser_plane) first")
+            raise ReconstructionError(
+                "the calibration has no laser plane: run the laser step "
+                "(lprf calibrate laser, or /lprf/calibration/calibrate_laser_plane) first"
+            )
         if not 0.0 <= board_thickness_mm < 100.0:
             raise ReconstructionError(f"board thickness {board_thickness_mm} mm: give 0 to 100 mm")
         n, d = calibration.laser_plane
@@ -44,8 +47,9 @@ class Model:
             point, direction = calibration.table_axis
             x = calibration.lprf["table_axis"].get("x_axis_at_zero")
             if x is None:
-                raise ReconstructionError("the calibration's table axis has no x_axis_at_zero (an older file); "
-                                          "re-run the table step")
+                raise ReconstructionError(
+                    "the calibration's table axis has no x_axis_at_zero (an older file); re-run the table step"
+                )
             x = np.asarray(x, float)
             point = point - direction * board_thickness_mm / 1000.0
             rotation = np.stack([x, np.cross(direction, x), direction])
@@ -73,8 +77,9 @@ def to_table(model: Model, points: np.ndarray, angle: float) -> np.ndarray:
     -angle about the axis (thesis Sec. 3.6, the rotation L about a line through a point; the thesis prints its
     translation with misplaced parentheses, here t = p - R p), then expressed in the table's axes."""
     if not model.has_table:
-        raise ReconstructionError("the calibration has no table axis: run the table step first, or keep cuts in "
-                                  "the camera frame")
+        raise ReconstructionError(
+            "the calibration has no table axis: run the table step first, or keep cuts in the camera frame"
+        )
     rotation, shift = geo.axis_rotation(model.axis_direction, model.axis_point, -angle)
     at_zero = points @ rotation.T + shift
     return (at_zero - model.axis_point) @ model.table_rotation.T
@@ -101,15 +106,22 @@ def in_table_frame_of(model: Model, points: np.ndarray, camera_from_table: np.nd
 
 def image_points(model: Model, points: np.ndarray) -> np.ndarray:
     """Where camera-frame points are seen in the (distorted) image, px (N x 2): the camera model forwards."""
-    projected, _ = cv2.projectPoints(np.asarray(points, np.float64).reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
-                                     model.camera_matrix, model.distortion)
+    projected, _ = cv2.projectPoints(
+        np.asarray(points, np.float64).reshape(-1, 1, 3),
+        np.zeros(3),
+        np.zeros(3),
+        model.camera_matrix,
+        model.distortion,
+    )
     return projected.reshape(-1, 2)
 
 
 def check_image_size(model: Model, width: int, height: int):
     if (width, height) != model.image_size:
-        raise ReconstructionError(f"a {width}x{height} line cannot be triangulated with a calibration made at "
-                                  f"{model.image_size[0]}x{model.image_size[1]}; calibrate at this resolution")
+        raise ReconstructionError(
+            f"a {width}x{height} line cannot be triangulated with a calibration made at "
+            f"{model.image_size[0]}x{model.image_size[1]}; calibrate at this resolution"
+        )
 
 
 def angle_at(stamps: np.ndarray, angles: np.ndarray, t: float, max_gap: float = 0.1):
@@ -119,7 +131,7 @@ def angle_at(stamps: np.ndarray, angles: np.ndarray, t: float, max_gap: float = 
     if len(stamps) == 0 or t < stamps[0] - max_gap or t > stamps[-1] + max_gap:
         return None
     k = np.searchsorted(stamps, t)
-    neighbours = stamps[max(k - 1, 0):k + 1]
+    neighbours = stamps[max(k - 1, 0) : k + 1]
     if np.min(np.abs(neighbours - t)) > max_gap:
         return None
     return float(np.interp(t, stamps, angles))
@@ -139,9 +151,13 @@ CLOUD_DTYPE = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("intensity", 
 def quaternion_matrix(q) -> np.ndarray:
     """Rotation matrix of a unit quaternion (x, y, z, w), as ROS writes them."""
     x, y, z, w = np.asarray(q, float) / np.linalg.norm(q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def in_scan_volume(points: np.ndarray, radius: float, height: float) -> np.ndarray:

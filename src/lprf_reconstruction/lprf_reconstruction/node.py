@@ -3,6 +3,7 @@
 (e.g. the robot's base) given by a static transform from the camera frame. The Scan action turns the table
 (the table node's RotateTable) and accumulates the cuts into a full scan in the table frame: published on
 /lprf/scan (transient-local) and saved as PLY + metadata JSON; SaveScan saves it again, or a partial one."""
+
 from __future__ import annotations
 
 import bisect
@@ -71,15 +72,17 @@ FEEDBACK_PERIOD_S = 0.2
 
 
 def _range(description, lo, hi):
-    return ParameterDescriptor(description=description,
-                               floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi, step=0.0)])
+    return ParameterDescriptor(
+        description=description, floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
+    )
 
 
 class Cut(NamedTuple):
     """A tracked line, triangulated in the camera frame."""
-    stamp: float                 # s, the image's
-    camera_points: np.ndarray    # (n, 3) m
-    intensity: np.ndarray        # (n,) the line's peak values
+
+    stamp: float  # s, the image's
+    camera_points: np.ndarray  # (n, 3) m
+    intensity: np.ndarray  # (n,) the line's peak values
     laser_off_subtracted: bool
 
 
@@ -91,40 +94,83 @@ class ReconstructionNode(Node):
     def __init__(self):
         super().__init__("lprf_reconstruction", namespace=names.DEFAULT_NAMESPACE)
         d = ParameterDescriptor
-        self.declare_parameter("calibration_file", "", d(
-            description="lprf calibration YAML (laser plane; table axis for the table frame and scans); may be set "
-                        "while running (e.g. after calibrating); empty: lines are dropped until one is given"))
+        self.declare_parameter(
+            "calibration_file",
+            "",
+            d(
+                description="lprf calibration YAML (laser plane; table axis for the table frame and scans); may be set "
+                "while running (e.g. after calibrating); empty: lines are dropped until one is given"
+            ),
+        )
         self.declare_parameter("board_thickness_mm", 0.0, _range("board thickness in the axis step, mm", 0.0, 100.0))
-        self.declare_parameter("frame", "camera", d(description="camera, table or custom (output_frame_id with the "
-                                                                "transform output_translation / output_rotation)"))
+        self.declare_parameter(
+            "frame",
+            "camera",
+            d(
+                description="camera, table or custom (output_frame_id with the "
+                "transform output_translation / output_rotation)"
+            ),
+        )
         self.declare_parameter("output_frame_id", "base_link", d(description="custom frame: its name"))
-        self.declare_parameter("output_translation", [0.0, 0.0, 0.0],
-                               d(description="custom frame: the camera optical frame's origin in it, m"))
-        self.declare_parameter("output_rotation", [0.0, 0.0, 0.0, 1.0],
-                               d(description="custom frame: the camera optical frame's orientation in it (x, y, z, w)"))
+        self.declare_parameter(
+            "output_translation",
+            [0.0, 0.0, 0.0],
+            d(description="custom frame: the camera optical frame's origin in it, m"),
+        )
+        self.declare_parameter(
+            "output_rotation",
+            [0.0, 0.0, 0.0, 1.0],
+            d(description="custom frame: the camera optical frame's orientation in it (x, y, z, w)"),
+        )
         self.declare_parameter("scan.output_dir", "lprf_scans", d(description="where scans are saved by default"))
-        self.declare_parameter("scan.settle_s", 0.3, _range("step scans: wait after each turn before the cut, s",
-                                                           0.0, 60.0))
-        self.declare_parameter("scan.laser_off", False, d(
-            description="step scans: take only lines from which a laser-off image was subtracted (set the camera's "
-                        "laser_off_every): ambient light then does not bias the cuts"))
+        self.declare_parameter(
+            "scan.settle_s", 0.3, _range("step scans: wait after each turn before the cut, s", 0.0, 60.0)
+        )
+        self.declare_parameter(
+            "scan.laser_off",
+            False,
+            d(
+                description="step scans: take only lines from which a laser-off image was subtracted (set the camera's "
+                "laser_off_every): ambient light then does not bias the cuts"
+            ),
+        )
         self.declare_parameter("scan.line_timeout_s", 10.0, _range("longest wait for a laser line, s", 0.5, 600.0))
-        self.declare_parameter("scan.volume_radius_mm", 0.0, _range(
-            "scans: keep points within this radius of the axis, mm; 0: no volume filter", 0.0, 10000.0))
-        self.declare_parameter("scan.volume_height_mm", 0.0, _range(
-            "scans: keep points up to this height above the table top, mm (with volume_radius_mm)", 0.0, 10000.0))
-        self.declare_parameter("scan.remove_table_mm", 0.0, _range(
-            "scans: drop points within this distance of the table top, mm; 0: keep them", 0.0, 1000.0))
-        self.declare_parameter("scan.merge_mm", 0.0, _range(
-            "scans: merge the double coverage: a point seen again from the other half-turn within this distance "
-            "is averaged into the first; 0: off", 0.0, 100.0))
+        self.declare_parameter(
+            "scan.volume_radius_mm",
+            0.0,
+            _range("scans: keep points within this radius of the axis, mm; 0: no volume filter", 0.0, 10000.0),
+        )
+        self.declare_parameter(
+            "scan.volume_height_mm",
+            0.0,
+            _range(
+                "scans: keep points up to this height above the table top, mm (with volume_radius_mm)", 0.0, 10000.0
+            ),
+        )
+        self.declare_parameter(
+            "scan.remove_table_mm",
+            0.0,
+            _range("scans: drop points within this distance of the table top, mm; 0: keep them", 0.0, 1000.0),
+        )
+        self.declare_parameter(
+            "scan.merge_mm",
+            0.0,
+            _range(
+                "scans: merge the double coverage: a point seen again from the other half-turn within this distance "
+                "is averaged into the first; 0: off",
+                0.0,
+                100.0,
+            ),
+        )
         value = self.get_parameter
         self.frame = value("frame").value
         if self.frame not in FRAMES:
             raise LprfError(f"frame '{self.frame}': use one of {', '.join(FRAMES)}")
         self.table_frame = names.frame_id(names.TABLE_FRAME, self.get_namespace())
-        self.frame_id = {"camera": names.frame_id(names.CAMERA_OPTICAL_FRAME, self.get_namespace()),
-                         "table": self.table_frame}.get(self.frame, value("output_frame_id").value)
+        self.frame_id = {
+            "camera": names.frame_id(names.CAMERA_OPTICAL_FRAME, self.get_namespace()),
+            "table": self.table_frame,
+        }.get(self.frame, value("output_frame_id").value)
         rotation, translation = value("output_rotation").value, value("output_translation").value
         if len(rotation) != 4 or np.linalg.norm(rotation) < 1e-9 or len(translation) != 3:
             raise LprfError("output_rotation needs a quaternion [x, y, z, w] and output_translation [x, y, z]")
@@ -138,28 +184,34 @@ class ReconstructionNode(Node):
         self.add_on_set_parameters_callback(self._on_parameters)
 
         self._lock = threading.Condition()
-        self.state_stamps: list[float] = []   # the table states (s, rad), for angle matching
+        self.state_stamps: list[float] = []  # the table states (s, rad), for angle matching
         self.state_angles: list[float] = []
-        self._last_cut: Cut | None = None             # the newest line
-        self._scan_lines: list | None = None          # continuous scan: its lines, awaiting their angles
-        self.scan: ScanCloud | None = None            # the running or last scan
+        self._last_cut: Cut | None = None  # the newest line
+        self._scan_lines: list | None = None  # continuous scan: its lines, awaiting their angles
+        self.scan: ScanCloud | None = None  # the running or last scan
         self.scan_partial = False
         self.scan_settings: dict = {}
         self.journal: ScanJournal | None = None
-        self.interruptions: list[str] = []          # of the running or last scan: what went missing and why
+        self.interruptions: list[str] = []  # of the running or last scan: what went missing and why
         self._tracker_sequence = None
         self._scan_running = False
         self._scan_start_lock = threading.Lock()
 
         self.cloud_pub = self.create_publisher(PointCloud2, names.CLOUD, qos_profile_sensor_data)
-        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
+        latched = QoSProfile(
+            depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE
+        )
         self.scan_pub = self.create_publisher(PointCloud2, names.SCAN_CLOUD, latched)
         # The stream (lines and table states in, clouds out) runs at the frame rate on a node of its own,
         # spun by a single-threaded executor in a thread of its own: rclpy's multi-threaded executor, which
         # the scan action and the services need, costs several times more per message (measured: 300
         # lines/s gave 100 clouds/s through it).
-        self.stream = rclpy.create_node("lprf_reconstruction_stream", namespace=self.get_namespace(), context=self.context,
-                                        start_parameter_services=False)
+        self.stream = rclpy.create_node(
+            "lprf_reconstruction_stream",
+            namespace=self.get_namespace(),
+            context=self.context,
+            start_parameter_services=False,
+        )
         self.stream.create_subscription(LaserLine, names.LASER_LINE, self._on_line, 50)
         self.stream.create_subscription(TableState, names.TABLE_STATE, self._on_state, 50)
         self._stream_executor = SingleThreadedExecutor(context=self.context)
@@ -170,8 +222,14 @@ class ReconstructionNode(Node):
         self.rotate = ReliableActionClient(self, RotateTable, names.TABLE_ROTATE, callback_group=clients)
         self.set_laser = self.create_client(SetBool, names.CAMERA_SET_LASER, callback_group=clients)
         # Reentrant: a second goal runs at once and is refused with the reason, instead of queueing silently.
-        ReliableActionServer(self, Scan, names.SCAN, self._execute_scan, callback_group=ReentrantCallbackGroup(),
-                     cancel_callback=lambda _: CancelResponse.ACCEPT)
+        ReliableActionServer(
+            self,
+            Scan,
+            names.SCAN,
+            self._execute_scan,
+            callback_group=ReentrantCallbackGroup(),
+            cancel_callback=lambda _: CancelResponse.ACCEPT,
+        )
         self.create_service(SaveScan, names.SAVE_SCAN, self._save_scan, callback_group=clients)
         self._recover_interrupted_scans()
 
@@ -180,7 +238,7 @@ class ReconstructionNode(Node):
             self._stream_executor.spin()
         except ExternalShutdownException:
             pass
-        except RuntimeError:     # rclpy's RCLError: a cloud published as SIGINT/SIGTERM shut the context down
+        except RuntimeError:  # rclpy's RCLError: a cloud published as SIGINT/SIGTERM shut the context down
             if self.context.ok():
                 raise
 
@@ -218,7 +276,7 @@ class ReconstructionNode(Node):
         return SetParametersResult(successful=True)
 
     def _filters(self) -> Filters:
-        mm = lambda name: self.get_parameter(f"scan.{name}").value / 1000.0   # noqa: E731
+        mm = lambda name: self.get_parameter(f"scan.{name}").value / 1000.0  # noqa: E731
         radius, height, table = mm("volume_radius_mm"), mm("volume_height_mm"), mm("remove_table_mm")
         if radius > 0 and height <= 0:
             raise ReconstructionError("scan.volume_radius_mm is set but scan.volume_height_mm is 0: give both")
@@ -230,7 +288,7 @@ class ReconstructionNode(Node):
             self.state_stamps.append(seconds_from_stamp(msg.header.stamp))
             self.state_angles.append(msg.angle)
             if self.state_stamps[-1] - self.state_stamps[0] > STATE_HISTORY_S:
-                del self.state_stamps[:len(self.state_stamps) // 4], self.state_angles[:len(self.state_angles) // 4]
+                del self.state_stamps[: len(self.state_stamps) // 4], self.state_angles[: len(self.state_angles) // 4]
             self._lock.notify_all()
 
     def _state_angle(self, stamp):
@@ -261,7 +319,11 @@ class ReconstructionNode(Node):
             camera_points = triangulate(model, np.asarray(msg.u), np.asarray(msg.v), msg.undistorted)
             intensity = np.asarray(msg.peak_intensity, np.float32)
             with self._lock:
-                if self._scan_running and self._tracker_sequence is not None and msg.frame_sequence <= self._tracker_sequence:
+                if (
+                    self._scan_running
+                    and self._tracker_sequence is not None
+                    and msg.frame_sequence <= self._tracker_sequence
+                ):
                     self.interruptions.append(f"the tracker restarted (its line count began again) at {stamp:.3f} s")
                 self._tracker_sequence = msg.frame_sequence
                 self._last_cut = Cut(stamp, camera_points, intensity, msg.laser_off_subtracted)
@@ -272,8 +334,10 @@ class ReconstructionNode(Node):
             points = camera_points
             if self.frame == "table":
                 if angle is None:
-                    raise ReconstructionError("no table angle for this line (neither in the LaserLine nor from "
-                                          f"{self.resolve_topic_name(names.TABLE_STATE)} at its stamp)")
+                    raise ReconstructionError(
+                        "no table angle for this line (neither in the LaserLine nor from "
+                        f"{self.resolve_topic_name(names.TABLE_STATE)} at its stamp)"
+                    )
                 points = to_table(model, points, angle)
             elif self.frame == "custom":
                 rotation, translation = self.output
@@ -298,16 +362,28 @@ class ReconstructionNode(Node):
                 return result
             self._scan_running = True
         self.scan, self.scan_partial = ScanCloud(self.table_frame), False
-        self.scan_settings = {"mode": "step" if goal.mode == Scan.Goal.STEP else "continuous",
-                              "start_deg": math.degrees(goal.start_angle), "end_deg": math.degrees(goal.end_angle),
-                              "step_deg": math.degrees(goal.step), "speed_deg_s": math.degrees(goal.speed),
-                              "merge_mm": self.get_parameter("scan.merge_mm").value, **filters.describe(),
-                              "calibration": self.calibration_path, "calibration_data": self.calibration_data,
-                              "board_thickness_mm": self.get_parameter("board_thickness_mm").value}
+        self.scan_settings = {
+            "mode": "step" if goal.mode == Scan.Goal.STEP else "continuous",
+            "start_deg": math.degrees(goal.start_angle),
+            "end_deg": math.degrees(goal.end_angle),
+            "step_deg": math.degrees(goal.step),
+            "speed_deg_s": math.degrees(goal.speed),
+            "merge_mm": self.get_parameter("scan.merge_mm").value,
+            **filters.describe(),
+            "calibration": self.calibration_path,
+            "calibration_data": self.calibration_data,
+            "board_thickness_mm": self.get_parameter("board_thickness_mm").value,
+        }
         self.journal = ScanJournal(
-            Path(self.get_parameter("scan.output_dir").value) / f"scan_{self.scan.started:%Y%m%dT%H%M%S%f}{JOURNAL_SUFFIX}",
-            {"frame_id": self.scan.frame_id, "started": self.scan.started.isoformat(), "output_path": goal.output_path,
-             **self.scan_settings})
+            Path(self.get_parameter("scan.output_dir").value)
+            / f"scan_{self.scan.started:%Y%m%dT%H%M%S%f}{JOURNAL_SUFFIX}",
+            {
+                "frame_id": self.scan.frame_id,
+                "started": self.scan.started.isoformat(),
+                "output_path": goal.output_path,
+                **self.scan_settings,
+            },
+        )
         self._tracker_sequence = None
         self.interruptions = []
         progress = Progress(handle, self.scan, goal.start_angle, goal.end_angle)
@@ -315,7 +391,9 @@ class ReconstructionNode(Node):
         try:
             self._switch_laser_on()
             if goal.mode == Scan.Goal.STEP:
-                self._step_scan(handle, model, filters, step_angles(goal.start_angle, goal.end_angle, goal.step), progress)
+                self._step_scan(
+                    handle, model, filters, step_angles(goal.start_angle, goal.end_angle, goal.step), progress
+                )
             else:
                 self._continuous_scan(handle, model, filters, goal, progress)
         except ScanAborted as exc:
@@ -334,11 +412,14 @@ class ReconstructionNode(Node):
             result.path, result.point_count = str(path), count
             result.message = (f"{message}; " if message else "") + (
                 f"{'partial scan' if self.scan_partial else 'scan'}: {self.scan.cuts} cuts, {count} points "
-                f"({merged} merged), saved to {path}")
+                f"({merged} merged), saved to {path}"
+            )
             result.success = outcome == "succeeded"
         except (LprfError, OSError) as exc:
-            result.message = (f"{message}; " if message else "") + f"the scan could not be saved ({exc}); it is kept: " \
+            result.message = (
+                (f"{message}; " if message else "") + f"the scan could not be saved ({exc}); it is kept: "
                 f"call {self.resolve_service_name(names.SAVE_SCAN)} with another path"
+            )
             outcome = "aborted"
         self.get_logger().info(result.message)
         {"succeeded": handle.succeed, "canceled": handle.canceled, "aborted": handle.abort}[outcome]()
@@ -349,11 +430,15 @@ class ReconstructionNode(Node):
             raise ReconstructionError("a scan is already running; cancel it or wait for it")
         model = self.model
         if model is None:
-            raise ReconstructionError("no calibration: set the reconstruction node's calibration_file parameter to a "
-                                      "calibration with laser plane and table axis (lprf calibrate all)")
+            raise ReconstructionError(
+                "no calibration: set the reconstruction node's calibration_file parameter to a "
+                "calibration with laser plane and table axis (lprf calibrate all)"
+            )
         if not model.has_table:
-            raise ReconstructionError(f"{self.calibration_path} has no table axis: run the table step "
-                                      f"({self.resolve_service_name(names.CALIBRATE_TABLE_AXIS)}) before scanning")
+            raise ReconstructionError(
+                f"{self.calibration_path} has no table axis: run the table step "
+                f"({self.resolve_service_name(names.CALIBRATE_TABLE_AXIS)}) before scanning"
+            )
         if goal.mode == Scan.Goal.STEP:
             step_angles(goal.start_angle, goal.end_angle, goal.step)
         elif goal.mode == Scan.Goal.CONTINUOUS:
@@ -364,8 +449,10 @@ class ReconstructionNode(Node):
             raise ReconstructionError(f"output_path '{goal.output_path}' must end in .ply")
         filters = self._filters()
         if not self.rotate.wait_for_server(timeout_sec=DISCOVERY_S):
-            raise ReconstructionError(f"the table node's {self.resolve_topic_name(names.TABLE_ROTATE)} action is not "
-                                      "available; start lprf_table")
+            raise ReconstructionError(
+                f"the table node's {self.resolve_topic_name(names.TABLE_ROTATE)} action is not "
+                "available; start lprf_table"
+            )
         return model, filters
 
     def _switch_laser_on(self):
@@ -380,12 +467,14 @@ class ReconstructionNode(Node):
     def _wait(self, future, timeout, what, handle=None, server=None):
         """A future's result; with a scan's handle, a cancel request ends the wait early; with an
         ActionServerWatch, so does the goal's server being replaced (its answer will never come)."""
+
         def abort():
             if handle is not None and handle.is_cancel_requested:
                 return "cancelled"
             if server is not None and server.replaced():
                 return f"{what} node stopped during the turn (restarted?); its motion is unknown"
             return None
+
         return wait_for_future(future, timeout, what, abort=abort, error=ScanAborted)
 
     def _turn(self, handle, angle, speed=0.0, on_feedback=None, timeout=600.0):
@@ -405,10 +494,13 @@ class ReconstructionNode(Node):
                 self._wait(table.cancel_goal_async(), 10.0, "the table's cancel")
             raise
         if unknown_goal(outcome):
-            raise ScanAborted(f"the table does not hold the goal to turn to {math.degrees(angle):.2f} deg (it refused it)")
+            raise ScanAborted(
+                f"the table does not hold the goal to turn to {math.degrees(angle):.2f} deg (it refused it)"
+            )
         if not outcome.result.success:
-            raise ScanAborted(f"the table failed at {math.degrees(outcome.result.final_angle):.2f} deg: "
-                              f"{outcome.result.message}")
+            raise ScanAborted(
+                f"the table failed at {math.degrees(outcome.result.final_angle):.2f} deg: {outcome.result.message}"
+            )
         return outcome.result.final_angle
 
     def _add_cut(self, model, filters, camera_points, intensity, angle):
@@ -426,14 +518,19 @@ class ReconstructionNode(Node):
             rest = self.get_clock().now().nanoseconds * 1e-9 + self.get_parameter("scan.settle_s").value
             deadline = time.monotonic() + timeout + self.get_parameter("scan.settle_s").value
             with self._lock:
-                while (self._last_cut is None or self._last_cut.stamp < rest
-                       or (laser_off and not self._last_cut.laser_off_subtracted)):
+                while (
+                    self._last_cut is None
+                    or self._last_cut.stamp < rest
+                    or (laser_off and not self._last_cut.laser_off_subtracted)
+                ):
                     if handle.is_cancel_requested:
                         raise ScanAborted("cancelled")
                     if time.monotonic() > deadline:
-                        raise ScanAborted(f"no laser line at {math.degrees(angle):.2f} deg within {timeout:g} s "
-                                          "(are the camera and tracker running, and the laser on?"
-                                          + (" scan.laser_off needs the camera's laser_off_every)" if laser_off else ")"))
+                        raise ScanAborted(
+                            f"no laser line at {math.degrees(angle):.2f} deg within {timeout:g} s "
+                            "(are the camera and tracker running, and the laser on?"
+                            + (" scan.laser_off needs the camera's laser_off_every)" if laser_off else ")")
+                        )
                     self._lock.wait(0.05)
                 cut = self._last_cut
             self._add_cut(model, filters, cut.camera_points, cut.intensity, final)
@@ -449,8 +546,12 @@ class ReconstructionNode(Node):
 
         def run():
             try:
-                motion["final"] = self._turn(handle, goal.end_angle, goal.speed,
-                                             on_feedback=lambda fb: progress.report(fb.feedback.angle, publish=False))
+                motion["final"] = self._turn(
+                    handle,
+                    goal.end_angle,
+                    goal.speed,
+                    on_feedback=lambda fb: progress.report(fb.feedback.angle, publish=False),
+                )
             except ScanAborted as exc:
                 motion["error"] = exc
             done.set()
@@ -460,7 +561,7 @@ class ReconstructionNode(Node):
             self._take_continuous_lines(model, filters, started)
             progress.report(progress.angle)
         ended = self.get_clock().now().nanoseconds * 1e-9
-        self.scan_settings["motion_window_s"] = [started, ended]   # every line stamped in it is a cut
+        self.scan_settings["motion_window_s"] = [started, ended]  # every line stamped in it is a cut
         self._take_continuous_lines(model, filters, started, ended, wait_states=True)
         progress.report(progress.angle)
         if "error" in motion:
@@ -470,10 +571,12 @@ class ReconstructionNode(Node):
 
     def _take_continuous_lines(self, model, filters, started, ended=None, wait_states=False):
         """Adds the buffered lines whose angle the table states now bracket (every line of the motion)."""
-        if wait_states:   # lines exposed before the end, and the states after them, may still be on their way
+        if wait_states:  # lines exposed before the end, and the states after them, may still be on their way
             with self._lock:
-                self._lock.wait_for(lambda: self._last_cut and self._last_cut.stamp > ended,
-                                    self.get_parameter("scan.line_timeout_s").value)
+                self._lock.wait_for(
+                    lambda: self._last_cut and self._last_cut.stamp > ended,
+                    self.get_parameter("scan.line_timeout_s").value,
+                )
                 self._lock.wait_for(lambda: self.state_stamps and self.state_stamps[-1] >= ended, 1.0)
         with self._lock:
             lines, self._scan_lines = self._scan_lines, []
@@ -483,7 +586,7 @@ class ReconstructionNode(Node):
             if line.stamp < started or (ended is not None and line.stamp > ended):
                 continue
             if line.stamp > newest and ended is None:
-                keep.append(line)     # its angle is not bracketed yet
+                keep.append(line)  # its angle is not bracketed yet
                 continue
             angle = self._state_angle(line.stamp)
             if angle is None:
@@ -496,15 +599,26 @@ class ReconstructionNode(Node):
 
     def _default_path(self) -> Path:
         stamp = self.scan.started.strftime("%Y%m%dT%H%M%S")
-        return Path(self.get_parameter("scan.output_dir").value) / f"scan_{stamp}{'_partial' if self.scan_partial else ''}.ply"
+        return (
+            Path(self.get_parameter("scan.output_dir").value)
+            / f"scan_{stamp}{'_partial' if self.scan_partial else ''}.ply"
+        )
 
     def _write_scan(self, path_text, partial):
         """The scan (double coverage merged) as PLY + metadata at path_text (empty: the default path)."""
         records, merged = merge_double_coverage(self.scan.records(), self.get_parameter("scan.merge_mm").value / 1000.0)
         path = Path(path_text) if path_text else self._default_path()
-        write_scan(path, records, self.scan.metadata(points=len(records), partial=partial, merged_points=merged,
-                                                     **self.scan_settings,
-                                                     **({"interruptions": self.interruptions} if self.interruptions else {})))
+        write_scan(
+            path,
+            records,
+            self.scan.metadata(
+                points=len(records),
+                partial=partial,
+                merged_points=merged,
+                **self.scan_settings,
+                **({"interruptions": self.interruptions} if self.interruptions else {}),
+            ),
+        )
         return path, records, merged
 
     def _recover_interrupted_scans(self):
@@ -518,8 +632,9 @@ class ReconstructionNode(Node):
                 settings.pop("frame_id", None)
                 settings.pop("started", None)
                 self.scan, self.scan_partial, self.scan_settings = cloud, True, settings
-                self.interruptions = ["the reconstruction node stopped during the scan (killed?); the cuts it had "
-                                      "received are kept"]
+                self.interruptions = [
+                    "the reconstruction node stopped during the scan (killed?); the cuts it had received are kept"
+                ]
                 self._write_scan(str(path), True)
                 journal.unlink()
             except (LprfError, OSError, ValueError) as exc:
@@ -564,16 +679,27 @@ class Progress:
         fraction = min(max((angle - self.start) / (self.end - self.start), 0.0), 1.0)
         elapsed = time.monotonic() - self.began
         eta = elapsed * (1 - fraction) / fraction if fraction > 1e-6 else 0.0
-        self.handle.publish_feedback(Scan.Feedback(percent=100.0 * fraction, cuts=self.cloud.cuts,
-                                                   points=self.cloud.points, eta_s=eta, angle=float(angle)))
+        self.handle.publish_feedback(
+            Scan.Feedback(
+                percent=100.0 * fraction, cuts=self.cloud.cuts, points=self.cloud.points, eta_s=eta, angle=float(angle)
+            )
+        )
 
 
 def cloud_msg(records: np.ndarray, stamp, frame_id: str) -> PointCloud2:
-    msg = PointCloud2(height=1, width=len(records), is_bigendian=False, is_dense=True,
-                      point_step=CLOUD_DTYPE.itemsize, row_step=CLOUD_DTYPE.itemsize * len(records))
+    msg = PointCloud2(
+        height=1,
+        width=len(records),
+        is_bigendian=False,
+        is_dense=True,
+        point_step=CLOUD_DTYPE.itemsize,
+        row_step=CLOUD_DTYPE.itemsize * len(records),
+    )
     msg.header.stamp, msg.header.frame_id = stamp, frame_id
-    msg.fields = [PointField(name=name, offset=CLOUD_DTYPE.fields[name][1], datatype=PointField.FLOAT32, count=1)
-                  for name in CLOUD_DTYPE.names]
+    msg.fields = [
+        PointField(name=name, offset=CLOUD_DTYPE.fields[name][1], datatype=PointField.FLOAT32, count=1)
+        for name in CLOUD_DTYPE.names
+    ]
     msg.data = records.tobytes()
     return msg
 

@@ -1,5 +1,6 @@
 """Binary little-endian PLY of point clouds with named float32 fields (x, y, z, intensity, angle ...),
 written atomically, with a metadata JSON beside it."""
+
 from __future__ import annotations
 
 import json
@@ -18,8 +19,14 @@ def write_ply(path, fields: dict, comments=()):
     count = len(columns[0]) if columns else 0
     if any(len(c) != count for c in columns):
         raise LprfError("PLY fields of different lengths")
-    header = ["ply", "format binary_little_endian 1.0", *[f"comment {c}" for c in comments],
-              f"element vertex {count}", *[f"property float {n}" for n in names], "end_header"]
+    header = [
+        "ply",
+        "format binary_little_endian 1.0",
+        *[f"comment {c}" for c in comments],
+        f"element vertex {count}",
+        *[f"property float {n}" for n in names],
+        "end_header",
+    ]
     table = np.empty(count, dtype=[(n, "<f4") for n in names])
     for n, c in zip(names, columns):
         table[n] = c
@@ -51,11 +58,11 @@ def read_ply(path) -> dict:
             if parts[1] != "float":
                 raise LprfError(f"{path}: property '{line}' is not float")
             names.append(parts[2])
-    body = data[end + len(b"end_header\n"):]
+    body = data[end + len(b"end_header\n") :]
     dtype = np.dtype([(n, "<f4") for n in names])
     if len(body) < count * dtype.itemsize:
         raise LprfError(f"{path} is truncated: {len(body) // max(dtype.itemsize, 1)} of {count} points")
-    table = np.frombuffer(body[:count * dtype.itemsize], dtype=dtype)
+    table = np.frombuffer(body[: count * dtype.itemsize], dtype=dtype)
     return {n: table[n].astype(np.float64) for n in names}
 
 
@@ -63,8 +70,11 @@ def write_scan(path, records: np.ndarray, metadata: dict) -> Path:
     """The scan PLY (one float property per field of the packed records) and `<path>.json` with the
     metadata (calibration, angles, counts, date)."""
     path = Path(path)
-    write_ply(path, {name: records[name] for name in records.dtype.names},
-              comments=[f"lprf scan, frame {metadata.get('frame_id', '')}"])
+    write_ply(
+        path,
+        {name: records[name] for name in records.dtype.names},
+        comments=[f"lprf scan, frame {metadata.get('frame_id', '')}"],
+    )
     write_json(path.with_suffix(path.suffix + ".json"), metadata)
     return path
 

@@ -2,6 +2,7 @@
 and the table top, the accumulated cloud of many cuts, and the merge of the double coverage the thesis
 noted (a laser plane through the axis sees the same surface again half a turn later, from the other side);
 the journal that lets a scan survive its node being killed."""
+
 from __future__ import annotations
 
 import datetime
@@ -34,7 +35,9 @@ def step_angles(start: float, end: float, step: float) -> np.ndarray:
         raise ReconstructionError("start_angle equals end_angle: there is nothing to scan")
     count = math.ceil(abs(span) / step - 1e-9)
     if count > MAX_STEPS:
-        raise ReconstructionError(f"{count} steps of {math.degrees(step):g} deg: at most {MAX_STEPS}; take a larger step")
+        raise ReconstructionError(
+            f"{count} steps of {math.degrees(step):g} deg: at most {MAX_STEPS}; take a larger step"
+        )
     angles = start + math.copysign(step, span) * np.arange(count + 1)
     angles[-1] = end
     turns = abs(span) / (2 * math.pi)
@@ -55,6 +58,7 @@ def check_continuous(start: float, end: float, speed: float):
 @dataclass
 class Filters:
     """Table-frame filters, in metres; None: off."""
+
     volume_radius: float | None = None
     volume_height: float | None = None
     table_tolerance: float | None = None
@@ -83,9 +87,11 @@ class Filters:
         return ok
 
     def describe(self) -> dict:
-        mm = lambda x: None if x is None else x * 1000.0   # noqa: E731
-        return {"scan_volume_mm": None if self.volume_radius is None else [mm(self.volume_radius), mm(self.volume_height)],
-                "table_removed_mm": mm(self.table_tolerance)}
+        mm = lambda x: None if x is None else x * 1000.0  # noqa: E731
+        return {
+            "scan_volume_mm": None if self.volume_radius is None else [mm(self.volume_radius), mm(self.volume_height)],
+            "table_removed_mm": mm(self.table_tolerance),
+        }
 
 
 class ScanCloud:
@@ -94,7 +100,7 @@ class ScanCloud:
 
     def __init__(self, frame_id: str):
         self.frame_id = frame_id
-        self._lock = threading.Lock()   # a node saves a partial scan while cuts are still added
+        self._lock = threading.Lock()  # a node saves a partial scan while cuts are still added
         self._chunks: list[np.ndarray] = []
         self.angles: list[float] = []
         self.points = 0
@@ -118,14 +124,19 @@ class ScanCloud:
 
     def metadata(self, **extra) -> dict:
         """The scan's description for its JSON; `extra` adds to it or overrides (e.g. points after a merge)."""
-        return {"frame_id": self.frame_id, "cuts": self.cuts, "points": self.points,
-                "angles_deg": [round(math.degrees(a), 6) for a in self.angles],
-                "started": self.started.isoformat(timespec="seconds"),
-                "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"), **extra}
+        return {
+            "frame_id": self.frame_id,
+            "cuts": self.cuts,
+            "points": self.points,
+            "angles_deg": [round(math.degrees(a), 6) for a in self.angles],
+            "started": self.started.isoformat(timespec="seconds"),
+            "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+            **extra,
+        }
 
 
 JOURNAL_SUFFIX = ".scan-journal"
-_CUT_HEADER = struct.Struct("<4sId")      # tag, point count, table angle (rad)
+_CUT_HEADER = struct.Struct("<4sId")  # tag, point count, table angle (rad)
 _CUT_TAG = b"CUT1"
 
 
@@ -181,14 +192,15 @@ def merge_double_coverage(records: np.ndarray, distance: float) -> tuple[np.ndar
     (m) of a point seen from the first half-turn is averaged into that point instead of being kept twice.
     Returns the merged records and how many points were merged away."""
     from scipy.spatial import cKDTree
+
     if len(records) == 0 or distance <= 0:
         return records, 0
     turn = np.mod(records["angle"].astype(float) - float(records["angle"][0]), 2 * np.pi)
-    first = turn < np.pi - 1e-4   # a cut half a turn from the first (to float32 rounding) is its other side
+    first = turn < np.pi - 1e-4  # a cut half a turn from the first (to float32 rounding) is its other side
     a, b = records[first], records[~first]
     if len(a) == 0 or len(b) == 0:
         return records, 0
-    xyz = lambda r: np.column_stack([r["x"], r["y"], r["z"]]).astype(float)   # noqa: E731
+    xyz = lambda r: np.column_stack([r["x"], r["y"], r["z"]]).astype(float)  # noqa: E731
     nearest_distance, nearest = cKDTree(xyz(a)).query(xyz(b), distance_upper_bound=distance)
     matched = np.isfinite(nearest_distance)
     sums = np.zeros((len(a), 4))

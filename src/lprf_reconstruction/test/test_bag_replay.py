@@ -1,6 +1,8 @@
 """The committed scan bag (the tracker's lines of a 360-degree cube scan, with the table's states)
-replayed at its recorded pace into the reconstruction node over DDS: one cloud per line, every point kept, and the cuts in the
+replayed at its recorded pace into the reconstruction node over DDS: one cloud per line, every point kept, and the
+cuts in the
 table frame on the simulator's true cube within the stored expectations."""
+
 import json
 import threading
 from pathlib import Path
@@ -25,6 +27,7 @@ EXPECTED = yaml.safe_load((ROOT / "bags" / "expectations.yaml").read_text())["si
 
 def test_replayed_scan_lines_rebuild_the_cube(processes, ros_node, tmp_path):
     from lprf_interfaces.msg import LaserLine
+
     reader = BagReader(BAG)
     truth = json.loads(deserialize_message(next(m.data for m in reader.messages(["/lprf/sim/truth"])), String).data)
     line_points = sum(len(deserialize_message(m.data, LaserLine).u) for m in reader.messages(["/lprf/laser_line"]))
@@ -40,25 +43,40 @@ def test_replayed_scan_lines_rebuild_the_cube(processes, ros_node, tmp_path):
     matched = threading.Event()
     # Best effort as the clouds are published, but deep: a drained bag comes faster than a camera.
     deep = QoSProfile(depth=200, reliability=ReliabilityPolicy.BEST_EFFORT)
-    ros_node.create_subscription(PointCloud2, "/lprf/cloud", on_cloud, deep,
-                                 event_callbacks=SubscriptionEventCallbacks(matched=lambda s: matched.set()))
-    processes.start("-m", "lprf_reconstruction.node", "--ros-args", "-p", f"calibration_file:={calibration}",
-                    "-p", "frame:=table")
+    ros_node.create_subscription(
+        PointCloud2,
+        "/lprf/cloud",
+        on_cloud,
+        deep,
+        event_callbacks=SubscriptionEventCallbacks(matched=lambda s: matched.set()),
+    )
+    processes.start(
+        "-m", "lprf_reconstruction.node", "--ros-args", "-p", f"calibration_file:={calibration}", "-p", "frame:=table"
+    )
     assert matched.wait(60), "the reconstruction node's /lprf/cloud never matched this subscription"
     # At the recorded pace (14 frames/s, the table's states around each): a drained replay would outrun the
     # node's 50-deep queues, which a live table at 100 Hz never fills.
-    played = processes.run_lprf("bag", "play", str(BAG), "--topics", "/lprf/table/state", "/lprf/laser_line",
-                                "--wait-for-subscribers", "1", timeout=120)
+    played = processes.run_lprf(
+        "bag",
+        "play",
+        str(BAG),
+        "--topics",
+        "/lprf/table/state",
+        "/lprf/laser_line",
+        "--wait-for-subscribers",
+        "1",
+        timeout=120,
+    )
     assert played.returncode == 0, played.stderr
     with arrived:
         assert arrived.wait_for(lambda: len(clouds) >= EXPECTED["cuts"], 60), f"{len(clouds)} clouds"
     assert len(clouds) == EXPECTED["cuts"]
     records = np.concatenate(clouds)
-    assert len(records) == line_points                  # no point of any line lost
+    assert len(records) == line_points  # no point of any line lost
     points = np.column_stack([records["x"], records["y"], records["z"]]).astype(float)
     inside = np.hypot(points[:, 0], points[:, 1]) <= EXPECTED["volume_radius_mm"] / 1000
     distance = scenes.cube_scene().surface_distance(points[inside]) * 1000
-    rms = float(np.sqrt(np.mean(distance ** 2)))
+    rms = float(np.sqrt(np.mean(distance**2)))
     assert rms <= EXPECTED["rms_to_true_surface_mm"], rms
     assert np.mean(distance > 0.5) <= EXPECTED["beyond_half_mm_fraction"]
-    assert len(np.unique(records["angle"])) == EXPECTED["cuts"]     # each cut at its own table angle
+    assert len(np.unique(records["angle"])) == EXPECTED["cuts"]  # each cut at its own table angle

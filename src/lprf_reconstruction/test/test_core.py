@@ -1,5 +1,6 @@
 """Triangulation and the table frame against the virtual LPRF's ground truth (its true line points, its
 cube's pose at each angle), and the rotation's properties."""
+
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
@@ -47,7 +48,7 @@ def test_cuts_in_the_table_frame_are_the_object_at_angle_zero(cube_frames):
         model = Model.from_calibration(truth_calibration(truth))
         xyz = np.array(truth["line"]["xyz"])
         pose = np.array(truth["objects"]["cube"])
-        in_object = (np.linalg.inv(pose) @ np.column_stack([xyz, np.ones(len(xyz))]).T)
+        in_object = np.linalg.inv(pose) @ np.column_stack([xyz, np.ones(len(xyz))]).T
         expected = (np.linalg.inv(camera_from_table) @ pose_at_zero @ in_object).T[:, :3]
         assert np.max(np.linalg.norm(to_table(model, xyz, angle) - expected, axis=1)) < 1e-9
 
@@ -61,15 +62,27 @@ def test_board_thickness_moves_the_origin_down_the_axis(cube_frames):
 
 
 @settings(max_examples=50, deadline=None)
-@given(rvec=st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1)), theta=st.floats(-6.3, 6.3),
-       seed=st.integers(0, 1000))
+@given(
+    rvec=st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1)),
+    theta=st.floats(-6.3, 6.3),
+    seed=st.integers(0, 1000),
+)
 def test_turning_a_cut_with_the_table_and_back_is_the_identity(rvec, theta, seed):
     import cv2
+
     rng = np.random.default_rng(seed)
     r = cv2.Rodrigues(np.array(rvec))[0]
     direction, x = r[:, 2], r[:, 0]
-    model = Model(np.eye(3), np.zeros(5), (10, 10), np.array([1.0, 0, 0]), -0.1, rng.normal(0, 0.2, 3), direction,
-                  np.stack([x, np.cross(direction, x), direction]))
+    model = Model(
+        np.eye(3),
+        np.zeros(5),
+        (10, 10),
+        np.array([1.0, 0, 0]),
+        -0.1,
+        rng.normal(0, 0.2, 3),
+        direction,
+        np.stack([x, np.cross(direction, x), direction]),
+    )
     points = rng.normal(0, 0.1, (20, 3))
     rotation, shift = geo.axis_rotation(direction, model.axis_point, theta)
     assert np.allclose(to_table(model, points @ rotation.T + shift, theta), to_table(model, points, 0.0), atol=1e-9)

@@ -1,4 +1,5 @@
 """`lprf reconstruct` and `lprf view` on a rendered 360-degree cube scan, against the true surface."""
+
 import json
 import subprocess
 import sys
@@ -23,8 +24,26 @@ def scan(tmp_path_factory):
     """12 cuts of the thesis cube at 648x486 with noise (no speckle), laser-off/on pairs, and the simulator's
     exact calibration (this tests the reconstruction, not the calibration)."""
     out = tmp_path_factory.mktemp("cube")
-    assert lprf_main(["sim", "render", "cube", "--out", str(out), "--angles", "0:360:30", "--scale", "0.25",
-                      "--place", f"{X},{Y},{np.degrees(YAW)}", "--laser", "pair"]) == 0
+    assert (
+        lprf_main(
+            [
+                "sim",
+                "render",
+                "cube",
+                "--out",
+                str(out),
+                "--angles",
+                "0:360:30",
+                "--scale",
+                "0.25",
+                "--place",
+                f"{X},{Y},{np.degrees(YAW)}",
+                "--laser",
+                "pair",
+            ]
+        )
+        == 0
+    )
     Calibration.from_sim_truth(json.loads((out / "frame_0000.truth.json").read_text())).write(out / "calib.yaml")
     return out
 
@@ -40,8 +59,8 @@ def test_reconstructed_scan_lies_on_the_true_surface(scan, tmp_path, capsys):
     points = np.column_stack([cloud["x"], cloud["y"], cloud["z"]])
     assert len(points) > 3000 and set(cloud) == {"x", "y", "z", "intensity", "angle"}
     distance = SCENE.surface_distance(points) * 1000
-    assert np.sqrt(np.mean(distance ** 2)) < 0.1, np.sqrt(np.mean(distance ** 2))
-    assert np.mean(distance > 0.5) < 0.01    # edges and the line's ends
+    assert np.sqrt(np.mean(distance**2)) < 0.1, np.sqrt(np.mean(distance**2))
+    assert np.mean(distance > 0.5) < 0.01  # edges and the line's ends
     meta = json.loads(out.with_suffix(".ply.json").read_text())
     assert meta["frame_id"] == "lprf_table" and meta["cuts"] == 12 and meta["points"] == len(points)
     png = tmp_path / "scan.png"
@@ -51,8 +70,23 @@ def test_reconstructed_scan_lies_on_the_true_surface(scan, tmp_path, capsys):
 
 def test_scan_volume_and_table_top_filters(scan, tmp_path):
     out = tmp_path / "cube.ply"
-    assert lprf_main(["reconstruct", str(scan), "--calibration", str(scan / "calib.yaml"), "--out", str(out),
-                      "--volume", "90,100", "--remove-table", "1.0"]) == 0
+    assert (
+        lprf_main(
+            [
+                "reconstruct",
+                str(scan),
+                "--calibration",
+                str(scan / "calib.yaml"),
+                "--out",
+                str(out),
+                "--volume",
+                "90,100",
+                "--remove-table",
+                "1.0",
+            ]
+        )
+        == 0
+    )
     cloud = read_ply(out)
     points = np.column_stack([cloud["x"], cloud["y"], cloud["z"]])
     assert len(points) > 1000
@@ -63,24 +97,42 @@ def test_scan_volume_and_table_top_filters(scan, tmp_path):
 
 
 def run(*args):
-    return subprocess.run([sys.executable, "-m", "lprf.cli", *map(str, args)], capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "lprf.cli", *map(str, args)], capture_output=True, text=True, timeout=120
+    )
 
 
 def test_bad_reconstruction_input(scan, tmp_path):
     out = tmp_path / "scan.ply"
     from lprf_calibration.calibration_file import read_calibration
+
     camera_only = tmp_path / "camera.yaml"
     full = read_calibration(scan / "calib.yaml")
     Calibration(full.camera, {}).write(camera_only)
-    cases = [(["reconstruct", scan, "--calibration", camera_only, "--out", out], "laser"),
-             (["reconstruct", scan, "--calibration", tmp_path / "none.yaml", "--out", out], "does not exist"),
-             (["reconstruct", tmp_path, "--calibration", scan / "calib.yaml", "--out", out], "manifest.yaml"),
-             (["reconstruct", scan, "--calibration", scan / "calib.yaml", "--out", out, "--crop"], "calibrated region"),
-             (["reconstruct", scan, "--calibration", scan / "calib.yaml", "--out", out, "--window", "4"], "odd"),
-             (["reconstruct", scan, "--calibration", scan / "calib.yaml", "--out", out, "--volume", "90"], "RADIUS_MM"),
-             (["reconstruct", scan, "--calibration", scan / "calib.yaml", "--out", out, "--volume", "90,100",
-               "--frame", "camera"], "table frame"),
-             (["view", tmp_path / "none.ply", "--out", tmp_path / "x.png"], "cannot be read")]
+    cases = [
+        (["reconstruct", scan, "--calibration", camera_only, "--out", out], "laser"),
+        (["reconstruct", scan, "--calibration", tmp_path / "none.yaml", "--out", out], "does not exist"),
+        (["reconstruct", tmp_path, "--calibration", scan / "calib.yaml", "--out", out], "manifest.yaml"),
+        (["reconstruct", scan, "--calibration", scan / "calib.yaml", "--out", out, "--crop"], "calibrated region"),
+        (["reconstruct", scan, "--calibration", scan / "calib.yaml", "--out", out, "--window", "4"], "odd"),
+        (["reconstruct", scan, "--calibration", scan / "calib.yaml", "--out", out, "--volume", "90"], "RADIUS_MM"),
+        (
+            [
+                "reconstruct",
+                scan,
+                "--calibration",
+                scan / "calib.yaml",
+                "--out",
+                out,
+                "--volume",
+                "90,100",
+                "--frame",
+                "camera",
+            ],
+            "table frame",
+        ),
+        (["view", tmp_path / "none.ply", "--out", tmp_path / "x.png"], "cannot be read"),
+    ]
     for args, words in cases:
         result = run(*args)
         assert result.returncode == 2 and words in result.stderr and "Traceback" not in result.stderr, result.stderr
@@ -91,6 +143,7 @@ def test_angles_out_of_order_warn_and_missing_angles_are_refused(scan, tmp_path)
     import shutil
 
     import yaml
+
     folder = tmp_path / "shuffled"
     shutil.copytree(scan, folder)
     manifest = yaml.safe_load((folder / "manifest.yaml").read_text())
@@ -101,14 +154,14 @@ def test_angles_out_of_order_warn_and_missing_angles_are_refused(scan, tmp_path)
     assert result.returncode == 0 and "not in increasing order" in result.stdout, result.stderr
     cloud = read_ply(tmp_path / "s.ply")
     distance = SCENE.surface_distance(np.column_stack([cloud["x"], cloud["y"], cloud["z"]])) * 1000
-    assert np.sqrt(np.mean(distance ** 2)) < 0.1
+    assert np.sqrt(np.mean(distance**2)) < 0.1
     del manifest["frames"][3]["table_angle_deg"]
     (folder / "manifest.yaml").write_text(yaml.safe_dump(manifest))
     result = run("reconstruct", folder, "--calibration", folder / "calib.yaml", "--out", tmp_path / "t.ply")
     assert result.returncode == 2 and "no table_angle_deg" in result.stderr and "Traceback" not in result.stderr
     assert not (tmp_path / "t.ply").exists()
     # The camera frame needs no angles.
-    result = run("reconstruct", folder, "--calibration", folder / "calib.yaml", "--out", tmp_path / "c.ply",
-                 "--frame", "camera")
+    result = run(
+        "reconstruct", folder, "--calibration", folder / "calib.yaml", "--out", tmp_path / "c.ply", "--frame", "camera"
+    )
     assert result.returncode == 0, result.stderr
-

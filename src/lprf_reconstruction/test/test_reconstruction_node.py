@@ -1,5 +1,6 @@
 """The reconstruction node in its own process over DDS: LaserLines of rendered frames in, PointCloud2 cuts
 out, checked against the frames' true surface points in the camera, table and a custom output frame."""
+
 import threading
 
 import numpy as np
@@ -52,9 +53,13 @@ def points_of(msg):
 
 def laser_line(truth, angle=None):
     line = truth["line"]
-    msg = LaserLine(image_width=truth["camera"]["width"], image_height=truth["camera"]["height"],
-                    u=list(map(float, line["u"])), v=list(map(float, line["v"])),
-                    peak_intensity=list(map(float, line["laser_dn"])))
+    msg = LaserLine(
+        image_width=truth["camera"]["width"],
+        image_height=truth["camera"]["height"],
+        u=list(map(float, line["u"])),
+        v=list(map(float, line["v"])),
+        peak_intensity=list(map(float, line["laser_dn"])),
+    )
     msg.header.stamp.sec, msg.header.frame_id = 1234, "lprf_camera_optical_frame"
     if angle is not None:
         msg.table_angle_valid, msg.table_angle = True, angle
@@ -66,9 +71,21 @@ def test_cuts_in_each_output_frame(frame, frame_and_calibration, processes, ros_
     truth, calib = frame_and_calibration
     q = [0.1, -0.2, 0.3, 0.9]
     t = [0.5, -0.1, 0.8]
-    processes.start("-m", "lprf_reconstruction.node", "--ros-args", "-p", f"calibration_file:={calib}",
-                    "-p", f"frame:={frame}", "-p", "output_frame_id:=robot_base",
-                    "-p", f"output_rotation:={q}", "-p", f"output_translation:={t}")
+    processes.start(
+        "-m",
+        "lprf_reconstruction.node",
+        "--ros-args",
+        "-p",
+        f"calibration_file:={calib}",
+        "-p",
+        f"frame:={frame}",
+        "-p",
+        "output_frame_id:=robot_base",
+        "-p",
+        f"output_rotation:={q}",
+        "-p",
+        f"output_translation:={t}",
+    )
     msg = exchange(ros_node, laser_line(truth, angle=truth["table_angle_rad"]))
     points, records = points_of(msg)
     xyz = np.array(truth["line"]["xyz"])
@@ -81,9 +98,12 @@ def test_cuts_in_each_output_frame(frame, frame_and_calibration, processes, ros_
         expected = xyz @ quaternion_matrix(q).T + t
     else:
         expected = xyz
-    assert msg.header.frame_id == {"camera": "lprf_camera_optical_frame", "table": "lprf_table", "custom": "robot_base"}[frame]
+    assert (
+        msg.header.frame_id
+        == {"camera": "lprf_camera_optical_frame", "table": "lprf_table", "custom": "robot_base"}[frame]
+    )
     assert msg.header.stamp.sec == 1234 and len(points) == len(xyz)
-    assert np.max(np.abs(points - expected)) < 1e-5          # float32 in metres
+    assert np.max(np.abs(points - expected)) < 1e-5  # float32 in metres
     assert np.allclose(records["angle"], truth["table_angle_rad"], atol=1e-6)
 
 
@@ -111,6 +131,7 @@ def test_bad_configuration_exits_with_the_reason(frame_and_calibration, processe
     _, calib = frame_and_calibration
     proc = processes.start("-m", "lprf_reconstruction.node", "--ros-args", "-p", "calibration_file:=/nonexistent.yaml")
     assert proc.wait(60) == 2 and "does not exist" in processes.log(proc)
-    proc = processes.start("-m", "lprf_reconstruction.node", "--ros-args", "-p", f"calibration_file:={calib}",
-                           "-p", "frame:=robot")
+    proc = processes.start(
+        "-m", "lprf_reconstruction.node", "--ros-args", "-p", f"calibration_file:={calib}", "-p", "frame:=robot"
+    )
     assert proc.wait(60) == 2 and "use one of camera, table, custom" in processes.log(proc)

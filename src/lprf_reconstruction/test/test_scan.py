@@ -1,4 +1,5 @@
 """The scan core: step plans, filters, the accumulated cloud and the double-coverage merge."""
+
 import json
 import math
 
@@ -27,8 +28,12 @@ def test_step_plans_cover_the_range_and_refuse_nonsense():
     assert np.allclose(np.degrees(step_angles(math.radians(90), 0, math.radians(45))), [90, 45, 0])
     # A full turn ends where it began: that pose is not taken twice.
     assert np.allclose(np.degrees(step_angles(0, 2 * math.pi, math.radians(90))), [0, 90, 180, 270])
-    for args, words in (((0, 1, 0), "positive step"), ((1, 1, 0.1), "nothing to scan"),
-                        ((0, math.nan, 0.1), "finite"), ((0, 100, 1e-6), "at most")):
+    for args, words in (
+        ((0, 1, 0), "positive step"),
+        ((1, 1, 0.1), "nothing to scan"),
+        ((0, math.nan, 0.1), "finite"),
+        ((0, 100, 1e-6), "at most"),
+    ):
         with pytest.raises(ReconstructionError, match=words):
             step_angles(*args)
 
@@ -48,13 +53,13 @@ def test_merge_averages_the_surface_seen_twice_and_keeps_the_rest():
     surface = rng.uniform(-0.05, 0.05, (2000, 3)) * [1, 1, 0]
     first = surface + rng.normal(0, 1e-4, surface.shape)
     again = surface + rng.normal(0, 1e-4, surface.shape)
-    elsewhere = surface[:100] + [0, 0, 0.02]          # the second half-turn also sees new surface
+    elsewhere = surface[:100] + [0, 0, 0.02]  # the second half-turn also sees new surface
     cloud = ScanCloud("lprf_table")
     cloud.add(cloud_array(first, np.ones(len(first)), 0.1), 0.1)
     cloud.add(cloud_array(np.vstack([again, elsewhere]), np.ones(len(again) + 100), 0.1 + math.pi), 0.1 + math.pi)
     merged, count = merge_double_coverage(cloud.records(), 0.001)
     assert count == len(again) and len(merged) == len(first) + len(elsewhere)
-    xyz = np.column_stack([merged["x"], merged["y"], merged["z"]])[:len(first)]
+    xyz = np.column_stack([merged["x"], merged["y"], merged["z"]])[: len(first)]
     # Averaging two sightings halves the noise variance.
     assert np.std(xyz[:, 2]) == pytest.approx(1e-4 / math.sqrt(2), rel=0.1)
     assert merge_double_coverage(cloud.records(), 0.0)[1] == 0
@@ -65,18 +70,52 @@ def test_table_top_is_seen_twice_in_a_full_turn_and_merged(tmp_path):
     """The thesis's observation (Sec. 5.2): with the axis in the middle of the image a full turn gives two
     points for one spot of the table top; --merge-mm keeps one, closer to the truth. (The default rig's
     camera sees little of the table behind the axis; this one looks down at 50 degrees.)"""
-    assert lprf_main(["sim", "render", "table", "--out", str(tmp_path), "--angles", "0:360:45", "--scale", "0.25",
-                      "--laser", "pair", "--set", "camera_placement.depression_deg=50",
-                      "--set", "camera_placement.look_height=0.0"]) == 0
+    assert (
+        lprf_main(
+            [
+                "sim",
+                "render",
+                "table",
+                "--out",
+                str(tmp_path),
+                "--angles",
+                "0:360:45",
+                "--scale",
+                "0.25",
+                "--laser",
+                "pair",
+                "--set",
+                "camera_placement.depression_deg=50",
+                "--set",
+                "camera_placement.look_height=0.0",
+            ]
+        )
+        == 0
+    )
     Calibration.from_sim_truth(json.loads((tmp_path / "frame_0000.truth.json").read_text())).write(tmp_path / "c.yaml")
     spread = {}
     for merge in ("0", "1.0"):
         out = tmp_path / f"table_{merge}.ply"
-        assert lprf_main(["reconstruct", str(tmp_path), "--calibration", str(tmp_path / "c.yaml"), "--out", str(out),
-                          "--merge-mm", merge]) == 0
+        assert (
+            lprf_main(
+                [
+                    "reconstruct",
+                    str(tmp_path),
+                    "--calibration",
+                    str(tmp_path / "c.yaml"),
+                    "--out",
+                    str(out),
+                    "--merge-mm",
+                    merge,
+                ]
+            )
+            == 0
+        )
         cloud = read_ply(out)
-        spread[merge] = (len(cloud["z"]), np.std(scenes.table_scene().surface_distance(
-            np.column_stack([cloud["x"], cloud["y"], cloud["z"]]))))
+        spread[merge] = (
+            len(cloud["z"]),
+            np.std(scenes.table_scene().surface_distance(np.column_stack([cloud["x"], cloud["y"], cloud["z"]]))),
+        )
         meta = json.loads(out.with_suffix(".ply.json").read_text())
         assert meta["points"] == len(cloud["z"]) and meta["merge_mm"] == float(merge)
     assert meta["merged_points"] > 0.25 * spread["0"][0]
@@ -97,7 +136,7 @@ def test_the_journal_recovers_every_complete_cut_of_a_killed_scan(tmp_path):
     for k, cut in enumerate(cuts):
         journal.append(cut, 0.5 * k)
     intact = path.read_bytes()
-    path.write_bytes(intact + intact[-156:-70])      # a header and half its cut, as a kill mid-write leaves it
+    path.write_bytes(intact + intact[-156:-70])  # a header and half its cut, as a kill mid-write leaves it
     cloud, settings = recover_journal(path)
     assert cloud.cuts == 3 and cloud.angles == [0.0, 0.5, 1.0] and settings["mode"] == "step"
     assert np.array_equal(cloud.records(), np.concatenate(cuts))

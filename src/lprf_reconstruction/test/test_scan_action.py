@@ -2,6 +2,7 @@
 LPRF camera (the thesis cube at 648x486), the tracker and the reconstruction node, each its own process,
 over DDS. Scans are checked against the simulator's true surface; cancel, a table fault mid-scan and bad
 goals keep what was captured and say why."""
+
 import json
 import math
 import threading
@@ -22,7 +23,7 @@ from lprf_reconstruction.core import CLOUD_DTYPE
 from lprf_reconstruction.ply import read_ply
 from lprf_sim import Renderer, Rig, scene as scenes
 
-CUBE = scenes.cube_scene()          # what the sim camera's `cube` scene shows
+CUBE = scenes.cube_scene()  # what the sim camera's `cube` scene shows
 VOLUME = ["-p", "scan.volume_radius_mm:=130.0", "-p", "scan.volume_height_mm:=120.0"]
 
 
@@ -37,10 +38,31 @@ def calibration(tmp_path_factory):
 
 def start_graph(processes, tmp_path, calibration=None, extra=(), camera=(), min_peak=40.0):
     sim = SimProcess(processes, tmp_path / "ttyMARS8")
-    processes.start("-m", "lprf_table.node", "--ros-args", "-p", f"port:={sim.link}", "-p", "speed_deg_s:=360.0",
-                    "-p", "acceleration_deg_s2:=1440.0")
-    processes.start("-m", "lprf_camera.node", "--ros-args", "-p", "backend:=sim", "-p", "sim_scene:=cube",
-                    "-p", "sim_scale:=0.25", "-p", "frame_rate:=10.0", *camera)
+    processes.start(
+        "-m",
+        "lprf_table.node",
+        "--ros-args",
+        "-p",
+        f"port:={sim.link}",
+        "-p",
+        "speed_deg_s:=360.0",
+        "-p",
+        "acceleration_deg_s2:=1440.0",
+    )
+    processes.start(
+        "-m",
+        "lprf_camera.node",
+        "--ros-args",
+        "-p",
+        "backend:=sim",
+        "-p",
+        "sim_scene:=cube",
+        "-p",
+        "sim_scale:=0.25",
+        "-p",
+        "frame_rate:=10.0",
+        *camera,
+    )
     processes.start("-m", "lprf_tracker.node", "--ros-args", "-p", f"min_peak:={min_peak}")
     args = ["-p", f"scan.output_dir:={tmp_path / 'scans'}", "-p", "scan.settle_s:=0.2", *extra]
     if calibration:
@@ -54,8 +76,13 @@ def xyz(cloud):
 
 
 def step_goal(end_deg=330.0, step_deg=30.0, output_path=""):
-    return Scan.Goal(mode=Scan.Goal.STEP, start_angle=0.0, end_angle=math.radians(end_deg),
-                     step=math.radians(step_deg), output_path=output_path)
+    return Scan.Goal(
+        mode=Scan.Goal.STEP,
+        start_angle=0.0,
+        end_angle=math.radians(end_deg),
+        step=math.radians(step_deg),
+        output_path=output_path,
+    )
 
 
 def test_step_scan_lies_on_the_true_cube(calibration, processes, ros_node, tmp_path):
@@ -70,12 +97,14 @@ def test_step_scan_lies_on_the_true_cube(calibration, processes, ros_node, tmp_p
     assert len(points) == result.point_count > 1500
     distance = CUBE.surface_distance(points) * 1000
     # The exact calibration: what is left is the tracker's noise on the cube and the table top.
-    assert np.sqrt(np.mean(distance ** 2)) < 0.1 and np.mean(distance > 0.5) < 0.01, (
-        np.sqrt(np.mean(distance ** 2)), np.mean(distance > 0.5))
+    assert np.sqrt(np.mean(distance**2)) < 0.1 and np.mean(distance > 0.5) < 0.01, (
+        np.sqrt(np.mean(distance**2)),
+        np.mean(distance > 0.5),
+    )
     assert np.all(np.hypot(points[:, 0], points[:, 1]) <= 0.130)
     meta = json.loads(Path(result.path + ".json").read_text())
     assert meta["partial"] is False and meta["cuts"] == 12 and meta["points"] == result.point_count
-    assert np.allclose(meta["angles_deg"], np.arange(0, 331, 30), atol=0.05)   # the encoder's angles at rest
+    assert np.allclose(meta["angles_deg"], np.arange(0, 331, 30), atol=0.05)  # the encoder's angles at rest
     assert meta["calibration"] == str(calibration) and meta["mode"] == "step"
     percents = [f.percent for f in scans.feedback]
     assert percents == sorted(percents) and percents[-1] == pytest.approx(100.0)
@@ -100,20 +129,28 @@ def test_step_scan_with_the_laser_off_strobe(calibration, processes, ros_node, t
     the ambient-lit surfaces do not bias the cuts: at the default min_peak (20, which lets ambient edges
     through without the subtraction) the scan still lies on the true cube and table top, the top face
     included; every cut came from a subtracted line."""
-    start_graph(processes, tmp_path, calibration, [*VOLUME, "-p", "scan.laser_off:=true"],
-                camera=["-p", "laser_off_every:=3"], min_peak=20.0)
+    start_graph(
+        processes,
+        tmp_path,
+        calibration,
+        [*VOLUME, "-p", "scan.laser_off:=true"],
+        camera=["-p", "laser_off_every:=3"],
+        min_peak=20.0,
+    )
     flagged = []
     lines = Watch(ros_node, LaserLine, "/lprf/laser_line")
     lines.on_message = lambda m: flagged.append(m.laser_off_subtracted)
     scans = Actions(ros_node, Scan, "/lprf/scan")
     result = scans.result(scans.send(step_goal(output_path=str(tmp_path / "strobe.ply"))), timeout=180)
     assert result.success and result.cut_count == 12, result.message
-    assert any(flagged) and not all(flagged)     # frames taken while the table turned are not subtracted
+    assert any(flagged) and not all(flagged)  # frames taken while the table turned are not subtracted
     points = xyz(read_ply(result.path))
     distance = CUBE.surface_distance(points) * 1000
-    assert np.sqrt(np.mean(distance ** 2)) < 0.1 and np.mean(distance > 0.5) < 0.01, (
-        np.sqrt(np.mean(distance ** 2)), np.mean(distance > 0.5))
-    assert np.sum(points[:, 2] > 0.0895) > 20      # the top face (90 mm), lost to ambient light otherwise
+    assert np.sqrt(np.mean(distance**2)) < 0.1 and np.mean(distance > 0.5) < 0.01, (
+        np.sqrt(np.mean(distance**2)),
+        np.mean(distance > 0.5),
+    )
+    assert np.sum(points[:, 2] > 0.0895) > 20  # the top face (90 mm), lost to ambient light otherwise
 
 
 def test_continuous_scan_uses_every_frame_at_its_interpolated_angle(calibration, processes, ros_node, tmp_path):
@@ -125,10 +162,11 @@ def test_continuous_scan_uses_every_frame_at_its_interpolated_angle(calibration,
         flowing.set()
 
     ros_node.create_subscription(LaserLine, "/lprf/laser_line", on_line, 50)
-    assert flowing.wait(60), "no laser lines from the tracker"   # counted from before the scan begins
+    assert flowing.wait(60), "no laser lines from the tracker"  # counted from before the scan begins
     scans = Actions(ros_node, Scan, "/lprf/scan")
-    handle = scans.send(Scan.Goal(mode=Scan.Goal.CONTINUOUS, start_angle=0.0, end_angle=2 * math.pi,
-                                  speed=math.radians(45.0)))
+    handle = scans.send(
+        Scan.Goal(mode=Scan.Goal.CONTINUOUS, start_angle=0.0, end_angle=2 * math.pi, speed=math.radians(45.0))
+    )
     result = scans.result(handle, timeout=120)
     assert result.success, result.message
     assert Path(result.path).parent == tmp_path / "scans"
@@ -140,8 +178,10 @@ def test_continuous_scan_uses_every_frame_at_its_interpolated_angle(calibration,
     # Each frame at its own angle, interpolated from the table states at the image's stamp: an angle wrong
     # by the state period at 45 deg/s would put the cube's sides 0.6 mm off.
     distance = CUBE.surface_distance(xyz(read_ply(result.path))) * 1000
-    assert np.sqrt(np.mean(distance ** 2)) < 0.15 and np.mean(distance > 0.5) < 0.02, (
-        np.sqrt(np.mean(distance ** 2)), np.mean(distance > 0.5))
+    assert np.sqrt(np.mean(distance**2)) < 0.15 and np.mean(distance > 0.5) < 0.02, (
+        np.sqrt(np.mean(distance**2)),
+        np.mean(distance > 0.5),
+    )
 
 
 def test_cancel_and_table_fault_keep_the_partial_scan(calibration, processes, ros_node, tmp_path):
@@ -177,11 +217,13 @@ def test_scans_without_calibration_or_with_bad_goals_are_refused(calibration, pr
     bad = set_string_parameter(ros_node, "lprf_reconstruction", "calibration_file", str(tmp_path / "none.yaml"))
     assert not bad.successful and "does not exist" in bad.reason, bad.reason
     assert set_string_parameter(ros_node, "lprf_reconstruction", "calibration_file", str(calibration)).successful
-    for goal, words in ((step_goal(step_deg=0.0), "positive step"),
-                        (Scan.Goal(mode=Scan.Goal.STEP, start_angle=1.0, end_angle=1.0, step=0.1), "nothing to scan"),
-                        (Scan.Goal(mode=Scan.Goal.CONTINUOUS, end_angle=1.0, speed=0.0), "positive speed"),
-                        (Scan.Goal(mode=7, end_angle=1.0, step=0.1), "STEP (0) or CONTINUOUS (1)"),
-                        (step_goal(output_path=str(tmp_path / "scan.txt")), "must end in .ply")):
+    for goal, words in (
+        (step_goal(step_deg=0.0), "positive step"),
+        (Scan.Goal(mode=Scan.Goal.STEP, start_angle=1.0, end_angle=1.0, step=0.1), "nothing to scan"),
+        (Scan.Goal(mode=Scan.Goal.CONTINUOUS, end_angle=1.0, speed=0.0), "positive speed"),
+        (Scan.Goal(mode=7, end_angle=1.0, step=0.1), "STEP (0) or CONTINUOUS (1)"),
+        (step_goal(output_path=str(tmp_path / "scan.txt")), "must end in .ply"),
+    ):
         result = scans.result(scans.send(goal))
         assert not result.success and words in result.message, result.message
     result = scans.result(scans.send(step_goal(end_deg=60.0)), timeout=60)

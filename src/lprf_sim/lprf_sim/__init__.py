@@ -1,4 +1,5 @@
 """The virtual LPRF: renders what the camera of a laser plane range finder sees, with exact ground truth."""
+
 from . import scene
 from .camera import PinholeCamera, SimParameterError
 from .render import Frame, Renderer

@@ -1,6 +1,7 @@
 """Test artifacts as convex polyhedra: half-spaces n_k . x <= h_k with outward unit normals, in the
 artifact's frame (z up, z = 0 the face it stands on). One definition serves the simulator (which renders
 them) and the precision evaluation (which measures them)."""
+
 from __future__ import annotations
 
 from itertools import combinations
@@ -9,24 +10,49 @@ import numpy as np
 
 from lprf.errors import LprfError
 
-FRUSTUM_FACES = ("top", "bottom", "side +x", "side -x", "side +y", "side -y",
-                 "slope +x", "slope -x", "slope +y", "slope -y")
+FRUSTUM_FACES = (
+    "top",
+    "bottom",
+    "side +x",
+    "side -x",
+    "side +y",
+    "side -y",
+    "slope +x",
+    "slope -x",
+    "slope +y",
+    "slope -y",
+)
 
 
 def frustum_planes(base=0.150, cuboid_height=0.050, top=0.070, height=0.090):
     """The thesis cube (Fig. 5.8): a square cuboid base, then sloped sides up to a smaller square top; with
     the defaults the sides are at 45 degrees. Returns (normals, offsets) in FRUSTUM_FACES order, metres."""
     if not (0 < top < base and 0 < cuboid_height < height):
-        raise LprfError(f"frustum: need 0 < top < base and 0 < cuboid height < height (got base {base * 1000:g}, "
-                        f"cuboid {cuboid_height * 1000:g}, top {top * 1000:g}, height {height * 1000:g} mm)")
+        raise LprfError(
+            f"frustum: need 0 < top < base and 0 < cuboid height < height (got base {base * 1000:g}, "
+            f"cuboid {cuboid_height * 1000:g}, top {top * 1000:g}, height {height * 1000:g} mm)"
+        )
     hb, ht = base / 2, top / 2
     slope_h, inset = height - cuboid_height, hb - ht
     # The sloped plane through (hb, cuboid_height) and (ht, height): n = (slope_h, 0, inset), normalised.
     k = np.hypot(slope_h, inset)
     a, c = slope_h / k, inset / k
     off = a * hb + c * cuboid_height
-    normals = np.array([[0, 0, 1], [0, 0, -1], [1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0],
-                        [a, 0, c], [-a, 0, c], [0, a, c], [0, -a, c]], dtype=float)
+    normals = np.array(
+        [
+            [0, 0, 1],
+            [0, 0, -1],
+            [1, 0, 0],
+            [-1, 0, 0],
+            [0, 1, 0],
+            [0, -1, 0],
+            [a, 0, c],
+            [-a, 0, c],
+            [0, a, c],
+            [0, -a, c],
+        ],
+        dtype=float,
+    )
     offsets = np.array([height, 0, hb, hb, hb, hb, off, off, off, off])
     return normals, offsets
 

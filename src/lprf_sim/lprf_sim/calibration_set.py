@@ -5,6 +5,7 @@
 - laser/: the board held across the laser plane near the table axis at varied tilts, a laser-off/laser-on
   pair per pose;
 - table/: the board lying on the table, centred on the axis, at several table angles, laser off."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -32,8 +33,14 @@ def _board_pose(rotation, centre_in_camera, board):
 @functools.lru_cache(maxsize=64)
 def field_radius(camera) -> float:
     """The largest undistorted radius (x/z, y/z) the image sees: that of its farthest corner."""
-    corners = np.array([[-0.5, -0.5], [camera.width - 0.5, -0.5], [-0.5, camera.height - 0.5],
-                        [camera.width - 0.5, camera.height - 0.5]])
+    corners = np.array(
+        [
+            [-0.5, -0.5],
+            [camera.width - 0.5, -0.5],
+            [-0.5, camera.height - 0.5],
+            [camera.width - 0.5, camera.height - 0.5],
+        ]
+    )
     return float(np.max(np.linalg.norm(camera.pixel_rays(corners)[:, :2], axis=1)))
 
 
@@ -58,8 +65,18 @@ def _corners_in_view(renderer, pose, board, margin=8.0, fraction=1.0):
     return bool(in_view(renderer.camera, pts, margin).mean() >= fraction)
 
 
-def camera_poses(renderer, board, count, rng, distance=(0.30, 0.55), max_tilt_deg=50.0, partial=False, reach=None,
-                 max_roll_deg=20.0, edge_fraction=0.0):
+def camera_poses(
+    renderer,
+    board,
+    count,
+    rng,
+    distance=(0.30, 0.55),
+    max_tilt_deg=50.0,
+    partial=False,
+    reach=None,
+    max_roll_deg=20.0,
+    edge_fraction=0.0,
+):
     """Boards at random distances, tilts and image positions; `partial` (ChArUco) lets up to half the
     board fall outside the image and aims at the whole image, corners and edges included. `reach`: the
     span (fractions of the image) the board's centre is aimed at (default (0.1, 0.9); (0, 1) when
@@ -83,8 +100,13 @@ def camera_poses(renderer, board, count, rng, distance=(0.30, 0.55), max_tilt_de
         pose = _board_pose(rotation, ray * z, board)
         if _corners_in_view(renderer, pose, board, fraction=0.5 if partial else 1.0):
             if edge_fraction and rng.random() < edge_fraction:
-                pose = _slide_to_edge(renderer, pose, board, np.radians(rng.integers(8) * 45.0 + rng.uniform(-10, 10)),
-                                      fraction=0.5 if partial else 1.0)
+                pose = _slide_to_edge(
+                    renderer,
+                    pose,
+                    board,
+                    np.radians(rng.integers(8) * 45.0 + rng.uniform(-10, 10)),
+                    fraction=0.5 if partial else 1.0,
+                )
             poses.append(pose)
     return poses
 
@@ -98,6 +120,7 @@ def _slide_to_edge(renderer, pose, board, direction_angle, fraction=1.0):
         out = pose.copy()
         out[:3, 3] = pose[:3, 3] + s * step
         return out
+
     lo, hi = 0.0, float(pose[2, 3])
     for _ in range(30):
         mid = 0.5 * (lo + hi)
@@ -120,14 +143,18 @@ def laser_poses(renderer, board, count, rng, plan: "LaserPosePlan | None" = None
     poses = []
     for tilt in tilts:
         for _ in range(200):
-            rotation = scenes.rot_x(np.radians(tilt + rng.uniform(-3, 3))) @ scenes.rot_y(np.radians(rng.uniform(-15, 15)))
+            rotation = scenes.rot_x(np.radians(tilt + rng.uniform(-3, 3))) @ scenes.rot_y(
+                np.radians(rng.uniform(-15, 15))
+            )
             pose = _board_pose(rotation, look[:3] + rng.uniform(-0.02, 0.02, 3), board)
             if _corners_in_view(renderer, pose, board):
                 poses.append(pose)
                 break
         else:
-            raise LprfError(f"could not place the board across the laser plane at tilt {tilt:.0f} deg in view; "
-                            "use a smaller board (--board)")
+            raise LprfError(
+                f"could not place the board across the laser plane at tilt {tilt:.0f} deg in view; "
+                "use a smaller board (--board)"
+            )
     return poses
 
 
@@ -212,7 +239,7 @@ def laser_lit_fraction(renderer, pose, board, samples=41) -> float:
     s = np.linspace(0.02, 0.98, samples)[:, None]
     q = ends[0] + s * (ends[1] - ends[0])
     points = np.column_stack([q, np.zeros(len(q))]) @ pose[:3, :3].T + pose[:3, 3]
-    normals = np.tile(-pose[:3, 2], (len(points), 1))    # the face toward the camera (board z points away)
+    normals = np.tile(-pose[:3, 2], (len(points), 1))  # the face toward the camera (board z points away)
     scene = scenes.board_scene(pose, board.cols, board.rows, board.square)
     poses = renderer.object_poses(scene, 0.0)
     lit = renderer.laser_dn(scene, poses, points, normals, np.full(len(points), 0.85))
@@ -226,7 +253,7 @@ def planned_laser_poses(renderer, board, count, rng, plan: LaserPosePlan):
     tilts = np.linspace(-plan.tilt_deg, plan.tilt_deg, count) if count > 1 else np.array([20.0])
     half = np.array([board.cols * board.square, board.rows * board.square]) / 2
     up = renderer.camera_from_rig[:3, :3] @ np.array([0.0, 0.0, 1.0])
-    up = up - (up @ n_l) * n_l                                     # the rig's vertical, within the laser plane
+    up = up - (up @ n_l) * n_l  # the rig's vertical, within the laser plane
     up /= np.linalg.norm(up)
     poses = []
     for k, tilt in enumerate(tilts):
@@ -234,8 +261,9 @@ def planned_laser_poses(renderer, board, count, rng, plan: LaserPosePlan):
         crossing = float(plan.crossings[k % len(plan.crossings)]) if plan.crossings else 0.0
         height = float(plan.heights[k % len(plan.heights)]) if plan.heights else 0.0
         for _ in range(200):
-            r0 = scenes.rot_x(np.radians(tilt + rng.uniform(-plan.tilt_jitter_deg, plan.tilt_jitter_deg))) \
-                @ scenes.rot_y(np.radians(rng.uniform(-plan.yaw_deg, plan.yaw_deg)))
+            r0 = scenes.rot_x(
+                np.radians(tilt + rng.uniform(-plan.tilt_jitter_deg, plan.tilt_jitter_deg))
+            ) @ scenes.rot_y(np.radians(rng.uniform(-plan.yaw_deg, plan.yaw_deg)))
             centre = look + rng.uniform(-plan.centre_jitter_m, plan.centre_jitter_m, 3)
             n_b = r0[:, 2]
             line = np.cross(n_b, n_l)
@@ -252,37 +280,77 @@ def planned_laser_poses(renderer, board, count, rng, plan: LaserPosePlan):
             else:
                 roll = np.radians(float(roll_spec))
             rotation = r0 @ scenes.rot_z(roll)
-            centre = centre - (n_l @ centre + d_l) * n_l + height * up   # onto the laser plane, up or down in it
-            across = np.cross(n_b, line)                           # in the board plane, perpendicular to the line
+            centre = centre - (n_l @ centre + d_l) * n_l + height * up  # onto the laser plane, up or down in it
+            across = np.cross(n_b, line)  # in the board plane, perpendicular to the line
             across_b = rotation.T @ across
             extent = half[0] * abs(across_b[0]) + half[1] * abs(across_b[1])
             pose = _board_pose(rotation, centre + crossing * extent * across, board)
-            if _corners_in_view(renderer, pose, board) and laser_lit_fraction(renderer, pose, board) >= plan.min_lit_fraction:
+            if (
+                _corners_in_view(renderer, pose, board)
+                and laser_lit_fraction(renderer, pose, board) >= plan.min_lit_fraction
+            ):
                 poses.append(pose)
                 break
         else:
-            raise LprfError(f"could not place the board across the laser plane at tilt {tilt:.0f} deg in view and lit "
-                            f"(roll {roll_spec}, crossing {crossing:+.2f}, height {height * 1000:+.0f} mm); use a "
-                            "smaller board (--board)")
+            raise LprfError(
+                f"could not place the board across the laser plane at tilt {tilt:.0f} deg in view and lit "
+                f"(roll {roll_spec}, crossing {crossing:+.2f}, height {height * 1000:+.0f} mm); use a "
+                "smaller board (--board)"
+            )
     return poses
 
 
-def session_poses(renderer, spec, camera_views, laser_poses_count, rng, partial=False, camera_distance=(0.30, 0.55),
-                  camera_reach=None, camera_max_tilt_deg=50.0, camera_max_roll_deg=20.0, laser_plan=None,
-                  camera_edge_fraction=0.0):
+def session_poses(
+    renderer,
+    spec,
+    camera_views,
+    laser_poses_count,
+    rng,
+    partial=False,
+    camera_distance=(0.30, 0.55),
+    camera_reach=None,
+    camera_max_tilt_deg=50.0,
+    camera_max_roll_deg=20.0,
+    laser_plan=None,
+    camera_edge_fraction=0.0,
+):
     """The board poses (board -> camera) of a session's camera and laser sets, drawn in the order
     render_calibration_set draws them: with the same generator state, the same poses (so a rig can be
     checked for a placeable session without rendering it). Raises LprfError when a set cannot be placed."""
-    camera_set = camera_poses(renderer, spec, camera_views, rng, camera_distance, camera_max_tilt_deg, partial=partial,
-                              reach=camera_reach, max_roll_deg=camera_max_roll_deg, edge_fraction=camera_edge_fraction)
+    camera_set = camera_poses(
+        renderer,
+        spec,
+        camera_views,
+        rng,
+        camera_distance,
+        camera_max_tilt_deg,
+        partial=partial,
+        reach=camera_reach,
+        max_roll_deg=camera_max_roll_deg,
+        edge_fraction=camera_edge_fraction,
+    )
     return camera_set, laser_poses(renderer, spec, laser_poses_count, rng, laser_plan)
 
 
-def render_calibration_set(rig, out, board=(12, 9, 0.015), camera_views=20, laser_poses_count=4,
-                           table_angles=tuple(range(0, 360, 30)), seed=0, noise=True, log=print, charuco_marker=0.0,
-                           camera_distance=(0.30, 0.55), camera_reach=None, camera_max_tilt_deg=50.0,
-                           camera_max_roll_deg=20.0, laser_plan: "LaserPosePlan | None" = None,
-                           camera_edge_fraction=0.0, steps=("camera", "laser", "table")):
+def render_calibration_set(
+    rig,
+    out,
+    board=(12, 9, 0.015),
+    camera_views=20,
+    laser_poses_count=4,
+    table_angles=tuple(range(0, 360, 30)),
+    seed=0,
+    noise=True,
+    log=print,
+    charuco_marker=0.0,
+    camera_distance=(0.30, 0.55),
+    camera_reach=None,
+    camera_max_tilt_deg=50.0,
+    camera_max_roll_deg=20.0,
+    laser_plan: "LaserPosePlan | None" = None,
+    camera_edge_fraction=0.0,
+    steps=("camera", "laser", "table"),
+):
     """Renders camera/, laser/ and table/ (those of them in `steps`) under `out`; returns the folders.
     With a ChArUco marker size (m) the camera and table boards are ChArUco boards, partly out of view where
     they fall so; the laser board stays a chessboard (markers in the white squares would disturb the line).
@@ -298,14 +366,18 @@ def render_calibration_set(rig, out, board=(12, 9, 0.015), camera_views=20, lase
     cols, rows, square = board
     spec = scenes.BoardSpec("board", int(cols), int(rows), float(square))
     # The simulated boards have a white margin of one square (scene.chessboard_object), as printed ones do.
-    manifest_board = {"cols": int(cols), "rows": int(rows), "square_mm": float(square) * 1000,
-                      "margin_mm": float(square) * 1000}
+    manifest_board = {
+        "cols": int(cols),
+        "rows": int(rows),
+        "square_mm": float(square) * 1000,
+        "margin_mm": float(square) * 1000,
+    }
     charuco_board = dict(manifest_board, pattern="charuco", marker_mm=charuco_marker * 1000)
     rng = np.random.default_rng(seed)
     out = Path(out)
     folders = {}
 
-    shots = itertools.count(1)   # every frame its own noise seeds
+    shots = itertools.count(1)  # every frame its own noise seeds
 
     def shoot(folder, stem, scene, angle=0.0, pair=False, laser=False):
         k = next(shots)
@@ -314,15 +386,27 @@ def render_calibration_set(rig, out, board=(12, 9, 0.015), camera_views=20, lase
             off = renderer.render(scene, np.radians(angle), laser_on=False, seed=seed * 1000 + 2 * k, noise=noise)
             write_png(folder / f"{stem}_off.png", off.image)
             frame.laser_off = f"{stem}_off.png"
-        shot = renderer.render(scene, np.radians(angle), laser_on=laser or pair, seed=seed * 1000 + 2 * k + 1,
-                               noise=noise)
+        shot = renderer.render(
+            scene, np.radians(angle), laser_on=laser or pair, seed=seed * 1000 + 2 * k + 1, noise=noise
+        )
         write_png(folder / frame.image, shot.image)
         write_json(folder / frame.truth, shot.truth)
         return frame
 
-    camera_set, laser_set = session_poses(renderer, spec, camera_views, laser_poses_count, rng, bool(charuco_marker),
-                                          camera_distance, camera_reach, camera_max_tilt_deg, camera_max_roll_deg,
-                                          laser_plan, camera_edge_fraction)
+    camera_set, laser_set = session_poses(
+        renderer,
+        spec,
+        camera_views,
+        laser_poses_count,
+        rng,
+        bool(charuco_marker),
+        camera_distance,
+        camera_reach,
+        camera_max_tilt_deg,
+        camera_max_roll_deg,
+        laser_plan,
+        camera_edge_fraction,
+    )
     for name, poses, pair, marker in (("camera", camera_set, False, charuco_marker), ("laser", laser_set, True, 0.0)):
         if name not in steps:
             continue

@@ -1,4 +1,5 @@
 """The simulated camera: pinhole projection with Brown-Conrady distortion exactly as OpenCV defines it."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -33,13 +34,17 @@ class PinholeCamera:
 
     def __post_init__(self):
         if int(self.width) != self.width or int(self.height) != self.height or self.width < 8 or self.height < 8:
-            raise SimParameterError(f"camera size {self.width}x{self.height} px: width and height must be whole numbers >= 8")
+            raise SimParameterError(
+                f"camera size {self.width}x{self.height} px: width and height must be whole numbers >= 8"
+            )
         values = [self.fx, self.fy, self.cx, self.cy, *self.distortion]
         if not all(np.isfinite(values)):
             raise SimParameterError("camera parameters must be finite numbers")
         if self.fx <= 0 or self.fy <= 0:
-            raise SimParameterError(f"focal length fx={self.fx}, fy={self.fy} px: both must be positive "
-                                    "(focal length in mm divided by the pixel pitch in mm)")
+            raise SimParameterError(
+                f"focal length fx={self.fx}, fy={self.fy} px: both must be positive "
+                "(focal length in mm divided by the pixel pitch in mm)"
+            )
         self._check_distortion_is_monotonic()
 
     @property
@@ -52,7 +57,9 @@ class PinholeCamera:
         return np.array([self.k1, self.k2, self.p1, self.p2, self.k3])
 
     @classmethod
-    def from_sensor(cls, width: int, height: int, focal_length_mm: float, pixel_pitch_um: float, **distortion) -> "PinholeCamera":
+    def from_sensor(
+        cls, width: int, height: int, focal_length_mm: float, pixel_pitch_um: float, **distortion
+    ) -> "PinholeCamera":
         if pixel_pitch_um <= 0:
             raise SimParameterError(f"pixel pitch {pixel_pitch_um} um must be positive")
         f_px = focal_length_mm * 1000.0 / pixel_pitch_um
@@ -60,10 +67,19 @@ class PinholeCamera:
 
     def scaled(self, factor: float) -> "PinholeCamera":
         """The same optics on a sensor binned by `factor` (pixel centres stay consistent)."""
-        return PinholeCamera(int(round(self.width * factor)), int(round(self.height * factor)),
-                             self.fx * factor, self.fy * factor,
-                             (self.cx + 0.5) * factor - 0.5, (self.cy + 0.5) * factor - 0.5,
-                             self.k1, self.k2, self.p1, self.p2, self.k3)
+        return PinholeCamera(
+            int(round(self.width * factor)),
+            int(round(self.height * factor)),
+            self.fx * factor,
+            self.fy * factor,
+            (self.cx + 0.5) * factor - 0.5,
+            (self.cy + 0.5) * factor - 0.5,
+            self.k1,
+            self.k2,
+            self.p1,
+            self.p2,
+            self.k3,
+        )
 
     def distort(self, xy: np.ndarray) -> np.ndarray:
         """Normalised undistorted image coordinates (x', y') -> distorted (x'', y'') (thesis Sec. 3.1)."""
@@ -116,7 +132,9 @@ class PinholeCamera:
     def _check_distortion_is_monotonic(self):
         """Radial distortion must not fold the image back on itself inside the field of view, or a pixel
         would see two directions."""
-        corners = np.array([[-0.5 - self.cx, -0.5 - self.cy], [self.width - 0.5 - self.cx, self.height - 0.5 - self.cy]])
+        corners = np.array(
+            [[-0.5 - self.cx, -0.5 - self.cy], [self.width - 0.5 - self.cx, self.height - 0.5 - self.cy]]
+        )
         r_max = np.hypot(np.max(np.abs(corners[:, 0])) / self.fx, np.max(np.abs(corners[:, 1])) / self.fy) * 1.2
         r = np.linspace(0.0, r_max, 512)
         r2 = r * r
@@ -124,4 +142,5 @@ class PinholeCamera:
         if np.any(np.diff(rd) <= 0):
             raise SimParameterError(
                 f"distortion k1={self.k1}, k2={self.k2}, k3={self.k3} folds the image within the field of view "
-                f"(distorted radius stops growing before r={r_max:.3f}); use smaller radial coefficients")
+                f"(distorted radius stops growing before r={r_max:.3f}); use smaller radial coefficients"
+            )

@@ -5,6 +5,7 @@ anything changes within a pixel (the laser line, edges, texture) are integrated 
 rest take their centre sample. The laser sheet has a Gaussian cross-section in distance from the plane,
 its irradiance falls with distance from the diode and with the cosine of incidence, and it is shadowed
 by the scene. Units: metres, radians, digital numbers (DN)."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -31,8 +32,8 @@ def sample_offsets(ss: int):
 
 @dataclass
 class Frame:
-    image: np.ndarray       # uint8: HxW (mono8, bayer_rggb8) or HxWx3 (rgb8)
-    radiance: np.ndarray    # float64 HxW: noise-free pixel values before quantisation (mono)
+    image: np.ndarray  # uint8: HxW (mono8, bayer_rggb8) or HxWx3 (rgb8)
+    radiance: np.ndarray  # float64 HxW: noise-free pixel values before quantisation (mono)
     truth: dict
 
 
@@ -117,7 +118,7 @@ class Renderer:
     def _pixel_centre_rays(self):
         if self._centre_rays is None:
             cam = self.camera
-            v, u = np.mgrid[0:cam.height, 0:cam.width]
+            v, u = np.mgrid[0 : cam.height, 0 : cam.width]
             self._centre_rays = cam.pixel_rays(np.stack([u.ravel(), v.ravel()], axis=1).astype(np.float64))
         return self._centre_rays
 
@@ -133,16 +134,19 @@ class Renderer:
         dist = np.where(ok, self.plane_distance(points), np.inf)
         return hit, index, ambient, laser, dist
 
-    def render(self, scene: Scene, table_angle: float = 0.0, laser_on: bool = True, seed: int | None = 0,
-               noise: bool = True) -> Frame:
+    def render(
+        self, scene: Scene, table_angle: float = 0.0, laser_on: bool = True, seed: int | None = 0, noise: bool = True
+    ) -> Frame:
         cam = self.camera
         h, w = cam.height, cam.width
         poses = self.object_poses(scene, table_angle)
         hit, index, ambient, laser, dist = self._shade(scene, poses, self._pixel_centre_rays(), laser_on)
         unseen = [o.name for k, o in enumerate(scene.objects) if not np.any(index == k)]
         if unseen:
-            raise SimParameterError(f"{', '.join(unseen)} of the scene is outside the camera's view (or hidden) at "
-                                    f"table angle {np.degrees(table_angle):.1f} deg; move it, or the camera (camera_placement.*)")
+            raise SimParameterError(
+                f"{', '.join(unseen)} of the scene is outside the camera's view (or hidden) at "
+                f"table angle {np.degrees(table_angle):.1f} deg; move it, or the camera (camera_placement.*)"
+            )
         ambient, laser = ambient.reshape(h, w), laser.reshape(h, w)
         key = np.where(index >= 0, index * 4096 + hit.face * 16 + hit.texture, -1).reshape(h, w)
         dist_img = dist.reshape(h, w)
@@ -191,7 +195,9 @@ class Renderer:
         """Multiplicative laser speckle: the intensity of a spatially correlated complex Gaussian field
         (fully developed speckle, mean 1), mixed with 1 by the configured contrast."""
         grain = self.rig.laser.speckle_grain_px
-        field = ndimage.gaussian_filter(rng.standard_normal(shape), grain) + 1j * ndimage.gaussian_filter(rng.standard_normal(shape), grain)
+        field = ndimage.gaussian_filter(rng.standard_normal(shape), grain) + 1j * ndimage.gaussian_filter(
+            rng.standard_normal(shape), grain
+        )
         intensity = np.abs(field) ** 2
         intensity /= intensity.mean()
         c = self.rig.laser.speckle_contrast
@@ -252,10 +258,15 @@ class Renderer:
         clearance = self._edge_clearance(key, rows, u)
         names = np.array(scene.names(), dtype=object)
         return {
-            "v": v[keep].tolist(), "u": u[keep].tolist(), "xyz": points[keep].tolist(),
-            "object": names[index[keep]].tolist(), "face": hit.face[keep].tolist(),
+            "v": v[keep].tolist(),
+            "u": u[keep].tolist(),
+            "xyz": points[keep].tolist(),
+            "object": names[index[keep]].tolist(),
+            "face": hit.face[keep].tolist(),
             "laser_dn": lit_dn[keep].tolist(),
-            "sigma_px": np.hypot(self.rig.laser.sigma / np.maximum(rate[keep], 1e-15), self.rig.sensor.optics_blur_px).tolist(),
+            "sigma_px": np.hypot(
+                self.rig.laser.sigma / np.maximum(rate[keep], 1e-15), self.rig.sensor.optics_blur_px
+            ).tolist(),
             "edge_clearance_px": clearance[keep].tolist(),
         }
 
@@ -265,8 +276,9 @@ class Renderer:
         ends: a profile closer to an edge than a few widths is cut, not a whole Gaussian."""
         boundary = np.ones(key.shape, bool)
         inner = key[1:-1, 1:-1]
-        boundary[1:-1, 1:-1] = ((inner != key[:-2, 1:-1]) | (inner != key[2:, 1:-1])
-                                | (inner != key[1:-1, :-2]) | (inner != key[1:-1, 2:]))
+        boundary[1:-1, 1:-1] = (
+            (inner != key[:-2, 1:-1]) | (inner != key[2:, 1:-1]) | (inner != key[1:-1, :-2]) | (inner != key[1:-1, 2:])
+        )
         distance = ndimage.distance_transform_edt(~boundary)
         return distance[rows, np.clip(np.rint(u).astype(int), 0, key.shape[1] - 1)]
 
@@ -280,10 +292,19 @@ class Renderer:
         cam = self.camera
         axis_point, axis_dir = self.axis_in_camera
         truth = {
-            "camera": {"width": cam.width, "height": cam.height, "camera_matrix": cam.matrix.tolist(),
-                       "distortion_model": "plumb_bob", "distortion_coefficients": cam.distortion.tolist()},
-            "laser_plane": {"normal": self.laser_normal.tolist(), "d": self.laser_d,
-                            "source": self.laser_source.tolist(), "sigma_m": self.rig.laser.sigma},
+            "camera": {
+                "width": cam.width,
+                "height": cam.height,
+                "camera_matrix": cam.matrix.tolist(),
+                "distortion_model": "plumb_bob",
+                "distortion_coefficients": cam.distortion.tolist(),
+            },
+            "laser_plane": {
+                "normal": self.laser_normal.tolist(),
+                "d": self.laser_d,
+                "source": self.laser_source.tolist(),
+                "sigma_m": self.rig.laser.sigma,
+            },
             "table_axis": {"point": axis_point.tolist(), "direction": axis_dir.tolist()},
             "table_angle_rad": float(table_angle),
             "camera_from_table": self.camera_from_table.tolist(),
@@ -299,8 +320,14 @@ class Renderer:
             obj = scene.board.object_points()
             pts = obj @ board_pose[:3, :3].T + board_pose[:3, 3]
             uv = cam.project(pts)
-            truth["board"] = {"cols": scene.board.cols, "rows": scene.board.rows, "square_m": scene.board.square,
-                              "marker_m": scene.board.marker,
-                              "pose": board_pose.tolist(), "object_points": obj.tolist(), "image_points": uv.tolist(),
-                              "all_corners_in_view": bool(np.all((uv >= 0) & (uv <= [cam.width - 1, cam.height - 1])))}
+            truth["board"] = {
+                "cols": scene.board.cols,
+                "rows": scene.board.rows,
+                "square_m": scene.board.square,
+                "marker_m": scene.board.marker,
+                "pose": board_pose.tolist(),
+                "object_points": obj.tolist(),
+                "image_points": uv.tolist(),
+                "all_corners_in_view": bool(np.all((uv >= 0) & (uv <= [cam.width - 1, cam.height - 1]))),
+            }
         return truth

@@ -1,6 +1,7 @@
 """The geometry and photometry of a virtual LPRF. Defaults: the thesis rig (Basler daA2500-14uc, 12 mm
 lens, ~630 mm from the table axis, scanning volume 300 mm diameter x 150 mm). Every field can be
 overridden, from Python or as `section.field=value` strings on the command line."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -93,8 +94,17 @@ class Rig:
 
     # ---- derived geometry -------------------------------------------------------------------------
     def camera(self) -> PinholeCamera:
-        return PinholeCamera.from_sensor(self.width, self.height, self.focal_length_mm, self.pixel_pitch_um,
-                                         k1=self.k1, k2=self.k2, p1=self.p1, p2=self.p2, k3=self.k3)
+        return PinholeCamera.from_sensor(
+            self.width,
+            self.height,
+            self.focal_length_mm,
+            self.pixel_pitch_um,
+            k1=self.k1,
+            k2=self.k2,
+            p1=self.p1,
+            p2=self.p2,
+            k3=self.k3,
+        )
 
     def camera_from_rig(self) -> np.ndarray:
         """4x4 transform from the rig frame (the nominal table frame: origin where the nominal axis meets
@@ -141,7 +151,9 @@ class Rig:
         cam = self.camera()
         s = self.sensor
         if s.pixel_format not in PIXEL_FORMATS:
-            raise SimParameterError(f"pixel_format '{s.pixel_format}' is unknown; use one of {', '.join(PIXEL_FORMATS)}")
+            raise SimParameterError(
+                f"pixel_format '{s.pixel_format}' is unknown; use one of {', '.join(PIXEL_FORMATS)}"
+            )
         if not (1 <= s.supersampling <= 16):
             raise SimParameterError(f"sensor.supersampling={s.supersampling}: use 1 to 16 samples per pixel side")
         if self.laser.sigma <= 0:
@@ -167,24 +179,33 @@ class Rig:
             raise SimParameterError(
                 f"the laser plane passes {abs(n @ centre + d) * 1000:.1f} mm from the camera centre: the camera "
                 "would see the plane edge-on and cannot triangulate; turn the laser (laser.azimuth_deg) away "
-                "from the camera's direction")
+                "from the camera's direction"
+            )
         return cam
 
     # ---- overrides --------------------------------------------------------------------------------
     def with_overrides(self, overrides: dict) -> "Rig":
         """A copy with `{'laser.sigma': 0.0003, 'width': 648, ...}` applied; unknown names are an error."""
-        rig = dataclasses.replace(self, camera_placement=dataclasses.replace(self.camera_placement),
-                                  axis=dataclasses.replace(self.axis), laser=dataclasses.replace(self.laser),
-                                  sensor=dataclasses.replace(self.sensor))
+        rig = dataclasses.replace(
+            self,
+            camera_placement=dataclasses.replace(self.camera_placement),
+            axis=dataclasses.replace(self.axis),
+            laser=dataclasses.replace(self.laser),
+            sensor=dataclasses.replace(self.sensor),
+        )
         for key, value in overrides.items():
             target, name = rig, key
             if "." in key:
                 section, name = key.split(".", 1)
                 if section not in _SECTIONS:
-                    raise SimParameterError(f"unknown parameter section '{section}' in '{key}'; sections: {', '.join(_SECTIONS)}")
+                    raise SimParameterError(
+                        f"unknown parameter section '{section}' in '{key}'; sections: {', '.join(_SECTIONS)}"
+                    )
                 target = getattr(rig, section)
             fields = {f.name: f for f in dataclasses.fields(target)}
-            if name not in fields or isinstance(getattr(target, name), (CameraPlacement, AxisPlacement, LaserConfig, SensorConfig)):
+            if name not in fields or isinstance(
+                getattr(target, name), (CameraPlacement, AxisPlacement, LaserConfig, SensorConfig)
+            ):
                 raise SimParameterError(f"unknown parameter '{key}'; known: {', '.join(sorted(parameter_names()))}")
             current = getattr(target, name)
             try:
@@ -196,8 +217,13 @@ class Rig:
 
     def scaled(self, factor: float) -> "Rig":
         """The same rig with the sensor binned by `factor` (e.g. 0.25 for fast test data)."""
-        return self.with_overrides({"width": int(round(self.width * factor)), "height": int(round(self.height * factor)),
-                                    "pixel_pitch_um": self.pixel_pitch_um / factor})
+        return self.with_overrides(
+            {
+                "width": int(round(self.width * factor)),
+                "height": int(round(self.height * factor)),
+                "pixel_pitch_um": self.pixel_pitch_um / factor,
+            }
+        )
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)

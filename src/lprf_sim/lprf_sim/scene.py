@@ -2,6 +2,7 @@
 
 Every primitive intersects rays in its own local frame; a `SceneObject` places it either on the rotary
 table (it then turns with the table angle) or fixed in the camera frame. Units are metres."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -104,6 +105,7 @@ class CharucoTexture:
 
     def __init__(self, cols, rows, square, marker, dictionary, black=0.05, white=0.85):
         from lprf.charuco import charuco_board
+
         self.cols, self.rows, self.square, self.black, self.white = cols, rows, square, black, white
         n = self.PIXELS_PER_SQUARE
         board = charuco_board(cols, rows, square, marker, dictionary)
@@ -132,7 +134,7 @@ class Disk:
         with np.errstate(divide="ignore", invalid="ignore"):
             t = -o[:, 2] / d[:, 2]
         p = o + t[:, None] * d
-        ok = (t > 1e-9) & (p[:, 0] ** 2 + p[:, 1] ** 2 <= self.radius ** 2)
+        ok = (t > 1e-9) & (p[:, 0] ** 2 + p[:, 1] ** 2 <= self.radius**2)
         hit.t[ok] = t[ok]
         hit.normal[ok] = _facing(np.tile([0.0, 0.0, 1.0], (ok.sum(), 1)), d[ok])
         hit.albedo[ok] = self.albedo
@@ -153,7 +155,7 @@ class ConvexPolyhedron:
 
     def intersect(self, o: np.ndarray, d: np.ndarray) -> Hit:
         n = len(o)
-        denom = d @ self.normals.T                      # (N, M)
+        denom = d @ self.normals.T  # (N, M)
         num = self.offsets[None, :] - o @ self.normals.T
         with np.errstate(divide="ignore", invalid="ignore"):
             t = num / denom
@@ -192,7 +194,7 @@ class Sphere:
         oc = o - np.asarray(self.center)
         a = np.einsum("ij,ij->i", d, d)
         b = np.einsum("ij,ij->i", oc, d)
-        c = np.einsum("ij,ij->i", oc, oc) - self.radius ** 2
+        c = np.einsum("ij,ij->i", oc, oc) - self.radius**2
         disc = b * b - a * c
         hit = Hit.empty(len(o))
         ok = disc >= 0
@@ -236,8 +238,8 @@ class HeightField:
             across = (x - x0) * c + (y - y0) * s
             along = -(x - x0) * s + (y - y0) * c
             g = amp * np.exp(-0.5 * (across / width) ** 2 - 0.5 * (along / length) ** 2)
-            da = -across / width ** 2
-            dl = -along / length ** 2
+            da = -across / width**2
+            dl = -along / length**2
             h += g
             gx += g * (da * c - dl * s)
             gy += g * (da * s + dl * c)
@@ -253,8 +255,11 @@ class HeightField:
         n = len(o)
         hit = Hit.empty(n)
         top = self.base + float(np.sum(np.abs(self.folds[:, 0]))) + 1e-6
-        box = ConvexPolyhedron(np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1.0]]),
-                               np.array([self.half_x, self.half_x, self.half_y, self.half_y, top, 0.0]), np.zeros(6))
+        box = ConvexPolyhedron(
+            np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1.0]]),
+            np.array([self.half_x, self.half_x, self.half_y, self.half_y, top, 0.0]),
+            np.zeros(6),
+        )
         entry = box.intersect(o, d).t
         idx = np.nonzero(np.isfinite(entry))[0]
         if idx.size == 0:
@@ -267,7 +272,9 @@ class HeightField:
         for _ in range(400):
             p = oo + t[:, None] * dd
             gap = p[:, 2] - self.height(p[:, 0], p[:, 1])
-            inside = (np.abs(p[:, 0]) <= self.half_x + 1e-9) & (np.abs(p[:, 1]) <= self.half_y + 1e-9) & (p[:, 2] >= -1e-9)
+            inside = (
+                (np.abs(p[:, 0]) <= self.half_x + 1e-9) & (np.abs(p[:, 1]) <= self.half_y + 1e-9) & (p[:, 2] >= -1e-9)
+            )
             alive &= inside
             done = alive & (gap < 1e-7)
             if not np.any(alive & ~done):
@@ -329,7 +336,7 @@ class BoardSpec:
     cols: int
     rows: int
     square: float
-    marker: float = 0.0        # ChArUco marker size (m); 0: a plain chessboard
+    marker: float = 0.0  # ChArUco marker size (m); 0: a plain chessboard
 
     def object_points(self) -> np.ndarray:
         """Inner corners in the board frame, row by row, as cv2.findChessboardCorners orders them."""
@@ -362,17 +369,26 @@ def rot_z(a):
 
 # ---- the standard scenes -------------------------------------------------------------------------
 
-def chessboard_object(cols=8, rows=7, square=0.035, margin=None, name="board", marker=0.0,
-                      dictionary="DICT_5X5_100") -> tuple:
+
+def chessboard_object(
+    cols=8, rows=7, square=0.035, margin=None, name="board", marker=0.0, dictionary="DICT_5X5_100"
+) -> tuple:
     """A chessboard rectangle (with a white margin of one square by default) and its spec; with a marker
     size, a ChArUco board (ArUco markers in the white squares)."""
     if cols < 3 or rows < 3 or square <= 0:
-        raise SimParameterError(f"chessboard {cols}x{rows} squares of {square} m: need at least 3x3 squares "
-                                "and a positive square size")
+        raise SimParameterError(
+            f"chessboard {cols}x{rows} squares of {square} m: need at least 3x3 squares and a positive square size"
+        )
     margin = square if margin is None else margin
     checker = CharucoTexture(cols, rows, square, marker, dictionary) if marker else Checker(cols, rows, square)
-    rect = Rectangle(-square - margin, (cols - 1) * square + margin, -square - margin, (rows - 1) * square + margin,
-                     checker.white, checker)
+    rect = Rectangle(
+        -square - margin,
+        (cols - 1) * square + margin,
+        -square - margin,
+        (rows - 1) * square + margin,
+        checker.white,
+        checker,
+    )
     return rect, BoardSpec(name, cols, rows, square, marker)
 
 
@@ -386,8 +402,9 @@ def board_scene(pose_in_camera: np.ndarray, cols=8, rows=7, square=0.035, table_
     return Scene(objects, spec)
 
 
-def board_on_table_scene(x=0.0, y=0.0, yaw=0.0, cols=8, rows=7, square=0.035, thickness=0.003, table_radius=0.175,
-                         marker=0.0) -> Scene:
+def board_on_table_scene(
+    x=0.0, y=0.0, yaw=0.0, cols=8, rows=7, square=0.035, thickness=0.003, table_radius=0.175, marker=0.0
+) -> Scene:
     """A chessboard lying face up on the table, turning with it. Its z axis points down into the table
     (away from a camera looking from above), matching the board frame of a board facing the camera."""
     rect, spec = chessboard_object(cols, rows, square, marker=marker)
@@ -399,8 +416,9 @@ def centred_board_on_table_scene(cols=12, rows=9, square=0.015, table_radius=0.1
     """A calibration board lying face up with the centre of its inner corners on the table axis (board x
     along table x, board y along table -y), so that it stays in view at every table angle."""
     ic, ir = cols - 1, rows - 1
-    return board_on_table_scene(-(ic - 1) / 2 * square, (ir - 1) / 2 * square, 0.0, cols, rows, square,
-                                table_radius=table_radius, marker=marker)
+    return board_on_table_scene(
+        -(ic - 1) / 2 * square, (ir - 1) / 2 * square, 0.0, cols, rows, square, table_radius=table_radius, marker=marker
+    )
 
 
 def table_scene(table_radius=0.175, albedo=0.6) -> Scene:
@@ -419,26 +437,45 @@ def frustum_cube(base=0.150, cuboid_height=0.050, top=0.070, height=0.090, albed
 
 
 def cube_scene(yaw=0.0, x=0.0, y=0.0, table_radius=0.175) -> Scene:
-    return Scene([SceneObject("cube", frustum_cube(), pose_matrix(rot_z(yaw), [x, y, 0.0])),
-                  SceneObject("table", Disk(table_radius))])
+    return Scene(
+        [
+            SceneObject("cube", frustum_cube(), pose_matrix(rot_z(yaw), [x, y, 0.0])),
+            SceneObject("table", Disk(table_radius)),
+        ]
+    )
 
 
 def ballbar_scene(distance=0.100, radius=0.0125, height=0.060, table_radius=0.175) -> Scene:
     """Two spheres whose centres are `distance` apart, floating at `height` above the table."""
     if distance <= 2 * radius:
-        raise SimParameterError(f"ball bar: centre distance {distance} m must exceed the sphere diameter {2 * radius} m")
-    return Scene([SceneObject("ball_a", Sphere((-distance / 2, 0.0, height), radius)),
-                  SceneObject("ball_b", Sphere((distance / 2, 0.0, height), radius)),
-                  SceneObject("table", Disk(table_radius))])
+        raise SimParameterError(
+            f"ball bar: centre distance {distance} m must exceed the sphere diameter {2 * radius} m"
+        )
+    return Scene(
+        [
+            SceneObject("ball_a", Sphere((-distance / 2, 0.0, height), radius)),
+            SceneObject("ball_b", Sphere((distance / 2, 0.0, height), radius)),
+            SceneObject("table", Disk(table_radius)),
+        ]
+    )
 
 
 def cloth_scene(seed=0, half=0.09, table_radius=0.175) -> Scene:
     rng = np.random.default_rng(seed)
     n = 5
-    folds = np.column_stack([rng.uniform(0.008, 0.025, n), rng.uniform(-half / 2, half / 2, n),
-                             rng.uniform(-half / 2, half / 2, n), rng.uniform(0, np.pi, n),
-                             rng.uniform(0.008, 0.02, n), rng.uniform(0.03, 0.08, n)])
-    return Scene([SceneObject("cloth", HeightField(half, half, 0.002, folds)), SceneObject("table", Disk(table_radius))])
+    folds = np.column_stack(
+        [
+            rng.uniform(0.008, 0.025, n),
+            rng.uniform(-half / 2, half / 2, n),
+            rng.uniform(-half / 2, half / 2, n),
+            rng.uniform(0, np.pi, n),
+            rng.uniform(0.008, 0.02, n),
+            rng.uniform(0.03, 0.08, n),
+        ]
+    )
+    return Scene(
+        [SceneObject("cloth", HeightField(half, half, 0.002, folds)), SceneObject("table", Disk(table_radius))]
+    )
 
 
 SCENES = {

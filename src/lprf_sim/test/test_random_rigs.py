@@ -2,6 +2,7 @@
 (lprf_sim.calibration_set): every drawn rig valid, the ranges reached, the draw deterministic, the
 named hard cases valid and what they claim, the laser boards placed where a plan says (checked against
 the rendered ground truth)."""
+
 import json
 
 import numpy as np
@@ -44,10 +45,30 @@ def test_parameters_cover_their_ranges():
     """500 raw draws reach both ends of every continuous range (within 10 % of its span)."""
     rng = np.random.default_rng(1)
     draws = [draw_parameters(rng) for _ in range(500)]
-    for name in ("width", "height", "camera_distance_m", "elevation_deg", "axis_tilt_toward_deg", "scene_fill",
-                 "k1", "square_mm", "laser_azimuth_deg", "sigma_px", "optics_blur_px",
-                 "speckle_contrast", "ambient_dn", "peak_dn", "electrons_per_dn", "read_noise_dn", "board_cols",
-                 "board_rows", "camera_views", "laser_poses", "table_views", "table_span_deg"):
+    for name in (
+        "width",
+        "height",
+        "camera_distance_m",
+        "elevation_deg",
+        "axis_tilt_toward_deg",
+        "scene_fill",
+        "k1",
+        "square_mm",
+        "laser_azimuth_deg",
+        "sigma_px",
+        "optics_blur_px",
+        "speckle_contrast",
+        "ambient_dn",
+        "peak_dn",
+        "electrons_per_dn",
+        "read_noise_dn",
+        "board_cols",
+        "board_rows",
+        "camera_views",
+        "laser_poses",
+        "table_views",
+        "table_span_deg",
+    ):
         lo, hi = RANGES.get(name, (None, None))
         values = np.array([d[name] for d in draws], float)
         if name == "laser_azimuth_deg":
@@ -66,18 +87,22 @@ def test_parameters_cover_their_ranges():
 @pytest.mark.slow
 def test_every_drawn_rig_is_valid_and_the_valid_rigs_span_the_ranges(drawn):
     for d in drawn:
-        check_rig(d, quick_render=False)   # raises InvalidRig otherwise
+        check_rig(d, quick_render=False)  # raises InvalidRig otherwise
         assert d.rig.width * d.rig.height <= CAP * 1.01
         # The sheet's sigma is the drawn width in rendered pixels at the look point.
-        assert d.rig.laser.sigma == pytest.approx(d.parameters["sigma_px"] * d.parameters["camera_distance_m"]
-                                                  / d.derived["f_px"])
+        assert d.rig.laser.sigma == pytest.approx(
+            d.parameters["sigma_px"] * d.parameters["camera_distance_m"] / d.derived["f_px"]
+        )
         assert RANGES["focal_length_mm"][0] <= d.rig.focal_length_mm <= RANGES["focal_length_mm"][1]
-    p = {k: np.array([d.parameters[k] for d in drawn]) for k, v in drawn[0].parameters.items()
-         if not isinstance(v, (list, str))}
+    p = {
+        k: np.array([d.parameters[k] for d in drawn])
+        for k, v in drawn[0].parameters.items()
+        if not isinstance(v, (list, str))
+    }
     assert p["width"].min() < 1000 and p["width"].max() > 2500
     assert p["sigma_px"].min() < 1.2 and p["sigma_px"].max() > 3.5
     corner = np.array([d.derived["corner_distortion"] for d in drawn])
-    assert corner.min() < -0.10 and corner.max() > 0.0      # strong barrel (on wide lenses) and pincushion
+    assert corner.min() < -0.10 and corner.max() > 0.0  # strong barrel (on wide lenses) and pincushion
     assert np.abs(p["axis_tilt_toward_deg"]).max() > 20
     assert p["axis_tilt_toward_deg"].min() < -10 and p["axis_tilt_toward_deg"].max() > 10
     assert p["ambient_dn"].min() < 20 and p["ambient_dn"].max() > 120
@@ -98,7 +123,7 @@ def test_the_draw_is_deterministic_by_seed():
     first = draw_rigs(1, seed=5, max_pixels=CAP, quick_render=False)[0]
     assert first.describe() == draw_rigs(1, seed=5, max_pixels=CAP, quick_render=False)[0].describe()
     assert "sigma" in first.describe() and "board" in first.describe()
-    json.dumps(first.to_dict())   # the campaign writes it
+    json.dumps(first.to_dict())  # the campaign writes it
 
 
 def test_the_render_cap_keeps_the_optics():
@@ -122,7 +147,7 @@ def test_an_impossible_rig_is_refused_with_the_reason():
 @pytest.mark.parametrize("name", sorted(PRESETS))
 def test_hard_presets_are_valid_and_deterministic(name):
     rig = preset(name, CAP)
-    check_rig(rig)                             # with the quick render of the laser line on the cube
+    check_rig(rig)  # with the quick render of the laser line on the cube
     assert preset(name, CAP).key == rig.key
     p, r = rig.parameters, rig.rig
     if name == "diagonal_laser":
@@ -130,11 +155,11 @@ def test_hard_presets_are_valid_and_deterministic(name):
     elif name == "small_board":
         cols, rows, square = rig.plan.board
         width_m = r.width * p["camera_distance_m"] / rig.derived["f_px"]
-        assert cols * square / width_m < 0.15      # the board spans less than a sixth of the image at the axis
+        assert cols * square / width_m < 0.15  # the board spans less than a sixth of the image at the axis
     elif name == "wide_line":
         assert p["sigma_px"] == 4.0 and rig.derived["line_sigma_image_px"] > 4.0
     elif name == "axis_toward_camera":
-        assert r.axis.tilt_y_deg == -30.0      # the axis's top toward the camera (which looks along +x)
+        assert r.axis.tilt_y_deg == -30.0  # the axis's top toward the camera (which looks along +x)
         axis = r.rig_from_table()[:3, 2]
         assert axis[0] < -0.45
     elif name == "strong_barrel":
@@ -143,7 +168,7 @@ def test_hard_presets_are_valid_and_deterministic(name):
         ray = cam.pixel_rays(corner)[0]
         ideal = np.array([cam.fx * ray[0] + cam.cx, cam.fy * ray[1] + cam.cy])
         shrink = np.linalg.norm(corner[0] - [cam.cx, cam.cy]) / np.linalg.norm(ideal - [cam.cx, cam.cy]) - 1
-        assert shrink < -0.15                  # barrel: the corner is pulled in by more than 15 %
+        assert shrink < -0.15  # barrel: the corner is pulled in by more than 15 %
 
 
 @pytest.mark.slow
@@ -166,7 +191,7 @@ def test_diagonal_laser_line_runs_along_the_board_diagonal_in_the_rendered_truth
         pts = np.array([x for x, o in zip(line["xyz"], line["object"]) if o == "board"])
         assert len(pts) > 20
         local = (pts - pose[:3, 3]) @ pose[:3, :3]
-        assert np.max(np.abs(local[:, 2])) < 1e-9          # on the board's face
+        assert np.max(np.abs(local[:, 2])) < 1e-9  # on the board's face
         xy = local[:, :2]
         mean = xy.mean(axis=0)
         direction = np.linalg.svd(xy - mean)[2][0]
@@ -208,11 +233,14 @@ def test_camera_views_reach_the_image_edges_when_asked():
         out = []
         for pose in poses:
             uv = cam.project(spec.object_points() @ pose[:3, :3].T + pose[:3, 3])
-            out.append(min(uv[:, 0].min(), uv[:, 1].min(), cam.width - 1 - uv[:, 0].max(), cam.height - 1 - uv[:, 1].max()))
+            out.append(
+                min(uv[:, 0].min(), uv[:, 1].min(), cam.width - 1 - uv[:, 0].max(), cam.height - 1 - uv[:, 1].max())
+            )
         return np.array(out)
+
     default = nearest_edge(camera_poses(renderer, spec, 20, np.random.default_rng(2)))
     edges = nearest_edge(camera_poses(renderer, spec, 20, np.random.default_rng(2), edge_fraction=1.0))
-    assert edges.min() >= 8.0 and edges.max() < 8.5   # every board touches an edge, whole (the 8 px margin)
+    assert edges.min() >= 8.0 and edges.max() < 8.5  # every board touches an edge, whole (the 8 px margin)
     assert np.median(default) > 20
     half = nearest_edge(camera_poses(renderer, spec, 40, np.random.default_rng(3), edge_fraction=0.5))
     assert 0.25 < np.mean(half < 8.5) < 0.75
@@ -227,9 +255,12 @@ def test_default_options_give_the_default_session():
     """The options' defaults are the unchanged session: passing them explicitly changes nothing."""
     renderer = Renderer(Rig().scaled(0.25))
     spec = scenes.BoardSpec("board", 12, 9, 0.015)
-    a = camera_poses(renderer, spec, 6, np.random.default_rng(0)) + laser_poses(renderer, spec, 3, np.random.default_rng(1))
-    b = camera_poses(renderer, spec, 6, np.random.default_rng(0), (0.30, 0.55), 50.0, reach=(0.1, 0.9), max_roll_deg=20.0) \
-        + laser_poses(renderer, spec, 3, np.random.default_rng(1), None)
+    a = camera_poses(renderer, spec, 6, np.random.default_rng(0)) + laser_poses(
+        renderer, spec, 3, np.random.default_rng(1)
+    )
+    b = camera_poses(
+        renderer, spec, 6, np.random.default_rng(0), (0.30, 0.55), 50.0, reach=(0.1, 0.9), max_roll_deg=20.0
+    ) + laser_poses(renderer, spec, 3, np.random.default_rng(1), None)
     assert all(np.array_equal(x, y) for x, y in zip(a, b))
 
 
@@ -238,12 +269,13 @@ def test_points_outside_the_field_of_view_are_not_in_view_through_a_folding_dist
     projects near the image centre, yet the camera cannot see it (the campaign found a board placed there)."""
     from lprf_sim import PinholeCamera
     from lprf_sim.calibration_set import field_radius, in_view
+
     cam = PinholeCamera(693, 577, 1352.0, 1352.0, 346.0, 288.0, -1.4267, -1.554)
     point = np.array([[0.7, 0.0, 1.0]])
     uv = cam.project(point)[0]
-    assert 0 <= uv[0] < cam.width and 0 <= uv[1] < cam.height       # the polynomial says: in the image
+    assert 0 <= uv[0] < cam.width and 0 <= uv[1] < cam.height  # the polynomial says: in the image
     assert not in_view(cam, point)[0]
-    assert np.hypot(346.5, 288.5) / 1352.0 < field_radius(cam) < 0.7   # barrel: wider than the pinhole's field
+    assert np.hypot(346.5, 288.5) / 1352.0 < field_radius(cam) < 0.7  # barrel: wider than the pinhole's field
     inside = np.array([[0.1, 0.05, 1.0]])
     assert in_view(cam, inside)[0]
 
@@ -252,18 +284,20 @@ def test_laser_plan_heights_spread_the_lines_in_the_plane():
     renderer = Renderer(Rig().scaled(0.25))
     spec = scenes.BoardSpec("board", 9, 6, 0.015)
     plain = laser_poses(renderer, spec, 3, np.random.default_rng(1), LaserPosePlan(centre_jitter_m=0.0))
-    raised = laser_poses(renderer, spec, 3, np.random.default_rng(1),
-                         LaserPosePlan(centre_jitter_m=0.0, heights=(-0.03, 0.0, 0.03)))
+    raised = laser_poses(
+        renderer, spec, 3, np.random.default_rng(1), LaserPosePlan(centre_jitter_m=0.0, heights=(-0.03, 0.0, 0.03))
+    )
     centre = np.array([(spec.cols - 2) / 2 * spec.square, (spec.rows - 2) / 2 * spec.square, 0.0])
     up = renderer.camera_from_rig[:3, 2]
     for a, b, h in zip(plain, raised, (-0.03, 0.0, 0.03)):
         ca, cb = (p[:3, :3] @ centre + p[:3, 3] for p in (a, b))
-        assert abs(renderer.laser_normal @ cb + renderer.laser_d) < 1e-9      # still on the plane
+        assert abs(renderer.laser_normal @ cb + renderer.laser_d) < 1e-9  # still on the plane
         assert (cb - ca) @ up == pytest.approx(h, abs=2e-3)
 
 
 def test_a_line_lost_in_the_noise_or_too_dim_is_refused():
     from lprf_sim.random_rigs import check_cube_line, difference_noise_dn
+
     base = preset_parameters("wide_line")
     noisy = build_rig(dict(base, ambient_dn=200.0, peak_dn=60.0, electrons_per_dn=4.0), max_pixels=82_000)
     assert difference_noise_dn(noisy.rig, 150.0, 40.0) > difference_noise_dn(preset("wide_line").rig, 150.0, 40.0)

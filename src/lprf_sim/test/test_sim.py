@@ -1,5 +1,6 @@
 """The virtual LPRF is the test oracle: its ground truth is checked against independent references
 (OpenCV's projection and chessboard detector, the analytic geometry of the scenes, other renders)."""
+
 import cv2
 import numpy as np
 import pytest
@@ -28,8 +29,16 @@ def row_centroids(image, truth, half_window=6.0):
 
 
 @settings(max_examples=60, deadline=None)
-@given(fx=st.floats(300, 8000), aspect=st.floats(0.9, 1.1), k1=st.floats(-0.3, 0.3), k2=st.floats(-0.2, 0.2),
-       p1=st.floats(-0.005, 0.005), p2=st.floats(-0.005, 0.005), k3=st.floats(-0.05, 0.05), seed=st.integers(0, 1000))
+@given(
+    fx=st.floats(300, 8000),
+    aspect=st.floats(0.9, 1.1),
+    k1=st.floats(-0.3, 0.3),
+    k2=st.floats(-0.2, 0.2),
+    p1=st.floats(-0.005, 0.005),
+    p2=st.floats(-0.005, 0.005),
+    k3=st.floats(-0.05, 0.05),
+    seed=st.integers(0, 1000),
+)
 def test_projection_matches_opencv(fx, aspect, k1, k2, p1, p2, k3, seed):
     try:
         cam = PinholeCamera(640, 480, fx, fx * aspect, 319.5 + seed % 7, 239.5 - seed % 5, k1, k2, p1, p2, k3)
@@ -85,11 +94,15 @@ def test_noise_free_line_centre_matches_truth(scene_name):
     inner = np.array([np.all(np.isin(np.arange(r - 4, r + 5), v)) for r in v])
     # Where the albedo changes inside the window (a square edge of the board), the centre moves, physically
     # so; compare the rows whose window has one albedo, as a laser-off render under ambient light shows.
-    albedo = Renderer(rig.with_overrides({"sensor.ambient_dn": 100})).render(scene, 0.0, laser_on=False, noise=False).radiance
+    albedo = (
+        Renderer(rig.with_overrides({"sensor.ambient_dn": 100}))
+        .render(scene, 0.0, laser_on=False, noise=False)
+        .radiance
+    )
     keep = []
     for u, v, sigma in zip(line["u"], line["v"], line["sigma_px"]):
         half = int(np.ceil(6 * sigma)) + 1
-        patch = albedo[max(int(v) - 3, 0):int(v) + 4, max(int(round(u)) - half, 0):int(round(u)) + half + 1]
+        patch = albedo[max(int(v) - 3, 0) : int(v) + 4, max(int(round(u)) - half, 0) : int(round(u)) + half + 1]
         keep.append(np.ptp(patch) < 0.01 * patch.max())
     keep = np.array(keep) & inner
     assert keep.sum() > 150
@@ -128,8 +141,13 @@ def test_truth_pixels_match_opencv_projection_of_truth_points():
     frame = renderer.render(scenes.cloth_scene(), np.radians(10))
     line = frame.truth["line"]
     cam = frame.truth["camera"]
-    uv, _ = cv2.projectPoints(np.array(line["xyz"]), np.zeros(3), np.zeros(3), np.array(cam["camera_matrix"]),
-                              np.array(cam["distortion_coefficients"]))
+    uv, _ = cv2.projectPoints(
+        np.array(line["xyz"]),
+        np.zeros(3),
+        np.zeros(3),
+        np.array(cam["camera_matrix"]),
+        np.array(cam["distortion_coefficients"]),
+    )
     assert np.max(np.abs(uv[:, 0] - np.column_stack([line["u"], line["v"]]))) < 1e-6
 
 
@@ -142,8 +160,9 @@ def test_chessboard_corners_found_at_true_positions(tilt):
     frame = renderer.render(scenes.board_scene(pose), 0.0, laser_on=False, noise=False)
     found, corners = cv2.findChessboardCorners(frame.image, (7, 6))
     assert found
-    corners = cv2.cornerSubPix(frame.image, corners, (5, 5), (-1, -1),
-                               (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-4))[:, 0]
+    corners = cv2.cornerSubPix(
+        frame.image, corners, (5, 5), (-1, -1), (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-4)
+    )[:, 0]
     truth = np.array(frame.truth["board"]["image_points"])
     # OpenCV may start from either end of the board; compare with the nearer ordering.
     err = min(np.max(np.linalg.norm(corners - truth, axis=1)), np.max(np.linalg.norm(corners[::-1] - truth, axis=1)))
@@ -191,8 +210,14 @@ def test_noise_speckle_saturation_and_formats():
 def test_other_geometry_any_rig():
     """Another LPRF: a small camera close to the object, tilted axis, laser from the other side."""
     rig = Rig(width=1280, height=960, focal_length_mm=6.0, pixel_pitch_um=3.75, k1=0.02, k2=0.0).with_overrides(
-        {"camera_placement.distance": 0.35, "laser.azimuth_deg": -28, "axis.tilt_x_deg": 1.5, "axis.offset_y": 0.01,
-         "table_radius": 0.1})
+        {
+            "camera_placement.distance": 0.35,
+            "laser.azimuth_deg": -28,
+            "axis.tilt_x_deg": 1.5,
+            "axis.offset_y": 0.01,
+            "table_radius": 0.1,
+        }
+    )
     frame = Renderer(rig).render(scenes.ballbar_scene(distance=0.06, radius=0.01, table_radius=0.1), 0.5)
     xyz = np.array(frame.truth["line"]["xyz"])
     pose = frame.truth["objects"]
@@ -203,13 +228,16 @@ def test_other_geometry_any_rig():
     assert len(xyz) > 50
 
 
-@pytest.mark.parametrize("overrides, message", [
-    ({"focal_length_mm": -12}, "focal length"),
-    ({"laser.azimuth_deg": 0}, "camera centre"),
-    ({"laser.sigma": 0}, "sheet width"),
-    ({"sensor.pixel_format": "yuv"}, "pixel_format"),
-    ({"k1": -3.0}, "folds"),
-])
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        ({"focal_length_mm": -12}, "focal length"),
+        ({"laser.azimuth_deg": 0}, "camera centre"),
+        ({"laser.sigma": 0}, "sheet width"),
+        ({"sensor.pixel_format": "yuv"}, "pixel_format"),
+        ({"k1": -3.0}, "folds"),
+    ],
+)
 def test_bad_parameters_are_refused(overrides, message):
     with pytest.raises(SimParameterError, match=message):
         Renderer(Rig().with_overrides(overrides))
@@ -225,8 +253,13 @@ def test_unknown_parameter_and_object_outside_view():
 def test_axis_pose_in_truth_follows_the_rig():
     """The axis reported in the truth is where the rendered table turns: table points at two angles are
     the same points rotated about that axis (Rodrigues, independent of the renderer's frames)."""
-    rig = Rig().scaled(0.1).with_overrides({"axis.offset_x": 0.02, "axis.offset_y": -0.015, "axis.tilt_x_deg": 2.0,
-                                            "axis.tilt_y_deg": -1.0})
+    rig = (
+        Rig()
+        .scaled(0.1)
+        .with_overrides(
+            {"axis.offset_x": 0.02, "axis.offset_y": -0.015, "axis.tilt_x_deg": 2.0, "axis.tilt_y_deg": -1.0}
+        )
+    )
     renderer = Renderer(rig)
     a, b = (renderer.render(scenes.cube_scene(), ang, noise=False).truth for ang in (0.0, 0.7))
     point, direction = np.array(a["table_axis"]["point"]), np.array(a["table_axis"]["direction"])
@@ -236,7 +269,8 @@ def test_axis_pose_in_truth_follows_the_rig():
     rotated = scenes.rodrigues(direction, 0.7) @ (pa - point) + point
     assert np.allclose(rotated, pb, atol=1e-12)
     assert np.degrees(np.arccos(direction @ np.array(Renderer(Rig().scaled(0.1)).axis_in_camera[1]))) == pytest.approx(
-        np.degrees(np.arccos(np.cos(np.radians(2.0)) * np.cos(np.radians(1.0)))), abs=1e-9)
+        np.degrees(np.arccos(np.cos(np.radians(2.0)) * np.cos(np.radians(1.0)))), abs=1e-9
+    )
 
 
 def test_edge_clearance_is_the_distance_to_the_table_rim():

@@ -1,5 +1,6 @@
 """What the table node needs of a rotary-table controller. A new controller is one file implementing
 `TableBackend` and registered in BACKENDS (lprf_table.node)."""
+
 from __future__ import annotations
 
 import abc
@@ -22,7 +23,7 @@ FAULT_NONE, FAULT_DISCONNECTED, FAULT_CONTROLLER, FAULT_TIMEOUT, FAULT_PROTOCOL,
 
 @dataclass
 class TableStatus:
-    counts: int          # encoder position
+    counts: int  # encoder position
     moving: bool
     error: bool
     power_off: bool

@@ -3,6 +3,7 @@
 The driver writes commands as the protocol defines them and a reader thread sorts the replies: `R<axis>!`
 or `FAIL!` end the pending motion wait, query answers go to the caller waiting for them. After a failure,
 timeout or garbage it re-synchronises the command FIFO with `STAMP:<n>` / `STAMP=<n>`."""
+
 from __future__ import annotations
 
 import queue
@@ -28,10 +29,19 @@ ST_MOTION_STOP = 0x20000
 
 
 class Mars8Backend(TableBackend):
-    def __init__(self, port: str, axis: str = "A", counts_per_rev: int = 10000, timeout: float = 1.0,
-                 speed_scale: float = 1.0, accel_scale: float = 1.0):
+    def __init__(
+        self,
+        port: str,
+        axis: str = "A",
+        counts_per_rev: int = 10000,
+        timeout: float = 1.0,
+        speed_scale: float = 1.0,
+        accel_scale: float = 1.0,
+    ):
         if len(axis) != 1 or not axis.isalpha() or not axis.isupper():
-            raise TableError(f"axis '{axis}': the MARS 8 names its axes with one capital letter (A, B, ...)", FAULT_PROTOCOL)
+            raise TableError(
+                f"axis '{axis}': the MARS 8 names its axes with one capital letter (A, B, ...)", FAULT_PROTOCOL
+            )
         if counts_per_rev <= 0:
             raise TableError(f"counts_per_rev={counts_per_rev} must be positive", FAULT_PROTOCOL)
         self.port, self.axis, self.counts_per_rev, self.timeout = port, axis, counts_per_rev, timeout
@@ -54,11 +64,21 @@ class Mars8Backend(TableBackend):
     def connect(self) -> str:
         self.close()
         try:
-            self._serial = serial.Serial(self.port, 19200, bytesize=serial.EIGHTBITS, parity=serial.PARITY_NONE,
-                                         stopbits=serial.STOPBITS_ONE, rtscts=True, timeout=0.02)
+            self._serial = serial.Serial(
+                self.port,
+                19200,
+                bytesize=serial.EIGHTBITS,
+                parity=serial.PARITY_NONE,
+                stopbits=serial.STOPBITS_ONE,
+                rtscts=True,
+                timeout=0.02,
+            )
         except (serial.SerialException, OSError) as exc:
-            raise TableError(f"cannot open {self.port}: {exc}; check the cable and the port parameter "
-                             "(e.g. /dev/ttyACM0, or 'sim' for the built-in simulator)", FAULT_DISCONNECTED) from None
+            raise TableError(
+                f"cannot open {self.port}: {exc}; check the cable and the port parameter "
+                "(e.g. /dev/ttyACM0, or 'sim' for the built-in simulator)",
+                FAULT_DISCONNECTED,
+            ) from None
         self.connected = True
         self._lines = queue.Queue()
         self._reader = threading.Thread(target=self._read_loop, args=(self._serial,), name="mars8-reader", daemon=True)
@@ -69,8 +89,11 @@ class Mars8Backend(TableBackend):
             version = self._query("VER?", "VER")
         except TableError:
             self.close()
-            raise TableError(f"{self.port} does not answer like a PiKRON MARS 8 (no reply to STAMP/VER? at 19200 "
-                             "8N1); check the port and that the controller is powered", FAULT_PROTOCOL) from None
+            raise TableError(
+                f"{self.port} does not answer like a PiKRON MARS 8 (no reply to STAMP/VER? at 19200 "
+                "8N1); check the port and that the controller is powered",
+                FAULT_PROTOCOL,
+            ) from None
         return version
 
     def close(self):
@@ -175,10 +198,12 @@ class Mars8Backend(TableBackend):
             while True:
                 line = self._next_line(deadline)
                 if line is None:
-                    error = TableError(f"{self.port}: no answer to {command} within {self.timeout:.1f} s", FAULT_TIMEOUT)
+                    error = TableError(
+                        f"{self.port}: no answer to {command} within {self.timeout:.1f} s", FAULT_TIMEOUT
+                    )
                     break
                 if line.startswith(prefix + "="):
-                    return line[len(prefix) + 1:]
+                    return line[len(prefix) + 1 :]
                 if line == "FAIL!":
                     error = TableError(f"the controller answered FAIL! to {command}", FAULT_CONTROLLER)
                     break
@@ -211,8 +236,13 @@ class Mars8Backend(TableBackend):
 
     def status(self) -> TableStatus:
         bits = self._int_query("ST?", "ST")
-        return TableStatus(counts=0, moving=bool(bits & ST_MOVING), error=bool(bits & ST_ERROR),
-                           power_off=bool(bits & ST_POWER_OFF), motion_stopped=bool(bits & ST_MOTION_STOP))
+        return TableStatus(
+            counts=0,
+            moving=bool(bits & ST_MOVING),
+            error=bool(bits & ST_ERROR),
+            power_off=bool(bits & ST_POWER_OFF),
+            motion_stopped=bool(bits & ST_MOTION_STOP),
+        )
 
     def _start_motion(self, command: str):
         self._motion_done.clear()

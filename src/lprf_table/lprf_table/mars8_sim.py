@@ -6,6 +6,7 @@ Protocol (19200 8N1 RTS/CTS; commands end with LF, replies with CR LF): `CMD<axi
 answers nothing unless it fails (`FAIL!`); `CMD<axis>?` is answered `CMD<axis>=<value>`; `R<axis>:` is
 answered `R<axis>!` once the axis has finished its motion (or `FAIL!`); `STAMP:<n>` is answered
 `STAMP=<n>`; `ST?` gives the status bits."""
+
 from __future__ import annotations
 
 import collections
@@ -32,28 +33,35 @@ AXIS_COMMANDS = {"AP", "G", "GR", "HH", "R", "REGMS", "REGACC"}
 
 @dataclass
 class AxisState:
-    position: float = 0.0          # counts (the encoder reads it rounded down)
-    velocity: float = 0.0          # counts/s
+    position: float = 0.0  # counts (the encoder reads it rounded down)
+    velocity: float = 0.0  # counts/s
     target: float = 0.0
-    max_speed: float = 2000.0      # counts/s (REGMS)
-    acceleration: float = 4000.0   # counts/s^2 (REGACC)
+    max_speed: float = 2000.0  # counts/s (REGMS)
+    acceleration: float = 4000.0  # counts/s^2 (REGACC)
     moving: bool = False
     homing: bool = False
     error: bool = False
     stopped: bool = False
     released: bool = False
-    wait_reply: bool = False       # an R command awaits the end of the motion
+    wait_reply: bool = False  # an R command awaits the end of the motion
     stall_since: float | None = None
 
 
 class Mars8Simulator:
-    def __init__(self, link: str | os.PathLike, axes: str = "A", counts_per_rev: int = 10000,
-                 home_offset: int = 1234, baud: int | None = 19200, version: str = "MARS8 lprf-sim 1.0"):
+    def __init__(
+        self,
+        link: str | os.PathLike,
+        axes: str = "A",
+        counts_per_rev: int = 10000,
+        home_offset: int = 1234,
+        baud: int | None = 19200,
+        version: str = "MARS8 lprf-sim 1.0",
+    ):
         self.link = Path(link)
         self.axes = {a: AxisState() for a in axes}
         self.counts_per_rev = counts_per_rev
-        self.home_offset = home_offset     # where the index mark is, in counts from power-on
-        self.baud = baud                   # emulate the line's character time (None: instant)
+        self.home_offset = home_offset  # where the index mark is, in counts from power-on
+        self.baud = baud  # emulate the line's character time (None: instant)
         self.version = version
         self.echo = True
         self._master = None
@@ -129,7 +137,9 @@ class Mars8Simulator:
             elif fault == "recover":
                 self.faults = {"fail_next_wait": False, "stall": False, "silent": False}
             else:
-                raise ValueError(f"unknown fault '{fault}'; known: unplug, replug, fail, stall, garbage, silence, recover")
+                raise ValueError(
+                    f"unknown fault '{fault}'; known: unplug, replug, fail, stall, garbage, silence, recover"
+                )
 
     # ---- the device ---------------------------------------------------------------------------------
     def _run(self):
@@ -261,8 +271,12 @@ class Mars8Simulator:
     def status(self) -> int:
         bits = 0
         for a in self.axes.values():
-            bits |= (ST_ERROR if a.error else 0) | (ST_MOVING if a.moving else 0) | \
-                (ST_POWER_OFF if a.released else 0) | (ST_MOTION_STOP if a.stopped else 0)
+            bits |= (
+                (ST_ERROR if a.error else 0)
+                | (ST_MOVING if a.moving else 0)
+                | (ST_POWER_OFF if a.released else 0)
+                | (ST_MOTION_STOP if a.stopped else 0)
+            )
         return bits
 
     def _fail_waits(self):
@@ -320,12 +334,13 @@ def main(argv=None):
     import json
     import signal
     import sys
+
     parser = argparse.ArgumentParser(prog="lprf table sim")
     parser.add_argument("--link", required=True)
     parser.add_argument("--counts-per-rev", type=int, default=10000)
     parser.add_argument("--serve", action="store_true", help="no fault injection: run until SIGINT/SIGTERM")
     args = parser.parse_args(argv)
-    signal.signal(signal.SIGTERM, signal.default_int_handler)   # the link is removed on SIGTERM too
+    signal.signal(signal.SIGTERM, signal.default_int_handler)  # the link is removed on SIGTERM too
     sim = Mars8Simulator(args.link, counts_per_rev=args.counts_per_rev).start()
     print(f"MARS 8 simulator on {args.link}", flush=True)
     try:

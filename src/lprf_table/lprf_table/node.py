@@ -1,6 +1,7 @@
 """The rotary-table node: publishes the table's state, serves the RotateTable action and the home and
 stop services, survives faults (reconnects when the device returns). Thin: the protocol lives in the
 backend (lprf_table.mars8); this converts messages, declares parameters and supervises."""
+
 from __future__ import annotations
 
 import math
@@ -30,21 +31,37 @@ BACKENDS = {"mars8": Mars8Backend}
 
 
 def _float(node, name, default, lo, hi, text):
-    return node.declare_parameter(name, default, ParameterDescriptor(
-        description=text, floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi)])).value
+    return node.declare_parameter(
+        name,
+        default,
+        ParameterDescriptor(description=text, floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi)]),
+    ).value
 
 
 class TableNode(Node):
     def __init__(self):
         super().__init__("lprf_table", namespace=names.DEFAULT_NAMESPACE)
         p = self.declare_parameter
-        self.port = p("port", "sim", ParameterDescriptor(
-            description="serial device of the controller (e.g. /dev/ttyACM0); 'sim' starts the built-in MARS 8 simulator")).value
-        self.backend_name = p("backend", "mars8", ParameterDescriptor(description=f"controller: {', '.join(BACKENDS)}")).value
+        self.port = p(
+            "port",
+            "sim",
+            ParameterDescriptor(
+                description="serial device of the controller (e.g. /dev/ttyACM0); 'sim' starts the built-in MARS 8 "
+                "simulator"
+            ),
+        ).value
+        self.backend_name = p(
+            "backend", "mars8", ParameterDescriptor(description=f"controller: {', '.join(BACKENDS)}")
+        ).value
         self.axis = p("axis", "A", ParameterDescriptor(description="controller axis letter")).value
-        self.counts_per_rev = p("counts_per_rev", 10000, ParameterDescriptor(
-            description="encoder counts per table revolution",
-            integer_range=[IntegerRange(from_value=1, to_value=100_000_000, step=1)])).value
+        self.counts_per_rev = p(
+            "counts_per_rev",
+            10000,
+            ParameterDescriptor(
+                description="encoder counts per table revolution",
+                integer_range=[IntegerRange(from_value=1, to_value=100_000_000, step=1)],
+            ),
+        ).value
         self.speed = math.radians(_float(self, "speed_deg_s", 30.0, 0.01, 3600.0, "default speed, deg/s"))
         self.accel = math.radians(_float(self, "acceleration_deg_s2", 60.0, 0.01, 36000.0, "acceleration, deg/s^2"))
         self.speed_scale = _float(self, "speed_scale", 1.0, 1e-9, 1e9, "controller REGMS units per count/s")
@@ -63,12 +80,14 @@ class TableNode(Node):
         self.simulator = None
         if self.port == "sim":
             from .mars8_sim import Mars8Simulator
+
             link = Path(tempfile.mkdtemp(prefix="lprf-mars8-")) / "ttyMARS8"
             self.simulator = Mars8Simulator(link, axes=self.axis, counts_per_rev=self.counts_per_rev).start()
             self.port = str(link)
             self.get_logger().info(f"built-in MARS 8 simulator on {self.port}")
-        self.backend = BACKENDS[self.backend_name](self.port, self.axis, self.counts_per_rev, timeout,
-                                                   self.speed_scale, self.accel_scale)
+        self.backend = BACKENDS[self.backend_name](
+            self.port, self.axis, self.counts_per_rev, timeout, self.speed_scale, self.accel_scale
+        )
         self.state = TableState()
         self.state.fault_code = FAULT_DISCONNECTED
         self.state.fault_text = "not connected yet"
@@ -86,8 +105,14 @@ class TableNode(Node):
         work = ReentrantCallbackGroup()
         self.create_service(Trigger, names.TABLE_HOME, self._home, callback_group=work)
         self.create_service(Trigger, names.TABLE_STOP, self._stop, callback_group=work)
-        self.action = ReliableActionServer(self, RotateTable, names.TABLE_ROTATE, self._execute,
-                                   cancel_callback=lambda _: CancelResponse.ACCEPT, callback_group=work)
+        self.action = ReliableActionServer(
+            self,
+            RotateTable,
+            names.TABLE_ROTATE,
+            self._execute,
+            cancel_callback=lambda _: CancelResponse.ACCEPT,
+            callback_group=work,
+        )
         self._try_connect()
         # The state is polled by a thread of its own on a fixed schedule: executor timers drift under load.
         self._stopping = threading.Event()
@@ -173,11 +198,19 @@ class TableNode(Node):
             status.level, status.message = DiagnosticStatus.OK, "connected"
         else:
             status.level, status.message = DiagnosticStatus.ERROR, self.state.fault_text
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in (
-            ("controller", self.version), ("port", self.port), ("homed", self.state.homed),
-            ("state rate", f"{self.rate:.0f} Hz"),
-            ("reconnects", self.reconnects), ("errors", self.backend.errors),
-            ("garbage lines", self.backend.garbage_lines), ("last error", self.backend.last_error))]
+        status.values = [
+            KeyValue(key=k, value=str(v))
+            for k, v in (
+                ("controller", self.version),
+                ("port", self.port),
+                ("homed", self.state.homed),
+                ("state rate", f"{self.rate:.0f} Hz"),
+                ("reconnects", self.reconnects),
+                ("errors", self.backend.errors),
+                ("garbage lines", self.backend.garbage_lines),
+                ("last error", self.backend.last_error),
+            )
+        ]
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(msg)
@@ -230,9 +263,11 @@ class TableNode(Node):
         if goal.mode not in (RotateTable.Goal.ABSOLUTE, RotateTable.Goal.RELATIVE) or not math.isfinite(goal.angle):
             result.message = "mode must be ABSOLUTE (0) or RELATIVE (1) and the angle a finite number of radians"
         elif not (self.min_angle <= target <= self.max_angle):
-            result.message = (f"target {math.degrees(target):.2f} deg is outside the allowed range "
-                              f"[{math.degrees(self.min_angle):.1f}, {math.degrees(self.max_angle):.1f}] deg "
-                              "(parameters min_angle_deg, max_angle_deg)")
+            result.message = (
+                f"target {math.degrees(target):.2f} deg is outside the allowed range "
+                f"[{math.degrees(self.min_angle):.1f}, {math.degrees(self.max_angle):.1f}] deg "
+                "(parameters min_angle_deg, max_angle_deg)"
+            )
         elif goal.speed < 0 or not math.isfinite(goal.speed):
             result.message = "speed must be 0 (the configured speed) or a positive rad/s"
         else:
@@ -243,12 +278,15 @@ class TableNode(Node):
                 handle.publish_feedback(RotateTable.Feedback(angle=angle, remaining=target - angle))
 
             counts = self.angle_to_counts(target)
-            ok, message = self._run_motion(lambda: self.backend.move_to(counts), target, feedback,
-                                           lambda: handle.is_cancel_requested)
+            ok, message = self._run_motion(
+                lambda: self.backend.move_to(counts), target, feedback, lambda: handle.is_cancel_requested
+            )
             if goal.speed > 0:
                 self._set_speed(self.speed)
             result.success, result.message = ok, message
-            result.final_angle = self.counts_to_angle(self.backend.position()) if self.backend.connected else self.state.angle
+            result.final_angle = (
+                self.counts_to_angle(self.backend.position()) if self.backend.connected else self.state.angle
+            )
             if ok:
                 handle.succeed()
             elif handle.is_cancel_requested:

@@ -1,4 +1,5 @@
 """The MARS 8 driver against the pty simulator (a real serial line), and the simulator's protocol."""
+
 import os
 import time
 

@@ -1,4 +1,5 @@
 """The table node in its own process, over DDS, against the MARS 8 simulator on a pty."""
+
 import math
 import time
 
@@ -15,9 +16,19 @@ from lprf.testing import SimProcess
 @pytest.fixture
 def rig(tmp_path, processes, ros_node):
     sim = SimProcess(processes, tmp_path / "ttyMARS8")
-    node_proc = processes.start("-m", "lprf_table.node", "--ros-args", "-p", f"port:={sim.link}",
-                                "-p", "speed_deg_s:=180.0", "-p", "acceleration_deg_s2:=720.0",
-                                "-p", "max_angle_deg:=720.0")
+    node_proc = processes.start(
+        "-m",
+        "lprf_table.node",
+        "--ros-args",
+        "-p",
+        f"port:={sim.link}",
+        "-p",
+        "speed_deg_s:=180.0",
+        "-p",
+        "acceleration_deg_s2:=720.0",
+        "-p",
+        "max_angle_deg:=720.0",
+    )
     state = Watch(ros_node, TableState, "/lprf/table/state")
     joints = Watch(ros_node, JointState, "/lprf/table/joint_states")
     assert state.wait_for(lambda s: s.fault_code == 0, 30), "the table node did not connect"
@@ -98,9 +109,11 @@ def test_target_out_of_range_is_refused_with_the_range(rig):
 
 def test_node_stays_up_on_a_port_that_is_not_a_mars8(processes, ros_node, tmp_path):
     import os
+
     master, slave = os.openpty()
-    proc = processes.start("-m", "lprf_table.node", "--ros-args", "-p", f"port:={os.ttyname(slave)}",
-                           "-p", "command_timeout_s:=0.2")
+    proc = processes.start(
+        "-m", "lprf_table.node", "--ros-args", "-p", f"port:={os.ttyname(slave)}", "-p", "command_timeout_s:=0.2"
+    )
     state = Watch(ros_node, TableState, "/lprf/table/state")
     s = state.wait_for(lambda s: s.fault_code == TableState.FAULT_PROTOCOL, 30)
     assert s is not None and "does not answer like a PiKRON MARS 8" in s.fault_text

@@ -4,6 +4,7 @@ Both nodes keep their names, parameters and services (`lprf_camera`, `lprf_track
 published to whoever subscribes to /lprf/image_raw.
 
     python -m lprf_tracker.composed --ros-args --params-file params.yaml"""
+
 from __future__ import annotations
 
 from lprf.node_main import run_nodes
@@ -13,12 +14,13 @@ def _compose():
     from lprf_camera.node import CameraNode
 
     from .node import TrackerNode
+
     tracker = TrackerNode(subscribe_images=False)
     camera = CameraNode()
     model = [None]
 
     def track(image, encoding, header):
-        if camera.info is not model[0]:    # opened, or a new model by set_camera_info
+        if camera.info is not model[0]:  # opened, or a new model by set_camera_info
             model[0] = camera.info
             if camera.info is not None:
                 tracker.set_camera_model(camera.info["camera_matrix"], camera.info["distortion_coefficients"])
@@ -30,7 +32,7 @@ def _compose():
 
 
 def main(args=None):
-    return run_nodes(_compose, "lprf_camera_tracker", threads=1, args=args)    # as each alone (see their main)
+    return run_nodes(_compose, "lprf_camera_tracker", threads=1, args=args)  # as each alone (see their main)
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ Unless configured, what the fit needs is measured on the frame (the result's `tu
 - the read noise: differences of neighbouring pixels away from the line;
 - the shot noise (variance per DN of signal): the first step's residuals against the fitted signal, each
   residual's expected variance taken through the fit (`_estimate_shot_noise`)."""
+
 from __future__ import annotations
 
 import functools
@@ -33,62 +34,67 @@ class TrackerError(LprfError):
     pass
 
 
-AUTO_WINDOW = 0          # TrackerConfig.window: about 6 line sigmas, measured on the frame
-AUTO_READ_NOISE = 0.0    # TrackerConfig.read_noise: measured on the frame
-AUTO_SHOT_NOISE = -1.0   # TrackerConfig.shot_noise: estimated from the frame's fits
+AUTO_WINDOW = 0  # TrackerConfig.window: about 6 line sigmas, measured on the frame
+AUTO_READ_NOISE = 0.0  # TrackerConfig.read_noise: measured on the frame
+AUTO_SHOT_NOISE = -1.0  # TrackerConfig.shot_noise: estimated from the frame's fits
 
-WINDOW_SIGMAS = 6.0             # the automatic window's span, line sigmas ...
+WINDOW_SIGMAS = 6.0  # the automatic window's span, line sigmas ...
 FLANK_SIGMAS, FLANK_PIXELS = 2.0, 3  # ... or a saturated plateau's and this much beside it
-AUTO_WINDOW_RANGE = (7, 61)     # px: 7 leaves background pixels beside the narrowest line (sigma 0.8 px)
-WINDOW_WITHOUT_A_LINE = 9       # px, for a frame without a line to measure
-MIN_FIT_PIXELS = 5              # unsaturated pixels a fit needs: 4 parameters (background, a, b, c) and one more
-WIDTH_ROWS = 64                 # rows a first line width is measured on
-SAMPLE_ROWS = 128               # rows the shot noise is estimated on
-WIDTH_PRIOR = 0.25              # relative spread of a row's width about the frame's line width (the prior) ...
-WIDTH_PRIOR_SATURATED = 0.05    # ... and of a saturated row's
-MIN_WIDTH_ROWS = 10             # unsaturated rows enough to measure the line's width on
-MAX_STEP_SIGMAS = 0.5           # a fit step moves the line by at most this many line sigmas ...
-MAX_WIDTH_STEP = 1.2            # ... and changes its width by at most this factor
-MAX_OFF_PEAK = 1.5              # px (or a line sigma): a fitted top farther from the brightest pixel is not the line's
-MAX_PLATEAU = 64                # px searched for the end of a saturated plateau ...
-PLATEAU_CHUNK = 8               # ... this many at a time
+AUTO_WINDOW_RANGE = (7, 61)  # px: 7 leaves background pixels beside the narrowest line (sigma 0.8 px)
+WINDOW_WITHOUT_A_LINE = 9  # px, for a frame without a line to measure
+MIN_FIT_PIXELS = 5  # unsaturated pixels a fit needs: 4 parameters (background, a, b, c) and one more
+WIDTH_ROWS = 64  # rows a first line width is measured on
+SAMPLE_ROWS = 128  # rows the shot noise is estimated on
+WIDTH_PRIOR = 0.25  # relative spread of a row's width about the frame's line width (the prior) ...
+WIDTH_PRIOR_SATURATED = 0.05  # ... and of a saturated row's
+MIN_WIDTH_ROWS = 10  # unsaturated rows enough to measure the line's width on
+MAX_STEP_SIGMAS = 0.5  # a fit step moves the line by at most this many line sigmas ...
+MAX_WIDTH_STEP = 1.2  # ... and changes its width by at most this factor
+MAX_OFF_PEAK = 1.5  # px (or a line sigma): a fitted top farther from the brightest pixel is not the line's
+MAX_PLATEAU = 64  # px searched for the end of a saturated plateau ...
+PLATEAU_CHUNK = 8  # ... this many at a time
 PLATEAU_CENTRE_STD = np.sqrt(1.0 / 24.0)  # px: each end of a plateau is known within a pixel; the centre is their mean
 REFLECTION_REFERENCE_ROWS = 61  # rows of the running median a second peak is judged against
-REFLECTION_SEPARATION = 8       # px: with reflections='consistent', a second peak lies at least this far away
+REFLECTION_SEPARATION = 8  # px: with reflections='consistent', a second peak lies at least this far away
 
 
 @dataclass
 class TrackerConfig:
-    scan: str = "rows"                  # rows: one point per image row; columns: one per column
-    window: int = AUTO_WINDOW           # fit window, px, odd >= 5; 0: about 6 line sigmas (measured)
-    min_peak: float = 15.0              # peaks below this above the fitted background are no line
-    min_snr: float = 5.0                # ... or below this many noise sigmas above the row's background
-    saturation: int = 255               # this value and above are saturated
-    reflections: str = "strongest"      # strongest | consistent (the peak agreeing with the neighbouring rows)
+    scan: str = "rows"  # rows: one point per image row; columns: one per column
+    window: int = AUTO_WINDOW  # fit window, px, odd >= 5; 0: about 6 line sigmas (measured)
+    min_peak: float = 15.0  # peaks below this above the fitted background are no line
+    min_snr: float = 5.0  # ... or below this many noise sigmas above the row's background
+    saturation: int = 255  # this value and above are saturated
+    reflections: str = "strongest"  # strongest | consistent (the peak agreeing with the neighbouring rows)
     read_noise: float = AUTO_READ_NOISE  # noise at the background, DN (> 0); 0: measured on the frame
     shot_noise: float = AUTO_SHOT_NOISE  # variance per DN of signal (1 / electrons per DN), >= 0 (0: read
     #                                      noise only); -1: estimated from the frame
-    roi: tuple = ()                     # (first, last) rows (or columns) to search; empty: all
-    channel: str = "auto"               # auto | gray | red | bayer_rggb (red plane of an RGGB mosaic)
+    roi: tuple = ()  # (first, last) rows (or columns) to search; empty: all
+    channel: str = "auto"  # auto | gray | red | bayer_rggb (red plane of an RGGB mosaic)
 
     def validate(self, shape):
         if self.scan not in ("rows", "columns"):
             raise TrackerError(f"scan '{self.scan}': use rows or columns")
         odd_enough = _is_integer(self.window) and self.window >= MIN_FIT_PIXELS and self.window % 2 == 1
         if not (odd_enough or (_is_integer(self.window) and self.window == AUTO_WINDOW)):
-            raise TrackerError(f"window {self.window!r}: use an odd number of pixels >= {MIN_FIT_PIXELS}, or "
-                               f"{AUTO_WINDOW} for about {WINDOW_SIGMAS:g} line sigmas measured on the frame")
+            raise TrackerError(
+                f"window {self.window!r}: use an odd number of pixels >= {MIN_FIT_PIXELS}, or "
+                f"{AUTO_WINDOW} for about {WINDOW_SIGMAS:g} line sigmas measured on the frame"
+            )
         across = shape[1] if self.scan == "rows" else shape[0]
         if self.window > across:
             raise TrackerError(f"window {self.window} px is wider than the image ({across} px across the line)")
         if across < MIN_FIT_PIXELS:
             raise TrackerError(f"the image is {across} px across the line; the fit needs {MIN_FIT_PIXELS}")
         if not _is_number(self.read_noise) or self.read_noise < 0:
-            raise TrackerError(f"read_noise {self.read_noise!r}: use a noise > 0 DN, or {AUTO_READ_NOISE:g} to "
-                               "measure it on the frame")
+            raise TrackerError(
+                f"read_noise {self.read_noise!r}: use a noise > 0 DN, or {AUTO_READ_NOISE:g} to measure it on the frame"
+            )
         if not _is_number(self.shot_noise) or (self.shot_noise < 0 and self.shot_noise != AUTO_SHOT_NOISE):
-            raise TrackerError(f"shot_noise {self.shot_noise!r}: use a variance per DN >= 0 (1 / electrons per "
-                               f"DN; 0: read noise only), or {AUTO_SHOT_NOISE:g} to estimate it from the frame")
+            raise TrackerError(
+                f"shot_noise {self.shot_noise!r}: use a variance per DN >= 0 (1 / electrons per "
+                f"DN; 0: read noise only), or {AUTO_SHOT_NOISE:g} to estimate it from the frame"
+            )
         if self.reflections not in ("strongest", "consistent"):
             raise TrackerError(f"reflections '{self.reflections}': use strongest or consistent")
         if not _is_number(self.min_peak) or not _is_number(self.min_snr) or self.min_peak < 0 or self.min_snr < 0:
@@ -107,20 +113,25 @@ def _is_number(value) -> bool:
 class Tuning:
     """What the fit of one frame used, and where each value came from."""
 
-    window: int                 # px
-    line_sigma_px: float        # median fitted Gaussian sigma of (up to 512) rows with a line (NaN: none)
-    read_noise_dn: float        # noise at the background: read noise, quantisation, the background's shot noise
-    shot_noise: float           # variance per DN of signal (1 / electrons per DN)
+    window: int  # px
+    line_sigma_px: float  # median fitted Gaussian sigma of (up to 512) rows with a line (NaN: none)
+    read_noise_dn: float  # noise at the background: read noise, quantisation, the background's shot noise
+    shot_noise: float  # variance per DN of signal (1 / electrons per DN)
     window_from: str
     read_noise_from: str
     shot_noise_from: str
 
     def summary(self) -> dict:
         """The values as strings, for diagnostics and logs."""
-        return {"window px": str(self.window), "window from": self.window_from,
-                "line sigma px": f"{self.line_sigma_px:.3f}",
-                "read noise DN": f"{self.read_noise_dn:.3f}", "read noise from": self.read_noise_from,
-                "shot noise DN2/DN": f"{self.shot_noise:.4f}", "shot noise from": self.shot_noise_from}
+        return {
+            "window px": str(self.window),
+            "window from": self.window_from,
+            "line sigma px": f"{self.line_sigma_px:.3f}",
+            "read noise DN": f"{self.read_noise_dn:.3f}",
+            "read noise from": self.read_noise_from,
+            "shot noise DN2/DN": f"{self.shot_noise:.4f}",
+            "shot noise from": self.shot_noise_from,
+        }
 
 
 def roi_from_region(region: dict, scan: str) -> tuple:
@@ -134,11 +145,11 @@ def roi_from_region(region: dict, scan: str) -> tuple:
 class LinePoints:
     """One entry per searched row (or column); `valid` says where a line was found."""
 
-    u: np.ndarray            # column, px (sub-pixel)
-    v: np.ndarray            # row, px
-    peak: np.ndarray         # peak intensity above background
-    width: np.ndarray        # Gaussian sigma, px
-    quality: np.ndarray      # 0..1
+    u: np.ndarray  # column, px (sub-pixel)
+    v: np.ndarray  # row, px
+    peak: np.ndarray  # peak intensity above background
+    width: np.ndarray  # Gaussian sigma, px
+    quality: np.ndarray  # 0..1
     valid: np.ndarray
     position_std: np.ndarray  # standard deviation of the position across the line, px (inf where no line)
     scan: str = "rows"
@@ -147,8 +158,18 @@ class LinePoints:
 
     def found(self) -> "LinePoints":
         k = self.valid
-        return LinePoints(self.u[k], self.v[k], self.peak[k], self.width[k], self.quality[k], k[k],
-                          self.position_std[k], self.scan, self.shape, self.tuning)
+        return LinePoints(
+            self.u[k],
+            self.v[k],
+            self.peak[k],
+            self.width[k],
+            self.quality[k],
+            k[k],
+            self.position_std[k],
+            self.scan,
+            self.shape,
+            self.tuning,
+        )
 
 
 def to_intensity(image: np.ndarray, channel: str = "auto", laser_off: np.ndarray | None = None) -> np.ndarray:
@@ -165,7 +186,7 @@ def to_intensity(image: np.ndarray, channel: str = "auto", laser_off: np.ndarray
     elif image.ndim == 2:
         if channel == "bayer_rggb":
             red = image[0::2, 0::2]
-            plane = np.repeat(np.repeat(red, 2, axis=0), 2, axis=1)[:image.shape[0], :image.shape[1]]
+            plane = np.repeat(np.repeat(red, 2, axis=0), 2, axis=1)[: image.shape[0], : image.shape[1]]
         else:
             plane = image
     else:
@@ -187,7 +208,7 @@ def background_noise(data: np.ndarray, peak_col: np.ndarray, line_half_width: in
     sample = data[::step_r]
     left = np.arange(0, data.shape[1] - 1, step_c)
     away = np.abs(left[None, :] - peak_col[::step_r, None]) > line_half_width
-    if away.sum() < 10:     # a narrow image: the line's neighbourhood is all there is
+    if away.sum() < 10:  # a narrow image: the line's neighbourhood is all there is
         away[:] = True
     level = sample[:, left][away]
     diff = sample[:, left + 1][away].astype(np.float32) - level
@@ -213,8 +234,12 @@ def _vertex_variance(a, b, cov_bb, cov_ab, cov_aa):
 
 # A symmetric 3x3 matrix per row as its entries (00, 01, 02, 11, 12, 22): the cofactor of each is
 # m[A] m[B] - m[C] m[D], and FULL lays the six out as the 3x3 matrix.
-_COFACTOR = (np.array([3, 2, 1, 0, 1, 0]), np.array([5, 4, 4, 5, 2, 3]), np.array([4, 1, 2, 2, 0, 1]),
-             np.array([4, 5, 3, 2, 4, 1]))
+_COFACTOR = (
+    np.array([3, 2, 1, 0, 1, 0]),
+    np.array([5, 4, 4, 5, 2, 3]),
+    np.array([4, 1, 2, 2, 0, 1]),
+    np.array([4, 5, 3, 2, 4, 1]),
+)
 _FULL = np.array([[0, 1, 2], [1, 3, 4], [2, 4, 5]])
 _ROW, _COLUMN = np.array([0, 0, 0, 1, 1, 2]), np.array([0, 1, 2, 1, 2, 2])
 
@@ -225,7 +250,7 @@ def _solve_symmetric_3x3(m: np.ndarray, r: np.ndarray):
     on 3x3 systems."""
     a, b, c, d = _COFACTOR
     cofactor = m[a] * m[b] - m[c] * m[d]
-    inverse = cofactor / np.einsum("ij,ij->j", m[:3], cofactor[:3])      # singular rows: NaN, unfitted
+    inverse = cofactor / np.einsum("ij,ij->j", m[:3], cofactor[:3])  # singular rows: NaN, unfitted
     return np.einsum("ijn,jn->in", inverse[_FULL], r), inverse
 
 
@@ -234,7 +259,7 @@ def _offsets(half: int):
     """(the powers t^0 .. t^4 (K, 5), the basis 1, t, t^2 (3, K)) of the scaled offsets t = offset / half of a
     window of 2 half + 1 pixels."""
     t = (np.arange(-half, half + 1) / half).astype(np.float32)
-    powers = np.stack([t ** k for k in range(5)], axis=1)
+    powers = np.stack([t**k for k in range(5)], axis=1)
     return powers, np.ascontiguousarray(powers[:, :3].T)
 
 
@@ -244,14 +269,14 @@ class _Window:
     scaled offsets t = offset / half with their powers (scaled, the normal equations stay well conditioned
     in float32)."""
 
-    pixels: np.ndarray          # (rows, K) float32
-    mask: np.ndarray            # (rows, K) float32
-    centre: np.ndarray          # each row's window centre, px
+    pixels: np.ndarray  # (rows, K) float32
+    mask: np.ndarray  # (rows, K) float32
+    centre: np.ndarray  # each row's window centre, px
     free_background: np.ndarray  # 1: the background is fitted; 0: it stays at the window's lower end pixel
     half: int
     saturation: int
-    powers: np.ndarray          # (K, 5): t^0 .. t^4
-    basis: np.ndarray           # (3, K): 1, t, t^2
+    powers: np.ndarray  # (K, 5): t^0 .. t^4
+    basis: np.ndarray  # (3, K): 1, t, t^2
 
     @staticmethod
     def around(data: np.ndarray, wanted: np.ndarray, half: int, saturation: int) -> "_Window":
@@ -262,12 +287,25 @@ class _Window:
         index = (np.arange(data.shape[0]) * data.shape[1] + centre)[:, None] + np.arange(-half, half + 1)
         pixels = data.reshape(-1)[index].astype(np.float32)
         powers, basis = _offsets(half)
-        return _Window(pixels, (pixels < saturation).astype(np.float32), centre, (centre == wanted).astype(np.float64),
-                       half, saturation, powers, basis)
+        return _Window(
+            pixels,
+            (pixels < saturation).astype(np.float32),
+            centre,
+            (centre == wanted).astype(np.float64),
+            half,
+            saturation,
+            powers,
+            basis,
+        )
 
     def rows(self, index) -> "_Window":
-        return replace(self, pixels=self.pixels[index], mask=self.mask[index], centre=self.centre[index],
-                       free_background=self.free_background[index])
+        return replace(
+            self,
+            pixels=self.pixels[index],
+            mask=self.mask[index],
+            centre=self.centre[index],
+            free_background=self.free_background[index],
+        )
 
 
 @dataclass
@@ -275,8 +313,8 @@ class _Profiles:
     """Per row: the background and the log-parabola c + b t + a t^2 of the signal above it (scaled offsets),
     theta = (c, b, a), with the covariance of theta from the last step (entries 00, 01, 02, 11, 12, 22)."""
 
-    background: np.ndarray      # (rows,)
-    theta: np.ndarray           # (3, rows)
+    background: np.ndarray  # (rows,)
+    theta: np.ndarray  # (3, rows)
     cov: np.ndarray | None = None  # (6, rows)
 
     @property
@@ -294,7 +332,7 @@ class _WidthPrior:
     faintest rows from wandering off to a width the line does not have, and barely moves the others."""
 
     a: float
-    weight: np.ndarray | float      # 1 / variance of a, per row or for all
+    weight: np.ndarray | float  # 1 / variance of a, per row or for all
 
     @staticmethod
     def of(line_sigma: float, half: int, spread=None) -> "_WidthPrior":
@@ -312,10 +350,10 @@ def _prior_start(win: _Window, prior: _WidthPrior, plateau: np.ndarray, peak_pos
     logarithms can start the steps off towards a noise spike."""
     background = np.minimum(win.pixels[:, 0], win.pixels[:, -1]).astype(np.float64)
     h = win.half
-    a_px = prior.a / (h * h)                     # the curvature per px^2: -1 / (2 sigma^2)
-    peak = peak_position - win.centre            # px from the window's centre (off it where the window was clipped)
+    a_px = prior.a / (h * h)  # the curvature per px^2: -1 / (2 sigma^2)
+    peak = peak_position - win.centre  # px from the window's centre (off it where the window was clipped)
     k = np.clip(np.rint(peak).astype(np.int64), 1 - h, h - 1) + h
-    neighbours, usable = win.pixels[:, h - 1:h + 2], win.mask[:, h - 1:h + 2]
+    neighbours, usable = win.pixels[:, h - 1 : h + 2], win.mask[:, h - 1 : h + 2]
     moved = np.nonzero(k != h)[0]
     if moved.size:
         neighbours, usable = neighbours.copy(), usable.copy()
@@ -343,8 +381,9 @@ def _model(win: _Window, p: _Profiles):
     return model, win.pixels - p.background.astype(np.float32)[:, None] - model
 
 
-def _gauss_newton_step(win: _Window, p: _Profiles, model, residual, read_var: float, shot_noise: float,
-                       prior: _WidthPrior) -> _Profiles:
+def _gauss_newton_step(
+    win: _Window, p: _Profiles, model, residual, read_var: float, shot_noise: float, prior: _WidthPrior
+) -> _Profiles:
     """One Gauss-Newton step of the weighted least squares on the intensities, weights the inverse pixel
     variances 1 / (read_var + shot_noise m), saturated pixels 0. A pixel's Jacobian is (1, m, m t, m t^2) for
     (background, c, b, a); the background is eliminated (Schur complement), leaving a 3x3 system per row,
@@ -352,14 +391,14 @@ def _gauss_newton_step(win: _Window, p: _Profiles, model, residual, read_var: fl
     weight = win.mask * (1.0 / read_var) if shot_noise == 0 else win.mask / (read_var + shot_noise * model)
     wm = weight * model
     # Per-row sums, component first: (k, rows).
-    s = (win.powers.T @ (wm * model).T).astype(np.float64)               # sum w m^2 t^k, k = 0..4
-    u = (win.powers[:, :3].T @ wm.T).astype(np.float64)                   # sum w m t^k, k = 0..2
-    r = (win.powers[:, :3].T @ (wm * residual).T).astype(np.float64)      # sum w m r t^k
+    s = (win.powers.T @ (wm * model).T).astype(np.float64)  # sum w m^2 t^k, k = 0..4
+    u = (win.powers[:, :3].T @ wm.T).astype(np.float64)  # sum w m t^k, k = 0..2
+    r = (win.powers[:, :3].T @ (wm * residual).T).astype(np.float64)  # sum w m r t^k
     w_sum = (weight @ win.powers[:, 0]).astype(np.float64)
     wr_sum = ((weight * residual) @ win.powers[:, 0]).astype(np.float64)
     # A fixed background (free_background 0) leaves the plain 3x3 system and no background step.
     share = win.free_background / w_sum
-    mean = u * share                             # weighted means of m t^k
+    mean = u * share  # weighted means of m t^k
     wr_mean = wr_sum * share
     m = s[_ROW + _COLUMN] - u[_ROW] * mean[_COLUMN]
     m[5] += prior.weight
@@ -377,15 +416,15 @@ def _step_scale(p: _Profiles, step: np.ndarray, half: int):
     far from the optimum (a noisy row, a saturated top with few flank pixels) can throw the fit off the line
     for good. (Rows without a line give NaN here, under the caller's errstate, and take the full step.)"""
     a, b = p.a, p.b
-    ratio = step[2] / a                                          # a scales with 1 / sigma^2
-    move = np.abs((b + step[1]) / (a + step[2]) - b / a) * (half / 2.0)      # of x0 = -b / 2a, px
+    ratio = step[2] / a  # a scales with 1 / sigma^2
+    move = np.abs((b + step[1]) / (a + step[2]) - b / a) * (half / 2.0)  # of x0 = -b / 2a, px
     by_move = MAX_STEP_SIGMAS * half * np.sqrt(-0.5 / a) / move
-    by_width = np.where(ratio > 0, (MAX_WIDTH_STEP ** 2 - 1.0) / ratio, (1.0 - MAX_WIDTH_STEP ** -2) / -ratio)
+    by_width = np.where(ratio > 0, (MAX_WIDTH_STEP**2 - 1.0) / ratio, (1.0 - MAX_WIDTH_STEP**-2) / -ratio)
     scale = np.minimum(1.0, np.minimum(by_move, by_width))
-    return np.where(scale > 0, scale, 1.0)       # NaN compares False: the full step
+    return np.where(scale > 0, scale, 1.0)  # NaN compares False: the full step
 
 
-_HANKEL = np.add.outer(np.arange(3), np.arange(3))     # (i, j) -> i + j: moment matrices from moments t^0 .. t^4
+_HANKEL = np.add.outer(np.arange(3), np.arange(3))  # (i, j) -> i + j: moment matrices from moments t^0 .. t^4
 
 
 def _estimate_shot_noise(win: _Window, model: np.ndarray, residual: np.ndarray, read_var: float) -> float:
@@ -402,24 +441,31 @@ def _estimate_shot_noise(win: _Window, model: np.ndarray, residual: np.ndarray, 
     masked_model = mask * model
     with np.errstate(divide="ignore", invalid="ignore"):
         inv_n = 1.0 / (mask @ powers[:, 0])[:, None]
-        moments = [(masked_model * model ** k) @ powers for k in range(3)]     # sum m^(k+1) t^i, (rows, 5)
-        mean = moments[0][:, :3] * inv_n                                      # mean of m (1, t, t^2)
-        d = model[:, None, :] * powers.T[None, :3, :] - mean[:, :, None]       # (rows, 3, K)
+        moments = [(masked_model * model**k) @ powers for k in range(3)]  # sum m^(k+1) t^i, (rows, 5)
+        mean = moments[0][:, :3] * inv_n  # mean of m (1, t, t^2)
+        d = model[:, None, :] * powers.T[None, :3, :] - mean[:, :, None]  # (rows, 3, K)
         s = moments[1][:, _ROW + _COLUMN] - mean[:, _ROW] * mean[:, _COLUMN] / inv_n
         _, inverse = _solve_symmetric_3x3(s.T, np.zeros((3, len(s))))
         e = inverse.T[:, _FULL] @ d
         leverage = mask * (inv_n + np.einsum("nik,nik->nk", d, e))
         masked_residual = mask * residual
         residual_sum = masked_residual @ powers[:, 0]
-        dr = (masked_residual * model) @ powers[:, :3] - mean * residual_sum[:, None]          # sum d r
+        dr = (masked_residual * model) @ powers[:, :3] - mean * residual_sum[:, None]  # sum d r
         fitted = residual - residual_sum[:, None] * inv_n - np.einsum("nik,ni->nk", e, dr)
         # sum_j m_j H_kj^2 = sum m / n^2 + 2 / n e_k . sum m d + e_k^T (sum m d d^T) e_k
         m0 = moments[0][:, :1]
         m1 = moments[1][:, :3]
-        gamma = (moments[2][:, _HANKEL] - mean[:, :, None] * m1[:, None, :] - m1[:, :, None] * mean[:, None, :]
-                 + m0[:, :, None] * mean[:, :, None] * mean[:, None, :])
-        spread = (m0 * inv_n * inv_n + 2.0 * inv_n * np.einsum("nik,ni->nk", e, m1 - mean * m0)
-                  + np.einsum("nik,nik->nk", e, gamma @ e))
+        gamma = (
+            moments[2][:, _HANKEL]
+            - mean[:, :, None] * m1[:, None, :]
+            - m1[:, :, None] * mean[:, None, :]
+            + m0[:, :, None] * mean[:, :, None] * mean[:, None, :]
+        )
+        spread = (
+            m0 * inv_n * inv_n
+            + 2.0 * inv_n * np.einsum("nik,ni->nk", e, m1 - mean * m0)
+            + np.einsum("nik,nik->nk", e, gamma @ e)
+        )
         from_read = 1.0 - leverage
         from_shot = model * (1.0 - 2.0 * leverage) + spread
     use = (mask > 0) & np.isfinite(from_shot) & np.isfinite(fitted) & (from_read > 0)
@@ -430,11 +476,11 @@ def _estimate_shot_noise(win: _Window, model: np.ndarray, residual: np.ndarray, 
     from_shot_squared = from_shot * from_shot
     excess = squared - read_var * from_read
     gain = 0.0
-    for _ in range(2):      # the regression's weights depend on its estimate: the second pass uses the first's
+    for _ in range(2):  # the regression's weights depend on its estimate: the second pass uses the first's
         expected = np.maximum(read_var * from_read + gain * from_shot, 1e-12)
         weight = (squared < 25.0 * expected) / (expected * expected)
         information = np.dot(weight, from_shot_squared)
-        if not information > 0:     # no pixel's variance depends on the signal: nothing to see it in
+        if not information > 0:  # no pixel's variance depends on the signal: nothing to see it in
             return 0.0
         gain = max(float(np.dot(weight * from_shot, excess) / information), 0.0)
     return gain
@@ -443,13 +489,20 @@ def _estimate_shot_noise(win: _Window, model: np.ndarray, residual: np.ndarray, 
 @dataclass(frozen=True)
 class _Fit:
     profiles: _Profiles
-    line_sigma: float       # median fitted sigma of the rows with a line after the first step, px
-    shot_noise: float       # the shot noise of the second step
+    line_sigma: float  # median fitted sigma of the rows with a line after the first step, px
+    shot_noise: float  # the shot noise of the second step
     shot_noise_rows: int = 0  # rows it was estimated on
 
 
-def _fit(win: _Window, read_var: float, shot_noise: float | None, rough_sigma: float, line_rows: np.ndarray,
-         plateau: np.ndarray, plateau_centre: np.ndarray) -> _Fit:
+def _fit(
+    win: _Window,
+    read_var: float,
+    shot_noise: float | None,
+    rough_sigma: float,
+    line_rows: np.ndarray,
+    plateau: np.ndarray,
+    plateau_centre: np.ndarray,
+) -> _Fit:
     """The profiles of every row in `win`: a start of width `rough_sigma`, then two Gauss-Newton steps.
     After the first, the rows with a line (`line_rows`; the unsaturated ones, where there are enough) give
     the line's width for the second step's prior and, where `shot_noise` is None, the shot noise (the first
@@ -464,16 +517,20 @@ def _fit(win: _Window, read_var: float, shot_noise: float | None, rough_sigma: f
     saturated = plateau > 0
     whole = converged & ~saturated
     measured = _spread(np.nonzero(whole if whole.sum() >= MIN_WIDTH_ROWS else converged)[0], 4 * SAMPLE_ROWS)
-    line_sigma = win.half * np.sqrt(-0.5 / _median(p.a[measured]))      # sigma is monotonic in a: the same median
+    line_sigma = win.half * np.sqrt(-0.5 / _median(p.a[measured]))  # sigma is monotonic in a: the same median
     shot_noise_rows = 0
-    if shot_noise is None:     # on rows whose background is fitted, as _estimate_shot_noise assumes
+    if shot_noise is None:  # on rows whose background is fitted, as _estimate_shot_noise assumes
         rows = _spread(np.nonzero(converged & (win.free_background > 0))[0], SAMPLE_ROWS)
         shot_noise = _estimate_shot_noise(win.rows(rows), model[rows], residual[rows], read_var)
         shot_noise_rows = rows.size
     # A saturated row's flanks say little about its width: the line's width, measured over all rows, holds it.
     prior = _WidthPrior.of(line_sigma, win.half, np.where(saturated, WIDTH_PRIOR_SATURATED, WIDTH_PRIOR))
-    return _Fit(_gauss_newton_step(win, p, model, residual, read_var, shot_noise, prior), line_sigma, shot_noise,
-                shot_noise_rows)
+    return _Fit(
+        _gauss_newton_step(win, p, model, residual, read_var, shot_noise, prior),
+        line_sigma,
+        shot_noise,
+        shot_noise_rows,
+    )
 
 
 def _profile_position(win: _Window, p: _Profiles, peak_position: np.ndarray, line_sigma: float):
@@ -487,8 +544,14 @@ def _profile_position(win: _Window, p: _Profiles, peak_position: np.ndarray, lin
     with np.errstate(invalid="ignore", divide="ignore"):
         width = half * np.sqrt(-0.5 / p.a)
         var = _vertex_variance(p.a, p.b, p.cov[3], p.cov[4], p.cov[5])
-        fitted = ((p.a < 0) & (np.abs(x0) <= 1.0) & (np.abs(position - peak_position) <= off_peak) & (var > 0)
-                  & (width < 2 * half) & (win.mask @ win.powers[:, 0] >= MIN_FIT_PIXELS))
+        fitted = (
+            (p.a < 0)
+            & (np.abs(x0) <= 1.0)
+            & (np.abs(position - peak_position) <= off_peak)
+            & (var > 0)
+            & (width < 2 * half)
+            & (win.mask @ win.powers[:, 0] >= MIN_FIT_PIXELS)
+        )
     return position, width, half * np.sqrt(np.where(fitted, var, np.inf)), fitted
 
 
@@ -519,7 +582,7 @@ def _peaks(data: np.ndarray, saturation: int):
     length = np.zeros(n_rows, np.int64)
     open_rows = np.nonzero(value >= saturation)[0]
     start = open_rows * n_cols + first[open_rows]
-    row_end = open_rows * n_cols + n_cols - 1       # a run that reaches the image's edge ends there
+    row_end = open_rows * n_cols + n_cols - 1  # a run that reaches the image's edge ends there
     for offset in range(0, MAX_PLATEAU, PLATEAU_CHUNK):
         if open_rows.size == 0:
             break
@@ -569,10 +632,10 @@ def _rough_line_sigma(data, window_col, line_rows, saturation) -> float:
     signal, height = pixels - background, top - background
     at_half = (signal >= 0.5 * height).sum(1)
     at_eighth = (signal >= 0.125 * height).sum(1)
-    from_two_levels = np.sqrt(np.maximum(at_eighth ** 2 - at_half ** 2, 1) / (8.0 * np.log(4.0)))
+    from_two_levels = np.sqrt(np.maximum(at_eighth**2 - at_half**2, 1) / (8.0 * np.log(4.0)))
     sigma = np.where(top[:, 0] >= saturation, from_two_levels, at_half / (2.0 * np.sqrt(2.0 * np.log(2.0))))
     sigma = np.sort(sigma)
-    return float(np.mean(sigma[len(sigma) // 4: max(3 * len(sigma) // 4, 1)]))
+    return float(np.mean(sigma[len(sigma) // 4 : max(3 * len(sigma) // 4, 1)]))
 
 
 def detect(image: np.ndarray, config: TrackerConfig | None = None, laser_off: np.ndarray | None = None) -> LinePoints:
@@ -583,10 +646,11 @@ def detect(image: np.ndarray, config: TrackerConfig | None = None, laser_off: np
     if config.scan == "columns":
         plane = plane.T
     n_rows, n_cols = plane.shape
-    first, last = (0, n_rows - 1) if not config.roi else (max(0, int(config.roi[0])),
-                                                          min(n_rows - 1, int(config.roi[1])))
+    first, last = (
+        (0, n_rows - 1) if not config.roi else (max(0, int(config.roi[0])), min(n_rows - 1, int(config.roi[1])))
+    )
     rows = np.arange(first, last + 1)
-    data = np.ascontiguousarray(plane[first:last + 1])
+    data = np.ascontiguousarray(plane[first : last + 1])
     peak_col, peak_val, plateau, plateau_centre = _peaks(data, config.saturation)
 
     noise, level = background_noise(data, peak_col, AUTO_WINDOW_RANGE[1] // 2)
@@ -611,8 +675,15 @@ def detect(image: np.ndarray, config: TrackerConfig | None = None, laser_off: np
     # Without a line to measure, the window says what width to start from.
     start_sigma = rough_sigma if np.isfinite(rough_sigma) else window / WINDOW_SIGMAS
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # rows without usable pixels: NaN, unfitted
-        fit = _fit(win, read_var, None if estimate else float(config.shot_noise), start_sigma, line_rows, plateau,
-                   plateau_centre)
+        fit = _fit(
+            win,
+            read_var,
+            None if estimate else float(config.shot_noise),
+            start_sigma,
+            line_rows,
+            plateau,
+            plateau_centre,
+        )
     profiles, shot_noise = fit.profiles, fit.shot_noise
     if not estimate:
         shot_noise_from = "configured"
@@ -634,8 +705,18 @@ def detect(image: np.ndarray, config: TrackerConfig | None = None, laser_off: np
     u, v = position.astype(np.float64), rows.astype(np.float64)
     if config.scan == "columns":
         u, v = v, u
-    return LinePoints(u, v, height, np.where(fitted, width, 0.0), quality.astype(np.float32), valid,
-                      position_std, config.scan, image.shape[:2], tuning)
+    return LinePoints(
+        u,
+        v,
+        height,
+        np.where(fitted, width, 0.0),
+        quality.astype(np.float32),
+        valid,
+        position_std,
+        config.scan,
+        image.shape[:2],
+        tuning,
+    )
 
 
 def _choose_window(config: TrackerConfig, rough_sigma: float, plateau: np.ndarray, across: int) -> tuple[int, str]:
@@ -660,7 +741,7 @@ def running_median_of_rows(values: np.ndarray, valid: np.ndarray, size: int, row
     padded = np.pad(np.where(valid, values, np.nan).astype(np.float64), half, constant_values=np.nan)
     windows = np.lib.stride_tricks.sliding_window_view(padded, size)
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)    # "All-NaN slice": a stretch without a line
+        warnings.simplefilter("ignore", RuntimeWarning)  # "All-NaN slice": a stretch without a line
         return np.nanmedian(windows if rows is None else windows[rows], axis=1)
 
 

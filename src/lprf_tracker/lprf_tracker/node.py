@@ -2,6 +2,7 @@
 /lprf/tracker/debug_image only while someone subscribes. Parameters are live-reconfigurable and checked.
 What the tracker chose for the last frame (window, line width, read and shot noise, and where each came
 from) is on /diagnostics every second, and logged when the window changes."""
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -23,49 +24,90 @@ from lprf.ros_convert import image_array, image_msg, seconds_from_stamp
 
 from .core import AUTO_READ_NOISE, AUTO_SHOT_NOISE, AUTO_WINDOW, TrackerConfig, TrackerError, detect, roi_from_region
 
-PARAMETERS = ("scan", "window", "min_peak", "min_snr", "saturation", "reflections", "read_noise", "shot_noise",
-              "channel")
+PARAMETERS = (
+    "scan",
+    "window",
+    "min_peak",
+    "min_snr",
+    "saturation",
+    "reflections",
+    "read_noise",
+    "shot_noise",
+    "channel",
+)
 
 
 class TrackerNode(Node):
     def __init__(self, subscribe_images: bool = True):
         super().__init__("lprf_tracker", namespace=names.DEFAULT_NAMESPACE)
         d = TrackerConfig()
-        self.declare_parameter("scan", d.scan, ParameterDescriptor(description="rows (line runs vertically) or columns"))
-        self.declare_parameter("window", d.window, ParameterDescriptor(
-            description=f"fit window, px: odd, >= 5; {AUTO_WINDOW}: about 6 line sigmas, measured on each frame",
-            integer_range=[IntegerRange(from_value=AUTO_WINDOW, to_value=101, step=1)]))
-        self.declare_parameter("min_peak", d.min_peak, ParameterDescriptor(description="minimum peak above background, DN"))
+        self.declare_parameter(
+            "scan", d.scan, ParameterDescriptor(description="rows (line runs vertically) or columns")
+        )
+        self.declare_parameter(
+            "window",
+            d.window,
+            ParameterDescriptor(
+                description=f"fit window, px: odd, >= 5; {AUTO_WINDOW}: about 6 line sigmas, measured on each frame",
+                integer_range=[IntegerRange(from_value=AUTO_WINDOW, to_value=101, step=1)],
+            ),
+        )
+        self.declare_parameter(
+            "min_peak", d.min_peak, ParameterDescriptor(description="minimum peak above background, DN")
+        )
         self.declare_parameter("min_snr", d.min_snr, ParameterDescriptor(description="minimum peak in noise sigmas"))
         self.declare_parameter("saturation", d.saturation, ParameterDescriptor(description="saturated from this DN"))
         self.declare_parameter("reflections", d.reflections, ParameterDescriptor(description="strongest or consistent"))
-        self.declare_parameter("read_noise", d.read_noise, ParameterDescriptor(
-            description=f"noise at the background, DN; {AUTO_READ_NOISE:g}: measured on each frame",
-            floating_point_range=[FloatingPointRange(from_value=AUTO_READ_NOISE, to_value=64.0)]))
-        self.declare_parameter("shot_noise", d.shot_noise, ParameterDescriptor(
-            description=f"shot-noise variance per DN of signal (1 / electrons per DN), 0: read noise only; "
-                        f"{AUTO_SHOT_NOISE:g}: estimated from each frame",
-            floating_point_range=[FloatingPointRange(from_value=AUTO_SHOT_NOISE, to_value=16.0)]))
+        self.declare_parameter(
+            "read_noise",
+            d.read_noise,
+            ParameterDescriptor(
+                description=f"noise at the background, DN; {AUTO_READ_NOISE:g}: measured on each frame",
+                floating_point_range=[FloatingPointRange(from_value=AUTO_READ_NOISE, to_value=64.0)],
+            ),
+        )
+        self.declare_parameter(
+            "shot_noise",
+            d.shot_noise,
+            ParameterDescriptor(
+                description=f"shot-noise variance per DN of signal (1 / electrons per DN), 0: read noise only; "
+                f"{AUTO_SHOT_NOISE:g}: estimated from each frame",
+                floating_point_range=[FloatingPointRange(from_value=AUTO_SHOT_NOISE, to_value=16.0)],
+            ),
+        )
         self.declare_parameter("channel", d.channel, ParameterDescriptor(description="auto, gray, red or bayer_rggb"))
-        self.declare_parameter("undistort", True, ParameterDescriptor(
-            description="undistort the points with the camera's model when it is calibrated (from "
-                        "/lprf/camera_info; composed with the camera, from the camera itself)"))
-        self.declare_parameter("calibration_file", "", ParameterDescriptor(
-            description="lprf calibration YAML: its calibrated region (for cropping) and camera model (for "
-                        "undistortion until the camera's calibrated model arrives); empty: none"))
-        self.declare_parameter("crop_to_calibrated_region", False, ParameterDescriptor(
-            description="search only the rows (or columns) covered by the calibration corners"))
+        self.declare_parameter(
+            "undistort",
+            True,
+            ParameterDescriptor(
+                description="undistort the points with the camera's model when it is calibrated (from "
+                "/lprf/camera_info; composed with the camera, from the camera itself)"
+            ),
+        )
+        self.declare_parameter(
+            "calibration_file",
+            "",
+            ParameterDescriptor(
+                description="lprf calibration YAML: its calibrated region (for cropping) and camera model (for "
+                "undistortion until the camera's calibrated model arrives); empty: none"
+            ),
+        )
+        self.declare_parameter(
+            "crop_to_calibrated_region",
+            False,
+            ParameterDescriptor(description="search only the rows (or columns) covered by the calibration corners"),
+        )
         self.config = self._config_from({n: self.get_parameter(n).value for n in PARAMETERS})
         self.calibration = load_calibration(self.get_parameter("calibration_file").value)
         self.add_on_set_parameters_callback(self._on_parameters)
         self.camera = None
         self.table_angle = None
-        self.still_since = None    # stamp (s) of the first table state of the current standstill
-        self.background = None     # (laser-off image, table angle): subtracted while the table stays there
+        self.still_since = None  # stamp (s) of the first table state of the current standstill
+        self.background = None  # (laser-off image, table angle): subtracted while the table stays there
         self.sequence = 0
         self.dropped = 0
-        self.tuning = None         # what the last frame's fit used (lprf_tracker.core.Tuning)
-        self.points = 0            # in the last line
+        self.tuning = None  # what the last frame's fit used (lprf_tracker.core.Tuning)
+        self.points = 0  # in the last line
         # Lines are small and every one is a cut of the scan: reliable (best-effort subscribers match too).
         self.line_pub = self.create_publisher(LaserLine, names.LASER_LINE, 50)
         self.debug_pub = self.create_publisher(Image, names.TRACKER_DEBUG_IMAGE, qos_profile_sensor_data)
@@ -102,8 +144,11 @@ class TrackerNode(Node):
         if not self.get_parameter("crop_to_calibrated_region").value:
             return config
         if self.calibration is None or not self.calibration.region:
-            self.get_logger().warn("crop_to_calibrated_region is set but calibration_file gives no calibrated region; "
-                                   "searching the whole image", throttle_duration_sec=10.0)
+            self.get_logger().warn(
+                "crop_to_calibrated_region is set but calibration_file gives no calibrated region; "
+                "searching the whole image",
+                throttle_duration_sec=10.0,
+            )
             return config
         return TrackerConfig(**{**vars(config), "roi": roi_from_region(self.calibration.region, config.scan)})
 
@@ -119,7 +164,7 @@ class TrackerNode(Node):
         moved = msg.velocity != 0.0 or msg.angle != self.table_angle
         self.table_angle = msg.angle
         if moved:
-            self.still_since, self.background = None, None     # the scene behind the line moves
+            self.still_since, self.background = None, None  # the scene behind the line moves
         elif self.still_since is None:
             self.still_since = seconds_from_stamp(msg.header.stamp)
 
@@ -162,8 +207,11 @@ class TrackerNode(Node):
             config = self._search_config(config)
             image = self._oriented(image, encoding)
             background = self.background
-            if background is not None and (background[0].shape != image.shape or not self._exposed_still(header)
-                                           or self.table_angle != background[1]):
+            if background is not None and (
+                background[0].shape != image.shape
+                or not self._exposed_still(header)
+                or self.table_angle != background[1]
+            ):
                 background = None
             points = detect(image, config, laser_off=None if background is None else background[0]).found()
         except (ValueError, TrackerError) as exc:
@@ -174,9 +222,16 @@ class TrackerNode(Node):
         self._note_tuning(points.tuning)
         self.points = len(points.u)
         camera = self.camera or (self.calibration.camera if self.calibration else None)
-        out = line_msg(points, header, (image.shape[1], image.shape[0]), config.scan, self.sequence,
-                       camera if self.get_parameter("undistort").value else None,
-                       self.table_angle, background is not None)
+        out = line_msg(
+            points,
+            header,
+            (image.shape[1], image.shape[0]),
+            config.scan,
+            self.sequence,
+            camera if self.get_parameter("undistort").value else None,
+            self.table_angle,
+            background is not None,
+        )
         self.line_pub.publish(out)
         if self.debug_pub.get_subscription_count() > 0:
             self.debug_pub.publish(self._overlay(image, points, header))
@@ -184,17 +239,26 @@ class TrackerNode(Node):
     def _note_tuning(self, tuning):
         # Throttled: a line whose width lies between two windows' may switch between them frame by frame.
         if self.tuning is None or tuning.window != self.tuning.window:
-            self.get_logger().info(f"fit window {tuning.window} px ({tuning.window_from}); read noise "
-                                   f"{tuning.read_noise_dn:.2f} DN ({tuning.read_noise_from}); shot noise "
-                                   f"{tuning.shot_noise:.4f} DN^2/DN ({tuning.shot_noise_from})",
-                                   throttle_duration_sec=10.0)
+            self.get_logger().info(
+                f"fit window {tuning.window} px ({tuning.window_from}); read noise "
+                f"{tuning.read_noise_dn:.2f} DN ({tuning.read_noise_from}); shot noise "
+                f"{tuning.shot_noise:.4f} DN^2/DN ({tuning.shot_noise_from})",
+                throttle_duration_sec=10.0,
+            )
         self.tuning = tuning
 
     def _publish_diagnostics(self):
-        status = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: tracker", hardware_id="lprf_tracker", level=DiagnosticStatus.OK,
-                                  message="tracking" if self.tuning else "no frame yet")
-        values = {"frames": str(self.sequence), "dropped": str(self.dropped),
-                  "points in the last line": str(self.points)}
+        status = DiagnosticStatus(
+            name=f"{self.get_fully_qualified_name()}: tracker",
+            hardware_id="lprf_tracker",
+            level=DiagnosticStatus.OK,
+            message="tracking" if self.tuning else "no frame yet",
+        )
+        values = {
+            "frames": str(self.sequence),
+            "dropped": str(self.dropped),
+            "points in the last line": str(self.points),
+        }
         if self.tuning is not None:
             values.update(self.tuning.summary())
         status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
@@ -212,9 +276,14 @@ class TrackerNode(Node):
 
 def line_msg(points, header, size, scan, sequence, camera=None, table_angle=None, laser_off_subtracted=False):
     """The LaserLine of a tracked image: `camera` (K, distortion) undistorts the points; `size` (w, h)."""
-    out = LaserLine(image_width=size[0], image_height=size[1], frame_sequence=sequence, header=header,
-                    laser_off_subtracted=laser_off_subtracted,
-                    scan_direction=LaserLine.SCAN_ROWS if scan == "rows" else LaserLine.SCAN_COLUMNS)
+    out = LaserLine(
+        image_width=size[0],
+        image_height=size[1],
+        frame_sequence=sequence,
+        header=header,
+        laser_off_subtracted=laser_off_subtracted,
+        scan_direction=LaserLine.SCAN_ROWS if scan == "rows" else LaserLine.SCAN_COLUMNS,
+    )
     u, v = points.u, points.v
     if camera is not None and len(u):
         k, dist = camera
@@ -232,8 +301,9 @@ def line_msg(points, header, size, scan, sequence, camera=None, table_angle=None
 
 class TrackerCalibration(NamedTuple):
     """What the tracker takes from an lprf calibration file."""
-    camera: tuple              # (camera matrix, distortion), to undistort the line
-    region: dict | None        # the calibrated region, to crop the search to
+
+    camera: tuple  # (camera matrix, distortion), to undistort the line
+    region: dict | None  # the calibrated region, to crop the search to
 
 
 def load_calibration(path: str) -> TrackerCalibration | None:
@@ -241,8 +311,10 @@ def load_calibration(path: str) -> TrackerCalibration | None:
     if not path:
         return None
     data = read_camera_yaml(path)
-    return TrackerCalibration((np.array(data["camera_matrix"], float), np.array(data["distortion_coefficients"], float)),
-                              (data["extra"].get("lprf") or {}).get("calibrated_region"))
+    return TrackerCalibration(
+        (np.array(data["camera_matrix"], float), np.array(data["distortion_coefficients"], float)),
+        (data["extra"].get("lprf") or {}).get("calibrated_region"),
+    )
 
 
 def main(args=None):

@@ -2,6 +2,7 @@
 Gaussian cross-section of width sigma and peak amplitude A, integrated over each pixel (erf), on a
 background, with optional Gaussian read noise and saturation at 255. And the Cramer-Rao lower bound for
 locating such a profile."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -14,8 +15,17 @@ def gaussian_profile(x: np.ndarray, centre, sigma: float, amplitude: float) -> n
     return amplitude * np.sqrt(np.pi / 2.0) * sigma * (erf((x + 0.5 - centre) / s) - erf((x - 0.5 - centre) / s))
 
 
-def line_frame(height: int, width: int, centres: np.ndarray, sigma: float, amplitude: float, background: float = 5.0,
-               noise: float = 0.0, seed: int = 0, electrons_per_dn: float = np.inf) -> np.ndarray:
+def line_frame(
+    height: int,
+    width: int,
+    centres: np.ndarray,
+    sigma: float,
+    amplitude: float,
+    background: float = 5.0,
+    noise: float = 0.0,
+    seed: int = 0,
+    electrons_per_dn: float = np.inf,
+) -> np.ndarray:
     """One line profile per row, centred at `centres` (px); `noise` is the read noise (DN, Gaussian) and a
     finite `electrons_per_dn` adds Poisson shot noise on background and line (variance (background + f) /
     electrons_per_dn, DN^2), as `crlb_position` assumes. Rounded to whole DN and clipped to 0..255."""
@@ -29,15 +39,22 @@ def line_frame(height: int, width: int, centres: np.ndarray, sigma: float, ampli
     return np.clip(np.rint(img), 0, 255).astype(np.uint8)
 
 
-def crlb_position(sigma: float, amplitude: float, noise: float, phase: float = 0.0, half_width: int = 20,
-                  electrons_per_dn: float = np.inf, background: float = 0.0) -> float:
+def crlb_position(
+    sigma: float,
+    amplitude: float,
+    noise: float,
+    phase: float = 0.0,
+    half_width: int = 20,
+    electrons_per_dn: float = np.inf,
+    background: float = 0.0,
+) -> float:
     """Cramer-Rao lower bound (standard deviation, px) of the centre of a pixel-integrated Gaussian profile,
     1 / sqrt(sum_k (d f_k / d mu)^2 / var_k), with per-pixel variance var_k = noise^2 + (background + f_k) /
     electrons_per_dn (read noise plus shot noise; infinite electrons per DN: read noise alone)."""
     x = np.arange(-half_width, half_width + 1, dtype=np.float64)
     s = np.sqrt(2.0) * sigma
     # d/dmu of the pixel mean: amplitude * (g(x - 0.5 - mu) - g(x + 0.5 - mu)), g the unit-peak Gaussian.
-    g = lambda t: np.exp(-(t / s) ** 2)  # noqa: E731
+    g = lambda t: np.exp(-((t / s) ** 2))  # noqa: E731
     derivative = amplitude * (g(x - 0.5 - phase) - g(x + 0.5 - phase))
-    variance = noise ** 2 + (background + gaussian_profile(x, phase, sigma, amplitude)) / electrons_per_dn
-    return float(1.0 / np.sqrt(np.sum(derivative ** 2 / variance)))
+    variance = noise**2 + (background + gaussian_profile(x, phase, sigma, amplitude)) / electrons_per_dn
+    return float(1.0 / np.sqrt(np.sum(derivative**2 / variance)))

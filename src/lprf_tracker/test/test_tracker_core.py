@@ -1,5 +1,6 @@
 """lprf_tracker.detect on frames with known lines built independently of the simulator: positions against the
 frames' true centres and the Cramer-Rao bound, the tuning against the frames' true width, noise and gain."""
+
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
@@ -8,7 +9,7 @@ from lprf_tracker import TrackerConfig, TrackerError, detect
 from lprf_tracker.core import AUTO_WINDOW_RANGE, running_median_of_rows
 from lprf_tracker.synthetic import crlb_position, line_frame
 
-BACKGROUND = 12.0   # DN: read noise up to 4 DN stays clear of the clip at 0
+BACKGROUND = 12.0  # DN: read noise up to 4 DN stays clear of the clip at 0
 PHASES = np.linspace(0.0, 1.0, 21)
 
 
@@ -20,16 +21,35 @@ def noisy_line(sigma, amplitude, read_noise, electrons_per_dn, seed, rows=1000, 
     """A tilted line (every sub-pixel phase) with read and Poisson shot noise, and its true centres."""
     rng = np.random.default_rng(seed)
     centres = width / 2 + rng.uniform(-0.5, 0.5, rows) + np.linspace(-10.0, 10.0, rows)
-    image = line_frame(rows, width, centres, sigma, amplitude, background=BACKGROUND, noise=read_noise, seed=seed,
-                       electrons_per_dn=electrons_per_dn)
+    image = line_frame(
+        rows,
+        width,
+        centres,
+        sigma,
+        amplitude,
+        background=BACKGROUND,
+        noise=read_noise,
+        seed=seed,
+        electrons_per_dn=electrons_per_dn,
+    )
     return image, centres
 
 
 def bound_per_row(sigma, amplitude, read_noise, electrons_per_dn, centres):
     """The Cramer-Rao bound of each row at its own sub-pixel phase (read noise with quantisation, shot noise on
     line and background)."""
-    bounds = [crlb_position(sigma, amplitude, np.hypot(read_noise, 1 / np.sqrt(12)), p, half_width=40,
-                            electrons_per_dn=electrons_per_dn, background=BACKGROUND) for p in PHASES]
+    bounds = [
+        crlb_position(
+            sigma,
+            amplitude,
+            np.hypot(read_noise, 1 / np.sqrt(12)),
+            p,
+            half_width=40,
+            electrons_per_dn=electrons_per_dn,
+            background=BACKGROUND,
+        )
+        for p in PHASES
+    ]
     return np.interp(centres % 1.0, PHASES, bounds)
 
 
@@ -49,12 +69,19 @@ def test_noise_free_bias_within_0_02_px_at_every_phase(sigma):
         assert np.max(np.abs(r.u - centres)) <= 0.02
 
 
-@pytest.mark.parametrize("sigma, amplitude, read_noise, electrons_per_dn", [
-    (0.8, 40.0, 4.0, 4.0), (0.8, 250.0, 1.0, 40.0),          # narrow: a few pixels; 250 DN clips now and then
-    (1.5, 100.0, 2.0, 10.0), (2.5, 40.0, 1.0, 4.0),
-    (3.5, 100.0, 4.0, 40.0), (3.5, 250.0, 1.0, 4.0),         # wide: beyond the old fixed 9 px window
-    (5.0, 40.0, 4.0, 4.0), (5.0, 250.0, 2.0, 40.0),
-])
+@pytest.mark.parametrize(
+    "sigma, amplitude, read_noise, electrons_per_dn",
+    [
+        (0.8, 40.0, 4.0, 4.0),
+        (0.8, 250.0, 1.0, 40.0),  # narrow: a few pixels; 250 DN clips now and then
+        (1.5, 100.0, 2.0, 10.0),
+        (2.5, 40.0, 1.0, 4.0),
+        (3.5, 100.0, 4.0, 40.0),
+        (3.5, 250.0, 1.0, 4.0),  # wide: beyond the old fixed 9 px window
+        (5.0, 40.0, 4.0, 4.0),
+        (5.0, 250.0, 2.0, 40.0),
+    ],
+)
 def test_auto_tuned_accuracy_within_1_25_crlb(sigma, amplitude, read_noise, electrons_per_dn):
     img, centres = noisy_line(sigma, amplitude, read_noise, electrons_per_dn, seed=1)
     r = detect(img)
@@ -73,11 +100,14 @@ def test_the_fixed_window_of_before_falls_short_on_a_wide_line():
     assert rms_over_bound(detect(img, TrackerConfig(window=9, shot_noise=0.0)), centres, bound) > 1.5
 
 
-@pytest.mark.parametrize("sigma, amplitude, read_noise, electrons_per_dn, gain_tolerance", [
-    (0.8, 200.0, 1.0, 10.0, 0.4),     # 7 px windows: few pixels per row to see the noise in
-    (2.5, 150.0, 1.5, 4.0, 0.2),
-    (5.0, 200.0, 2.0, 10.0, 0.2),
-])
+@pytest.mark.parametrize(
+    "sigma, amplitude, read_noise, electrons_per_dn, gain_tolerance",
+    [
+        (0.8, 200.0, 1.0, 10.0, 0.4),  # 7 px windows: few pixels per row to see the noise in
+        (2.5, 150.0, 1.5, 4.0, 0.2),
+        (5.0, 200.0, 2.0, 10.0, 0.2),
+    ],
+)
 def test_estimated_width_noise_and_gain_near_the_truth(sigma, amplitude, read_noise, electrons_per_dn, gain_tolerance):
     """Where shot noise is most of the peak's variance, so that the gain shows in the residuals."""
     for seed in range(3):
@@ -86,7 +116,7 @@ def test_estimated_width_noise_and_gain_near_the_truth(sigma, amplitude, read_no
         # The imaged profile: the line's Gaussian integrated over a pixel adds 1/12 px^2.
         assert tuning.line_sigma_px == pytest.approx(np.hypot(sigma, np.sqrt(1 / 12)), rel=0.03)
         # Noise at the background: read noise, quantisation and the background's own shot noise.
-        background_noise = np.sqrt(read_noise ** 2 + 1 / 12 + BACKGROUND / electrons_per_dn)
+        background_noise = np.sqrt(read_noise**2 + 1 / 12 + BACKGROUND / electrons_per_dn)
         assert tuning.read_noise_dn == pytest.approx(background_noise, rel=0.1)
         assert tuning.shot_noise == pytest.approx(1 / electrons_per_dn, rel=gain_tolerance)
         assert tuning.window % 2 == 1
@@ -98,7 +128,7 @@ def test_position_std_is_the_spread_of_the_errors():
     img, centres = noisy_line(2.0, 120.0, 2.0, 10.0, seed=4, rows=2000)
     r = detect(img)
     normalised = ((r.u - centres) / r.position_std)[r.valid]
-    assert np.sqrt(np.mean(normalised ** 2)) == pytest.approx(1.0, abs=0.1)
+    assert np.sqrt(np.mean(normalised**2)) == pytest.approx(1.0, abs=0.1)
     assert np.all(np.isinf(r.position_std[~r.valid]))
     found = r.found()
     assert len(found.position_std) == len(found.u) == r.valid.sum() and np.all(np.isfinite(found.position_std))
@@ -173,8 +203,8 @@ def test_running_median_takes_only_the_rows_with_a_line(rows, size):
     median = running_median_of_rows(values, valid, size)
     for i in range(len(rows)):
         near = [values[j] for j in range(max(0, i - size // 2), min(len(rows), i + size // 2 + 1)) if valid[j]]
-        assert (np.isnan(median[i]) if not near else median[i] == pytest.approx(np.median(near)))
-    some = valid.copy()    # asked at some rows only: the same medians there
+        assert np.isnan(median[i]) if not near else median[i] == pytest.approx(np.median(near))
+    some = valid.copy()  # asked at some rows only: the same medians there
     assert np.array_equal(running_median_of_rows(values, valid, size, some), median[some], equal_nan=True)
     with pytest.raises(ValueError, match="odd"):
         running_median_of_rows(values, valid, size + 1)
@@ -195,24 +225,27 @@ def test_colour_bayer_and_laser_off():
     assert np.median(np.abs(r.u[r.valid] - centres[r.valid])) < 0.6
 
 
-@pytest.mark.parametrize("image, config, message", [
-    (np.zeros((0, 10), np.uint8), TrackerConfig(), "empty"),
-    (np.zeros((10, 10), np.float32), TrackerConfig(), "8-bit"),
-    (np.zeros((10, 10, 4), np.uint8), TrackerConfig(), "3 channels"),
-    (np.zeros((10, 8), np.uint8), TrackerConfig(window=9), "wider than the image"),
-    (np.zeros((10, 4), np.uint8), TrackerConfig(), "4 px across the line; the fit needs 5"),
-    (np.zeros((10, 10), np.uint8), TrackerConfig(window=4), r"window 4: use an odd number of pixels >= 5, or 0"),
-    (np.zeros((10, 10), np.uint8), TrackerConfig(window=3), "odd number of pixels >= 5"),
-    (np.zeros((10, 10), np.uint8), TrackerConfig(window=-1), "window -1"),
-    (np.zeros((10, 10), np.uint8), TrackerConfig(window=9.0), "window 9.0"),
-    (np.zeros((10, 10), np.uint8), TrackerConfig(window=None), "window None"),
-    (np.zeros((10, 10), np.uint8), TrackerConfig(read_noise=-2.0), r"read_noise -2.0: use a noise > 0 DN, or 0"),
-    (np.zeros((10, 10), np.uint8), TrackerConfig(read_noise=float("nan")), "read_noise nan"),
-    (np.zeros((10, 10), np.uint8), TrackerConfig(shot_noise=-0.5), r"shot_noise -0.5: use a variance per DN >= 0"),
-    (np.zeros((10, 10), np.uint8), TrackerConfig(shot_noise=None), r"shot_noise None.*or -1 to estimate it"),
-    (np.zeros((10, 10), np.uint8), TrackerConfig(min_peak=-1.0), "min_peak -1.0"),
-    (np.zeros((10, 10), np.uint8), TrackerConfig(scan="diagonal"), "rows or columns"),
-])
+@pytest.mark.parametrize(
+    "image, config, message",
+    [
+        (np.zeros((0, 10), np.uint8), TrackerConfig(), "empty"),
+        (np.zeros((10, 10), np.float32), TrackerConfig(), "8-bit"),
+        (np.zeros((10, 10, 4), np.uint8), TrackerConfig(), "3 channels"),
+        (np.zeros((10, 8), np.uint8), TrackerConfig(window=9), "wider than the image"),
+        (np.zeros((10, 4), np.uint8), TrackerConfig(), "4 px across the line; the fit needs 5"),
+        (np.zeros((10, 10), np.uint8), TrackerConfig(window=4), r"window 4: use an odd number of pixels >= 5, or 0"),
+        (np.zeros((10, 10), np.uint8), TrackerConfig(window=3), "odd number of pixels >= 5"),
+        (np.zeros((10, 10), np.uint8), TrackerConfig(window=-1), "window -1"),
+        (np.zeros((10, 10), np.uint8), TrackerConfig(window=9.0), "window 9.0"),
+        (np.zeros((10, 10), np.uint8), TrackerConfig(window=None), "window None"),
+        (np.zeros((10, 10), np.uint8), TrackerConfig(read_noise=-2.0), r"read_noise -2.0: use a noise > 0 DN, or 0"),
+        (np.zeros((10, 10), np.uint8), TrackerConfig(read_noise=float("nan")), "read_noise nan"),
+        (np.zeros((10, 10), np.uint8), TrackerConfig(shot_noise=-0.5), r"shot_noise -0.5: use a variance per DN >= 0"),
+        (np.zeros((10, 10), np.uint8), TrackerConfig(shot_noise=None), r"shot_noise None.*or -1 to estimate it"),
+        (np.zeros((10, 10), np.uint8), TrackerConfig(min_peak=-1.0), "min_peak -1.0"),
+        (np.zeros((10, 10), np.uint8), TrackerConfig(scan="diagonal"), "rows or columns"),
+    ],
+)
 def test_bad_input_gets_a_clear_error(image, config, message):
     with pytest.raises(TrackerError, match=message):
         detect(image, config)
@@ -222,8 +255,13 @@ def test_bad_input_gets_a_clear_error(image, config, message):
 # 40 DN, read noise 4 DN, 4 e-/DN) at exactly 99 % valid rows (rows whose peak noise pushed under the
 # detection threshold); seeds 1-9 there give 99.6-100 %.
 @settings(max_examples=25, deadline=None, derandomize=True)
-@given(sigma=st.floats(0.8, 5.0), amplitude=st.floats(40, 250), read_noise=st.floats(1.0, 4.0),
-       electrons_per_dn=st.floats(4.0, 40.0), seed=st.integers(0, 99))
+@given(
+    sigma=st.floats(0.8, 5.0),
+    amplitude=st.floats(40, 250),
+    read_noise=st.floats(1.0, 4.0),
+    electrons_per_dn=st.floats(4.0, 40.0),
+    seed=st.integers(0, 99),
+)
 def test_accuracy_near_the_cramer_rao_bound(sigma, amplitude, read_noise, electrons_per_dn, seed):
     """Anywhere on the grid of the goal (sigma 0.8-5 px, 40-250 DN, read noise 1-4 DN, shot noise)."""
     img, centres = noisy_line(sigma, amplitude, read_noise, electrons_per_dn, seed, rows=800)

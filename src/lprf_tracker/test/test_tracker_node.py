@@ -1,5 +1,6 @@
 """The tracker node in the graph: the committed bag replayed into it over DDS, checked against the bag's
 ground truth; live parameters; bad frames."""
+
 import json
 import threading
 import time
@@ -24,8 +25,13 @@ BAG = ROOT / "bags" / "sim_cube_scan"
 def truths():
     from rclpy.serialization import deserialize_message
     from std_msgs.msg import String
-    return {json.loads(deserialize_message(m.data, String).data)["table_angle_rad"]: json.loads(
-        deserialize_message(m.data, String).data) for m in BagReader(BAG).messages(["/lprf/sim/truth"])}
+
+    return {
+        json.loads(deserialize_message(m.data, String).data)["table_angle_rad"]: json.loads(
+            deserialize_message(m.data, String).data
+        )
+        for m in BagReader(BAG).messages(["/lprf/sim/truth"])
+    }
 
 
 @pytest.mark.parametrize("undistort", [False, True])
@@ -37,15 +43,16 @@ def test_replayed_bag_lines_match_the_ground_truth(processes, ros_node, undistor
     while ros_node.count_publishers("/lprf/laser_line") == 0:
         assert time.monotonic() < deadline, "the tracker never came up"
         time.sleep(0.05)  # graph discovery offers no event to wait on in rclpy
-    player = processes.lprf("bag", "play", str(BAG), "--topics", "/lprf/camera_info", "/lprf/image_raw",
-                            "--wait-for-subscribers", "1")
+    player = processes.lprf(
+        "bag", "play", str(BAG), "--topics", "/lprf/camera_info", "/lprf/image_raw", "--wait-for-subscribers", "1"
+    )
     assert player.wait(120) == 0, processes.log(player)
     # Of 12: images travel best effort (sensor-data QoS), as from a camera.
     msgs = lines.wait_for_all(lambda m: len(m) >= 8, 60)
     truth = list(truths().values())
     errors = []
-    if undistort:   # the frames before camera_info arrived (another topic: no order) stay distorted; none after
-        flags = [m.undistorted for m in sorted(msgs, key=lambda m: m.frame_sequence) if len(m.u)]   # empty: no flag
+    if undistort:  # the frames before camera_info arrived (another topic: no order) stay distorted; none after
+        flags = [m.undistorted for m in sorted(msgs, key=lambda m: m.frame_sequence) if len(m.u)]  # empty: no flag
         assert flags[-1] and flags == sorted(flags), flags
     for msg in msgs:
         assert msg.image_width == 648 and msg.image_height == 486 and msg.scan_direction == LaserLine.SCAN_ROWS
@@ -57,8 +64,12 @@ def test_replayed_bag_lines_match_the_ground_truth(processes, ros_node, undistor
             tu, tv = np.array(t["line"]["u"]), np.array(t["line"]["v"])
             if msg.undistorted:
                 cam = t["camera"]
-                und = cv2.undistortPoints(np.stack([tu, tv], 1).reshape(-1, 1, 2), np.array(cam["camera_matrix"]),
-                                          np.array(cam["distortion_coefficients"]), P=np.array(cam["camera_matrix"]))[:, 0]
+                und = cv2.undistortPoints(
+                    np.stack([tu, tv], 1).reshape(-1, 1, 2),
+                    np.array(cam["camera_matrix"]),
+                    np.array(cam["distortion_coefficients"]),
+                    P=np.array(cam["camera_matrix"]),
+                )[:, 0]
                 tu, tv = und[:, 0], und[:, 1]
             rows = np.rint(v).astype(int) if not msg.undistorted else None
             if rows is None:
@@ -83,20 +94,23 @@ def test_live_parameters_are_checked(processes, ros_node):
 
     def set_parameter(name, value):
         integer = isinstance(value, int)
-        parameter_value = (ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=value) if integer
-                           else ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value))
+        parameter_value = (
+            ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=value)
+            if integer
+            else ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value)
+        )
         future = client.call_async(SetParameters.Request(parameters=[Parameter(name=name, value=parameter_value)]))
         done = threading.Event()
         future.add_done_callback(lambda _: done.set())
         assert done.wait(20)
         return future.result().results[0]
 
-    assert not set_parameter("window", 4).successful   # even: refused by the tracker's check
+    assert not set_parameter("window", 4).successful  # even: refused by the tracker's check
     assert set_parameter("window", 11).successful
-    assert set_parameter("window", 0).successful       # auto: about 6 line sigmas
+    assert set_parameter("window", 0).successful  # auto: about 6 line sigmas
     refused = set_parameter("shot_noise", -0.5)
     assert not refused.successful and "shot_noise -0.5" in refused.reason
-    assert not set_parameter("shot_noise", -2.0).successful   # below the descriptor's range
+    assert not set_parameter("shot_noise", -2.0).successful  # below the descriptor's range
     assert set_parameter("shot_noise", 0.025).successful and set_parameter("shot_noise", -1.0).successful
     assert not set_parameter("read_noise", -1.0).successful and set_parameter("read_noise", 1.5).successful
 
@@ -106,6 +120,7 @@ def test_tuning_on_diagnostics(processes, ros_node):
     from diagnostic_msgs.msg import DiagnosticArray
 
     from lprf_tracker.synthetic import line_frame
+
     processes.start("-m", "lprf_tracker.node")
     diagnostics = Watch(ros_node, DiagnosticArray, "/diagnostics", keep=True)
     lines = Watch(ros_node, LaserLine, "/lprf/laser_line", keep=True)
@@ -116,8 +131,12 @@ def test_tuning_on_diagnostics(processes, ros_node):
         pub.publish(msg)
         if lines.wait_for(lambda m: True, 0.1):
             break
-    report = diagnostics.wait_for(lambda m: any(s.name == "/lprf/lprf_tracker: tracker" and any(
-        v.key == "window px" for v in s.values) for s in m.status), 30)
+    report = diagnostics.wait_for(
+        lambda m: any(
+            s.name == "/lprf/lprf_tracker: tracker" and any(v.key == "window px" for v in s.values) for s in m.status
+        ),
+        30,
+    )
     values = {v.key: v.value for s in report.status if s.name == "/lprf/lprf_tracker: tracker" for v in s.values}
     assert int(values["window px"]) in (17, 19, 21) and values["window from"].startswith("6 x line sigma")
     assert float(values["line sigma px"]) == pytest.approx(3.0, rel=0.05)
@@ -143,6 +162,7 @@ def test_black_and_malformed_frames(processes, ros_node):
 
 def test_debug_image_only_for_subscribers(processes, ros_node):
     from lprf_tracker.synthetic import line_frame
+
     processes.start("-m", "lprf_tracker.node")
     frames = []
     got = threading.Event()
@@ -155,8 +175,9 @@ def test_debug_image_only_for_subscribers(processes, ros_node):
         if lines.wait_for(lambda m: True, 0.1):
             break
     assert abs(np.median(lines.wait_for_all(lambda m: len(m) >= 1, 60)[0].u) - 30.4) < 0.05
-    ros_node.create_subscription(Image, "/lprf/tracker/debug_image", lambda m: (frames.append(m), got.set()),
-                                 qos_profile_sensor_data)
+    ros_node.create_subscription(
+        Image, "/lprf/tracker/debug_image", lambda m: (frames.append(m), got.set()), qos_profile_sensor_data
+    )
     for _ in range(200):
         pub.publish(msg)
         if got.wait(0.1):
@@ -171,12 +192,25 @@ def test_cropping_to_the_calibrated_region(processes, ros_node, tmp_path):
     """With a calibration file and crop_to_calibrated_region, only the rows its corners covered are searched."""
     from lprf.camera_yaml import write_camera_yaml
     from lprf_tracker.synthetic import line_frame
+
     calib = tmp_path / "calib.yaml"
     k = [[100.0, 0, 32], [0, 100.0, 24], [0, 0, 1]]
-    write_camera_yaml(calib, {"width": 64, "height": 48, "camera_matrix": k, "distortion_coefficients": [0.0] * 5},
-                      {"lprf": {"calibrated_region": {"rows": [10.4, 30.6], "columns": [5.0, 60.0]}}})
-    processes.start("-m", "lprf_tracker.node", "--ros-args", "-p", f"calibration_file:={calib}",
-                    "-p", "crop_to_calibrated_region:=true", "-p", "undistort:=false")
+    write_camera_yaml(
+        calib,
+        {"width": 64, "height": 48, "camera_matrix": k, "distortion_coefficients": [0.0] * 5},
+        {"lprf": {"calibrated_region": {"rows": [10.4, 30.6], "columns": [5.0, 60.0]}}},
+    )
+    processes.start(
+        "-m",
+        "lprf_tracker.node",
+        "--ros-args",
+        "-p",
+        f"calibration_file:={calib}",
+        "-p",
+        "crop_to_calibrated_region:=true",
+        "-p",
+        "undistort:=false",
+    )
     lines = Watch(ros_node, LaserLine, "/lprf/laser_line", keep=True)
     pub = ros_node.create_publisher(Image, "/lprf/image_raw", qos_profile_sensor_data)
     img = line_frame(48, 64, np.full(48, 30.4), 1.5, 150.0)
@@ -195,9 +229,23 @@ def test_composed_camera_and_tracker_keep_images_off_the_wire(processes, ros_nod
     from diagnostic_msgs.msg import DiagnosticArray
 
     from lprf_sim import Renderer, Rig, scene as scenes
+
     watch = Watch(ros_node, LaserLine, "/lprf/laser_line", keep=True)
-    processes.start("-m", "lprf_tracker.composed", "--ros-args", "-p", "backend:=sim", "-p", "sim_scale:=0.25",
-                    "-p", "sim_noise:=false", "-p", "frame_rate:=20.0", "-p", "undistort:=false")
+    processes.start(
+        "-m",
+        "lprf_tracker.composed",
+        "--ros-args",
+        "-p",
+        "backend:=sim",
+        "-p",
+        "sim_scale:=0.25",
+        "-p",
+        "sim_noise:=false",
+        "-p",
+        "frame_rate:=20.0",
+        "-p",
+        "undistort:=false",
+    )
     lines = watch.wait_for_all(lambda m: len(m) >= 10, 60)
     truth = Renderer(Rig().scaled(0.25)).render(scenes.cube_scene(), 0.0, noise=False).truth["line"]
     true_u = dict(zip(np.round(truth["v"]).astype(int), truth["u"]))

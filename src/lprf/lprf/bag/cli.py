@@ -1,4 +1,5 @@
 """`lprf bag record | play | info`."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -22,8 +23,12 @@ def register(sub):
     rec.add_argument("-o", "--out", required=True, help="bag folder to create")
     rec.add_argument("--duration", type=float, help="stop after this many seconds")
     rec.add_argument("--max-messages", type=int, help="stop after this many messages")
-    rec.add_argument("--compression", choices=("none", "zstd", "lz4"), default="none",
-                     help="MCAP chunk compression (none keeps up with 5 MP streams)")
+    rec.add_argument(
+        "--compression",
+        choices=("none", "zstd", "lz4"),
+        default="none",
+        help="MCAP chunk compression (none keeps up with 5 MP streams)",
+    )
     rec.set_defaults(handler=run_record)
 
     play = bagsub.add_parser("play", help="publish a bag's messages on the live graph")
@@ -31,13 +36,26 @@ def register(sub):
     play.add_argument("--topics", nargs="+", help="only these topics")
     timing = play.add_mutually_exclusive_group()
     timing.add_argument("--rate", type=float, default=1.0, help="timing factor (2: twice as fast; default 1)")
-    timing.add_argument("--drain", action="store_true",
-                        help="as fast as every subscriber acknowledges each message (reliable, nothing lost)")
+    timing.add_argument(
+        "--drain",
+        action="store_true",
+        help="as fast as every subscriber acknowledges each message (reliable, nothing lost)",
+    )
     play.add_argument("--loop", action="store_true", help="play again and again until interrupted")
-    play.add_argument("--remap", nargs="+", default=[], metavar="FROM:=TO",
-                      help="publish the bag's topic FROM on TO, e.g. /lprf/calibration/collected:=/lprf/calibration/frame")
-    play.add_argument("--wait-for-subscribers", type=int, default=0, metavar="N",
-                      help="start only when every played topic has N subscribers")
+    play.add_argument(
+        "--remap",
+        nargs="+",
+        default=[],
+        metavar="FROM:=TO",
+        help="publish the bag's topic FROM on TO, e.g. /lprf/calibration/collected:=/lprf/calibration/frame",
+    )
+    play.add_argument(
+        "--wait-for-subscribers",
+        type=int,
+        default=0,
+        metavar="N",
+        help="start only when every played topic has N subscribers",
+    )
     play.set_defaults(handler=run_play)
 
     cmp = bagsub.add_parser("compare", help="check that bag B holds the same messages as bag A, per topic")
@@ -52,6 +70,7 @@ def register(sub):
 
 def run_record(args):
     from .ros import record
+
     if Path(args.out).exists():
         raise LprfError(f"{args.out} exists already; choose another output folder or remove it")
     writer = record(args.out, args.topics or None, args.duration, args.max_messages, args.compression)
@@ -62,10 +81,12 @@ def run_record(args):
 
 def run_play(args):
     from .ros import play
+
     if args.rate <= 0:
         raise LprfError(f"--rate {args.rate}: give a positive factor, or --drain for as fast as possible")
     from rclpy.exceptions import NameValidationException
     from rclpy.validate_full_topic_name import validate_full_topic_name
+
     remap = {}
     for rule in args.remap:
         source, sep, target = rule.partition(":=")
@@ -78,10 +99,11 @@ def run_play(args):
         remap[source] = target
     targets = [remap.get(t, t) for t in (args.topics or BagReader(args.bag).topics)]
     if len(set(targets)) < len(targets):
-        raise LprfError(f"--remap would publish two of the bag's topics on one ({', '.join(sorted(targets))}); "
-                        "remap to a topic of its own")
-    reader, published = play(args.bag, args.topics, args.rate, args.drain, args.loop, args.wait_for_subscribers,
-                             remap)
+        raise LprfError(
+            f"--remap would publish two of the bag's topics on one ({', '.join(sorted(targets))}); "
+            "remap to a topic of its own"
+        )
+    reader, published = play(args.bag, args.topics, args.rate, args.drain, args.loop, args.wait_for_subscribers, remap)
     print(f"played {sum(published.values())} message(s) from {args.bag}")
     for topic, count in published.items():
         print(f"  {topic:40s} {reader.topics[topic].type:36s} {count:8d}")
@@ -110,6 +132,7 @@ def run_info(args):
 
 def run_compare(args):
     from .ros import compare
+
     result = compare(args.a, args.b)
     print(f"{'topic':40s} {'A':>8s} {'B':>8s}  same")
     for topic, (na, nb, same) in result.items():

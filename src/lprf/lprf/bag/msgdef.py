@@ -1,5 +1,6 @@
 """Message definitions in the form rosbag2 stores them as MCAP `ros2msg` schemas: the type's .msg text,
 then each type it uses, separated by a line of 80 '=' and `MSG: pkg/Type`."""
+
 from __future__ import annotations
 
 import os
@@ -8,8 +9,25 @@ from pathlib import Path
 
 from lprf.errors import LprfError
 
-PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32", "uint32",
-              "int64", "uint64", "string", "wstring", "time", "duration"}
+PRIMITIVES = {
+    "bool",
+    "byte",
+    "char",
+    "float32",
+    "float64",
+    "int8",
+    "uint8",
+    "int16",
+    "uint16",
+    "int32",
+    "uint32",
+    "int64",
+    "uint64",
+    "string",
+    "wstring",
+    "time",
+    "duration",
+}
 SEPARATOR = "=" * 80
 
 
@@ -28,8 +46,10 @@ def find_msg_file(package: str, name: str) -> Path:
         path = Path(prefix) / "share" / package / "msg" / f"{name}.msg"
         if path.is_file():
             return path
-    raise LprfError(f"the definition of {package}/msg/{name} was not found under AMENT_PREFIX_PATH; "
-                    "is the package installed and the environment (tools/env.sh) sourced?")
+    raise LprfError(
+        f"the definition of {package}/msg/{name} was not found under AMENT_PREFIX_PATH; "
+        "is the package installed and the environment (tools/env.sh) sourced?"
+    )
 
 
 def _field_types(text: str, package: str):

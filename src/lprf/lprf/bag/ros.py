@@ -1,5 +1,6 @@
 """Recording and playing bags on a live ROS 2 graph (rclpy). Messages stay serialised end to end:
 recording takes raw CDR bytes from DDS and playing publishes them as they are, so nothing is decoded."""
+
 from __future__ import annotations
 
 import importlib
@@ -24,13 +25,19 @@ def message_class(type_name: str):
     try:
         return getattr(importlib.import_module(f"{package}.msg"), name)
     except (ImportError, AttributeError):
-        raise LprfError(f"message type {type_name} is not installed here; install its package "
-                        "(or build the workspace) and source tools/env.sh") from None
+        raise LprfError(
+            f"message type {type_name} is not installed here; install its package "
+            "(or build the workspace) and source tools/env.sh"
+        ) from None
 
 
 def _qos_dict(qos: QoSProfile) -> dict:
-    return {"history": int(qos.history), "depth": int(qos.depth), "reliability": int(qos.reliability),
-            "durability": int(qos.durability)}
+    return {
+        "history": int(qos.history),
+        "depth": int(qos.depth),
+        "reliability": int(qos.reliability),
+        "durability": int(qos.durability),
+    }
 
 
 class Recorder(Node):
@@ -58,13 +65,20 @@ class Recorder(Node):
             # Best effort if any publisher is, so that every publisher matches; transient local only if all are.
             best_effort = any(p.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for p in publishers)
             latched = all(p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in publishers)
-            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self.depth,
-                             reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+            qos = QoSProfile(
+                history=HistoryPolicy.KEEP_LAST,
+                depth=self.depth,
+                reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE,
+                durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+            )
             self.writer.add_topic(name, types[0], _qos_dict(publishers[0].qos_profile))
-            self._subs[name] = self.create_subscription(message_class(types[0]), name,
-                                                        lambda data, info, topic=name: self._on_message(topic, data, info),
-                                                        qos, raw=True)
+            self._subs[name] = self.create_subscription(
+                message_class(types[0]),
+                name,
+                lambda data, info, topic=name: self._on_message(topic, data, info),
+                qos,
+                raw=True,
+            )
             self.get_logger().info(f"recording {name} ({types[0]})")
 
     def _on_message(self, topic, data, info):
@@ -75,23 +89,41 @@ class Player(Node):
     """Publishes a bag's messages: with their original timing scaled by `rate`, or (`drain`) each as soon
     as every subscriber has acknowledged the previous one, which loses nothing on reliable subscriptions."""
 
-    def __init__(self, reader: BagReader, topics=None, rate: float = 1.0, drain: bool = False, loop: bool = False,
-                 wait_for_subscribers: int = 0, subscriber_timeout: float = 10.0, remap: dict | None = None):
+    def __init__(
+        self,
+        reader: BagReader,
+        topics=None,
+        rate: float = 1.0,
+        drain: bool = False,
+        loop: bool = False,
+        wait_for_subscribers: int = 0,
+        subscriber_timeout: float = 10.0,
+        remap: dict | None = None,
+    ):
         super().__init__("lprf_bag_player")
         self.reader, self.rate, self.drain, self.loop = reader, rate, drain, loop
         self.topics = list(topics) if topics else sorted(reader.topics)
         unknown = sorted(set(self.topics) - set(reader.topics))
         if unknown:
-            raise LprfError(f"the bag has no topic {', '.join(unknown)}; its topics: {', '.join(sorted(reader.topics))}")
-        qos = QoSProfile(history=HistoryPolicy.KEEP_ALL if drain else HistoryPolicy.KEEP_LAST, depth=100,
-                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+            raise LprfError(
+                f"the bag has no topic {', '.join(unknown)}; its topics: {', '.join(sorted(reader.topics))}"
+            )
+        qos = QoSProfile(
+            history=HistoryPolicy.KEEP_ALL if drain else HistoryPolicy.KEEP_LAST,
+            depth=100,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.VOLATILE,
+        )
         remap = remap or {}
         unknown = sorted(set(remap) - set(self.topics))
         if unknown:
-            raise LprfError(f"--remap names {', '.join(unknown)}, which this play does not publish; its topics: "
-                            f"{', '.join(self.topics)}")
-        self.publishers_ = {t: self.create_publisher(message_class(reader.topics[t].type), remap.get(t, t), qos)
-                            for t in self.topics}
+            raise LprfError(
+                f"--remap names {', '.join(unknown)}, which this play does not publish; its topics: "
+                f"{', '.join(self.topics)}"
+            )
+        self.publishers_ = {
+            t: self.create_publisher(message_class(reader.topics[t].type), remap.get(t, t), qos) for t in self.topics
+        }
         self.wait_for_subscribers = wait_for_subscribers
         self.subscriber_timeout = subscriber_timeout
         self.published = {t: 0 for t in self.topics}
@@ -100,9 +132,13 @@ class Player(Node):
         deadline = time.monotonic() + self.subscriber_timeout
         while any(p.get_subscription_count() < self.wait_for_subscribers for p in self.publishers_.values()):
             if time.monotonic() > deadline:
-                missing = [t for t, p in self.publishers_.items() if p.get_subscription_count() < self.wait_for_subscribers]
-                raise LprfError(f"no {self.wait_for_subscribers} subscriber(s) on {', '.join(missing)} within "
-                                f"{self.subscriber_timeout:.0f} s; start them first or drop --wait-for-subscribers")
+                missing = [
+                    t for t, p in self.publishers_.items() if p.get_subscription_count() < self.wait_for_subscribers
+                ]
+                raise LprfError(
+                    f"no {self.wait_for_subscribers} subscriber(s) on {', '.join(missing)} within "
+                    f"{self.subscriber_timeout:.0f} s; start them first or drop --wait-for-subscribers"
+                )
             rclpy.spin_once(self, timeout_sec=0.05)
 
     def play(self):
@@ -168,8 +204,14 @@ def start_recording(bag, topics: list, env: dict | None = None, timeout: float =
     import sys
 
     from lprf.process_output import OutputLines
-    proc = subprocess.Popen([sys.executable, "-m", "lprf.cli", "bag", "record", "-o", str(bag), *topics], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "lprf.cli", "bag", "record", "-o", str(bag), *topics],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     output = OutputLines(proc.stderr)
     try:
         for topic in topics:

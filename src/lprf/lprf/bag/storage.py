@@ -2,6 +2,7 @@
 
 A bag being written lives in `<folder>.part/` and is renamed to `<folder>` when closed, so a folder under
 the final name is always a complete bag."""
+
 from __future__ import annotations
 
 import shutil
@@ -21,7 +22,17 @@ from .msgdef import schema_text, split_type
 
 METADATA = "metadata.yaml"
 # What the MCAP reader raises on a corrupt or truncated file (lz4 raises RuntimeError).
-READ_ERRORS = (McapError, ValueError, EOFError, OSError, KeyError, AssertionError, struct.error, ZstdError, RuntimeError)
+READ_ERRORS = (
+    McapError,
+    ValueError,
+    EOFError,
+    OSError,
+    KeyError,
+    AssertionError,
+    struct.error,
+    ZstdError,
+    RuntimeError,
+)
 # The QoS rosbag2 records when none is known: reliable, volatile, keep last.
 DEFAULT_QOS = {"history": 1, "depth": 10, "reliability": 1, "durability": 2}
 _INFINITE = {"sec": 2147483647, "nsec": 4294967295}
@@ -34,7 +45,7 @@ class BagError(LprfError):
 @dataclass
 class TopicInfo:
     name: str
-    type: str          # e.g. sensor_msgs/msg/Image
+    type: str  # e.g. sensor_msgs/msg/Image
     message_count: int = 0
     qos: dict | None = None
 
@@ -43,17 +54,25 @@ class TopicInfo:
 class BagMessage:
     topic: str
     type: str
-    data: bytes        # CDR-serialised message
-    log_time: int      # ns
+    data: bytes  # CDR-serialised message
+    log_time: int  # ns
     publish_time: int  # ns
 
 
 def qos_yaml(qos: dict | None) -> str:
     """rosbag2's offered_qos_profiles string for one publisher's QoS."""
     q = dict(DEFAULT_QOS, **(qos or {}))
-    profile = {"history": q["history"], "depth": q["depth"], "reliability": q["reliability"],
-               "durability": q["durability"], "deadline": _INFINITE, "lifespan": _INFINITE, "liveliness": 1,
-               "liveliness_lease_duration": _INFINITE, "avoid_ros_namespace_conventions": False}
+    profile = {
+        "history": q["history"],
+        "depth": q["depth"],
+        "reliability": q["reliability"],
+        "durability": q["durability"],
+        "deadline": _INFINITE,
+        "lifespan": _INFINITE,
+        "liveliness": 1,
+        "liveliness_lease_duration": _INFINITE,
+        "avoid_ros_namespace_conventions": False,
+    }
     return yaml.safe_dump([profile], sort_keys=False)
 
 
@@ -83,15 +102,22 @@ class BagWriter:
         package, msg = split_type(type_name)
         full_type = f"{package}/msg/{msg}"
         schema = self._writer.register_schema(full_type, "ros2msg", schema_text(full_type).encode())
-        self._channels[name] = self._writer.register_channel(name, "cdr", schema, {"offered_qos_profiles": qos_yaml(qos)})
+        self._channels[name] = self._writer.register_channel(
+            name, "cdr", schema, {"offered_qos_profiles": qos_yaml(qos)}
+        )
         self.topics[name] = TopicInfo(name, full_type, 0, qos)
 
     def write(self, topic: str, data: bytes, log_time: int, publish_time: int | None = None):
         if topic not in self._channels:
             raise BagError(f"topic {topic} was not added to the bag before writing to it")
         info = self.topics[topic]
-        self._writer.add_message(self._channels[topic], log_time, data,
-                                 log_time if publish_time is None else publish_time, info.message_count)
+        self._writer.add_message(
+            self._channels[topic],
+            log_time,
+            data,
+            log_time if publish_time is None else publish_time,
+            info.message_count,
+        )
         info.message_count += 1
         self.message_count += 1
         self._first = log_time if self._first is None else min(self._first, log_time)
@@ -102,19 +128,41 @@ class BagWriter:
         self._file.close()
         start = self._first or 0
         duration = (self._last or 0) - start
-        meta = {"rosbag2_bagfile_information": {
-            "version": 8, "storage_identifier": "mcap",
-            "duration": {"nanoseconds": duration}, "starting_time": {"nanoseconds_since_epoch": start},
-            "message_count": self.message_count,
-            "topics_with_message_count": [
-                {"topic_metadata": {"name": t.name, "type": t.type, "serialization_format": "cdr",
-                                    "offered_qos_profiles": qos_yaml(t.qos), "type_description_hash": ""},
-                 "message_count": t.message_count} for t in self.topics.values()],
-            "compression_format": "", "compression_mode": "",
-            "relative_file_paths": [self.file_name],
-            "files": [{"path": self.file_name, "starting_time": {"nanoseconds_since_epoch": start},
-                       "duration": {"nanoseconds": duration}, "message_count": self.message_count}],
-            "custom_data": {}, "ros_distro": "jazzy"}}
+        meta = {
+            "rosbag2_bagfile_information": {
+                "version": 8,
+                "storage_identifier": "mcap",
+                "duration": {"nanoseconds": duration},
+                "starting_time": {"nanoseconds_since_epoch": start},
+                "message_count": self.message_count,
+                "topics_with_message_count": [
+                    {
+                        "topic_metadata": {
+                            "name": t.name,
+                            "type": t.type,
+                            "serialization_format": "cdr",
+                            "offered_qos_profiles": qos_yaml(t.qos),
+                            "type_description_hash": "",
+                        },
+                        "message_count": t.message_count,
+                    }
+                    for t in self.topics.values()
+                ],
+                "compression_format": "",
+                "compression_mode": "",
+                "relative_file_paths": [self.file_name],
+                "files": [
+                    {
+                        "path": self.file_name,
+                        "starting_time": {"nanoseconds_since_epoch": start},
+                        "duration": {"nanoseconds": duration},
+                        "message_count": self.message_count,
+                    }
+                ],
+                "custom_data": {},
+                "ros_distro": "jazzy",
+            }
+        }
         (self.part / METADATA).write_text(yaml.safe_dump(meta, sort_keys=False))
         self.part.rename(self.folder)
         return self.folder
@@ -175,19 +223,29 @@ class BagReader:
                 reader = NonSeekingReader(f, validate_crcs=True)
                 for schema, channel, message in reader.iter_messages(topics=topics):
                     count += 1
-                    yield BagMessage(channel.topic, schema.name if schema else "", message.data,
-                                     message.log_time, message.publish_time)
+                    yield BagMessage(
+                        channel.topic,
+                        schema.name if schema else "",
+                        message.data,
+                        message.log_time,
+                        message.publish_time,
+                    )
             except READ_ERRORS as exc:
                 readable = f.tell() if not f.closed else 0
-                raise BagError(f"{file} is corrupt or truncated ({type(exc).__name__}: {exc}); "
-                               f"{count} message(s) in the first {readable} of {size} bytes were readable") from None
+                raise BagError(
+                    f"{file} is corrupt or truncated ({type(exc).__name__}: {exc}); "
+                    f"{count} message(s) in the first {readable} of {size} bytes were readable"
+                ) from None
 
     def messages(self, topics=None):
         """Every message in log-time order (within each file), optionally only the given topics."""
         if topics is not None:
             unknown = sorted(set(topics) - set(self.topics))
             if unknown:
-                raise BagError(f"the bag has no topic {', '.join(unknown)}; its topics: {', '.join(sorted(self.topics)) or '(none)'}")
+                raise BagError(
+                    f"the bag has no topic {', '.join(unknown)}; its topics: "
+                    f"{', '.join(sorted(self.topics)) or '(none)'}"
+                )
         for file in self.files:
             yield from self._stream(file, topics)
 
