@@ -42,3 +42,21 @@ class SimProcess:
     def close(self):
         self.proc.stdin.close()
         self.proc.wait(10)
+
+
+def start_virtual_lprf(processes, folder, calibration=None, reconstruction=(), camera=(), min_peak=40.0) -> SimProcess:
+    """The scanning graph on the virtual LPRF, each node its own process: the MARS 8 simulator on a pty in
+    `folder`, the table node (fast moves), the sim camera (the thesis cube at 648x486, 10 fps), the tracker
+    and the reconstruction node (scans saved in folder/scans; `calibration` its file). `camera` and
+    `reconstruction` add --ros-args to those nodes."""
+    sim = SimProcess(processes, folder / "ttyMARS8")
+    table = ["-p", f"port:={sim.link}", "-p", "speed_deg_s:=360.0", "-p", "acceleration_deg_s2:=1440.0"]
+    processes.start("-m", "lprf_table.node", "--ros-args", *table)
+    sim_camera = ["-p", "backend:=sim", "-p", "sim_scene:=cube", "-p", "sim_scale:=0.25", "-p", "frame_rate:=10.0"]
+    processes.start("-m", "lprf_camera.node", "--ros-args", *sim_camera, *camera)
+    processes.start("-m", "lprf_tracker.node", "--ros-args", "-p", f"min_peak:={min_peak}")
+    scans = ["-p", f"scan.output_dir:={folder / 'scans'}", "-p", "scan.settle_s:=0.2", *reconstruction]
+    if calibration:
+        scans += ["-p", f"calibration_file:={calibration}"]
+    processes.start("-m", "lprf_reconstruction.node", "--ros-args", *scans)
+    return sim

@@ -18,7 +18,7 @@ from lprf import geometry as geo
 from lprf.cli import main as lprf_main
 from lprf.client import Actions, call
 from lprf.errors import LprfError
-from lprf.testing import SimProcess
+from lprf.testing import start_virtual_lprf
 from lprf_calibration.calibration_file import Calibration, read_calibration
 from lprf_inspection.evaluation import Artifact, EvaluationError, evaluate_artifact, evaluate_plane, parse_mapping
 from lprf_inspection.evaluation_report import scan_calibration
@@ -305,51 +305,15 @@ def test_evaluate_service_with_no_scan_path_takes_the_reconstruction_nodes_last_
     """The whole graph: a step scan of the cube, then Evaluate with nothing but the kind. The scan is saved
     first, its report goes beside it, and its calibration is the one the scan was made with."""
     calibration = rendered["cube"] / "c.yaml"
-    sim = SimProcess(processes, tmp_path / "ttyMARS8")
-    processes.start(
-        "-m",
-        "lprf_table.node",
-        "--ros-args",
-        "-p",
-        f"port:={sim.link}",
-        "-p",
-        "speed_deg_s:=360.0",
-        "-p",
-        "acceleration_deg_s2:=1440.0",
-    )
     # As the sim profile scans: laser-off frames subtracted, so that the cube's dim top face keeps its cuts.
-    processes.start(
-        "-m",
-        "lprf_camera.node",
-        "--ros-args",
-        "-p",
-        "backend:=sim",
-        "-p",
-        "sim_scene:=cube",
-        "-p",
-        "sim_scale:=0.25",
-        "-p",
-        "frame_rate:=10.0",
-        "-p",
-        "laser_off_every:=3",
-    )
-    processes.start("-m", "lprf_tracker.node", "--ros-args", "-p", "min_peak:=20.0")
-    processes.start(
-        "-m",
-        "lprf_reconstruction.node",
-        "--ros-args",
-        "-p",
-        f"calibration_file:={calibration}",
-        "-p",
-        f"scan.output_dir:={tmp_path / 'scans'}",
-        "-p",
-        "scan.settle_s:=0.2",
-        "-p",
-        "scan.laser_off:=true",
-        "-p",
-        "scan.volume_radius_mm:=130.0",
-        "-p",
-        "scan.volume_height_mm:=120.0",
+    volume = ["-p", "scan.volume_radius_mm:=130.0", "-p", "scan.volume_height_mm:=120.0"]
+    start_virtual_lprf(
+        processes,
+        tmp_path,
+        calibration,
+        [*volume, "-p", "scan.laser_off:=true"],
+        camera=["-p", "laser_off_every:=3"],
+        min_peak=20.0,
     )
     processes.start("-m", "lprf_inspection.node")
     scans = Actions(ros_node, Scan, "/lprf/scan")

@@ -17,7 +17,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
 
 from lprf.client import Actions, Watch, call, set_string_parameter
-from lprf.testing import SimProcess
+from lprf.testing import start_virtual_lprf
 from lprf_calibration.calibration_file import Calibration
 from lprf_reconstruction.core import CLOUD_DTYPE
 from lprf_reconstruction.ply import read_ply
@@ -36,41 +36,6 @@ def calibration(tmp_path_factory):
     return path
 
 
-def start_graph(processes, tmp_path, calibration=None, extra=(), camera=(), min_peak=40.0):
-    sim = SimProcess(processes, tmp_path / "ttyMARS8")
-    processes.start(
-        "-m",
-        "lprf_table.node",
-        "--ros-args",
-        "-p",
-        f"port:={sim.link}",
-        "-p",
-        "speed_deg_s:=360.0",
-        "-p",
-        "acceleration_deg_s2:=1440.0",
-    )
-    processes.start(
-        "-m",
-        "lprf_camera.node",
-        "--ros-args",
-        "-p",
-        "backend:=sim",
-        "-p",
-        "sim_scene:=cube",
-        "-p",
-        "sim_scale:=0.25",
-        "-p",
-        "frame_rate:=10.0",
-        *camera,
-    )
-    processes.start("-m", "lprf_tracker.node", "--ros-args", "-p", f"min_peak:={min_peak}")
-    args = ["-p", f"scan.output_dir:={tmp_path / 'scans'}", "-p", "scan.settle_s:=0.2", *extra]
-    if calibration:
-        args += ["-p", f"calibration_file:={calibration}"]
-    processes.start("-m", "lprf_reconstruction.node", "--ros-args", *args)
-    return sim
-
-
 def xyz(cloud):
     return np.column_stack([cloud["x"], cloud["y"], cloud["z"]])
 
@@ -86,7 +51,7 @@ def step_goal(end_deg=330.0, step_deg=30.0, output_path=""):
 
 
 def test_step_scan_lies_on_the_true_cube(calibration, processes, ros_node, tmp_path):
-    start_graph(processes, tmp_path, calibration, VOLUME)
+    start_virtual_lprf(processes, tmp_path, calibration, VOLUME)
     scans = Actions(ros_node, Scan, "/lprf/scan")
     handle = scans.send(step_goal(output_path=str(tmp_path / "cube.ply")))
     result = scans.result(handle, timeout=120)
@@ -129,7 +94,7 @@ def test_step_scan_with_the_laser_off_strobe(calibration, processes, ros_node, t
     the ambient-lit surfaces do not bias the cuts: at the default min_peak (20, which lets ambient edges
     through without the subtraction) the scan still lies on the true cube and table top, the top face
     included; every cut came from a subtracted line."""
-    start_graph(
+    start_virtual_lprf(
         processes,
         tmp_path,
         calibration,
@@ -154,7 +119,7 @@ def test_step_scan_with_the_laser_off_strobe(calibration, processes, ros_node, t
 
 
 def test_continuous_scan_uses_every_frame_at_its_interpolated_angle(calibration, processes, ros_node, tmp_path):
-    start_graph(processes, tmp_path, calibration, VOLUME)
+    start_virtual_lprf(processes, tmp_path, calibration, VOLUME)
     line_stamps, flowing = [], threading.Event()
 
     def on_line(msg):
@@ -185,7 +150,7 @@ def test_continuous_scan_uses_every_frame_at_its_interpolated_angle(calibration,
 
 
 def test_cancel_and_table_fault_keep_the_partial_scan(calibration, processes, ros_node, tmp_path):
-    sim = start_graph(processes, tmp_path, calibration)
+    sim = start_virtual_lprf(processes, tmp_path, calibration)
     scans = Actions(ros_node, Scan, "/lprf/scan")
     handle = scans.send(step_goal(end_deg=350.0, step_deg=10.0))
     assert scans.spin_until(lambda: scans.feedback and scans.feedback[-1].cuts >= 2, 60)
@@ -207,7 +172,7 @@ def test_cancel_and_table_fault_keep_the_partial_scan(calibration, processes, ro
 
 
 def test_scans_without_calibration_or_with_bad_goals_are_refused(calibration, processes, ros_node, tmp_path):
-    start_graph(processes, tmp_path)
+    start_virtual_lprf(processes, tmp_path)
     saved = call(ros_node, SaveScan, "/lprf/save_scan", SaveScan.Request(path=str(tmp_path / "x.ply")))
     assert not saved.success and "no scan yet" in saved.message
     scans = Actions(ros_node, Scan, "/lprf/scan")
