@@ -317,13 +317,14 @@ def test_evaluate_service_with_no_scan_path_takes_the_reconstruction_nodes_last_
     )
     processes.start("-m", "lprf_inspection.node")
     scans = Actions(ros_node, Scan, "/lprf/scan")
+    # 36 cuts, as the demo takes: with 12 the evaluation finds too few of the cube's faces to measure it.
     result = scans.result(
         scans.send(
-            Scan.Goal(mode=Scan.Goal.STEP, start_angle=0.0, end_angle=math.radians(330.0), step=math.radians(30.0))
+            Scan.Goal(mode=Scan.Goal.STEP, start_angle=0.0, end_angle=math.radians(350.0), step=math.radians(10.0))
         ),
         timeout=300,
     )
-    assert result.success and result.cut_count == 12, result.message
+    assert result.success and result.cut_count == 36, result.message
     reply = call(ros_node, Evaluate, "/lprf/evaluate", Evaluate.Request(kind="cube"), timeout=180)
     assert reply.success, reply.message
     report = Path(reply.report_path).parent
