@@ -13,7 +13,9 @@
     acceleration_deg_s2: 360.0
 /**/lprf_tracker:
   ros__parameters:
-    min_peak: 20.0
+    # The tracker's default: at 20 DN the cube's dim top face at 648x486 loses nearly all its points and
+    # the evaluation cannot find it; laser-off subtraction keeps ambient-lit edges out of step scans.
+    min_peak: 15.0
 /**/lprf_calibration:
   ros__parameters:
     board_cols: 12
