@@ -91,7 +91,7 @@ class Listener:
         self.images += 1
 
     def _on_diag(self, msg):
-        if msg.status and msg.status[0].name.startswith("lprf_camera"):
+        if msg.status and msg.status[0].name.startswith(names.absolute("lprf_camera:")):
             self.diag.append((time.monotonic(), {v.key: v.value for v in msg.status[0].values}))
 
     def spin_for(self, seconds, until=lambda: False):

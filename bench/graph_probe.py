@@ -53,7 +53,7 @@ class Probe:
 
     def _diagnostics(self, msg):
         for status in msg.status:
-            if status.name.startswith("lprf_camera"):
+            if status.name.startswith(names.absolute("lprf_camera:")):
                 frames = int(next(v.value for v in status.values if v.key == "frames"))
                 with self.lock:
                     self.frame_counts.append((msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9, frames))

@@ -8,15 +8,17 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 from lprf import names
-from lprf_bringup.bringup import load_profile, ros_package_and_executable
+from lprf_bringup.bringup import default_folders, load_profile, ros_package_and_executable
 
 
 def _processes(context):
+    namespace = LaunchConfiguration("namespace").perform(context)
+    run_dir, output_dir = default_folders(namespace)  # as lprf up: folders of the namespace's own
     profile = load_profile(
         LaunchConfiguration("profile").perform(context),
-        LaunchConfiguration("run_dir").perform(context),
-        LaunchConfiguration("output_dir").perform(context),
-        LaunchConfiguration("namespace").perform(context),
+        LaunchConfiguration("run_dir").perform(context) or run_dir,
+        LaunchConfiguration("output_dir").perform(context) or output_dir,
+        namespace,
     )
     actions = []
     for spec in profile.processes:
@@ -41,8 +43,8 @@ def generate_launch_description():
     return LaunchDescription(
         [
             DeclareLaunchArgument("profile", default_value="sim", description="sim, hardware or a profile YAML"),
-            DeclareLaunchArgument("run_dir", default_value="lprf_run"),
-            DeclareLaunchArgument("output_dir", default_value="lprf_output"),
+            DeclareLaunchArgument("run_dir", default_value="", description="default lprf_run[_NAMESPACE]"),
+            DeclareLaunchArgument("output_dir", default_value="", description="default lprf_output[_NAMESPACE]"),
             DeclareLaunchArgument(
                 "namespace", default_value=names.DEFAULT_NAMESPACE, description="the nodes' namespace (two rigs: two)"
             ),

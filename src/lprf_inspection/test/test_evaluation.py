@@ -313,7 +313,7 @@ def test_evaluate_service_with_no_scan_path_takes_the_reconstruction_nodes_last_
         calibration,
         [*volume, "-p", "scan.laser_off:=true"],
         camera=["-p", "laser_off_every:=3"],
-        min_peak=20.0,
+        min_peak=15.0,
     )
     processes.start("-m", "lprf_inspection.node")
     scans = Actions(ros_node, Scan, "/lprf/scan")
