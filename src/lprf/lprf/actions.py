@@ -33,6 +33,7 @@ from rclpy.exceptions import InvalidHandle
 from rclpy.task import Future
 
 from lprf.errors import LprfError
+from lprf.node_main import DISCOVERY_S
 
 RESEND_EVERY_S = 2.0  # far above a loaded machine's answer time, so an answer in time is never repeated
 RESEND_FOR_S = 30.0  # then the caller's own timeout says the server does not answer
@@ -183,6 +184,18 @@ def call_resending(client, request, timeout_s: float, resend_every_s: float = RE
         for send in sends:
             if not send.done():
                 client.remove_pending_request(send)
+
+
+def call_from_callback(client, request, timeout_s: float, quick: bool = False) -> tuple:
+    """A service call from inside a node's callback (the client in a callback group of its own): the
+    server awaited for DISCOVERY_S, then (reply or None, the reason there is none). A `quick` (idempotent)
+    request is sent again every RESEND_EVERY_S while unanswered; any other is sent once."""
+    if not client.wait_for_service(timeout_sec=DISCOVERY_S):
+        return None, f"{client.srv_name} is not available"
+    reply = call_resending(client, request, timeout_s, resend_every_s=RESEND_EVERY_S if quick else timeout_s)
+    if reply is None:
+        return None, f"no reply from {client.srv_name} within {timeout_s:g} s"
+    return reply, ""
 
 
 @contextlib.contextmanager

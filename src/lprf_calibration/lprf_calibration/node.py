@@ -38,10 +38,9 @@ from std_srvs.srv import Trigger
 
 from lprf import names
 from lprf.actions import (
-    RESEND_EVERY_S,
     RESEND_FOR_S,
     ReliableActionClient,
-    call_resending,
+    call_from_callback,
     repeats_end_on_failure,
     unknown_goal,
     wait_for_future,
@@ -171,19 +170,9 @@ class CalibrationNode(Node):
             )
         return SetParametersResult(successful=True)
 
-    def _call(self, client, request, timeout, quick=False):
-        """A service call from inside a service callback (the client is in its own callback group);
-        returns (reply or None, reason). A `quick` (idempotent) request is sent again while unanswered."""
-        if not client.wait_for_service(timeout_sec=DISCOVERY_S):
-            return None, f"{client.srv_name} is not available"
-        reply = call_resending(client, request, timeout, resend_every_s=RESEND_EVERY_S if quick else timeout)
-        if reply is None:
-            return None, f"no reply from {client.srv_name} within {timeout:g} s"
-        return reply, ""
-
     def _push_camera_info(self) -> str:
         """Sends the camera model to the running camera node, so its CameraInfo carries it from now on."""
-        reply, reason = self._call(
+        reply, reason = call_from_callback(
             self.set_camera_info,
             SetCameraInfo.Request(camera_info=camera_info_msg(self.calibration.camera, Time())),
             10.0,
@@ -387,7 +376,7 @@ class CalibrationNode(Node):
         moved (or before the camera heard it stop) carries another angle and is taken again, as is a missed one."""
         problem = ""
         for _ in range(SETTLE_ATTEMPTS):  # a missed frame or one begun before the table stopped is taken again
-            reply, reason = self._call(self.capture, Capture.Request(laser=Capture.Request.LASER_OFF), 30.0)
+            reply, reason = call_from_callback(self.capture, Capture.Request(laser=Capture.Request.LASER_OFF), 30.0)
             if reply is None or not reply.success or not reply.table_angle_valid:
                 problem = reason or reply.message or "the frame has no table angle (is the table node running?)"
             elif abs(np.degrees(np.angle(np.exp(1j * (reply.table_angle - final_angle))))) > SETTLED_DEG:
@@ -401,7 +390,7 @@ class CalibrationNode(Node):
         request = Capture.Request(
             laser=Capture.Request.LASER_OFF_ON_PAIR if step == "laser" else Capture.Request.LASER_OFF
         )
-        reply, reason = self._call(self.capture, request, 30.0)
+        reply, reason = call_from_callback(self.capture, request, 30.0)
         if reply is None or not reply.success:
             response.success, response.message = False, f"capture failed: {reason or reply.message}"
             return response

@@ -214,6 +214,13 @@ KINDS = ("plane", "cube", "ballbar")
 LIMITS = {"plane_std_mm": 0.05, "angle_std_deg": 0.05, "edge_error_mm": 0.2, "ballbar_error_mm": 0.05}
 
 
+def check_kind(kind: str):
+    from .evaluation import EvaluationError
+
+    if kind not in KINDS:
+        raise EvaluationError(f"kind '{kind}': use one of {', '.join(KINDS)}")
+
+
 def default_report_dir(scan_path, kind: str) -> str:
     """Where a scan's evaluation goes when no folder is given: beside it (scan_cube_evaluation/)."""
     return str(Path(scan_path).with_suffix("")) + f"_{kind}_evaluation"
@@ -248,8 +255,7 @@ def evaluate_scan(kind: str, scan_path, out_dir, artifact_yaml: str = "", calibr
         parse_mapping,
     )
 
-    if kind not in KINDS:
-        raise EvaluationError(f"kind '{kind}': use one of {', '.join(KINDS)}")
+    check_kind(kind)
     spec = parse_mapping(artifact_yaml)
     limits = {**LIMITS, **{k: float(v) for k, v in (spec.pop("limits", None) or {}).items()}}
     threshold = _positive(spec.pop("threshold_mm", 0.5), "threshold_mm") / 1000

@@ -12,11 +12,11 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallb
 from rclpy.node import Node
 
 from lprf import names
-from lprf.actions import call_resending
+from lprf.actions import call_from_callback
 from lprf.errors import LprfError
-from lprf.node_main import DISCOVERY_S, run_node
+from lprf.node_main import run_node
 
-from .evaluation_report import KINDS, checks_summary, default_report_dir, evaluate_scan, scan_calibration
+from .evaluation_report import check_kind, checks_summary, default_report_dir, evaluate_scan, scan_calibration
 
 # Saving a scan of millions of points writes tens of megabytes: allow it time, and send the request once.
 SAVE_TIMEOUT_S = 120.0
@@ -30,22 +30,16 @@ class InspectionNode(Node):
 
     def _last_scan(self) -> str:
         """The reconstruction node's last scan, saved now; its path."""
-        if not self.save_scan.wait_for_service(timeout_sec=DISCOVERY_S):
-            raise LprfError(
-                f"no scan_path, and {self.save_scan.srv_name} is not available: give a PLY, or start "
-                "the reconstruction node and run a scan"
-            )
-        reply = call_resending(self.save_scan, SaveScan.Request(), SAVE_TIMEOUT_S, resend_every_s=SAVE_TIMEOUT_S)
+        reply, reason = call_from_callback(self.save_scan, SaveScan.Request(), SAVE_TIMEOUT_S)
         if reply is None:
-            raise LprfError(f"no scan_path, and {self.save_scan.srv_name} did not answer within {SAVE_TIMEOUT_S:g} s")
+            raise LprfError(f"no scan_path, and {reason}: give a PLY, or start the reconstruction node and run a scan")
         if not reply.success:
             raise LprfError(f"no scan_path, and the last scan could not be saved: {reply.message}")
         return reply.path
 
     def _evaluate(self, request, response):
         try:
-            if request.kind not in KINDS:  # before a last scan is saved for nothing
-                raise LprfError(f"kind '{request.kind}': use one of {', '.join(KINDS)}")
+            check_kind(request.kind)  # before a last scan is saved for nothing
             path = request.scan_path or self._last_scan()
             out = request.output_dir or default_report_dir(path, request.kind)
             calibration = request.calibration_path or scan_calibration(path)
