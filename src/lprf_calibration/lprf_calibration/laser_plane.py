@@ -45,6 +45,7 @@ MAX_ALBEDO_GAIN = 20.0
 BAND_SIGMAS = 4.0  # the normalised image is searched this many line sigmas (and a few px) around
 BAND_MARGIN_PX = 3.0  # the line found on the plain difference
 MIN_POINTS_OWN_NOISE = 30  # a kind of surface with this many inliers gets its own shared noise
+FAINT_ON_DARK = "too faint for the noise of its square (the gain that lifts a dark square lifts its noise too)"
 DETECTION_SIGMAS = 6.0  # a line's peak must stand this many noise sigmas of the laser-on/off difference
 
 
@@ -135,19 +136,20 @@ def observe_pose(
         std_scale = gain
     # Rows (or columns) that cross the board but gave no line: the others never could.
     crossing = on_board.any(axis=1 if view.laser_scan == "rows" else 0)
-    rejected = {"no line in a row crossing the board": int(np.sum(crossing & ~line.valid))}
+    rejected = {}
+    if std_scale is not None:
+        faint = line.valid & (line.peak < DETECTION_SIGMAS * noise * _at_points(std_scale, line))
+        rejected[FAINT_ON_DARK] = int(np.sum(faint & crossing))
+        line.valid = line.valid & ~faint
+    rejected["no line in a row crossing the board"] = int(np.sum(crossing & ~line.valid)) - rejected.get(
+        FAINT_ON_DARK, 0
+    )
     line = line.found()
     uv = np.column_stack([line.u, line.v])
     std_px = line.position_std
     if std_scale is not None and len(uv):
         # The normalised image's noise grows with the gain that lifted the dark squares.
-        std_px = (
-            std_px
-            * std_scale[
-                np.clip(np.round(line.v).astype(int), 0, std_scale.shape[0] - 1),
-                np.clip(np.round(line.u).astype(int), 0, std_scale.shape[1] - 1),
-            ]
-        )
+        std_px = std_px * _at_points(std_scale, line)
     n, d = geo.board_plane(view.rotation, view.translation)
     across = np.array([1.0, 0.0] if view.laser_scan == "rows" else [0.0, 1.0])
     points = geo.intersect_rays_with_plane(geo.rays(uv, camera_matrix, distortion), n, d)
@@ -199,6 +201,13 @@ def observe_pose(
         {k: v for k, v in rejected.items() if v},
         note,
     )
+
+
+def _at_points(image: np.ndarray, line) -> np.ndarray:
+    """The image's values at the line's points (nearest pixel), one per entry of `line`."""
+    rows = np.clip(np.round(np.nan_to_num(line.v)).astype(int), 0, image.shape[0] - 1)
+    cols = np.clip(np.round(np.nan_to_num(line.u)).astype(int), 0, image.shape[1] - 1)
+    return image[rows, cols]
 
 
 def line_band(line) -> np.ndarray | None:

@@ -189,6 +189,30 @@ def test_a_dark_board_is_flagged_with_the_remedy(tmp_path):
     assert geo.angle_between_deg(n_true, laser.normal) <= HONEST_SIGMAS * laser.normal_std_deg
 
 
+def test_a_faint_line_on_black_squares_is_left_out_not_fitted(render_preset):
+    """A faint, speckled line on a brightly lit board: on the black squares the albedo's division lifts the
+    noise twentyfold and the line is lost in it. Those rows are left out, with the reason, instead of
+    giving points scattered over the search band that made the fit RMS millimetres and the step refuse
+    (campaign rig_097). Measured on the exact camera, so the figure is the laser step's own."""
+    from lprf_calibration.calibration_file import Calibration
+
+    out = render_preset("faint_line")
+    exact = Calibration.from_sim_truth(truth(out / "laser"))
+    laser = laser_plane.calibrate_laser_plane(
+        board_views.load_views(out / "laser"), exact.camera_matrix, exact.distortion
+    )
+    assert laser.rejected.get(laser_plane.FAINT_ON_DARK, 0) > 50, laser.rejected
+    plane = truth(out / "laser")["laser_plane"]
+    n_true, d_true = np.array(plane["normal"]), plane["d"]
+    if n_true @ laser.normal < 0:
+        n_true, d_true = -n_true, -d_true
+    # Every point kept lies within a few of its stated sigmas of the true plane.
+    off = np.abs(laser.points @ n_true + d_true) * 1000.0 / laser.point_std_mm
+    assert np.percentile(off, 95) < HONEST_SIGMAS, np.percentile(off, 95)
+    assert geo.angle_between_deg(n_true, laser.normal) <= HONEST_SIGMAS * laser.normal_std_deg
+    assert abs(laser.d - d_true) * 1000 <= HONEST_SIGMAS * laser.distance_std_mm
+
+
 def test_the_stated_sigma_after_a_kept_joint_is_never_below_the_stepwise_one():
     """The joint covariance alone understated its errors on random rigs: the file states the larger."""
     stepwise = {

@@ -709,6 +709,16 @@ PRESETS = {
         "focal_length_u": 0.0,
         "seed": 1505,
     },
+    # A faint, speckled line on a brightly lit board (as campaign rig_097): on the black squares it is lost
+    # in their noise, which the albedo's division lifts twentyfold.
+    "faint_line": {
+        "laser_mode": "diagonal",
+        "sigma_px": 3.0,
+        "speckle_contrast": 0.42,
+        "ambient_dn": 150.0,
+        "peak_dn": 60.0,
+        "seed": 1506,
+    },
 }
 
 
