@@ -1,10 +1,10 @@
-"""Conversions between numpy images / simulator ground truth and ROS messages (sensor_msgs)."""
+"""Conversions between numpy images and sensor_msgs/Image (the camera model's CameraInfo: lprf.camera_model)."""
 
 from __future__ import annotations
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.msg import Image
 
 from lprf import names
 
@@ -35,34 +35,6 @@ def image_msg(image: np.ndarray, encoding: str, stamp: Time, frame_id: str = nam
     msg.step = msg.width * channels
     msg.data = np.ascontiguousarray(image).tobytes()
     return msg
-
-
-def camera_info_msg(camera: dict, stamp: Time, frame_id: str = names.CAMERA_OPTICAL_FRAME) -> CameraInfo:
-    """From the simulator's truth['camera'] (or a calibration with the same keys)."""
-    msg = CameraInfo()
-    msg.header.stamp = stamp
-    msg.header.frame_id = frame_id
-    msg.width, msg.height = int(camera["width"]), int(camera["height"])
-    msg.distortion_model = camera.get("distortion_model", "plumb_bob")
-    msg.d = [float(x) for x in camera["distortion_coefficients"]]
-    k = np.asarray(camera["camera_matrix"], float)
-    msg.k = k.ravel().tolist()
-    msg.r = np.eye(3).ravel().tolist()
-    p = np.zeros((3, 4))
-    p[:, :3] = k
-    msg.p = p.ravel().tolist()
-    return msg
-
-
-def camera_info_dict(msg: CameraInfo) -> dict:
-    """The inverse of camera_info_msg: the camera model a CameraInfo carries, in the calibration-file keys."""
-    return {
-        "width": int(msg.width),
-        "height": int(msg.height),
-        "camera_matrix": np.reshape(msg.k, (3, 3)).tolist(),
-        "distortion_model": msg.distortion_model or "plumb_bob",
-        "distortion_coefficients": [float(x) for x in msg.d],
-    }
 
 
 def image_array(msg: Image) -> np.ndarray:

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from lprf import geometry as geo
-from lprf.camera_yaml import read_camera_yaml, write_camera_yaml
+from lprf.camera_model import CameraModel
 from lprf.fileio import plain
 
 from .board import CalibrationError
@@ -20,16 +20,16 @@ FORMAT_VERSION = 1
 
 @dataclass
 class Calibration:
-    camera: dict  # the camera_calibration_parsers part
+    camera: CameraModel  # the camera_calibration_parsers part
     lprf: dict = field(default_factory=dict)
 
     @property
     def camera_matrix(self) -> np.ndarray:
-        return np.asarray(self.camera["camera_matrix"], float)
+        return self.camera.camera_matrix
 
     @property
     def distortion(self) -> np.ndarray:
-        return np.asarray(self.camera["distortion_coefficients"], float)
+        return self.camera.distortion
 
     @property
     def intrinsic_std(self):
@@ -63,12 +63,7 @@ class Calibration:
         after the calibration, and as the reference the calibration is measured against."""
         cam, table, plane = truth["camera"], np.array(truth["camera_from_table"]), truth["laser_plane"]
         return cls(
-            {
-                "width": cam["width"],
-                "height": cam["height"],
-                "camera_matrix": cam["camera_matrix"],
-                "distortion_coefficients": cam["distortion_coefficients"],
-            },
+            CameraModel.from_dict(cam),
             {
                 "laser_plane": {"normal": plane["normal"], "d_m": plane["d"]},
                 "table_axis": {
@@ -86,7 +81,7 @@ class Calibration:
         n, d = self.laser_plane
         tilt = geo.axis_rotation(geo.perpendicular_basis(n)[0], np.zeros(3), np.radians(tilt_deg))[0]
         plane = {**self.lprf["laser_plane"], "normal": (tilt @ n).tolist(), "d_m": d * scale}
-        return Calibration(dict(self.camera), {**self.lprf, "laser_plane": plane})
+        return Calibration(self.camera, {**self.lprf, "laser_plane": plane})
 
     def update(self, section: str, values: dict):
         """Sets a section. A step's section calibrated again after a joint refinement leaves that refinement
@@ -109,13 +104,12 @@ class Calibration:
         return str(joint.get("superseded", "")) if isinstance(joint, dict) else ""
 
     def write(self, path):
-        write_camera_yaml(path, self.camera, {"lprf": plain(self.lprf)})
+        self.camera.write_yaml(path, {"lprf": plain(self.lprf)})
 
 
 def read_calibration(path, need=()) -> Calibration:
     """Reads a calibration file; `need` names the lprf sections that must be there (laser_plane, table_axis)."""
-    camera = read_camera_yaml(path)
-    extra = camera.pop("extra")
+    camera, extra = CameraModel.read_yaml(path)
     lprf = extra.get("lprf") or {}
     if not isinstance(lprf, dict):
         raise CalibrationError(f"{path}: the `lprf:` section is not a mapping")

@@ -12,6 +12,7 @@ import cv2
 import numpy as np
 
 from lprf import geometry as geo
+from lprf.camera_model import CameraModel
 from lprf.manifest import read_manifest
 
 from .board import Board, CalibrationError, edge_width_px
@@ -48,18 +49,8 @@ class CameraCalibration:
     board: Board
     left_out: dict = field(default_factory=dict)  # image -> its corners' RMS (px), left out as fitting far worse
 
-    def camera_dict(self, name="lprf_camera") -> dict:
-        k = self.camera_matrix
-        return {
-            "width": self.image_size[0],
-            "height": self.image_size[1],
-            "camera_name": name,
-            "camera_matrix": k.tolist(),
-            "distortion_model": "plumb_bob",
-            "distortion_coefficients": self.distortion.tolist(),
-            "rectification_matrix": np.eye(3).tolist(),
-            "projection_matrix": np.hstack([k, np.zeros((3, 1))]).tolist(),
-        }
+    def camera_model(self) -> CameraModel:
+        return CameraModel(self.image_size[0], self.image_size[1], self.camera_matrix, self.distortion)
 
 
 def view_coverage(view: View, board: Board, image_size) -> tuple:

@@ -93,7 +93,7 @@ def run(args):
     if args.step == "camera":
         views = board_views.load_views(args.dir, board)
         result = camera_step.calibrate_camera(views)
-        calibration = Calibration(result.camera_dict())
+        calibration = Calibration(result.camera_model())
         calibration.update("camera", camera_step.camera_section(result))
         calibration.update("calibrated_region", result.region)
         summary = camera_step.camera_summary(result)
@@ -101,7 +101,7 @@ def run(args):
     else:
         calibration = read_calibration(args.calibration)
         views = board_views.load_views(args.dir, board, need_angles=args.step == "table")
-        board_views.check_image_size(views, (calibration.camera["width"], calibration.camera["height"]))
+        board_views.check_image_size(views, calibration.camera.size)
         if args.step == "laser":
             result = laser_plane.calibrate_laser_plane(
                 views, calibration.camera_matrix, calibration.distortion, intrinsic_cov=calibration.intrinsic_cov
@@ -139,12 +139,12 @@ def run_all(args):
     laser = laser_plane.calibrate_laser_plane(laser_views, k, dist, intrinsic_cov=camera.intrinsic_cov)
     table = table_step.calibrate_table_axis(table_views, k, dist, camera.intrinsic_cov)
     joint = refine.refine(camera, laser, table)
-    calibration = Calibration(camera.camera_dict())
+    calibration = Calibration(camera.camera_model())
     calibration.update("camera", camera_step.camera_section(camera))
     calibration.update("calibrated_region", camera.region)
     calibration.update("laser_plane", laser_plane.laser_section(laser))
     calibration.update("table_axis", table_step.table_section(table))
-    refine.apply_joint(calibration, joint, camera)
+    refine.apply_joint(calibration, joint)
     for text in (
         camera_step.camera_summary(camera),
         laser_plane.laser_summary(laser),

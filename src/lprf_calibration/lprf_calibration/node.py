@@ -48,7 +48,7 @@ from lprf.actions import (
 from lprf.errors import LprfError
 from lprf.manifest import MANIFEST_NAME, Manifest, ManifestFrame, read_manifest
 from lprf.node_main import DISCOVERY_S, run_node
-from lprf.ros_convert import camera_info_msg, image_array
+from lprf.ros_convert import image_array
 
 from . import board_views, camera_step, laser_plane, refine, table_step
 from .board import Board, find_corners
@@ -150,7 +150,7 @@ class CalibrationNode(Node):
     def _views(self, request, folder: Path, calibration: Calibration, need_angles=False):
         """The frames of a laser or table step, of the size the camera was calibrated at."""
         views = board_views.load_views(folder, self._board(request, folder), need_angles=need_angles)
-        board_views.check_image_size(views, (calibration.camera["width"], calibration.camera["height"]))
+        board_views.check_image_size(views, calibration.camera.size)
         return views
 
     def _need_camera(self):
@@ -174,7 +174,7 @@ class CalibrationNode(Node):
         """Sends the camera model to the running camera node, so its CameraInfo carries it from now on."""
         reply, reason = call_from_callback(
             self.set_camera_info,
-            SetCameraInfo.Request(camera_info=camera_info_msg(self.calibration.camera, Time())),
+            SetCameraInfo.Request(camera_info=self.calibration.camera.to_camera_info(Time())),
             10.0,
             quick=True,
         )
@@ -222,7 +222,7 @@ class CalibrationNode(Node):
         except LprfError as exc:
             response.success, response.message = False, str(exc)
             return response
-        calibration = Calibration(result.camera_dict())
+        calibration = Calibration(result.camera_model())
         if self.calibration is not None:
             # The plane, the axis and their joint refinement belong to the camera model replaced here.
             calibration.lprf = {
@@ -234,14 +234,8 @@ class CalibrationNode(Node):
         calibration.update("calibrated_region", result.region)
         self.step_results = {"camera": result}
         self._apply(calibration)
-        k = result.camera_matrix
         response.success, response.message = True, camera_step.camera_summary(result) + "\n" + self._push_camera_info()
-        response.camera_info.width, response.camera_info.height = result.image_size
-        response.camera_info.k = k.ravel().tolist()
-        response.camera_info.d = result.distortion.tolist()
-        response.camera_info.distortion_model = "plumb_bob"
-        response.camera_info.r = np.eye(3).ravel().tolist()
-        response.camera_info.p = np.hstack([k, np.zeros((3, 1))]).ravel().tolist()
+        response.camera_info = calibration.camera.to_camera_info(Time())
         response.rms_reprojection_px = result.rms_px
         response.per_image_error_px = list(result.per_image_px.values())
         response.images_used = list(result.per_image_px)
@@ -298,7 +292,7 @@ class CalibrationNode(Node):
             except LprfError as exc:
                 response.warnings = [f"joint refinement skipped: {exc}"]
             else:
-                refine.apply_joint(calibration, joint, camera)
+                refine.apply_joint(calibration, joint)
                 if joint.kept == "joint":
                     point, direction, refined = joint.axis_point, joint.axis_direction, True
                 response.message += "\n" + refine.joint_summary(joint)

@@ -350,7 +350,7 @@ def stated_std(joint_std: dict, stepwise: dict) -> dict:
     return {key: float(max(value, before.get(key) or 0.0)) for key, value in joint_std.items()}
 
 
-def apply_joint(calibration, joint: JointCalibration, camera_result):
+def apply_joint(calibration, joint: JointCalibration) -> None:
     """Replaces the step-wise camera model, plane and axis of a Calibration with the jointly refined ones,
     keeping the step-wise values and the uncertainties beside them; where the step-wise values were kept
     (joint.kept), only the refinement's record and its reason are added."""
@@ -371,8 +371,8 @@ def apply_joint(calibration, joint: JointCalibration, camera_result):
         calibration.update("joint_refinement", record)
         return
     stepwise = {
-        "camera_matrix": calibration.camera["camera_matrix"],
-        "distortion_coefficients": calibration.camera["distortion_coefficients"],
+        "camera_matrix": calibration.camera.camera_matrix.tolist(),
+        "distortion_coefficients": calibration.camera.distortion.tolist(),
         "intrinsic_std": calibration.lprf["camera"].get("intrinsic_std"),
         "laser_plane": {
             k: calibration.lprf["laser_plane"].get(k)
@@ -380,11 +380,7 @@ def apply_joint(calibration, joint: JointCalibration, camera_result):
         },
         "table_axis": {k: calibration.lprf["table_axis"].get(k) for k in ("point_m", "direction", "std")},
     }
-    k = joint.camera_matrix
-    calibration.camera.update(camera_result.camera_dict(calibration.camera.get("camera_name", "lprf_camera")))
-    calibration.camera["camera_matrix"] = k.tolist()
-    calibration.camera["distortion_coefficients"] = joint.distortion.tolist()
-    calibration.camera["projection_matrix"] = np.hstack([k, np.zeros((3, 1))]).tolist()
+    calibration.camera = calibration.camera.with_intrinsics(joint.camera_matrix, joint.distortion)
     # Stated: the larger of the joint covariance's sigma and the step-wise one. The covariance alone claimed
     # too much (errors over it: median 1.2-1.6, up to 3.1, on the random rigs; over the larger 0.5-0.8, up to 2.1).
     stated = stated_std(joint.std, stepwise)

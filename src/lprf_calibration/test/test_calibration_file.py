@@ -6,6 +6,7 @@ import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings, strategies as st
 
+from lprf.camera_model import CameraModel
 from lprf.errors import LprfError
 from lprf_calibration.calibration_file import Calibration, read_calibration
 
@@ -23,16 +24,7 @@ NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
 def valid_file(path):
     cov = np.diag(np.arange(1.0, 10.0) ** 2) * 1e-4
     calibration = Calibration(
-        {
-            "width": 640,
-            "height": 480,
-            "camera_name": "c",
-            "camera_matrix": [[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]],
-            "distortion_model": "plumb_bob",
-            "distortion_coefficients": [0.1, 0, 0, 0, 0],
-            "rectification_matrix": np.eye(3).tolist(),
-            "projection_matrix": [[500.0, 0, 320, 0], [0, 500.0, 240, 0], [0, 0, 1, 0]],
-        },
+        CameraModel(640, 480, [[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]], [0.1, 0, 0, 0, 0], name="c"),
         {
             "camera": {
                 "intrinsic_std": dict(zip(NAMES, np.sqrt(np.diag(cov)).tolist())),

@@ -152,22 +152,13 @@ def test_table_axis_collected_by_turning_the_table(processes, ros_node, tmp_path
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import CameraInfo
 
-    from lprf.camera_yaml import write_camera_yaml
     from lprf_sim import Renderer, Rig
 
     renderer = Renderer(Rig().scaled(0.25))
     camera = renderer.camera
     # The camera step is tested above; here the camera model is the simulator's own.
     calib = tmp_path / "camera.yaml"
-    write_camera_yaml(
-        calib,
-        {
-            "width": camera.width,
-            "height": camera.height,
-            "camera_matrix": camera.matrix.tolist(),
-            "distortion_coefficients": camera.distortion.tolist(),
-        },
-    )
+    camera.model().write_yaml(calib)
     processes.start(
         "-m",
         "lprf_table.node",

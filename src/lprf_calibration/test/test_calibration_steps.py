@@ -12,7 +12,7 @@ import pytest
 import yaml
 
 from lprf import geometry as geo
-from lprf.camera_yaml import read_camera_yaml
+from lprf.camera_model import CameraModel
 from lprf.cli import main as lprf_main
 from lprf.fileio import read_image
 from lprf_calibration import board, board as boards, board_views, camera_step, laser_plane, table_step
@@ -396,8 +396,8 @@ def test_cli_writes_a_ros_readable_file_and_reports(session, tmp_path, capsys):
     assert lprf_main(["calibrate", "table", str(session / "table"), "--calibration", str(out), "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "reprojection RMS" in text and "fit RMS" in text and "circle check" in text
-    camera = read_camera_yaml(out)  # the camera_calibration_parsers part
-    assert camera["width"] == 1296 and camera["distortion_model"] == "plumb_bob"
+    camera, _ = CameraModel.read_yaml(out)  # the camera_calibration_parsers part
+    assert camera.width == 1296 and camera.distortion_model == "plumb_bob"
     assert set(yaml.safe_load(out.read_text())) >= {
         "image_width",
         "image_height",

@@ -12,6 +12,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from lprf.camera_model import CameraModel
 from lprf.errors import LprfError
 
 MAX_EXTRAPOLATION_S = 0.2
@@ -301,16 +302,9 @@ class SimBackend(CameraBackend):
             self._cache[key] = frame
         return dataclasses.replace(frame, stamp=exposure)
 
-    def camera_info(self) -> dict:
+    def camera_model(self) -> CameraModel:
         """The simulator knows its exact calibration."""
-        cam = self.renderer.camera
-        return {
-            "width": cam.width,
-            "height": cam.height,
-            "camera_matrix": cam.matrix.tolist(),
-            "distortion_model": "plumb_bob",
-            "distortion_coefficients": cam.distortion.tolist(),
-        }
+        return self.renderer.camera.model()
 
 
 class PylonBackend(CameraBackend):

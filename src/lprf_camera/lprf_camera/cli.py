@@ -30,9 +30,10 @@ def run_folder_to_bag(args):
     from std_msgs.msg import String
 
     from lprf.bag import BagWriter
+    from lprf.camera_model import CameraModel
     from lprf.fileio import read_image
     from lprf.manifest import read_manifest
-    from lprf.ros_convert import camera_info_msg, image_msg, stamp_from_seconds
+    from lprf.ros_convert import image_msg, stamp_from_seconds
 
     folder = Path(args.folder)
     manifest = read_manifest(folder)
@@ -48,9 +49,8 @@ def run_folder_to_bag(args):
             bag.write(names.absolute(names.IMAGE_RAW), serialize_message(image_msg(image, encoding, stamp)), ns)
             if frame.truth:
                 truth = json.loads((folder / frame.truth).read_text())
-                bag.write(
-                    names.absolute(names.CAMERA_INFO), serialize_message(camera_info_msg(truth["camera"], stamp)), ns
-                )
+                info = CameraModel.from_dict(truth["camera"]).to_camera_info(stamp)
+                bag.write(names.absolute(names.CAMERA_INFO), serialize_message(info), ns)
                 bag.add_topic(names.absolute(names.SIM_TRUTH), "std_msgs/msg/String")
                 bag.write(names.absolute(names.SIM_TRUTH), serialize_message(String(data=json.dumps(truth))), ns)
     print(f"wrote {bag.message_count} message(s) from {len(manifest.frames)} frame(s) into {args.out}")

@@ -21,10 +21,10 @@ from std_msgs.msg import Header
 from std_srvs.srv import SetBool
 
 from lprf import names
-from lprf.camera_yaml import read_camera_yaml
+from lprf.camera_model import CameraModel
 from lprf.errors import LprfError
 from lprf.node_main import run_node
-from lprf.ros_convert import ENCODINGS, camera_info_dict, camera_info_msg, image_msg, stamp_from_seconds
+from lprf.ros_convert import ENCODINGS, image_msg, stamp_from_seconds
 
 from .backends import (
     BACKENDS,
@@ -161,7 +161,7 @@ class CameraNode(Node):
         self.laser = LaserSwitch(self.get_parameter("laser_switch").value)
         path = self.get_parameter("calibration_file").value
         # Without a file, CameraInfo is marked uncalibrated (the simulator fills in its exact model).
-        self.info = read_camera_yaml(path) if path else None
+        self.info = CameraModel.read_yaml(path)[0] if path else None
 
         depth = self.get_parameter("qos_depth").value
         qos = QoSProfile(
@@ -231,7 +231,7 @@ class CameraNode(Node):
                 try:
                     self.description = self.backend.open()
                     if self.info is None and isinstance(self.backend, SimBackend):
-                        self.info = self.backend.camera_info()
+                        self.info = self.backend.camera_model()
                     if self.counts["frames"] or self.status_text.startswith("disconnected"):
                         self.counts["reconnects"] += 1
                     self.connected, self.status_text = True, "streaming"
@@ -345,7 +345,7 @@ class CameraNode(Node):
             msg = CameraInfo(width=w, height=h)  # uncalibrated: K all zeros, as camera_info_manager does
             msg.header.stamp, msg.header.frame_id = stamp, self.frame_id
             return msg
-        return camera_info_msg(self.info, stamp, self.frame_id)
+        return self.info.to_camera_info(stamp, self.frame_id)
 
     # ---- services ---------------------------------------------------------------------------------
     def _capture_timeout(self) -> float:
@@ -429,8 +429,11 @@ class CameraNode(Node):
                 ),
             )
         else:
-            self.info = camera_info_dict(info)
-            response.success, response.status_message = True, "camera model updated"
+            try:
+                self.info = CameraModel.from_camera_info(info)
+                response.success, response.status_message = True, "camera model updated"
+            except LprfError as exc:
+                response.success, response.status_message = False, f"camera_info: {exc}"
         return response
 
     def _publish_diagnostics(self):

@@ -13,7 +13,7 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
 from std_srvs.srv import SetBool
 
-from lprf.camera_yaml import write_camera_yaml
+from lprf.camera_model import CameraModel
 from lprf.client import Watch, call, set_string_parameter
 from lprf.manifest import Manifest, ManifestFrame
 from lprf_sim import Renderer, Rig, scene as scenes
@@ -44,15 +44,7 @@ def folder(tmp_path):
 
 def test_folder_backend_streams_captures_and_drops_malformed(folder, processes, ros_node, tmp_path):
     calib = tmp_path / "calib.yaml"
-    write_camera_yaml(
-        calib,
-        {
-            "width": 64,
-            "height": 48,
-            "camera_matrix": [[100, 0, 31.5], [0, 100, 23.5], [0, 0, 1]],
-            "distortion_coefficients": [0.1, 0, 0, 0, 0],
-        },
-    )
+    CameraModel(64, 48, [[100, 0, 31.5], [0, 100, 23.5], [0, 0, 1]], [0.1, 0, 0, 0, 0]).write_yaml(calib)
     processes.start(
         "-m",
         "lprf_camera.node",

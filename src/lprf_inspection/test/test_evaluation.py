@@ -194,7 +194,7 @@ def test_plane_heat_maps_with_and_without_cropping(rendered, tmp_path):
     the region's rows), an independent path, on a region spanning rows 100.5 to 300.5."""
     folder = rendered["table"]
     exact = read_calibration(folder / "c.yaml")
-    width, height = exact.camera["width"], exact.camera["height"]
+    width, height = exact.camera.size
     region = {
         "rows": [400.5, 460.5],
         "columns": [-1.0, width],

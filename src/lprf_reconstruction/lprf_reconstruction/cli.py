@@ -108,7 +108,7 @@ def run_reconstruct(args):
     config = TrackerConfig(window=args.window, min_peak=args.min_peak)
     if args.crop:
         config.roi = roi_from_region(region, config.scan)
-    config.validate((model.image_size[1], model.image_size[0]))
+    config.validate((model.camera.height, model.camera.width))
     radius, height = _volume(args.volume) if args.volume else (None, None)
     filters = Filters(radius, height, None if args.remove_table is None else args.remove_table / 1000.0)
     if (filters.active or args.merge_mm) and args.frame != "table":

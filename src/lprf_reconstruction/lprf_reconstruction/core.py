@@ -12,6 +12,7 @@ import cv2
 import numpy as np
 
 from lprf import geometry as geo
+from lprf.camera_model import CameraModel
 from lprf.errors import LprfError
 from lprf_calibration.calibration_file import Calibration
 
@@ -22,9 +23,7 @@ class ReconstructionError(LprfError):
 
 @dataclass
 class Model:
-    camera_matrix: np.ndarray
-    distortion: np.ndarray
-    image_size: tuple  # (width, height) the camera was calibrated at
+    camera: CameraModel
     plane_normal: np.ndarray
     plane_d: float
     axis_point: np.ndarray | None  # on the table top (camera frame, m)
@@ -41,7 +40,6 @@ class Model:
         if not 0.0 <= board_thickness_mm < 100.0:
             raise ReconstructionError(f"board thickness {board_thickness_mm} mm: give 0 to 100 mm")
         n, d = calibration.laser_plane
-        size = (int(calibration.camera["width"]), int(calibration.camera["height"]))
         point = direction = rotation = None
         if calibration.table_axis is not None:
             point, direction = calibration.table_axis
@@ -53,7 +51,7 @@ class Model:
             x = np.asarray(x, float)
             point = point - direction * board_thickness_mm / 1000.0
             rotation = np.stack([x, np.cross(direction, x), direction])
-        return cls(calibration.camera_matrix, calibration.distortion, size, n, d, point, direction, rotation)
+        return cls(calibration.camera, n, d, point, direction, rotation)
 
     @property
     def has_table(self) -> bool:
@@ -66,9 +64,9 @@ def triangulate(model: Model, u: np.ndarray, v: np.ndarray, undistorted: bool = 
     points were already undistorted with the camera model (pixel coordinates of the ideal pinhole)."""
     uv = np.column_stack([np.asarray(u, float), np.asarray(v, float)])
     if undistorted:
-        rays = np.column_stack([uv, np.ones(len(uv))]) @ np.linalg.inv(model.camera_matrix).T
+        rays = np.column_stack([uv, np.ones(len(uv))]) @ np.linalg.inv(model.camera.camera_matrix).T
     else:
-        rays = geo.rays(uv, model.camera_matrix, model.distortion)
+        rays = geo.rays(uv, *model.camera.opencv())
     return geo.intersect_rays_with_plane(rays, model.plane_normal, model.plane_d)
 
 
@@ -110,17 +108,16 @@ def image_points(model: Model, points: np.ndarray) -> np.ndarray:
         np.asarray(points, np.float64).reshape(-1, 1, 3),
         np.zeros(3),
         np.zeros(3),
-        model.camera_matrix,
-        model.distortion,
+        *model.camera.opencv(),
     )
     return projected.reshape(-1, 2)
 
 
 def check_image_size(model: Model, width: int, height: int):
-    if (width, height) != model.image_size:
+    if (width, height) != model.camera.size:
         raise ReconstructionError(
             f"a {width}x{height} line cannot be triangulated with a calibration made at "
-            f"{model.image_size[0]}x{model.image_size[1]}; calibrate at this resolution"
+            f"{model.camera.width}x{model.camera.height}; calibrate at this resolution"
         )
 
 

@@ -6,6 +6,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from lprf import geometry as geo
+from lprf.camera_model import CameraModel
 from lprf_calibration.calibration_file import Calibration
 from lprf_reconstruction.core import (
     Model,
@@ -74,9 +75,7 @@ def test_turning_a_cut_with_the_table_and_back_is_the_identity(rvec, theta, seed
     r = cv2.Rodrigues(np.array(rvec))[0]
     direction, x = r[:, 2], r[:, 0]
     model = Model(
-        np.eye(3),
-        np.zeros(5),
-        (10, 10),
+        CameraModel(10, 10, np.eye(3), np.zeros(5)),
         np.array([1.0, 0, 0]),
         -0.1,
         rng.normal(0, 0.2, 3),

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lprf.camera_model import CameraModel
 from lprf.errors import LprfError
 
 
@@ -55,6 +56,10 @@ class PinholeCamera:
     def distortion(self) -> np.ndarray:
         """In OpenCV's order: k1, k2, p1, p2, k3."""
         return np.array([self.k1, self.k2, self.p1, self.p2, self.k3])
+
+    def model(self) -> CameraModel:
+        """The exact camera model, as a calibration states it."""
+        return CameraModel(self.width, self.height, self.matrix, self.distortion)
 
     @classmethod
     def from_sensor(

@@ -292,13 +292,7 @@ class Renderer:
         cam = self.camera
         axis_point, axis_dir = self.axis_in_camera
         truth = {
-            "camera": {
-                "width": cam.width,
-                "height": cam.height,
-                "camera_matrix": cam.matrix.tolist(),
-                "distortion_model": "plumb_bob",
-                "distortion_coefficients": cam.distortion.tolist(),
-            },
+            "camera": cam.model().to_dict(),
             "laser_plane": {
                 "normal": self.laser_normal.tolist(),
                 "d": self.laser_d,

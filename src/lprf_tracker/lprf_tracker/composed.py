@@ -22,8 +22,7 @@ def _compose():
     def track(image, encoding, header):
         if camera.info is not model[0]:  # opened, or a new model by set_camera_info
             model[0] = camera.info
-            if camera.info is not None:
-                tracker.set_camera_model(camera.info["camera_matrix"], camera.info["distortion_coefficients"])
+            tracker.set_camera_model(camera.info)
         tracker.track(image, encoding, header)
 
     camera.frame_consumer = track

@@ -17,7 +17,7 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
 
 from lprf import names
-from lprf.camera_yaml import read_camera_yaml
+from lprf.camera_model import CameraModel
 from lprf.errors import LprfError
 from lprf.node_main import run_node
 from lprf.ros_convert import image_array, image_msg, seconds_from_stamp
@@ -153,12 +153,14 @@ class TrackerNode(Node):
         return TrackerConfig(**{**vars(config), "roi": roi_from_region(self.calibration.region, config.scan)})
 
     def _on_info(self, msg):
-        self.set_camera_model(msg.k, msg.d)
+        try:
+            self.set_camera_model(CameraModel.from_camera_info(msg))
+        except LprfError:  # uncalibrated (K all zero, as camera_info_manager marks it): nothing to undistort with
+            self.set_camera_model(None)
 
-    def set_camera_model(self, camera_matrix, distortion):
-        """The camera model to undistort with; an uncalibrated one (fx 0, as CameraInfo marks it): none."""
-        k = np.reshape(np.asarray(camera_matrix, float), (3, 3))
-        self.camera = (k, np.asarray(distortion, float)) if k[0, 0] > 0 else None
+    def set_camera_model(self, camera: CameraModel | None):
+        """The camera model to undistort with (None: the calibration file's, if any)."""
+        self.camera = camera
 
     def _on_table(self, msg):
         moved = msg.velocity != 0.0 or msg.angle != self.table_angle
@@ -275,7 +277,7 @@ class TrackerNode(Node):
 
 
 def line_msg(points, header, size, scan, sequence, camera=None, table_angle=None, laser_off_subtracted=False):
-    """The LaserLine of a tracked image: `camera` (K, distortion) undistorts the points; `size` (w, h)."""
+    """The LaserLine of a tracked image: `camera` (a CameraModel) undistorts the points; `size` (w, h)."""
     out = LaserLine(
         image_width=size[0],
         image_height=size[1],
@@ -286,7 +288,7 @@ def line_msg(points, header, size, scan, sequence, camera=None, table_angle=None
     )
     u, v = points.u, points.v
     if camera is not None and len(u):
-        k, dist = camera
+        k, dist = camera.opencv()
         und = cv2.undistortPoints(np.stack([u, v], 1).reshape(-1, 1, 2), k, dist, P=k)[:, 0]
         u, v = und[:, 0], und[:, 1]
         out.undistorted = True
@@ -302,7 +304,7 @@ def line_msg(points, header, size, scan, sequence, camera=None, table_angle=None
 class TrackerCalibration(NamedTuple):
     """What the tracker takes from an lprf calibration file."""
 
-    camera: tuple  # (camera matrix, distortion), to undistort the line
+    camera: CameraModel  # to undistort the line
     region: dict | None  # the calibrated region, to crop the search to
 
 
@@ -310,11 +312,8 @@ def load_calibration(path: str) -> TrackerCalibration | None:
     """The tracker's part of an lprf calibration file; None for ''."""
     if not path:
         return None
-    data = read_camera_yaml(path)
-    return TrackerCalibration(
-        (np.array(data["camera_matrix"], float), np.array(data["distortion_coefficients"], float)),
-        (data["extra"].get("lprf") or {}).get("calibrated_region"),
-    )
+    camera, extra = CameraModel.read_yaml(path)
+    return TrackerCalibration(camera, (extra.get("lprf") or {}).get("calibrated_region"))
 
 
 def main(args=None):

@@ -190,15 +190,13 @@ def test_debug_image_only_for_subscribers(processes, ros_node):
 
 def test_cropping_to_the_calibrated_region(processes, ros_node, tmp_path):
     """With a calibration file and crop_to_calibrated_region, only the rows its corners covered are searched."""
-    from lprf.camera_yaml import write_camera_yaml
+    from lprf.camera_model import CameraModel
     from lprf_tracker.synthetic import line_frame
 
     calib = tmp_path / "calib.yaml"
     k = [[100.0, 0, 32], [0, 100.0, 24], [0, 0, 1]]
-    write_camera_yaml(
-        calib,
-        {"width": 64, "height": 48, "camera_matrix": k, "distortion_coefficients": [0.0] * 5},
-        {"lprf": {"calibrated_region": {"rows": [10.4, 30.6], "columns": [5.0, 60.0]}}},
+    CameraModel(64, 48, k, [0.0] * 5).write_yaml(
+        calib, {"lprf": {"calibrated_region": {"rows": [10.4, 30.6], "columns": [5.0, 60.0]}}}
     )
     processes.start(
         "-m",
