@@ -6,12 +6,10 @@
 
 from __future__ import annotations
 
-import bisect
 import math
 import threading
 import time
 from pathlib import Path
-from typing import NamedTuple
 
 import numpy as np
 import rclpy
@@ -47,47 +45,22 @@ from .core import (
     CLOUD_DTYPE,
     Model,
     ReconstructionError,
-    angle_at,
     check_image_size,
     cloud_array,
     quaternion_matrix,
     to_table,
     triangulate,
 )
-from .ply import write_scan
-from .scan import (
-    JOURNAL_SUFFIX,
-    Filters,
-    ScanCloud,
-    ScanJournal,
-    check_continuous,
-    merge_double_coverage,
-    recover_journal,
-    step_angles,
-)
+from .scan import Filters, ScanCloud, check_continuous, step_angles
+from .session import Cut, LineFeed, ScanAborted, ScanRecord, ScanSession, ScanSettings, recover_interrupted_scans
 
 FRAMES = ("camera", "table", "custom")
-STATE_HISTORY_S = 120.0
-FEEDBACK_PERIOD_S = 0.2
 
 
 def _range(description, lo, hi):
     return ParameterDescriptor(
         description=description, floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
     )
-
-
-class Cut(NamedTuple):
-    """A tracked line, triangulated in the camera frame."""
-
-    stamp: float  # s, the image's
-    camera_points: np.ndarray  # (n, 3) m
-    intensity: np.ndarray  # (n,) the line's peak values
-    laser_off_subtracted: bool
-
-
-class ScanAborted(Exception):
-    """The scan stopped early (cancel, a table fault, no lines): what was captured is kept."""
 
 
 class ReconstructionNode(Node):
@@ -183,17 +156,8 @@ class ReconstructionNode(Node):
             self.get_logger().warn("no calibration_file yet: lines are dropped and scans refused until it is set")
         self.add_on_set_parameters_callback(self._on_parameters)
 
-        self._lock = threading.Condition()
-        self.state_stamps: list[float] = []  # the table states (s, rad), for angle matching
-        self.state_angles: list[float] = []
-        self._last_cut: Cut | None = None  # the newest line
-        self._scan_lines: list | None = None  # continuous scan: its lines, awaiting their angles
-        self.scan: ScanCloud | None = None  # the running or last scan
-        self.scan_partial = False
-        self.scan_settings: dict = {}
-        self.journal: ScanJournal | None = None
-        self.interruptions: list[str] = []  # of the running or last scan: what went missing and why
-        self._tracker_sequence = None
+        self.feed = LineFeed()  # the table states and lines, for angle matching and the scans' waits
+        self.scan: ScanRecord | None = None  # the running or last scan
         self._scan_running = False
         self._scan_start_lock = threading.Lock()
 
@@ -284,30 +248,7 @@ class ReconstructionNode(Node):
 
     # ---- live cuts --------------------------------------------------------------------------------
     def _on_state(self, msg):
-        with self._lock:
-            self.state_stamps.append(seconds_from_stamp(msg.header.stamp))
-            self.state_angles.append(msg.angle)
-            if self.state_stamps[-1] - self.state_stamps[0] > STATE_HISTORY_S:
-                del self.state_stamps[: len(self.state_stamps) // 4], self.state_angles[: len(self.state_angles) // 4]
-            self._lock.notify_all()
-
-    def _state_angle(self, stamp):
-        """The table angle at `stamp` interpolated from the states around it (a few: the history is long
-        and this runs for every line), or None."""
-        with self._lock:
-            k = bisect.bisect_left(self.state_stamps, stamp)
-            lo, hi = max(k - 2, 0), k + 2
-            return angle_at(self.state_stamps[lo:hi], self.state_angles[lo:hi], stamp)
-
-    def _angle(self, msg, stamp):
-        """The line's table angle: interpolated from the table states around the image's stamp (right for
-        a turning table); when no state after the stamp has arrived yet (topics are not ordered against each
-        other), the angle the tracker attached, which is as fresh; else the newest state near it, or None."""
-        with self._lock:
-            bracketed = bool(self.state_stamps) and self.state_stamps[-1] >= stamp
-        if bracketed or not msg.table_angle_valid:
-            return self._state_angle(stamp)
-        return msg.table_angle
+        self.feed.add_state(seconds_from_stamp(msg.header.stamp), msg.angle)
 
     def _on_line(self, msg):
         stamp = seconds_from_stamp(msg.header.stamp)
@@ -318,19 +259,8 @@ class ReconstructionNode(Node):
             check_image_size(model, msg.image_width, msg.image_height)
             camera_points = triangulate(model, np.asarray(msg.u), np.asarray(msg.v), msg.undistorted)
             intensity = np.asarray(msg.peak_intensity, np.float32)
-            with self._lock:
-                if (
-                    self._scan_running
-                    and self._tracker_sequence is not None
-                    and msg.frame_sequence <= self._tracker_sequence
-                ):
-                    self.interruptions.append(f"the tracker restarted (its line count began again) at {stamp:.3f} s")
-                self._tracker_sequence = msg.frame_sequence
-                self._last_cut = Cut(stamp, camera_points, intensity, msg.laser_off_subtracted)
-                if self._scan_lines is not None:
-                    self._scan_lines.append(self._last_cut)
-                self._lock.notify_all()
-            angle = self._angle(msg, stamp)
+            self.feed.add_cut(Cut(stamp, camera_points, intensity, msg.laser_off_subtracted), msg.frame_sequence)
+            angle = self.feed.line_angle(stamp, msg.table_angle if msg.table_angle_valid else None)
             points = camera_points
             if self.frame == "table":
                 if angle is None:
@@ -361,8 +291,7 @@ class ReconstructionNode(Node):
                 handle.abort()
                 return result
             self._scan_running = True
-        self.scan, self.scan_partial = ScanCloud(self.table_frame), False
-        self.scan_settings = {
+        settings = {
             "mode": "step" if goal.mode == Scan.Goal.STEP else "continuous",
             "start_deg": math.degrees(goal.start_angle),
             "end_deg": math.degrees(goal.end_angle),
@@ -374,44 +303,46 @@ class ReconstructionNode(Node):
             "calibration_data": self.calibration_data,
             "board_thickness_mm": self.get_parameter("board_thickness_mm").value,
         }
-        self.journal = ScanJournal(
-            Path(self.get_parameter("scan.output_dir").value)
-            / f"scan_{self.scan.started:%Y%m%dT%H%M%S%f}{JOURNAL_SUFFIX}",
-            {
-                "frame_id": self.scan.frame_id,
-                "started": self.scan.started.isoformat(),
-                "output_path": goal.output_path,
-                **self.scan_settings,
-            },
+        self.scan = ScanRecord(ScanCloud(self.table_frame), settings, settings["merge_mm"], self._output_dir())
+        session = ScanSession(
+            model,
+            filters,
+            self.scan,
+            ScanSettings(
+                self._output_dir(),
+                settings["merge_mm"],
+                self.get_parameter("scan.settle_s").value,
+                self.get_parameter("scan.line_timeout_s").value,
+                self.get_parameter("scan.laser_off").value,
+            ),
+            self.feed,
+            lambda angle, speed=0.0, on_angle=None: self._turn(handle, angle, speed, on_angle),
+            self._switch_laser_on,
+            lambda: self.get_clock().now().nanoseconds * 1e-9,
+            lambda: handle.is_cancel_requested,
+            lambda text: self.get_logger().warn(text),
+            goal.output_path,
         )
-        self._tracker_sequence = None
-        self.interruptions = []
-        progress = Progress(handle, self.scan, goal.start_angle, goal.end_angle)
-        message, outcome = "", "succeeded"
+        progress = Progress(handle, self.scan.cloud, goal.start_angle, goal.end_angle)
         try:
-            self._switch_laser_on()
             if goal.mode == Scan.Goal.STEP:
-                self._step_scan(
-                    handle, model, filters, step_angles(goal.start_angle, goal.end_angle, goal.step), progress
-                )
+                angles = step_angles(goal.start_angle, goal.end_angle, goal.step)
+                message = session.run("step", angles, progress)
             else:
-                self._continuous_scan(handle, model, filters, goal, progress)
-        except ScanAborted as exc:
-            message, outcome = str(exc), "canceled" if handle.is_cancel_requested else "aborted"
-            self.scan_partial = True
+                message = session.run("continuous", (goal.start_angle, goal.end_angle), progress, goal.speed)
         finally:
-            with self._lock:
-                self._scan_lines = None
             self._scan_running = False
-        result.cut_count, result.partial = self.scan.cuts, self.scan_partial
-        if self.interruptions:
-            message = "; ".join(filter(None, [message, "interrupted: " + "; ".join(self.interruptions)]))
+        partial = self.scan.partial
+        outcome = "succeeded" if not partial else "canceled" if handle.is_cancel_requested else "aborted"
+        result.cut_count, result.partial = self.scan.cloud.cuts, partial
+        if self.scan.interruptions:
+            message = "; ".join(filter(None, [message, "interrupted: " + "; ".join(self.scan.interruptions)]))
         try:
-            path, count, merged = self._finish_scan(goal.output_path)
-            self.journal.finish()
-            result.path, result.point_count = str(path), count
+            path, records, merged = session.finish(goal.output_path)
+            self.scan_pub.publish(cloud_msg(records, self.get_clock().now().to_msg(), self.table_frame))
+            result.path, result.point_count = str(path), len(records)
             result.message = (f"{message}; " if message else "") + (
-                f"{'partial scan' if self.scan_partial else 'scan'}: {self.scan.cuts} cuts, {count} points "
+                f"{'partial scan' if partial else 'scan'}: {self.scan.cloud.cuts} cuts, {len(records)} points "
                 f"({merged} merged), saved to {path}"
             )
             result.success = outcome == "succeeded"
@@ -477,12 +408,14 @@ class ReconstructionNode(Node):
 
         return wait_for_future(future, timeout, what, abort=abort, error=ScanAborted)
 
-    def _turn(self, handle, angle, speed=0.0, on_feedback=None, timeout=600.0):
-        """Turns the table to `angle` (rad, absolute); returns the encoder's final angle. A cancel stops the
-        table; a table fault aborts the scan with the table's reason."""
+    def _turn(self, handle, angle, speed=0.0, on_angle=None, timeout=600.0):
+        """Turns the table to `angle` (rad, absolute); returns the encoder's final angle; `on_angle` hears
+        the angles of the table's feedback. A cancel stops the table; a table fault aborts the scan with
+        the table's reason."""
         goal = RotateTable.Goal(mode=RotateTable.Goal.ABSOLUTE, angle=float(angle), speed=float(speed))
         server = ActionServerWatch(self, names.TABLE_ROTATE)
-        with repeats_end_on_failure(self.rotate.send_goal_async(goal, feedback_callback=on_feedback)) as answer:
+        feedback = None if on_angle is None else lambda message: on_angle(message.feedback.angle)
+        with repeats_end_on_failure(self.rotate.send_goal_async(goal, feedback_callback=feedback)) as answer:
             table = self._wait(answer, RESEND_FOR_S, "the table", handle, server)
         if not table.accepted:
             raise ScanAborted(f"the table refused to turn to {math.degrees(angle):.2f} deg")
@@ -503,149 +436,17 @@ class ReconstructionNode(Node):
             )
         return outcome.result.final_angle
 
-    def _add_cut(self, model, filters, camera_points, intensity, angle):
-        points = to_table(model, camera_points, angle)
-        ok = filters.keep(points)
-        records = cloud_array(points[ok], intensity[ok], angle)
-        self.scan.add(records, angle)
-        self.journal.append(records, angle)
-
-    def _step_scan(self, handle, model, filters, angles, progress):
-        timeout = self.get_parameter("scan.line_timeout_s").value
-        laser_off = self.get_parameter("scan.laser_off").value
-        for angle in angles:
-            final = self._turn(handle, angle)
-            rest = self.get_clock().now().nanoseconds * 1e-9 + self.get_parameter("scan.settle_s").value
-            deadline = time.monotonic() + timeout + self.get_parameter("scan.settle_s").value
-            with self._lock:
-                while (
-                    self._last_cut is None
-                    or self._last_cut.stamp < rest
-                    or (laser_off and not self._last_cut.laser_off_subtracted)
-                ):
-                    if handle.is_cancel_requested:
-                        raise ScanAborted("cancelled")
-                    if time.monotonic() > deadline:
-                        raise ScanAborted(
-                            f"no laser line at {math.degrees(angle):.2f} deg within {timeout:g} s "
-                            "(are the camera and tracker running, and the laser on?"
-                            + (" scan.laser_off needs the camera's laser_off_every)" if laser_off else ")")
-                        )
-                    self._lock.wait(0.05)
-                cut = self._last_cut
-            self._add_cut(model, filters, cut.camera_points, cut.intensity, final)
-            progress.report(final)
-
-    def _continuous_scan(self, handle, model, filters, goal, progress):
-        self._turn(handle, goal.start_angle)
-        with self._lock:
-            self._scan_lines = []
-        started = self.get_clock().now().nanoseconds * 1e-9
-        done = threading.Event()
-        motion = {}
-
-        def run():
-            try:
-                motion["final"] = self._turn(
-                    handle,
-                    goal.end_angle,
-                    goal.speed,
-                    on_feedback=lambda fb: progress.report(fb.feedback.angle, publish=False),
-                )
-            except ScanAborted as exc:
-                motion["error"] = exc
-            done.set()
-
-        threading.Thread(target=run, daemon=True).start()
-        while not done.wait(FEEDBACK_PERIOD_S):
-            self._take_continuous_lines(model, filters, started)
-            progress.report(progress.angle)
-        ended = self.get_clock().now().nanoseconds * 1e-9
-        self.scan_settings["motion_window_s"] = [started, ended]  # every line stamped in it is a cut
-        self._take_continuous_lines(model, filters, started, ended, wait_states=True)
-        progress.report(progress.angle)
-        if "error" in motion:
-            raise motion["error"]
-        if self.scan.cuts == 0:
-            raise ScanAborted("no laser line arrived while the table turned (are the camera and tracker running?)")
-
-    def _take_continuous_lines(self, model, filters, started, ended=None, wait_states=False):
-        """Adds the buffered lines whose angle the table states now bracket (every line of the motion)."""
-        if wait_states:  # lines exposed before the end, and the states after them, may still be on their way
-            with self._lock:
-                self._lock.wait_for(
-                    lambda: self._last_cut and self._last_cut.stamp > ended,
-                    self.get_parameter("scan.line_timeout_s").value,
-                )
-                self._lock.wait_for(lambda: self.state_stamps and self.state_stamps[-1] >= ended, 1.0)
-        with self._lock:
-            lines, self._scan_lines = self._scan_lines, []
-            newest = self.state_stamps[-1] if self.state_stamps else -math.inf
-        keep = []
-        for line in lines:
-            if line.stamp < started or (ended is not None and line.stamp > ended):
-                continue
-            if line.stamp > newest and ended is None:
-                keep.append(line)  # its angle is not bracketed yet
-                continue
-            angle = self._state_angle(line.stamp)
-            if angle is None:
-                self.get_logger().warn(f"a line at {line.stamp:.3f} s has no table state near it; left out")
-                continue
-            self._add_cut(model, filters, line.camera_points, line.intensity, angle)
-        with self._lock:
-            if self._scan_lines is not None:
-                self._scan_lines[:0] = keep
-
-    def _default_path(self) -> Path:
-        stamp = self.scan.started.strftime("%Y%m%dT%H%M%S")
-        return (
-            Path(self.get_parameter("scan.output_dir").value)
-            / f"scan_{stamp}{'_partial' if self.scan_partial else ''}.ply"
-        )
-
-    def _write_scan(self, path_text, partial):
-        """The scan (double coverage merged) as PLY + metadata at path_text (empty: the default path)."""
-        records, merged = merge_double_coverage(self.scan.records(), self.get_parameter("scan.merge_mm").value / 1000.0)
-        path = Path(path_text) if path_text else self._default_path()
-        write_scan(
-            path,
-            records,
-            self.scan.metadata(
-                points=len(records),
-                partial=partial,
-                merged_points=merged,
-                **self.scan_settings,
-                **({"interruptions": self.interruptions} if self.interruptions else {}),
-            ),
-        )
-        return path, records, merged
+    def _output_dir(self) -> Path:
+        return Path(self.get_parameter("scan.output_dir").value)
 
     def _recover_interrupted_scans(self):
-        """Scans whose node was killed left their journal: their complete cuts are saved as an interrupted,
-        partial scan beside where they were going, and the last of them becomes the node's last scan."""
-        for journal in sorted(Path(self.get_parameter("scan.output_dir").value).glob(f"*{JOURNAL_SUFFIX}")):
-            try:
-                cloud, settings = recover_journal(journal)
-                target = Path(settings.pop("output_path", "") or journal.with_suffix(".ply"))
-                path = target.with_name(f"{target.stem}_interrupted.ply")
-                settings.pop("frame_id", None)
-                settings.pop("started", None)
-                self.scan, self.scan_partial, self.scan_settings = cloud, True, settings
-                self.interruptions = [
-                    "the reconstruction node stopped during the scan (killed?); the cuts it had received are kept"
-                ]
-                self._write_scan(str(path), True)
-                journal.unlink()
-            except (LprfError, OSError, ValueError) as exc:
-                self.get_logger().error(f"could not recover the interrupted scan {journal}: {exc}")
-                continue
-            self.get_logger().warn(f"recovered an interrupted scan: {cloud.cuts} cuts saved to {path}")
-
-    def _finish_scan(self, output_path):
-        path, records, merged = self._write_scan(output_path, self.scan_partial)
-        self.scan_pub.publish(cloud_msg(records, self.get_clock().now().to_msg(), self.table_frame))
-        return path, len(records), merged
+        """Journals left by a killed node: saved as interrupted, partial scans; the last becomes the last scan."""
+        recovered, failed = recover_interrupted_scans(self._output_dir(), self.get_parameter("scan.merge_mm").value)
+        for journal, exc in failed:
+            self.get_logger().error(f"could not recover the interrupted scan {journal}: {exc}")
+        for record, path in recovered:
+            self.scan = record
+            self.get_logger().warn(f"recovered an interrupted scan: {record.cloud.cuts} cuts saved to {path}")
 
     def _save_scan(self, request, response):
         if self.scan is None:
@@ -654,9 +455,9 @@ class ReconstructionNode(Node):
         if request.path and not request.path.endswith(".ply"):
             response.message = f"path '{request.path}' must end in .ply"
             return response
-        partial = self.scan_partial or self._scan_running
+        partial = self.scan.partial or self._scan_running
         try:
-            path, records, _ = self._write_scan(request.path, partial)
+            path, records, _ = self.scan.write(request.path, partial)
         except (LprfError, OSError) as exc:
             response.message = f"could not save to {request.path or 'the output folder'}: {exc}"
             return response
