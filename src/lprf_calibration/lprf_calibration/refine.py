@@ -21,14 +21,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.sparse import lil_matrix
 
 from lprf import geometry as geo
 
 from .board import CalibrationError
+from .joint_model import JointLayout, JointResiduals, jacobian_sparsity
 from .table_step import axis_at_table_top, board_x_at_zero
 
 
@@ -77,123 +76,13 @@ def refine(camera, laser, table) -> JointCalibration:
     cam_views, laser_views, table_views = camera.views, laser.views, table.views
     if not table_views or not laser_views:
         raise CalibrationError("the joint refinement needs the camera, laser and table steps' data")
-    n0, d0 = laser.normal, laser.d
-    a0, p0 = table.direction, table.point
-    ne1, ne2 = geo.perpendicular_basis(n0)
-    ae1, ae2 = geo.perpendicular_basis(a0)
     free_views = cam_views + laser_views
-    n_int, n_free, n_tab = 9, 6 * len(free_views), len(table_views)
-    # x = [intrinsics | free poses | plane (2 tilt, d) | axis (2 tilt, 2 shift) | table view-0 pose | angles 1..]
-    i_free, i_plane = n_int, n_int + n_free
-    i_axis = i_plane + 3
-    i_t0 = i_axis + 4
-    i_ang = i_t0 + 6
-    k = camera.camera_matrix
-    x0 = np.concatenate(
-        [
-            [k[0, 0], k[1, 1], k[0, 2], k[1, 2]],
-            camera.distortion,
-            *[np.r_[cv2.Rodrigues(v.rotation)[0].ravel(), v.translation] for v in free_views],
-            [0.0, 0.0, d0],
-            [0.0, 0.0, 0.0, 0.0],
-            cv2.Rodrigues(table_views[0].rotation)[0].ravel(),
-            table_views[0].translation,
-            np.radians(table.recovered_deg[1:]),
-        ]
+    layout = JointLayout(len(free_views), len(table_views), laser, table)
+    x0 = layout.pack(camera, laser, table, free_views, table_views)
+    residuals = JointResiduals(
+        layout, x0, cam_views, laser_views, table_views, (camera.board, laser.board, table.board)
     )
-    laser_uv = [v.laser_uv for v in laser_views]
-    laser_std = [v.laser_std_px for v in laser_views]
-
-    def unpack(x):
-        kk = np.array([[x[0], 0, x[2]], [0, x[1], x[3]], [0, 0, 1.0]])
-        dist = x[4:9]
-        poses = [
-            (cv2.Rodrigues(x[i_free + 6 * j : i_free + 6 * j + 3])[0], x[i_free + 6 * j + 3 : i_free + 6 * j + 6])
-            for j in range(len(free_views))
-        ]
-        n = n0 + x[i_plane] * ne1 + x[i_plane + 1] * ne2
-        n /= np.linalg.norm(n)
-        a = a0 + x[i_axis] * ae1 + x[i_axis + 1] * ae2
-        a /= np.linalg.norm(a)
-        p = p0 + x[i_axis + 2] * ae1 + x[i_axis + 3] * ae2
-        r0, t0 = cv2.Rodrigues(x[i_t0 : i_t0 + 3])[0], x[i_t0 + 3 : i_t0 + 6]
-        angles = np.r_[0.0, x[i_ang:]]
-        table_poses = []
-        for theta in angles:
-            rot, shift = geo.axis_rotation(a, p, theta)
-            table_poses.append((rot @ r0, rot @ t0 + shift))
-        return kk, dist, poses, (n, x[i_plane + 2]), (a, p), table_poses, angles
-
-    objects = {
-        id(v): board.object_points()[v.ids]
-        for views, board in ((cam_views, camera.board), (laser_views, laser.board), (table_views, table.board))
-        for v in views
-    }
-
-    def corner_residuals(kk, dist, poses, views):
-        out = []
-        for (r, t), v in zip(poses, views):
-            uv = cv2.projectPoints(objects[id(v)], cv2.Rodrigues(r)[0], t, kk, dist)[0].reshape(-1, 2)
-            out.append((uv - v.corners).ravel())
-        return out
-
-    def laser_distances(kk, dist, poses, plane):
-        n, d = plane
-        out = []
-        for (r, t), uv in zip(poses[len(cam_views) :], laser_uv):
-            bn, bd = geo.board_plane(r, t)
-            pts = geo.intersect_rays_with_plane(geo.rays(uv, kk, dist), bn, bd)
-            out.append(pts @ n + d)
-        return out
-
-    # How far the plane distance moves per pixel along the line's cross-section, for the px-like weight.
-    kk, dist, poses, plane, _, _, _ = unpack(x0)
-    base = laser_distances(kk, dist, poses, plane)
-    shifted = []
-    for (r, t), uv, view in zip(poses[len(cam_views) :], laser_uv, laser_views):
-        across = [1.0, 0.0] if view.laser_scan == "rows" else [0.0, 1.0]  # the tracker's error is across the line
-        bn, bd = geo.board_plane(r, t)
-        pts = geo.intersect_rays_with_plane(geo.rays(uv + across, kk, dist), bn, bd)
-        shifted.append(pts @ plane[0] + plane[1])
-    # Distances to the plane in px across the line, over each point's own position noise.
-    per_std = [np.maximum(np.abs(s - b), 1e-9) * sd for s, b, sd in zip(shifted, base, laser_std)]
-    # Each kind of observation weighted by its own noise (maximum likelihood): a laser line on a speckled
-    # board is ten times noisier than a chessboard corner, and must not pull the intrinsics. The robust
-    # spreads absorb what the per-point noise leaves out (the board poses' own errors).
-    sigma_corner = _robust_sigma(np.concatenate(corner_residuals(kk, dist, poses, free_views)))
-    sigma_laser = _robust_sigma(np.concatenate([b / w for b, w in zip(base, per_std)]))
-
-    def residuals(x):
-        kk, dist, poses, plane, _, table_poses, _ = unpack(x)
-        parts = corner_residuals(kk, dist, poses, free_views)
-        parts += corner_residuals(kk, dist, table_poses, table_views)
-        corners = np.concatenate(parts) / sigma_corner
-        laser = [r / w for r, w in zip(laser_distances(kk, dist, poses, plane), per_std)]
-        return np.concatenate([corners, np.concatenate(laser) / sigma_laser])
-
-    laser_weights = 1.0 / np.concatenate(laser_std) ** 2
-
-    # Which parameters each residual depends on: finite differences can then perturb many at once.
-    corner_rows = [2 * len(v.ids) for v in free_views + table_views]
-    n_corner_rows = sum(corner_rows)
-    rows = n_corner_rows + sum(len(u) for u in laser_uv)
-    sparsity = lil_matrix((rows, len(x0)), dtype=int)
-    sparsity[:, :n_int] = 1
-    row = 0
-    for j in range(len(free_views)):
-        sparsity[row : row + corner_rows[j], i_free + 6 * j : i_free + 6 * j + 6] = 1
-        row += corner_rows[j]
-    for j in range(n_tab):
-        count = corner_rows[len(free_views) + j]
-        sparsity[row : row + count, i_axis:i_ang] = 1
-        if j > 0:
-            sparsity[row : row + count, i_ang + j - 1] = 1
-        row += count
-    for j, uv in enumerate(laser_uv):
-        view = len(cam_views) + j
-        sparsity[row : row + len(uv), i_free + 6 * view : i_free + 6 * view + 6] = 1
-        sparsity[row : row + len(uv), i_plane : i_plane + 3] = 1
-        row += len(uv)
+    sparsity = jacobian_sparsity(layout, residuals)
     start = residuals(x0)
     solution = least_squares(
         residuals,
@@ -208,7 +97,8 @@ def refine(camera, laser, table) -> JointCalibration:
         f_scale=HUBER_SCALE,
         verbose=VERBOSE,
     )
-    kk, dist, poses, (n, d), (a, p), table_poses, angles = unpack(solution.x)
+    state = layout.unpack(solution.x)
+    (n, d), (a, p), table_poses = state.plane, state.axis, state.table_poses
     res = solution.fun
     inlier = np.abs(res) <= OUTLIER_SCALES
     dof = max(int(inlier.sum()) - len(x0), 1)
@@ -219,19 +109,17 @@ def refine(camera, laser, table) -> JointCalibration:
     except np.linalg.LinAlgError:
         cov = np.full((len(x0), len(x0)), np.nan)
     sd = np.sqrt(np.clip(np.diag(cov), 0, None))
-    std = dict(zip(INTRINSICS, sd[:9].tolist()))
-    std["plane_normal_deg"] = float(np.degrees(np.hypot(sd[i_plane], sd[i_plane + 1])))
-    std["plane_d_mm"] = float(sd[i_plane + 2] * 1000)
-    std["axis_direction_deg"] = float(np.degrees(np.hypot(sd[i_axis], sd[i_axis + 1])))
-    std["axis_position_mm"] = float(np.hypot(sd[i_axis + 2], sd[i_axis + 3]) * 1000)
+    std = {**dict(zip(INTRINSICS, sd[:9].tolist())), **layout.std(sd)}
     # The axis point where it meets the table-top plane (the boards' faces), as in the step-wise estimate.
     point, (plane_n, plane_d) = axis_at_table_top(table_poses, a, p)
-    angles_deg = table.commanded_deg + geo.wrap_deg(np.degrees(angles) - table.commanded_deg)
+    angles_deg = table.commanded_deg + geo.wrap_deg(np.degrees(state.angles) - table.commanded_deg)
     x_axis = board_x_at_zero(table_poses[0][0], a, table.first_angle_deg)
-    fit = _fit_quality(res, start, n_corner_rows, sigma_corner, sigma_laser, laser_weights)
+    fit = _fit_quality(
+        res, start, residuals.n_corner_rows, residuals.sigma_corner, residuals.sigma_laser, residuals.laser_weights
+    )
     joint = JointCalibration(
-        kk,
-        np.asarray(dist),
+        state.camera_matrix,
+        np.asarray(state.distortion),
         n,
         float(d),
         point,
@@ -328,10 +216,6 @@ def _choose(joint: JointCalibration):
         )
     if joint.kept == "stepwise":
         joint.warnings.append(f"the joint refinement was not kept ({joint.reason}); the step-wise values stand")
-
-
-def _robust_sigma(values):
-    return float(max(1.4826 * np.median(np.abs(values - np.median(values))), 1e-6))
 
 
 def stated_std(joint_std: dict, stepwise: dict) -> dict:

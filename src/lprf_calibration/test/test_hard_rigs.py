@@ -213,6 +213,34 @@ def test_a_faint_line_on_black_squares_is_left_out_not_fitted(render_preset):
     assert abs(laser.d - d_true) * 1000 <= HONEST_SIGMAS * laser.distance_std_mm
 
 
+def test_the_joint_layout_starts_at_the_stepwise_values_and_its_sparsity_misses_no_dependency(render_preset):
+    """The start vector unpacks to the step-wise estimates, and every residual that moves when one unknown
+    is perturbed is declared to depend on it (an undeclared dependency would give a wrong Jacobian)."""
+    from lprf_calibration.joint_model import JointLayout, JointResiduals, jacobian_sparsity
+
+    out = render_preset("diagonal_laser")
+    camera, laser, table, _ = calibrate(out)
+    free = camera.views + laser.views
+    layout = JointLayout(len(free), len(table.views), laser, table)
+    x0 = layout.pack(camera, laser, table, free, table.views)
+    state = layout.unpack(x0)
+    assert np.allclose(state.camera_matrix, camera.camera_matrix) and np.allclose(state.distortion, camera.distortion)
+    assert np.allclose(state.plane[0], laser.normal) and state.plane[1] == laser.d
+    assert np.allclose(state.axis[0], table.direction) and np.allclose(state.axis[1], table.point)
+    assert all(np.allclose(r, v.rotation, atol=1e-9) for (r, _), v in zip(state.poses, free))
+    residuals = JointResiduals(
+        layout, x0, camera.views, laser.views, table.views, (camera.board, laser.board, table.board)
+    )
+    pattern = jacobian_sparsity(layout, residuals).toarray() > 0
+    base = residuals(x0)
+    assert pattern.shape == (len(base), len(x0))
+    for j in range(len(x0)):
+        step = np.zeros(len(x0))
+        step[j] = 1e-6 * max(abs(x0[j]), 1.0)
+        moved = np.abs(residuals(x0 + step) - base) > 1e-12
+        assert not np.any(moved & ~pattern[:, j]), f"unknown {j}: {np.sum(moved & ~pattern[:, j])} undeclared rows"
+
+
 def test_the_stated_sigma_after_a_kept_joint_is_never_below_the_stepwise_one():
     """The joint covariance alone understated its errors on random rigs: the file states the larger."""
     stepwise = {
