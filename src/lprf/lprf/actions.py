@@ -24,6 +24,8 @@ import contextlib
 import threading
 import time
 import weakref
+from collections.abc import Callable, Iterator
+from typing import TYPE_CHECKING, Any
 
 from action_msgs.msg import GoalStatus
 from rclpy._rclpy_pybind11 import RCLError
@@ -35,13 +37,26 @@ from rclpy.task import Future
 from lprf.errors import LprfError
 from lprf.node_main import DISCOVERY_S
 
+if TYPE_CHECKING:
+    from rclpy.client import Client
+    from rclpy.executors import Executor
+    from rclpy.node import Node
+
 RESEND_EVERY_S = 2.0  # far above a loaded machine's answer time, so an answer in time is never repeated
 RESEND_FOR_S = 30.0  # then the caller's own timeout says the server does not answer
 WAIT_SLICE_S = 0.05  # how often a wait asks whether to give up early (a cancel, a replaced server) ...
 SPIN_SLICE_S = 0.5  # ... or, spinning, returns from the executor to ask
 
 
-def wait_for_future(future: Future, timeout_s: float, what: str, *, abort=None, spin=None, error=LprfError):
+def wait_for_future(
+    future: Future,
+    timeout_s: float,
+    what: str,
+    *,
+    abort: Callable[[], str | None] | None = None,
+    spin: Executor | None = None,
+    error: type[Exception] = LprfError,
+) -> Any:
     """The result of `future` (a service's reply, a goal's answer or its result). Waits on the future's
     own completion; with `spin` (an executor only the calling thread spins) by spinning it meanwhile.
     Raises `error` with the reason: no answer within `timeout_s` ("no answer from WHAT within T s"), an
@@ -68,14 +83,18 @@ def wait_for_future(future: Future, timeout_s: float, what: str, *, abort=None, 
 
 
 class ReliableActionClient(ActionClient):
-    def __init__(self, *args, resend_every_s=RESEND_EVERY_S, resend_for_s=RESEND_FOR_S, **kwargs):
+    def __init__(
+        self, *args: Any, resend_every_s: float = RESEND_EVERY_S, resend_for_s: float = RESEND_FOR_S, **kwargs: Any
+    ) -> None:
         super().__init__(*args, **kwargs)
         self._filing = threading.Lock()
         self._answering = threading.RLock()  # one answer per goal: its sends' responses are taken in turn
         self.resend_every_s, self.resend_for_s = resend_every_s, resend_for_s
         self._superseded = set()  # sequence numbers of sends whose goal was answered by another send
 
-    def send_goal_async(self, goal, feedback_callback=None, goal_uuid=None):
+    def send_goal_async(
+        self, goal: object, feedback_callback: Callable[[Any], None] | None = None, goal_uuid: Any | None = None
+    ) -> Future:
         """A Future of the goal's handle, like rclpy's; the goal is sent again under its ID every
         `resend_every_s` until one send is answered (for at most `resend_for_s`). A caller that stops
         waiting cancels the Future, which ends the repeats."""
@@ -139,7 +158,7 @@ class ReliableActionClient(ActionClient):
         with self._filing:
             return super()._get_result_async(*args, **kwargs)
 
-    async def execute(self, taken_data):
+    async def execute(self, taken_data: dict) -> None:
         with self._filing:  # a request sent just before its response arrived is filed by now
             pass
         goal = taken_data.pop("goal", None)
@@ -158,7 +177,7 @@ class ReliableActionClient(ActionClient):
             await super().execute(taken_data)
 
 
-def call_resending(client, request, timeout_s: float, resend_every_s: float = RESEND_EVERY_S):
+def call_resending(client: Client, request: object, timeout_s: float, resend_every_s: float = RESEND_EVERY_S) -> Any:
     """The reply to a quick, idempotent service request (one its server answers well within
     `resend_every_s`, and that may be carried out twice), sent again every `resend_every_s` until one
     reply comes; None when none came within `timeout_s`. The other sends' replies are discarded."""
@@ -186,7 +205,7 @@ def call_resending(client, request, timeout_s: float, resend_every_s: float = RE
                 client.remove_pending_request(send)
 
 
-def call_from_callback(client, request, timeout_s: float, quick: bool = False) -> tuple:
+def call_from_callback(client: Client, request: object, timeout_s: float, quick: bool = False) -> tuple[Any, str]:
     """A service call from inside a node's callback (the client in a callback group of its own): the
     server awaited for DISCOVERY_S, then (reply or None, the reason there is none). A `quick` (idempotent)
     request is sent again every RESEND_EVERY_S while unanswered; any other is sent once."""
@@ -199,7 +218,7 @@ def call_from_callback(client, request, timeout_s: float, quick: bool = False) -
 
 
 @contextlib.contextmanager
-def repeats_end_on_failure(answer: Future):
+def repeats_end_on_failure(answer: Future) -> Iterator[Future]:
     """Around a wait on a goal's answer (ReliableActionClient.send_goal_async): a wait that fails cancels
     the answer, which ends the goal's repeats (a restarted server would take one and run it)."""
     try:
@@ -214,7 +233,7 @@ class ReliableActionServer(ActionServer):
     not matched yet): rclpy would keep such a goal without running it, and the client's repeat of its ID
     (ReliableActionClient) would adopt a goal that never ends."""
 
-    def __init__(self, *args, **kwargs):
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self._handle = _AnswerFailureTolerant(self._handle, self._logger)
 
@@ -223,7 +242,7 @@ class ActionHandleProxy:
     """Stands in for an rclpy action server's rcl handle (`ActionServer._handle`) and passes everything to
     it (`inner`); a subclass changes what it must."""
 
-    def __init__(self, handle):
+    def __init__(self, handle: Any) -> None:
         self.inner = handle
 
     def __getattr__(self, name):
@@ -239,7 +258,7 @@ class ActionHandleProxy:
 class _AnswerFailureTolerant(ActionHandleProxy):
     """A handle whose failure to send a goal's answer is logged, not raised."""
 
-    def __init__(self, handle, logger):
+    def __init__(self, handle, logger) -> None:
         super().__init__(handle)
         self._logger = logger
 
@@ -252,13 +271,13 @@ class _AnswerFailureTolerant(ActionHandleProxy):
             )
 
 
-def unknown_goal(outcome) -> bool:
+def unknown_goal(outcome: Any) -> bool:
     """Whether a goal's result (a GetResult response) says the server does not hold the goal: an adopted
     goal the server had refused, or one it no longer keeps."""
     return outcome.status == GoalStatus.STATUS_UNKNOWN
 
 
-def action_server_ids(node, action_name: str) -> set:
+def action_server_ids(node: Node, action_name: str) -> set[bytes]:
     """The action servers of `action_name` in the graph, as the GIDs of their status publishers: a
     restarted server has a new one, so a set that changed while a goal ran means its server is gone."""
     return {bytes(p.endpoint_gid) for p in node.get_publishers_info_by_topic(f"{action_name}/_action/status")}
@@ -269,7 +288,7 @@ class ActionServerWatch:
     restarted or vanished), which means the goal will never answer. The graph query costs more than a
     waiter's other checks, so it runs at most every `every_s`."""
 
-    def __init__(self, node, action_name: str, every_s: float = 0.5):
+    def __init__(self, node: Node, action_name: str, every_s: float = 0.5) -> None:
         self.node, self.action_name, self.every_s = node, action_name, every_s
         self.ids = action_server_ids(node, action_name)
         self._next_check = time.monotonic() + every_s

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import yaml
@@ -14,6 +15,10 @@ import yaml
 from lprf import names
 from lprf.errors import LprfError
 from lprf.fileio import read_yaml, write_text
+
+if TYPE_CHECKING:
+    from builtin_interfaces.msg import Time
+    from sensor_msgs.msg import CameraInfo
 
 DEFAULT_NAME = "lprf_camera"
 YAML_KEYS = (
@@ -66,7 +71,7 @@ class CameraModel:
         """(K, distortion) as OpenCV's functions take them."""
         return self.camera_matrix, self.distortion
 
-    def with_intrinsics(self, camera_matrix, distortion) -> CameraModel:
+    def with_intrinsics(self, camera_matrix: np.ndarray, distortion: np.ndarray) -> CameraModel:
         """A copy with new K and distortion (a refinement's): its P follows K."""
         return CameraModel(
             self.width, self.height, camera_matrix, distortion, self.distortion_model, self.name, self.rectification
@@ -123,12 +128,12 @@ class CameraModel:
         data.update(extra or {})
         return yaml.safe_dump(data, sort_keys=False)
 
-    def write_yaml(self, path, extra: dict | None = None) -> None:
+    def write_yaml(self, path: str | Path, extra: dict | None = None) -> None:
         """Written atomically: a reader sees the old file or the new one."""
         write_text(path, self.yaml_text(extra))
 
     @classmethod
-    def read_yaml(cls, path) -> tuple:
+    def read_yaml(cls, path: str | Path) -> tuple[CameraModel, dict]:
         """(CameraModel, the file's top-level keys beyond the camera part) from a camera_calibration_parsers
         YAML file; LprfError says what is missing."""
         path = Path(path)
@@ -154,7 +159,7 @@ class CameraModel:
         return model, {k: v for k, v in data.items() if k not in YAML_KEYS}
 
     # ---- sensor_msgs/CameraInfo (imported here only: the rest of the type needs no ROS) -------------------
-    def to_camera_info(self, stamp, frame_id: str = names.CAMERA_OPTICAL_FRAME):
+    def to_camera_info(self, stamp: Time, frame_id: str = names.CAMERA_OPTICAL_FRAME) -> CameraInfo:
         from sensor_msgs.msg import CameraInfo
 
         msg = CameraInfo()
@@ -169,7 +174,7 @@ class CameraModel:
         return msg
 
     @classmethod
-    def from_camera_info(cls, msg) -> CameraModel:
+    def from_camera_info(cls, msg: CameraInfo) -> CameraModel:
         """The model a CameraInfo carries; LprfError for a message that holds none (K all zero: uncalibrated)."""
         k = np.reshape(np.asarray(msg.k, float), (3, 3))
         if not k[0, 0] or not k[1, 1]:

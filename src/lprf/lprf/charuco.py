@@ -10,7 +10,9 @@ from lprf.errors import LprfError
 DEFAULT_DICTIONARY = "DICT_5X5_100"
 
 
-def charuco_board(cols: int, rows: int, square_m: float, marker_m: float, dictionary: str = DEFAULT_DICTIONARY):
+def charuco_board(
+    cols: int, rows: int, square_m: float, marker_m: float, dictionary: str = DEFAULT_DICTIONARY
+) -> cv2.aruco.CharucoBoard:
     if not 0 < marker_m < square_m:
         raise LprfError(
             f"ChArUco marker {marker_m * 1000:g} mm must be smaller than the square ({square_m * 1000:g} mm)"

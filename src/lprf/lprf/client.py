@@ -7,6 +7,8 @@ import itertools
 import os
 import threading
 import time
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -22,10 +24,16 @@ from lprf.actions import (
 )
 from lprf.errors import LprfError
 
+if TYPE_CHECKING:
+    from rcl_interfaces.msg import SetParametersResult
+    from rclpy.action.client import ClientGoalHandle
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile
+
 _ids = itertools.count()
 
 
-def call(node, srv_type, name, request, timeout=30):
+def call(node: Node, srv_type: type, name: str, request: object, timeout: float = 30) -> Any:
     """Calls a service from a node spun by a background executor; waits on the reply's event, not a sleep."""
     client = node.create_client(srv_type, name)
     try:
@@ -36,7 +44,9 @@ def call(node, srv_type, name, request, timeout=30):
         node.destroy_client(client)
 
 
-def set_string_parameter(node, target_node: str, name: str, value: str, timeout=30):
+def set_string_parameter(
+    node: Node, target_node: str, name: str, value: str, timeout: float = 30
+) -> SetParametersResult:
     """Sets a string parameter of a running node (its name absolute, or relative to the calling node's
     namespace, or to the default one when the caller is in the root namespace); returns rcl_interfaces'
     SetParametersResult (its `successful` and `reason` say whether the node took it)."""
@@ -59,7 +69,7 @@ class Watch:
     """Latest messages of a topic (every one with `keep`), and a way to wait for one, or for the list of
     them, that satisfies a condition."""
 
-    def __init__(self, node, msg_type, topic, qos=50, keep=False):
+    def __init__(self, node: Node, msg_type: type, topic: str, qos: QoSProfile | int = 50, keep: bool = False) -> None:
         self.latest = None
         self.messages = [] if keep else None
         self.on_message = None
@@ -75,14 +85,14 @@ class Watch:
                 self.on_message(msg)
             self._cond.notify_all()
 
-    def wait_for(self, predicate, timeout):
+    def wait_for(self, predicate: Callable[[Any], object], timeout: float) -> Any:
         """The latest message once predicate(it) holds; None on timeout."""
         with self._cond:
             if self._cond.wait_for(lambda: self.latest is not None and predicate(self.latest), timeout):
                 return self.latest
             return None
 
-    def wait_for_all(self, predicate, timeout=30.0) -> list:
+    def wait_for_all(self, predicate: Callable[[list], object], timeout: float = 30.0) -> list:
         """A copy of the kept messages once predicate(them) holds (`keep=True`); on timeout an LprfError
         saying how many came."""
         with self._cond:
@@ -96,7 +106,7 @@ class Actions:
     repeats go out from a thread of their own, under ReliableActionClient's lock). Feedback messages are
     kept, and `on_feedback` (if set) sees each as it arrives."""
 
-    def __init__(self, ros_node, action_type, name):
+    def __init__(self, ros_node: Node, action_type: type, name: str) -> None:
         self.name = name
         # In the caller's namespace: relative action names resolve as the caller's own do.
         self.node = rclpy.create_node(
@@ -130,7 +140,7 @@ class Actions:
         if self.on_feedback:
             self.on_feedback(message.feedback)
 
-    def send(self, goal, timeout=RESEND_FOR_S):
+    def send(self, goal: object, timeout: float = RESEND_FOR_S) -> ClientGoalHandle:
         self._server_watch = ActionServerWatch(self.node, self.name)
         with repeats_end_on_failure(self.client.send_goal_async(goal, feedback_callback=self._feedback)) as answer:
             handle = self._wait(answer, timeout)
@@ -138,13 +148,13 @@ class Actions:
             raise LprfError(f"{self.name} refused the goal")
         return handle
 
-    def result(self, handle, timeout=60):
+    def result(self, handle: ClientGoalHandle, timeout: float = 60) -> Any:
         outcome = self._wait(handle.get_result_async(), timeout)
         if unknown_goal(outcome):
             raise LprfError(f"{self.name} does not hold the goal (it refused it)")
         return outcome.result
 
-    def spin_until(self, predicate, timeout):
+    def spin_until(self, predicate: Callable[[], object], timeout: float) -> bool:
         """Spins the client's node (feedback arrives) until predicate() holds; False on timeout."""
         deadline = time.monotonic() + timeout
         while not predicate():
@@ -153,5 +163,5 @@ class Actions:
             self.executor.spin_once(timeout_sec=0.05)
         return True
 
-    def cancel(self, handle, timeout=10):
+    def cancel(self, handle: ClientGoalHandle, timeout: float = 10) -> Any:
         return self._wait(handle.cancel_goal_async(), timeout)

@@ -6,14 +6,19 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from lprf.errors import LprfError
 
+if TYPE_CHECKING:
+    import numpy as np
+
 
 @contextmanager
-def atomic_path(path: str | os.PathLike):
+def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """Yields a temporary path in the target's folder; on success it replaces `path` in one rename."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -29,20 +34,20 @@ def atomic_path(path: str | os.PathLike):
         raise
 
 
-def write_bytes(path, data: bytes):
+def write_bytes(path: str | os.PathLike, data: bytes) -> None:
     with atomic_path(path) as tmp:
         Path(tmp).write_bytes(data)
 
 
-def write_text(path, text: str):
+def write_text(path: str | os.PathLike, text: str) -> None:
     write_bytes(path, text.encode())
 
 
-def write_json(path, obj):
+def write_json(path: str | os.PathLike, obj: object) -> None:
     write_text(path, json.dumps(obj, indent=1) + "\n")
 
 
-def plain(value):
+def plain(value: object) -> Any:
     """numpy arrays and scalars, tuples and dataclasses as the plain lists, numbers and dicts that YAML and
     JSON write (dict keys as strings)."""
     import dataclasses
@@ -62,7 +67,7 @@ def plain(value):
     return value
 
 
-def read_yaml(path, what: str = "file", error=LprfError):
+def read_yaml(path: str | os.PathLike, what: str = "file", error: type[Exception] = LprfError) -> Any:
     """The content of a YAML file; a missing, unreadable or malformed one raises `error`, saying which."""
     import yaml
 
@@ -77,7 +82,7 @@ def read_yaml(path, what: str = "file", error=LprfError):
         raise error(f"{path} is not valid YAML: {exc}") from None
 
 
-def write_png(path, image, rgb: bool = True):
+def write_png(path: str | os.PathLike, image: np.ndarray, rgb: bool = True) -> None:
     """PNG of an image, stored in OpenCV's channel order (BGR), which read_image turns back into RGB.
     `rgb`: a colour image's channels are in RGB order (False: already BGR, e.g. a bgr8 ROS image)."""
     import cv2
@@ -90,7 +95,7 @@ def write_png(path, image, rgb: bool = True):
     write_bytes(path, data.tobytes())
 
 
-def read_image(path):
+def read_image(path: str | os.PathLike) -> np.ndarray:
     """An 8-bit mono image, or RGB (OpenCV reads colour as BGR; the tracker's red channel is channel 0)."""
     import cv2
     import numpy as np

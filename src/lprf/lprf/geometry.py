@@ -5,6 +5,8 @@ Conventions: poses map board coordinates into the camera optical frame, X_c = R 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import cv2
 import numpy as np
 
@@ -55,7 +57,7 @@ def fit_plane(points: np.ndarray) -> tuple:
     return n, d, s, vt
 
 
-def fit_plane_weighted(points, weights) -> tuple:
+def fit_plane_weighted(points: np.ndarray, weights: np.ndarray) -> tuple:
     """Weighted total least squares (thesis Sec. 3.4's plane through the traced points, each point weighted
     by the inverse variance of its distance to the plane): the normal is the eigenvector of the weighted
     scatter matrix about the weighted centroid with the smallest eigenvalue. Returns (n, d) with d < 0."""
@@ -68,13 +70,13 @@ def fit_plane_weighted(points, weights) -> tuple:
     return (-n, -d) if d > 0 else (n, d)
 
 
-def relative_motion(r1, t1, r2, t2) -> tuple:
+def relative_motion(r1: np.ndarray, t1: np.ndarray, r2: np.ndarray, t2: np.ndarray) -> tuple:
     """The rigid transformation from board pose O1 to O2 (Sec. 3.5): R = R2^-1 R1, t = R2^-1 (t1 - t2)."""
     r2_inv = r2.T
     return r2_inv @ r1, r2_inv @ (t1 - t2)
 
 
-def rotation_axis_direction(rotations) -> np.ndarray:
+def rotation_axis_direction(rotations: Sequence[np.ndarray]) -> np.ndarray:
     """Eq. 3.5, a = R a, i.e. (R - I) a = 0: for one rotation the eigenvector of R whose eigenvalue is real
     (1); for several about the same axis, the least-squares solution of all (R_k - I) a = 0 stacked (the
     right singular vector with the smallest singular value, which is that eigenvector for one R)."""
@@ -83,7 +85,9 @@ def rotation_axis_direction(rotations) -> np.ndarray:
     return a / np.linalg.norm(a)
 
 
-def rotation_axis_point(rotations, translations, direction) -> np.ndarray:
+def rotation_axis_point(
+    rotations: Sequence[np.ndarray], translations: Sequence[np.ndarray], direction: np.ndarray
+) -> np.ndarray:
     """Eqs. 3.7-3.9: (R - I) y = -t with a^T y = 0, solved by the Moore-Penrose pseudo-inverse of
     [(R - I); a^T]. Given several motions about the same axis, all their rows are stacked into one
     least-squares system (the thesis uses one pair)."""
@@ -105,7 +109,7 @@ def axis_rotation(direction: np.ndarray, point: np.ndarray, angle: float) -> tup
     return r, point - r @ point
 
 
-def wrap_deg(a):
+def wrap_deg(a: float | np.ndarray) -> np.ndarray | float:
     """Angles (deg) to [-180, 180)."""
     return (np.asarray(a) + 180.0) % 360.0 - 180.0
 

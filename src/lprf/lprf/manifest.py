@@ -50,13 +50,13 @@ class Manifest:
         data["frames"] = [{k: v for k, v in vars(f).items() if v is not None} for f in self.frames]
         return yaml.safe_dump(data, sort_keys=False)
 
-    def write(self, folder) -> Path:
+    def write(self, folder: str | Path) -> Path:
         path = Path(folder) / MANIFEST_NAME
         write_text(path, self.to_yaml())
         return path
 
 
-def read_manifest(folder) -> Manifest:
+def read_manifest(folder: str | Path) -> Manifest:
     """Reads and checks `folder/manifest.yaml`: every named file must exist."""
     folder = Path(folder)
     path = folder / MANIFEST_NAME

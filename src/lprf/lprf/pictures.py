@@ -4,11 +4,16 @@ that `lprf view` and the evaluation reports share."""
 from __future__ import annotations
 
 import io
+from types import ModuleType
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
-def pyplot():
+
+def pyplot() -> ModuleType:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -17,7 +22,7 @@ def pyplot():
     return plt
 
 
-def png_bytes(fig, dpi=100) -> bytes:
+def png_bytes(fig: Figure, dpi: float = 100) -> bytes:
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=dpi)
     pyplot().close(fig)
@@ -29,10 +34,10 @@ def cloud_picture(
     values: np.ndarray,
     title: str,
     max_points: int,
-    cmap="viridis",
-    limits=None,
-    label=None,
-    equal_axes=False,
+    cmap: str = "viridis",
+    limits: tuple[float, float] | None = None,
+    label: str | None = None,
+    equal_axes: bool = False,
 ) -> bytes:
     """A 3D scatter of points (mm) coloured by values, subsampled to max_points; `limits` (lo, hi) fixes the
     colour range, `label` adds a colour bar, `equal_axes` keeps the three axes at one scale."""

@@ -7,12 +7,13 @@ import queue
 import re
 import threading
 import time
+from collections.abc import Iterable
 
 from lprf.errors import LprfError
 
 
 class OutputLines:
-    def __init__(self, *streams):
+    def __init__(self, *streams: Iterable[str]) -> None:
         self._lines = queue.Queue()
         self._open = len(streams)
         self.seen: list[str] = []

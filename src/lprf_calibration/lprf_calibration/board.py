@@ -10,12 +10,16 @@ needs (every view must report the same corner first)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from lprf.charuco import DEFAULT_DICTIONARY, charuco_board
 from lprf.errors import LprfError
+
+if TYPE_CHECKING:
+    from .board_views import View
 
 
 class CalibrationError(LprfError):
@@ -84,7 +88,7 @@ class Board:
     def charuco(self) -> bool:
         return self.pattern == "charuco"
 
-    def charuco_board(self):
+    def charuco_board(self) -> cv2.aruco.CharucoBoard:
         try:
             return charuco_board(
                 self.cols, self.rows, self.square_mm / 1000.0, self.marker_mm / 1000.0, self.dictionary
@@ -131,7 +135,7 @@ class Board:
 POSE_SAMPLES = 64  # Monte Carlo draws of the board poses: their spread is known to about 9 %
 
 
-def pose_covariance(view, board: Board, camera_matrix, distortion) -> np.ndarray:
+def pose_covariance(view: View, board: Board, camera_matrix: np.ndarray, distortion: np.ndarray) -> np.ndarray:
     """The 6 x 6 covariance of a board pose (Rodrigues vector, translation) from its corners: their residual
     variance after the pose's fit (2N - 6 degrees of freedom) times (J^T J)^-1, J the projection's
     Jacobian by the pose. A dim or blurred view's noisy corners give a loose pose, and say so."""
@@ -144,7 +148,14 @@ def pose_covariance(view, board: Board, camera_matrix, distortion) -> np.ndarray
     return variance * np.linalg.pinv(j.T @ j)
 
 
-def sampled_poses(views, board: Board, camera_matrix, distortion, rng, count=POSE_SAMPLES):
+def sampled_poses(
+    views: list[View],
+    board: Board,
+    camera_matrix: np.ndarray,
+    distortion: np.ndarray,
+    rng: np.random.Generator,
+    count: int = POSE_SAMPLES,
+) -> list[list[tuple[np.ndarray, np.ndarray]]]:
     """`count` draws of every view's pose from its pose_covariance: a list (per draw) of (rotation,
     translation) per view, for how far an estimate from the poses moves with the corners' noise."""
     means = [np.concatenate([cv2.Rodrigues(v.rotation)[0].ravel(), v.translation]) for v in views]
@@ -190,7 +201,7 @@ SUBPIXEL_WINDOWS_OF_SPACING = (0.3, 0.4, 0.5)  # cornerSubPix half-windows tried
 # strong barrel: 2 px off)
 
 
-def find_corners(image: np.ndarray, board: Board):
+def find_corners(image: np.ndarray, board: Board) -> tuple[np.ndarray, np.ndarray] | None:
     """(corners N x 2, ids N): the inner corners found and their indices in Board.object_points(), or None.
     A ChArUco board may be partly out of view (at least MIN_CHARUCO_CORNERS corners); a chessboard must
     be found whole.
@@ -426,7 +437,7 @@ def _canonical(gray, corners, board):
     return corners
 
 
-def sample_gray(gray, point) -> float:
+def sample_gray(gray: np.ndarray, point: np.ndarray) -> float:
     """The mean of the 3x3 pixels around an image point (0 outside the image)."""
     x, y = int(round(point[0])), int(round(point[1]))
     h, w = gray.shape

@@ -39,7 +39,7 @@ class ViewSet:
     skipped: list = field(default_factory=list)
 
 
-def load_views(folder, board: Board | None = None, need_angles=False) -> ViewSet:
+def load_views(folder: str | Path, board: Board | None = None, need_angles: bool = False) -> ViewSet:
     """Reads a folder with manifest.yaml; every image must exist, load and share one size."""
     folder = Path(folder)
     manifest = read_manifest(folder)
@@ -74,7 +74,7 @@ def load_views(folder, board: Board | None = None, need_angles=False) -> ViewSet
     return ViewSet(folder, board, views, size)
 
 
-def check_image_size(viewset: ViewSet, calibrated_size: tuple):
+def check_image_size(viewset: ViewSet, calibrated_size: tuple) -> None:
     """The later steps need images of the size the camera was calibrated at."""
     if viewset.image_size != tuple(calibrated_size):
         raise CalibrationError(
@@ -104,7 +104,7 @@ def detect_boards(viewset: ViewSet, warnings: list) -> list:
 
 
 # ---- camera -------------------------------------------------------------------------------------------
-def solve_pose(view: View, board: Board, camera_matrix, distortion):
+def solve_pose(view: View, board: Board, camera_matrix: np.ndarray, distortion: np.ndarray) -> None:
     obj = board.object_points()[view.ids]
     try:
         ok, rvec, tvec = cv2.solvePnP(obj, view.corners, camera_matrix, distortion, flags=cv2.SOLVEPNP_IPPE)

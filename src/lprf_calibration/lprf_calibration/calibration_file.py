@@ -5,7 +5,9 @@ their uncertainties and the date. Written atomically: a reader sees the old file
 from __future__ import annotations
 
 import datetime
+from collections.abc import Iterable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -32,27 +34,27 @@ class Calibration:
         return self.camera.distortion
 
     @property
-    def intrinsic_std(self):
+    def intrinsic_std(self) -> np.ndarray | None:
         """The camera step's standard deviations of fx, fy, cx, cy, k1, k2, p1, p2, k3, or None."""
         std = self.lprf.get("camera", {}).get("intrinsic_std")
         names = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
         return None if not isinstance(std, dict) else np.array([float(std.get(n, 0.0)) for n in names])
 
     @property
-    def intrinsic_cov(self):
+    def intrinsic_cov(self) -> np.ndarray | None:
         """The camera step's 9 x 9 covariance of fx, fy, cx, cy, k1, k2, p1, p2, k3; from files written
         before it was stored, its standard deviations alone (independent); or None."""
         cov = self.lprf.get("camera", {}).get("intrinsic_covariance")
         return self.intrinsic_std if cov is None else np.asarray(cov, float)
 
     @property
-    def laser_plane(self):
+    def laser_plane(self) -> tuple[np.ndarray, float] | None:
         """(unit normal, d in metres) in the camera optical frame, or None before the laser step."""
         plane = self.lprf.get("laser_plane")
         return None if not plane else (np.asarray(plane["normal"], float), float(plane["d_m"]))
 
     @property
-    def table_axis(self):
+    def table_axis(self) -> tuple[np.ndarray, np.ndarray] | None:
         """(point on the table top, unit direction up) in the camera optical frame, or None."""
         axis = self.lprf.get("table_axis")
         return None if not axis else (np.asarray(axis["point_m"], float), np.asarray(axis["direction"], float))
@@ -83,7 +85,7 @@ class Calibration:
         plane = {**self.lprf["laser_plane"], "normal": (tilt @ n).tolist(), "d_m": d * scale}
         return Calibration(self.camera, {**self.lprf, "laser_plane": plane})
 
-    def update(self, section: str, values: dict):
+    def update(self, section: str, values: dict) -> None:
         """Sets a section. A step's section calibrated again after a joint refinement leaves that refinement
         behind: its record says so (`superseded`), as `superseded` returns."""
         now = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
@@ -103,11 +105,11 @@ class Calibration:
         joint = self.lprf.get("joint_refinement")
         return str(joint.get("superseded", "")) if isinstance(joint, dict) else ""
 
-    def write(self, path):
+    def write(self, path: str | Path) -> None:
         self.camera.write_yaml(path, {"lprf": plain(self.lprf)})
 
 
-def read_calibration(path, need=()) -> Calibration:
+def read_calibration(path: str | Path, need: Iterable[str] = ()) -> Calibration:
     """Reads a calibration file; `need` names the lprf sections that must be there (laser_plane, table_axis)."""
     camera, extra = CameraModel.read_yaml(path)
     lprf = extra.get("lprf") or {}

@@ -5,8 +5,10 @@ its calibration-file section and printed summary."""
 from __future__ import annotations
 
 import itertools
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -17,6 +19,9 @@ from lprf.manifest import read_manifest
 
 from .board import Board, CalibrationError, edge_width_px
 from .board_views import View, ViewSet, detect_boards, load_views
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 MIN_CAMERA_VIEWS = 6  # 9 intrinsic parameters + 6 per view: fewer views leave the distortion unstable
 RECOMMENDED_CAMERA_VIEWS = 12
@@ -53,7 +58,7 @@ class CameraCalibration:
         return CameraModel(self.image_size[0], self.image_size[1], self.camera_matrix, self.distortion)
 
 
-def view_coverage(view: View, board: Board, image_size) -> tuple:
+def view_coverage(view: View, board: Board, image_size: tuple) -> tuple:
     """ROS camera_calibration's measures of one view: x, y of the board's centre (0..1), its size
     (sqrt of its area over the image's) and skew (how far the corner angle is from 90 degrees). The board's
     outline comes from the homography of the corners found, so partial (ChArUco) views count too."""
@@ -73,12 +78,12 @@ def view_coverage(view: View, board: Board, image_size) -> tuple:
     return float(x), float(y), float(size), float(skew)
 
 
-def coverage(views, board, image_size) -> tuple:
+def coverage(views: list[View], board: Board, image_size: tuple) -> tuple:
     """Per measure, the span covered by the views over the span that counts as enough, capped at 1."""
     return coverage_of([view_coverage(v, board, image_size) for v in views])
 
 
-def coverage_of(measures) -> tuple:
+def coverage_of(measures: Sequence[tuple]) -> tuple:
     """coverage() from the views' own measures (view_coverage)."""
     if not len(measures):
         return (0.0, 0.0, 0.0, 0.0)
@@ -93,10 +98,12 @@ class CameraCoverage:
     for the first time (frames stored before, another board or image size) or when its manifest no longer
     holds just one frame more than was counted (frames removed, the folder made anew)."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self._counted = {}  # key -> (frames in the manifest, the coverage measures of those with a board)
 
-    def add(self, folder: Path, board: Board, corners, image_size) -> tuple:
+    def add(
+        self, folder: Path, board: Board, corners: tuple[np.ndarray, np.ndarray] | None, image_size: tuple
+    ) -> tuple:
         """(coverage, views with a board) once the newest view of `folder` (already stored there), whose
         board search gave `corners` ((corners, ids) or None), is counted."""
         key = (Path(folder).resolve(), board.describe(), tuple(image_size))
@@ -112,7 +119,7 @@ class CameraCoverage:
         return coverage_of(measures), len(measures)
 
 
-def calibrated_region(corner_sets, image_size) -> dict:
+def calibrated_region(corner_sets: list[np.ndarray], image_size: tuple) -> dict:
     points = np.vstack(corner_sets)
     hull = cv2.convexHull(points.astype(np.float32)).reshape(-1, 2)
     return {
@@ -246,7 +253,9 @@ def _opencv_calibration(views, viewset) -> tuple:
     return rms, k, dist, rvecs, tvecs, per_view
 
 
-def intrinsic_covariance(views, board: Board, camera_matrix, distortion) -> np.ndarray:
+def intrinsic_covariance(
+    views: list[View], board: Board, camera_matrix: np.ndarray, distortion: np.ndarray
+) -> np.ndarray:
     """The 9 x 9 covariance of fx, fy, cx, cy, k1, k2, p1, p2, k3 from the corners' reprojection (the
     Gauss-Newton normal matrix of intrinsics and every view's pose, the poses eliminated by their Schur
     complement, scaled by the residual variance): the covariance whose diagonal OpenCV's
@@ -268,7 +277,7 @@ def intrinsic_covariance(views, board: Board, camera_matrix, distortion) -> np.n
     return 0.5 * (cov + cov.T)  # the pseudo-inverse leaves it asymmetric by up to 2e-5 (relative)
 
 
-def small_board_views(views, viewset) -> list:
+def small_board_views(views: list[View], viewset: ViewSet) -> list:
     """The names of the views in which the board covers under SMALL_BOARD_SIZE of the image (ROS
     camera_calibration's size measure): their poses are noisy."""
     return [v.name for v in views if view_coverage(v, viewset.board, viewset.image_size)[2] < SMALL_BOARD_SIZE]
@@ -305,7 +314,9 @@ def _weak_data_warnings(views, viewset, cov, warnings):
         warnings.append("blurred board in " + ", ".join(blurred[:5]) + ": focus, or hold the board still")
 
 
-def with_intrinsics(camera_matrix, distortion, deltas):
+def with_intrinsics(
+    camera_matrix: np.ndarray, distortion: np.ndarray, deltas: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """The camera model with fx, fy, cx, cy, k1, k2, p1, p2, k3 moved by `deltas`."""
     k, dist = camera_matrix.astype(float).copy(), np.asarray(distortion, float).ravel().copy()
     k[0, 0] += deltas[0]
@@ -317,7 +328,12 @@ def with_intrinsics(camera_matrix, distortion, deltas):
     return k, dist
 
 
-def intrinsic_spread(estimate, camera_matrix, distortion, intrinsic_cov):
+def intrinsic_spread(
+    estimate: Callable[[np.ndarray, np.ndarray], ArrayLike],
+    camera_matrix: np.ndarray,
+    distortion: np.ndarray,
+    intrinsic_cov: np.ndarray | None,
+) -> np.ndarray | None:
     """How far an estimate (a function of the camera model returning a vector) moves under the camera
     model's uncertainty: the share of its error that the camera model leaves in every view alike, which no
     spread over views can show. The model is moved along each column of a square-root factor of the

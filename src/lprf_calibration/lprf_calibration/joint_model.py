@@ -5,12 +5,19 @@ residual depends on (jacobian_sparsity), so that finite differences perturb many
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 from scipy.sparse import lil_matrix
 
 from lprf import geometry as geo
+
+if TYPE_CHECKING:
+    from .board_views import View
+    from .camera_step import CameraCalibration
+    from .laser_plane import LaserPlaneCalibration
+    from .table_step import TableAxisCalibration
 
 N_INTRINSICS = 9  # fx, fy, cx, cy, k1, k2, p1, p2, k3
 
@@ -33,7 +40,9 @@ class JointLayout:
     2 shifts) | table view 0's pose | table angles 1..]. The plane and the axis are parametrised as small
     tilts and shifts of their step-wise estimates, in two directions perpendicular to them."""
 
-    def __init__(self, n_free_views: int, n_table_views: int, laser, table):
+    def __init__(
+        self, n_free_views: int, n_table_views: int, laser: LaserPlaneCalibration, table: TableAxisCalibration
+    ) -> None:
         self.n_free, self.n_table = n_free_views, n_table_views
         self.free = N_INTRINSICS
         self.plane = self.free + 6 * n_free_views
@@ -45,7 +54,14 @@ class JointLayout:
         self.plane_basis = geo.perpendicular_basis(self.n0)
         self.axis_basis = geo.perpendicular_basis(self.a0)
 
-    def pack(self, camera, laser, table, free_views: list, table_views: list) -> np.ndarray:
+    def pack(
+        self,
+        camera: CameraCalibration,
+        laser: LaserPlaneCalibration,
+        table: TableAxisCalibration,
+        free_views: list,
+        table_views: list,
+    ) -> np.ndarray:
         """The step-wise results as the start vector."""
         k = camera.camera_matrix
         return np.concatenate(
@@ -101,7 +117,15 @@ class JointResiduals:
     line over the tracker's standard deviation of its position. Each kind is then scaled by its robust
     spread at the start, which absorbs what the per-point noise leaves out (the board poses' own errors)."""
 
-    def __init__(self, layout: JointLayout, x0: np.ndarray, cam_views, laser_views, table_views, boards: tuple):
+    def __init__(
+        self,
+        layout: JointLayout,
+        x0: np.ndarray,
+        cam_views: list[View],
+        laser_views: list[View],
+        table_views: list[View],
+        boards: tuple,
+    ) -> None:
         self.layout = layout
         self.cam_views, self.laser_views, self.table_views = cam_views, laser_views, table_views
         self.free_views = cam_views + laser_views

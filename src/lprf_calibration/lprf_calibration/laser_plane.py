@@ -9,13 +9,17 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from lprf import geometry as geo
-from lprf_tracker import TrackerConfig, detect
+from lprf_tracker import LinePoints, TrackerConfig, detect
 
 from .board import Board, CalibrationError, sampled_poses, to_gray
+
+if TYPE_CHECKING:
+    from .board_views import View, ViewSet
 
 MIN_LASER_POINTS_PER_POSE = 20
 MIN_LINE_ANGLE_DEG = 2.0  # laser lines of all poses within this of parallel: the plane is not determined
@@ -91,7 +95,7 @@ class LaserPlaneCalibration:
         return (self.points @ self.normal + self.d) * 1000.0
 
 
-def line_scan_direction(image, laser_off) -> str:
+def line_scan_direction(image: np.ndarray, laser_off: np.ndarray | None) -> str:
     """rows where the laser line runs more vertically than horizontally in the image, else columns."""
     diff = to_gray(image).astype(np.int16) - (0 if laser_off is None else to_gray(laser_off).astype(np.int16))
     bright = np.argwhere(diff > max(20, np.percentile(diff, 99.5)))
@@ -102,7 +106,11 @@ def line_scan_direction(image, laser_off) -> str:
 
 
 def observe_pose(
-    view, board: Board, camera_matrix, distortion, tracker: TrackerConfig | None = None
+    view: View,
+    board: Board,
+    camera_matrix: np.ndarray,
+    distortion: np.ndarray,
+    tracker: TrackerConfig | None = None,
 ) -> PoseObservation:
     """The laser line on one board pose as 3D points on the board's plane (eq. 3.4), kept where they lie on
     the board (inside its outline, the margin included) and away from every albedo step (square edges, the
@@ -210,7 +218,7 @@ def _at_points(image: np.ndarray, line) -> np.ndarray:
     return image[rows, cols]
 
 
-def line_band(line) -> np.ndarray | None:
+def line_band(line: LinePoints) -> np.ndarray | None:
     """A mask (rows x columns in the tracker's scan orientation) of the pixels within a few line widths of
     the line found, as a quadratic through its points fitted robustly (the image of a straight line on a
     plane, bent by the lens); None when too few points were found to place it."""
@@ -233,7 +241,7 @@ def line_band(line) -> np.ndarray | None:
     return inside[:, None] & (np.abs(np.arange(cols)[None, :] - centre[:, None]) <= half)
 
 
-def board_mask(view, board: Board, camera_matrix, distortion) -> np.ndarray:
+def board_mask(view: View, board: Board, camera_matrix: np.ndarray, distortion: np.ndarray) -> np.ndarray:
     """The image pixels the board covers (its outline with the margin, or the squares' outline without
     one), from its pose."""
     import cv2
@@ -256,7 +264,9 @@ def board_mask(view, board: Board, camera_matrix, distortion) -> np.ndarray:
     return mask > 0
 
 
-def albedo_normalised(view, mask, channel="auto", saturation=255):
+def albedo_normalised(
+    view: View, mask: np.ndarray, channel: str = "auto", saturation: float = 255
+) -> tuple[np.ndarray, np.ndarray] | None:
     """(laser-on minus laser-off) / laser-off, scaled to the white squares' level: the laser's irradiance
     with the board's albedo divided out, so the line keeps its profile across the squares' edges and is as
     strong on the black squares as on the white ones (its noise larger there, by the gain, capped at
@@ -281,14 +291,14 @@ def albedo_normalised(view, mask, channel="auto", saturation=255):
     return normalised.astype(np.uint8), gain
 
 
-def white_level(view, mask, channel="auto") -> float:
+def white_level(view: View, mask: np.ndarray, channel: str = "auto") -> float:
     """The board's white level (DN) in the laser-off frame: the 90th percentile over the board."""
     from lprf_tracker.core import to_intensity
 
     return float(np.percentile(to_intensity(view.laser_off, channel)[mask], 90))
 
 
-def difference_noise(view) -> float:
+def difference_noise(view: View) -> float:
     """The noise sigma (DN) of the laser-on minus laser-off image over the board, where the ambient light's
     shot noise of both frames adds up (the line itself, a few per cent of the pixels, does not move the MAD)."""
     import cv2
@@ -300,7 +310,7 @@ def difference_noise(view) -> float:
     return max(1.4826 * float(np.median(np.abs(values - np.median(values)))), 0.5)
 
 
-def first_square_is_white(view, board, camera_matrix, distortion) -> bool:
+def first_square_is_white(view: View, board: Board, camera_matrix: np.ndarray, distortion: np.ndarray) -> bool:
     """Whether the square inside the first four corners is the light one (canonical order makes it dark
     on boards with an odd total of squares; on others the image decides)."""
     import cv2
@@ -315,13 +325,21 @@ def first_square_is_white(view, board, camera_matrix, distortion) -> bool:
     return first > second
 
 
-def plane_std_mm(normal, std_px, motion) -> np.ndarray:
+def plane_std_mm(normal: np.ndarray, std_px: np.ndarray, motion: np.ndarray) -> np.ndarray:
     """Each point's standard deviation off the plane (mm): its position noise across the line times how far
     a pixel across the line moves it along the plane's normal."""
     return np.maximum(std_px * np.abs(motion @ normal), 1e-9) * 1000.0
 
 
-def robust_plane(points, pose_of_point, std_px, motion, line_sigma_m, rng, surface=None) -> tuple:
+def robust_plane(
+    points: np.ndarray,
+    pose_of_point: np.ndarray,
+    std_px: np.ndarray,
+    motion: np.ndarray,
+    line_sigma_m: float,
+    rng: np.random.Generator,
+    surface: np.ndarray | None = None,
+) -> tuple:
     """RANSAC (3 points from two poses at least, threshold from the line's noise) for a start free of gross
     errors, then iteratively reweighted TLS with Tukey's biweight on the normalised residuals: each residual
     over the point's own standard deviation combined with the noise its kind of surface shares (shared_sigma:
@@ -367,7 +385,9 @@ def robust_plane(points, pose_of_point, std_px, motion, line_sigma_m, rng, surfa
     return n, d, inliers
 
 
-def shared_sigma(residual, point_sigma, surface, inliers) -> np.ndarray:
+def shared_sigma(
+    residual: np.ndarray, point_sigma: np.ndarray, surface: np.ndarray | None, inliers: np.ndarray
+) -> np.ndarray:
     """Per point, the common_sigma of the inliers on its kind of surface (white, black, margin), where that
     kind has MIN_POINTS_OWN_NOISE inliers, else of all inliers: on a dark board the black squares' points,
     found through a 20-fold gain, scatter ten times more than the tracker's figure says (a campaign rig),
@@ -383,7 +403,7 @@ def shared_sigma(residual, point_sigma, surface, inliers) -> np.ndarray:
     return shared
 
 
-def common_sigma(residual, point_sigma) -> float:
+def common_sigma(residual: np.ndarray, point_sigma: np.ndarray) -> float:
     """The noise every point shares beyond its own (the board poses' errors, the board's flatness): the
     sigma that, added in quadrature, makes the median normalised square residual that of a chi-square with
     one degree of freedom (0.455), found by bisection; 0 when the points' own noise already explains it."""
@@ -400,7 +420,9 @@ def common_sigma(residual, point_sigma) -> float:
     return hi
 
 
-def plane_uncertainty(points, weights, normal, d, sigma2_unit) -> tuple:
+def plane_uncertainty(
+    points: np.ndarray, weights: np.ndarray, normal: np.ndarray, d: float, sigma2_unit: float
+) -> tuple:
     """Standard deviations of the normal (rad) and of d (m) of the weighted TLS plane: sigma^2 (J^T W J)^-1
     with J the derivatives of the point distances by two tilts of the normal and by d."""
     e1, e2 = geo.perpendicular_basis(normal)
@@ -411,7 +433,12 @@ def plane_uncertainty(points, weights, normal, d, sigma2_unit) -> tuple:
 
 
 def calibrate_laser_plane(
-    viewset, camera_matrix, distortion, tracker: TrackerConfig | None = None, seed: int = 0, intrinsic_cov=None
+    viewset: ViewSet,
+    camera_matrix: np.ndarray,
+    distortion: np.ndarray,
+    tracker: TrackerConfig | None = None,
+    seed: int = 0,
+    intrinsic_cov: np.ndarray | None = None,
 ) -> LaserPlaneCalibration:
     """Thesis Sec. 3.4 made robust: the board's pose by PnP, the line's points on the board (observe_pose),
     one robust weighted plane through all poses' points (robust_plane), its uncertainty (the largest of the

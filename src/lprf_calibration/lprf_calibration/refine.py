@@ -20,6 +20,7 @@ otherwise the step-wise values stand and the reason is given."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -29,6 +30,12 @@ from lprf import geometry as geo
 from .board import CalibrationError
 from .joint_model import JointLayout, JointResiduals, jacobian_sparsity
 from .table_step import axis_at_table_top, board_x_at_zero
+
+if TYPE_CHECKING:
+    from .calibration_file import Calibration
+    from .camera_step import CameraCalibration
+    from .laser_plane import LaserPlaneCalibration
+    from .table_step import TableAxisCalibration
 
 
 class InconsistentCalibration(CalibrationError):
@@ -70,7 +77,7 @@ class JointCalibration:
     warnings: list = None
 
 
-def refine(camera, laser, table) -> JointCalibration:
+def refine(camera: CameraCalibration, laser: LaserPlaneCalibration, table: TableAxisCalibration) -> JointCalibration:
     """`camera`, `laser`, `table`: the step-wise results (their views carry corners, ids and poses; each
     set may use its own board)."""
     cam_views, laser_views, table_views = camera.views, laser.views, table.views
@@ -234,7 +241,7 @@ def stated_std(joint_std: dict, stepwise: dict) -> dict:
     return {key: float(max(value, before.get(key) or 0.0)) for key, value in joint_std.items()}
 
 
-def apply_joint(calibration, joint: JointCalibration) -> None:
+def apply_joint(calibration: Calibration, joint: JointCalibration) -> None:
     """Replaces the step-wise camera model, plane and axis of a Calibration with the jointly refined ones,
     keeping the step-wise values and the uncertainties beside them; where the step-wise values were kept
     (joint.kept), only the refinement's record and its reason are added."""

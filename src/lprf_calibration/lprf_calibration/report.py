@@ -2,11 +2,19 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from lprf import geometry as geo
 from lprf.fileio import write_bytes
 from lprf.pictures import png_bytes, pyplot
+
+if TYPE_CHECKING:
+    from .camera_step import CameraCalibration
+    from .laser_plane import LaserPlaneCalibration
+    from .table_step import TableAxisCalibration
 
 
 def _figure(ncols, title):
@@ -21,7 +29,7 @@ def _save(fig, path):
     write_bytes(path, png_bytes(fig, dpi=90))
 
 
-def camera_report(cal, path):
+def camera_report(cal: CameraCalibration, path: str | Path) -> None:
     fig, (bars, cover) = _figure(2, f"Camera calibration: RMS {cal.rms_px:.3f} px")
     names = list(cal.per_image_px)
     bars.bar(range(len(names)), list(cal.per_image_px.values()))
@@ -46,7 +54,7 @@ def camera_report(cal, path):
     _save(fig, path)
 
 
-def laser_report(cal, path):
+def laser_report(cal: LaserPlaneCalibration, path: str | Path) -> None:
     fig, (hist, pts) = _figure(
         2, f"Laser plane: fit RMS {cal.fit_rms_mm:.4f} mm, normal +- {cal.normal_std_deg:.4f} deg"
     )
@@ -67,7 +75,7 @@ def laser_report(cal, path):
     _save(fig, path)
 
 
-def table_report(cal, path):
+def table_report(cal: TableAxisCalibration, path: str | Path) -> None:
     fig, (angles, circle) = _figure(2, f"Table axis: residual {cal.residual_mm:.4f} mm")
     angles.plot(cal.commanded_deg, cal.recovered_deg - cal.commanded_deg, "o-")
     angles.set_xlabel("commanded angle (deg)")

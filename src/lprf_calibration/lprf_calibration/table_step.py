@@ -4,6 +4,7 @@ with its uncertainty and warnings, its calibration-file section and printed summ
 from __future__ import annotations
 
 import itertools
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -40,13 +41,15 @@ class TableAxisCalibration:
     std: dict = field(default_factory=dict)  # direction_deg, position_mm, and their sources (_axis_pose_spread ...)
 
 
-def camera_frame_motion(r_i, t_i, r_j, t_j):
+def camera_frame_motion(r_i: np.ndarray, t_i: np.ndarray, r_j: np.ndarray, t_j: np.ndarray) -> tuple:
     """The table's motion from view i to view j in camera coordinates, X_j = R X_i + t: the thesis's relative
     motion (Sec. 3.5) of the inverse poses (camera in board frames), R = R_j R_i^T, t = t_j - R t_i."""
     return geo.relative_motion(r_i.T, -r_i.T @ t_i, r_j.T, -r_j.T @ t_j)
 
 
-def calibrate_table_axis(viewset: ViewSet, camera_matrix, distortion, intrinsic_cov=None) -> TableAxisCalibration:
+def calibrate_table_axis(
+    viewset: ViewSet, camera_matrix: np.ndarray, distortion: np.ndarray, intrinsic_cov: np.ndarray | None = None
+) -> TableAxisCalibration:
     """Thesis Sec. 3.5 over every pair of table views at once: the axis direction from all rotations
     (eq. 3.5) and its point from all motions (eq. 3.9) by least squares; the circle through the board origins
     as a cross-check; the recovered rotation of each view against the commanded one. Its uncertainty: the
@@ -156,7 +159,7 @@ def calibrate_table_axis(viewset: ViewSet, camera_matrix, distortion, intrinsic_
     return result
 
 
-def axis_from_views(views, angles) -> tuple:
+def axis_from_views(views: list[View], angles: np.ndarray) -> tuple:
     """The axis direction (up out of the table), its point on the table-top plane and that plane (n, d), from
     every pair of views turned at least MIN_AXIS_ROTATION_DEG apart."""
     pairs = [
@@ -176,7 +179,9 @@ def axis_from_views(views, angles) -> tuple:
     return direction, point, table_plane
 
 
-def axis_at_table_top(poses, direction, on_axis) -> tuple:
+def axis_at_table_top(
+    poses: Sequence[tuple[np.ndarray, np.ndarray]], direction: np.ndarray, on_axis: np.ndarray
+) -> tuple:
     """The table plane, the boards' faces (z_b = 0) of the (rotation, translation) poses averaged, and the
     point where the axis through `on_axis` meets it: (point, (n, d)), n pointing up."""
     normals = np.array([-r[:, 2] for r, _ in poses])
@@ -286,7 +291,7 @@ def _axis_warnings(cal: TableAxisCalibration, viewset):
         )
 
 
-def board_x_at_zero(rotation, direction, angle_deg) -> np.ndarray:
+def board_x_at_zero(rotation: np.ndarray, direction: np.ndarray, angle_deg: float) -> np.ndarray:
     """The board's x axis (camera frame) turned back from table angle `angle_deg` to 0 and made
     perpendicular to the axis: the table frame's x axis (the reconstruction's object frame)."""
     back, _ = geo.axis_rotation(direction, np.zeros(3), -np.radians(angle_deg))

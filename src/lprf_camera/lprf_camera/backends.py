@@ -8,12 +8,16 @@ import dataclasses
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from lprf.camera_model import CameraModel
 from lprf.errors import LprfError
+
+if TYPE_CHECKING:
+    from lprf_sim.scene import Scene
 
 MAX_EXTRAPOLATION_S = 0.2
 
@@ -44,7 +48,7 @@ class Frame:
 
 
 class CameraBackend(abc.ABC):
-    def __init__(self, settings: Settings):
+    def __init__(self, settings: Settings) -> None:
         if settings.pixel_format not in PIXEL_FORMATS:
             raise CameraError(
                 f"pixel_format '{settings.pixel_format}' is not supported; use one of {', '.join(PIXEL_FORMATS)}"
@@ -60,10 +64,10 @@ class CameraBackend(abc.ABC):
     def grab(self) -> Frame | None:
         """The next frame (blocking up to about one frame period); None when none came in time."""
 
-    def close(self):
+    def close(self) -> None:
         pass
 
-    def set_laser(self, on: bool):
+    def set_laser(self, on: bool) -> None:
         """Backends that can show the scene without the laser (folders with laser-off images, the
         simulator) obey; a real rig switches the laser by its own line (lprf_camera.laser)."""
         self.laser_on = on
@@ -71,7 +75,7 @@ class CameraBackend(abc.ABC):
     # Frame stamps in seconds of the system clock (the node's clock) need no mapping to it.
     stamps_on_system_clock = False
 
-    def set_table_state(self, angle: float, velocity: float, stamp: float):
+    def set_table_state(self, angle: float, velocity: float, stamp: float) -> None:
         """The table's latest state: angle (rad), velocity (rad/s) at stamp (s, system clock). Only the
         simulator needs it."""
 
@@ -103,11 +107,11 @@ class CameraBackend(abc.ABC):
 class Pacer:
     """Releases frames at a fixed rate (for sources that have no rate of their own)."""
 
-    def __init__(self, rate: float):
+    def __init__(self, rate: float) -> None:
         self.period = 1.0 / rate
         self.next = time.monotonic()
 
-    def wait(self):
+    def wait(self) -> None:
         delay = self.next - time.monotonic()
         if delay > 0:
             time.sleep(delay)  # the frame rate is the point of pacing
@@ -117,12 +121,12 @@ class Pacer:
 class OpenCVBackend(CameraBackend):
     """cv2.VideoCapture: a V4L2 device index or path, a video file, a GStreamer pipeline or RTSP URL."""
 
-    def __init__(self, settings: Settings, device: str):
+    def __init__(self, settings: Settings, device: str) -> None:
         super().__init__(settings)
         self.device = device
         self.capture = None
 
-    def open(self):
+    def open(self) -> str:
         source = int(self.device) if str(self.device).isdigit() else self.device
         capture = cv2.VideoCapture(source)
         if not capture.isOpened():
@@ -142,7 +146,7 @@ class OpenCVBackend(CameraBackend):
         self._pacer = Pacer(s.frame_rate) if self._is_file else None
         return f"OpenCV {self.device} ({capture.getBackendName()})"
 
-    def grab(self):
+    def grab(self) -> Frame:
         if self._pacer:
             self._pacer.wait()
         ok, image = self.capture.read()
@@ -153,7 +157,7 @@ class OpenCVBackend(CameraBackend):
         image, encoding = self.convert(image)
         return Frame(image, encoding)  # VideoCapture has no portable capture clock: the node stamps on arrival
 
-    def close(self):
+    def close(self) -> None:
         if self.capture is not None:
             self.capture.release()
             self.capture = None
@@ -163,12 +167,12 @@ class FolderBackend(CameraBackend):
     """An image folder with a manifest.yaml (lprf.manifest): each frame with its stamp, table
     angle and laser state; laser off serves a frame's laser_off image."""
 
-    def __init__(self, settings: Settings, folder: str, loop: bool = True):
+    def __init__(self, settings: Settings, folder: str, loop: bool = True) -> None:
         super().__init__(settings)
         self.folder, self.loop = Path(folder), loop
         self.index = 0
 
-    def open(self):
+    def open(self) -> str:
         from lprf.manifest import read_manifest
 
         self.manifest = read_manifest(self.folder)
@@ -187,7 +191,7 @@ class FolderBackend(CameraBackend):
             self._cache[name] = image  # a folder is replayed again and again: decode once
         return image
 
-    def grab(self):
+    def grab(self) -> Frame:
         frames = self.manifest.frames
         if self.index >= len(frames):
             if not self.loop:
@@ -217,14 +221,14 @@ class SimBackend(CameraBackend):
         scale: float = 0.25,
         overrides: dict | None = None,
         noise: bool = True,
-    ):
+    ) -> None:
         super().__init__(settings)
         self.scene_name, self.scale, self.overrides, self.noise = scene, scale, overrides or {}, noise
         self.table_state = (0.0, 0.0, 0.0)
         self.sequence = 0
 
     @staticmethod
-    def build_scene(name: str):
+    def build_scene(name: str) -> Scene:
         from lprf_sim import scene as scenes
 
         builders = {
@@ -238,13 +242,13 @@ class SimBackend(CameraBackend):
             raise CameraError(f"sim scene '{name}' is unknown; use one of {', '.join(builders)}")
         return builders[name]()
 
-    def set_scene(self, name: str):
+    def set_scene(self, name: str) -> None:
         """Shows another scene from the next frame on (e.g. the board for the table-axis step, then the
         object to scan)."""
         self._scene = (name, self.build_scene(name))
         self.scene_name = name
 
-    def open(self):
+    def open(self) -> str:
         from lprf_sim import Renderer, Rig
 
         scene = self.build_scene(self.scene_name)
@@ -267,7 +271,7 @@ class SimBackend(CameraBackend):
 
     stamps_on_system_clock = True
 
-    def set_table_state(self, angle, velocity, stamp):
+    def set_table_state(self, angle: float, velocity: float, stamp: float) -> None:
         self.table_state = (float(angle), float(velocity), float(stamp))
 
     def _angle_at(self, t):
@@ -276,7 +280,7 @@ class SimBackend(CameraBackend):
         angle, velocity, stamp = self.table_state
         return angle + velocity * min(max(t - stamp, 0.0), MAX_EXTRAPOLATION_S)
 
-    def grab(self):
+    def grab(self) -> Frame:
         self._pacer.wait()
         exposure = time.time()
         angle, laser = self._angle_at(exposure), self.laser_on
@@ -311,12 +315,12 @@ class PylonBackend(CameraBackend):
     """Basler cameras through pypylon (an optional extra: pip install pypylon). With PYLON_CAMEMU=N set,
     pylon offers N emulated cameras, which need no hardware."""
 
-    def __init__(self, settings: Settings, serial: str = ""):
+    def __init__(self, settings: Settings, serial: str = "") -> None:
         super().__init__(settings)
         self.serial = serial
         self.camera = None
 
-    def open(self):
+    def open(self) -> str:
         try:
             from pypylon import genicam, pylon
         except ImportError:
@@ -366,7 +370,7 @@ class PylonBackend(CameraBackend):
             set_node("OffsetX", int(x))
             set_node("OffsetY", int(y))
 
-    def grab(self):
+    def grab(self) -> Frame | None:
         pylon = self._pylon
         try:
             result = self.camera.RetrieveResult(
@@ -390,7 +394,7 @@ class PylonBackend(CameraBackend):
         converted, encoding = self.convert(image)
         return Frame(converted, encoding, stamp)
 
-    def close(self):
+    def close(self) -> None:
         if self.camera is not None:
             try:
                 self.camera.StopGrabbing()

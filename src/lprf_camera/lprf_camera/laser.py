@@ -11,7 +11,7 @@ class LaserSwitch:
     """`spec`: '' (the rig has no switch; the backend alone obeys), 'file:PATH' (writes 1 or 0, e.g. a sysfs
     GPIO value file), or 'serial:PORT:ON_LINE:OFF_LINE' (writes the line and LF at 9600 8N1)."""
 
-    def __init__(self, spec: str):
+    def __init__(self, spec: str) -> None:
         self.spec = spec
         self.kind, _, rest = spec.partition(":")
         if self.kind == "file":
@@ -24,7 +24,7 @@ class LaserSwitch:
         elif spec:
             raise CameraError(f"laser_switch '{spec}' is unknown; use '', file:PATH or serial:PORT:ON_LINE:OFF_LINE")
 
-    def set(self, on: bool):
+    def set(self, on: bool) -> None:
         try:
             if self.kind == "file":
                 self.path.write_text("1\n" if on else "0\n")

@@ -68,7 +68,9 @@ class Artifact:
             )
 
     @classmethod
-    def frustum(cls, base_mm=150.0, cuboid_mm=50.0, top_mm=70.0, height_mm=90.0) -> "Artifact":
+    def frustum(
+        cls, base_mm: float = 150.0, cuboid_mm: float = 50.0, top_mm: float = 70.0, height_mm: float = 90.0
+    ) -> "Artifact":
         normals, offsets = frustum_planes(base_mm / 1000, cuboid_mm / 1000, top_mm / 1000, height_mm / 1000)
         return cls("cube", normals, offsets, list(FRUSTUM_FACES), base=1)
 
@@ -125,7 +127,7 @@ class Artifact:
         artifact.name = str(spec.get("name", artifact.name))
         return artifact
 
-    def edges(self):
+    def edges(self) -> list[tuple[int, int]]:
         """(i, j) vertex pairs sharing two planes."""
         return [
             (i, j)
@@ -135,7 +137,13 @@ class Artifact:
 
 
 # ---- fitting ------------------------------------------------------------------------------------------
-def ransac_plane(points: np.ndarray, threshold: float, min_points: int = MIN_POINTS, rng=None, sample=20000):
+def ransac_plane(
+    points: np.ndarray,
+    threshold: float,
+    min_points: int = MIN_POINTS,
+    rng: np.random.Generator | None = None,
+    sample: int = 20000,
+) -> tuple[np.ndarray, np.ndarray, float] | None:
     """RANSAC plane: the hypothesis from 3 random points with the most points within `threshold` (scored on
     a random subsample for speed), then the support points: the inliers of its least-squares refit. Enough
     hypotheses are drawn to hit a plane of min_points with 99 % probability (300 to 3000).
@@ -165,13 +173,13 @@ def ransac_plane(points: np.ndarray, threshold: float, min_points: int = MIN_POI
     return np.abs(points @ n + d) < threshold, n, d
 
 
-def least_squares_plane(points: np.ndarray):
+def least_squares_plane(points: np.ndarray) -> tuple[np.ndarray, float]:
     """The plane minimising the squared orthogonal distances (n . x + d = 0, |n| = 1)."""
     n, d, _, _ = geo.fit_plane(points)
     return n, d
 
 
-def fit_sphere(points: np.ndarray):
+def fit_sphere(points: np.ndarray) -> tuple[np.ndarray, float, float]:
     """A sphere: algebraic least squares (x.x + D.x + F = 0, linear), then geometric least squares on
     |x - c| - r from there. Returns (centre, radius, rms residual)."""
     from scipy.optimize import least_squares
@@ -185,7 +193,9 @@ def fit_sphere(points: np.ndarray):
     return fit.x[:3], float(fit.x[3]), float(np.sqrt(np.mean(fit.fun**2)))
 
 
-def multi_plane_ransac(points, threshold, max_planes, min_points, rng=None):
+def multi_plane_ransac(
+    points: np.ndarray, threshold: float, max_planes: int, min_points: int, rng: np.random.Generator | None = None
+) -> list[tuple[np.ndarray, np.ndarray, float]]:
     """Planes found one after another, each from the points the earlier ones did not take (the thesis's
     multi-run RANSAC); then every point goes to its nearest plane within the threshold and each plane is
     refitted on its own points (a plane found early takes the strips of its neighbours along their common
@@ -217,7 +227,11 @@ def multi_plane_ransac(points, threshold, max_planes, min_points, rng=None):
 
 # ---- plane ----------------------------------------------------------------------------------------------
 def evaluate_plane(
-    points: np.ndarray, threshold=0.0005, patch=0.010, min_patch_points=10, in_region: np.ndarray | None = None
+    points: np.ndarray,
+    threshold: float = 0.0005,
+    patch: float = 0.010,
+    min_patch_points: int = 10,
+    in_region: np.ndarray | None = None,
 ) -> dict:
     """The thesis's flat-surface experiment (Sec. 5.2): RANSAC support points, the least-squares plane on
     them, the std of their distances to it, overall and per square patch of side `patch` (m) in the plane.
@@ -310,7 +324,7 @@ def _rotation_from_pairs(a1, a2, b1, b2):
     return r
 
 
-def assign_faces(artifact: Artifact, normals: np.ndarray, offsets: np.ndarray):
+def assign_faces(artifact: Artifact, normals: np.ndarray, offsets: np.ndarray) -> tuple[dict, np.ndarray, np.ndarray]:
     """Assigns fitted planes (outward normals, n . x = offset) to the artifact's faces: the pose (rotation
     tried from every pair of faces onto every pair of fitted planes at the same angle; translation from the
     offsets) under which the most faces match a fitted plane in direction and position. Returns
@@ -350,7 +364,9 @@ def assign_faces(artifact: Artifact, normals: np.ndarray, offsets: np.ndarray):
     return faces, r, t
 
 
-def evaluate_artifact(points: np.ndarray, artifact: Artifact, threshold=0.0005, rng=None) -> dict:
+def evaluate_artifact(
+    points: np.ndarray, artifact: Artifact, threshold: float = 0.0005, rng: np.random.Generator | None = None
+) -> dict:
     """The thesis's cube experiment (Sec. 5.3), automatic: the planes by multi-run RANSAC, each assigned
     to a face; angles between every two faces grouped by their nominal value (Table 5.1); vertices as
     intersections of their faces (a vertex of more than three faces: the mean of every three-face
@@ -467,7 +483,9 @@ def _vertices(artifact, faces, normals, offsets):
 
 
 # ---- ball bar -------------------------------------------------------------------------------------------
-def evaluate_ballbar(points: np.ndarray, distance=0.100, radius=0.0125, threshold=0.0005) -> dict:
+def evaluate_ballbar(
+    points: np.ndarray, distance: float = 0.100, radius: float = 0.0125, threshold: float = 0.0005
+) -> dict:
     """Two spheres (the table top and points within half a radius of it removed first when there is one):
     the two largest clusters, each fitted
     by algebraic then geometric least squares; the centre distance against nominal and the scale

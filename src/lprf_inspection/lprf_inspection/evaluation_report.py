@@ -19,7 +19,9 @@ def figures(result: dict) -> dict:
     return {k: figures(v) if isinstance(v, dict) else v for k, v in result.items() if not k.startswith("_")}
 
 
-def write_report(result: dict, points: np.ndarray, out_dir, source: str, checks: dict | None = None) -> Path:
+def write_report(
+    result: dict, points: np.ndarray, out_dir: str | Path, source: str, checks: dict | None = None
+) -> Path:
     """Writes report.md, figures.json and the PNGs; returns the report's path."""
     out = Path(out_dir)
     kind = result["kind"]
@@ -214,19 +216,19 @@ KINDS = ("plane", "cube", "ballbar")
 LIMITS = {"plane_std_mm": 0.05, "angle_std_deg": 0.05, "edge_error_mm": 0.2, "ballbar_error_mm": 0.05}
 
 
-def check_kind(kind: str):
+def check_kind(kind: str) -> None:
     from .evaluation import EvaluationError
 
     if kind not in KINDS:
         raise EvaluationError(f"kind '{kind}': use one of {', '.join(KINDS)}")
 
 
-def default_report_dir(scan_path, kind: str) -> str:
+def default_report_dir(scan_path: str | Path, kind: str) -> str:
     """Where a scan's evaluation goes when no folder is given: beside it (scan_cube_evaluation/)."""
     return str(Path(scan_path).with_suffix("")) + f"_{kind}_evaluation"
 
 
-def scan_calibration(scan_path) -> str:
+def scan_calibration(scan_path: str | Path) -> str:
     """The calibration a scan was made with, as its metadata records it ('' when it does not)."""
     from lprf_reconstruction.ply import read_scan_metadata
 
@@ -238,7 +240,9 @@ def checks_summary(checks: dict) -> str:
     return f"{len(failed)} check(s) failed: {', '.join(failed)}" if failed else f"all {len(checks)} checks pass"
 
 
-def evaluate_scan(kind: str, scan_path, out_dir, artifact_yaml: str = "", calibration_path: str = "") -> tuple:
+def evaluate_scan(
+    kind: str, scan_path: str | Path, out_dir: str | Path, artifact_yaml: str = "", calibration_path: str = ""
+) -> tuple:
     """Reads the scan, evaluates it as `kind` with the artifact's parameters (YAML: threshold_mm; plane:
     patch_mm; cube: frustum: {...} or planes: [...]; ballbar: distance_mm, radius_mm; limits: {...}),
     writes the report folder. A ball bar with a calibration also writes the scale-corrected calibration.

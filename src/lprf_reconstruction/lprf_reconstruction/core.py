@@ -6,6 +6,7 @@ table angle 0."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -113,7 +114,7 @@ def image_points(model: Model, points: np.ndarray) -> np.ndarray:
     return projected.reshape(-1, 2)
 
 
-def check_image_size(model: Model, width: int, height: int):
+def check_image_size(model: Model, width: int, height: int) -> None:
     if (width, height) != model.camera.size:
         raise ReconstructionError(
             f"a {width}x{height} line cannot be triangulated with a calibration made at "
@@ -121,7 +122,7 @@ def check_image_size(model: Model, width: int, height: int):
         )
 
 
-def angle_at(stamps: np.ndarray, angles: np.ndarray, t: float, max_gap: float = 0.1):
+def angle_at(stamps: np.ndarray, angles: np.ndarray, t: float, max_gap: float = 0.1) -> float | None:
     """The table angle at time t, interpolated between the table states around it (continuous rotation;
     angles unwrapped first), or None when t is outside the states or farther than max_gap s from them."""
     stamps, angles = np.asarray(stamps, float), np.unwrap(np.asarray(angles, float))
@@ -145,7 +146,7 @@ def cloud_array(points: np.ndarray, intensity: np.ndarray, angle: float) -> np.n
 CLOUD_DTYPE = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("intensity", "<f4"), ("angle", "<f4")])
 
 
-def quaternion_matrix(q) -> np.ndarray:
+def quaternion_matrix(q: Sequence[float] | np.ndarray) -> np.ndarray:
     """Rotation matrix of a unit quaternion (x, y, z, w), as ROS writes them."""
     x, y, z, w = np.asarray(q, float) / np.linalg.norm(q)
     return np.array(

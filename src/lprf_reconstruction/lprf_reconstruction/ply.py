@@ -4,6 +4,7 @@ written atomically, with a metadata JSON beside it."""
 from __future__ import annotations
 
 import json
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +13,7 @@ from lprf.errors import LprfError
 from lprf.fileio import atomic_path, write_json
 
 
-def write_ply(path, fields: dict, comments=()):
+def write_ply(path: str | Path, fields: dict, comments: Iterable[str] = ()) -> None:
     """fields: name -> 1-D array (all the same length), stored as float32 vertex properties."""
     names = list(fields)
     columns = [np.asarray(fields[n], np.float32).ravel() for n in names]
@@ -36,7 +37,7 @@ def write_ply(path, fields: dict, comments=()):
             out.write(table.tobytes())
 
 
-def read_ply(path) -> dict:
+def read_ply(path: str | Path) -> dict:
     """The vertex fields of a binary little-endian float PLY (what write_ply writes)."""
     path = Path(path)
     try:
@@ -66,7 +67,7 @@ def read_ply(path) -> dict:
     return {n: table[n].astype(np.float64) for n in names}
 
 
-def write_scan(path, records: np.ndarray, metadata: dict) -> Path:
+def write_scan(path: str | Path, records: np.ndarray, metadata: dict) -> Path:
     """The scan PLY (one float property per field of the packed records) and `<path>.json` with the
     metadata (calibration, angles, counts, date)."""
     path = Path(path)
@@ -79,7 +80,7 @@ def write_scan(path, records: np.ndarray, metadata: dict) -> Path:
     return path
 
 
-def read_scan_metadata(path) -> dict:
+def read_scan_metadata(path: str | Path) -> dict:
     """The metadata write_scan stored beside a scan ({} when there is none or it is not readable JSON)."""
     side = Path(path).with_suffix(Path(path).suffix + ".json")
     try:

@@ -46,7 +46,7 @@ def step_angles(start: float, end: float, step: float) -> np.ndarray:
     return angles
 
 
-def check_continuous(start: float, end: float, speed: float):
+def check_continuous(start: float, end: float, speed: float) -> None:
     if not all(math.isfinite(x) for x in (start, end, speed)):
         raise ReconstructionError("start_angle, end_angle and speed must be finite numbers")
     if speed <= 0:
@@ -98,7 +98,7 @@ class ScanCloud:
     """The cuts of one scan, accumulated as packed float32 records (20 bytes a point, so a 2-million-point
     scan holds 40 MB)."""
 
-    def __init__(self, frame_id: str):
+    def __init__(self, frame_id: str) -> None:
         self.frame_id = frame_id
         self._lock = threading.Lock()  # a node saves a partial scan while cuts are still added
         self._chunks: list[np.ndarray] = []
@@ -110,7 +110,7 @@ class ScanCloud:
     def cuts(self) -> int:
         return len(self.angles)
 
-    def add(self, records: np.ndarray, angle: float):
+    def add(self, records: np.ndarray, angle: float) -> None:
         with self._lock:
             self._chunks.append(records)
             self.angles.append(float(angle))
@@ -122,7 +122,7 @@ class ScanCloud:
                 self._chunks = [np.concatenate(self._chunks)]
             return self._chunks[0] if self._chunks else np.zeros(0, CLOUD_DTYPE)
 
-    def metadata(self, **extra) -> dict:
+    def metadata(self, **extra: object) -> dict:
         """The scan's description for its JSON; `extra` adds to it or overrides (e.g. points after a merge)."""
         return {
             "frame_id": self.frame_id,
@@ -146,25 +146,25 @@ class ScanJournal:
     settings, then per cut a header and its packed records; flushed per cut (a killed process loses
     nothing the kernel already has)."""
 
-    def __init__(self, path, settings: dict):
+    def __init__(self, path: str | Path, settings: dict) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "wb")
         self._file.write(json.dumps(settings).encode() + b"\n")
         self._file.flush()
 
-    def append(self, records: np.ndarray, angle: float):
+    def append(self, records: np.ndarray, angle: float) -> None:
         self._file.write(_CUT_HEADER.pack(_CUT_TAG, len(records), float(angle)))
         self._file.write(np.ascontiguousarray(records, CLOUD_DTYPE).tobytes())
         self._file.flush()
 
-    def finish(self):
+    def finish(self) -> None:
         """The scan is saved: the journal goes."""
         self._file.close()
         self.path.unlink(missing_ok=True)
 
 
-def recover_journal(path) -> tuple:
+def recover_journal(path: str | Path) -> tuple[ScanCloud, dict]:
     """(ScanCloud of the journal's complete cuts, the scan's settings); a cut torn by the kill is left out."""
     data = Path(path).read_bytes()
     line, _, body = data.partition(b"\n")

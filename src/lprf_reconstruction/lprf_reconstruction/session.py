@@ -13,7 +13,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import NamedTuple
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
@@ -29,6 +29,15 @@ from .scan import (
     merge_double_coverage,
     recover_journal,
 )
+
+
+class ProgressSink(Protocol):
+    """Hears a scan's progress: the node's feedback publisher, a test's recorder."""
+
+    angle: float  # the last angle reported
+
+    def report(self, angle: float, publish: bool = True) -> None: ...
+
 
 STATE_HISTORY_S = 120.0
 FEEDBACK_PERIOD_S = 0.2
@@ -202,7 +211,7 @@ class ScanSession:
             },
         )
 
-    def run(self, mode: str, angles_or_range: tuple, progress, speed: float = 0.0) -> str:
+    def run(self, mode: str, angles_or_range: np.ndarray | tuple, progress: ProgressSink, speed: float = 0.0) -> str:
         """Runs a step scan over `angles_or_range` (its angles, rad) or a continuous one (start, end, at
         `speed` rad/s); returns '' when it completed, else why it stopped (the record is then partial)."""
         self.feed.start_recording()

@@ -24,7 +24,9 @@ FRUSTUM_FACES = (
 )
 
 
-def frustum_planes(base=0.150, cuboid_height=0.050, top=0.070, height=0.090):
+def frustum_planes(
+    base: float = 0.150, cuboid_height: float = 0.050, top: float = 0.070, height: float = 0.090
+) -> tuple[np.ndarray, np.ndarray]:
     """The thesis cube (Fig. 5.8): a square cuboid base, then sloped sides up to a smaller square top; with
     the defaults the sides are at 45 degrees. Returns (normals, offsets) in FRUSTUM_FACES order, metres."""
     if not (0 < top < base and 0 < cuboid_height < height):
@@ -57,7 +59,9 @@ def frustum_planes(base=0.150, cuboid_height=0.050, top=0.070, height=0.090):
     return normals, offsets
 
 
-def polyhedron_vertices(normals: np.ndarray, offsets: np.ndarray, tol: float = 1e-9):
+def polyhedron_vertices(
+    normals: np.ndarray, offsets: np.ndarray, tol: float = 1e-9
+) -> tuple[np.ndarray, list[tuple[int, ...]]]:
     """The vertices of the polyhedron and, for each, the planes through it (3, or more where more faces
     meet, like the thesis cube's middle ring)."""
     found, planes = [], []

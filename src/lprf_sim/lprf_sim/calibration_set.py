@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import itertools
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,7 +21,9 @@ from lprf.errors import LprfError
 from lprf.manifest import Manifest, ManifestFrame
 
 from . import scene as scenes
+from .camera import PinholeCamera
 from .render import Renderer
+from .rig import Rig
 
 
 def _board_pose(rotation, centre_in_camera, board):
@@ -31,7 +34,7 @@ def _board_pose(rotation, centre_in_camera, board):
 
 
 @functools.lru_cache(maxsize=64)
-def field_radius(camera) -> float:
+def field_radius(camera: PinholeCamera) -> float:
     """The largest undistorted radius (x/z, y/z) the image sees: that of its farthest corner."""
     corners = np.array(
         [
@@ -44,7 +47,7 @@ def field_radius(camera) -> float:
     return float(np.max(np.linalg.norm(camera.pixel_rays(corners)[:, :2], axis=1)))
 
 
-def in_view(camera, points, margin=0.0) -> np.ndarray:
+def in_view(camera: PinholeCamera, points: np.ndarray, margin: float = 0.0) -> np.ndarray:
     """Which camera-frame points the camera sees inside the image (`margin` px from its border). A point
     outside the field of view can project into the image through the distortion polynomial beyond its
     valid range (strong barrel with k2 < 0 folds back): such points are outside."""
@@ -66,17 +69,17 @@ def _corners_in_view(renderer, pose, board, margin=8.0, fraction=1.0):
 
 
 def camera_poses(
-    renderer,
-    board,
-    count,
-    rng,
-    distance=(0.30, 0.55),
-    max_tilt_deg=50.0,
-    partial=False,
-    reach=None,
-    max_roll_deg=20.0,
-    edge_fraction=0.0,
-):
+    renderer: Renderer,
+    board: scenes.BoardSpec,
+    count: int,
+    rng: np.random.Generator,
+    distance: tuple[float, float] = (0.30, 0.55),
+    max_tilt_deg: float = 50.0,
+    partial: bool = False,
+    reach: tuple[float, float] | None = None,
+    max_roll_deg: float = 20.0,
+    edge_fraction: float = 0.0,
+) -> list[np.ndarray]:
     """Boards at random distances, tilts and image positions; `partial` (ChArUco) lets up to half the
     board fall outside the image and aims at the whole image, corners and edges included. `reach`: the
     span (fractions of the image) the board's centre is aimed at (default (0.1, 0.9); (0, 1) when
@@ -131,7 +134,13 @@ def _slide_to_edge(renderer, pose, board, direction_angle, fraction=1.0):
     return moved(lo)
 
 
-def laser_poses(renderer, board, count, rng, plan: "LaserPosePlan | None" = None):
+def laser_poses(
+    renderer: Renderer,
+    board: scenes.BoardSpec,
+    count: int,
+    rng: np.random.Generator,
+    plan: "LaserPosePlan | None" = None,
+) -> list[np.ndarray]:
     """Boards around the point where the camera looks (on the table axis), tilted differently about the
     camera's x axis so that the laser lines on them are far from parallel in 3D. With a `plan`
     (LaserPosePlan), the boards are placed on the laser plane and rolled and shifted as it says (the
@@ -197,7 +206,7 @@ def _diagonal_angle(board) -> float:
     return float(np.arctan2(board.rows * board.square, board.cols * board.square))
 
 
-def laser_line_on_board(renderer, pose, board):
+def laser_line_on_board(renderer: Renderer, pose: np.ndarray, board: scenes.BoardSpec) -> np.ndarray | None:
     """Where the laser plane's centre line crosses the board's squares: its two ends in the board frame (m,
     2 x 2, x and y), or None when the plane misses the squares."""
     n_l, d_l = renderer.laser_normal, renderer.laser_d
@@ -230,7 +239,7 @@ def laser_line_on_board(renderer, pose, board):
     return np.array([q0[:2] + s_min * qd[:2], q0[:2] + s_max * qd[:2]])
 
 
-def laser_lit_fraction(renderer, pose, board, samples=41) -> float:
+def laser_lit_fraction(renderer: Renderer, pose: np.ndarray, board: scenes.BoardSpec, samples: int = 41) -> float:
     """The fraction of the line across the board's squares that the laser lights (fan, incidence on the
     face the camera sees, shadows): 0 when the plane misses the board."""
     ends = laser_line_on_board(renderer, pose, board)
@@ -246,7 +255,9 @@ def laser_lit_fraction(renderer, pose, board, samples=41) -> float:
     return float(np.mean(lit > 0))
 
 
-def planned_laser_poses(renderer, board, count, rng, plan: LaserPosePlan):
+def planned_laser_poses(
+    renderer: Renderer, board: scenes.BoardSpec, count: int, rng: np.random.Generator, plan: LaserPosePlan
+) -> list[np.ndarray]:
     """The laser boards of a LaserPosePlan (see there)."""
     look = (renderer.camera_from_rig @ np.array([0.0, 0.0, renderer.rig.camera_placement.look_height, 1.0]))[:3]
     n_l, d_l = renderer.laser_normal, renderer.laser_d
@@ -301,19 +312,19 @@ def planned_laser_poses(renderer, board, count, rng, plan: LaserPosePlan):
 
 
 def session_poses(
-    renderer,
-    spec,
-    camera_views,
-    laser_poses_count,
-    rng,
-    partial=False,
-    camera_distance=(0.30, 0.55),
-    camera_reach=None,
-    camera_max_tilt_deg=50.0,
-    camera_max_roll_deg=20.0,
-    laser_plan=None,
-    camera_edge_fraction=0.0,
-):
+    renderer: Renderer,
+    spec: scenes.BoardSpec,
+    camera_views: int,
+    laser_poses_count: int,
+    rng: np.random.Generator,
+    partial: bool = False,
+    camera_distance: tuple[float, float] = (0.30, 0.55),
+    camera_reach: tuple[float, float] | None = None,
+    camera_max_tilt_deg: float = 50.0,
+    camera_max_roll_deg: float = 20.0,
+    laser_plan: LaserPosePlan | None = None,
+    camera_edge_fraction: float = 0.0,
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """The board poses (board -> camera) of a session's camera and laser sets, drawn in the order
     render_calibration_set draws them: with the same generator state, the same poses (so a rig can be
     checked for a placeable session without rendering it). Raises LprfError when a set cannot be placed."""
@@ -333,24 +344,24 @@ def session_poses(
 
 
 def render_calibration_set(
-    rig,
-    out,
-    board=(12, 9, 0.015),
-    camera_views=20,
-    laser_poses_count=4,
-    table_angles=tuple(range(0, 360, 30)),
-    seed=0,
-    noise=True,
-    log=print,
-    charuco_marker=0.0,
-    camera_distance=(0.30, 0.55),
-    camera_reach=None,
-    camera_max_tilt_deg=50.0,
-    camera_max_roll_deg=20.0,
+    rig: Rig,
+    out: str | Path,
+    board: tuple[int, int, float] = (12, 9, 0.015),
+    camera_views: int = 20,
+    laser_poses_count: int = 4,
+    table_angles: Sequence[float] = tuple(range(0, 360, 30)),
+    seed: int = 0,
+    noise: bool = True,
+    log: Callable[[str], object] = print,
+    charuco_marker: float = 0.0,
+    camera_distance: tuple[float, float] = (0.30, 0.55),
+    camera_reach: tuple[float, float] | None = None,
+    camera_max_tilt_deg: float = 50.0,
+    camera_max_roll_deg: float = 20.0,
     laser_plan: "LaserPosePlan | None" = None,
-    camera_edge_fraction=0.0,
-    steps=("camera", "laser", "table"),
-):
+    camera_edge_fraction: float = 0.0,
+    steps: Sequence[str] = ("camera", "laser", "table"),
+) -> dict[str, Path]:
     """Renders camera/, laser/ and table/ (those of them in `steps`) under `out`; returns the folders.
     With a ChArUco marker size (m) the camera and table boards are ChArUco boards, partly out of view where
     they fall so; the laser board stays a chessboard (markers in the white squares would disturb the line).

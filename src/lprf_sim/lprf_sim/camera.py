@@ -63,7 +63,7 @@ class PinholeCamera:
 
     @classmethod
     def from_sensor(
-        cls, width: int, height: int, focal_length_mm: float, pixel_pitch_um: float, **distortion
+        cls, width: int, height: int, focal_length_mm: float, pixel_pitch_um: float, **distortion: float
     ) -> "PinholeCamera":
         if pixel_pitch_um <= 0:
             raise SimParameterError(f"pixel pitch {pixel_pitch_um} um must be positive")

@@ -224,7 +224,7 @@ def _log_uniform(rng, lo, hi):
     return float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
 
 
-def draw_parameters(rng) -> dict:
+def draw_parameters(rng: np.random.Generator) -> dict:
     """One rig's parameters, each from its range (RANGES), without checking that they go together."""
     p = {}
     width = int(round(_log_uniform(rng, *RANGES["width"])))
@@ -294,7 +294,7 @@ def draw_parameters(rng) -> dict:
     return p
 
 
-def render_scale(width, height, max_pixels=None) -> float:
+def render_scale(width: int, height: int, max_pixels: int | None = None) -> float:
     """The binning factor that keeps a width x height sensor within max_pixels (1: no cap)."""
     if not max_pixels or width * height <= max_pixels:
         return 1.0
@@ -316,7 +316,7 @@ def _normalised_extent(rig: Rig) -> tuple:
     return float(np.max(np.abs(pts[:, 0] / pts[:, 2]))), float(np.max(np.abs(pts[:, 1] / pts[:, 2])))
 
 
-def build_rig(p: dict, max_pixels=None, name="rig", cube_angles=12) -> DrawnRig:
+def build_rig(p: dict, max_pixels: int | None = None, name: str = "rig", cube_angles: int = 12) -> DrawnRig:
     """The Rig and SessionPlan of a parameter dict (draw_parameters, or a preset). Raises InvalidRig when
     the parameters cannot make a rig (no admissible focal length, a folding distortion...)."""
     from .calibration_set import LaserPosePlan
@@ -477,7 +477,7 @@ def _in_image(cam: PinholeCamera, pts: np.ndarray, margin: float) -> bool:
     return bool(np.all(in_view(cam, pts, margin)))
 
 
-def check_rig(drawn: DrawnRig, quick_render=True, min_square_sigmas=0.0):
+def check_rig(drawn: DrawnRig, quick_render: bool = True, min_square_sigmas: float = 0.0) -> None:
     """Raises InvalidRig unless the rig's session and scan can be taken: see the module's docstring.
     `min_square_sigmas` > 0 also refuses boards whose squares (at the axis) are narrower than that many
     sigmas of the line in the image (a board chosen for the line, as a laser step that keeps only points
@@ -547,7 +547,7 @@ def check_rig(drawn: DrawnRig, quick_render=True, min_square_sigmas=0.0):
         check_cube_line(drawn)
 
 
-def check_cube_line(drawn: DrawnRig, angles=4):
+def check_cube_line(drawn: DrawnRig, angles: int = 4) -> None:
     """A small noise-free render of the cube at a few scan angles: the laser line must be on the cube
     along a good part of its height, bright enough to track."""
     rig = drawn.rig
@@ -594,7 +594,13 @@ def difference_noise_dn(rig: Rig, background_dn: float, line_dn: float) -> float
 
 
 def draw_rig(
-    rng, max_pixels=None, name="rig", tries=200, cube_angles=12, quick_render=True, min_square_sigmas=0.0
+    rng: np.random.Generator,
+    max_pixels: int | None = None,
+    name: str = "rig",
+    tries: int = 200,
+    cube_angles: int = 12,
+    quick_render: bool = True,
+    min_square_sigmas: float = 0.0,
 ) -> DrawnRig:
     """A valid random rig: parameters drawn (draw_parameters), built and checked, drawn again when they do
     not make a usable rig, at most `tries` times. `rng`: a numpy Generator (the draw is deterministic for
@@ -614,7 +620,14 @@ def draw_rig(
     raise InvalidRig(f"no valid rig in {tries} draws; last reasons: " + "; ".join(reasons[-3:]))
 
 
-def draw_rigs(count, seed, max_pixels=None, cube_angles=12, quick_render=True, min_square_sigmas=0.0) -> list:
+def draw_rigs(
+    count: int,
+    seed: int,
+    max_pixels: int | None = None,
+    cube_angles: int = 12,
+    quick_render: bool = True,
+    min_square_sigmas: float = 0.0,
+) -> list:
     """`count` valid rigs from one seed, named rig_000, rig_001, ..."""
     rng = np.random.default_rng(seed)
     return [
@@ -722,12 +735,12 @@ PRESETS = {
 }
 
 
-def preset_parameters(name) -> dict:
+def preset_parameters(name: str) -> dict:
     if name not in PRESETS:
         raise KeyError(f"unknown preset '{name}'; presets: {', '.join(PRESETS)}")
     return {**BASE_PARAMETERS, **PRESETS[name]}
 
 
-def preset(name, max_pixels=None, cube_angles=12) -> DrawnRig:
+def preset(name: str, max_pixels: int | None = None, cube_angles: int = 12) -> DrawnRig:
     """A named hard case (PRESETS), deterministic; not checked (check_rig does that)."""
     return build_rig(preset_parameters(name), max_pixels, name, cube_angles)

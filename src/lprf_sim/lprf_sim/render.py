@@ -21,7 +21,7 @@ from .scene import Hit, Scene, rot_z
 LASER_REACH_SIGMAS = 7.0
 
 
-def sample_offsets(ss: int):
+def sample_offsets(ss: int) -> tuple[np.ndarray, np.ndarray]:
     """ss*ss sample positions in a pixel, stratified both in 2D cells and along each axis (a rotated-grid,
     "n-rooks" pattern): an edge aligned with the pixel grid then sees ss*ss distinct sample positions, so
     its coverage is resolved to 1/ss^2 of a pixel, not 1/ss."""
@@ -38,7 +38,7 @@ class Frame:
 
 
 class Renderer:
-    def __init__(self, rig: Rig | None = None):
+    def __init__(self, rig: Rig | None = None) -> None:
         self.rig = rig or Rig()
         self.camera = self.rig.validate()
         self.camera_from_rig = self.rig.camera_from_rig()
@@ -58,17 +58,19 @@ class Renderer:
 
     # ---- geometry -----------------------------------------------------------------------------------
     @property
-    def axis_in_camera(self):
+    def axis_in_camera(self) -> tuple[np.ndarray, np.ndarray]:
         """The table axis: a point (where it meets the table top) and its unit direction (up)."""
         return self.camera_from_table[:3, 3].copy(), self.camera_from_table[:3, 2].copy()
 
-    def object_poses(self, scene: Scene, table_angle: float):
+    def object_poses(self, scene: Scene, table_angle: float) -> list[np.ndarray]:
         turn = np.eye(4)
         turn[:3, :3] = rot_z(table_angle)
         table_pose = self.camera_from_table @ turn
         return [table_pose @ o.pose if o.on_table else o.pose for o in scene.objects]
 
-    def trace(self, scene: Scene, poses, origins: np.ndarray, dirs: np.ndarray):
+    def trace(
+        self, scene: Scene, poses: list[np.ndarray], origins: np.ndarray, dirs: np.ndarray
+    ) -> tuple[Hit, np.ndarray]:
         """Nearest hit of each ray among the scene's objects, in the camera frame; also the object index."""
         n = len(dirs)
         best = Hit.empty(n)
@@ -88,7 +90,9 @@ class Renderer:
     def plane_distance(self, points: np.ndarray) -> np.ndarray:
         return points @ self.laser_normal + self.laser_d
 
-    def laser_dn(self, scene, poses, points, normals, albedo) -> np.ndarray:
+    def laser_dn(
+        self, scene: Scene, poses: list[np.ndarray], points: np.ndarray, normals: np.ndarray, albedo: np.ndarray
+    ) -> np.ndarray:
         """Noise-free laser contribution (DN) at surface points seen by the camera."""
         out = np.zeros(len(points))
         dist = self.plane_distance(points)
@@ -230,7 +234,7 @@ class Renderer:
         return bayer
 
     # ---- ground truth -------------------------------------------------------------------------------
-    def line_truth(self, scene, poses, key, dist):
+    def line_truth(self, scene: Scene, poses: list[np.ndarray], key: np.ndarray, dist: np.ndarray) -> dict:
         """Where the laser plane's centre meets the lit surface, for every image row: the sub-pixel column
         u (distorted image coordinates, at the row's pixel centre v) and the 3D point. Found by bracketing
         the sign change of the distance to the plane between neighbouring pixel centres on one surface,

@@ -134,7 +134,7 @@ class Rig:
         m[:3, 3] = [self.axis.offset_x, self.axis.offset_y, 0.0]
         return m
 
-    def laser_source_and_plane(self):
+    def laser_source_and_plane(self) -> tuple[np.ndarray, np.ndarray, float]:
         """Laser diode position and the plane (unit normal n, offset d: n.x + d = 0), in the rig frame."""
         lc = self.laser
         az = np.radians(lc.azimuth_deg)
@@ -147,7 +147,7 @@ class Rig:
         source = source + lc.plane_offset * normal
         return source, normal, -float(normal @ source)
 
-    def validate(self):
+    def validate(self) -> PinholeCamera:
         cam = self.camera()
         s = self.sensor
         if s.pixel_format not in PIXEL_FORMATS:
@@ -232,7 +232,7 @@ class Rig:
 _SECTIONS = ("camera_placement", "axis", "laser", "sensor")
 
 
-def parameter_names():
+def parameter_names() -> list[str]:
     rig = Rig()
     names = []
     for f in dataclasses.fields(rig):

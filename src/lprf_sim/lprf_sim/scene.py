@@ -5,6 +5,7 @@ table (it then turns with the table angle) or fixed in the camera frame. Units a
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -88,7 +89,7 @@ class Checker:
     black: float = 0.05
     white: float = 0.85
 
-    def albedo_at(self, x: np.ndarray, y: np.ndarray):
+    def albedo_at(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         i = np.floor(x / self.square).astype(np.int64) + 1
         j = np.floor(y / self.square).astype(np.int64) + 1
         inside = (i >= 0) & (i < self.cols) & (j >= 0) & (j < self.rows)
@@ -103,7 +104,16 @@ class CharucoTexture:
 
     PIXELS_PER_SQUARE = 120
 
-    def __init__(self, cols, rows, square, marker, dictionary, black=0.05, white=0.85):
+    def __init__(
+        self,
+        cols: int,
+        rows: int,
+        square: float,
+        marker: float,
+        dictionary: str,
+        black: float = 0.05,
+        white: float = 0.85,
+    ) -> None:
         from lprf.charuco import charuco_board
 
         self.cols, self.rows, self.square, self.black, self.white = cols, rows, square, black, white
@@ -111,7 +121,7 @@ class CharucoTexture:
         board = charuco_board(cols, rows, square, marker, dictionary)
         self.image = board.generateImage((cols * n, rows * n), marginSize=0, borderBits=1) > 127
 
-    def albedo_at(self, x: np.ndarray, y: np.ndarray):
+    def albedo_at(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         n = self.PIXELS_PER_SQUARE
         i = np.floor((x / self.square + 1) * n).astype(np.int64)
         j = np.floor((y / self.square + 1) * n).astype(np.int64)
@@ -226,7 +236,7 @@ class HeightField:
     folds: np.ndarray  # rows: amplitude, centre x, centre y, direction angle, width, length
     albedo: float = 0.7
 
-    def height(self, x, y):
+    def height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         return self._height_and_gradient(x, y)[0]
 
     def _height_and_gradient(self, x, y):
@@ -311,7 +321,7 @@ class Scene:
     objects: list
     board: "BoardSpec | None" = None  # set when the scene holds a calibration board
 
-    def names(self):
+    def names(self) -> list[str]:
         return [o.name for o in self.objects]
 
     def surface_distance(self, points: np.ndarray) -> np.ndarray:
@@ -345,24 +355,24 @@ class BoardSpec:
         return np.stack([gx.ravel() * self.square, gy.ravel() * self.square, np.zeros(ic * ir)], axis=1)
 
 
-def pose_matrix(rotation: np.ndarray, translation) -> np.ndarray:
+def pose_matrix(rotation: np.ndarray, translation: np.ndarray | Sequence[float]) -> np.ndarray:
     m = np.eye(4)
     m[:3, :3] = rotation
     m[:3, 3] = translation
     return m
 
 
-def rot_x(a):
+def rot_x(a: float) -> np.ndarray:
     c, s = np.cos(a), np.sin(a)
     return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
 
 
-def rot_y(a):
+def rot_y(a: float) -> np.ndarray:
     c, s = np.cos(a), np.sin(a)
     return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
 
 
-def rot_z(a):
+def rot_z(a: float) -> np.ndarray:
     c, s = np.cos(a), np.sin(a)
     return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
 
@@ -371,7 +381,13 @@ def rot_z(a):
 
 
 def chessboard_object(
-    cols=8, rows=7, square=0.035, margin=None, name="board", marker=0.0, dictionary="DICT_5X5_100"
+    cols: int = 8,
+    rows: int = 7,
+    square: float = 0.035,
+    margin: float | None = None,
+    name: str = "board",
+    marker: float = 0.0,
+    dictionary: str = "DICT_5X5_100",
 ) -> tuple:
     """A chessboard rectangle (with a white margin of one square by default) and its spec; with a marker
     size, a ChArUco board (ArUco markers in the white squares)."""
@@ -392,7 +408,14 @@ def chessboard_object(
     return rect, BoardSpec(name, cols, rows, square, marker)
 
 
-def board_scene(pose_in_camera: np.ndarray, cols=8, rows=7, square=0.035, table_radius=None, marker=0.0) -> Scene:
+def board_scene(
+    pose_in_camera: np.ndarray,
+    cols: int = 8,
+    rows: int = 7,
+    square: float = 0.035,
+    table_radius: float | None = None,
+    marker: float = 0.0,
+) -> Scene:
     """A chessboard (ChArUco with a marker size) held at any pose in the camera frame (board frame: origin
     at the first inner corner, z away from the camera when the board faces it)."""
     rect, spec = chessboard_object(cols, rows, square, marker=marker)
@@ -403,7 +426,15 @@ def board_scene(pose_in_camera: np.ndarray, cols=8, rows=7, square=0.035, table_
 
 
 def board_on_table_scene(
-    x=0.0, y=0.0, yaw=0.0, cols=8, rows=7, square=0.035, thickness=0.003, table_radius=0.175, marker=0.0
+    x: float = 0.0,
+    y: float = 0.0,
+    yaw: float = 0.0,
+    cols: int = 8,
+    rows: int = 7,
+    square: float = 0.035,
+    thickness: float = 0.003,
+    table_radius: float = 0.175,
+    marker: float = 0.0,
 ) -> Scene:
     """A chessboard lying face up on the table, turning with it. Its z axis points down into the table
     (away from a camera looking from above), matching the board frame of a board facing the camera."""
@@ -412,7 +443,9 @@ def board_on_table_scene(
     return Scene([SceneObject("board", rect, pose), SceneObject("table", Disk(table_radius))], spec)
 
 
-def centred_board_on_table_scene(cols=12, rows=9, square=0.015, table_radius=0.175, marker=0.0) -> Scene:
+def centred_board_on_table_scene(
+    cols: int = 12, rows: int = 9, square: float = 0.015, table_radius: float = 0.175, marker: float = 0.0
+) -> Scene:
     """A calibration board lying face up with the centre of its inner corners on the table axis (board x
     along table x, board y along table -y), so that it stays in view at every table angle."""
     ic, ir = cols - 1, rows - 1
@@ -421,11 +454,17 @@ def centred_board_on_table_scene(cols=12, rows=9, square=0.015, table_radius=0.1
     )
 
 
-def table_scene(table_radius=0.175, albedo=0.6) -> Scene:
+def table_scene(table_radius: float = 0.175, albedo: float = 0.6) -> Scene:
     return Scene([SceneObject("table", Disk(table_radius, albedo))])
 
 
-def frustum_cube(base=0.150, cuboid_height=0.050, top=0.070, height=0.090, albedos=None) -> ConvexPolyhedron:
+def frustum_cube(
+    base: float = 0.150,
+    cuboid_height: float = 0.050,
+    top: float = 0.070,
+    height: float = 0.090,
+    albedos: np.ndarray | Sequence[float] | None = None,
+) -> ConvexPolyhedron:
     """The thesis artifact (lprf_sim.artifacts.frustum_planes). Faces: 0 top, 1 bottom, 2-5 vertical sides
     (+x, -x, +y, -y), 6-9 sloped sides (+x, -x, +y, -y)."""
     try:
@@ -436,7 +475,7 @@ def frustum_cube(base=0.150, cuboid_height=0.050, top=0.070, height=0.090, albed
     return ConvexPolyhedron(normals, offsets, albedos)
 
 
-def cube_scene(yaw=0.0, x=0.0, y=0.0, table_radius=0.175) -> Scene:
+def cube_scene(yaw: float = 0.0, x: float = 0.0, y: float = 0.0, table_radius: float = 0.175) -> Scene:
     return Scene(
         [
             SceneObject("cube", frustum_cube(), pose_matrix(rot_z(yaw), [x, y, 0.0])),
@@ -445,7 +484,9 @@ def cube_scene(yaw=0.0, x=0.0, y=0.0, table_radius=0.175) -> Scene:
     )
 
 
-def ballbar_scene(distance=0.100, radius=0.0125, height=0.060, table_radius=0.175) -> Scene:
+def ballbar_scene(
+    distance: float = 0.100, radius: float = 0.0125, height: float = 0.060, table_radius: float = 0.175
+) -> Scene:
     """Two spheres whose centres are `distance` apart, floating at `height` above the table."""
     if distance <= 2 * radius:
         raise SimParameterError(
@@ -460,7 +501,7 @@ def ballbar_scene(distance=0.100, radius=0.0125, height=0.060, table_radius=0.17
     )
 
 
-def cloth_scene(seed=0, half=0.09, table_radius=0.175) -> Scene:
+def cloth_scene(seed: int = 0, half: float = 0.09, table_radius: float = 0.175) -> Scene:
     rng = np.random.default_rng(seed)
     n = 5
     folds = np.column_stack(
@@ -488,7 +529,7 @@ SCENES = {
 }
 
 
-def rodrigues(axis, angle) -> np.ndarray:
+def rodrigues(axis: np.ndarray | Sequence[float], angle: float) -> np.ndarray:
     """Rotation matrix by `angle` about the unit vector `axis`."""
     axis = np.asarray(axis, float) / np.linalg.norm(axis)
     k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])

@@ -12,7 +12,7 @@ from lprf.errors import LprfError
 class TableError(LprfError):
     """A controller fault; `code` is one of lprf_interfaces/TableState's FAULT_* values."""
 
-    def __init__(self, message: str, code: int):
+    def __init__(self, message: str, code: int) -> None:
         super().__init__(message)
         self.code = code
 
@@ -40,7 +40,7 @@ class TableBackend(abc.ABC):
         """Opens the device, checks it is the expected controller and configures it; returns its version."""
 
     @abc.abstractmethod
-    def close(self): ...
+    def close(self) -> None: ...
 
     @abc.abstractmethod
     def position(self) -> int: ...
@@ -49,14 +49,14 @@ class TableBackend(abc.ABC):
     def status(self) -> TableStatus: ...
 
     @abc.abstractmethod
-    def home(self):
+    def home(self) -> None:
         """Starts homing; `wait_motion` tells when it is done."""
 
     @abc.abstractmethod
-    def move_to(self, counts: int): ...
+    def move_to(self, counts: int) -> None: ...
 
     @abc.abstractmethod
-    def move_by(self, counts: int): ...
+    def move_by(self, counts: int) -> None: ...
 
     @abc.abstractmethod
     def wait_motion(self, timeout: float) -> bool:
@@ -64,7 +64,7 @@ class TableBackend(abc.ABC):
         raises TableError when the controller reports a failure."""
 
     @abc.abstractmethod
-    def stop(self): ...
+    def stop(self) -> None: ...
 
     @abc.abstractmethod
-    def set_speed(self, counts_per_s: float, counts_per_s2: float): ...
+    def set_speed(self, counts_per_s: float, counts_per_s2: float) -> None: ...

@@ -37,7 +37,7 @@ class Mars8Backend(TableBackend):
         timeout: float = 1.0,
         speed_scale: float = 1.0,
         accel_scale: float = 1.0,
-    ):
+    ) -> None:
         if len(axis) != 1 or not axis.isalpha() or not axis.isupper():
             raise TableError(
                 f"axis '{axis}': the MARS 8 names its axes with one capital letter (A, B, ...)", FAULT_PROTOCOL
@@ -96,7 +96,7 @@ class Mars8Backend(TableBackend):
             ) from None
         return version
 
-    def close(self):
+    def close(self) -> None:
         self.connected = False
         if self._serial is not None:
             try:
@@ -177,7 +177,7 @@ class Mars8Backend(TableBackend):
                 if not self.connected:
                     raise TableError(f"{self.port} disconnected", FAULT_DISCONNECTED) from None
 
-    def sync(self):
+    def sync(self) -> None:
         """Re-synchronises the command FIFO: everything before our STAMP's answer is stale."""
         with self._io:
             self._stamp += 1
@@ -252,13 +252,13 @@ class Mars8Backend(TableBackend):
             self._write(command)
             self._write(f"R{self.axis}:")
 
-    def home(self):
+    def home(self) -> None:
         self._start_motion(f"HH{self.axis}:")
 
-    def move_to(self, counts: int):
+    def move_to(self, counts: int) -> None:
         self._start_motion(f"G{self.axis}:{int(counts)}")
 
-    def move_by(self, counts: int):
+    def move_by(self, counts: int) -> None:
         self._start_motion(f"GR{self.axis}:{int(counts)}")
 
     def wait_motion(self, timeout: float) -> bool:
@@ -272,14 +272,14 @@ class Mars8Backend(TableBackend):
             raise error
         return True
 
-    def stop(self):
+    def stop(self) -> None:
         self._command("STOP:")
 
-    def recover(self):
+    def recover(self) -> None:
         """Clears the controller's error state and re-synchronises."""
         self._command("PURGE:")
         self._resync_quietly()
 
-    def set_speed(self, counts_per_s: float, counts_per_s2: float):
+    def set_speed(self, counts_per_s: float, counts_per_s2: float) -> None:
         self._command(f"REGMS{self.axis}:{max(1, round(counts_per_s * self.speed_scale))}")
         self._command(f"REGACC{self.axis}:{max(1, round(counts_per_s2 * self.accel_scale))}")

@@ -56,7 +56,7 @@ class Mars8Simulator:
         home_offset: int = 1234,
         baud: int | None = 19200,
         version: str = "MARS8 lprf-sim 1.0",
-    ):
+    ) -> None:
         self.link = Path(link)
         self.axes = {a: AxisState() for a in axes}
         self.counts_per_rev = counts_per_rev
@@ -81,13 +81,13 @@ class Mars8Simulator:
         self._thread.start()
         return self
 
-    def close(self):
+    def close(self) -> None:
         self._stop.set()
         if self._thread:
             self._thread.join(2)
         self.unplug()
 
-    def plug(self):
+    def plug(self) -> None:
         """Connects the (virtual) USB cable: a new pty, linked from the configured path."""
         with self._lock:
             if self._master is not None:
@@ -106,7 +106,7 @@ class Mars8Simulator:
             tmp.replace(self.link)
             self._buffer = b""
 
-    def unplug(self):
+    def unplug(self) -> None:
         """Pulls the cable: the client's reads and writes fail and the path disappears."""
         with self._lock:
             if self._master is None:
@@ -118,7 +118,7 @@ class Mars8Simulator:
             self._master = None
 
     # ---- faults -------------------------------------------------------------------------------------
-    def inject(self, fault: str):
+    def inject(self, fault: str) -> None:
         """unplug, replug, fail (the next wait answers FAIL!), stall (motion stops, error after 0.5 s),
         garbage (random bytes on the line), silence (no more answers), recover (clear all)."""
         with self._lock:
@@ -326,7 +326,7 @@ def _stopping_distance(axis: AxisState) -> float:
     return axis.velocity * abs(axis.velocity) / (2.0 * axis.acceleration)
 
 
-def main(argv=None):
+def main(argv: list[str] | None = None) -> None:
     """Runs the simulator in a process of its own. Each line on standard input is a fault to inject
     (answered `ok FAULT`), or `received` (answered with the command lines received so far, as JSON).
     With --serve it ignores standard input and runs until SIGINT or SIGTERM (under a supervisor)."""

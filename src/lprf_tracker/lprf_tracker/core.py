@@ -72,7 +72,7 @@ class TrackerConfig:
     roi: tuple = ()  # (first, last) rows (or columns) to search; empty: all
     channel: str = "auto"  # auto | gray | red | bayer_rggb (red plane of an RGGB mosaic)
 
-    def validate(self, shape):
+    def validate(self, shape: tuple[int, ...]) -> None:
         if self.scan not in ("rows", "columns"):
             raise TrackerError(f"scan '{self.scan}': use rows or columns")
         odd_enough = _is_integer(self.window) and self.window >= MIN_FIT_PIXELS and self.window % 2 == 1
@@ -218,7 +218,7 @@ def background_noise(data: np.ndarray, peak_col: np.ndarray, line_half_width: in
     return max(float(np.sqrt(np.dot(inliers, inliers) / (2.0 * inliers.size))), 0.3), _median(level)
 
 
-def parabola_vertex(a, b):
+def parabola_vertex(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The extreme of the parabola a x^2 + b x + c: x0 = -b / 2a (thesis eq. 3.2)."""
     with np.errstate(divide="ignore", invalid="ignore"):
         return -b / (2.0 * a)
@@ -731,7 +731,9 @@ def _choose_window(config: TrackerConfig, rough_sigma: float, plateau: np.ndarra
     return auto_window(rough_sigma, extra, across), source + (f", saturated plateau {extra:.0f} px" if extra else "")
 
 
-def running_median_of_rows(values: np.ndarray, valid: np.ndarray, size: int, rows=None) -> np.ndarray:
+def running_median_of_rows(
+    values: np.ndarray, valid: np.ndarray, size: int, rows: np.ndarray | None = None
+) -> np.ndarray:
     """The median of `values` over the valid rows among the `size` (odd) centred on each of `rows` (a
     mask or indices; default every row); NaN where none is valid. (scipy's median_filter is undefined on
     NaN, which is how rows without a line would have to enter it.)"""

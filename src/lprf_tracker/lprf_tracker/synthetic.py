@@ -9,7 +9,7 @@ import numpy as np
 from scipy.special import erf
 
 
-def gaussian_profile(x: np.ndarray, centre, sigma: float, amplitude: float) -> np.ndarray:
+def gaussian_profile(x: np.ndarray, centre: np.ndarray | float, sigma: float, amplitude: float) -> np.ndarray:
     """Mean over each pixel [x - 0.5, x + 0.5] of amplitude * exp(-(x - centre)^2 / (2 sigma^2))."""
     s = np.sqrt(2.0) * sigma
     return amplitude * np.sqrt(np.pi / 2.0) * sigma * (erf((x + 0.5 - centre) / s) - erf((x - 0.5 - centre) / s))
