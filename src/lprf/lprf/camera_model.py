@@ -99,16 +99,14 @@ class CameraModel:
             ) from None
 
     def to_dict(self) -> dict:
-        """The inverse of from_dict, in plain lists (for JSON)."""
+        """The simulator's truth['camera'] form, in plain lists (for JSON): K, distortion and size; a
+        monocular camera's R and P follow from them."""
         return {
             "width": self.width,
             "height": self.height,
-            "camera_name": self.name,
             "camera_matrix": self.camera_matrix.tolist(),
             "distortion_model": self.distortion_model,
             "distortion_coefficients": self.distortion.tolist(),
-            "rectification_matrix": self.rectification.tolist(),
-            "projection_matrix": self.projection_matrix.tolist(),
         }
 
     # ---- camera_calibration_parsers YAML ------------------------------------------------------------------

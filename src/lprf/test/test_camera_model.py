@@ -74,3 +74,19 @@ def test_an_uncalibrated_camera_info_holds_no_model():
         CameraModel.from_camera_info(CameraInfo(width=64, height=48))
     with pytest.raises(LprfError, match="positive"):
         CameraModel(0, 48, np.eye(3), np.zeros(5))
+
+
+def test_a_files_own_r_and_p_reach_camera_info(tmp_path):
+    """A file from ROS's camera_calibration carries a P that is not K | 0: CameraInfo carries it as
+    camera_info_manager would, while lprf itself uses K and the distortion."""
+    projection = [[490.0, 0, 318, 0], [0, 492.0, 241, 0], [0, 0, 1, 0]]
+    rectification = [[1.0, 0, 0], [0, 0.999, -0.01], [0, 0.01, 0.999]]
+    k = [[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]]
+    CameraModel(640, 480, k, [0.1, 0, 0, 0, 0], rectification=rectification, projection=projection).write_yaml(
+        tmp_path / "c.yaml"
+    )
+    info = CameraModel.read_yaml(tmp_path / "c.yaml")[0].to_camera_info(Time())
+    assert np.allclose(np.reshape(info.p, (3, 4)), projection) and np.allclose(
+        np.reshape(info.r, (3, 3)), rectification
+    )
+    assert np.allclose(np.reshape(info.k, (3, 3)), k)

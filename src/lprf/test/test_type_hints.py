@@ -12,8 +12,10 @@ NOT_CORES = {"node.py", "composed.py", "cli.py", "node_main.py", "testing.py", "
 def core_modules() -> list:
     return sorted(
         path
-        for path in SRC.glob("*/*/*.py")
-        if path.name not in NOT_CORES and path.parent.name != "test" and not path.parts[-3] == "lprf_bringup"
+        for path in SRC.glob("*/*/**/*.py")
+        if path.name not in NOT_CORES
+        and "test" not in path.relative_to(SRC).parts[1:-1]
+        and path.relative_to(SRC).parts[0] != "lprf_bringup"
     )
 
 
@@ -52,5 +54,5 @@ def test_every_public_core_function_is_annotated():
 
 def test_the_check_sees_the_cores():
     modules = {p.relative_to(SRC).as_posix() for p in core_modules()}
-    assert {"lprf/lprf/geometry.py", "lprf_tracker/lprf_tracker/core.py", "lprf_sim/lprf_sim/render.py"} <= modules
+    assert {"lprf/lprf/geometry.py", "lprf/lprf/bag/storage.py", "lprf_sim/lprf_sim/render.py"} <= modules
     assert not any(m.endswith(("/node.py", "/cli.py")) or m.startswith("lprf_bringup/") for m in modules)

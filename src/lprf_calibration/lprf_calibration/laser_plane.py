@@ -50,7 +50,13 @@ BAND_SIGMAS = 4.0  # the normalised image is searched this many line sigmas (and
 BAND_MARGIN_PX = 3.0  # the line found on the plain difference
 MIN_POINTS_OWN_NOISE = 30  # a kind of surface with this many inliers gets its own shared noise
 FAINT_ON_DARK = "too faint for the noise of its square (the gain that lifts a dark square lifts its noise too)"
+DARK_GAIN = 2.0  # a board pixel lifted more than this by the albedo's division lies on a black square
+MIN_DARK_PIXELS = 500  # black-square pixels enough to measure their own noise on
+FULL_SCALE_DN = 255  # the normalised image's: a line clipped there stands above any noise
 DETECTION_SIGMAS = 6.0  # a line's peak must stand this many noise sigmas of the laser-on/off difference
+# Within the band the line is already known to cross, a point need only stand clear of the band's noise:
+# the largest of ~30 noise pixels a row is ~2.5 sigmas, and 4 sigmas leaves about one false peak in 1000 rows.
+BAND_DETECTION_SIGMAS = 4.0
 
 
 @dataclass
@@ -146,7 +152,11 @@ def observe_pose(
     crossing = on_board.any(axis=1 if view.laser_scan == "rows" else 0)
     rejected = {}
     if std_scale is not None:
-        faint = line.valid & (line.peak < DETECTION_SIGMAS * noise * _at_points(std_scale, line))
+        # BAND_DETECTION_SIGMAS of the point's own noise, lifted by its gain; a line clipped at full scale
+        # is strong whatever the gain.
+        own_noise = _at_points(noise_on_dark(view, std_scale, noise) * std_scale, line)
+        clipped = _at_points(image, line) >= FULL_SCALE_DN
+        faint = line.valid & (line.peak < BAND_DETECTION_SIGMAS * own_noise) & ~clipped
         rejected[FAINT_ON_DARK] = int(np.sum(faint & crossing))
         line.valid = line.valid & ~faint
     rejected["no line in a row crossing the board"] = int(np.sum(crossing & ~line.valid)) - rejected.get(
@@ -298,16 +308,28 @@ def white_level(view: View, mask: np.ndarray, channel: str = "auto") -> float:
     return float(np.percentile(to_intensity(view.laser_off, channel)[mask], 90))
 
 
-def difference_noise(view: View) -> float:
-    """The noise sigma (DN) of the laser-on minus laser-off image over the board, where the ambient light's
-    shot noise of both frames adds up (the line itself, a few per cent of the pixels, does not move the MAD)."""
+def difference_noise(view: View, where: np.ndarray | None = None) -> float:
+    """The noise sigma (DN) of the laser-on minus laser-off image over the board (or over its pixels in
+    `where`), where the ambient light's shot noise of both frames adds up (the line itself, a few per cent of
+    the pixels, does not move the MAD)."""
     import cv2
 
     diff = to_gray(view.image).astype(np.int16) - to_gray(view.laser_off).astype(np.int16)
     mask = np.zeros(diff.shape, np.uint8)
     cv2.fillConvexPoly(mask, cv2.convexHull(view.corners.astype(np.int32)), 1)
-    values = diff[mask > 0]
+    inside = (mask > 0) if where is None else (mask > 0) & where
+    values = diff[inside]
     return max(1.4826 * float(np.median(np.abs(values - np.median(values)))), 0.5)
+
+
+def noise_on_dark(view: View, gain: np.ndarray, noise: float) -> np.ndarray:
+    """Per pixel, the laser-on/off difference's noise (DN) before the albedo's gain: on the black squares
+    (gain over DARK_GAIN) their own, lower than the white squares' (less ambient light, less shot noise),
+    measured over them where they hold MIN_DARK_PIXELS; elsewhere `noise`."""
+    dark = gain > DARK_GAIN
+    if np.count_nonzero(dark) < MIN_DARK_PIXELS:
+        return np.full(gain.shape, noise)
+    return np.where(dark, difference_noise(view, dark), noise)
 
 
 def first_square_is_white(view: View, board: Board, camera_matrix: np.ndarray, distortion: np.ndarray) -> bool:

@@ -701,7 +701,8 @@ def test_with_laser_plane_scales_and_tilts_a_copy():
     from lprf_calibration.calibration_file import Calibration
 
     n = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
-    original = Calibration({"width": 640, "height": 480}, {"laser_plane": {"normal": n.tolist(), "d_m": -0.25}})
+    camera = CameraModel(640, 480, np.diag([500.0, 500.0, 1.0]), np.zeros(5))
+    original = Calibration(camera, {"laser_plane": {"normal": n.tolist(), "d_m": -0.25}})
     changed = original.with_laser_plane(scale=1.005, tilt_deg=0.2)
     new_n, new_d = changed.laser_plane
     assert new_d == pytest.approx(-0.25 * 1.005) and np.linalg.norm(new_n) == pytest.approx(1.0)

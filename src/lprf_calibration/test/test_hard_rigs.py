@@ -103,7 +103,8 @@ def test_a_diagonal_line_uses_the_black_squares_and_keeps_every_pose(render_pres
     out = render_preset("diagonal_laser")
     _, laser, _, _ = calibrate(out)
     assert len(laser.pose_points) == 4, laser.warnings
-    assert sum(p["surfaces"].get("black", 0) for p in laser.poses) > 100
+    # Most of the line lies on black squares: a test for faint points that dropped good ones shows here.
+    assert sum(p["surfaces"].get("black", 0) for p in laser.poses) > 230
     # At 640x512 the camera model leaves this plane uncertain by about 0.14 deg (stated, and warned).
     error = geo.angle_between_deg(np.array(truth(out / "laser")["laser_plane"]["normal"]), laser.normal)
     assert error <= HONEST_SIGMAS * laser.normal_std_deg

@@ -303,26 +303,33 @@ class ReconstructionNode(Node):
             "calibration_data": self.calibration_data,
             "board_thickness_mm": self.get_parameter("board_thickness_mm").value,
         }
-        self.scan = ScanRecord(ScanCloud(self.table_frame), settings, settings["merge_mm"], self._output_dir())
-        session = ScanSession(
-            model,
-            filters,
-            self.scan,
-            ScanSettings(
-                self._output_dir(),
-                settings["merge_mm"],
-                self.get_parameter("scan.settle_s").value,
-                self.get_parameter("scan.line_timeout_s").value,
-                self.get_parameter("scan.laser_off").value,
-            ),
-            self.feed,
-            lambda angle, speed=0.0, on_angle=None: self._turn(handle, angle, speed, on_angle),
-            self._switch_laser_on,
-            lambda: self.get_clock().now().nanoseconds * 1e-9,
-            lambda: handle.is_cancel_requested,
-            lambda text: self.get_logger().warn(text),
-            goal.output_path,
-        )
+        try:
+            record = ScanRecord(ScanCloud(self.table_frame), settings, settings["merge_mm"], self._output_dir())
+            session = ScanSession(
+                model,
+                filters,
+                record,
+                ScanSettings(
+                    self._output_dir(),
+                    self.get_parameter("scan.settle_s").value,
+                    self.get_parameter("scan.line_timeout_s").value,
+                    self.get_parameter("scan.laser_off").value,
+                ),
+                self.feed,
+                lambda angle, speed=0.0, on_angle=None: self._turn(handle, angle, speed, on_angle),
+                self._switch_laser_on,
+                lambda: self.get_clock().now().nanoseconds * 1e-9,
+                lambda: handle.is_cancel_requested,
+                lambda text: self.get_logger().warn(text),
+                goal.output_path,
+            )
+        except (LprfError, OSError) as exc:  # the journal cannot be opened: nothing has moved yet
+            self._scan_running = False
+            result.message = f"scan refused: its journal cannot be written in {self._output_dir()} ({exc})"
+            self.get_logger().warn(result.message)
+            handle.abort()
+            return result
+        self.scan = record  # the last scan from now on (a refused one leaves the one before)
         progress = Progress(handle, self.scan.cloud, goal.start_angle, goal.end_angle)
         try:
             if goal.mode == Scan.Goal.STEP:
@@ -442,8 +449,9 @@ class ReconstructionNode(Node):
     def _recover_interrupted_scans(self):
         """Journals left by a killed node: saved as interrupted, partial scans; the last becomes the last scan."""
         recovered, failed = recover_interrupted_scans(self._output_dir(), self.get_parameter("scan.merge_mm").value)
-        for journal, exc in failed:
+        for journal, exc, record in failed:
             self.get_logger().error(f"could not recover the interrupted scan {journal}: {exc}")
+            self.scan = record or self.scan
         for record, path in recovered:
             self.scan = record
             self.get_logger().warn(f"recovered an interrupted scan: {record.cloud.cuts} cuts saved to {path}")

@@ -90,9 +90,11 @@ class LineFeed:
                 self.buffer.append(cut)
             self.lock.notify_all()
 
-    def start_recording(self) -> None:
+    def start_recording(self, restarts: list) -> None:
+        """From now on a restarted tracker is noted in `restarts` (a scan record's, so that a save during
+        the scan has them too)."""
         with self.lock:
-            self.recording, self._sequence, self.restarts = True, None, []
+            self.recording, self._sequence, self.restarts = True, None, restarts
 
     def stop_recording(self) -> None:
         with self.lock:
@@ -135,8 +137,7 @@ class LineFeed:
 
 @dataclass
 class ScanSettings:
-    output_dir: Path
-    merge_mm: float = 1.0
+    output_dir: Path  # where the journal is kept
     settle_s: float = 0.0  # a step's line is taken from an image exposed this long after the table stopped
     line_timeout_s: float = 5.0
     laser_off: bool = False  # step scans take only lines tracked on a laser-off-subtracted image
@@ -214,7 +215,7 @@ class ScanSession:
     def run(self, mode: str, angles_or_range: np.ndarray | tuple, progress: ProgressSink, speed: float = 0.0) -> str:
         """Runs a step scan over `angles_or_range` (its angles, rad) or a continuous one (start, end, at
         `speed` rad/s); returns '' when it completed, else why it stopped (the record is then partial)."""
-        self.feed.start_recording()
+        self.feed.start_recording(self.record.interruptions)
         message = ""
         try:
             self.switch_laser_on()
@@ -226,7 +227,6 @@ class ScanSession:
             message, self.record.partial = str(exc), True
         finally:
             self.feed.stop_recording()
-            self.record.interruptions = list(self.feed.restarts)
         return message
 
     def finish(self, output_path: str) -> tuple:
@@ -317,10 +317,12 @@ class ScanSession:
 
 def recover_interrupted_scans(output_dir: Path, merge_mm: float) -> tuple:
     """Scans whose process was killed left their journal: their complete cuts are saved as an interrupted,
-    partial scan beside where they were going. Returns (the records recovered with their paths, the
-    journals that could not be read with why); the last record is the node's last scan."""
+    partial scan beside where they were going. Returns (the records recovered with their paths, and
+    (journal, why, its record or None when the journal could not be read) for those not saved); the last
+    record read is the node's last scan, which SaveScan can then save elsewhere."""
     recovered, failed = [], []
     for journal in sorted(Path(output_dir).glob(f"*{JOURNAL_SUFFIX}")):
+        record = None
         try:
             cloud, settings = recover_journal(journal)
             target = Path(settings.pop("output_path", "") or journal.with_suffix(".ply"))
@@ -331,7 +333,7 @@ def recover_interrupted_scans(output_dir: Path, merge_mm: float) -> tuple:
             record.write(str(path))
             journal.unlink()
         except (LprfError, OSError, ValueError) as exc:
-            failed.append((journal, exc))
+            failed.append((journal, exc, record))
             continue
         recovered.append((record, path))
     return recovered, failed

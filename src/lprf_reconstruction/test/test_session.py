@@ -51,9 +51,13 @@ class Rig:
     """The stand-ins: a table that turns at `speed` (instantly for a step), putting its states and the
     camera's lines (the object's points at the true angle, 4 per line) on the feed."""
 
-    def __init__(self, feed: LineFeed, model: Model, lines_at_rest=True, before_turn=lambda turns: None):
+    def __init__(
+        self, feed: LineFeed, model: Model, lines_at_rest=True, before_turn=lambda turns: None, line_first=False
+    ):
         self.feed, self.model, self.angle, self.sequence = feed, model, 0.0, 0
         self.lines_at_rest, self.turns, self.before_turn = lines_at_rest, [], before_turn
+        self.line_first = line_first  # each line arrives before the table state of its stamp
+        self.pending = None
         self.clock = 1000.0  # s, the lines' clock: a stamp is never in the past of the previous one
 
     def now(self) -> float:
@@ -61,11 +65,16 @@ class Rig:
 
     def _tick(self, dt: float):
         self.clock += dt
-        self.feed.add_state(self.clock, self.angle)
+        if not self.line_first:
+            self.feed.add_state(self.clock, self.angle)
         self.sequence += 1
         pick = np.random.default_rng(self.sequence).choice(len(OBJECT), 4, replace=False)
         points = table_to_camera(self.model, OBJECT[pick], self.angle)
         self.feed.add_cut(Cut(self.clock, points, np.full(4, 100.0, np.float32), True), self.sequence)
+        if self.line_first:  # the state of this line's stamp comes with the next tick (or the turn's end)
+            if self.pending is not None:
+                self.feed.add_state(*self.pending)
+            self.pending = (self.clock, self.angle)
 
     def turn(self, angle, speed=0.0, on_feedback=None):
         self.before_turn(len(self.turns))  # a test's fault, injected before the n-th turn
@@ -78,11 +87,12 @@ class Rig:
                 self._tick(1.0 / RATE_HZ)
                 if on_feedback:
                     on_feedback(self.angle)
-                time.sleep(0.001)  # lets the scan's loop take lines while the table turns
+                time.sleep(1.0 / RATE_HZ)  # in real time: the scan's loop takes lines while the table turns
         else:
             self.angle = angle + SETTLED_OFF_RAD
             self.clock += 0.05
-        self.feed.add_state(self.clock, self.angle)
+        self.feed.add_state(self.clock, self.angle)  # the table at rest: a state of its final angle, now
+        self.pending = None
         if self.lines_at_rest:
             self._tick(0.01)
         return self.angle
@@ -99,7 +109,7 @@ class Progress:
 
 def session(tmp_path, rig, cancelled=lambda: False, timeout=2.0, warnings=None):
     record = ScanRecord(ScanCloud("lprf_table"), {"mode": "test"}, 0.0, tmp_path)
-    settings = ScanSettings(tmp_path, 0.0, 0.0, timeout, True)
+    settings = ScanSettings(tmp_path, 0.0, timeout, True)
     return ScanSession(
         rig.model,
         Filters(None, None, None),
@@ -133,14 +143,17 @@ def test_a_step_scan_takes_one_line_per_angle_at_the_encoders_angle(tmp_path):
     assert not list(tmp_path.glob(f"*{JOURNAL_SUFFIX}"))  # the journal goes once the PLY is safe
 
 
-def test_a_continuous_scan_gives_each_line_the_angle_at_its_stamp(tmp_path):
+@pytest.mark.parametrize("line_first", [False, True])
+def test_a_continuous_scan_gives_each_line_the_angle_at_its_stamp(tmp_path, line_first):
     model, feed = tilted_model(), LineFeed()
-    rig = Rig(feed, model, lines_at_rest=False)
-    scan = session(tmp_path, rig, timeout=0.5)  # after the turn no line comes: the last wait runs out
+    rig = Rig(feed, model, lines_at_rest=False, line_first=line_first)
+    warnings = []
+    scan = session(tmp_path, rig, timeout=0.5, warnings=warnings)  # after the turn no line comes: the wait runs out
     progress = Progress()
     assert scan.run("continuous", (0.0, math.radians(90)), progress, speed=math.radians(90)) == ""
-    cuts = scan.record.cloud.cuts
-    assert cuts >= 0.9 * RATE_HZ, cuts  # a second's turn: every line of the motion
+    # A second's turn: every line of the motion, none left out for want of a state (a line that came
+    # before its state waits in the buffer until one brackets it).
+    assert scan.record.cloud.cuts == rig.sequence >= 0.9 * RATE_HZ and not warnings, (rig.sequence, warnings)
     _, records, _ = scan.finish("")
     # A line given the angle of a state one tick away would lie ~0.8 mm off the ring.
     assert on_object(records) < 1e-5

@@ -31,7 +31,7 @@ PRIMITIVES = {
 SEPARATOR = "=" * 80
 
 
-def split_type(type_name: str):
+def split_type(type_name: str) -> tuple[str, str]:
     """'sensor_msgs/msg/Image' or 'sensor_msgs/Image' -> ('sensor_msgs', 'Image')."""
     parts = type_name.split("/")
     if len(parts) == 3 and parts[1] == "msg":

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib
 import os
+import subprocess
 import time
 from pathlib import Path
 
@@ -20,7 +21,7 @@ from .msgdef import split_type
 from .storage import BagReader, BagWriter
 
 
-def message_class(type_name: str):
+def message_class(type_name: str) -> type:
     package, name = split_type(type_name)
     try:
         return getattr(importlib.import_module(f"{package}.msg"), name)
@@ -44,7 +45,7 @@ class Recorder(Node):
     """Subscribes to the wanted topics as their publishers appear, matching their QoS, and writes every
     message with its receive time (log time) and source time (publish time)."""
 
-    def __init__(self, writer: BagWriter, topics=None, depth: int = 100):
+    def __init__(self, writer: BagWriter, topics: list[str] | None = None, depth: int = 100) -> None:
         super().__init__("lprf_bag_recorder")
         self.writer = writer
         self.wanted = set(topics) if topics else None
@@ -53,7 +54,7 @@ class Recorder(Node):
         self.create_timer(0.1, self.discover)
         self.discover()
 
-    def discover(self):
+    def discover(self) -> None:
         for name, types in self.get_topic_names_and_types():
             if name in self._subs or (self.wanted is not None and name not in self.wanted):
                 continue
@@ -92,14 +93,14 @@ class Player(Node):
     def __init__(
         self,
         reader: BagReader,
-        topics=None,
+        topics: list[str] | None = None,
         rate: float = 1.0,
         drain: bool = False,
         loop: bool = False,
         wait_for_subscribers: int = 0,
         subscriber_timeout: float = 10.0,
         remap: dict | None = None,
-    ):
+    ) -> None:
         super().__init__("lprf_bag_player")
         self.reader, self.rate, self.drain, self.loop = reader, rate, drain, loop
         self.topics = list(topics) if topics else sorted(reader.topics)
@@ -141,7 +142,7 @@ class Player(Node):
                 )
             rclpy.spin_once(self, timeout_sec=0.05)
 
-    def play(self):
+    def play(self) -> None:
         try:
             self._await_subscribers()
             while self._play_once() and self.loop:
@@ -174,7 +175,13 @@ class Player(Node):
         return True
 
 
-def record(out, topics=None, duration: float | None = None, max_messages: int | None = None, compression="none"):
+def record(
+    out: str | Path,
+    topics: list[str] | None = None,
+    duration: float | None = None,
+    max_messages: int | None = None,
+    compression: str = "none",
+) -> BagWriter:
     """Records until SIGINT/SIGTERM, `duration` seconds or `max_messages` messages; returns the writer."""
     rclpy.init()
     writer = BagWriter(out, compression=compression)
@@ -196,11 +203,10 @@ def record(out, topics=None, duration: float | None = None, max_messages: int | 
     return writer
 
 
-def start_recording(bag, topics: list, env: dict | None = None, timeout: float = 30.0):
+def start_recording(bag: str | Path, topics: list, env: dict | None = None, timeout: float = 30.0) -> subprocess.Popen:
     """`lprf bag record` in a process of its own, returned once it has subscribed to every topic (it logs
     "recording TOPIC" as it does); stop it with SIGINT."""
     import re
-    import subprocess
     import sys
 
     from lprf.process_output import OutputLines
@@ -223,7 +229,15 @@ def start_recording(bag, topics: list, env: dict | None = None, timeout: float =
     return proc
 
 
-def play(path, topics=None, rate=1.0, drain=False, loop=False, wait_for_subscribers=0, remap=None):
+def play(
+    path: str | Path,
+    topics: list[str] | None = None,
+    rate: float = 1.0,
+    drain: bool = False,
+    loop: bool = False,
+    wait_for_subscribers: int = 0,
+    remap: dict | None = None,
+) -> tuple[BagReader, dict]:
     reader = BagReader(path)
     if drain and "FASTRTPS_DEFAULT_PROFILES_FILE" not in os.environ:  # set by tools/env.sh; see the file
         os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(Path(__file__).parents[1] / "fastdds_profiles.xml")
@@ -241,7 +255,7 @@ def play(path, topics=None, rate=1.0, drain=False, loop=False, wait_for_subscrib
     return reader, published
 
 
-def compare(path_a, path_b) -> dict:
+def compare(path_a: str | Path, path_b: str | Path) -> dict:
     """Per topic of bag A: (count in A, count in B, whether B holds the same messages in the same order).
     Messages are compared decoded, since DDS may pad the same message's CDR bytes differently."""
     from rclpy.serialization import deserialize_message

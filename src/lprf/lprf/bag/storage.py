@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import shutil
 import struct
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -77,7 +78,7 @@ def qos_yaml(qos: dict | None) -> str:
 
 
 class BagWriter:
-    def __init__(self, folder, compression: str = "none", chunk_size: int = 4 * 1024 * 1024):
+    def __init__(self, folder: str | Path, compression: str = "none", chunk_size: int = 4 * 1024 * 1024) -> None:
         self.folder = Path(folder)
         if self.folder.exists():
             raise BagError(f"{self.folder} exists already; choose another output folder or remove it")
@@ -96,7 +97,7 @@ class BagWriter:
         self._last = None
         self.message_count = 0
 
-    def add_topic(self, name: str, type_name: str, qos: dict | None = None):
+    def add_topic(self, name: str, type_name: str, qos: dict | None = None) -> None:
         if name in self._channels:
             return
         package, msg = split_type(type_name)
@@ -107,7 +108,7 @@ class BagWriter:
         )
         self.topics[name] = TopicInfo(name, full_type, 0, qos)
 
-    def write(self, topic: str, data: bytes, log_time: int, publish_time: int | None = None):
+    def write(self, topic: str, data: bytes, log_time: int, publish_time: int | None = None) -> None:
         if topic not in self._channels:
             raise BagError(f"topic {topic} was not added to the bag before writing to it")
         info = self.topics[topic]
@@ -180,7 +181,7 @@ class BagWriter:
 class BagReader:
     """Reads a bag folder (or a bare .mcap file). Errors name the file and how much of it was readable."""
 
-    def __init__(self, path):
+    def __init__(self, path: str | Path) -> None:
         path = Path(path)
         if not path.exists():
             raise BagError(f"{path} does not exist; give a bag folder (with {METADATA}) or an .mcap file")
@@ -237,7 +238,7 @@ class BagReader:
                     f"{count} message(s) in the first {readable} of {size} bytes were readable"
                 ) from None
 
-    def messages(self, topics=None):
+    def messages(self, topics: list[str] | None = None) -> Iterator[BagMessage]:
         """Every message in log-time order (within each file), optionally only the given topics."""
         if topics is not None:
             unknown = sorted(set(topics) - set(self.topics))
