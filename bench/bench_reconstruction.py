@@ -26,12 +26,7 @@ def model():
     cam, table = renderer.camera, renderer.camera_from_table
     return Model.from_calibration(
         Calibration(
-            {
-                "width": cam.width,
-                "height": cam.height,
-                "camera_matrix": cam.matrix.tolist(),
-                "distortion_coefficients": cam.distortion.tolist(),
-            },
+            cam.model(),
             {
                 "laser_plane": {"normal": renderer.laser_normal.tolist(), "d_m": renderer.laser_d},
                 "table_axis": {
