@@ -142,8 +142,8 @@ def observe_pose(
     if band is not None:
         # Then the albedo-normalised image, searched only in a band around that line: lifted by the gain,
         # the noise of the black squares would otherwise outshine the line in rows it crosses on black.
-        # The masked image has no background left to measure the noise on: the difference's noise (that of
-        # the white squares, gain 1) is given, and the black squares' points scaled by their gain below.
+        # The masked image has no background left to measure the noise on: the difference's noise over the
+        # board (gain 1) is given, and the black squares' points are scaled by their gain below.
         image, gain = normalised
         image = np.where(band if view.laser_scan == "rows" else band.T, image, 0).astype(np.uint8)
         line = detect(image, TrackerConfig(**{**vars(config), "channel": "gray", "read_noise": noise}))
@@ -154,7 +154,8 @@ def observe_pose(
     if std_scale is not None:
         # BAND_DETECTION_SIGMAS of the point's own noise, lifted by its gain; a line clipped at full scale
         # is strong whatever the gain.
-        own_noise = _at_points(noise_on_dark(view, std_scale, noise) * std_scale, line)
+        gain_at = _at_points(std_scale, line)
+        own_noise = np.where(gain_at > DARK_GAIN, noise_on_dark(view, std_scale, noise), noise) * gain_at
         clipped = _at_points(image, line) >= FULL_SCALE_DN
         faint = line.valid & (line.peak < BAND_DETECTION_SIGMAS * own_noise) & ~clipped
         rejected[FAINT_ON_DARK] = int(np.sum(faint & crossing))
@@ -162,12 +163,13 @@ def observe_pose(
     rejected["no line in a row crossing the board"] = int(np.sum(crossing & ~line.valid)) - rejected.get(
         FAINT_ON_DARK, 0
     )
+    found = line.valid
     line = line.found()
     uv = np.column_stack([line.u, line.v])
     std_px = line.position_std
-    if std_scale is not None and len(uv):
+    if std_scale is not None:
         # The normalised image's noise grows with the gain that lifted the dark squares.
-        std_px = std_px * _at_points(std_scale, line)
+        std_px = std_px * gain_at[found]
     n, d = geo.board_plane(view.rotation, view.translation)
     across = np.array([1.0, 0.0] if view.laser_scan == "rows" else [0.0, 1.0])
     points = geo.intersect_rays_with_plane(geo.rays(uv, camera_matrix, distortion), n, d)
@@ -322,14 +324,14 @@ def difference_noise(view: View, where: np.ndarray | None = None) -> float:
     return max(1.4826 * float(np.median(np.abs(values - np.median(values)))), 0.5)
 
 
-def noise_on_dark(view: View, gain: np.ndarray, noise: float) -> np.ndarray:
-    """Per pixel, the laser-on/off difference's noise (DN) before the albedo's gain: on the black squares
-    (gain over DARK_GAIN) their own, lower than the white squares' (less ambient light, less shot noise),
-    measured over them where they hold MIN_DARK_PIXELS; elsewhere `noise`."""
+def noise_on_dark(view: View, gain: np.ndarray, noise: float) -> float:
+    """The laser-on/off difference's noise (DN) on the black squares (gain over DARK_GAIN) before the
+    albedo's gain: their own, lower than the white squares' (less ambient light, less shot noise), measured
+    over them where they hold MIN_DARK_PIXELS; else `noise`."""
     dark = gain > DARK_GAIN
     if np.count_nonzero(dark) < MIN_DARK_PIXELS:
-        return np.full(gain.shape, noise)
-    return np.where(dark, difference_noise(view, dark), noise)
+        return noise
+    return difference_noise(view, dark)
 
 
 def first_square_is_white(view: View, board: Board, camera_matrix: np.ndarray, distortion: np.ndarray) -> bool:
