@@ -15,6 +15,7 @@ import numpy as np
 
 from lprf import geometry as geo
 from lprf_tracker import LinePoints, TrackerConfig, detect
+from lprf_tracker.core import to_intensity
 
 from .board import Board, CalibrationError, sampled_poses, to_gray
 
@@ -52,7 +53,7 @@ MIN_POINTS_OWN_NOISE = 30  # a kind of surface with this many inliers gets its o
 FAINT_ON_DARK = "too faint for the noise of its square (the gain that lifts a dark square lifts its noise too)"
 DARK_GAIN = 2.0  # a board pixel lifted more than this by the albedo's division lies on a black square
 MIN_DARK_PIXELS = 500  # black-square pixels enough to measure their own noise on
-FULL_SCALE_DN = 255  # the normalised image's: a line clipped there stands above any noise
+FULL_SCALE_DN = 255  # the normalised image's: a peak clipped there is no measure of the line's strength
 DETECTION_SIGMAS = 6.0  # a line's peak must stand this many noise sigmas of the laser-on/off difference
 # Within the band the line is already known to cross, a point need only stand clear of the band's noise:
 # the largest of ~30 noise pixels a row is ~2.5 sigmas, and 4 sigmas leaves about one false peak in 1000 rows.
@@ -152,12 +153,16 @@ def observe_pose(
     crossing = on_board.any(axis=1 if view.laser_scan == "rows" else 0)
     rejected = {}
     if std_scale is not None:
-        # BAND_DETECTION_SIGMAS of the point's own noise, lifted by its gain; a line clipped at full scale
-        # is strong whatever the gain.
         gain_at = _at_points(std_scale, line)
-        own_noise = np.where(gain_at > DARK_GAIN, noise_on_dark(view, std_scale, noise), noise) * gain_at
-        clipped = _at_points(image, line) >= FULL_SCALE_DN
-        faint = line.valid & (line.peak < BAND_DETECTION_SIGMAS * own_noise) & ~clipped
+        on = to_intensity(view.image, config.channel).astype(np.float32)
+        faint = line.valid & too_faint(
+            line.peak,
+            gain_at,
+            normalised_at=_at_points(image, line),
+            difference_at=_at_points(on - to_intensity(view.laser_off, config.channel).astype(np.float32), line),
+            saturated_at=_at_points(on, line) >= config.saturation,
+            noise_at=np.where(gain_at > DARK_GAIN, noise_on_dark(view, std_scale, noise), noise),
+        )
         rejected[FAINT_ON_DARK] = int(np.sum(faint & crossing))
         line.valid = line.valid & ~faint
     rejected["no line in a row crossing the board"] = int(np.sum(crossing & ~line.valid)) - rejected.get(
@@ -223,6 +228,24 @@ def observe_pose(
     )
 
 
+def too_faint(
+    peak: np.ndarray,
+    gain: np.ndarray,
+    normalised_at: np.ndarray,
+    difference_at: np.ndarray,
+    saturated_at: np.ndarray,
+    noise_at: np.ndarray,
+) -> np.ndarray:
+    """Which points found on the albedo-normalised image stand less than BAND_DETECTION_SIGMAS of their own
+    pixel's noise (`noise_at`, the laser-on/off difference's, DN) above the background, both taken before
+    the albedo's gain. Where the gain clipped the normalised line at full scale its fitted peak says
+    nothing, and the raw difference at the point decides; a pixel saturated in the laser-on frame is strong
+    whatever its square."""
+    clipped = normalised_at >= FULL_SCALE_DN
+    strength = np.where(clipped, difference_at, peak / np.maximum(gain, 1e-6))
+    return (strength < BAND_DETECTION_SIGMAS * noise_at) & ~saturated_at
+
+
 def _at_points(image: np.ndarray, line) -> np.ndarray:
     """The image's values at the line's points (nearest pixel), one per entry of `line`."""
     rows = np.clip(np.round(np.nan_to_num(line.v)).astype(int), 0, image.shape[0] - 1)
@@ -284,8 +307,6 @@ def albedo_normalised(
     strong on the black squares as on the white ones (its noise larger there, by the gain, capped at
     MAX_ALBEDO_GAIN). Returns (uint8 image, gain per pixel), or None without a laser-off frame or when the
     ambient light leaves the white squares too dark to divide by."""
-    from lprf_tracker.core import to_intensity
-
     if view.laser_off is None:
         return None
     if not mask.any():
@@ -305,8 +326,6 @@ def albedo_normalised(
 
 def white_level(view: View, mask: np.ndarray, channel: str = "auto") -> float:
     """The board's white level (DN) in the laser-off frame: the 90th percentile over the board."""
-    from lprf_tracker.core import to_intensity
-
     return float(np.percentile(to_intensity(view.laser_off, channel)[mask], 90))
 
 
@@ -314,21 +333,26 @@ def difference_noise(view: View, where: np.ndarray | None = None) -> float:
     """The noise sigma (DN) of the laser-on minus laser-off image over the board (or over its pixels in
     `where`), where the ambient light's shot noise of both frames adds up (the line itself, a few per cent of
     the pixels, does not move the MAD)."""
-    import cv2
-
     diff = to_gray(view.image).astype(np.int16) - to_gray(view.laser_off).astype(np.int16)
-    mask = np.zeros(diff.shape, np.uint8)
-    cv2.fillConvexPoly(mask, cv2.convexHull(view.corners.astype(np.int32)), 1)
-    inside = (mask > 0) if where is None else (mask > 0) & where
+    inside = inside_corners(view) if where is None else inside_corners(view) & where
     values = diff[inside]
     return max(1.4826 * float(np.median(np.abs(values - np.median(values)))), 0.5)
+
+
+def inside_corners(view: View) -> np.ndarray:
+    """A mask of the pixels inside the convex hull of the view's detected corners."""
+    import cv2
+
+    mask = np.zeros(view.image.shape[:2], np.uint8)
+    cv2.fillConvexPoly(mask, cv2.convexHull(view.corners.astype(np.int32)), 1)
+    return mask > 0
 
 
 def noise_on_dark(view: View, gain: np.ndarray, noise: float) -> float:
     """The laser-on/off difference's noise (DN) on the black squares (gain over DARK_GAIN) before the
     albedo's gain: their own, lower than the white squares' (less ambient light, less shot noise), measured
-    over them where they hold MIN_DARK_PIXELS; else `noise`."""
-    dark = gain > DARK_GAIN
+    over those inside the corners where they hold MIN_DARK_PIXELS; else `noise`."""
+    dark = (gain > DARK_GAIN) & inside_corners(view)
     if np.count_nonzero(dark) < MIN_DARK_PIXELS:
         return noise
     return difference_noise(view, dark)

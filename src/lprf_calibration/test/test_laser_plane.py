@@ -9,7 +9,15 @@ from hypothesis import given, settings, strategies as st
 
 from lprf import geometry as geo
 from lprf.geometry import fit_plane_weighted
-from lprf_calibration.laser_plane import _residual_split, _undetermined_advice, plane_std_mm, robust_plane
+from lprf_calibration.laser_plane import (
+    BAND_DETECTION_SIGMAS,
+    FULL_SCALE_DN,
+    _residual_split,
+    _undetermined_advice,
+    plane_std_mm,
+    robust_plane,
+    too_faint,
+)
 
 
 def plane_points(rng, normal, d, poses=4, per_pose=150, noise_m=2e-5):
@@ -143,3 +151,18 @@ def test_each_kind_of_surface_gets_its_own_shared_noise():
     assert np.sqrt(np.mean(np.square(errors["per kind"]))) < 0.7 * np.sqrt(np.mean(np.square(errors["one for all"]))), (
         errors
     )
+
+
+def test_a_point_clipped_by_the_gain_alone_is_judged_by_its_raw_difference():
+    """On a black square the albedo's gain (20) lifts a noise peak of 2.6 sigmas to full scale: that peak is
+    no line. A real line clipped by the gain, and a pixel saturated in the laser-on frame, are kept; an
+    unclipped point is judged by its peak over the gain."""
+    noise = 5.0
+    gain = np.array([20.0, 20.0, 20.0, 10.0, 10.0])
+    difference = np.array([13.0, 100.0, 3.0, 25.0, 15.0])
+    normalised = np.minimum(difference * gain, FULL_SCALE_DN)
+    peak = normalised.copy()
+    saturated = np.array([False, False, True, False, False])
+    faint = too_faint(peak, gain, normalised, difference, saturated, np.full(5, noise))
+    assert 13.0 < BAND_DETECTION_SIGMAS * noise < 100.0
+    assert faint.tolist() == [True, False, False, False, True]

@@ -291,6 +291,12 @@ class ReconstructionNode(Node):
                 handle.abort()
                 return result
             self._scan_running = True
+        try:
+            return self._run_scan(handle, goal, model, filters, result)
+        finally:
+            self._scan_running = False
+
+    def _run_scan(self, handle, goal, model, filters, result):
         settings = {
             "mode": "step" if goal.mode == Scan.Goal.STEP else "continuous",
             "start_deg": math.degrees(goal.start_angle),
@@ -324,21 +330,18 @@ class ReconstructionNode(Node):
                 goal.output_path,
             )
         except (LprfError, OSError) as exc:  # the journal cannot be opened: nothing has moved yet
-            self._scan_running = False
             result.message = f"scan refused: its journal cannot be written in {self._output_dir()} ({exc})"
             self.get_logger().warn(result.message)
             handle.abort()
             return result
         self.scan = record  # the last scan from now on (a refused one leaves the one before)
         progress = Progress(handle, self.scan.cloud, goal.start_angle, goal.end_angle)
-        try:
-            if goal.mode == Scan.Goal.STEP:
-                angles = step_angles(goal.start_angle, goal.end_angle, goal.step)
-                message = session.run("step", angles, progress)
-            else:
-                message = session.run("continuous", (goal.start_angle, goal.end_angle), progress, goal.speed)
-        finally:
-            self._scan_running = False
+        if goal.mode == Scan.Goal.STEP:
+            angles = step_angles(goal.start_angle, goal.end_angle, goal.step)
+            message = session.run("step", angles, progress)
+        else:
+            message = session.run("continuous", (goal.start_angle, goal.end_angle), progress, goal.speed)
+        self._scan_running = False  # the turn is over: a SaveScan from now on saves the scan whole
         partial = self.scan.partial
         outcome = "succeeded" if not partial else "canceled" if handle.is_cancel_requested else "aborted"
         result.cut_count, result.partial = self.scan.cloud.cuts, partial
@@ -448,13 +451,14 @@ class ReconstructionNode(Node):
 
     def _recover_interrupted_scans(self):
         """Journals left by a killed node: saved as interrupted, partial scans; the last becomes the last scan."""
-        recovered, failed = recover_interrupted_scans(self._output_dir(), self.get_parameter("scan.merge_mm").value)
-        for journal, exc, record in failed:
-            self.get_logger().error(f"could not recover the interrupted scan {journal}: {exc}")
-            self.scan = record or self.scan
-        for record, path in recovered:
-            self.scan = record
-            self.get_logger().warn(f"recovered an interrupted scan: {record.cloud.cuts} cuts saved to {path}")
+        for recovery in recover_interrupted_scans(self._output_dir(), self.get_parameter("scan.merge_mm").value):
+            self.scan = recovery.record or self.scan
+            if recovery.error is not None:
+                self.get_logger().error(f"could not recover the interrupted scan {recovery.journal}: {recovery.error}")
+            else:
+                self.get_logger().warn(
+                    f"recovered an interrupted scan: {recovery.record.cloud.cuts} cuts saved to {recovery.path}"
+                )
 
     def _save_scan(self, request, response):
         if self.scan is None:

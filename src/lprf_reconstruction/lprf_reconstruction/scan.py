@@ -150,8 +150,13 @@ class ScanJournal:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "wb")
-        self._file.write(json.dumps(settings).encode() + b"\n")
-        self._file.flush()
+        try:
+            self._file.write(json.dumps(settings).encode() + b"\n")
+            self._file.flush()
+        except BaseException:  # a journal without its header could not be recovered: none is left behind
+            self._file.close()
+            self.path.unlink(missing_ok=True)
+            raise
 
     def append(self, records: np.ndarray, angle: float) -> None:
         self._file.write(_CUT_HEADER.pack(_CUT_TAG, len(records), float(angle)))

@@ -315,25 +315,36 @@ class ScanSession:
                 feed.buffer[:0] = keep
 
 
-def recover_interrupted_scans(output_dir: Path, merge_mm: float) -> tuple:
+@dataclass
+class Recovery:
+    """One interrupted scan's journal and what became of it: its record (None when the journal could not be
+    read), the path it was saved to, or why it was not saved."""
+
+    journal: Path
+    record: ScanRecord | None = None
+    path: Path | None = None
+    error: Exception | None = None
+
+
+def recover_interrupted_scans(output_dir: Path, merge_mm: float) -> list[Recovery]:
     """Scans whose process was killed left their journal: their complete cuts are saved as an interrupted,
-    partial scan beside where they were going. Returns (the records recovered with their paths, and
-    (journal, why, its record or None when the journal could not be read) for those not saved); the last
-    record read is the node's last scan, which SaveScan can then save elsewhere."""
-    recovered, failed = [], []
+    partial scan beside where they were going, merged at the scan's own merge_mm (`merge_mm` for a journal
+    that has none). Returns one Recovery per journal, oldest first: the last record read is the node's last
+    scan, which SaveScan can then save elsewhere."""
+    recoveries = []
     for journal in sorted(Path(output_dir).glob(f"*{JOURNAL_SUFFIX}")):
-        record = None
+        recovery = Recovery(journal)
         try:
             cloud, settings = recover_journal(journal)
             target = Path(settings.pop("output_path", "") or journal.with_suffix(".ply"))
-            path = target.with_name(f"{target.stem}_interrupted.ply")
             settings.pop("frame_id", None)
             settings.pop("started", None)
-            record = ScanRecord(cloud, settings, merge_mm, Path(output_dir), True, [INTERRUPTED])
-            record.write(str(path))
+            scan_merge_mm = float(settings.get("merge_mm", merge_mm))
+            recovery.record = ScanRecord(cloud, settings, scan_merge_mm, Path(output_dir), True, [INTERRUPTED])
+            recovery.path = target.with_name(f"{target.stem}_interrupted.ply")
+            recovery.record.write(str(recovery.path))
             journal.unlink()
-        except (LprfError, OSError, ValueError) as exc:
-            failed.append((journal, exc, record))
-            continue
-        recovered.append((record, path))
-    return recovered, failed
+        except (LprfError, OSError, ValueError, TypeError) as exc:
+            recovery.error = exc
+        recoveries.append(recovery)
+    return recoveries

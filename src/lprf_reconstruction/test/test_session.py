@@ -12,7 +12,7 @@ import pytest
 from lprf.camera_model import CameraModel
 from lprf_reconstruction.core import Model, table_to_camera
 from lprf_reconstruction.ply import read_ply, read_scan_metadata
-from lprf_reconstruction.scan import JOURNAL_SUFFIX, Filters, ScanCloud
+from lprf_reconstruction.scan import JOURNAL_SUFFIX, Filters, ScanCloud, ScanJournal
 from lprf_reconstruction.session import (
     Cut,
     LineFeed,
@@ -107,8 +107,8 @@ class Progress:
         self.reports.append(angle)
 
 
-def session(tmp_path, rig, cancelled=lambda: False, timeout=2.0, warnings=None):
-    record = ScanRecord(ScanCloud("lprf_table"), {"mode": "test"}, 0.0, tmp_path)
+def session(tmp_path, rig, cancelled=lambda: False, timeout=2.0, warnings=None, merge_mm=0.0, output_path=""):
+    record = ScanRecord(ScanCloud("lprf_table"), {"mode": "test", "merge_mm": merge_mm}, merge_mm, tmp_path)
     settings = ScanSettings(tmp_path, 0.0, timeout, True)
     return ScanSession(
         rig.model,
@@ -121,6 +121,7 @@ def session(tmp_path, rig, cancelled=lambda: False, timeout=2.0, warnings=None):
         rig.now,
         cancelled,
         (warnings if warnings is not None else []).append,
+        output_path,
     )
 
 
@@ -193,20 +194,42 @@ def test_a_restarted_tracker_is_recorded_as_an_interruption(tmp_path):
     assert read_scan_metadata(path)["interruptions"] == scan.record.interruptions
 
 
-def test_a_killed_scans_journal_is_recovered_as_an_interrupted_scan(tmp_path):
+def killed_scan(tmp_path, **options):
+    """A step scan whose process dies after four turns: its journal is left, finish() never runs."""
     model, feed = tilted_model(), LineFeed()
 
     def die(turns):
         if turns == 4:
-            raise ScanAborted("killed")  # the process dies here: finish() never runs
+            raise ScanAborted("killed")
 
     rig = Rig(feed, model, before_turn=die)
-    scan = session(tmp_path, rig)
-    scan.run("step", np.radians(np.arange(0, 360, 30)), Progress())
+    session(tmp_path, rig, **options).run("step", np.radians(np.arange(0, 360, 30)), Progress())
+
+
+def test_a_killed_scans_journal_is_recovered_as_an_interrupted_scan(tmp_path):
+    killed_scan(tmp_path, merge_mm=2.0)
     assert list(tmp_path.glob(f"*{JOURNAL_SUFFIX}"))
-    recovered, failed = recover_interrupted_scans(tmp_path, 0.0)
-    assert not failed and len(recovered) == 1
-    record, path = recovered[0]
+    (recovery,) = recover_interrupted_scans(tmp_path, 0.0)
+    assert recovery.error is None
+    record, path = recovery.record, recovery.path
     assert record.cloud.cuts == 4 and path.name.endswith("_interrupted.ply") and path.exists()
+    assert record.merge_mm == 2.0  # the scan's own, not the node's current one
     assert read_scan_metadata(path)["partial"] and on_object(read_ply(path)) < 1e-6
     assert not list(tmp_path.glob(f"*{JOURNAL_SUFFIX}"))
+
+
+def test_the_newest_journal_is_the_last_scan_even_when_it_cannot_be_saved(tmp_path):
+    killed_scan(tmp_path)
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    killed_scan(tmp_path, output_path=str(blocker / "scan.ply"))  # its folder cannot be made
+    older, newer = recover_interrupted_scans(tmp_path, 0.0)
+    assert older.error is None and older.path.exists()
+    assert isinstance(newer.error, OSError) and newer.record is not None and newer.record.cloud.cuts == 4
+    assert len(list(tmp_path.glob(f"*{JOURNAL_SUFFIX}"))) == 1  # kept for another try
+
+
+def test_a_journal_whose_header_cannot_be_written_is_not_left_behind(tmp_path):
+    with pytest.raises(TypeError):
+        ScanJournal(tmp_path / f"scan{JOURNAL_SUFFIX}", {"settings": object()})
+    assert not list(tmp_path.iterdir())
