@@ -18,6 +18,7 @@ from lprf.fileio import plain
 from .board import CalibrationError
 
 FORMAT_VERSION = 1
+SECTIONS_WITH_WARNINGS = ("camera", "laser_plane", "table_axis", "joint_refinement")
 
 
 @dataclass
@@ -104,6 +105,17 @@ class Calibration:
         """Why the file's joint refinement no longer covers every step, or ''."""
         joint = self.lprf.get("joint_refinement")
         return str(joint.get("superseded", "")) if isinstance(joint, dict) else ""
+
+    @property
+    def warnings(self) -> list[str]:
+        """Every warning the calibration's steps left in the file, each prefixed by its step: a figure that
+        may miss its goal, which whatever is measured with this calibration inherits."""
+        found = []
+        for section in SECTIONS_WITH_WARNINGS:
+            record = self.lprf.get(section)
+            if isinstance(record, dict):
+                found += [f"{section}: {w}" for w in record.get("warnings") or []]
+        return found + ([f"joint_refinement: {self.superseded}"] if self.superseded else [])
 
     def write(self, path: str | Path) -> None:
         self.camera.write_yaml(path, {"lprf": plain(self.lprf)})

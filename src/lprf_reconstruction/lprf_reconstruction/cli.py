@@ -90,6 +90,8 @@ def run_reconstruct(args):
         args.calibration, need=("laser_plane",) + (("table_axis",) if args.frame == "table" else ())
     )
     model = Model.from_calibration(calibration, args.board_thickness_mm)
+    for warning in calibration.warnings:
+        print(f"warning: the calibration says {warning}")
     folder = Path(args.dir)
     manifest = read_manifest(folder)
     if args.frame == "table":

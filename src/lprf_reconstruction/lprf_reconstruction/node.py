@@ -219,6 +219,8 @@ class ReconstructionNode(Node):
         self.model = Model.from_calibration(calibration, board_thickness_mm)
         self.calibration_path, self.calibration_data = str(Path(path).resolve()), calibration.lprf
         self.get_logger().info(f"calibration {path}" + ("" if self.model.has_table else " (no table axis)"))
+        for warning in calibration.warnings:
+            self.get_logger().warn(f"the calibration says {warning}")
 
     def _on_parameters(self, params):
         changed = {p.name: p.value for p in params}

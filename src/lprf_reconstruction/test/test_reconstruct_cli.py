@@ -54,7 +54,8 @@ SCENE = scenes.cube_scene(YAW, X, Y)
 def test_reconstructed_scan_lies_on_the_true_surface(scan, tmp_path, capsys):
     out = tmp_path / "scan.ply"
     assert lprf_main(["reconstruct", str(scan), "--calibration", str(scan / "calib.yaml"), "--out", str(out)]) == 0
-    assert "12 cut(s)" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "12 cut(s)" in printed and "warning" not in printed
     cloud = read_ply(out)
     points = np.column_stack([cloud["x"], cloud["y"], cloud["z"]])
     assert len(points) > 3000 and set(cloud) == {"x", "y", "z", "intensity", "angle"}
@@ -66,6 +67,22 @@ def test_reconstructed_scan_lies_on_the_true_surface(scan, tmp_path, capsys):
     png = tmp_path / "scan.png"
     assert lprf_main(["view", str(out), "--out", str(png)]) == 0
     assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_a_calibrations_warnings_are_repeated_by_the_scan_made_with_it(scan, tmp_path, capsys):
+    from lprf_calibration.calibration_file import read_calibration
+
+    calibration = read_calibration(scan / "calib.yaml")
+    calibration.lprf["laser_plane"]["warnings"] = ["the laser plane is uncertain: normal +- 0.4 deg"]
+    calibration.update("table_axis", {**calibration.lprf["table_axis"], "warnings": []})
+    calibration.lprf["joint_refinement"] = {"superseded": "table_axis calibrated again"}
+    calibration.write(tmp_path / "warned.yaml")
+    out = tmp_path / "scan.ply"
+    assert lprf_main(["reconstruct", str(scan), "--calibration", str(tmp_path / "warned.yaml"), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "warning: the calibration says laser_plane: the laser plane is uncertain: normal +- 0.4 deg" in printed
+    assert "warning: the calibration says joint_refinement: table_axis calibrated again" in printed
+    assert printed.count("warning:") == 2
 
 
 def test_scan_volume_and_table_top_filters(scan, tmp_path):
