@@ -189,6 +189,8 @@ def detection_scale(gray: np.ndarray) -> float:
 MIN_CHARUCO_CORNERS = 6
 MAX_GRID_BEND = 0.25  # a corner's distance from its neighbours' midpoint over their distance (_grid_is_regular)
 MIN_SQUARE_CONTRAST_SIGMAS = 3.0  # the dark and light squares' median levels apart by this many noise sigmas
+SQUARE_SAMPLES = 5  # a square's level: the mean of this many squared pixels spread over
+SQUARE_SAMPLED = 0.4  # this share of its side, around its centre
 MIN_SQUARES_ON_THEIR_SIDE = 0.8  # and this fraction of the squares on their colour's side of midway
 LARGER_WINDOW_GAIN = 0.95  # a larger sub-pixel window is taken when its corners fit this much better
 LOCAL_GRID_SPAN = 5  # corners per side of the blocks the sub-pixel window is judged on
@@ -196,6 +198,18 @@ MIN_REGION_PX = 400  # a bright region searched for a board covers this many pix
 MAX_REGION_OF_IMAGE = 0.5  # ... and its crop at most this fraction of the image (else the whole-image
 # searches had it)
 BRIGHT_REGIONS_SEARCHED = 3  # the largest ones
+STRETCH_PERCENTILES = (0.5, 99.5)
+# Searched denoised (a view not found otherwise): the blur, px at the size searched (DETECTION_SIZE for
+# chessboards, full size for ChArUco). On the campaign's six
+# rigs with no board found (dim, noisy views), ChArUco boards went from 0 to 5-22 views found at full
+# contrast, chessboards on a dim rig from 1 to 16 of 16 views.
+DENOISE_SIGMA_PX = 1.0
+# cornerSubPix runs on the image blurred by this much (px): its gradients carry the pixel noise. On 80
+# random rigs' camera views, against the truth: the median rig's corners 0.79 times as far off as unblurred,
+# the 90th percentile's 0.94, the worst 1.11; noisy rigs 0.3-0.5 (0.92 -> 0.39 px). ChArUco corners,
+# whose windows stop short of the markers, are not blurred: a marker edge blurred into the window made
+# them worse.
+SUBPIXEL_BLUR_SIGMA_PX = 1.2
 SUBPIXEL_WINDOWS_OF_SPACING = (0.3, 0.4, 0.5)  # cornerSubPix half-windows tried, over a corner's distance to
 # its nearest neighbour (a half-window of 0.6 of it failed on
 # strong barrel: 2 px off)
@@ -221,17 +235,37 @@ def find_corners(image: np.ndarray, board: Board) -> tuple[np.ndarray, np.ndarra
     # not found is looked for again at twice the size (on 14 random rigs' sessions: 431 of 459 views found,
     # against 411; their corners 0.32 px RMS from the truth). The grids found are checked: noise gave some.
     # A small board lit in a dark scene is found on a crop around it (cheaper than the doubled search).
+    searched = gray
     corners = _search_chessboard(gray, board.inner, scale)
     if corners is None:
         corners = _search_bright_regions(gray, board.inner)
     if corners is None:
         corners = _search_chessboard(gray, board.inner, 2.0 * scale)
     if corners is None:
+        # A dim, noisy view: its pixel noise breaks the squares' outlines in cv2's quad search. Searched
+        # once more denoised and at full contrast; the squares must alternate on what was searched.
+        searched = for_detection(gray, DENOISE_SIGMA_PX / scale)
+        corners = _search_chessboard(searched, board.inner, scale)
+        if corners is None:
+            corners = _search_bright_regions(searched, board.inner)
+    if corners is None:
         return None
-    corners = _subpixel_by_spacing(gray, corners, board)
-    if not (_grid_is_regular(corners, board) and _squares_alternate(gray, corners, board)):
+    corners = _subpixel_by_spacing(cv2.GaussianBlur(gray, (0, 0), SUBPIXEL_BLUR_SIGMA_PX), corners, board)
+    if not (_grid_is_regular(corners, board) and _squares_alternate(searched, corners, board)):
         return None
     return _canonical(gray, corners, board), np.arange(board.corner_count)
+
+
+def for_detection(gray: np.ndarray, blur_sigma_px: float = 0.0) -> np.ndarray:
+    """The image blurred by `blur_sigma_px` (0: not) and stretched to full contrast between its
+    STRETCH_PERCENTILES (a line or a highlight on a few pixels does not set the scale): for the detectors
+    only, whose fixed thresholds (ArUco's adaptive-threshold constant, 7 DN, and the bits' minimum
+    spread, 5 DN) a board of 15 DN against 2 DN does not clear."""
+    if blur_sigma_px > 0:
+        gray = cv2.GaussianBlur(gray, (0, 0), blur_sigma_px)
+    low, high = np.percentile(gray, STRETCH_PERCENTILES)
+    scale = 255.0 / max(float(high - low), 1.0)
+    return np.clip((gray.astype(np.float32) - low) * scale, 0, 255).astype(np.uint8)
 
 
 def _grid_is_regular(corners, board) -> bool:
@@ -251,27 +285,38 @@ def _grid_is_regular(corners, board) -> bool:
 
 
 def _squares_alternate(gray, corners, board) -> bool:
-    """Whether the squares inside the corners alternate dark and light: the two colours' median brightness
-    apart by MIN_SQUARE_CONTRAST_SIGMAS of the image's pixel noise, and most squares on their colour's side
-    of the midway level (a laser line across a square does not undo it)."""
+    """Whether the squares inside the corners alternate dark and light: the two colours' median levels
+    apart by MIN_SQUARE_CONTRAST_SIGMAS of the noise of a square's level, and most squares on their
+    colour's side of midway (a laser line across a square does not undo it). A square's level is the mean
+    of SQUARE_SAMPLES x SQUARE_SAMPLES pixels over its central part, so that a dim, noisy board's contrast
+    is judged against its level's noise, not a pixel's."""
     ic, ir = board.inner
     grid = corners.reshape(ir, ic, 2).astype(float)
-    centres = 0.25 * (grid[:-1, :-1] + grid[1:, :-1] + grid[:-1, 1:] + grid[1:, 1:])
-    if centres.size < 4:
+    if (ir - 1) * (ic - 1) < 4:
         return True
-    levels = np.array([[sample_gray(gray, c) for c in row] for row in centres])
+    # Bilinear points over the central part of each square, from its four corners.
+    t = np.linspace(0.5 - SQUARE_SAMPLED / 2, 0.5 + SQUARE_SAMPLED / 2, SQUARE_SAMPLES)
+    a, b = (w[None, None, :, :, None] for w in np.meshgrid(t, t, indexing="ij"))
+    p00, p01 = grid[:-1, :-1, None, None], grid[:-1, 1:, None, None]
+    p10, p11 = grid[1:, :-1, None, None], grid[1:, 1:, None, None]
+    points = (1 - a) * ((1 - b) * p00 + b * p01) + a * ((1 - b) * p10 + b * p11)
+    h, w = gray.shape
+    cols = np.clip(np.rint(points[..., 0]).astype(int), 0, w - 1)
+    rows = np.clip(np.rint(points[..., 1]).astype(int), 0, h - 1)
+    levels = gray[rows, cols].astype(float).mean(axis=(2, 3))
     parity = (np.add.outer(np.arange(ir - 1), np.arange(ic - 1)) % 2).astype(bool)
-    a, b = np.median(levels[parity]), np.median(levels[~parity])
+    dark_or_light, other = np.median(levels[parity]), np.median(levels[~parity])
     x0, y0 = np.floor(corners.min(axis=0)).astype(int)
     x1, y1 = np.ceil(corners.max(axis=0)).astype(int) + 1
     patch = gray[max(y0, 0) : y1, max(x0, 0) : x1].astype(float)
     # The pixel noise from neighbouring pixels' differences (robust to the squares' edges).
     noise = 1.4826 * np.median(np.abs(np.diff(patch, axis=1))) / np.sqrt(2) if patch.shape[1] > 1 else 0.0
-    if abs(a - b) <= MIN_SQUARE_CONTRAST_SIGMAS * max(noise, 0.5):
+    level_noise = max(noise, 0.5) / SQUARE_SAMPLES  # the mean of SQUARE_SAMPLES^2 pixels
+    if abs(dark_or_light - other) <= MIN_SQUARE_CONTRAST_SIGMAS * level_noise:
         return False
     # Above midway where the squares' colour is the brighter one, below it where it is the darker.
-    midway = 0.5 * (a + b)
-    right_side = np.where(parity == (a > b), levels > midway, levels < midway)
+    midway = 0.5 * (dark_or_light + other)
+    right_side = np.where(parity == (dark_or_light > other), levels > midway, levels < midway)
     return float(np.mean(right_side)) >= MIN_SQUARES_ON_THEIR_SIDE
 
 
@@ -386,7 +431,9 @@ def _local_homography_rms(corners, board, span=LOCAL_GRID_SPAN) -> float:
 def _find_charuco(gray, board):
     """OpenCV's ChArUco detector (markers, then the chessboard corners between them, sub-pixel refined)."""
     detector = cv2.aruco.CharucoDetector(board.charuco_board())
-    corners, ids, _, _ = detector.detectBoard(gray)
+    corners, ids, _, _ = detector.detectBoard(for_detection(gray))
+    if ids is None or len(ids) < MIN_CHARUCO_CORNERS:
+        corners, ids, _, _ = detector.detectBoard(for_detection(gray, DENOISE_SIGMA_PX))  # searched at full size
     if ids is None or len(ids) < MIN_CHARUCO_CORNERS:
         return None
     grid = np.column_stack(np.divmod(ids.ravel(), board.inner[0])).astype(float)

@@ -151,7 +151,8 @@ def _check_sections(path, lprf: dict):
                     f"{path}: lprf.{section}.{name} is missing or not numeric; re-run the "
                     f"{section.replace('_', ' ')} step"
                 ) from None
-            if value.size != size or not np.all(np.isfinite(value)):
+            # d_m is one number, not a list of one: its reader takes float() of it.
+            if value.shape != ((size,) if size > 1 else ()) or not np.all(np.isfinite(value)):
                 raise CalibrationError(f"{path}: lprf.{section}.{name} needs {size} finite number(s)")
     camera = lprf.get("camera", {})
     if not isinstance(camera, dict):

@@ -4,7 +4,7 @@ either read or refused with a CalibrationError naming the field; no other except
 import numpy as np
 import pytest
 import yaml
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, example, given, settings, strategies as st
 
 from lprf.camera_model import CameraModel
 from lprf.errors import LprfError
@@ -56,6 +56,8 @@ values = st.recursive(
     field=st.sampled_from(FIELDS + [(section, None) for section in ("camera", "laser_plane", "table_axis")]),
     value=values,
 )
+@example(field=("laser_plane", "d_m"), value=[False])  # a list of one number is not the number
+@example(field=("laser_plane", "normal"), value=[[0.0, 0.0, 1.0]])
 def test_any_value_in_a_field_is_read_or_refused_with_its_name(tmp_path, field, value):
     """A field (or, with key None, a whole section) replaced by any YAML value."""
     path = tmp_path / "cal.yaml"
