@@ -100,6 +100,92 @@ def test_a_small_dim_board_is_found_at_twice_the_size_and_noise_is_not_a_board()
         assert not boards._grid_is_regular(scrambled, board)
 
 
+# Campaign rigs of seed 0 whose boards are dim and noisy (white squares ~16 DN, ~3 DN of noise): rig_104, a
+# chessboard, whose views were refused at random by the squares' contrast judged against a pixel's noise and
+# whose corners lay 1.5 px from the truth; rig_094, a ChArUco board found in none of its 22 views.
+DIM_NOISY_CHESSBOARD = {
+    "width": 1495,
+    "height": 1246,
+    "camera_distance_m": 0.895,
+    "elevation_deg": 28.7,
+    "scene_fill": 0.585,
+    "focal_length_u": 0.223,
+    "k1": -0.268,
+    "k2_share": -0.030,
+    "board_cols": 7,
+    "board_rows": 6,
+    "square_mm": 39.25,
+    "optics_blur_px": 0.90,
+    "ambient_dn": 11.5,
+    "electrons_per_dn": 66.3,
+    "read_noise_dn": 2.67,
+    "black_level_dn": 5.8,
+}
+DIM_CHARUCO = {
+    "width": 2048,
+    "height": 1152,
+    "camera_distance_m": 1.046,
+    "elevation_deg": 40.3,
+    "scene_fill": 0.485,
+    "focal_length_u": 0.838,
+    "k1": -0.151,
+    "k2_share": 0.132,
+    "board_cols": 9,
+    "board_rows": 6,
+    "square_mm": 32.15,
+    "charuco": True,
+    "optics_blur_px": 0.70,
+    "ambient_dn": 9.9,
+    "electrons_per_dn": 8.3,
+    "read_noise_dn": 0.50,
+    "black_level_dn": 6.5,
+}
+
+
+def _board_views(parameters: dict, name: str, board: boards.Board, angles=(0, 120, 240)):
+    """Laser-off frames of the board lying on the table of a drawn rig, at three table angles."""
+    from lprf_sim import Renderer, scene as scenes
+    from lprf_sim.random_rigs import BASE_PARAMETERS, build_rig
+
+    drawn = build_rig({**BASE_PARAMETERS, **parameters}, 400_000, name)
+    renderer = Renderer(drawn.rig)
+    marker = board.marker_mm / 1000.0
+    scene = scenes.centred_board_on_table_scene(
+        board.cols, board.rows, board.square_mm / 1000.0, drawn.rig.table_radius, marker
+    )
+    return [renderer.render(scene, table_angle=np.radians(a), laser_on=False, seed=a) for a in angles]
+
+
+def test_a_dim_noisy_chessboard_is_found_in_every_view_and_its_corners_are_refined_denoised():
+    board = boards.Board(7, 6, 39.25)
+    for frame in _board_views(DIM_NOISY_CHESSBOARD, "dim_noisy_chessboard", board):
+        found = boards.find_corners(frame.image, board)
+        assert found is not None
+        corners, ids = found
+        true_corners = np.array(frame.truth["board"]["image_points"])[ids]
+        error = np.sqrt(np.mean(np.sum((corners - true_corners) ** 2, axis=1)))
+        # The same search's corners refined on the noisy image itself, against the truth.
+        gray = boards.to_gray(frame.image)
+        coarse = boards._search_chessboard(gray, board.inner, boards.detection_scale(gray))
+        unblurred = boards._canonical(gray, boards._subpixel_by_spacing(gray, coarse, board), board)
+        unblurred_error = np.sqrt(np.mean(np.sum((unblurred - true_corners) ** 2, axis=1)))
+        assert error < 0.7 and error < 0.6 * unblurred_error, (error, unblurred_error)
+
+
+def test_a_dim_charuco_board_is_found_at_full_contrast():
+    import cv2
+
+    board = boards.Board(9, 6, 32.15, "charuco", 0.75 * 32.15)
+    for frame in _board_views(DIM_CHARUCO, "dim_charuco", board):
+        _, as_is, _, _ = cv2.aruco.CharucoDetector(board.charuco_board()).detectBoard(boards.to_gray(frame.image))
+        assert as_is is None or len(as_is) < boards.MIN_CHARUCO_CORNERS  # the hard case
+        found = boards.find_corners(frame.image, board)
+        assert found is not None
+        corners, ids = found
+        true_corners = np.array(frame.truth["board"]["image_points"])[ids]
+        assert np.sqrt(np.mean(np.sum((corners - true_corners) ** 2, axis=1))) < 1.5
+
+
 # A campaign rig (rig_034 of seed 0) whose laser boards, small and lit in a dark scene, neither cv2 detector
 # found on the whole image: every laser pose was lost.
 DARK_SURROUND_BOARD = {
