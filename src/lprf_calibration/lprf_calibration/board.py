@@ -189,8 +189,8 @@ def detection_scale(gray: np.ndarray) -> float:
 MIN_CHARUCO_CORNERS = 6
 MAX_GRID_BEND = 0.25  # a corner's distance from its neighbours' midpoint over their distance (_grid_is_regular)
 MIN_SQUARE_CONTRAST_SIGMAS = 3.0  # the dark and light squares' median levels apart by this many noise sigmas
-SQUARE_SAMPLES = 5  # a square's level: the mean of this many squared pixels spread over
-SQUARE_SAMPLED = 0.4  # this share of its side, around its centre
+SQUARE_SAMPLES = 5  # a square's level: the mean of SQUARE_SAMPLES x SQUARE_SAMPLES points, spread over
+SQUARE_SAMPLED_SHARE = 0.4  # this share of the square's side around its centre
 MIN_SQUARES_ON_THEIR_SIDE = 0.8  # and this fraction of the squares on their colour's side of midway
 LARGER_WINDOW_GAIN = 0.95  # a larger sub-pixel window is taken when its corners fit this much better
 LOCAL_GRID_SPAN = 5  # corners per side of the blocks the sub-pixel window is judged on
@@ -198,7 +198,7 @@ MIN_REGION_PX = 400  # a bright region searched for a board covers this many pix
 MAX_REGION_OF_IMAGE = 0.5  # ... and its crop at most this fraction of the image (else the whole-image
 # searches had it)
 BRIGHT_REGIONS_SEARCHED = 3  # the largest ones
-STRETCH_PERCENTILES = (0.5, 99.5)
+STRETCH_PERCENTILES = (0.5, 99.5)  # the levels stretched to full scale: a line or highlight does not set them
 # Searched denoised (a view not found otherwise): the blur, px at the size searched (DETECTION_SIZE for
 # chessboards, full size for ChArUco). On the campaign's six
 # rigs with no board found (dim, noisy views), ChArUco boards went from 0 to 5-22 views found at full
@@ -223,10 +223,11 @@ def find_corners(image: np.ndarray, board: Board) -> tuple[np.ndarray, np.ndarra
     Chessboards: sub-pixel inner corners in canonical order.
     The classic detector first, the sector-based one as the fallback (robust to blur and to a laser line
     across the board), both on the image reduced to DETECTION_SIZE (a failing search at 5 MP takes
-    seconds); then cornerSubPix at full resolution with a window of 0.6-1.0 of each corner's spacing
-    (_subpixel_by_spacing)
-    (measured on the virtual LPRF at half resolution: 0.048 px RMS, against 0.25 px for the sector-based detector's own
-    sub-pixel step)."""
+    seconds); then crops around bright regions, twice the size, and last the image denoised at full
+    contrast (for_detection); then cornerSubPix at full resolution on the image blurred by
+    SUBPIXEL_BLUR_SIGMA_PX, with a window of 0.6-1.0 of each corner's spacing (_subpixel_by_spacing;
+    measured on the virtual LPRF at half resolution: 0.048 px RMS, against 0.25 px for the sector-based
+    detector's own sub-pixel step)."""
     gray = to_gray(image)
     if board.charuco:
         return _find_charuco(gray, board)
@@ -253,7 +254,7 @@ def find_corners(image: np.ndarray, board: Board) -> tuple[np.ndarray, np.ndarra
     corners = _subpixel_by_spacing(cv2.GaussianBlur(gray, (0, 0), SUBPIXEL_BLUR_SIGMA_PX), corners, board)
     if not (_grid_is_regular(corners, board) and _squares_alternate(searched, corners, board)):
         return None
-    return _canonical(gray, corners, board), np.arange(board.corner_count)
+    return _canonical(searched, corners, board), np.arange(board.corner_count)
 
 
 def for_detection(gray: np.ndarray, blur_sigma_px: float = 0.0) -> np.ndarray:
@@ -284,39 +285,55 @@ def _grid_is_regular(corners, board) -> bool:
     return worst < MAX_GRID_BEND
 
 
-def _squares_alternate(gray, corners, board) -> bool:
-    """Whether the squares inside the corners alternate dark and light: the two colours' median levels
-    apart by MIN_SQUARE_CONTRAST_SIGMAS of the noise of a square's level, and most squares on their
-    colour's side of midway (a laser line across a square does not undo it). A square's level is the mean
-    of SQUARE_SAMPLES x SQUARE_SAMPLES pixels over its central part, so that a dim, noisy board's contrast
-    is judged against its level's noise, not a pixel's."""
+def square_levels(gray: np.ndarray, corners: np.ndarray, board: Board) -> np.ndarray:
+    """Each square's level inside the inner corners (rows x columns of squares): the mean of SQUARE_SAMPLES
+    x SQUARE_SAMPLES points (nearest pixels) spread bilinearly over SQUARE_SAMPLED_SHARE of its side around
+    its centre, so that a dim, noisy board's squares are told apart by far more than one pixel's noise."""
     ic, ir = board.inner
     grid = corners.reshape(ir, ic, 2).astype(float)
-    if (ir - 1) * (ic - 1) < 4:
-        return True
-    # Bilinear points over the central part of each square, from its four corners.
-    t = np.linspace(0.5 - SQUARE_SAMPLED / 2, 0.5 + SQUARE_SAMPLED / 2, SQUARE_SAMPLES)
-    a, b = (w[None, None, :, :, None] for w in np.meshgrid(t, t, indexing="ij"))
+    t = np.linspace(0.5 - SQUARE_SAMPLED_SHARE / 2, 0.5 + SQUARE_SAMPLED_SHARE / 2, SQUARE_SAMPLES)
+    down, along = (w[None, None, :, :, None] for w in np.meshgrid(t, t, indexing="ij"))
     p00, p01 = grid[:-1, :-1, None, None], grid[:-1, 1:, None, None]
     p10, p11 = grid[1:, :-1, None, None], grid[1:, 1:, None, None]
-    points = (1 - a) * ((1 - b) * p00 + b * p01) + a * ((1 - b) * p10 + b * p11)
+    points = (1 - down) * ((1 - along) * p00 + along * p01) + down * ((1 - along) * p10 + along * p11)
     h, w = gray.shape
     cols = np.clip(np.rint(points[..., 0]).astype(int), 0, w - 1)
     rows = np.clip(np.rint(points[..., 1]).astype(int), 0, h - 1)
-    levels = gray[rows, cols].astype(float).mean(axis=(2, 3))
-    parity = (np.add.outer(np.arange(ir - 1), np.arange(ic - 1)) % 2).astype(bool)
-    dark_or_light, other = np.median(levels[parity]), np.median(levels[~parity])
+    return gray[rows, cols].astype(float).mean(axis=(2, 3))
+
+
+def first_square_is_light(gray: np.ndarray, corners: np.ndarray, board: Board) -> bool:
+    """Whether the square inside the first four corners is the light one (canonical order makes it dark
+    on boards with an odd total of squares; on others the image decides): the two colours' median levels
+    compared, not two squares' (one noisy square turned dim boards by 180 deg)."""
+    levels = square_levels(gray, corners, board)
+    first_colour = (np.add.outer(np.arange(levels.shape[0]), np.arange(levels.shape[1])) % 2) == 0
+    return bool(np.median(levels[first_colour]) > np.median(levels[~first_colour]))
+
+
+def _squares_alternate(gray, corners, board) -> bool:
+    """Whether the squares inside the corners alternate dark and light: the two colours' median levels
+    (square_levels) apart by MIN_SQUARE_CONTRAST_SIGMAS of the noise of a square's level, and most squares
+    on their colour's side of midway (a laser line across a square does not undo it)."""
+    ic, ir = board.inner
+    if (ir - 1) * (ic - 1) < 2:
+        return True
+    levels = square_levels(gray, corners, board)
+    first_colour = (np.add.outer(np.arange(ir - 1), np.arange(ic - 1)) % 2) == 0
+    first_level, second_level = np.median(levels[first_colour]), np.median(levels[~first_colour])
     x0, y0 = np.floor(corners.min(axis=0)).astype(int)
     x1, y1 = np.ceil(corners.max(axis=0)).astype(int) + 1
     patch = gray[max(y0, 0) : y1, max(x0, 0) : x1].astype(float)
     # The pixel noise from neighbouring pixels' differences (robust to the squares' edges).
     noise = 1.4826 * np.median(np.abs(np.diff(patch, axis=1))) / np.sqrt(2) if patch.shape[1] > 1 else 0.0
-    level_noise = max(noise, 0.5) / SQUARE_SAMPLES  # the mean of SQUARE_SAMPLES^2 pixels
-    if abs(dark_or_light - other) <= MIN_SQUARE_CONTRAST_SIGMAS * level_noise:
+    # A mean of SQUARE_SAMPLES^2 pixels; fewer distinct ones on small squares, hence the floor of one
+    # pixel's noise over SQUARE_SAMPLES (not its square).
+    level_noise = max(noise, 0.5) / SQUARE_SAMPLES
+    if abs(first_level - second_level) <= MIN_SQUARE_CONTRAST_SIGMAS * level_noise:
         return False
     # Above midway where the squares' colour is the brighter one, below it where it is the darker.
-    midway = 0.5 * (dark_or_light + other)
-    right_side = np.where(parity == (dark_or_light > other), levels > midway, levels < midway)
+    midway = 0.5 * (first_level + second_level)
+    right_side = np.where(first_colour == (first_level > second_level), levels > midway, levels < midway)
     return float(np.mean(right_side)) >= MIN_SQUARES_ON_THEIR_SIDE
 
 
@@ -472,21 +489,9 @@ def edge_width_px(image: np.ndarray, board: Board, corners: np.ndarray) -> float
 
 
 def _canonical(gray, corners, board):
+    """The corners in canonical order: reversed (the board turned by 180 deg) where the first square is the
+    light one."""
     ic, ir = board.inner
-    if ic < 3 and ir < 3:  # one square inside the corners: no neighbour to compare with
+    if (ir - 1) * (ic - 1) < 2:  # one square inside the corners: no other colour to compare with
         return corners
-    first = corners[[0, 1, ic, ic + 1]].mean(axis=0)
-    # The neighbouring square, of the other colour: to the right, or below on a board one square wide inside.
-    step = 1 if ic >= 3 else ic
-    second = corners[[step, step + 1, ic + step, ic + step + 1]].mean(axis=0)
-    if sample_gray(gray, first) > sample_gray(gray, second):
-        corners = corners[::-1].copy()
-    return corners
-
-
-def sample_gray(gray: np.ndarray, point: np.ndarray) -> float:
-    """The mean of the 3x3 pixels around an image point (0 outside the image)."""
-    x, y = int(round(point[0])), int(round(point[1]))
-    h, w = gray.shape
-    patch = gray[max(y - 1, 0) : min(y + 2, h), max(x - 1, 0) : min(x + 2, w)]
-    return float(patch.mean()) if patch.size else 0.0
+    return corners[::-1].copy() if first_square_is_light(gray, corners, board) else corners

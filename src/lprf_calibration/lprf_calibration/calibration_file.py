@@ -154,6 +154,14 @@ def _check_sections(path, lprf: dict):
             # d_m is one number, not a list of one: its reader takes float() of it.
             if value.shape != ((size,) if size > 1 else ()) or not np.all(np.isfinite(value)):
                 raise CalibrationError(f"{path}: lprf.{section}.{name} needs {size} finite number(s)")
+    for section in SECTIONS_WITH_WARNINGS:
+        record = lprf.get(section)
+        warnings = record.get("warnings") if isinstance(record, dict) else None
+        if warnings is not None and not (isinstance(warnings, list) and all(isinstance(w, str) for w in warnings)):
+            raise CalibrationError(
+                f"{path}: lprf.{section}.warnings needs a list of texts; re-run the "
+                f"{section.replace('_', ' ')} step, or delete it"
+            )
     camera = lprf.get("camera", {})
     if not isinstance(camera, dict):
         raise CalibrationError(f"{path}: lprf.camera is not a mapping; re-run the camera step")

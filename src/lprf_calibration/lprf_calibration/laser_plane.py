@@ -17,7 +17,7 @@ from lprf import geometry as geo
 from lprf_tracker import LinePoints, TrackerConfig, detect
 from lprf_tracker.core import to_intensity
 
-from .board import Board, CalibrationError, sampled_poses, to_gray
+from .board import Board, CalibrationError, first_square_is_light, sampled_poses, to_gray
 
 if TYPE_CHECKING:
     from .board_views import View, ViewSet
@@ -126,7 +126,7 @@ def observe_pose(
     config = TrackerConfig(**{**vars(tracker or TrackerConfig()), "scan": view.laser_scan})
     # First the line on the laser-on minus laser-off image: reliable where the board is white. The faint
     # line on the black squares is found within 6 sigmas of that difference's own noise.
-    noise = difference_noise(view) if view.laser_off is not None else None
+    noise = difference_noise(view, config.channel) if view.laser_off is not None else None
     floor = DETECTION_SIGMAS * noise if noise is not None else config.min_peak
     line = detect(view.image, TrackerConfig(**{**vars(config), "min_peak": floor}), laser_off=view.laser_off)
     on_board = board_mask(view, board, camera_matrix, distortion)
@@ -161,7 +161,7 @@ def observe_pose(
             normalised_at=_at_points(image, line),
             difference_at=_at_points(on - to_intensity(view.laser_off, config.channel).astype(np.float32), line),
             saturated_at=_at_points(on, line) >= config.saturation,
-            noise_at=np.where(gain_at > DARK_GAIN, noise_on_dark(view, std_scale, noise), noise),
+            noise_at=np.where(gain_at > DARK_GAIN, noise_on_dark(view, config.channel, std_scale, noise), noise),
         )
         rejected[FAINT_ON_DARK] = int(np.sum(faint & crossing))
         line.valid = line.valid & ~faint
@@ -210,7 +210,8 @@ def observe_pose(
     rejected["at a square edge (albedo step inside the profile)"] = int(np.sum(on_board & at_step))
     i, j = np.floor(x / s) + 1, np.floor(y / s) + 1
     inside_squares = (i >= 0) & (i < board.cols) & (j >= 0) & (j < board.rows)
-    black = (i + j) % 2 == (1 if first_square_is_white(view, board, camera_matrix, distortion) else 0)
+    off = to_gray(view.laser_off if view.laser_off is not None else view.image)
+    black = (i + j) % 2 == (1 if first_square_is_light(off, view.corners, board) else 0)
     surface = np.where(~inside_squares, "margin", np.where(black, "black", "white"))
     kept = points[keep]
     extent = float(np.max(np.linalg.norm(kept - kept[0], axis=1)) * 1000.0) if len(kept) else 0.0
@@ -329,11 +330,11 @@ def white_level(view: View, mask: np.ndarray, channel: str = "auto") -> float:
     return float(np.percentile(to_intensity(view.laser_off, channel)[mask], 90))
 
 
-def difference_noise(view: View, where: np.ndarray | None = None) -> float:
-    """The noise sigma (DN) of the laser-on minus laser-off image over the board (or over its pixels in
-    `where`), where the ambient light's shot noise of both frames adds up (the line itself, a few per cent of
-    the pixels, does not move the MAD)."""
-    diff = to_gray(view.image).astype(np.int16) - to_gray(view.laser_off).astype(np.int16)
+def difference_noise(view: View, channel: str, where: np.ndarray | None = None) -> float:
+    """The noise sigma (DN, in the tracker's `channel`: the line's own units) of the laser-on minus laser-off
+    image inside the corners (or over those of its pixels in `where`), where the ambient light's shot noise
+    of both frames adds up (the line itself, a few per cent of the pixels, does not move the MAD)."""
+    diff = to_intensity(view.image, channel).astype(np.float32) - to_intensity(view.laser_off, channel)
     inside = inside_corners(view) if where is None else inside_corners(view) & where
     values = diff[inside]
     return max(1.4826 * float(np.median(np.abs(values - np.median(values)))), 0.5)
@@ -348,29 +349,14 @@ def inside_corners(view: View) -> np.ndarray:
     return mask > 0
 
 
-def noise_on_dark(view: View, gain: np.ndarray, noise: float) -> float:
+def noise_on_dark(view: View, channel: str, gain: np.ndarray, noise: float) -> float:
     """The laser-on/off difference's noise (DN) on the black squares (gain over DARK_GAIN) before the
     albedo's gain: their own, lower than the white squares' (less ambient light, less shot noise), measured
     over those inside the corners where they hold MIN_DARK_PIXELS; else `noise`."""
     dark = (gain > DARK_GAIN) & inside_corners(view)
     if np.count_nonzero(dark) < MIN_DARK_PIXELS:
         return noise
-    return difference_noise(view, dark)
-
-
-def first_square_is_white(view: View, board: Board, camera_matrix: np.ndarray, distortion: np.ndarray) -> bool:
-    """Whether the square inside the first four corners is the light one (canonical order makes it dark
-    on boards with an odd total of squares; on others the image decides)."""
-    import cv2
-
-    from .board import sample_gray
-
-    sq = board.square_mm / 1000.0
-    centres = np.array([[0.5 * sq, 0.5 * sq, 0.0], [1.5 * sq, 0.5 * sq, 0.0]])
-    uv = cv2.projectPoints(centres, cv2.Rodrigues(view.rotation)[0], view.translation, camera_matrix, distortion)[0]
-    gray = to_gray(view.laser_off if view.laser_off is not None else view.image)
-    first, second = (sample_gray(gray, p) for p in uv.reshape(-1, 2))
-    return first > second
+    return difference_noise(view, channel, dark)
 
 
 def plane_std_mm(normal: np.ndarray, std_px: np.ndarray, motion: np.ndarray) -> np.ndarray:

@@ -17,6 +17,8 @@ FIELDS = [
     ("laser_plane", "d_m"),
     ("table_axis", "point_m"),
     ("table_axis", "direction"),
+    ("camera", "warnings"),
+    ("laser_plane", "warnings"),
 ]
 NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
 
@@ -57,7 +59,7 @@ values = st.recursive(
     value=values,
 )
 @example(field=("laser_plane", "d_m"), value=[False])  # a list of one number is not the number
-@example(field=("laser_plane", "normal"), value=[[0.0, 0.0, 1.0]])
+@example(field=("laser_plane", "warnings"), value=3)  # was a TypeError in every scan's reading of it
 def test_any_value_in_a_field_is_read_or_refused_with_its_name(tmp_path, field, value):
     """A field (or, with key None, a whole section) replaced by any YAML value."""
     path = tmp_path / "cal.yaml"
@@ -70,7 +72,15 @@ def test_any_value_in_a_field_is_read_or_refused_with_its_name(tmp_path, field, 
     path.write_text(yaml.safe_dump(data))
     try:
         calibration = read_calibration(path)
-        for name in ("camera_matrix", "distortion", "intrinsic_std", "intrinsic_cov", "laser_plane", "table_axis"):
+        for name in (
+            "camera_matrix",
+            "distortion",
+            "intrinsic_std",
+            "intrinsic_cov",
+            "laser_plane",
+            "table_axis",
+            "warnings",
+        ):
             getattr(calibration, name)
     except LprfError as exc:
         assert (f"lprf.{section}" if key is None else f"lprf.{section}.{key}") in str(exc), str(exc)

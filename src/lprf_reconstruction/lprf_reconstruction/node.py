@@ -337,24 +337,27 @@ class ReconstructionNode(Node):
             handle.abort()
             return result
         self.scan = record  # the last scan from now on (a refused one leaves the one before)
-        progress = Progress(handle, self.scan.cloud, goal.start_angle, goal.end_angle)
-        if goal.mode == Scan.Goal.STEP:
-            angles = step_angles(goal.start_angle, goal.end_angle, goal.step)
-            message = session.run("step", angles, progress)
-        else:
-            message = session.run("continuous", (goal.start_angle, goal.end_angle), progress, goal.speed)
-        self._scan_running = False  # the turn is over: a SaveScan from now on saves the scan whole
-        partial = self.scan.partial
+        progress = Progress(handle, record.cloud, goal.start_angle, goal.end_angle)
+        record.turning = True
+        try:
+            if goal.mode == Scan.Goal.STEP:
+                angles = step_angles(goal.start_angle, goal.end_angle, goal.step)
+                message = session.run("step", angles, progress)
+            else:
+                message = session.run("continuous", (goal.start_angle, goal.end_angle), progress, goal.speed)
+        finally:
+            record.turning = False  # a SaveScan from now on saves the scan whole
+        partial = record.partial
         outcome = "succeeded" if not partial else "canceled" if handle.is_cancel_requested else "aborted"
-        result.cut_count, result.partial = self.scan.cloud.cuts, partial
-        if self.scan.interruptions:
-            message = "; ".join(filter(None, [message, "interrupted: " + "; ".join(self.scan.interruptions)]))
+        result.cut_count, result.partial = record.cloud.cuts, partial
+        if record.interruptions:
+            message = "; ".join(filter(None, [message, "interrupted: " + "; ".join(record.interruptions)]))
         try:
             path, records, merged = session.finish(goal.output_path)
             self.scan_pub.publish(cloud_msg(records, self.get_clock().now().to_msg(), self.table_frame))
             result.path, result.point_count = str(path), len(records)
             result.message = (f"{message}; " if message else "") + (
-                f"{'partial scan' if partial else 'scan'}: {self.scan.cloud.cuts} cuts, {len(records)} points "
+                f"{'partial scan' if partial else 'scan'}: {record.cloud.cuts} cuts, {len(records)} points "
                 f"({merged} merged), saved to {path}"
             )
             result.success = outcome == "succeeded"
@@ -469,7 +472,7 @@ class ReconstructionNode(Node):
         if request.path and not request.path.endswith(".ply"):
             response.message = f"path '{request.path}' must end in .ply"
             return response
-        partial = self.scan.partial or self._scan_running
+        partial = self.scan.partial or self.scan.turning
         try:
             path, records, _ = self.scan.write(request.path, partial)
         except (LprfError, OSError) as exc:

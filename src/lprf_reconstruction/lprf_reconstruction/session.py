@@ -19,7 +19,7 @@ import numpy as np
 
 from lprf.errors import LprfError
 
-from .core import Model, angle_at, cloud_array, to_table
+from .core import Model, ReconstructionError, angle_at, cloud_array, to_table
 from .ply import write_scan
 from .scan import (
     JOURNAL_SUFFIX,
@@ -153,6 +153,8 @@ class ScanRecord:
     output_dir: Path
     partial: bool = False
     interruptions: list = field(default_factory=list)
+    turning: bool = False  # the table is still turning for it: saved now, it is partial
+    journal: Path | None = None  # a recovered scan's journal, removed once the scan is saved
 
     def default_path(self) -> Path:
         stamp = self.cloud.started.strftime("%Y%m%dT%H%M%S")
@@ -175,6 +177,9 @@ class ScanRecord:
                 **({"interruptions": self.interruptions} if self.interruptions else {}),
             ),
         )
+        if self.journal is not None:
+            self.journal.unlink(missing_ok=True)
+            self.journal = None
         return path, records, merged
 
 
@@ -339,12 +344,15 @@ def recover_interrupted_scans(output_dir: Path, merge_mm: float) -> list[Recover
             target = Path(settings.pop("output_path", "") or journal.with_suffix(".ply"))
             settings.pop("frame_id", None)
             settings.pop("started", None)
-            scan_merge_mm = float(settings.get("merge_mm", merge_mm))
-            recovery.record = ScanRecord(cloud, settings, scan_merge_mm, Path(output_dir), True, [INTERRUPTED])
+            scan_merge_mm = settings.get("merge_mm", merge_mm)
+            if isinstance(scan_merge_mm, bool) or not isinstance(scan_merge_mm, (int, float)):
+                raise ReconstructionError(f"its merge_mm is {scan_merge_mm!r}, not a distance")
+            recovery.record = ScanRecord(
+                cloud, settings, float(scan_merge_mm), Path(output_dir), True, [INTERRUPTED], journal=journal
+            )
             recovery.path = target.with_name(f"{target.stem}_interrupted.ply")
             recovery.record.write(str(recovery.path))
-            journal.unlink()
-        except (LprfError, OSError, ValueError, TypeError) as exc:
+        except (LprfError, OSError, ValueError) as exc:
             recovery.error = exc
         recoveries.append(recovery)
     return recoveries

@@ -227,6 +227,8 @@ def test_the_newest_journal_is_the_last_scan_even_when_it_cannot_be_saved(tmp_pa
     assert older.error is None and older.path.exists()
     assert isinstance(newer.error, OSError) and newer.record is not None and newer.record.cloud.cuts == 4
     assert len(list(tmp_path.glob(f"*{JOURNAL_SUFFIX}"))) == 1  # kept for another try
+    newer.record.write(str(tmp_path / "saved_elsewhere.ply"))  # what SaveScan does with another path
+    assert not list(tmp_path.glob(f"*{JOURNAL_SUFFIX}"))  # saved: not recovered again at the next start
 
 
 def test_a_journal_whose_header_cannot_be_written_is_not_left_behind(tmp_path):
