@@ -285,12 +285,12 @@ def _grid_is_regular(corners, board) -> bool:
     return worst < MAX_GRID_BEND
 
 
-def square_levels(gray: np.ndarray, corners: np.ndarray, board: Board) -> np.ndarray:
-    """Each square's level inside the inner corners (rows x columns of squares): the mean of SQUARE_SAMPLES
-    x SQUARE_SAMPLES points (nearest pixels) spread bilinearly over SQUARE_SAMPLED_SHARE of its side around
-    its centre, so that a dim, noisy board's squares are told apart by far more than one pixel's noise."""
-    ic, ir = board.inner
-    grid = corners.reshape(ir, ic, 2).astype(float)
+def square_levels(gray: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """Each square's level between a grid of corners (rows x columns x 2; the result is one row and one
+    column smaller): the mean of SQUARE_SAMPLES x SQUARE_SAMPLES points (nearest pixels) spread bilinearly
+    over SQUARE_SAMPLED_SHARE of its side around its centre, so that a dim, noisy board's squares are told
+    apart by far more than one pixel's noise."""
+    grid = grid.astype(float)
     t = np.linspace(0.5 - SQUARE_SAMPLED_SHARE / 2, 0.5 + SQUARE_SAMPLED_SHARE / 2, SQUARE_SAMPLES)
     down, along = (w[None, None, :, :, None] for w in np.meshgrid(t, t, indexing="ij"))
     p00, p01 = grid[:-1, :-1, None, None], grid[:-1, 1:, None, None]
@@ -306,7 +306,11 @@ def first_square_is_light(gray: np.ndarray, corners: np.ndarray, board: Board) -
     """Whether the square inside the first four corners is the light one (canonical order makes it dark
     on boards with an odd total of squares; on others the image decides): the two colours' median levels
     compared, not two squares' (one noisy square turned dim boards by 180 deg)."""
-    levels = square_levels(gray, corners, board)
+    ic, ir = board.inner
+    grid = corners.reshape(ir, ic, 2).astype(float)
+    if (ir - 1) * (ic - 1) < 2:  # one square inside the corners: the next one out, to its right, is the other colour
+        grid = np.concatenate([grid, 2 * grid[:, -1:] - grid[:, -2:-1]], axis=1)
+    levels = square_levels(gray, grid)
     first_colour = (np.add.outer(np.arange(levels.shape[0]), np.arange(levels.shape[1])) % 2) == 0
     return bool(np.median(levels[first_colour]) > np.median(levels[~first_colour]))
 
@@ -318,7 +322,7 @@ def _squares_alternate(gray, corners, board) -> bool:
     ic, ir = board.inner
     if (ir - 1) * (ic - 1) < 2:
         return True
-    levels = square_levels(gray, corners, board)
+    levels = square_levels(gray, corners.reshape(ir, ic, 2))
     first_colour = (np.add.outer(np.arange(ir - 1), np.arange(ic - 1)) % 2) == 0
     first_level, second_level = np.median(levels[first_colour]), np.median(levels[~first_colour])
     x0, y0 = np.floor(corners.min(axis=0)).astype(int)
@@ -326,8 +330,8 @@ def _squares_alternate(gray, corners, board) -> bool:
     patch = gray[max(y0, 0) : y1, max(x0, 0) : x1].astype(float)
     # The pixel noise from neighbouring pixels' differences (robust to the squares' edges).
     noise = 1.4826 * np.median(np.abs(np.diff(patch, axis=1))) / np.sqrt(2) if patch.shape[1] > 1 else 0.0
-    # A mean of SQUARE_SAMPLES^2 pixels; fewer distinct ones on small squares, hence the floor of one
-    # pixel's noise over SQUARE_SAMPLES (not its square).
+    # The noise of a mean of SQUARE_SAMPLES^2 independent pixels (squares under ~12 px repeat some, and the
+    # mean is noisier than this; the second test below still holds there).
     level_noise = max(noise, 0.5) / SQUARE_SAMPLES
     if abs(first_level - second_level) <= MIN_SQUARE_CONTRAST_SIGMAS * level_noise:
         return False

@@ -104,7 +104,8 @@ class Calibration:
     def superseded(self) -> str:
         """Why the file's joint refinement no longer covers every step, or ''."""
         joint = self.lprf.get("joint_refinement")
-        return str(joint.get("superseded", "")) if isinstance(joint, dict) else ""
+        superseded = joint.get("superseded") if isinstance(joint, dict) else None
+        return superseded if isinstance(superseded, str) else ""
 
     @property
     def warnings(self) -> list[str]:
@@ -159,8 +160,9 @@ def _check_sections(path, lprf: dict):
         warnings = record.get("warnings") if isinstance(record, dict) else None
         if warnings is not None and not (isinstance(warnings, list) and all(isinstance(w, str) for w in warnings)):
             raise CalibrationError(
-                f"{path}: lprf.{section}.warnings needs a list of texts; re-run the "
-                f"{section.replace('_', ' ')} step, or delete it"
+                f"{path}: lprf.{section}.warnings needs a list of texts; re-run "
+                + ("`lprf calibrate all`" if section == "joint_refinement" else f"the {section.replace('_', ' ')} step")
+                + ", or delete it"
             )
     camera = lprf.get("camera", {})
     if not isinstance(camera, dict):

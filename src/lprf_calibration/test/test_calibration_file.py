@@ -59,6 +59,7 @@ values = st.recursive(
     value=values,
 )
 @example(field=("laser_plane", "d_m"), value=[False])  # a list of one number is not the number
+@example(field=("laser_plane", "normal"), value=[[0.0, 0.0, 1.0]])
 @example(field=("laser_plane", "warnings"), value=3)  # was a TypeError in every scan's reading of it
 def test_any_value_in_a_field_is_read_or_refused_with_its_name(tmp_path, field, value):
     """A field (or, with key None, a whole section) replaced by any YAML value."""

@@ -336,9 +336,9 @@ class ReconstructionNode(Node):
             self.get_logger().warn(result.message)
             handle.abort()
             return result
+        record.turning = True  # before it is the last scan: a SaveScan then saves it as partial
         self.scan = record  # the last scan from now on (a refused one leaves the one before)
         progress = Progress(handle, record.cloud, goal.start_angle, goal.end_angle)
-        record.turning = True
         try:
             if goal.mode == Scan.Goal.STEP:
                 angles = step_angles(goal.start_angle, goal.end_angle, goal.step)

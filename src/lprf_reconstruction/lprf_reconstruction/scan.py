@@ -177,9 +177,15 @@ def recover_journal(path: str | Path) -> tuple[ScanCloud, dict]:
         settings = json.loads(line)
     except ValueError:
         raise ReconstructionError(f"{path} is not a scan journal") from None
-    cloud = ScanCloud(settings.get("frame_id", names.TABLE_FRAME))
-    if "started" in settings:
-        cloud.started = datetime.datetime.fromisoformat(settings["started"])
+    frame_id, started = (settings.get(k, "") if isinstance(settings, dict) else None for k in ("frame_id", "started"))
+    if not (isinstance(frame_id, str) and isinstance(started, str)):
+        raise ReconstructionError(f"{path}: its first line is not a scan's settings (frame_id, started)")
+    cloud = ScanCloud(frame_id or names.TABLE_FRAME)
+    if started:
+        try:
+            cloud.started = datetime.datetime.fromisoformat(started)
+        except ValueError:
+            raise ReconstructionError(f"{path}: its start time {started!r} is not a date") from None
     offset = 0
     while offset + _CUT_HEADER.size <= len(body):
         tag, count, angle = _CUT_HEADER.unpack_from(body, offset)

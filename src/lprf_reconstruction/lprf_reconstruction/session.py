@@ -341,12 +341,17 @@ def recover_interrupted_scans(output_dir: Path, merge_mm: float) -> list[Recover
         recovery = Recovery(journal)
         try:
             cloud, settings = recover_journal(journal)
-            target = Path(settings.pop("output_path", "") or journal.with_suffix(".ply"))
+            output_path = settings.pop("output_path", "")
+            if not isinstance(output_path, str):
+                raise ReconstructionError(f"its output_path is {output_path!r}, not a path")
+            target = Path(output_path or journal.with_suffix(".ply"))
             settings.pop("frame_id", None)
             settings.pop("started", None)
             scan_merge_mm = settings.get("merge_mm", merge_mm)
             if isinstance(scan_merge_mm, bool) or not isinstance(scan_merge_mm, (int, float)):
                 raise ReconstructionError(f"its merge_mm is {scan_merge_mm!r}, not a distance")
+            if not (math.isfinite(scan_merge_mm) and scan_merge_mm >= 0):
+                raise ReconstructionError(f"its merge_mm is {scan_merge_mm!r}, not a distance >= 0")
             recovery.record = ScanRecord(
                 cloud, settings, float(scan_merge_mm), Path(output_dir), True, [INTERRUPTED], journal=journal
             )

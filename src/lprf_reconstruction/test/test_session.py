@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from lprf.camera_model import CameraModel
+from lprf.errors import LprfError
 from lprf_reconstruction.core import Model, table_to_camera
 from lprf_reconstruction.ply import read_ply, read_scan_metadata
 from lprf_reconstruction.scan import JOURNAL_SUFFIX, Filters, ScanCloud, ScanJournal
@@ -235,3 +236,16 @@ def test_a_journal_whose_header_cannot_be_written_is_not_left_behind(tmp_path):
     with pytest.raises(TypeError):
         ScanJournal(tmp_path / f"scan{JOURNAL_SUFFIX}", {"settings": object()})
     assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize(
+    "header",
+    [b"[1, 2]", b'{"started": 3}', b'{"output_path": 5}', b'{"merge_mm": NaN}', b'{"started": "yesterday"}'],
+)
+def test_a_journal_with_a_broken_header_is_reported_not_raised(tmp_path, header):
+    """Recovery runs as the node starts: one broken journal must not stop it, nor the others' recovery."""
+    killed_scan(tmp_path)
+    (tmp_path / f"scan_0{JOURNAL_SUFFIX}").write_bytes(header + b"\n")  # sorts first
+    broken, recovered = recover_interrupted_scans(tmp_path, 0.0)
+    assert broken.record is None and broken.path is None and isinstance(broken.error, LprfError)
+    assert recovered.error is None and recovered.path.exists()
