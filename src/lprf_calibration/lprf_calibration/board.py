@@ -204,12 +204,14 @@ STRETCH_PERCENTILES = (0.5, 99.5)  # the levels stretched to full scale: a line 
 # rigs with no board found (dim, noisy views), ChArUco boards went from 0 to 5-22 views found at full
 # contrast, chessboards on a dim rig from 1 to 16 of 16 views.
 DENOISE_SIGMA_PX = 1.0
-# cornerSubPix runs on the image blurred by this much (px): its gradients carry the pixel noise. On 80
-# random rigs' camera views, against the truth: the median rig's corners 0.79 times as far off as unblurred,
-# the 90th percentile's 0.94, the worst 1.11; noisy rigs 0.3-0.5 (0.92 -> 0.39 px). ChArUco corners,
-# whose windows stop short of the markers, are not blurred: a marker edge blurred into the window made
-# them worse.
-SUBPIXEL_BLUR_SIGMA_PX = 1.2
+# cornerSubPix runs on the image as it is, or blurred by one of these (px) where that leaves the corners
+# closer to local homographies by more than LARGER_WINDOW_GAIN: the gradients carry the pixel noise. On 80
+# random rigs' camera views, against the truth: the median rig's corners 0.83 times as far off as unblurred,
+# none farther; noisy rigs 0.3-0.5 times. Always blurred by 1.2 px, the median was 0.79 but the worst 1.11,
+# and on the sharp default rig the table views' corners shifted alike: its axis moved 0.17 -> 0.43 mm.
+# ChArUco corners, whose windows stop short of the markers, are not blurred: a marker edge blurred into
+# the window made them worse.
+SUBPIXEL_BLUR_SIGMAS_PX = (0.0, 0.8, 1.2, 1.6)
 SUBPIXEL_WINDOWS_OF_SPACING = (0.3, 0.4, 0.5)  # cornerSubPix half-windows tried, over a corner's distance to
 # its nearest neighbour (a half-window of 0.6 of it failed on
 # strong barrel: 2 px off)
@@ -224,8 +226,8 @@ def find_corners(image: np.ndarray, board: Board) -> tuple[np.ndarray, np.ndarra
     The classic detector first, the sector-based one as the fallback (robust to blur and to a laser line
     across the board), both on the image reduced to DETECTION_SIZE (a failing search at 5 MP takes
     seconds); then crops around bright regions, twice the size, and last the image denoised at full
-    contrast (for_detection); then cornerSubPix at full resolution on the image blurred by
-    SUBPIXEL_BLUR_SIGMA_PX, with a window of 0.6-1.0 of each corner's spacing (_subpixel_by_spacing;
+    contrast (for_detection); then cornerSubPix at full resolution on the image blurred as
+    _subpixel_denoised chooses, with a window of 0.6-1.0 of each corner's spacing (_subpixel_by_spacing;
     measured on the virtual LPRF at half resolution: 0.048 px RMS, against 0.25 px for the sector-based
     detector's own sub-pixel step)."""
     gray = to_gray(image)
@@ -251,7 +253,7 @@ def find_corners(image: np.ndarray, board: Board) -> tuple[np.ndarray, np.ndarra
             corners = _search_bright_regions(searched, board.inner)
     if corners is None:
         return None
-    corners = _subpixel_by_spacing(cv2.GaussianBlur(gray, (0, 0), SUBPIXEL_BLUR_SIGMA_PX), corners, board)
+    corners = _subpixel_denoised(gray, corners, board)
     if not (_grid_is_regular(corners, board) and _squares_alternate(searched, corners, board)):
         return None
     return _canonical(searched, corners, board), np.arange(board.corner_count)
@@ -421,6 +423,20 @@ def _subpixel_by_spacing(gray, corners, board):
         rms = _local_homography_rms(refined, board)
         # The first share stands unless a larger one fits clearly better: a larger window can also move the
         # corners alike, a bias no homography shows.
+        if best is None or rms < LARGER_WINDOW_GAIN * best_rms:
+            best, best_rms = refined, rms
+    return best
+
+
+def _subpixel_denoised(gray, corners, board):
+    """_subpixel_by_spacing on the image blurred by the least of SUBPIXEL_BLUR_SIGMAS_PX unless a larger one
+    leaves the corners closer to local homographies by more than LARGER_WINDOW_GAIN (noise shows there; a
+    shift of all corners alike, which a blur can add, does not)."""
+    best, best_rms = None, np.inf
+    for sigma in SUBPIXEL_BLUR_SIGMAS_PX:
+        image = cv2.GaussianBlur(gray, (0, 0), sigma) if sigma > 0 else gray
+        refined = _subpixel_by_spacing(image, corners, board)
+        rms = _local_homography_rms(refined, board)
         if best is None or rms < LARGER_WINDOW_GAIN * best_rms:
             best, best_rms = refined, rms
     return best
