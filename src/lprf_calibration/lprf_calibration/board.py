@@ -205,9 +205,9 @@ STRETCH_PERCENTILES = (0.5, 99.5)  # the levels stretched to full scale: a line 
 # contrast, chessboards on a dim rig from 1 to 16 of 16 views.
 DENOISE_SIGMA_PX = 1.0
 # cornerSubPix runs on the image as it is, or blurred by one of these (px) where that leaves the corners
-# closer to local homographies by more than LARGER_WINDOW_GAIN: the gradients carry the pixel noise. On 80
+# closer to local homographies by more than LARGER_WINDOW_GAIN: the gradients carry the pixel noise. On 46
 # random rigs' camera views, against the truth: the median rig's corners 0.83 times as far off as unblurred,
-# none farther; noisy rigs 0.3-0.5 times. Always blurred by 1.2 px, the median was 0.79 but the worst 1.11,
+# none farther; noisy rigs 0.3-0.5 times. Always blurred by 1.2 px (85 rigs), the median was 0.79, the worst 1.11,
 # and on the sharp default rig the table views' corners shifted alike: its axis moved 0.17 -> 0.43 mm.
 # ChArUco corners, whose windows stop short of the markers, are not blurred: a marker edge blurred into
 # the window made them worse.
