@@ -313,8 +313,13 @@ def first_square_is_light(gray: np.ndarray, corners: np.ndarray, board: Board) -
     if (ir - 1) * (ic - 1) < 2:  # one square inside the corners: the next one out, to its right, is the other colour
         grid = np.concatenate([grid, 2 * grid[:, -1:] - grid[:, -2:-1]], axis=1)
     levels = square_levels(gray, grid)
-    first_colour = (np.add.outer(np.arange(levels.shape[0]), np.arange(levels.shape[1])) % 2) == 0
+    first_colour = _first_colour(levels.shape)
     return bool(np.median(levels[first_colour]) > np.median(levels[~first_colour]))
+
+
+def _first_colour(shape) -> np.ndarray:
+    """The squares (rows x columns) of the colour of the first one: a chessboard's parity."""
+    return (np.add.outer(np.arange(shape[0]), np.arange(shape[1])) % 2) == 0
 
 
 def _squares_alternate(gray, corners, board) -> bool:
@@ -325,7 +330,7 @@ def _squares_alternate(gray, corners, board) -> bool:
     if (ir - 1) * (ic - 1) < 2:
         return True
     levels = square_levels(gray, corners.reshape(ir, ic, 2))
-    first_colour = (np.add.outer(np.arange(ir - 1), np.arange(ic - 1)) % 2) == 0
+    first_colour = _first_colour(levels.shape)
     first_level, second_level = np.median(levels[first_colour]), np.median(levels[~first_colour])
     x0, y0 = np.floor(corners.min(axis=0)).astype(int)
     x1, y1 = np.ceil(corners.max(axis=0)).astype(int) + 1
@@ -414,28 +419,31 @@ def _subpixel_by_spacing(gray, corners, board):
     down = np.linalg.norm(np.diff(grid, axis=0), axis=2)
     gaps[:, 1:, 0], gaps[:, :-1, 1], gaps[1:, :, 2], gaps[:-1, :, 3] = along, along, down, down
     gap = gaps.min(axis=2).ravel()
-    best, best_rms = None, np.inf
-    for share in SUBPIXEL_WINDOWS_OF_SPACING:
+
+    def refined_at(share):
         half = np.clip(np.floor(share * gap), 2, 25).astype(int)
         refined = corners.astype(np.float64).copy()
         for h in np.unique(half):
             refined[half == h] = _subpixel(gray, corners[half == h], h)
-        rms = _local_homography_rms(refined, board)
-        # The first share stands unless a larger one fits clearly better: a larger window can also move the
-        # corners alike, a bias no homography shows.
-        if best is None or rms < LARGER_WINDOW_GAIN * best_rms:
-            best, best_rms = refined, rms
-    return best
+        return refined
+
+    return _first_unless_clearly_better((refined_at(share) for share in SUBPIXEL_WINDOWS_OF_SPACING), board)
 
 
 def _subpixel_denoised(gray, corners, board):
     """_subpixel_by_spacing on the image blurred by the least of SUBPIXEL_BLUR_SIGMAS_PX unless a larger one
     leaves the corners closer to local homographies by more than LARGER_WINDOW_GAIN (noise shows there; a
     shift of all corners alike, which a blur can add, does not)."""
+    blurred = (cv2.GaussianBlur(gray, (0, 0), sigma) if sigma > 0 else gray for sigma in SUBPIXEL_BLUR_SIGMAS_PX)
+    return _first_unless_clearly_better((_subpixel_by_spacing(image, corners, board) for image in blurred), board)
+
+
+def _first_unless_clearly_better(candidates, board):
+    """The first of the candidate corner sets (in order of preference) unless a later one lies closer to local
+    homographies (_local_homography_rms) by more than LARGER_WINDOW_GAIN: a larger window or blur can also
+    move the corners alike, a bias no homography shows."""
     best, best_rms = None, np.inf
-    for sigma in SUBPIXEL_BLUR_SIGMAS_PX:
-        image = cv2.GaussianBlur(gray, (0, 0), sigma) if sigma > 0 else gray
-        refined = _subpixel_by_spacing(image, corners, board)
+    for refined in candidates:
         rms = _local_homography_rms(refined, board)
         if best is None or rms < LARGER_WINDOW_GAIN * best_rms:
             best, best_rms = refined, rms

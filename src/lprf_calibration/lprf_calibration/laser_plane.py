@@ -126,16 +126,17 @@ def observe_pose(
     config = TrackerConfig(**{**vars(tracker or TrackerConfig()), "scan": view.laser_scan})
     # First the line on the laser-on minus laser-off image: reliable where the board is white. The faint
     # line on the black squares is found within 6 sigmas of that difference's own noise.
-    noise = difference_noise(view, config.channel) if view.laser_off is not None else None
+    pair = LaserPair.of(view, config.channel) if view.laser_off is not None else None
+    noise = difference_noise(pair.difference, pair.hull) if pair is not None else None
     floor = DETECTION_SIGMAS * noise if noise is not None else config.min_peak
     line = detect(view.image, TrackerConfig(**{**vars(config), "min_peak": floor}), laser_off=view.laser_off)
     on_board = board_mask(view, board, camera_matrix, distortion)
-    normalised = albedo_normalised(view, on_board, config.channel, config.saturation)
+    normalised = albedo_normalised(pair, on_board, config.saturation) if pair is not None else None
     band = line_band(line) if normalised is not None else None
     note = ""
-    if normalised is None and view.laser_off is not None and on_board.any():
+    if normalised is None and pair is not None and on_board.any():
         note = (
-            f"its white squares are {white_level(view, on_board, config.channel):.0f} DN in the laser-off frame, under "
+            f"its white squares are {white_level(pair.off, on_board):.0f} DN in the laser-off frame, under "
             f"the {MIN_AMBIENT_DN:g} DN the board's albedo can be divided out at, so the points near the squares' "
             "edges and most of those on the black squares are lost: light the board more, or expose longer"
         )
@@ -154,14 +155,13 @@ def observe_pose(
     rejected = {}
     if std_scale is not None:
         gain_at = _at_points(std_scale, line)
-        on = to_intensity(view.image, config.channel).astype(np.float32)
         faint = line.valid & too_faint(
             line.peak,
             gain_at,
             normalised_at=_at_points(image, line),
-            difference_at=_at_points(on - to_intensity(view.laser_off, config.channel).astype(np.float32), line),
-            saturated_at=_at_points(on, line) >= config.saturation,
-            noise_at=np.where(gain_at > DARK_GAIN, noise_on_dark(view, config.channel, std_scale, noise), noise),
+            difference_at=_at_points(pair.difference, line),
+            saturated_at=_at_points(pair.on, line) >= config.saturation,
+            noise_at=np.where(gain_at > DARK_GAIN, noise_on_dark(pair, std_scale, noise), noise),
         )
         rejected[FAINT_ON_DARK] = int(np.sum(faint & crossing))
         line.valid = line.valid & ~faint
@@ -300,63 +300,69 @@ def board_mask(view: View, board: Board, camera_matrix: np.ndarray, distortion: 
     return mask > 0
 
 
+@dataclass(frozen=True)
+class LaserPair:
+    """A pose's laser-on and laser-off frames in the tracker's channel (float DN), their difference and the
+    mask of the pixels inside the convex hull of its detected corners: made once per pose."""
+
+    on: np.ndarray
+    off: np.ndarray
+    difference: np.ndarray
+    hull: np.ndarray
+
+    @classmethod
+    def of(cls, view: View, channel: str) -> "LaserPair":
+        import cv2
+
+        on = to_intensity(view.image, channel).astype(np.float32)
+        off = to_intensity(view.laser_off, channel).astype(np.float32)
+        hull = np.zeros(view.image.shape[:2], np.uint8)
+        cv2.fillConvexPoly(hull, cv2.convexHull(view.corners.astype(np.int32)), 1)
+        return cls(on, off, on - off, hull > 0)
+
+
 def albedo_normalised(
-    view: View, mask: np.ndarray, channel: str = "auto", saturation: float = 255
+    pair: LaserPair, mask: np.ndarray, saturation: float = 255
 ) -> tuple[np.ndarray, np.ndarray] | None:
     """(laser-on minus laser-off) / laser-off, scaled to the white squares' level: the laser's irradiance
     with the board's albedo divided out, so the line keeps its profile across the squares' edges and is as
     strong on the black squares as on the white ones (its noise larger there, by the gain, capped at
-    MAX_ALBEDO_GAIN). Returns (uint8 image, gain per pixel), or None without a laser-off frame or when the
-    ambient light leaves the white squares too dark to divide by."""
-    if view.laser_off is None:
-        return None
+    MAX_ALBEDO_GAIN). Returns (uint8 image, gain per pixel), or None when the board is not in the `mask` or
+    the ambient light leaves the white squares too dark to divide by."""
     if not mask.any():
         return None
-    white = white_level(view, mask, channel)
+    white = white_level(pair.off, mask)
     if white < MIN_AMBIENT_DN:
         return None
-    on = to_intensity(view.image, channel).astype(np.float32)
-    off = to_intensity(view.laser_off, channel).astype(np.float32)
     # Off the board nothing is divided out: the background is not the board's surface.
-    gain = np.where(mask, np.clip(white / np.maximum(off, 1.0), 0.0, MAX_ALBEDO_GAIN), 0.0)
-    normalised = np.clip(np.rint((on - off) * gain), 0, 255)
+    gain = np.where(mask, np.clip(white / np.maximum(pair.off, 1.0), 0.0, MAX_ALBEDO_GAIN), 0.0)
+    normalised = np.clip(np.rint(pair.difference * gain), 0, 255)
     # A pixel clipped in the laser-on frame stays clipped, so that the tracker leaves it out of its fit.
-    normalised[on >= saturation] = 255
+    normalised[pair.on >= saturation] = 255
     return normalised.astype(np.uint8), gain
 
 
-def white_level(view: View, mask: np.ndarray, channel: str = "auto") -> float:
+def white_level(laser_off: np.ndarray, mask: np.ndarray) -> float:
     """The board's white level (DN) in the laser-off frame: the 90th percentile over the board."""
-    return float(np.percentile(to_intensity(view.laser_off, channel)[mask], 90))
+    return float(np.percentile(laser_off[mask], 90))
 
 
-def difference_noise(view: View, channel: str, where: np.ndarray | None = None) -> float:
-    """The noise sigma (DN, in the tracker's `channel`: the line's own units) of the laser-on minus laser-off
-    image inside the corners (or over those of its pixels in `where`), where the ambient light's shot noise
-    of both frames adds up (the line itself, a few per cent of the pixels, does not move the MAD)."""
-    diff = to_intensity(view.image, channel).astype(np.float32) - to_intensity(view.laser_off, channel)
-    inside = inside_corners(view) if where is None else inside_corners(view) & where
-    values = diff[inside]
+def difference_noise(difference: np.ndarray, where: np.ndarray) -> float:
+    """The noise sigma (DN, in the tracker's channel: the line's own units) of the laser-on minus laser-off
+    image over the pixels in `where` (inside the corners), where the ambient light's shot noise of both
+    frames adds up (the line itself, a few per cent of the pixels, does not move the MAD)."""
+    values = difference[where]
     return max(1.4826 * float(np.median(np.abs(values - np.median(values)))), 0.5)
 
 
-def inside_corners(view: View) -> np.ndarray:
-    """A mask of the pixels inside the convex hull of the view's detected corners."""
-    import cv2
-
-    mask = np.zeros(view.image.shape[:2], np.uint8)
-    cv2.fillConvexPoly(mask, cv2.convexHull(view.corners.astype(np.int32)), 1)
-    return mask > 0
-
-
-def noise_on_dark(view: View, channel: str, gain: np.ndarray, noise: float) -> float:
+def noise_on_dark(pair: LaserPair, gain: np.ndarray, noise: float) -> float:
     """The laser-on/off difference's noise (DN) on the black squares (gain over DARK_GAIN) before the
     albedo's gain: their own, lower than the white squares' (less ambient light, less shot noise), measured
     over those inside the corners where they hold MIN_DARK_PIXELS; else `noise`."""
-    dark = (gain > DARK_GAIN) & inside_corners(view)
+    dark = (gain > DARK_GAIN) & pair.hull
     if np.count_nonzero(dark) < MIN_DARK_PIXELS:
         return noise
-    return difference_noise(view, channel, dark)
+    return difference_noise(pair.difference, dark)
 
 
 def plane_std_mm(normal: np.ndarray, std_px: np.ndarray, motion: np.ndarray) -> np.ndarray:
