@@ -23,6 +23,7 @@ from __future__ import annotations
 import contextlib
 import threading
 import time
+import traceback
 import weakref
 from collections.abc import Callable, Iterator
 from typing import TYPE_CHECKING, Any
@@ -233,9 +234,46 @@ class ReliableActionServer(ActionServer):
     not matched yet): rclpy would keep such a goal without running it, and the client's repeat of its ID
     (ReliableActionClient) would adopt a goal that never ends."""
 
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
+    def __init__(self, node: Any, action_type: Any, action_name: str, execute_callback: Callable, **kwargs: Any):
+        def execute(handle):
+            try:
+                return execute_callback(handle)
+            except Exception as exc:  # a bug: the client still gets a result that says so
+                result = unexpected_failure(action_type.Result(), node.get_logger(), action_name, exc)
+                if handle.is_active:
+                    handle.abort()
+                return result
+
+        super().__init__(node, action_type, action_name, execute, **kwargs)
         self._handle = _AnswerFailureTolerant(self._handle, self._logger)
+
+
+def serve(node: Node, srv_type: Any, name: str, callback: Callable, **kwargs: Any) -> Any:
+    """node.create_service with a callback whose unexpected exception (a bug: user errors are answered, not
+    raised) is logged with its traceback and answered with success false and the reason, instead of ending
+    the node's spin."""
+
+    def guarded(request, response):
+        try:
+            return callback(request, response)
+        except Exception as exc:
+            return unexpected_failure(response, node.get_logger(), name, exc)
+
+    return node.create_service(srv_type, name, guarded, **kwargs)
+
+
+def unexpected_failure(answer: Any, logger: Any, name: str, exc: Exception) -> Any:
+    """`answer` (a service response or an action result) filled for an exception that escaped its callback,
+    its traceback logged: success false where it has one, the reason in its message."""
+    logger.error(f"{name} failed on an unexpected error:\n{traceback.format_exc()}")
+    text = f"{name} failed on an unexpected error ({type(exc).__name__}: {exc}); the node's log has the traceback"
+    if hasattr(answer, "success"):
+        answer.success = False
+    if hasattr(answer, "message"):
+        answer.message = text
+    elif hasattr(answer, "status_message"):  # sensor_msgs/SetCameraInfo
+        answer.status_message = text
+    return answer
 
 
 class ActionHandleProxy:

@@ -6,9 +6,11 @@ changes it)."""
 
 import threading
 import time
+import types
 
 import pytest
 import rclpy
+from action_msgs.msg import GoalStatus
 from lprf_interfaces.action import RotateTable
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.action import ActionServer, GoalResponse
@@ -22,6 +24,7 @@ from lprf.actions import (
     ReliableActionServer,
     call_resending,
     repeats_end_on_failure,
+    serve,
     unknown_goal,
     wait_for_future,
 )
@@ -65,7 +68,15 @@ class Graph:
     """A server node and a client node in this process, spun by a multi-threaded executor (as the
     reconstruction node's client is)."""
 
-    def __init__(self, context, drop=0, refuse=False, first_answer_delay_s=0.0, server_class=ReliableActionServer):
+    def __init__(
+        self,
+        context,
+        drop=0,
+        refuse=False,
+        first_answer_delay_s=0.0,
+        server_class=ReliableActionServer,
+        execute_raises=False,
+    ):
         self.goals, self.executions = [], []
         self.server_node = rclpy.create_node("rotate_server", context=context)
         self.client_node = rclpy.create_node("rotate_client", context=context)
@@ -78,6 +89,8 @@ class Graph:
 
         def execute(handle):
             self.executions.append(handle.request.angle)
+            if execute_raises:
+                raise RuntimeError("the table fell off")
             handle.publish_feedback(RotateTable.Feedback(angle=handle.request.angle / 2))
             handle.succeed()
             return RotateTable.Result(success=True, final_angle=handle.request.angle)
@@ -177,6 +190,38 @@ def test_a_refused_goal_answered_in_time_is_refused(graph):
     g = graph(refuse=True)
     handle = g.wait(g.client.send_goal_async(RotateTable.Goal(angle=1.0)))
     assert not handle.accepted and g.executions == []
+
+
+def test_an_exception_out_of_a_goal_aborts_it_with_the_reason(graph):
+    """rclpy logs such an exception and aborts the goal with an empty result; the client is told why."""
+    g = graph(execute_raises=True)
+    handle = g.wait(g.client.send_goal_async(RotateTable.Goal(angle=1.0)))
+    outcome = g.wait(handle.get_result_async())
+    assert outcome.status == GoalStatus.STATUS_ABORTED and not outcome.result.success
+    assert "unexpected error (RuntimeError: the table fell off)" in outcome.result.message
+
+
+def test_an_exception_out_of_a_service_is_answered_and_the_node_serves_on(context):
+    """rclpy's executor re-raises a service callback's exception and the node's spin ends with it."""
+    from std_srvs.srv import Trigger
+
+    server_node = rclpy.create_node("broken_server", context=context)
+    client_node = rclpy.create_node("broken_client", context=context)
+
+    def broken(request, response):
+        raise KeyError("no such step")
+
+    serve(server_node, Trigger, "/test/broken", broken)
+    pair = types.SimpleNamespace(server_node=server_node, client_node=client_node)
+    spin(pair, context, threads=2)
+    try:
+        client = client_node.create_client(Trigger, "/test/broken")
+        assert client.wait_for_service(timeout_sec=30)
+        for _ in range(2):  # the second call is answered too: the executor still spins
+            reply = wait_for_future(client.call_async(Trigger.Request()), 30.0, "the broken service")
+            assert not reply.success and "unexpected error (KeyError: 'no such step')" in reply.message
+    finally:
+        stop(pair)
 
 
 def test_rclpys_own_server_never_runs_a_goal_whose_answer_failed(graph):

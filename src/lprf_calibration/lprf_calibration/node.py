@@ -42,6 +42,7 @@ from lprf.actions import (
     ReliableActionClient,
     call_from_callback,
     repeats_end_on_failure,
+    serve,
     unknown_goal,
     wait_for_future,
 )
@@ -105,17 +106,18 @@ class CalibrationNode(Node):
         self.capture = self.create_client(Capture, names.CAMERA_CAPTURE, callback_group=clients)
         self.set_camera_info = self.create_client(SetCameraInfo, names.CAMERA_SET_CAMERA_INFO, callback_group=clients)
         self.rotate = ReliableActionClient(self, RotateTable, names.TABLE_ROTATE, callback_group=clients)
-        self.create_service(CalibrateCamera, names.CALIBRATE_CAMERA, self._camera, callback_group=work)
-        self.create_service(CalibrateLaserPlane, names.CALIBRATE_LASER_PLANE, self._laser, callback_group=work)
-        self.create_service(CalibrateTableAxis, names.CALIBRATE_TABLE_AXIS, self._table, callback_group=work)
-        self.create_service(SaveCalibration, names.SAVE_CALIBRATION, self._save, callback_group=work)
-        self.create_service(LoadCalibration, names.LOAD_CALIBRATION, self._load, callback_group=work)
+        serve(self, CalibrateCamera, names.CALIBRATE_CAMERA, self._camera, callback_group=work)
+        serve(self, CalibrateLaserPlane, names.CALIBRATE_LASER_PLANE, self._laser, callback_group=work)
+        serve(self, CalibrateTableAxis, names.CALIBRATE_TABLE_AXIS, self._table, callback_group=work)
+        serve(self, SaveCalibration, names.SAVE_CALIBRATION, self._save, callback_group=work)
+        serve(self, LoadCalibration, names.LOAD_CALIBRATION, self._load, callback_group=work)
         # Keep all: a frame waits while a calibration or an earlier frame's board search runs, and none is dropped.
         every = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
         self.collected_pub = self.create_publisher(CalibrationFrame, names.CALIBRATION_COLLECTED, every)
         self.create_subscription(CalibrationFrame, names.CALIBRATION_FRAME, self._on_frame, every, callback_group=work)
         for step in STEP_FOLDERS:
-            self.create_service(
+            serve(
+                self,
                 Trigger,
                 names.collect_service(step),
                 lambda req, res, step=step: self._collect(step, res),

@@ -21,9 +21,11 @@ from std_msgs.msg import Header
 from std_srvs.srv import SetBool
 
 from lprf import names
+from lprf.actions import serve
 from lprf.camera_model import CameraModel
 from lprf.errors import LprfError
 from lprf.node_main import run_node
+from lprf.outage import OutageLog
 from lprf.ros_convert import ENCODINGS, image_msg, stamp_from_seconds
 
 from .backends import (
@@ -181,13 +183,14 @@ class CameraNode(Node):
         self.frame_consumer = self.laser_off_consumer = None
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         group = ReentrantCallbackGroup()
-        self.create_service(Capture, names.CAMERA_CAPTURE, self._capture, callback_group=group)
-        self.create_service(SetBool, names.CAMERA_SET_LASER, self._set_laser, callback_group=group)
+        serve(self, Capture, names.CAMERA_CAPTURE, self._capture, callback_group=group)
+        serve(self, SetBool, names.CAMERA_SET_LASER, self._set_laser, callback_group=group)
         # camera_info_manager's convention: calibration tools push a new model to the running camera.
-        self.create_service(SetCameraInfo, names.CAMERA_SET_CAMERA_INFO, self._set_camera_info, callback_group=group)
+        serve(self, SetCameraInfo, names.CAMERA_SET_CAMERA_INFO, self._set_camera_info, callback_group=group)
         self.create_subscription(TableState, names.TABLE_STATE, self._on_table_state, 10, callback_group=group)
         self.create_timer(1.0, self._publish_diagnostics, callback_group=group)
 
+        self.outage = OutageLog(self.get_logger())
         self.counts = {"frames": 0, "published": 0, "dropped_malformed": 0, "errors": 0, "reconnects": 0}
         self.description, self.status_text, self.connected = "", "starting", False
         self._clock_offset = None  # camera clock -> node clock, fixed at the first camera stamp
@@ -235,7 +238,10 @@ class CameraNode(Node):
                     if self.counts["frames"] or self.status_text.startswith("disconnected"):
                         self.counts["reconnects"] += 1
                     self.connected, self.status_text = True, "streaming"
-                    self.get_logger().info(f"streaming from {self.description}")
+                    if self.outage.active:
+                        self.outage.cleared(f"streaming again from {self.description}")
+                    else:
+                        self.get_logger().info(f"streaming from {self.description}")
                 except LprfError as exc:  # a missing camera, or a folder whose manifest is broken
                     self._fault(f"disconnected: {exc}")
                     self._stop.wait(period)
@@ -280,9 +286,10 @@ class CameraNode(Node):
         return Header(stamp=stamp, frame_id=self.frame_id)
 
     def _fault(self, text):
+        """The camera's fault: logged through the outage log (once, then a throttled reminder)."""
         if text != self.status_text:
-            self.get_logger().error(text)
             self.counts["errors"] += 1
+        self.outage.fault(text)
         self.status_text = text
 
     def _valid(self, frame) -> str:

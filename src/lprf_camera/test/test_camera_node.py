@@ -187,6 +187,11 @@ def test_missing_device_keeps_the_node_up_with_an_error(processes, ros_node):
     )
     status = [d.status[0] for d in msgs if d.status and d.status[0].name.startswith("/lprf/lprf_camera")][-1]
     assert "cannot open '/dev/video-missing'" in status.message
+    # Two more seconds of retries (every 0.2 s) are not logged: the loss is, once.
+    seen = len(msgs)
+    assert diags.wait_for_all(lambda m: len(m) >= seen + 2)
+    errors = [line for line in processes.log(proc).splitlines() if "[ERROR]" in line]
+    assert len(errors) == 1, "\n".join(errors)
     assert proc.poll() is None
 
 

@@ -12,7 +12,7 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallb
 from rclpy.node import Node
 
 from lprf import names
-from lprf.actions import call_from_callback
+from lprf.actions import call_from_callback, serve
 from lprf.errors import LprfError
 from lprf.node_main import run_node
 
@@ -26,7 +26,7 @@ class InspectionNode(Node):
     def __init__(self):
         super().__init__("lprf_inspection", namespace=names.DEFAULT_NAMESPACE)
         self.save_scan = self.create_client(SaveScan, names.SAVE_SCAN, callback_group=ReentrantCallbackGroup())
-        self.create_service(Evaluate, names.EVALUATE, self._evaluate, callback_group=MutuallyExclusiveCallbackGroup())
+        serve(self, Evaluate, names.EVALUATE, self._evaluate, callback_group=MutuallyExclusiveCallbackGroup())
 
     def _last_scan(self) -> str:
         """The reconstruction node's last scan, saved now; its path."""

@@ -33,6 +33,7 @@ from lprf.actions import (
     ReliableActionServer,
     call_resending,
     repeats_end_on_failure,
+    serve,
     unknown_goal,
     wait_for_future,
 )
@@ -194,7 +195,7 @@ class ReconstructionNode(Node):
             callback_group=ReentrantCallbackGroup(),
             cancel_callback=lambda _: CancelResponse.ACCEPT,
         )
-        self.create_service(SaveScan, names.SAVE_SCAN, self._save_scan, callback_group=clients)
+        serve(self, SaveScan, names.SAVE_SCAN, self._save_scan, callback_group=clients)
         self._recover_interrupted_scans()
 
     def _spin_stream(self):

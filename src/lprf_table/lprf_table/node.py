@@ -21,10 +21,11 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from lprf import names
-from lprf.actions import ReliableActionServer
+from lprf.actions import ReliableActionServer, serve
 from lprf.node_main import run_node
+from lprf.outage import OutageLog
 
-from .backend import FAULT_DISCONNECTED, FAULT_NONE, FAULT_STALL, TableError
+from .backend import FAULT_DISCONNECTED, FAULT_NONE, FAULT_PROTOCOL, FAULT_STALL, TableError
 from .mars8 import Mars8Backend
 
 BACKENDS = {"mars8": Mars8Backend}
@@ -93,6 +94,7 @@ class TableNode(Node):
         self.state.fault_text = "not connected yet"
         self.version = ""
         self.reconnects = 0
+        self.outage = OutageLog(self.get_logger())
         self._last_time = None
         self._last_attempt = 0.0
         self._motion_lock = threading.Lock()
@@ -103,8 +105,8 @@ class TableNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(1.0, self._publish_diagnostics, callback_group=MutuallyExclusiveCallbackGroup())
         work = ReentrantCallbackGroup()
-        self.create_service(Trigger, names.TABLE_HOME, self._home, callback_group=work)
-        self.create_service(Trigger, names.TABLE_STOP, self._stop, callback_group=work)
+        serve(self, Trigger, names.TABLE_HOME, self._home, callback_group=work)
+        serve(self, Trigger, names.TABLE_STOP, self._stop, callback_group=work)
         self.action = ReliableActionServer(
             self,
             RotateTable,
@@ -133,13 +135,15 @@ class TableNode(Node):
                 return
             if self.state.fault_code == FAULT_DISCONNECTED and self.state.fault_text != "not connected yet":
                 self.reconnects += 1
-                self.get_logger().info(f"reconnected to {self.port}")
             self._set_fault(FAULT_NONE, "")
             self.get_logger().info(f"connected to {self.version} on {self.port}")
 
     def _set_fault(self, code, text):
-        if code != FAULT_NONE and (code, text) != (self.state.fault_code, self.state.fault_text):
-            self.get_logger().error(text)
+        """The state's fault; logged through the outage log (once, then a throttled reminder), its end too."""
+        if code != FAULT_NONE:
+            self.outage.fault(text)
+        elif self.outage.active:
+            self.outage.cleared(f"the table is back on {self.port}")
         self.state.fault_code, self.state.fault_text = code, text
 
     def _set_speed(self, speed):
@@ -165,7 +169,9 @@ class TableNode(Node):
     def _poll(self):
         now = time.monotonic()
         if not self.backend.connected:
-            self._set_fault(FAULT_DISCONNECTED, f"{self.port} disconnected; waiting for it to return")
+            # The last connection attempt's reason (a missing port, a device that is no MARS 8) stays.
+            if self.state.fault_code not in (FAULT_DISCONNECTED, FAULT_PROTOCOL):
+                self._set_fault(FAULT_DISCONNECTED, f"{self.port} disconnected; waiting for it to return")
             self.state.moving = False
             if now - self._last_attempt >= self.reconnect_period:
                 self._try_connect()
@@ -216,14 +222,17 @@ class TableNode(Node):
         self.diag_pub.publish(msg)
 
     # ---- motion -----------------------------------------------------------------------------------
-    def _run_motion(self, start, target, feedback=None, is_cancelled=lambda: False):
-        """Starts a motion and follows it to its end; returns (ok, message)."""
+    def _run_motion(self, start, target, feedback=None, is_cancelled=lambda: False, speed=0.0):
+        """Starts a motion (at `speed` rad/s when positive, else the configured speed) and follows it to its
+        end; returns (ok, message). A fault on the way, the link lost included, is the message."""
         if not self._motion_lock.acquire(blocking=False):
             return False, "the table is busy with another motion; cancel it or wait"
         try:
             if not self.backend.connected:
                 return False, f"the table is disconnected ({self.state.fault_text})"
             self.state.target, self.state.moving = target, True
+            if speed > 0:
+                self._set_speed(speed)
             start()
             deadline = time.monotonic() + self.motion_timeout
             while True:
@@ -241,8 +250,19 @@ class TableNode(Node):
             self._set_fault(exc.code, str(exc))
             return False, str(exc)
         finally:
+            if speed > 0:
+                self._restore_speed()
             self.state.moving = False
             self._motion_lock.release()
+
+    def _restore_speed(self):
+        """The configured speed again after a motion at its own; a lost link is left to the reconnection,
+        which sets it."""
+        if self.backend.connected:
+            try:
+                self._set_speed(self.speed)
+            except TableError as exc:
+                self._set_fault(exc.code, str(exc))
 
     def _stop_and_settle(self, timeout=5.0):
         """STOP, then wait until the controller reports the axis at rest (it brakes after STOP)."""
@@ -271,22 +291,20 @@ class TableNode(Node):
         elif goal.speed < 0 or not math.isfinite(goal.speed):
             result.message = "speed must be 0 (the configured speed) or a positive rad/s"
         else:
-            if goal.speed > 0:
-                self._set_speed(goal.speed)
 
             def feedback(angle):
                 handle.publish_feedback(RotateTable.Feedback(angle=angle, remaining=target - angle))
 
             counts = self.angle_to_counts(target)
             ok, message = self._run_motion(
-                lambda: self.backend.move_to(counts), target, feedback, lambda: handle.is_cancel_requested
+                lambda: self.backend.move_to(counts),
+                target,
+                feedback,
+                lambda: handle.is_cancel_requested,
+                speed=goal.speed,
             )
-            if goal.speed > 0:
-                self._set_speed(self.speed)
             result.success, result.message = ok, message
-            result.final_angle = (
-                self.counts_to_angle(self.backend.position()) if self.backend.connected else self.state.angle
-            )
+            result.final_angle = self._final_angle()
             if ok:
                 handle.succeed()
             elif handle.is_cancel_requested:
@@ -297,6 +315,15 @@ class TableNode(Node):
         self.get_logger().warn(result.message)
         handle.abort()
         return result
+
+    def _final_angle(self) -> float:
+        """The controller's position, or the last one known when it cannot tell."""
+        if self.backend.connected:
+            try:
+                return self.counts_to_angle(self.backend.position())
+            except TableError as exc:
+                self._set_fault(exc.code, str(exc))
+        return self.state.angle
 
     def _home(self, request, response):
         ok, message = self._run_motion(self.backend.home, 0.0)

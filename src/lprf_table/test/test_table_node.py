@@ -98,6 +98,37 @@ def test_unplug_mid_move_aborts_and_reconnects(rig):
     assert actions.result(handle).success
 
 
+def test_unplug_during_a_move_at_its_own_speed_keeps_the_reason_and_the_last_angle(rig, processes):
+    """A goal with an explicit speed restores the configured one after its motion: on a port that is gone
+    that raised out of the execute callback, and the client got an empty message and a final angle of 0."""
+    sim, proc, state, joints, node = rig
+    actions = Actions(node, RotateTable, "/lprf/table/rotate")
+    handle = actions.send(RotateTable.Goal(mode=RotateTable.Goal.RELATIVE, angle=4 * math.pi, speed=math.pi))
+    moved = state.wait_for(lambda s: s.moving and s.angle > 0.3, 10)
+    assert moved is not None
+    sim.inject("unplug")
+    res = actions.result(handle)
+    last = state.wait_for(lambda s: s.fault_code == TableState.FAULT_DISCONNECTED, 5)
+    assert not res.success and "disconnected" in res.message, res.message
+    assert res.final_angle >= moved.angle and abs(res.final_angle - last.angle) < 0.2, (res.final_angle, last.angle)
+    log = processes.log(proc)
+    assert "Traceback" not in log and "Goal state not set" not in log, log
+
+
+def test_a_lasting_unplug_is_logged_once_not_at_every_retry(rig, processes):
+    """The loss is logged once and the retries (four a second) are not; the return is logged once."""
+    sim, proc, state, joints, node = rig
+    sim.inject("unplug")
+    assert state.wait_for(lambda s: s.fault_code == TableState.FAULT_DISCONNECTED, 5)
+    time.sleep(2.0)  # eight reconnection attempts at the default 0.25 s; nothing to await but time itself
+    sim.inject("replug")
+    assert state.wait_for(lambda s: s.fault_code == 0, 10), "no reconnection"
+    log = processes.log(proc)
+    errors = [line for line in log.splitlines() if "[ERROR]" in line]
+    assert len(errors) == 1, "\n".join(errors)
+    assert sum("the table is back" in line for line in log.splitlines()) == 1, log
+
+
 def test_target_out_of_range_is_refused_with_the_range(rig):
     sim, proc, state, joints, node = rig
     actions = Actions(node, RotateTable, "/lprf/table/rotate")
