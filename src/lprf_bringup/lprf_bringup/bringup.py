@@ -225,7 +225,8 @@ class Supervised:
         log.write(f"---- {time.strftime('%Y-%m-%d %H:%M:%S')} start {' '.join(self.spec.argv)}\n")
         self.ready.clear()
         self.proc = subprocess.Popen(
-            [sys.executable, *self.spec.argv],
+            # Through lprf.lifetime: the child ends with the supervisor, even one killed by SIGKILL.
+            [sys.executable, "-m", "lprf.lifetime", str(os.getpid()), *self.spec.argv],
             env=self.env,
             stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE if self.spec.ready else log,

@@ -95,11 +95,22 @@ def seconds(stamp):
 
 
 def alive(pid):
+    """Whether the process runs (a zombie that no one reaps, once its supervisor is gone, has ended)."""
     try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
+        with open(f"/proc/{pid}/stat") as stat:
+            return stat.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
         return False
-    return True
+
+
+def sim_calibration(path):
+    """The virtual LPRF's exact calibration, written to `path`."""
+    from lprf_calibration.calibration_file import Calibration
+    from lprf_sim import Renderer, Rig, scene as scenes
+
+    truth = Renderer(Rig().scaled(0.25)).render(scenes.cube_scene(), 0.0, noise=False).truth
+    Calibration.from_sim_truth(truth).write(path)
+    return path
 
 
 def test_the_sim_node_set_comes_up_survives_sigkill_and_stops_cleanly(ros_env, ros_node, tmp_path):
@@ -194,6 +205,29 @@ def test_a_missing_device_fails_fast(ros_env, tmp_path):
     assert "Traceback" not in result.stderr and not (tmp_path / "run" / "logs").exists()
 
 
+def turning_scan(ros_node, path, past_deg):
+    """A continuous scan of 270 deg at 30 deg/s sent to /lprf/scan, once the table has turned past `past_deg`:
+    (the client, the goal's handle)."""
+    import math
+
+    from lprf_interfaces.action import Scan
+
+    from lprf.client import Actions
+
+    scans = Actions(ros_node, Scan, "/lprf/scan")
+    handle = scans.send(
+        Scan.Goal(
+            mode=Scan.Goal.CONTINUOUS,
+            start_angle=0.0,
+            end_angle=math.radians(270.0),
+            speed=math.radians(30.0),
+            output_path=str(path),
+        )
+    )
+    assert scans.spin_until(lambda: any(f.angle > math.radians(past_deg) for f in scans.feedback), 60)
+    return scans, handle
+
+
 def test_nodes_killed_during_scans_are_restarted_and_nothing_saved_is_lost(ros_env, ros_node, tmp_path):
     """SIGKILL during scans under `lprf up`: the tracker (the scan goes on and reports the restart), the
     table while it turns (a partial scan, saved, with the reason), the reconstruction node itself (the
@@ -206,16 +240,11 @@ def test_nodes_killed_during_scans_are_restarted_and_nothing_saved_is_lost(ros_e
     from lprf_interfaces.srv import SaveScan
 
     from lprf.client import Actions, call, set_string_parameter
-    from lprf_calibration.calibration_file import Calibration
-    from lprf_sim import Renderer, Rig, scene as scenes
 
     def digest(path):
         return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
-    calibration = tmp_path / "calib.yaml"
-    Calibration.from_sim_truth(Renderer(Rig().scaled(0.25)).render(scenes.cube_scene(), 0.0, noise=False).truth).write(
-        calibration
-    )
+    calibration = sim_calibration(tmp_path / "calib.yaml")
     up = UpProcess("sim", tmp_path / "run", tmp_path / "out", ros_env)
     try:
         up.wait_up(timeout=60)
@@ -249,17 +278,7 @@ def test_nodes_killed_during_scans_are_restarted_and_nothing_saved_is_lost(ros_e
         )
         up.expect(r"tracker restarted \(pid \d+, restart 1\)", timeout=5)
 
-        scans = Actions(ros_node, Scan, "/lprf/scan")
-        handle = scans.send(
-            Scan.Goal(
-                mode=Scan.Goal.CONTINUOUS,
-                start_angle=0.0,
-                end_angle=math.radians(270.0),
-                speed=math.radians(30.0),
-                output_path=str(tmp_path / "table.ply"),
-            )
-        )
-        assert scans.spin_until(lambda: any(f.angle > math.radians(20.0) for f in scans.feedback), 60)
+        scans, handle = turning_scan(ros_node, tmp_path / "table.ply", past_deg=20.0)
         os.kill(up.status()["table"]["pid"], signal.SIGKILL)
         table_killed = scans.result(handle, timeout=120)
         assert not table_killed.success and table_killed.partial, table_killed.message
@@ -302,6 +321,29 @@ def test_nodes_killed_during_scans_are_restarted_and_nothing_saved_is_lost(ros_e
         assert {p: digest(p) for p in saved} == saved
     finally:
         assert up.stop() == 0
+
+
+def test_a_supervisor_killed_during_a_scan_leaves_no_process_behind(ros_env, ros_node, tmp_path):
+    """SIGKILL cannot be caught, so lprf up cannot stop its children; they end with it (lprf.lifetime)."""
+
+    from lprf.client import set_string_parameter
+
+    calibration = sim_calibration(tmp_path / "calib.yaml")
+    up = UpProcess("sim", tmp_path / "run", tmp_path / "out", ros_env)
+    try:
+        up.wait_up(timeout=60)
+        pids = [v["pid"] for v in up.status().values()]
+        assert set_string_parameter(ros_node, "lprf_reconstruction", "calibration_file", str(calibration)).successful
+        turning_scan(ros_node, tmp_path / "scan.ply", past_deg=10.0)
+        up.proc.kill()
+        up.proc.wait(10)
+        deadline = time.monotonic() + 2.0
+        while any(alive(pid) for pid in pids) and time.monotonic() < deadline:
+            time.sleep(0.05)  # the kernel's signals to the children: nothing here to await them by
+        left = [Path(f"/proc/{pid}/cmdline").read_text().replace("\0", " ") for pid in pids if alive(pid)]
+        assert not left, f"processes outlived their supervisor: {left}"
+    finally:
+        up.stop()
 
 
 def test_shared_memory_of_dead_participants_is_removed_and_live_ones_kept(tmp_path):

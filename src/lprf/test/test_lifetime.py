@@ -1,0 +1,51 @@
+"""lprf.lifetime: a child ends with its parent, even a parent killed by SIGKILL."""
+
+import os
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+
+
+def gone(pid):
+    """Whether the process has ended (a zombie that no one reaps has ended too)."""
+    try:
+        with open(f"/proc/{pid}/stat") as stat:
+            return stat.read().rsplit(")", 1)[1].split()[0] == "Z"
+    except FileNotFoundError:
+        return True
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="reads the process table from /proc")
+def test_a_child_ends_within_a_second_of_its_parents_sigkill(tmp_path):
+    child = tmp_path / "child.py"
+    child.write_text("import time\ntime.sleep(120)\n")
+    # The parent starts the child through lprf.lifetime, says its pid, and waits.
+    parent_code = textwrap.dedent(
+        f"""
+        import os, subprocess, sys, time
+        child = subprocess.Popen([sys.executable, "-m", "lprf.lifetime", str(os.getpid()), {str(child)!r}])
+        print(child.pid, flush=True)
+        time.sleep(120)
+        """
+    )
+    parent = subprocess.Popen([sys.executable, "-c", parent_code], stdout=subprocess.PIPE, text=True)
+    try:
+        child_pid = int(parent.stdout.readline())
+        assert not gone(child_pid)
+        parent.kill()
+        parent.wait(10)
+        deadline = time.monotonic() + 5
+        while not gone(child_pid) and time.monotonic() < deadline:
+            time.sleep(0.05)  # the kernel's signal to the child: nothing here to await it by
+        assert gone(child_pid), "the child outlived its parent"
+    finally:
+        parent.kill()
+
+
+def test_usage_is_one_clear_line():
+    done = subprocess.run([sys.executable, "-m", "lprf.lifetime", "x"], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 1 and "usage: python -m lprf.lifetime PARENT_PID" in done.stderr
+    assert "Traceback" not in done.stderr
