@@ -419,9 +419,14 @@ def _subpixel_by_spacing(gray, corners, board):
     down = np.linalg.norm(np.diff(grid, axis=0), axis=2)
     gaps[:, 1:, 0], gaps[:, :-1, 1], gaps[1:, :, 2], gaps[:-1, :, 3] = along, along, down, down
     gap = gaps.min(axis=2).ravel()
+    # A window that crosses the image's border refines on replicated pixels: a corner 12 px from it moved
+    # 0.64 px with a 25 px window (the 5 MP benchmark's most oblique view), the focal length 0.006 % with it.
+    h, w = gray.shape[:2]
+    x, y = corners[:, 0], corners[:, 1]
+    room = np.floor(np.min([x, y, w - 1 - x, h - 1 - y], axis=0)) - 1
 
     def refined_at(share):
-        half = np.clip(np.floor(share * gap), 2, 25).astype(int)
+        half = np.clip(np.minimum(np.floor(share * gap), room), 2, 25).astype(int)
         refined = corners.astype(np.float64).copy()
         for h in np.unique(half):
             refined[half == h] = _subpixel(gray, corners[half == h], h)

@@ -39,3 +39,34 @@ def test_noise_where_the_squares_would_be_is_not_a_board():
     for _ in range(100):
         noise, _ = drawn_board(rng, 0.0, 4.0)
         assert not boards._squares_alternate(noise, corners, BOARD)
+
+
+def drawn_corner_grid(square_px, first_corner, angle_deg, shape, rng) -> tuple[np.ndarray, np.ndarray]:
+    """(an image of an unbounded chessboard of `square_px` squares turned by `angle_deg`, drawn at 8 x 8
+    samples a pixel, slightly blurred and noisy; BOARD's inner corners, the first at `first_corner`, in
+    rows x cols order)."""
+    import cv2
+
+    samples, (height, width) = 8, shape
+    c, s = np.cos(np.radians(angle_deg)), np.sin(np.radians(angle_deg))
+    y, x = (np.mgrid[0 : samples * height, 0 : samples * width] + 0.5) / samples - 0.5
+    along = (c * (x - first_corner[0]) + s * (y - first_corner[1])) / square_px
+    down = (-s * (x - first_corner[0]) + c * (y - first_corner[1])) / square_px
+    light = (np.floor(along) + np.floor(down)) % 2
+    image = 60.0 + 140.0 * light.reshape(height, samples, width, samples).mean(axis=(1, 3))
+    image = cv2.GaussianBlur(image, (0, 0), 1.0) + rng.normal(0.0, 1.0, image.shape)
+    ic, ir = BOARD.inner
+    j, i = np.mgrid[0:ir, 0:ic] * square_px
+    corners = np.column_stack([(c * i - s * j).ravel(), (s * i + c * j).ravel()]) + np.asarray(first_corner)
+    return np.clip(np.rint(image), 0, 255).astype(np.uint8), corners
+
+
+def test_a_corner_near_the_image_border_is_refined_within_the_image():
+    """The refinement window shrinks to fit. A corner 9 px from the border, its edges oblique to it: a
+    25 px window reads replicated pixels, which continue the edges along the border, not across it."""
+    rng = np.random.default_rng(9)
+    image, truth = drawn_corner_grid(60.0, (9.3, 200.6), -25.0, (540, 520), rng)
+    start = truth + rng.uniform(-0.7, 0.7, truth.shape)
+    refined = boards._subpixel_by_spacing(image, start.astype(np.float32), BOARD)
+    error = np.linalg.norm(refined - truth, axis=1)
+    assert error[0] < 0.05 and np.max(error) < 0.05, error
