@@ -10,6 +10,7 @@ find_package(geometry_msgs REQUIRED)
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/LaserLine.msg"
   "msg/TableState.msg"
+  "msg/CalibrationBoard.msg"
   "msg/CalibrationFrame.msg"
   "srv/Capture.srv"
   "srv/CalibrateCamera.srv"

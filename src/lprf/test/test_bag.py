@@ -209,6 +209,26 @@ def test_committed_calibration_bag_is_standard():
     table = [f for f in frames if f.step == "table"]
     assert all(f.table_angle_valid for f in table)
     assert np.allclose(np.degrees([f.table_angle for f in table]), np.arange(0, 360, 30))
+    assert {(f.board.pattern, f.board.cols, f.board.rows, f.board.square_mm) for f in frames} == {
+        ("chessboard", 12, 9, 15.0)
+    }
+
+
+def test_a_topic_recorded_in_another_definition_of_its_type_is_refused_and_comments_do_not_count():
+    """A bag recorded before CalibrationFrame carried its board holds bytes the new type cannot read."""
+    from lprf.bag.msgdef import schema_text
+    from lprf.bag.ros import check_definition
+    from lprf.bag.storage import TopicInfo
+    from lprf.errors import LprfError
+
+    kind = "lprf_interfaces/msg/CalibrationFrame"
+    current = schema_text(kind)
+    check_definition(TopicInfo("/frames", kind, schema=current.replace("# camera, laser or table", "# steps")))
+    check_definition(TopicInfo("/frames", kind))  # a bag without schemas: nothing to compare
+    older = "\n".join(line for line in current.splitlines() if line != "CalibrationBoard board")
+    with pytest.raises(LprfError, match="in another definition than this workspace's"):
+        check_definition(TopicInfo("/frames", kind, schema=older))
+    assert BagReader(ROOT / "bags" / "sim_calibration").topics["/lprf/calibration/collected"].schema == current
 
 
 @pytest.mark.parametrize(

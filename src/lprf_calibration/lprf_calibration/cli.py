@@ -167,7 +167,7 @@ def run_all(args):
 def run_session_to_bag(args):
     import math
 
-    from lprf_interfaces.msg import CalibrationFrame
+    from lprf_interfaces.msg import CalibrationBoard, CalibrationFrame
     from rclpy.serialization import serialize_message
     from std_msgs.msg import String
 
@@ -176,6 +176,9 @@ def run_session_to_bag(args):
     from lprf.manifest import read_manifest
     from lprf.ros_convert import image_msg, stamp_from_seconds
 
+    from .board import Board
+    from .messages import board_message
+
     if not args.interval > 0:
         raise LprfError(f"--interval {args.interval:g}: give a positive number of seconds")
 
@@ -183,13 +186,15 @@ def run_session_to_bag(args):
         pixels = read_image(folder / name)
         return image_msg(pixels, "mono8" if pixels.ndim == 2 else "rgb8", stamp)
 
-    frames = []
+    frames, boards = [], {}
     for step, folder in (
         ("camera", Path(args.camera_dir)),
         ("laser", Path(args.laser_dir)),
         ("table", Path(args.table_dir)),
     ):
-        for frame in read_manifest(folder).frames:
+        manifest = read_manifest(folder)
+        boards[folder] = board_message(Board.from_dict(manifest.board)) if manifest.board else CalibrationBoard()
+        for frame in manifest.frames:
             if step == "laser" and not frame.laser_off:
                 raise LprfError(f"{folder}/manifest.yaml: laser frame {frame.image} has no laser_off frame")
             if step == "table" and frame.table_angle_deg is None:
@@ -208,7 +213,7 @@ def run_session_to_bag(args):
         for i, (step, folder, frame) in enumerate(frames):
             t = args.start + i * args.interval
             stamp = stamp_from_seconds(t)
-            msg = CalibrationFrame(step=step, image=image(folder, frame.image, stamp))
+            msg = CalibrationFrame(step=step, image=image(folder, frame.image, stamp), board=boards[folder])
             msg.header = msg.image.header
             if step == "laser":
                 msg.laser_off_image = image(folder, frame.laser_off, stamp)

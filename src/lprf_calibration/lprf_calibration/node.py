@@ -54,6 +54,7 @@ from lprf.ros_convert import image_array
 from . import board_views, camera_step, laser_plane, refine, table_step
 from .board import Board, find_corners
 from .calibration_file import Calibration, read_calibration
+from .messages import board_message, board_of_message
 
 STEP_FOLDERS = ("camera", "laser", "table")
 SETTLE_ATTEMPTS = 5
@@ -412,7 +413,7 @@ class CalibrationNode(Node):
             problem = "a table frame needs its table angle (table_angle_valid)"
         if not problem:
             try:
-                self.get_logger().info(self._store(msg.step, msg))
+                self.get_logger().info(self._store(msg.step, msg, board=board_of_message(msg.board)))
                 return
             except (LprfError, ValueError) as exc:  # ValueError: a malformed image
                 problem = str(exc)
@@ -420,14 +421,26 @@ class CalibrationNode(Node):
             f"calibration frame on {self.resolve_topic_name(names.CALIBRATION_FRAME)} not stored: {problem}"
         )
 
-    def _store(self, step, reply, folder: Path | None = None) -> str:
-        """Stores a Capture reply or a CalibrationFrame (the same fields) and publishes it as collected."""
+    def _store(self, step, reply, folder: Path | None = None, board: Board | None = None) -> str:
+        """Stores a Capture reply or a CalibrationFrame (the same fields) and publishes it as collected. The
+        folder's frames show one board: the first frame's own `board` (a CalibrationFrame's), else the
+        node's parameters; a frame that shows another is refused."""
         from lprf.fileio import write_png
 
         folder = folder or Path(self.get_parameter("session_dir").value) / step
+        if (folder / MANIFEST_NAME).exists():
+            manifest = read_manifest(folder)
+            session_board = Board.from_dict(manifest.board) if manifest.board else self._parameter_board()
+            if board is not None and board != session_board:
+                raise LprfError(
+                    f"the frame shows a board of {board.describe()}, but the frames in {folder} show one of "
+                    f"{session_board.describe()}: send the frames of one board, or give another session_dir"
+                )
+        else:
+            session_board = board or self._parameter_board()
+            manifest = Manifest(board=session_board.to_dict())
+        board = session_board
         folder.mkdir(parents=True, exist_ok=True)
-        board = self._parameter_board()
-        manifest = read_manifest(folder) if (folder / MANIFEST_NAME).exists() else Manifest(board=board.to_dict())
         stem = f"{step}_{len(manifest.frames):03d}"
         frame = ManifestFrame(image=f"{stem}.png", laser=step == "laser")
         image = image_array(reply.image)
@@ -451,6 +464,7 @@ class CalibrationNode(Node):
                 laser_off_image=reply.laser_off_image,
                 table_angle_valid=reply.table_angle_valid,
                 table_angle=reply.table_angle,
+                board=board_message(board),
             )
         )
         message = f"{stem}: stored, {len(manifest.frames)} frame(s) in {folder}"

@@ -2,7 +2,7 @@
 the table at 12 angles, 648x486) replayed into a running calibration node over DDS, while `lprf bag record`
 records what the node stored from the live graph: every frame stored, the recording equal to the bag, and
 the three calibration steps on the stored session against the simulator's truth within the stored
-expectations."""
+expectations. The node's own board parameters name another board: each frame says which board it shows."""
 
 import json
 import signal
@@ -54,11 +54,11 @@ def test_replayed_calibration_session_calibrates_within_expectations(processes, 
         "-p",
         f"session_dir:={tmp_path / 'session'}",
         "-p",
-        "board_cols:=12",
+        "board_cols:=5",
         "-p",
-        "board_rows:=9",
+        "board_rows:=4",
         "-p",
-        "square_mm:=15.0",
+        "square_mm:=40.0",
     )
     assert matched.wait(60), "the calibration node's /lprf/calibration/collected never matched"
     recorded = tmp_path / "recorded"
@@ -123,7 +123,7 @@ def test_replayed_calibration_session_calibrates_within_expectations(processes, 
 
 
 def test_bad_frames_on_the_topic_are_refused_with_the_reason(processes, ros_node, tmp_path):
-    from lprf_interfaces.msg import CalibrationFrame
+    from lprf_interfaces.msg import CalibrationBoard, CalibrationFrame
     from rclpy.event_handler import PublisherEventCallbacks
     from sensor_msgs.msg import Image
 
@@ -159,9 +159,14 @@ def test_bad_frames_on_the_topic_are_refused_with_the_reason(processes, ros_node
     ):
         publisher.publish(bad)
     publisher.publish(CalibrationFrame(step="camera", image=image))  # in order after them, from this writer
+    # The session's camera frames show the node's own board (8 x 7 squares): one of another board is refused.
+    other = CalibrationBoard(pattern="chessboard", cols=5, rows=4, square_mm=40.0)
+    publisher.publish(CalibrationFrame(step="camera", image=image, board=other))
+    publisher.publish(CalibrationFrame(step="table", image=image, table_angle_valid=True, board=other))
     with arrived:
-        assert arrived.wait_for(lambda: stored, 60), "the good frame was not stored"
-    assert [m.step for m in stored] == ["camera"] and len(stored[0].image.data) == 48
+        assert arrived.wait_for(lambda: len(stored) >= 2, 60), "the good frames were not stored"
+    assert [m.step for m in stored] == ["camera", "table"] and len(stored[0].image.data) == 48
+    assert stored[0].board.cols == 8 and stored[1].board.cols == 5  # the session's board, each step's own
     node.terminate()
     node.wait(30)
     log = processes.log(node) + node.stdout.read()
@@ -169,6 +174,7 @@ def test_bad_frames_on_the_topic_are_refused_with_the_reason(processes, ros_node
         "step 'nonsense' is none of camera, laser, table",
         "needs its laser-off frame",
         "needs its table angle",
+        "the frame shows a board of 5x4 squares of 40 mm",
     ):
         assert reason in log, log
-    assert log.count("not stored") == 4 and "Traceback" not in log, log
+    assert log.count("not stored") == 5 and "Traceback" not in log, log

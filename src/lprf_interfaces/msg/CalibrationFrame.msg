@@ -12,3 +12,6 @@ sensor_msgs/Image laser_off_image
 # The table step's angle (rad) at the exposure.
 bool table_angle_valid
 float64 table_angle
+# The board in view, so that a replayed session is calibrated with its own board whatever the receiving
+# node's board parameters; an empty pattern: the receiver's own board.
+CalibrationBoard board

@@ -88,3 +88,10 @@ def schema_text(type_name: str) -> str:
     for (pkg, dep_name), text in order:
         parts.append(f"{SEPARATOR}\nMSG: {pkg}/{dep_name}\n{text.rstrip(chr(10))}")
     return "\n".join(parts) + "\n"
+
+
+def fields_of(schema: str) -> list[str]:
+    """A ros2msg schema's definitions without comments, blank lines and spacing: two schemas with the same
+    fields list the same, whatever their comments say."""
+    lines = (" ".join(line.split("#", 1)[0].split()) for line in schema.splitlines())
+    return [line for line in lines if line]

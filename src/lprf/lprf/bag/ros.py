@@ -17,8 +17,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from lprf.errors import LprfError
 
-from .msgdef import split_type
-from .storage import BagReader, BagWriter
+from .msgdef import fields_of, schema_text, split_type
+from .storage import BagReader, BagWriter, TopicInfo
 
 
 def message_class(type_name: str) -> type:
@@ -86,6 +86,19 @@ class Recorder(Node):
         self.writer.write(topic, data, int(info["received_timestamp"]), int(info["source_timestamp"]))
 
 
+def check_definition(topic: TopicInfo) -> None:
+    """Refuses a topic whose messages the bag holds in another definition of their type than this
+    workspace's: its bytes would not read as this type (a bag recorded before a field was added)."""
+    if not topic.schema:
+        return
+    if fields_of(topic.schema) != fields_of(schema_text(topic.type)):
+        raise LprfError(
+            f"the bag's {topic.name} holds {topic.type} in another definition than this workspace's (its fields "
+            "differ: recorded with another version of the interfaces), so its messages cannot be played as "
+            "this type; record it again, or play it where the definitions match"
+        )
+
+
 class Player(Node):
     """Publishes a bag's messages: with their original timing scaled by `rate`, or (`drain`) each as soon
     as every subscriber has acknowledged the previous one, which loses nothing on reliable subscriptions."""
@@ -122,6 +135,8 @@ class Player(Node):
                 f"--remap names {', '.join(unknown)}, which this play does not publish; its topics: "
                 f"{', '.join(self.topics)}"
             )
+        for t in self.topics:
+            check_definition(reader.topics[t])
         self.publishers_ = {
             t: self.create_publisher(message_class(reader.topics[t].type), remap.get(t, t), qos) for t in self.topics
         }

@@ -49,6 +49,7 @@ class TopicInfo:
     type: str  # e.g. sensor_msgs/msg/Image
     message_count: int = 0
     qos: dict | None = None
+    schema: str = ""  # its ros2msg definition as the bag stores it ("" where it was not read)
 
 
 @dataclass
@@ -178,6 +179,13 @@ class BagWriter:
             self._file.close()
 
 
+def schema_data(schema) -> str:
+    """An MCAP schema's ros2msg text; "" for a schema of another encoding, or none."""
+    if schema is None or schema.encoding != "ros2msg":
+        return ""
+    return schema.data.decode(errors="replace")
+
+
 class BagReader:
     """Reads a bag folder (or a bare .mcap file). Errors name the file and how much of it was readable."""
 
@@ -212,7 +220,10 @@ class BagReader:
             counts = summary.statistics.channel_message_counts if summary.statistics else {}
             for cid, channel in summary.channels.items():
                 schema = summary.schemas.get(channel.schema_id)
-                t = topics.setdefault(channel.topic, TopicInfo(channel.topic, schema.name if schema else ""))
+                t = topics.setdefault(
+                    channel.topic,
+                    TopicInfo(channel.topic, schema.name if schema else "", schema=schema_data(schema)),
+                )
                 t.message_count += counts.get(cid, 0)
         return topics
 
