@@ -9,6 +9,7 @@ the default one (rig_a/lprf_table), so that two rigs' frames stay apart on one T
 from __future__ import annotations
 
 DEFAULT_NAMESPACE = "/lprf"
+CAMERA_NODE = "lprf_camera"  # a peer looks for it in the graph: is this namespace's camera lprf's?
 
 # Topics
 IMAGE_RAW = "image_raw"

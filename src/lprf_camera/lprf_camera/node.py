@@ -78,7 +78,7 @@ CAPTURE_TIMEOUT_S = 5.0
 
 class CameraNode(Node):
     def __init__(self):
-        super().__init__("lprf_camera", namespace=names.DEFAULT_NAMESPACE)
+        super().__init__(names.CAMERA_NODE, namespace=names.DEFAULT_NAMESPACE)
         d = ParameterDescriptor
         self.declare_parameter("backend", "sim", d(description=f"image source: {', '.join(BACKENDS)}"))
         self.declare_parameter(

@@ -403,8 +403,11 @@ class ReconstructionNode(Node):
         return model, filters
 
     def _switch_laser_on(self):
-        """The camera node's laser switch, when it has one (a calibration capture may have left it off)."""
-        if self.set_laser.wait_for_service(timeout_sec=1.0):
+        """The camera node's laser switch (a calibration capture may have left it off). Another camera
+        driver may have none: the switch is awaited for DISCOVERY_S while lprf's camera node is in this
+        namespace (on a loaded machine its service can take seconds to be seen), else only looked for."""
+        camera_here = (names.CAMERA_NODE, self.get_namespace()) in self.get_node_names_and_namespaces()
+        if self.set_laser.wait_for_service(timeout_sec=DISCOVERY_S if camera_here else 0.5):
             reply = call_resending(self.set_laser, SetBool.Request(data=True), 10.0)
             if reply is None:
                 raise ScanAborted(f"no answer from the laser switch ({self.set_laser.srv_name}) within 10 s")
