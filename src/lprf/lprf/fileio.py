@@ -78,6 +78,8 @@ def read_yaml(path: str | os.PathLike, what: str = "file", error: type[Exception
         raise error(f"{what} {path} does not exist") from None
     except OSError as exc:
         raise error(f"{what} {path} cannot be read: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise error(f"{path} is not text (UTF-8): byte {exc.start} is 0x{exc.object[exc.start]:02x}") from None
     except yaml.YAMLError as exc:
         raise error(f"{path} is not valid YAML: {exc}") from None
 

@@ -82,9 +82,13 @@ def read_manifest(folder: str | Path) -> Manifest:
             frame = ManifestFrame(**entry)
             frame.table_angle_deg = None if frame.table_angle_deg is None else float(frame.table_angle_deg)
             frame.stamp = None if frame.stamp is None else float(frame.stamp)
-        except (TypeError, ValueError) as exc:
+        except (TypeError, ValueError, OverflowError) as exc:
             raise ManifestError(f"{path}: frame {i}: {exc}") from None
-        for name in (frame.image, frame.laser_off, frame.truth):
+        names = {"image": frame.image, "laser_off": frame.laser_off, "truth": frame.truth}
+        wrong = [key for key, name in names.items() if name is not None and not (isinstance(name, str) and name)]
+        if wrong:
+            raise ManifestError(f"{path}: frame {i}: {', '.join(wrong)} must name a file (a non-empty text)")
+        for name in names.values():
             if name is not None and not (folder / name).is_file():
                 missing.append(name)
         frames.append(frame)

@@ -92,18 +92,15 @@ def load_profile(name_or_path: str, run_dir, output_dir, namespace: str | None =
     namespace = checked_namespace(namespace)
     parameters = _parameters_file(path, data)
     helpers = data.get("helpers") or {}
+    _check_profile_shape(path, data, helpers)
     processes = []
     for name, spec in helpers.items():
-        if not isinstance(spec, dict) or not isinstance(spec.get("command"), list):
-            raise LprfError(f"profile {path}: helper '{name}' needs `command: [ARGS]` (arguments to python)")
         processes.append(
             ProcessSpec(
                 name, [_substitute(str(a), values) for a in spec["command"]], str(spec.get("ready", "")), helper=True
             )
         )
     for name, spec in data["nodes"].items():
-        if not isinstance(spec, dict) or not spec.get("module"):
-            raise LprfError(f"profile {path}: node '{name}' needs `module:` (e.g. lprf_camera.node)")
         needs = list(spec.get("needs") or [])
         missing = [n for n in needs if n not in helpers]
         if missing:
@@ -121,8 +118,6 @@ def load_profile(name_or_path: str, run_dir, output_dir, namespace: str | None =
             )
         )
     devices = data.get("devices") or []
-    if not all(isinstance(d, dict) and d.get("path") for d in devices):
-        raise LprfError(f"profile {path}: each device needs `path:` (and `what:`)")
     return Profile(
         path.stem,
         path,
@@ -131,6 +126,45 @@ def load_profile(name_or_path: str, run_dir, output_dir, namespace: str | None =
         [{"path": _substitute(str(d["path"]), values), "what": str(d.get("what", ""))} for d in devices],
         processes,
     )
+
+
+def _check_profile_shape(path: Path, data: dict, helpers) -> None:
+    """Every entry of a profile of the kind its reader takes, or an LprfError naming the entry and its form."""
+
+    def scalar(value) -> bool:
+        return isinstance(value, (str, int, float, bool))
+
+    def parameter_value(value) -> bool:
+        return scalar(value) or (isinstance(value, list) and all(scalar(v) for v in value))
+
+    def fail(what: str):
+        raise LprfError(f"profile {path}: {what}")
+
+    if not isinstance(helpers, dict):
+        fail("give `helpers:` as a mapping NAME: {command: [ARGS], ready: TEXT}")
+    for name, spec in helpers.items():
+        if not isinstance(name, str) or not isinstance(spec, dict) or not isinstance(spec.get("command"), list):
+            fail(f"helper '{name}' needs `command: [ARGS]` (arguments to python)")
+        if not spec["command"] or not all(scalar(a) for a in spec["command"]) or not scalar(spec.get("ready", "")):
+            fail(f"helper '{name}': `command:` is a list of words and `ready:` a text")
+    for name, spec in data["nodes"].items():
+        if not isinstance(name, str) or not isinstance(spec, dict) or not isinstance(spec.get("module"), str):
+            fail(f"node '{name}' needs `module:` (e.g. lprf_camera.node)")
+        if not spec["module"] or not isinstance(spec.get("needs") or [], list):
+            fail(f"node '{name}': `module:` names a module and `needs:` is a list of helpers")
+        if not all(isinstance(n, str) for n in spec.get("needs") or []):
+            fail(f"node '{name}': `needs:` lists helpers by name")
+        if not isinstance(spec.get("set") or {}, dict) or not all(
+            isinstance(k, str) and parameter_value(v) for k, v in (spec.get("set") or {}).items()
+        ):
+            fail(f"node '{name}': `set:` maps parameter names to values (a number, a text or a list of them)")
+        if not isinstance(spec.get("executable", ""), (str, type(None))):
+            fail(f"node '{name}': `executable:` is the name of its console script")
+    devices = data.get("devices") or []
+    if not isinstance(devices, list) or not all(
+        isinstance(d, dict) and isinstance(d.get("path"), str) and d["path"] for d in devices
+    ):
+        fail("each device needs `path:` (and `what:`)")
 
 
 def checked_namespace(namespace: str | None) -> str:

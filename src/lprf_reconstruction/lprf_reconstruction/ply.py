@@ -54,11 +54,17 @@ def read_ply(path: str | Path) -> dict:
     for line in header:
         parts = line.split()
         if parts[:2] == ["element", "vertex"]:
+            if len(parts) != 3 or not parts[2].isdigit():
+                raise LprfError(f"{path}: '{line}' gives no vertex count (element vertex N)")
             count = int(parts[2])
         elif parts[:1] == ["property"]:
-            if parts[1] != "float":
-                raise LprfError(f"{path}: property '{line}' is not float")
+            if len(parts) != 3 or parts[1] != "float":
+                raise LprfError(f"{path}: property '{line}' is not one float (property float NAME)")
+            if parts[2] in names:
+                raise LprfError(f"{path}: property {parts[2]} is given twice")
             names.append(parts[2])
+    if not names:
+        raise LprfError(f"{path}: its vertices have no properties (property float x, ...)")
     body = data[end + len(b"end_header\n") :]
     dtype = np.dtype([(n, "<f4") for n in names])
     if len(body) < count * dtype.itemsize:

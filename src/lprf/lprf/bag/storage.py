@@ -14,6 +14,7 @@ from pathlib import Path
 import yaml
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader, make_reader
+from mcap.records import Schema
 from mcap.writer import CompressionType, Writer
 from zstandard import ZstdError
 
@@ -22,8 +23,11 @@ from lprf.errors import LprfError
 from .msgdef import schema_text, split_type
 
 METADATA = "metadata.yaml"
-# What the MCAP reader raises on a corrupt or truncated file (lz4 raises RuntimeError).
+# What the MCAP reader raises on a corrupt or truncated file (lz4 raises RuntimeError; a record length
+# corrupted to exabytes, MemoryError from the allocation it asks for, or OverflowError from its size).
 READ_ERRORS = (
+    MemoryError,
+    OverflowError,
     McapError,
     ValueError,
     EOFError,
@@ -179,7 +183,7 @@ class BagWriter:
             self._file.close()
 
 
-def schema_data(schema) -> str:
+def schema_data(schema: Schema | None) -> str:
     """An MCAP schema's ros2msg text; "" for a schema of another encoding, or none."""
     if schema is None or schema.encoding != "ros2msg":
         return ""
