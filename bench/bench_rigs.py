@@ -875,6 +875,7 @@ def report(results, args, elapsed):
     for key in ("fx_z", "cx_z", "cy_z", "normal_deg_z", "offset_mm_z", "axis_deg_z", "axis_mm_z"):
         z = np.abs(values(results, "lprf", key))
         print(f"  |{key}|: {stats(z)}")
+    report_data_limited(results)
     steps_failed = {}
     for r in results:
         step = (r.get("lprf") or {}).get("failed_step")
@@ -943,6 +944,37 @@ def report(results, args, elapsed):
         + ", ".join(f"{k} {np.median(v):.1f}" for k, v in parts.items() if k != "total")
         + f"; total median {np.nanmedian(times):.1f}, max {np.nanmax(times):.1f} (renders cached: a re-run skips them)"
     )
+
+
+def report_data_limited(results):
+    """Whether a calibrated rig that misses a goal could have met it: its error over the standard deviation
+    lprf states for it gives that deviation. Where the deviation is above half the goal, the rig's data
+    cannot show the goal (a 2-sigma claim would exceed it); at or below, the method missed what its own
+    uncertainty says the data hold."""
+    print(
+        "\nmisses of the calibrated rigs by their stated deviation (sigma = error / |z|): the data cannot show "
+        "the goal (sigma > goal / 2), or could (sigma <= goal / 2)"
+    )
+    for key, zkey in (
+        ("normal_deg", "normal_deg_z"),
+        ("offset_mm", "offset_mm_z"),
+        ("axis_deg", "axis_deg_z"),
+        ("axis_mm", "axis_mm_z"),
+    ):
+        goal = GOALS[key]
+        error, z = values(results, "lprf", key), np.abs(values(results, "lprf", zkey))
+        calibrated = np.isfinite(error) & np.isfinite(z) & (z > 0)
+        sigma = np.full(len(error), np.inf)
+        np.divide(error, z, out=sigma, where=calibrated)
+        capable = calibrated & (sigma <= goal / 2)
+        missed = calibrated & (error > goal)
+        within = missed & capable
+        print(
+            f"  {key:11s} goal {goal:<5g} calibrated {int(np.sum(calibrated)):3d}; whose data can show it "
+            f"{int(np.sum(capable)):3d}, of which met {int(np.sum(capable & ~missed)):3d}; missed "
+            f"{int(np.sum(missed)):3d}: data cannot show it {int(np.sum(missed & ~capable)):3d}, could "
+            f"{int(np.sum(within)):3d}" + (f" (median |z| of those {np.median(z[within]):.1f})" if within.any() else "")
+        )
 
 
 def report_retake(results):
