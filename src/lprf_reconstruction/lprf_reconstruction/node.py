@@ -295,11 +295,15 @@ class ReconstructionNode(Node):
                 return result
             self._scan_running = True
         try:
-            return self._run_scan(handle, goal, model, filters, result)
+            end = self._run_scan(handle, goal, model, filters, result)
         finally:
             self._scan_running = False
+        end()  # the goal's end is told once the next scan may start: a client may start it at once
+        return result
 
     def _run_scan(self, handle, goal, model, filters, result):
+        """Runs the scan and saves it, filling `result`; returns the handle's method that ends the goal
+        (succeed, canceled or abort)."""
         settings = {
             "mode": "step" if goal.mode == Scan.Goal.STEP else "continuous",
             "start_deg": math.degrees(goal.start_angle),
@@ -335,8 +339,7 @@ class ReconstructionNode(Node):
         except (LprfError, OSError) as exc:  # the journal cannot be opened: nothing has moved yet
             result.message = f"scan refused: its journal cannot be written in {self._output_dir()} ({exc})"
             self.get_logger().warn(result.message)
-            handle.abort()
-            return result
+            return handle.abort
         record.turning = True  # before it is the last scan: a SaveScan then saves it as partial
         self.scan = record  # the last scan from now on (a refused one leaves the one before)
         progress = Progress(handle, record.cloud, goal.start_angle, goal.end_angle)
@@ -369,8 +372,7 @@ class ReconstructionNode(Node):
             )
             outcome = "aborted"
         self.get_logger().info(result.message)
-        {"succeeded": handle.succeed, "canceled": handle.canceled, "aborted": handle.abort}[outcome]()
-        return result
+        return {"succeeded": handle.succeed, "canceled": handle.canceled, "aborted": handle.abort}[outcome]
 
     def _check_scan_goal(self, goal):
         if self._scan_running:
