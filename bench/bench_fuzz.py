@@ -22,7 +22,8 @@ TEST_BUDGET = 40
 
 
 def run(examples: int) -> tuple[dict, float, int]:
-    """{test: (passing, failing)} from hypothesis's statistics, the wall time and pytest's exit code."""
+    """{test: (passing, failing)} of the generated cases from hypothesis's statistics, the wall time and
+    pytest's exit code."""
     env = {**os.environ, "FUZZ_EXAMPLES": str(examples)}
     start = time.perf_counter()
     done = subprocess.run(
@@ -34,13 +35,17 @@ def run(examples: int) -> tuple[dict, float, int]:
         cwd=ROOT,
     )
     elapsed = time.perf_counter() - start
-    counts, test = {}, None
+    counts, test, phase = {}, None, ""
     for line in done.stdout.splitlines():
         header = re.match(r".*::(test_\w+):", line.strip())
         if header:
             test = header.group(1)
+        during = re.search(r"during (\w+) phase", line)
+        if during:
+            phase = during.group(1)
         found = re.search(r"(\d+) passing, (\d+) failing", line)
-        if found and test:
+        # The generated cases only: the reuse phase replays stored ones, the shrink phase one failure's.
+        if found and test and phase == "generate":
             passing, failing = counts.get(test, (0, 0))
             counts[test] = (passing + int(found.group(1)), failing + int(found.group(2)))
     if done.returncode:

@@ -239,6 +239,8 @@ class ReliableActionServer(ActionServer):
             try:
                 return execute_callback(handle)
             except Exception as exc:  # a bug: the client still gets a result that says so
+                if not node.context.ok():
+                    raise  # the process is shutting down (SIGINT/SIGTERM): no bug, and no client to tell
                 result = unexpected_failure(action_type.Result(), node.get_logger(), action_name, exc)
                 if handle.is_active:
                     handle.abort()
@@ -257,6 +259,8 @@ def serve(node: Node, srv_type: Any, name: str, callback: Callable, **kwargs: An
         try:
             return callback(request, response)
         except Exception as exc:
+            if not node.context.ok():
+                raise  # shutting down
             return unexpected_failure(response, node.get_logger(), name, exc)
 
     return node.create_service(srv_type, name, guarded, **kwargs)

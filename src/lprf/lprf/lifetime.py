@@ -21,7 +21,11 @@ import time
 
 PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 PARENT_POLL_S = 0.2
-STOP_GRACE_S = 1.0  # a node stops cleanly in a fraction of this; one stuck in its stop is killed
+# A node stops cleanly in a fraction of this; one stuck in its stop is killed. The supervisor itself gives
+# its nodes longer (STOP_TIMEOUT_S): an orphan has no one to wait for it, and must not outlive the set by
+# more than a second or two. What it loses is what SIGKILL would lose, which its writes survive (atomic
+# files, scan journals).
+STOP_GRACE_S = 1.0
 
 
 def die_with_parent(parent_pid: int) -> None:
@@ -47,15 +51,21 @@ def _watch_parent(parent_pid: int, send_term: bool) -> None:
     os.kill(os.getpid(), signal.SIGKILL)
 
 
+USAGE = "usage: python -m lprf.lifetime PARENT_PID (-m MODULE | SCRIPT) [ARGS ...]"
+
+
 def main(argv: list[str]) -> None:
-    if len(argv) < 2 or not argv[0].isdigit() or (argv[1] == "-m" and len(argv) < 3):
-        raise SystemExit("usage: python -m lprf.lifetime PARENT_PID (-m MODULE | SCRIPT) [ARGS ...]")
+    if len(argv) < 2 or not argv[0].isdecimal() or (argv[1] == "-m" and len(argv) < 3) or argv[1] == "-":
+        raise SystemExit(USAGE)
+    if argv[1].startswith("-") and argv[1] != "-m":
+        raise SystemExit(f"{USAGE}\n(the interpreter's other options, such as {argv[1]}, are not taken)")
     die_with_parent(int(argv[0]))
     if argv[1] == "-m":
         sys.argv = [argv[2], *argv[3:]]
         runpy.run_module(argv[2], run_name="__main__", alter_sys=True)
     else:
         sys.argv = argv[1:]
+        sys.path.insert(0, os.path.dirname(os.path.abspath(argv[1])))  # as `python SCRIPT` puts it first
         runpy.run_path(argv[1], run_name="__main__")
 
 

@@ -3,6 +3,7 @@ and the return once. A reconnect loop retries several times a second; logging ea
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable
 from typing import Any
@@ -19,22 +20,25 @@ class OutageLog:
         self.logger, self.reminder_s, self.clock = logger, reminder_s, clock
         self.since: float | None = None
         self._reminded = 0.0
+        self._lock = threading.Lock()  # a driver's poll thread and its callbacks report alike
 
     @property
     def active(self) -> bool:
         return self.since is not None
 
     def fault(self, text: str) -> None:
-        now = self.clock()
-        if self.since is None:
-            self.since = self._reminded = now
-            self.logger.error(text)
-        elif now - self._reminded >= self.reminder_s:
-            self._reminded = now
-            self.logger.error(f"{text} (still, {now - self.since:.0f} s since the loss)")
+        with self._lock:
+            now = self.clock()
+            if self.since is None:
+                self.since = self._reminded = now
+                self.logger.error(text)
+            elif now - self._reminded >= self.reminder_s:
+                self._reminded = now
+                self.logger.error(f"{text} (still, {now - self.since:.0f} s since the loss)")
 
     def cleared(self, text: str) -> None:
         """The device is back: logs `text` with how long it was gone, when it was."""
-        if self.since is not None:
-            self.logger.info(f"{text} after {self.clock() - self.since:.1f} s")
-            self.since = None
+        with self._lock:
+            if self.since is not None:
+                self.logger.info(f"{text} after {self.clock() - self.since:.1f} s")
+                self.since = None

@@ -216,7 +216,7 @@ def test_committed_calibration_bag_is_standard():
 
 def test_a_topic_recorded_in_another_definition_of_its_type_is_refused_and_comments_do_not_count():
     """A bag recorded before CalibrationFrame carried its board holds bytes the new type cannot read."""
-    from lprf.bag.msgdef import schema_text
+    from lprf.bag.msgdef import SEPARATOR, schema_text
     from lprf.bag.ros import check_definition
     from lprf.bag.storage import TopicInfo
     from lprf.errors import LprfError
@@ -225,6 +225,9 @@ def test_a_topic_recorded_in_another_definition_of_its_type_is_refused_and_comme
     current = schema_text(kind)
     check_definition(TopicInfo("/frames", kind, schema=current.replace("# camera, laser or table", "# steps")))
     check_definition(TopicInfo("/frames", kind))  # a bag without schemas: nothing to compare
+    # rosbag2 lists the types used in another order (depth first, sorted): the same definition.
+    main, *used = current.split(SEPARATOR + "\n")
+    check_definition(TopicInfo("/frames", kind, schema=(SEPARATOR + "\n").join([main, *reversed(used)])))
     older = "\n".join(line for line in current.splitlines() if line != "CalibrationBoard board")
     with pytest.raises(LprfError, match="in another definition than this workspace's"):
         check_definition(TopicInfo("/frames", kind, schema=older))

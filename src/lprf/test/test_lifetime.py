@@ -49,3 +49,19 @@ def test_usage_is_one_clear_line():
     done = subprocess.run([sys.executable, "-m", "lprf.lifetime", "x"], capture_output=True, text=True, timeout=60)
     assert done.returncode == 1 and "usage: python -m lprf.lifetime PARENT_PID" in done.stderr
     assert "Traceback" not in done.stderr
+
+
+def test_a_script_runs_as_python_runs_it_with_its_folder_first_on_the_path(tmp_path):
+    (tmp_path / "sibling.py").write_text("WORD = 'found'\n")
+    (tmp_path / "main.py").write_text("import sys, sibling\nprint(sibling.WORD, sys.argv[1:])\n")
+    args = [sys.executable, "-m", "lprf.lifetime", str(os.getpid()), str(tmp_path / "main.py"), "a"]
+    done = subprocess.run(args, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0 and done.stdout.strip() == "found ['a']", done.stderr
+
+
+def test_other_interpreter_options_are_refused_with_the_usage():
+    args = [sys.executable, "-m", "lprf.lifetime", str(os.getpid()), "-u", "x.py"]
+    done = subprocess.run(args, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 1 and "-u, are not taken" in done.stderr and "Traceback" not in done.stderr
+    done = subprocess.run([sys.executable, "-m", "lprf.lifetime", "²", "x.py"], capture_output=True, text=True)
+    assert done.returncode == 1 and "usage" in done.stderr and "Traceback" not in done.stderr

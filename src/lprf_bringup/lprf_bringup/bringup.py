@@ -147,6 +147,9 @@ def _check_profile_shape(path: Path, data: dict, helpers) -> None:
             fail(f"helper '{name}' needs `command: [ARGS]` (arguments to python)")
         if not spec["command"] or not all(scalar(a) for a in spec["command"]) or not scalar(spec.get("ready", "")):
             fail(f"helper '{name}': `command:` is a list of words and `ready:` a text")
+        first = str(spec["command"][0])
+        if (first == "-m" and len(spec["command"]) < 2) or (first.startswith("-") and first != "-m"):
+            fail(f"helper '{name}': `command:` is [-m, MODULE, ARGS...] or [SCRIPT, ARGS...]")
     for name, spec in data["nodes"].items():
         if not isinstance(name, str) or not isinstance(spec, dict) or not isinstance(spec.get("module"), str):
             fail(f"node '{name}' needs `module:` (e.g. lprf_camera.node)")

@@ -4,6 +4,9 @@ folders, or are too long; all paths under this test's folder). Each is answered:
 says why; no node stops, and no node logs a traceback (lprf.actions.serve logs one for an exception that
 escaped a callback: a bug)."""
 
+import importlib
+import re
+
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
@@ -27,23 +30,35 @@ def paths(folder):
 
 
 def request_of(message_type, folder):
-    """Instances of a ROS request or goal type, each field drawn from its type; nested messages left empty."""
-    fields = {}
-    for name, kind in message_type.get_fields_and_field_types().items():
-        if kind == "string":
-            fields[name] = paths(folder) if ("path" in name or "dir" in name) else texts
-        elif kind in ("double", "float"):
-            fields[name] = numbers
-        elif kind.startswith("uint"):
-            fields[name] = st.integers(0, 2 ** int(kind.removeprefix("uint")) - 1)
-        elif kind.startswith("int"):
-            bits = int(kind.removeprefix("int"))
-            fields[name] = st.integers(-(2 ** (bits - 1)), 2 ** (bits - 1) - 1)
-        elif kind == "boolean":
-            fields[name] = st.booleans()
-        elif kind == "sequence<double>":
-            fields[name] = st.lists(numbers | st.floats(-360, 360), max_size=3)
-    return st.builds(message_type, **fields)
+    """Instances of a ROS request, goal or message type, each field drawn from its type, nested messages
+    (a CameraInfo, its Header) and fixed-size arrays too."""
+    return st.builds(
+        message_type,
+        **{name: field_of(name, kind, folder) for name, kind in message_type.get_fields_and_field_types().items()},
+    )
+
+
+def field_of(name, kind, folder):
+    fixed = re.fullmatch(r"(\w+)\[(\d+)\]", kind)
+    if fixed:
+        size = int(fixed.group(2))
+        return st.lists(field_of(name, fixed.group(1), folder), min_size=size, max_size=size)
+    sequence = re.fullmatch(r"sequence<([\w/]+)(?:, \d+)?>", kind)
+    if sequence:
+        return st.lists(field_of(name, sequence.group(1), folder) | st.floats(-360, 360), max_size=3)
+    if kind == "string":
+        return paths(folder) if ("path" in name or "dir" in name) else texts
+    if kind in ("double", "float"):
+        return numbers
+    if kind.startswith("uint") or kind == "octet":
+        return st.integers(0, 2 ** int(kind.removeprefix("uint") or 8) - 1)
+    if kind.startswith("int"):
+        bits = int(kind.removeprefix("int"))
+        return st.integers(-(2 ** (bits - 1)), 2 ** (bits - 1) - 1)
+    if kind == "boolean":
+        return st.booleans()
+    package, type_name = kind.split("/")
+    return request_of(getattr(importlib.import_module(f"{package}.msg"), type_name), folder)
 
 
 def services():

@@ -40,6 +40,9 @@ class Board:
     margin_mm: float = 0.0  # the plain border around the squares (0: unknown, only the squares are trusted)
 
     def __post_init__(self):
+        if self.pattern == "chessboard":  # the ChArUco fields mean nothing here: one chessboard, one value
+            object.__setattr__(self, "marker_mm", 0.0)
+            object.__setattr__(self, "dictionary", DEFAULT_DICTIONARY)
         if self.cols < 3 or self.rows < 3:
             raise CalibrationError(
                 f"board {self.cols}x{self.rows} squares: a chessboard needs at least 3x3 squares "

@@ -424,22 +424,18 @@ class CalibrationNode(Node):
     def _store(self, step, reply, folder: Path | None = None, board: Board | None = None) -> str:
         """Stores a Capture reply or a CalibrationFrame (the same fields) and publishes it as collected. The
         folder's frames show one board: the first frame's own `board` (a CalibrationFrame's), else the
-        node's parameters; a frame that shows another is refused."""
+        node's parameters; a frame that shows another (a capture: the parameters name another) is refused."""
         from lprf.fileio import write_png
 
         folder = folder or Path(self.get_parameter("session_dir").value) / step
-        if (folder / MANIFEST_NAME).exists():
-            manifest = read_manifest(folder)
-            session_board = Board.from_dict(manifest.board) if manifest.board else self._parameter_board()
-            if board is not None and board != session_board:
-                raise LprfError(
-                    f"the frame shows a board of {board.describe()}, but the frames in {folder} show one of "
-                    f"{session_board.describe()}: send the frames of one board, or give another session_dir"
-                )
-        else:
-            session_board = board or self._parameter_board()
-            manifest = Manifest(board=session_board.to_dict())
-        board = session_board
+        shown = board or self._parameter_board()
+        manifest = read_manifest(folder) if (folder / MANIFEST_NAME).exists() else Manifest(board=shown.to_dict())
+        if manifest.board and Board.from_dict(manifest.board) != shown:
+            source = "the frame shows" if board else "the node's board parameters name"
+            raise LprfError(
+                f"{source} a board of {shown.describe()}, but the frames in {folder} show one of "
+                f"{Board.from_dict(manifest.board).describe()}: keep to one board, or give another session_dir"
+            )
         folder.mkdir(parents=True, exist_ok=True)
         stem = f"{step}_{len(manifest.frames):03d}"
         frame = ManifestFrame(image=f"{stem}.png", laser=step == "laser")
@@ -464,15 +460,15 @@ class CalibrationNode(Node):
                 laser_off_image=reply.laser_off_image,
                 table_angle_valid=reply.table_angle_valid,
                 table_angle=reply.table_angle,
-                board=board_message(board),
+                board=board_message(shown),
             )
         )
         message = f"{stem}: stored, {len(manifest.frames)} frame(s) in {folder}"
         try:  # the frame is stored: what the board search finds is advice, not a reason to fail
-            corners = find_corners(image if step != "laser" else image_array(reply.laser_off_image), board)
+            corners = find_corners(image if step != "laser" else image_array(reply.laser_off_image), shown)
             message += "; board found" if corners is not None else "; NO board found in this frame"
             if step == "camera":
-                cov, found = self.camera_coverage.add(folder, board, corners, image.shape[1::-1])
+                cov, found = self.camera_coverage.add(folder, shown, corners, image.shape[1::-1])
                 message += "; coverage x {:.0%} y {:.0%} size {:.0%} skew {:.0%}".format(*cov) + (
                     "; enough" if min(cov) >= 0.9 and found >= camera_step.RECOMMENDED_CAMERA_VIEWS else ""
                 )

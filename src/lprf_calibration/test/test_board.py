@@ -70,3 +70,11 @@ def test_a_corner_near_the_image_border_is_refined_within_the_image():
     refined = boards._subpixel_by_spacing(image, start.astype(np.float32), BOARD)
     error = np.linalg.norm(refined - truth, axis=1)
     assert error[0] < 0.05 and np.max(error) < 0.05, error
+
+
+def test_a_chessboard_is_the_same_board_whatever_its_charuco_fields_say():
+    """The calibration node tells a session's board from a frame's by equality: a chessboard's marker and
+    dictionary (which the node's parameters always carry) must not make two of the same board differ."""
+    given = boards.Board(8, 7, 35.0, "chessboard", 12.0, "DICT_4X4_50")
+    assert given == boards.Board.from_dict(given.to_dict()) == boards.Board(8, 7, 35.0)
+    assert boards.Board(8, 7, 35.0, "charuco", 26.0) != boards.Board(8, 7, 35.0, "charuco", 20.0)

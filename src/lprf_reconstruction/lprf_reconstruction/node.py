@@ -56,6 +56,9 @@ from .scan import Filters, ScanCloud, check_continuous, step_angles
 from .session import Cut, LineFeed, ScanAborted, ScanRecord, ScanSession, ScanSettings, recover_interrupted_scans
 
 FRAMES = ("camera", "table", "custom")
+# A scan looks this long for lprf's camera node before it takes the camera for another driver's, which may
+# have no laser switch (seen in the graph, lprf's is awaited for DISCOVERY_S).
+OTHER_CAMERA_AFTER_S = 5.0
 
 
 def _range(description, lo, hi):
@@ -406,15 +409,27 @@ class ReconstructionNode(Node):
 
     def _switch_laser_on(self):
         """The camera node's laser switch (a calibration capture may have left it off). Another camera
-        driver may have none: the switch is awaited for DISCOVERY_S while lprf's camera node is in this
-        namespace (on a loaded machine its service can take seconds to be seen), else only looked for."""
-        camera_here = (names.CAMERA_NODE, self.get_namespace()) in self.get_node_names_and_namespaces()
-        if self.set_laser.wait_for_service(timeout_sec=DISCOVERY_S if camera_here else 0.5):
-            reply = call_resending(self.set_laser, SetBool.Request(data=True), 10.0)
-            if reply is None:
-                raise ScanAborted(f"no answer from the laser switch ({self.set_laser.srv_name}) within 10 s")
-            if not reply.success:
-                raise ScanAborted(f"the laser could not be switched on: {reply.message}")
+        driver may have none. On a loaded machine lprf's camera node and its service are seen late: the
+        switch is awaited for DISCOVERY_S, unless no lprf camera node has been seen in this namespace after
+        OTHER_CAMERA_AFTER_S; lprf's camera seen without its switch by then ends the scan."""
+        start = time.monotonic()
+        camera_seen = False
+        here = (names.CAMERA_NODE, self.get_namespace())
+        while not self.set_laser.wait_for_service(timeout_sec=0.1):
+            waited = time.monotonic() - start
+            camera_seen = camera_seen or here in self.get_node_names_and_namespaces()
+            if not camera_seen and waited > OTHER_CAMERA_AFTER_S:
+                return  # another camera driver: no switch to call
+            if waited > DISCOVERY_S:
+                raise ScanAborted(
+                    f"lprf's camera node runs, but its laser switch ({self.set_laser.srv_name}) did not appear "
+                    f"within {DISCOVERY_S:g} s; is the camera node overloaded or stuck?"
+                )
+        reply = call_resending(self.set_laser, SetBool.Request(data=True), 10.0)
+        if reply is None:
+            raise ScanAborted(f"no answer from the laser switch ({self.set_laser.srv_name}) within 10 s")
+        if not reply.success:
+            raise ScanAborted(f"the laser could not be switched on: {reply.message}")
 
     def _wait(self, future, timeout, what, handle=None, server=None):
         """A future's result; with a scan's handle, a cancel request ends the wait early; with an

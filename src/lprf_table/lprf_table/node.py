@@ -25,10 +25,11 @@ from lprf.actions import ReliableActionServer, serve
 from lprf.node_main import run_node
 from lprf.outage import OutageLog
 
-from .backend import FAULT_DISCONNECTED, FAULT_NONE, FAULT_PROTOCOL, FAULT_STALL, TableError
+from .backend import FAULT_DISCONNECTED, FAULT_NONE, FAULT_PROTOCOL, FAULT_STALL, FAULT_TIMEOUT, TableError
 from .mars8 import Mars8Backend
 
 BACKENDS = {"mars8": Mars8Backend}
+OUTAGES = (FAULT_DISCONNECTED, FAULT_TIMEOUT, FAULT_PROTOCOL)  # the link, not the controller, is at fault
 
 
 def _float(node, name, default, lo, hi, text):
@@ -94,6 +95,7 @@ class TableNode(Node):
         self.state.fault_text = "not connected yet"
         self.version = ""
         self.reconnects = 0
+        self.version_seen = False  # connected once: a connection from now on is a reconnection
         self.outage = OutageLog(self.get_logger())
         self._last_time = None
         self._last_attempt = 0.0
@@ -133,16 +135,21 @@ class TableNode(Node):
             except TableError as exc:
                 self._set_fault(exc.code, str(exc))
                 return
-            if self.state.fault_code == FAULT_DISCONNECTED and self.state.fault_text != "not connected yet":
+            if self.version_seen:
                 self.reconnects += 1
+            self.version_seen = True
             self._set_fault(FAULT_NONE, "")
             self.get_logger().info(f"connected to {self.version} on {self.port}")
 
     def _set_fault(self, code, text):
-        """The state's fault; logged through the outage log (once, then a throttled reminder), its end too."""
-        if code != FAULT_NONE:
+        """The state's fault. A lost or silent link, or a device that is no MARS 8, is an outage: logged
+        once, then as a throttled reminder, and its end once. Another fault (a FAIL!, a stall) on a working
+        link is logged when it changes."""
+        if code in OUTAGES:
             self.outage.fault(text)
-        elif self.outage.active:
+        elif code != FAULT_NONE and (code, text) != (self.state.fault_code, self.state.fault_text):
+            self.get_logger().error(text)
+        if code not in OUTAGES and self.outage.active:
             self.outage.cleared(f"the table is back on {self.port}")
         self.state.fault_code, self.state.fault_text = code, text
 

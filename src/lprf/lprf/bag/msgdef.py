@@ -90,8 +90,20 @@ def schema_text(type_name: str) -> str:
     return "\n".join(parts) + "\n"
 
 
-def fields_of(schema: str) -> list[str]:
-    """A ros2msg schema's definitions without comments, blank lines and spacing: two schemas with the same
-    fields list the same, whatever their comments say."""
-    lines = (" ".join(line.split("#", 1)[0].split()) for line in schema.splitlines())
-    return [line for line in lines if line]
+def fields_of(schema: str) -> dict[str, list[str]]:
+    """A ros2msg schema's definitions by type ("" for the schema's own type, "pkg/Type" for each it uses),
+    without comments, blank lines and spacing: two schemas of the same fields give the same, whatever their
+    comments say and in whichever order they list the types used (rosbag2 lists them depth first, sorted;
+    lprf breadth first)."""
+    blocks, current = {"": []}, ""
+    for line in schema.splitlines():
+        if line.strip() == SEPARATOR:
+            continue
+        if line.startswith("MSG: "):
+            current = line.removeprefix("MSG: ").strip().replace("/msg/", "/")
+            blocks[current] = []
+            continue
+        text = " ".join(line.split("#", 1)[0].split())
+        if text:
+            blocks[current].append(text)
+    return blocks
