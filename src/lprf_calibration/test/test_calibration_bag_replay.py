@@ -7,6 +7,7 @@ expectations. The node's own board parameters name another board: each frame say
 import json
 import signal
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -167,6 +168,10 @@ def test_bad_frames_on_the_topic_are_refused_with_the_reason(processes, ros_node
         assert arrived.wait_for(lambda: len(stored) >= 2, 60), "the good frames were not stored"
     assert [m.step for m in stored] == ["camera", "table"] and len(stored[0].image.data) == 48
     assert stored[0].board.cols == 8 and stored[1].board.cols == 5  # the session's board, each step's own
+    # The node's callbacks run on several threads: a refusal may be logged after a later frame's storing.
+    deadline = time.monotonic() + 60
+    while processes.log(node).count("not stored") < 5 and time.monotonic() < deadline:
+        time.sleep(0.1)  # the log file is the only trace of a refusal
     node.terminate()
     node.wait(30)
     log = processes.log(node) + node.stdout.read()
