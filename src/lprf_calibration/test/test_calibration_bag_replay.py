@@ -166,8 +166,9 @@ def test_bad_frames_on_the_topic_are_refused_with_the_reason(processes, ros_node
     publisher.publish(CalibrationFrame(step="table", image=image, table_angle_valid=True, board=other))
     with arrived:
         assert arrived.wait_for(lambda: len(stored) >= 2, 60), "the good frames were not stored"
-    assert [m.step for m in stored] == ["camera", "table"] and len(stored[0].image.data) == 48
-    assert stored[0].board.cols == 8 and stored[1].board.cols == 5  # the session's board, each step's own
+    by_step = {m.step: m for m in stored}  # in either order: the node's callbacks run on several threads
+    assert sorted(by_step) == ["camera", "table"] and len(stored) == 2 and len(by_step["camera"].image.data) == 48
+    assert by_step["camera"].board.cols == 8 and by_step["table"].board.cols == 5  # each step's own board
     # The node's callbacks run on several threads: a refusal may be logged after a later frame's storing.
     deadline = time.monotonic() + 60
     while processes.log(node).count("not stored") < 5 and time.monotonic() < deadline:
