@@ -51,10 +51,17 @@ class Recorder(Node):
         self.wanted = set(topics) if topics else None
         self.depth = depth
         self._subs = {}
+        self._announced, self._types = set(), {}
         self.create_timer(0.1, self.discover)
         self.discover()
 
     def discover(self) -> None:
+        # "recording TOPIC" once the subscription has matched a publisher, not when it is made: a message
+        # published in between would be lost, and start_recording's callers take the line as the go.
+        for name, sub in self._subs.items():
+            if name not in self._announced and sub.get_publisher_count() > 0:
+                self._announced.add(name)
+                self.get_logger().info(f"recording {name} ({self._types[name]})")
         for name, types in self.get_topic_names_and_types():
             if name in self._subs or (self.wanted is not None and name not in self.wanted):
                 continue
@@ -80,7 +87,7 @@ class Recorder(Node):
                 qos,
                 raw=True,
             )
-            self.get_logger().info(f"recording {name} ({types[0]})")
+            self._types[name] = types[0]
 
     def _on_message(self, topic, data, info):
         self.writer.write(topic, data, int(info["received_timestamp"]), int(info["source_timestamp"]))
