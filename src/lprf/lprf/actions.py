@@ -239,10 +239,8 @@ class ReliableActionServer(ActionServer):
             try:
                 return execute_callback(handle)
             except Exception as exc:  # a bug: the client still gets a result that says so
-                if not node.context.ok():
-                    raise  # the process is shutting down (SIGINT/SIGTERM): no bug, and no client to tell
-                result = unexpected_failure(action_type.Result(), node.get_logger(), action_name, exc)
-                if handle.is_active:
+                result = unexpected_failure(action_type.Result(), node, action_name, exc)
+                if handle.is_active and node.context.ok():
                     handle.abort()
                 return result
 
@@ -259,18 +257,20 @@ def serve(node: Node, srv_type: Any, name: str, callback: Callable, **kwargs: An
         try:
             return callback(request, response)
         except Exception as exc:
-            if not node.context.ok():
-                raise  # shutting down
-            return unexpected_failure(response, node.get_logger(), name, exc)
+            return unexpected_failure(response, node, name, exc)
 
     return node.create_service(srv_type, name, guarded, **kwargs)
 
 
-def unexpected_failure(answer: Any, logger: Any, name: str, exc: Exception) -> Any:
+def unexpected_failure(answer: Any, node: Node, name: str, exc: Exception) -> Any:
     """`answer` (a service response or an action result) filled for an exception that escaped its callback,
-    its traceback logged: success false where it has one, the reason in its message."""
-    logger.error(f"{name} failed on an unexpected error:\n{traceback.format_exc()}")
-    text = f"{name} failed on an unexpected error ({type(exc).__name__}: {exc}); the node's log has the traceback"
+    its traceback logged: success false where it has one, the reason in its message. While the node shuts
+    down (SIGINT/SIGTERM) its calls fail for that reason alone: no bug, nothing logged."""
+    if node.context.ok():
+        node.get_logger().error(f"{name} failed on an unexpected error:\n{traceback.format_exc()}")
+        text = f"{name} failed on an unexpected error ({type(exc).__name__}: {exc}); the node's log has the traceback"
+    else:
+        text = f"{name} did not finish: the node is shutting down"
     if hasattr(answer, "success"):
         answer.success = False
     if hasattr(answer, "message"):

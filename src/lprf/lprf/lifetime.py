@@ -65,7 +65,8 @@ def main(argv: list[str]) -> None:
         runpy.run_module(argv[2], run_name="__main__", alter_sys=True)
     else:
         sys.argv = argv[1:]
-        sys.path.insert(0, os.path.dirname(os.path.abspath(argv[1])))  # as `python SCRIPT` puts it first
+        # `python -m` put the working folder first; `python SCRIPT` puts the script's own (symlinks resolved).
+        sys.path[0] = os.path.dirname(os.path.realpath(argv[1]))
         runpy.run_path(argv[1], run_name="__main__")
 
 

@@ -43,15 +43,21 @@ def field_of(name, kind, folder):
     if fixed:
         size = int(fixed.group(2))
         return st.lists(field_of(name, fixed.group(1), folder), min_size=size, max_size=size)
-    sequence = re.fullmatch(r"sequence<([\w/]+)(?:, \d+)?>", kind)
+    sequence = re.fullmatch(r"sequence<([\w/<=]+)(?:, \d+)?>", kind)
     if sequence:
-        return st.lists(field_of(name, sequence.group(1), folder) | st.floats(-360, 360), max_size=3)
-    if kind == "string":
-        return paths(folder) if ("path" in name or "dir" in name) else texts
+        element = sequence.group(1)
+        sane = st.floats(-360, 360) if element in ("double", "float") else st.nothing()  # angles in range too
+        return st.lists(field_of(name, element, folder) | sane, max_size=3)
+    if kind == "string" or kind.startswith("string<="):
+        bound = int(kind.removeprefix("string<=")) if "<=" in kind else None
+        strings = paths(folder) if ("path" in name or "dir" in name) else texts
+        return strings if bound is None else strings.map(lambda text: text[:bound])
     if kind in ("double", "float"):
         return numbers
-    if kind.startswith("uint") or kind == "octet":
-        return st.integers(0, 2 ** int(kind.removeprefix("uint") or 8) - 1)
+    if kind == "octet":
+        return st.binary(min_size=1, max_size=1)
+    if kind.startswith("uint"):
+        return st.integers(0, 2 ** int(kind.removeprefix("uint")) - 1)
     if kind.startswith("int"):
         bits = int(kind.removeprefix("int"))
         return st.integers(-(2 ** (bits - 1)), 2 ** (bits - 1) - 1)

@@ -30,6 +30,7 @@ from lprf_interfaces.srv import (
 )
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -114,7 +115,13 @@ class CalibrationNode(Node):
         serve(self, LoadCalibration, names.LOAD_CALIBRATION, self._load, callback_group=work)
         # Keep all: a frame waits while a calibration or an earlier frame's board search runs, and none is dropped.
         every = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
-        self.collected_pub = self.create_publisher(CalibrationFrame, names.CALIBRATION_COLLECTED, every)
+        # Its subscribers matched are logged: a recorder knows its first frame will reach it (a test awaits it).
+        self.collected_pub = self.create_publisher(
+            CalibrationFrame,
+            names.CALIBRATION_COLLECTED,
+            every,
+            event_callbacks=PublisherEventCallbacks(matched=self._on_collected_matched),
+        )
         self.create_subscription(CalibrationFrame, names.CALIBRATION_FRAME, self._on_frame, every, callback_group=work)
         for step in STEP_FOLDERS:
             serve(
@@ -126,6 +133,9 @@ class CalibrationNode(Node):
             )
 
     # ---- helpers --------------------------------------------------------------------------------------
+    def _on_collected_matched(self, status):
+        self.get_logger().info(f"{self.collected_pub.topic_name}: {status.current_count} subscriber(s) matched")
+
     def _board(self, request, folder: Path) -> Board | None:
         """The request's board where it names one (0 values: the node's parameters); else the folder
         manifest's board (None); else the node's parameters."""
@@ -430,12 +440,15 @@ class CalibrationNode(Node):
         folder = folder or Path(self.get_parameter("session_dir").value) / step
         shown = board or self._parameter_board()
         manifest = read_manifest(folder) if (folder / MANIFEST_NAME).exists() else Manifest(board=shown.to_dict())
-        if manifest.board and Board.from_dict(manifest.board) != shown:
+        # A manifest written without a board holds frames of the node's parameters' board (what calibrates them).
+        folder_board = Board.from_dict(manifest.board) if manifest.board else self._parameter_board()
+        if folder_board != shown:
             source = "the frame shows" if board else "the node's board parameters name"
             raise LprfError(
                 f"{source} a board of {shown.describe()}, but the frames in {folder} show one of "
-                f"{Board.from_dict(manifest.board).describe()}: keep to one board, or give another session_dir"
+                f"{folder_board.describe()}: keep to one board, or give another session_dir"
             )
+        manifest.board = folder_board.to_dict()
         folder.mkdir(parents=True, exist_ok=True)
         stem = f"{step}_{len(manifest.frames):03d}"
         frame = ManifestFrame(image=f"{stem}.png", laser=step == "laser")

@@ -48,7 +48,7 @@ def test_replayed_calibration_session_calibrates_within_expectations(processes, 
         50,
         event_callbacks=SubscriptionEventCallbacks(matched=lambda s: matched.set()),
     )
-    processes.start(
+    node = processes.start(
         "-m",
         "lprf_calibration.node",
         "--ros-args",
@@ -65,6 +65,12 @@ def test_replayed_calibration_session_calibrates_within_expectations(processes, 
     recorded = tmp_path / "recorded"
     recorder = start_recording(recorded, [FRAMES], processes.env, timeout=60)
     processes.running.append(recorder)
+    # The node's publisher must know the recorder before the first frame, or that frame misses it: the node
+    # logs its matched subscribers (this test's and the recorder's).
+    deadline = time.monotonic() + 60
+    while "2 subscriber(s) matched" not in processes.log(node) and time.monotonic() < deadline:
+        time.sleep(0.1)  # the node's log is the only view of its publisher's side
+    assert "2 subscriber(s) matched" in processes.log(node), processes.log(node)
 
     played = processes.run_lprf(
         "bag",
@@ -166,10 +172,9 @@ def test_bad_frames_on_the_topic_are_refused_with_the_reason(processes, ros_node
     publisher.publish(CalibrationFrame(step="table", image=image, table_angle_valid=True, board=other))
     with arrived:
         assert arrived.wait_for(lambda: len(stored) >= 2, 60), "the good frames were not stored"
-    by_step = {m.step: m for m in stored}  # in either order: the node's callbacks run on several threads
-    assert sorted(by_step) == ["camera", "table"] and len(stored) == 2 and len(by_step["camera"].image.data) == 48
-    assert by_step["camera"].board.cols == 8 and by_step["table"].board.cols == 5  # each step's own board
-    # The node's callbacks run on several threads: a refusal may be logged after a later frame's storing.
+    assert [m.step for m in stored] == ["camera", "table"] and len(stored[0].image.data) == 48
+    assert stored[0].board.cols == 8 and stored[1].board.cols == 5  # the session's board, each step's own
+    # Each refusal is logged as it happens; the log is awaited rather than taken as written at once.
     deadline = time.monotonic() + 60
     while processes.log(node).count("not stored") < 5 and time.monotonic() < deadline:
         time.sleep(0.1)  # the log file is the only trace of a refusal

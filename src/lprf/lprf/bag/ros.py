@@ -56,8 +56,9 @@ class Recorder(Node):
         self.discover()
 
     def discover(self) -> None:
-        # "recording TOPIC" once the subscription has matched a publisher, not when it is made: a message
-        # published in between would be lost, and start_recording's callers take the line as the go.
+        # "recording TOPIC" once the subscription has matched a publisher, not when it is made. That is this
+        # side's match only: the publisher may learn of the recorder a moment later, and what it sends
+        # before reaches no one (a test that must lose nothing awaits the publisher's side too).
         for name, sub in self._subs.items():
             if name not in self._announced and sub.get_publisher_count() > 0:
                 self._announced.add(name)
@@ -226,8 +227,9 @@ def record(
 
 
 def start_recording(bag: str | Path, topics: list, env: dict | None = None, timeout: float = 30.0) -> subprocess.Popen:
-    """`lprf bag record` in a process of its own, returned once it has subscribed to every topic (it logs
-    "recording TOPIC" as it does); stop it with SIGINT."""
+    """`lprf bag record` in a process of its own, returned once its subscription to every topic has matched
+    a publisher (it logs "recording TOPIC" then; the publishers' side may match a moment later); stop it
+    with SIGINT."""
     import re
     import sys
 
