@@ -27,6 +27,8 @@
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
   <test_depend>std_msgs</test_depend>
+  <test_depend>std_srvs</test_depend>
+  <test_depend>action_msgs</test_depend>
   <test_depend>python3-mcap-ros2-support</test_depend>
   <test_depend>python3-mcap</test_depend>
   <test_depend>python3-websockets</test_depend>

@@ -18,6 +18,7 @@ CALLS = {
     "create_publisher": ("publishes", 1),
     "create_subscription": ("subscribes", 1),
     "create_service": ("serves", 1),
+    "serve": ("serves", 2),  # lprf.actions.serve(node, type, name, callback)
     "ReliableActionServer": ("serves", 2),
     "create_client": ("calls", 1),
     "ReliableActionClient": ("calls", 2),
