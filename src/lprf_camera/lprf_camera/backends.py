@@ -226,6 +226,7 @@ class SimBackend(CameraBackend):
         self.scene_name, self.scale, self.overrides, self.noise = scene, scale, overrides or {}, noise
         self.table_state = (0.0, 0.0, 0.0)
         self.sequence = 0
+        self.stale_frames = 0  # frames not rendered: the table turned and its state was stale
 
     @staticmethod
     def build_scene(name: str) -> Scene:
@@ -280,9 +281,16 @@ class SimBackend(CameraBackend):
         angle, velocity, stamp = self.table_state
         return angle + velocity * min(max(t - stamp, 0.0), MAX_EXTRAPOLATION_S)
 
-    def grab(self) -> Frame:
+    def grab(self) -> Frame | None:
         self._pacer.wait()
         exposure = time.time()
+        _, velocity, stamp = self.table_state
+        if velocity != 0.0 and exposure - stamp > MAX_EXTRAPOLATION_S:
+            # The table turns and its latest state is too old to tell where it is (the node's executor held
+            # up by a loaded machine): a frame at a guessed angle would carry a false truth downstream (a
+            # continuous scan's cube lay 5 mm off so). None: no frame, as a camera that missed one.
+            self.stale_frames += 1
+            return None
         angle, laser = self._angle_at(exposure), self.laser_on
         name, scene = self._scene
         key = (name, round(angle, 6), laser)
