@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 
 import rclpy
@@ -23,11 +24,15 @@ def run_nodes(make_nodes, name: str, threads: int = 3, args=None) -> int:
     """Several nodes in one process (composition): `make_nodes()` builds them once rclpy is up. One thread
     spins them with rclpy's single-threaded executor; more, with its multi-threaded one (for nodes whose
     callbacks wait on other callbacks, e.g. a service that calls a service)."""
+    from rclpy.impl.implementation_singleton import rclpy_implementation
+
     rclpy.init(args=args)
     try:
         nodes = make_nodes()
-    except LprfError as exc:
-        print(f"{name}: error: {exc}", file=sys.stderr)  # where ROS nodes log, and lprf up reads
+    except (LprfError, rclpy_implementation.RCLError) as exc:
+        # RCLError: the middleware refused the node, e.g. DDS-Security asked of a Fast DDS built without it.
+        text = str(exc) if isinstance(exc, LprfError) else cannot_create_node(str(exc), os.environ)
+        print(f"{name}: error: {text}", file=sys.stderr)  # where ROS nodes log, and lprf up reads
         rclpy.try_shutdown()
         return 2
     executor = SingleThreadedExecutor() if threads <= 1 else MultiThreadedExecutor(num_threads=threads)
@@ -42,3 +47,15 @@ def run_nodes(make_nodes, name: str, threads: int = 3, args=None) -> int:
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def cannot_create_node(reason: str, environ) -> str:
+    """rcl's refusal to create a node, on one line, with what to do when DDS-Security was asked for."""
+    text = " ".join(reason.split()).split(", at /")[0]  # rcl appends source locations
+    if str(environ.get("ROS_SECURITY_ENABLE", "")).lower() == "true":
+        text += (
+            " (ROS_SECURITY_ENABLE=true: the Fast DDS of the pinned ROS 2 wheels carries no DDS-Security plugins; "
+            "unset ROS_SECURITY_ENABLE, or run the node set on a ROS 2 install whose Fast DDS has them, with an "
+            "SROS2 keystore: docs/security.md)"
+        )
+    return f"cannot create the node: {text}"

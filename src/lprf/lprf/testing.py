@@ -55,7 +55,15 @@ def start_virtual_lprf(processes, folder, calibration=None, reconstruction=(), c
     sim_camera = ["-p", "backend:=sim", "-p", "sim_scene:=cube", "-p", "sim_scale:=0.25", "-p", "frame_rate:=10.0"]
     processes.start("-m", "lprf_camera.node", "--ros-args", *sim_camera, *camera)
     processes.start("-m", "lprf_tracker.node", "--ros-args", "-p", f"min_peak:={min_peak}")
-    scans = ["-p", f"scan.output_dir:={folder / 'scans'}", "-p", "scan.settle_s:=0.2", *reconstruction]
+    scans = [
+        "-p",
+        f"scan.output_dir:={folder / 'scans'}",
+        "-p",
+        f"allowed_roots:=[{folder}]",
+        "-p",
+        "scan.settle_s:=0.2",
+    ]
+    scans += reconstruction
     if calibration:
         scans += ["-p", f"calibration_file:={calibration}"]
     processes.start("-m", "lprf_reconstruction.node", "--ros-args", *scans)

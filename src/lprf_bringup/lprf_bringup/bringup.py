@@ -105,9 +105,7 @@ def load_profile(name_or_path: str, run_dir, output_dir, namespace: str | None =
         missing = [n for n in needs if n not in helpers]
         if missing:
             raise LprfError(f"profile {path}: node '{name}' needs {missing}, which are not helpers of the profile")
-        overrides = {
-            k: _substitute(str(v), values) if isinstance(v, str) else v for k, v in (spec.get("set") or {}).items()
-        }
+        overrides = {k: _substitute_value(v, values) for k, v in (spec.get("set") or {}).items()}
         module = str(spec["module"])
         processes.append(
             ProcessSpec(
@@ -225,6 +223,13 @@ def _parameters_file(path: Path, data: dict) -> Path | None:
             f"{', '.join(f'/**/{key}' for key in bare)} (any namespace) instead"
         )
     return file
+
+
+def _substitute_value(value, values: dict):
+    """A `set` value with ${run_dir} and ${output_dir} replaced, in a text or in a list's texts."""
+    if isinstance(value, list):
+        return [_substitute_value(v, values) for v in value]
+    return _substitute(value, values) if isinstance(value, str) else value
 
 
 def _substitute(text: str, values: dict) -> str:

@@ -69,6 +69,26 @@ def check_settings(host: str, port: int, max_image_rate: float):
         raise LprfError(f"max image rate {max_image_rate}: give a positive number of images per second")
 
 
+def exposure_warning(host: str) -> str:
+    """What binding to `host` exposes, when it reaches beyond this machine ('' for a loopback address):
+    foxglove-sdk's WebSocket server has no client authentication (its TLS option encrypts, it does not
+    tell who connects), so whoever reaches the port sees every forwarded topic."""
+    import ipaddress
+
+    try:
+        local = host == "localhost" or ipaddress.ip_address(host).is_loopback
+    except ValueError:  # a host name: it may resolve to any interface
+        local = False
+    if local:
+        return ""
+    return (
+        f"serving on {host}, beyond this machine: the Foxglove WebSocket server has no authentication, so "
+        "anyone who can reach the port sees every forwarded topic (clouds, camera images, laser lines). "
+        "Keep the default 127.0.0.1 and reach it through an SSH tunnel (ssh -L 8765:127.0.0.1:8765 HOST), or "
+        "firewall the port to trusted hosts (docs/security.md)"
+    )
+
+
 class RateLimit:
     """At most `rate` messages a second on average. The next slot is one interval after the last slot, not
     after the last message, so a 7.5 fps stream limited to 5 gives 5 a second, not every other frame (3.75)."""
@@ -140,6 +160,9 @@ class LiveView:
         self.url = f"ws://{f'[{host}]' if ':' in host else host}:{self.server.port}"
         # A closure, not a bound method: the context keeps only weak references to methods.
         node.context.on_shutdown(lambda: self.close())
+        warning = exposure_warning(host)
+        if warning:
+            node.get_logger().warn(warning)
         print(
             f"lprf live-view: serving {', '.join(self.forwards)} on {self.url} "
             f"(open in Foxglove: Open connection → Foxglove WebSocket → {self.url})",
@@ -254,7 +277,8 @@ def register(sub):
     view.add_argument(
         "--host",
         default=DEFAULT_HOST,
-        help=f"address to listen on (default {DEFAULT_HOST}: this machine only; 0.0.0.0: every interface)",
+        help=f"address to listen on (default {DEFAULT_HOST}: this machine only; 0.0.0.0: every interface, "
+        "with no authentication: a warning says so)",
     )
     view.add_argument(
         "--port",

@@ -37,6 +37,9 @@ def test_embedded_profiles_name_standard_parameter_files_and_real_executables(tm
     table = next(s for s in sim.processes if s.name == "table")
     assert table.needs == ["mars8_sim"] and f"port:={(tmp_path / 'run').resolve()}/ttyMARS8" in table.argv
     assert [s.name for s in sim.processes][0] == "mars8_sim"
+    # The nodes whose requests name paths keep to the run's output folder (lists are substituted too).
+    roots = f'allowed_roots:=["{(tmp_path / "out").resolve()}"]'
+    assert {s.name for s in sim.processes if roots in s.argv} == {"calibration", "reconstruction", "inspection"}
 
 
 @pytest.mark.parametrize(
@@ -258,7 +261,7 @@ def test_nodes_killed_during_scans_are_restarted_and_nothing_saved_is_lost(ros_e
                     start_angle=0.0,
                     end_angle=math.radians(300.0),
                     step=math.radians(60.0),
-                    output_path=str(tmp_path / name),
+                    output_path=str(tmp_path / "out" / name),
                 )
             )
             if kill:
@@ -278,7 +281,7 @@ def test_nodes_killed_during_scans_are_restarted_and_nothing_saved_is_lost(ros_e
         )
         up.expect(r"tracker restarted \(pid \d+, restart 1\)", timeout=5)
 
-        scans, handle = turning_scan(ros_node, tmp_path / "table.ply", past_deg=20.0)
+        scans, handle = turning_scan(ros_node, tmp_path / "out" / "table.ply", past_deg=20.0)
         os.kill(up.status()["table"]["pid"], signal.SIGKILL)
         table_killed = scans.result(handle, timeout=120)
         assert not table_killed.success and table_killed.partial, table_killed.message
@@ -293,7 +296,7 @@ def test_nodes_killed_during_scans_are_restarted_and_nothing_saved_is_lost(ros_e
                 start_angle=0.0,
                 end_angle=math.radians(300.0),
                 step=math.radians(60.0),
-                output_path=str(tmp_path / "own.ply"),
+                output_path=str(tmp_path / "out" / "own.ply"),
             )
         )
         assert scans.spin_until(lambda: scans.feedback and scans.feedback[-1].cuts >= 2, 120)
@@ -307,14 +310,18 @@ def test_nodes_killed_during_scans_are_restarted_and_nothing_saved_is_lost(ros_e
         for attempt in range(4):
             try:
                 again = call(
-                    ros_node, SaveScan, "/lprf/save_scan", SaveScan.Request(path=str(tmp_path / "again.ply")), 15
+                    ros_node,
+                    SaveScan,
+                    "/lprf/save_scan",
+                    SaveScan.Request(path=str(tmp_path / "out" / "again.ply")),
+                    15,
                 )
                 break
             except LprfError:
                 if attempt == 3:
                     raise
         assert again.success and again.partial, again.message
-        recovered = json.loads((tmp_path / "own_interrupted.ply.json").read_text())
+        recovered = json.loads((tmp_path / "out" / "own_interrupted.ply.json").read_text())
         assert recovered["partial"] is True and recovered["cuts"] >= cuts_seen
         assert "reconstruction node stopped" in recovered["interruptions"][0]
         assert not list((tmp_path / "out" / "scans").glob("*.scan-journal"))
@@ -334,7 +341,7 @@ def test_a_supervisor_killed_during_a_scan_leaves_no_process_behind(ros_env, ros
         up.wait_up(timeout=60)
         pids = [v["pid"] for v in up.status().values()]
         assert set_string_parameter(ros_node, "lprf_reconstruction", "calibration_file", str(calibration)).successful
-        turning_scan(ros_node, tmp_path / "scan.ply", past_deg=10.0)
+        turning_scan(ros_node, tmp_path / "out" / "scan.ply", past_deg=10.0)
         up.proc.kill()
         up.proc.wait(10)
         deadline = time.monotonic() + 2.0

@@ -261,6 +261,24 @@ def test_bad_port_rate_or_parameter_is_one_clear_line_and_exit_code_2(processes)
 
 
 @pytest.mark.parametrize(
+    "host, local",
+    [("127.0.0.1", True), ("127.0.0.2", True), ("::1", True), ("localhost", True), ("0.0.0.0", False)]
+    + [("::", False), ("192.168.1.20", False), ("rig-pc.lab", False)],
+)
+def test_binding_beyond_this_machine_is_warned_of(host, local):
+    from lprf_bringup.live_view import exposure_warning
+
+    warning = exposure_warning(host)
+    assert (warning == "") == local and (local or ("no authentication" in warning and host in warning))
+
+
+def test_the_warning_is_logged_when_the_live_view_starts_on_every_interface(processes):
+    proc = processes.lprf("live-view", "--port", "0", "--host", "0.0.0.0", stderr=subprocess.PIPE)
+    out = OutputLines(proc.stdout, proc.stderr)
+    out.expect(r"serving on 0\.0\.0\.0, beyond this machine: the Foxglove WebSocket server has no authentication", 30)
+
+
+@pytest.mark.parametrize(
     "fps, rate, seconds, expected",
     [
         (7.5, 5.0, 10, 50),  # a little faster than the limit: the limit, not every other frame

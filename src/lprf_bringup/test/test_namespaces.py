@@ -70,7 +70,7 @@ def test_two_rigs_in_one_domain_each_scan_gets_only_its_own_rigs_lines(calibrati
             start_angle=0.0,
             end_angle=math.radians(300.0),
             step=math.radians(STEP_DEG),
-            output_path=str(tmp_path / f"{namespace}.ply"),
+            output_path=str(tmp_path / namespace / "scan.ply"),
         )
         result = scans.result(scans.send(goal), timeout=180)
         assert result.success and result.cut_count == 6, (namespace, result.message)

@@ -50,6 +50,7 @@ from lprf.actions import (
 from lprf.errors import LprfError
 from lprf.manifest import MANIFEST_NAME, Manifest, ManifestFrame, read_manifest
 from lprf.node_main import DISCOVERY_S, run_node
+from lprf.request_paths import RequestPaths
 from lprf.ros_convert import image_array
 
 from . import board_views, camera_step, laser_plane, refine, table_step
@@ -100,6 +101,9 @@ class CalibrationNode(Node):
         # rclpy refuses read-only parameters even to their own node, so results are guarded by a callback instead.
         self._publishing_results = False
         self.add_on_set_parameters_callback(self._guard_results)
+        self.paths = RequestPaths(
+            self, self._own_folders, "session_dir and the folder of calibration_file (source_dir, save, load)"
+        )
         path = self.get_parameter("calibration_file").value
         if path:
             self._apply(read_calibration(path))
@@ -157,8 +161,16 @@ class CalibrationNode(Node):
             self.get_parameter("dictionary").value,
         )
 
+    def _own_folders(self):
+        calibration_file = self.get_parameter("calibration_file").value
+        return [self.get_parameter("session_dir").value] + (
+            [str(Path(calibration_file).parent)] if calibration_file else []
+        )
+
     def _folder(self, request, step) -> Path:
-        return Path(request.source_dir) if request.source_dir else Path(self.get_parameter("session_dir").value) / step
+        if request.source_dir:
+            return self.paths.check(request.source_dir, "source_dir")
+        return Path(self.get_parameter("session_dir").value) / step
 
     def _views(self, request, folder: Path, calibration: Calibration, need_angles=False):
         """The frames of a laser or table step, of the size the camera was calibrated at."""
@@ -330,7 +342,8 @@ class CalibrationNode(Node):
         try:
             if not request.path:
                 raise LprfError("give the path of the YAML file to write")
-            self._need_camera().write(request.path)
+            path = self.paths.check(request.path, "path")  # before the state: the request is wrong either way
+            self._need_camera().write(path)
         except (LprfError, OSError) as exc:
             response.success, response.message = False, str(exc)
             return response
@@ -339,7 +352,7 @@ class CalibrationNode(Node):
 
     def _load(self, request, response):
         try:
-            self._apply(read_calibration(request.path))
+            self._apply(read_calibration(self.paths.check(request.path, "path")))
             self.step_results = {}  # a loaded calibration's views are not this session's
         except LprfError as exc:
             response.success, response.message = False, str(exc)

@@ -35,6 +35,8 @@ def test_services_calibrate_save_and_load(session, processes, ros_node, tmp_path
         "board_rows:=9",
         "-p",
         "square_mm:=15.0",
+        "-p",
+        f"allowed_roots:={json.dumps([str(session), str(tmp_path)])}",
     )
     early = call(
         ros_node,
@@ -107,6 +109,33 @@ def test_services_calibrate_save_and_load(session, processes, ros_node, tmp_path
         CalibrateCamera.Request(source_dir=str(tmp_path / "empty")),
     )
     assert not nothing.success and "not a folder" in nothing.message
+
+
+def test_paths_outside_the_allowed_roots_are_refused(processes, ros_node, tmp_path):
+    """Save, load and source_dir keep to session_dir and allowed_roots: a path outside, one that climbs out
+    by `..`, and one through a symlink that leads out are refused with the reason, and nothing is written."""
+    outside = tmp_path.parent / f"{tmp_path.name}_outside"
+    outside.mkdir()
+    (tmp_path / "link").symlink_to(outside)
+    allowed = tmp_path / "allowed"
+    processes.start("-m", "lprf_calibration.node", "--ros-args", "-p", f"allowed_roots:=[{allowed}]")
+    for path in (outside / "c.yaml", allowed / ".." / "c.yaml", tmp_path / "link" / "c.yaml"):
+        saved = call(ros_node, SaveCalibration, "/lprf/calibration/save", SaveCalibration.Request(path=str(path)))
+        assert not saved.success and "outside the folders this node may read and write" in saved.message, saved.message
+        assert "allowed_roots" in saved.message
+    assert "leads to" in saved.message  # the symlink's target is named
+    (outside / "c.yaml").write_text("not read")
+    loaded = call(
+        ros_node, LoadCalibration, "/lprf/calibration/load", LoadCalibration.Request(path=str(outside / "c.yaml"))
+    )
+    assert not loaded.success and "outside the folders" in loaded.message
+    # Inside, a folder is refused for its own reason; through the symlink, for where it leads.
+    for folder, words in ((allowed / "nothing", "not a folder"), (tmp_path / "link", "source_dir '")):
+        request = CalibrateCamera.Request(source_dir=str(folder))
+        camera = call(ros_node, CalibrateCamera, "/lprf/calibration/calibrate_camera", request)
+        assert not camera.success and words in camera.message, camera.message
+    assert "outside the folders" in camera.message
+    assert sorted(p.name for p in outside.iterdir()) == ["c.yaml"] and not (tmp_path.parent / "c.yaml").exists()
 
 
 def test_collecting_frames_from_the_camera_node(session, processes, ros_node, tmp_path):
@@ -195,6 +224,8 @@ def test_table_axis_collected_by_turning_the_table(processes, ros_node, tmp_path
         "square_mm:=15.0",
         "-p",
         f"session_dir:={tmp_path / 'session'}",
+        "-p",
+        f"allowed_roots:=[{tmp_path}]",
     )
     infos = []
     ros_node.create_subscription(CameraInfo, "/lprf/camera_info", infos.append, qos_profile_sensor_data)

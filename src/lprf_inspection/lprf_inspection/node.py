@@ -15,6 +15,7 @@ from lprf import names
 from lprf.actions import call_from_callback, serve
 from lprf.errors import LprfError
 from lprf.node_main import run_node
+from lprf.request_paths import RequestPaths
 
 from .evaluation_report import check_kind, checks_summary, default_report_dir, evaluate_scan, scan_calibration
 
@@ -25,6 +26,8 @@ SAVE_TIMEOUT_S = 120.0
 class InspectionNode(Node):
     def __init__(self):
         super().__init__("lprf_inspection", namespace=names.DEFAULT_NAMESPACE)
+        # No folder of its own: the scans and calibrations it reads are the other nodes'.
+        self.paths = RequestPaths(self, lambda: [], "none of its own (scan_path, calibration_path, output_dir)")
         self.save_scan = self.create_client(SaveScan, names.SAVE_SCAN, callback_group=ReentrantCallbackGroup())
         serve(self, Evaluate, names.EVALUATE, self._evaluate, callback_group=MutuallyExclusiveCallbackGroup())
 
@@ -40,9 +43,11 @@ class InspectionNode(Node):
     def _evaluate(self, request, response):
         try:
             check_kind(request.kind)  # before a last scan is saved for nothing
-            path = request.scan_path or self._last_scan()
-            out = request.output_dir or default_report_dir(path, request.kind)
+            path = self.paths.check(request.scan_path or self._last_scan(), "scan_path")
+            out = self.paths.check(request.output_dir or default_report_dir(path, request.kind), "output_dir")
             calibration = request.calibration_path or scan_calibration(path)
+            if calibration:  # also the one a scan's metadata names: the request chose the scan
+                self.paths.check(calibration, "calibration_path")
             report, figures, checks = evaluate_scan(request.kind, path, out, request.artifact_yaml, calibration)
         except (LprfError, OSError) as exc:
             response.message = str(exc)

@@ -282,7 +282,8 @@ def test_bad_evaluation_input(rendered, tmp_path):
 
 
 def test_evaluate_service(rendered, processes, ros_node, tmp_path):
-    processes.start("-m", "lprf_inspection.node")
+    roots = json.dumps([str(rendered["cube"]), str(tmp_path)])
+    processes.start("-m", "lprf_inspection.node", "--ros-args", "-p", f"allowed_roots:={roots}")
     processes.start(
         "-m", "lprf_reconstruction.node", "--ros-args", "-p", f"calibration_file:={rendered['cube'] / 'c.yaml'}"
     )
@@ -294,6 +295,8 @@ def test_evaluate_service(rendered, processes, ros_node, tmp_path):
     for request, words in (
         (Evaluate.Request(kind="sphere", scan_path=request.scan_path), "use one of"),
         (Evaluate.Request(kind="cube"), "no scan yet"),
+        (Evaluate.Request(kind="cube", scan_path=request.scan_path, output_dir=str(tmp_path.parent)), "outside"),
+        (Evaluate.Request(kind="cube", scan_path=str(tmp_path / ".." / "scan.ply")), "outside the folders"),
     ):
         reply = call(ros_node, Evaluate, "/lprf/evaluate", request)
         assert not reply.success and words in reply.message, reply.message
@@ -315,7 +318,8 @@ def test_evaluate_service_with_no_scan_path_takes_the_reconstruction_nodes_last_
         camera=["-p", "laser_off_every:=3"],
         min_peak=15.0,
     )
-    processes.start("-m", "lprf_inspection.node")
+    roots = json.dumps([str(rendered["cube"]), str(tmp_path)])
+    processes.start("-m", "lprf_inspection.node", "--ros-args", "-p", f"allowed_roots:={roots}")
     scans = Actions(ros_node, Scan, "/lprf/scan")
     # 36 cuts, as the demo takes: with 12 the evaluation finds too few of the cube's faces to measure it.
     result = scans.result(

@@ -39,6 +39,7 @@ from lprf.actions import (
 )
 from lprf.errors import LprfError
 from lprf.node_main import DISCOVERY_S, run_node
+from lprf.request_paths import RequestPaths
 from lprf.ros_convert import seconds_from_stamp
 from lprf_calibration.calibration_file import read_calibration
 
@@ -100,6 +101,9 @@ class ReconstructionNode(Node):
             d(description="custom frame: the camera optical frame's orientation in it (x, y, z, w)"),
         )
         self.declare_parameter("scan.output_dir", "lprf_scans", d(description="where scans are saved by default"))
+        self.paths = RequestPaths(
+            self, lambda: [self.get_parameter("scan.output_dir").value], "scan.output_dir (output_path, save_scan)"
+        )
         self.declare_parameter(
             "scan.settle_s", 0.3, _range("step scans: wait after each turn before the cut, s", 0.0, 60.0)
         )
@@ -399,6 +403,8 @@ class ReconstructionNode(Node):
             raise ReconstructionError(f"mode {goal.mode}: use STEP (0) or CONTINUOUS (1)")
         if goal.output_path and not goal.output_path.endswith(".ply"):
             raise ReconstructionError(f"output_path '{goal.output_path}' must end in .ply")
+        if goal.output_path:
+            self.paths.check(goal.output_path, "output_path")
         filters = self._filters()
         if not self.rotate.wait_for_server(timeout_sec=DISCOVERY_S):
             raise ReconstructionError(
@@ -495,6 +501,8 @@ class ReconstructionNode(Node):
             return response
         partial = self.scan.partial or self.scan.turning
         try:
+            if request.path:
+                self.paths.check(request.path, "path")
             path, records, _ = self.scan.write(request.path, partial)
         except (LprfError, OSError) as exc:
             response.message = f"could not save to {request.path or 'the output folder'}: {exc}"

@@ -172,6 +172,10 @@ def test_cancel_and_table_fault_keep_the_partial_scan(calibration, processes, ro
 
 
 def test_scans_without_calibration_or_with_bad_goals_are_refused(calibration, processes, ros_node, tmp_path):
+    """Also paths outside the allowed roots (tmp_path here): by `..`, or by a symlink that leads out."""
+    outside = tmp_path.parent / f"{tmp_path.name}_outside"
+    outside.mkdir()
+    (tmp_path / "link").symlink_to(outside)
     start_virtual_lprf(processes, tmp_path)
     saved = call(ros_node, SaveScan, "/lprf/save_scan", SaveScan.Request(path=str(tmp_path / "x.ply")))
     assert not saved.success and "no scan yet" in saved.message
@@ -188,9 +192,14 @@ def test_scans_without_calibration_or_with_bad_goals_are_refused(calibration, pr
         (Scan.Goal(mode=Scan.Goal.CONTINUOUS, end_angle=1.0, speed=0.0), "positive speed"),
         (Scan.Goal(mode=7, end_angle=1.0, step=0.1), "STEP (0) or CONTINUOUS (1)"),
         (step_goal(output_path=str(tmp_path / "scan.txt")), "must end in .ply"),
+        (step_goal(output_path=str(tmp_path / ".." / "out.ply")), "outside the folders"),
+        (step_goal(output_path=str(tmp_path / "link" / "out.ply")), "leads to"),
     ):
         result = scans.result(scans.send(goal))
         assert not result.success and words in result.message, result.message
     result = scans.result(scans.send(step_goal(end_deg=60.0)), timeout=60)
     assert result.success and result.cut_count == 3, result.message
+    saved = call(ros_node, SaveScan, "/lprf/save_scan", SaveScan.Request(path=str(tmp_path / "link" / "x.ply")))
+    assert not saved.success and "allowed_roots" in saved.message, saved.message
     assert not list(tmp_path.glob("*.txt"))
+    assert not list(outside.iterdir()) and not (tmp_path.parent / "out.ply").exists()

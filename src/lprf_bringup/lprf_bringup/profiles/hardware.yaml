@@ -16,9 +16,10 @@ nodes:
     module: lprf_tracker.node
   calibration:
     module: lprf_calibration.node
-    set: {session_dir: "${output_dir}/calibration_session"}
+    set: {session_dir: "${output_dir}/calibration_session", allowed_roots: ["${output_dir}"]}
   reconstruction:
     module: lprf_reconstruction.node
-    set: {scan.output_dir: "${output_dir}/scans"}
+    set: {scan.output_dir: "${output_dir}/scans", allowed_roots: ["${output_dir}"]}
   inspection:
     module: lprf_inspection.node
+    set: {allowed_roots: ["${output_dir}"]}

@@ -1,0 +1,87 @@
+"""lprf.allowed_paths: a request's path is taken only under an allowed root, after `..` and symlinks."""
+
+import os
+from pathlib import Path
+
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from lprf.allowed_paths import check_within
+from lprf.errors import LprfError
+
+
+@pytest.fixture
+def tree(tmp_path):
+    """root/ (allowed) with a symlink out and one within; outside/ and root2/ (a name that extends root's)."""
+    root, outside = tmp_path / "root", tmp_path / "outside"
+    (root / "sub").mkdir(parents=True)
+    outside.mkdir()
+    (tmp_path / "root2").mkdir()
+    (root / "out").symlink_to(outside)
+    (root / "in").symlink_to(root / "sub")
+    (outside / "back").symlink_to(root / "sub")
+    return tmp_path
+
+
+@pytest.mark.parametrize(
+    "path, inside",
+    [
+        ("root/scan.ply", True),  # need not exist
+        ("root/new/folder/scan.ply", True),
+        ("root", True),
+        ("root/sub/../scan.ply", True),
+        ("root/in/scan.ply", True),  # a symlink that stays within
+        ("outside/back/scan.ply", True),  # named outside, but it leads in: what is written is inside
+        ("root/../outside/scan.ply", False),
+        ("root/sub/../../scan.ply", False),
+        ("root/out/scan.ply", False),  # a symlink that leads out
+        ("root/out/../scan.ply", False),  # `..` after a symlink climbs from its target, as the kernel does
+        ("root2/scan.ply", False),  # a sibling whose name begins with the root's
+        ("outside", False),
+        ("/etc/passwd", False),
+    ],
+)
+def test_paths_are_judged_by_where_they_lead(tree, path, inside):
+    target = tree / path if not path.startswith("/") else path
+    if inside:
+        taken = check_within(target, [tree / "root"], "path")
+        assert taken == Path(os.path.realpath(target)) and taken.is_relative_to((tree / "root").resolve())
+    else:
+        with pytest.raises(LprfError, match="outside the folders this node may read and write"):
+            check_within(target, [tree / "root"], "path")
+
+
+def test_the_refusal_says_where_the_path_leads_and_how_to_allow_it(tree):
+    with pytest.raises(LprfError) as refused:
+        check_within(tree / "root" / "out" / "a.yaml", [tree / "root"], "output_path")
+    text = str(refused.value)
+    assert text.startswith("output_path ") and f"leads to {tree / 'outside' / 'a.yaml'}" in text
+    assert str(tree / "root") in text and "allowed_roots" in text
+
+
+def test_relative_paths_resolve_from_the_working_folder(tree, monkeypatch):
+    monkeypatch.chdir(tree / "root")
+    assert check_within("sub/a.ply", ["."], "path") == tree / "root" / "sub" / "a.ply"
+    with pytest.raises(LprfError):
+        check_within("../a.ply", ["."], "path")
+
+
+def test_no_root_allows_nothing_and_empty_or_nul_paths_are_refused(tree):
+    with pytest.raises(LprfError, match="none is set"):
+        check_within(tree / "root" / "a", [], "path")
+    with pytest.raises(LprfError, match="empty"):
+        check_within("", [tree / "root"], "path")
+    with pytest.raises(LprfError, match="NUL"):
+        check_within("root/a\x00b", [tree / "root"], "path")
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.text(max_size=60))
+def test_any_text_is_judged_with_a_clear_error_or_taken_inside(tmp_path_factory, text):
+    root = tmp_path_factory.getbasetemp() / "fuzz_root"
+    root.mkdir(exist_ok=True)
+    try:
+        taken = check_within(root / text if text else text, [root], "path")
+    except LprfError:
+        return
+    assert taken == root.resolve() or taken.is_relative_to(root.resolve())
