@@ -68,3 +68,13 @@ def start_virtual_lprf(processes, folder, calibration=None, reconstruction=(), c
         scans += ["-p", f"calibration_file:={calibration}"]
     processes.start("-m", "lprf_reconstruction.node", "--ros-args", *scans)
     return sim
+
+
+def process_alive(pid: int) -> bool:
+    """Whether the process runs, from /proc (Linux): a zombie that no one reaps, once its parent is gone,
+    has ended."""
+    try:
+        with open(f"/proc/{pid}/stat") as stat:
+            return stat.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False

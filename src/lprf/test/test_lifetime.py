@@ -8,14 +8,7 @@ import time
 
 import pytest
 
-
-def gone(pid):
-    """Whether the process has ended (a zombie that no one reaps has ended too)."""
-    try:
-        with open(f"/proc/{pid}/stat") as stat:
-            return stat.read().rsplit(")", 1)[1].split()[0] == "Z"
-    except FileNotFoundError:
-        return True
+from lprf.testing import process_alive
 
 
 @pytest.mark.skipif(not os.path.isdir("/proc"), reason="reads the process table from /proc")
@@ -34,13 +27,13 @@ def test_a_child_ends_within_a_second_of_its_parents_sigkill(tmp_path):
     parent = subprocess.Popen([sys.executable, "-c", parent_code], stdout=subprocess.PIPE, text=True)
     try:
         child_pid = int(parent.stdout.readline())
-        assert not gone(child_pid)
+        assert process_alive(child_pid)
         parent.kill()
         parent.wait(10)
         deadline = time.monotonic() + 5
-        while not gone(child_pid) and time.monotonic() < deadline:
+        while process_alive(child_pid) and time.monotonic() < deadline:
             time.sleep(0.05)  # the kernel's signal to the child: nothing here to await it by
-        assert gone(child_pid), "the child outlived its parent"
+        assert not process_alive(child_pid), "the child outlived its parent"
     finally:
         parent.kill()
 

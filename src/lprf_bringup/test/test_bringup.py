@@ -15,6 +15,7 @@ import pytest
 import yaml
 
 from lprf.errors import LprfError
+from lprf.testing import process_alive
 from lprf_bringup.bringup import UpProcess, available_profiles, load_profile, ros_package_and_executable
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -97,15 +98,6 @@ def seconds(stamp):
     return stamp.sec + stamp.nanosec * 1e-9
 
 
-def alive(pid):
-    """Whether the process runs (a zombie that no one reaps, once its supervisor is gone, has ended)."""
-    try:
-        with open(f"/proc/{pid}/stat") as stat:
-            return stat.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except FileNotFoundError:
-        return False
-
-
 def sim_calibration(path):
     """The virtual LPRF's exact calibration, written to `path`."""
     from lprf_calibration.calibration_file import Calibration
@@ -151,7 +143,7 @@ def test_the_sim_node_set_comes_up_survives_sigkill_and_stops_cleanly(ros_env, r
         code = up.stop()
     assert code == 0
     up.expect("lprf up: stopped", timeout=5)
-    assert not any(alive(pid) for pid in pids)
+    assert not any(process_alive(pid) for pid in pids)
     assert not (tmp_path / "run" / "ttyMARS8").exists()  # the simulator removed its link
     logs = {p.stem for p in (tmp_path / "run" / "logs").glob("*.log")}
     assert logs == set(status) and "restart" not in (tmp_path / "run" / "logs" / "camera.log").read_text()
@@ -345,9 +337,9 @@ def test_a_supervisor_killed_during_a_scan_leaves_no_process_behind(ros_env, ros
         up.proc.kill()
         up.proc.wait(10)
         deadline = time.monotonic() + 2.0
-        while any(alive(pid) for pid in pids) and time.monotonic() < deadline:
+        while any(process_alive(pid) for pid in pids) and time.monotonic() < deadline:
             time.sleep(0.05)  # the kernel's signals to the children: nothing here to await them by
-        left = [Path(f"/proc/{pid}/cmdline").read_text().replace("\0", " ") for pid in pids if alive(pid)]
+        left = [Path(f"/proc/{pid}/cmdline").read_text().replace("\0", " ") for pid in pids if process_alive(pid)]
         assert not left, f"processes outlived their supervisor: {left}"
     finally:
         up.stop()
