@@ -4,7 +4,10 @@ and the virtual LPRF. Pure Python/numpy; the node (lprf_camera.node) only conver
 from __future__ import annotations
 
 import abc
+import collections
 import dataclasses
+import math
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,7 +22,9 @@ from lprf.errors import LprfError
 if TYPE_CHECKING:
     from lprf_sim.scene import Scene
 
-MAX_EXTRAPOLATION_S = 0.2
+# The longest a sim frame waits for the table state that follows its exposure (states come at 100 Hz; a
+# loaded machine delays them).
+STATE_WAIT_S = 1.0
 
 PIXEL_FORMATS = ("mono8", "rgb8", "bgr8", "bayer_rggb8")
 
@@ -224,9 +229,10 @@ class SimBackend(CameraBackend):
     ) -> None:
         super().__init__(settings)
         self.scene_name, self.scale, self.overrides, self.noise = scene, scale, overrides or {}, noise
-        self.table_state = (0.0, 0.0, 0.0)
+        self._states = collections.deque(maxlen=256)  # (stamp, angle, velocity), oldest first
+        self._state_arrived = threading.Condition()
         self.sequence = 0
-        self.stale_frames = 0  # frames not rendered: the table turned and its state was stale
+        self.stale_frames = 0  # frames not rendered: no table state came after their exposure while it turned
 
     @staticmethod
     def build_scene(name: str) -> Scene:
@@ -273,24 +279,42 @@ class SimBackend(CameraBackend):
     stamps_on_system_clock = True
 
     def set_table_state(self, angle: float, velocity: float, stamp: float) -> None:
-        self.table_state = (float(angle), float(velocity), float(stamp))
+        with self._state_arrived:
+            self._states.append((float(stamp), float(angle), float(velocity)))
+            self._state_arrived.notify_all()
 
-    def _angle_at(self, t):
-        """The table's angle at exposure time t, carried on from its latest state at its velocity, so
-        frames of a turning table show it where it is (bounded: a stale state is not extrapolated)."""
-        angle, velocity, stamp = self.table_state
-        return angle + velocity * min(max(t - stamp, 0.0), MAX_EXTRAPOLATION_S)
+    def _angle_at(self, t: float) -> float | None:
+        """The table's angle at exposure time t, interpolated between the states just before and just after
+        t: the frame waits (up to STATE_WAIT_S) for the state after it, so that a loaded machine, which
+        delays the states, delays the frame but does not move it. 0 when no table node was ever heard; the
+        last angle when no later state comes and the table stood still; None when it turned (no frame)."""
+        with self._state_arrived:
+            if not self._states:
+                return 0.0
+            self._state_arrived.wait_for(lambda: self._states[-1][0] >= t, STATE_WAIT_S)
+            states = list(self._states)
+        after = next((i for i, state in enumerate(states) if state[0] >= t), None)
+        if after is None:
+            _, angle, velocity = states[-1]
+            return angle if velocity == 0.0 else None
+        if after == 0:  # t precedes the history kept: the oldest state, carried back at its velocity
+            stamp, angle, velocity = states[0]
+            return angle + velocity * (t - stamp)
+        (t0, a0, _), (t1, a1, _) = states[after - 1], states[after]
+        step = math.remainder(a1 - a0, 2 * math.pi)  # across the wrap of a reported angle, the short way
+        return a0 + step * ((t - t0) / (t1 - t0) if t1 > t0 else 1.0)
 
     def grab(self) -> Frame | None:
         self._pacer.wait()
         exposure = time.time()
-        _, velocity, stamp = self.table_state
-        if velocity != 0.0 and exposure - stamp > MAX_EXTRAPOLATION_S:
-            # The table turns and its latest state is too old to tell where it is (the node's executor held
-            # up by a loaded machine): a frame at a guessed angle would carry a false truth downstream (a
-            # continuous scan's cube lay 5 mm off so). None: no frame, as a camera that missed one.
+        angle = self._angle_at(exposure)
+        if angle is None:
+            # The table turned and no state told where it was at the exposure (the table node held up or
+            # gone): a frame at a guessed angle would carry a false truth downstream. No frame, as a camera
+            # that missed one.
             self.stale_frames += 1
             return None
+        laser = self.laser_on
         angle, laser = self._angle_at(exposure), self.laser_on
         name, scene = self._scene
         key = (name, round(angle, 6), laser)

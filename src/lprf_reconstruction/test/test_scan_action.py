@@ -130,7 +130,7 @@ def test_continuous_scan_uses_every_frame_at_its_interpolated_angle(calibration,
     assert flowing.wait(60), "no laser lines from the tracker"  # counted from before the scan begins
     scans = Actions(ros_node, Scan, "/lprf/scan")
     handle = scans.send(
-        Scan.Goal(mode=Scan.Goal.CONTINUOUS, start_angle=0.0, end_angle=2 * math.pi, speed=math.radians(45.0))
+        Scan.Goal(mode=Scan.Goal.CONTINUOUS, start_angle=0.0, end_angle=2 * math.pi, speed=math.radians(20.0))
     )
     result = scans.result(handle, timeout=120)
     assert result.success, result.message
@@ -141,9 +141,11 @@ def test_continuous_scan_uses_every_frame_at_its_interpolated_angle(calibration,
     angles = np.radians(meta["angles_deg"])
     assert np.all(np.diff(angles) > 0) and angles[-1] - angles[0] > math.radians(270)
     # Each frame at its own angle, interpolated from the table states at the image's stamp: an angle wrong
-    # by the state period at 45 deg/s would put the cube's sides 0.6 mm off.
+    # by the state period (10 ms) at 20 deg/s would put the cube's sides 0.26 mm off; right, they lie about
+    # 0.05 mm RMS from the truth. 20 deg/s: the sim camera renders a frame of a turning table in about
+    # 0.75 s here, so a loaded machine still gets its 6 cuts in a turn.
     distance = CUBE.surface_distance(xyz(read_ply(result.path))) * 1000
-    assert np.sqrt(np.mean(distance**2)) < 0.15 and np.mean(distance > 0.5) < 0.02, (
+    assert np.sqrt(np.mean(distance**2)) < 0.1 and np.mean(distance > 0.5) < 0.02, (
         np.sqrt(np.mean(distance**2)),
         np.mean(distance > 0.5),
     )
