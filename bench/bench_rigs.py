@@ -1049,11 +1049,13 @@ def main(argv=None):
     parser.add_argument(
         "--report",
         metavar="RESULTS_JSON",
-        help="print the report of a results file written by an earlier run (also one cut short)",
+        nargs="+",
+        help="print the report of results files written by earlier runs (also cut short); of several, one "
+        "report over their rigs (a rig in two: the later file's), all of the same draw (seed, cap, angles)",
     )
     args = parser.parse_args(argv)
     if args.report:
-        return report_file(Path(args.report))
+        return report_files([Path(p) for p in args.report])
     data = Path(args.data)
     data.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
@@ -1106,19 +1108,35 @@ def main(argv=None):
     print(f"\nwrote {path}")
 
 
-def report_file(path: Path) -> int:
-    try:
-        saved = json.loads(path.read_text())
-        args, results = argparse.Namespace(**saved["arguments"]), saved["results"]
-    except (OSError, ValueError, KeyError, TypeError) as e:
-        print(
-            f"bench_rigs: {path} is not a results file of this benchmark ({e}); give the "
-            f"results_seed*.json that a run wrote under its --data folder",
-            file=sys.stderr,
-        )
-        return 2
-    print(f"{path}: {len(results)} of the run's rigs finished")
-    report(results, args, saved.get("elapsed_s", 0.0))
+def report_files(paths) -> int:
+    merged, elapsed, args, draw = {}, 0.0, None, None
+    for path in paths:
+        try:
+            saved = json.loads(path.read_text())
+            args, results = argparse.Namespace(**saved["arguments"]), saved["results"]
+            this_draw = (args.seed, args.max_pixels, args.cube_angles)
+            names = [r["name"] for r in results]
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
+            print(
+                f"bench_rigs: {path} is not a results file of this benchmark ({e}); give the "
+                f"results_seed*.json that a run wrote under its --data folder",
+                file=sys.stderr,
+            )
+            return 2
+        if draw is not None and this_draw != draw:
+            print(
+                f"bench_rigs: {path} is of another draw (seed, max pixels, cube angles {this_draw}, not {draw}): "
+                "its rigs are other rigs under the same names",
+                file=sys.stderr,
+            )
+            return 2
+        draw = this_draw
+        replaced = sum(name in merged for name in names)
+        merged.update(zip(names, results))
+        elapsed += saved.get("elapsed_s", 0.0)
+        again = f", {replaced} replacing an earlier file's" if replaced else ""
+        print(f"{path}: {len(results)} rig(s) finished{again}")
+    report(list(merged.values()), args, elapsed)
     return 0
 
 
