@@ -1114,7 +1114,7 @@ def report_files(paths) -> int:
         try:
             saved = json.loads(path.read_text())
             args, results = argparse.Namespace(**saved["arguments"]), saved["results"]
-            this_draw = (args.seed, args.max_pixels, args.cube_angles)
+            this_draw = (args.seed, args.max_pixels, args.cube_angles, getattr(args, "min_square_sigmas", 0.0))
             names = [r["name"] for r in results]
         except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
             print(
@@ -1125,7 +1125,8 @@ def report_files(paths) -> int:
             return 2
         if draw is not None and this_draw != draw:
             print(
-                f"bench_rigs: {path} is of another draw (seed, max pixels, cube angles {this_draw}, not {draw}): "
+                f"bench_rigs: {path} is of another draw (seed, max pixels, cube angles, min square sigmas {this_draw}, "
+                f"not {draw}): "
                 "its rigs are other rigs under the same names",
                 file=sys.stderr,
             )

@@ -10,6 +10,7 @@ from pathlib import Path
 from .errors import LprfError
 
 PARAMETER = "allowed_roots"
+NAME_MAX = 255  # bytes of one file name on Linux, macOS and Windows file systems
 
 
 def resolved(path: str | Path) -> Path:
@@ -29,6 +30,8 @@ def check_within(path: str | Path, roots, what: str) -> Path:
         raise LprfError(f"{what} {text!r}: a path cannot hold a NUL character")
     folders = [resolved(root) for root in roots if os.fspath(root)]
     target = resolved(text)
+    if any(len(os.fsencode(part)) > NAME_MAX for part in target.parts):
+        raise LprfError(f"{what}: a name in '{text}' is longer than {NAME_MAX} bytes, more than a file system takes")
     if any(target == folder or target.is_relative_to(folder) for folder in folders):
         return target
     leads = f" (it leads to {target})" if target != Path(os.path.abspath(text)) else ""

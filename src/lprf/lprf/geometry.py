@@ -147,3 +147,16 @@ def angle_between_deg(a: np.ndarray, b: np.ndarray) -> float:
     of |a x b| and |a . b|: arccos of the cosine loses its precision near 0 (1e-6 deg at float rounding)."""
     a, b = np.asarray(a, float), np.asarray(b, float)
     return float(np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b)), abs(float(np.dot(a, b))))))
+
+
+def angle_at(stamps: np.ndarray, angles: np.ndarray, t: float, max_gap: float = 0.1) -> float | None:
+    """The table angle at time t, interpolated between the table states around it (continuous rotation;
+    angles unwrapped first), or None when t is outside the states or farther than max_gap s from them."""
+    stamps, angles = np.asarray(stamps, float), np.unwrap(np.asarray(angles, float))
+    if len(stamps) == 0 or t < stamps[0] - max_gap or t > stamps[-1] + max_gap:
+        return None
+    k = np.searchsorted(stamps, t)
+    neighbours = stamps[max(k - 1, 0) : k + 1]
+    if np.min(np.abs(neighbours - t)) > max_gap:
+        return None
+    return float(np.interp(t, stamps, angles))

@@ -60,9 +60,13 @@ def read_manifest(folder: str | Path) -> Manifest:
     """Reads and checks `folder/manifest.yaml`: every named file must exist."""
     folder = Path(folder)
     path = folder / MANIFEST_NAME
-    if not folder.is_dir():
+    try:
+        is_folder, has_manifest = folder.is_dir(), path.is_file()
+    except OSError as exc:  # e.g. a name too long for the file system (is_dir raises on that)
+        raise ManifestError(f"{folder} cannot be read ({exc.strerror}); give a folder holding images") from None
+    if not is_folder:
         raise ManifestError(f"{folder} is not a folder; give a folder holding images and {MANIFEST_NAME}")
-    if not path.is_file():
+    if not has_manifest:
         raise ManifestError(
             f"{path} is missing; a data folder needs a {MANIFEST_NAME} listing its frames "
             "(see `lprf sim render --help` for one that writes it)"

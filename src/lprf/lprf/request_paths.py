@@ -30,7 +30,7 @@ class RequestPaths:
             raise LprfError(
                 f"{PARAMETER} must be a list of folders, e.g. -p {PARAMETER}:='[/data/scans]' ({exc})"
             ) from None
-        given = node.get_parameter_or(PARAMETER, Parameter(PARAMETER, value=[])).value or []
+        given = node.get_parameter_or(PARAMETER).value or []  # declared without a value when none is given
         self.roots = [resolved(root) for root in given if root]
         self.own = own
 

@@ -73,6 +73,8 @@ def test_no_root_allows_nothing_and_empty_or_nul_paths_are_refused(tree):
         check_within("", [tree / "root"], "path")
     with pytest.raises(LprfError, match="NUL"):
         check_within("root/a\x00b", [tree / "root"], "path")
+    with pytest.raises(LprfError, match="longer than 255 bytes"):
+        check_within(tree / "root" / ("n" * 256) / "a.ply", [tree / "root"], "path")
 
 
 @settings(max_examples=200, deadline=None)

@@ -101,8 +101,10 @@ def services():
 @pytest.fixture
 def graph(processes, tmp_path):
     start_virtual_lprf(processes, tmp_path)
-    processes.start("-m", "lprf_calibration.node", "--ros-args", "-p", f"session_dir:={tmp_path / 'session'}")
-    processes.start("-m", "lprf_inspection.node")
+    # The fuzzed paths under tmp_path reach the readers; the others are refused by the roots.
+    roots = ["-p", f"allowed_roots:=[{tmp_path}]"]
+    processes.start("-m", "lprf_calibration.node", "--ros-args", "-p", f"session_dir:={tmp_path / 'session'}", *roots)
+    processes.start("-m", "lprf_inspection.node", "--ros-args", *roots)
     yield processes, tmp_path
 
 

@@ -102,7 +102,7 @@ class CalibrationNode(Node):
         self._publishing_results = False
         self.add_on_set_parameters_callback(self._guard_results)
         self.paths = RequestPaths(
-            self, self._own_folders, "session_dir and the folder of calibration_file (source_dir, save, load)"
+            self, lambda: [self.get_parameter("session_dir").value], "session_dir (source_dir, save, load)"
         )
         path = self.get_parameter("calibration_file").value
         if path:
@@ -159,12 +159,6 @@ class CalibrationNode(Node):
             pick("pattern", ""),
             self.get_parameter("marker_mm").value,
             self.get_parameter("dictionary").value,
-        )
-
-    def _own_folders(self):
-        calibration_file = self.get_parameter("calibration_file").value
-        return [self.get_parameter("session_dir").value] + (
-            [str(Path(calibration_file).parent)] if calibration_file else []
         )
 
     def _folder(self, request, step) -> Path:

@@ -113,29 +113,38 @@ def test_services_calibrate_save_and_load(session, processes, ros_node, tmp_path
 
 def test_paths_outside_the_allowed_roots_are_refused(processes, ros_node, tmp_path):
     """Save, load and source_dir keep to session_dir and allowed_roots: a path outside, one that climbs out
-    by `..`, and one through a symlink that leads out are refused with the reason, and nothing is written."""
-    outside = tmp_path.parent / f"{tmp_path.name}_outside"
+    by `..`, and one through a symlink in the allowed folder that leads out are refused with the reason, and
+    nothing is written; inside, the same calibration is saved and loaded."""
+    from lprf_sim import Renderer, Rig
+
+    allowed, outside = tmp_path / "allowed", tmp_path / "outside"
+    allowed.mkdir()
     outside.mkdir()
-    (tmp_path / "link").symlink_to(outside)
-    allowed = tmp_path / "allowed"
+    (allowed / "link").symlink_to(outside)
+    Renderer(Rig().scaled(0.25)).camera.model().write_yaml(allowed / "camera.yaml")
     processes.start("-m", "lprf_calibration.node", "--ros-args", "-p", f"allowed_roots:=[{allowed}]")
-    for path in (outside / "c.yaml", allowed / ".." / "c.yaml", tmp_path / "link" / "c.yaml"):
+    load = LoadCalibration.Request(path=str(allowed / "camera.yaml"))
+    assert call(ros_node, LoadCalibration, "/lprf/calibration/load", load, timeout=60).success
+    for path in (outside / "c.yaml", allowed / ".." / "c.yaml", allowed / "link" / "c.yaml"):
         saved = call(ros_node, SaveCalibration, "/lprf/calibration/save", SaveCalibration.Request(path=str(path)))
         assert not saved.success and "outside the folders this node may read and write" in saved.message, saved.message
         assert "allowed_roots" in saved.message
-    assert "leads to" in saved.message  # the symlink's target is named
-    (outside / "c.yaml").write_text("not read")
-    loaded = call(
-        ros_node, LoadCalibration, "/lprf/calibration/load", LoadCalibration.Request(path=str(outside / "c.yaml"))
+    assert f"leads to {outside / 'c.yaml'}" in saved.message  # the symlink's target is named
+    inside = call(
+        ros_node, SaveCalibration, "/lprf/calibration/save", SaveCalibration.Request(path=str(allowed / "c.yaml"))
     )
-    assert not loaded.success and "outside the folders" in loaded.message
+    assert inside.success and (allowed / "c.yaml").is_file(), inside.message
+    assert not list(outside.iterdir()) and not (tmp_path / "c.yaml").exists()
+    (outside / "c.yaml").write_text((allowed / "c.yaml").read_text())
+    for path in (outside / "c.yaml", allowed / "link" / "c.yaml"):
+        loaded = call(ros_node, LoadCalibration, "/lprf/calibration/load", LoadCalibration.Request(path=str(path)))
+        assert not loaded.success and "outside the folders" in loaded.message, loaded.message
     # Inside, a folder is refused for its own reason; through the symlink, for where it leads.
-    for folder, words in ((allowed / "nothing", "not a folder"), (tmp_path / "link", "source_dir '")):
+    for folder, words in ((allowed / "nothing", "not a folder"), (allowed / "link", "source_dir '")):
         request = CalibrateCamera.Request(source_dir=str(folder))
         camera = call(ros_node, CalibrateCamera, "/lprf/calibration/calibrate_camera", request)
         assert not camera.success and words in camera.message, camera.message
     assert "outside the folders" in camera.message
-    assert sorted(p.name for p in outside.iterdir()) == ["c.yaml"] and not (tmp_path.parent / "c.yaml").exists()
 
 
 def test_collecting_frames_from_the_camera_node(session, processes, ros_node, tmp_path):

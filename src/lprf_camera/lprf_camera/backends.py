@@ -6,7 +6,6 @@ from __future__ import annotations
 import abc
 import collections
 import dataclasses
-import math
 import threading
 import time
 from dataclasses import dataclass
@@ -16,15 +15,18 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
+from lprf import geometry as geo
 from lprf.camera_model import CameraModel
 from lprf.errors import LprfError
 
 if TYPE_CHECKING:
     from lprf_sim.scene import Scene
 
-# The longest a sim frame waits for the table state that follows its exposure (states come at 100 Hz; a
-# loaded machine delays them).
+# The longest a sim frame of a turning table waits for the table state that follows its exposure (states
+# come at 100 Hz; a loaded machine delays them).
 STATE_WAIT_S = 1.0
+# Table states a sim camera keeps: 2 s at the table node's highest rate (500 Hz), more than STATE_WAIT_S.
+STATES_KEPT = 1000
 
 PIXEL_FORMATS = ("mono8", "rgb8", "bgr8", "bayer_rggb8")
 
@@ -67,10 +69,14 @@ class CameraBackend(abc.ABC):
 
     @abc.abstractmethod
     def grab(self) -> Frame | None:
-        """The next frame (blocking up to about one frame period); None when none came in time."""
+        """The next frame (blocking up to about one frame period; the simulator's, of a turning table, up to
+        STATE_WAIT_S more); None when none came in time."""
 
     def close(self) -> None:
         pass
+
+    def interrupt(self) -> None:
+        """Ends a wait inside grab() at once: the node is stopping (only the simulator waits on others)."""
 
     def set_laser(self, on: bool) -> None:
         """Backends that can show the scene without the laser (folders with laser-off images, the
@@ -229,8 +235,9 @@ class SimBackend(CameraBackend):
     ) -> None:
         super().__init__(settings)
         self.scene_name, self.scale, self.overrides, self.noise = scene, scale, overrides or {}, noise
-        self._states = collections.deque(maxlen=256)  # (stamp, angle, velocity), oldest first
+        self._states = collections.deque(maxlen=STATES_KEPT)  # (stamp, angle, velocity), as they arrived
         self._state_arrived = threading.Condition()
+        self._interrupted = False
         self.sequence = 0
         self.stale_frames = 0  # frames not rendered: no table state came after their exposure while it turned
 
@@ -283,30 +290,34 @@ class SimBackend(CameraBackend):
             self._states.append((float(stamp), float(angle), float(velocity)))
             self._state_arrived.notify_all()
 
+    def interrupt(self) -> None:
+        with self._state_arrived:
+            self._interrupted = True
+            self._state_arrived.notify_all()
+
     def _angle_at(self, t: float) -> float | None:
-        """The table's angle at exposure time t, interpolated between the states just before and just after
-        t: the frame waits (up to STATE_WAIT_S) for the state after it, so that a loaded machine, which
-        delays the states, delays the frame but does not move it. 0 when no table node was ever heard; the
-        last angle when no later state comes and the table stood still; None when it turned (no frame)."""
+        """The table's angle at exposure time t. Turning (by its latest state): interpolated between the
+        states around t, as the reconstruction does (lprf.geometry.angle_at); the frame waits up to
+        STATE_WAIT_S for the state after it, so that a loaded machine, which delays the states, delays the
+        frame but does not move it; None when no state around t comes (no frame). At rest: its latest
+        angle at once, since a capture, which holds up the node's executor and so its states, comes at rest.
+        0 when no table node was ever heard."""
         with self._state_arrived:
             if not self._states:
                 return 0.0
-            self._state_arrived.wait_for(lambda: self._states[-1][0] >= t, STATE_WAIT_S)
-            states = list(self._states)
-        after = next((i for i, state in enumerate(states) if state[0] >= t), None)
-        if after is None:
-            _, angle, velocity = states[-1]
-            return angle if velocity == 0.0 else None
-        if after == 0:  # t precedes the history kept: the oldest state, carried back at its velocity
-            stamp, angle, velocity = states[0]
-            return angle + velocity * (t - stamp)
-        (t0, a0, _), (t1, a1, _) = states[after - 1], states[after]
-        step = math.remainder(a1 - a0, 2 * math.pi)  # across the wrap of a reported angle, the short way
-        return a0 + step * ((t - t0) / (t1 - t0) if t1 > t0 else 1.0)
+            _, angle, velocity = self._states[-1]
+            if velocity == 0.0:
+                return angle
+            self._state_arrived.wait_for(lambda: self._interrupted or self._states[-1][0] >= t, STATE_WAIT_S)
+            states = sorted(self._states)
+        if states[-1][0] < t:  # no state after the exposure: where the table went from there is unknown
+            return None
+        stamps, angles, _ = zip(*states)
+        return geo.angle_at(stamps, angles, t)
 
     def grab(self) -> Frame | None:
         self._pacer.wait()
-        exposure = time.time()
+        exposure, laser = time.time(), self.laser_on
         angle = self._angle_at(exposure)
         if angle is None:
             # The table turned and no state told where it was at the exposure (the table node held up or
@@ -314,8 +325,6 @@ class SimBackend(CameraBackend):
             # that missed one.
             self.stale_frames += 1
             return None
-        laser = self.laser_on
-        angle, laser = self._angle_at(exposure), self.laser_on
         name, scene = self._scene
         key = (name, round(angle, 6), laser)
         frame = self._cache.get(key)

@@ -461,6 +461,7 @@ class CameraNode(Node):
 
     def destroy_node(self):
         self._stop.set()
+        self.backend.interrupt()
         self._thread.join(5)
         self.backend.close()
         self.get_logger().info("summary: " + ", ".join(f"{k} {v}" for k, v in self.counts.items()))

@@ -7,7 +7,7 @@ import time
 import numpy as np
 import pytest
 
-from lprf_camera.backends import CameraError, FolderBackend, Settings, SimBackend
+from lprf_camera.backends import STATE_WAIT_S, CameraError, FolderBackend, Settings, SimBackend
 from lprf_camera.laser import LaserSwitch
 
 
@@ -82,7 +82,13 @@ def test_a_sim_frame_is_dropped_when_no_state_tells_where_the_turning_table_was(
     backend = SimBackend(Settings(pixel_format="mono8", frame_rate=20.0), scene="cube", scale=0.1)
     backend.open()
     assert backend.grab().table_angle == 0.0  # no table node heard: the table at 0
-    backend.set_table_state(1.0, 0.0, time.time() - 5.0)  # at rest, then silent
-    assert backend.grab().table_angle == 1.0
+    backend.set_table_state(1.0, 0.0, time.time() - 5.0)  # at rest, then silent (a capture holds states up)
+    started = time.monotonic()
+    assert backend.grab().table_angle == 1.0 and time.monotonic() - started < STATE_WAIT_S / 2  # no wait
     backend.set_table_state(1.0, 0.5, time.time() - 5.0)  # turning, then silent: where is it now?
+    started = time.monotonic()
     assert backend.grab() is None and backend.stale_frames == 1
+    assert STATE_WAIT_S <= time.monotonic() - started < 2 * STATE_WAIT_S  # it waited for a state, once
+    threading.Timer(0.1, backend.interrupt).start()  # the node stops: the wait ends at once
+    started = time.monotonic()
+    assert backend.grab() is None and time.monotonic() - started < STATE_WAIT_S / 2

@@ -43,6 +43,9 @@ class InspectionNode(Node):
     def _evaluate(self, request, response):
         try:
             check_kind(request.kind)  # before a last scan is saved for nothing
+            for given, field in ((request.output_dir, "output_dir"), (request.calibration_path, "calibration_path")):
+                if given:
+                    self.paths.check(given, field)
             path = self.paths.check(request.scan_path or self._last_scan(), "scan_path")
             out = self.paths.check(request.output_dir or default_report_dir(path, request.kind), "output_dir")
             calibration = request.calibration_path or scan_calibration(path)

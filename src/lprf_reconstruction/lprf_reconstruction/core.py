@@ -122,19 +122,6 @@ def check_image_size(model: Model, width: int, height: int) -> None:
         )
 
 
-def angle_at(stamps: np.ndarray, angles: np.ndarray, t: float, max_gap: float = 0.1) -> float | None:
-    """The table angle at time t, interpolated between the table states around it (continuous rotation;
-    angles unwrapped first), or None when t is outside the states or farther than max_gap s from them."""
-    stamps, angles = np.asarray(stamps, float), np.unwrap(np.asarray(angles, float))
-    if len(stamps) == 0 or t < stamps[0] - max_gap or t > stamps[-1] + max_gap:
-        return None
-    k = np.searchsorted(stamps, t)
-    neighbours = stamps[max(k - 1, 0) : k + 1]
-    if np.min(np.abs(neighbours - t)) > max_gap:
-        return None
-    return float(np.interp(t, stamps, angles))
-
-
 def cloud_array(points: np.ndarray, intensity: np.ndarray, angle: float) -> np.ndarray:
     """The packed point records of a PointCloud2 (x, y, z, intensity, angle; float32, little endian)."""
     out = np.empty(len(points), dtype=CLOUD_DTYPE)

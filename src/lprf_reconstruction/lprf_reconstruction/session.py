@@ -17,9 +17,10 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 
+from lprf import geometry as geo
 from lprf.errors import LprfError
 
-from .core import Model, ReconstructionError, angle_at, cloud_array, to_table
+from .core import Model, ReconstructionError, cloud_array, to_table
 from .ply import write_scan
 from .scan import (
     JOURNAL_SUFFIX,
@@ -106,7 +107,7 @@ class LineFeed:
         with self.lock:
             k = bisect.bisect_left(self.state_stamps, stamp)
             lo, hi = max(k - 2, 0), k + 2
-            return angle_at(self.state_stamps[lo:hi], self.state_angles[lo:hi], stamp)
+            return geo.angle_at(self.state_stamps[lo:hi], self.state_angles[lo:hi], stamp)
 
     def line_angle(self, stamp: float, attached: float | None) -> float | None:
         """A line's table angle: interpolated from the table states around the image's stamp (right for a

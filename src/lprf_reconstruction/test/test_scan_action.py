@@ -143,7 +143,7 @@ def test_continuous_scan_uses_every_frame_at_its_interpolated_angle(calibration,
     # Each frame at its own angle, interpolated from the table states at the image's stamp: an angle wrong
     # by the state period (10 ms) at 20 deg/s would put the cube's sides 0.26 mm off; right, they lie about
     # 0.05 mm RMS from the truth. 20 deg/s: the sim camera renders a frame of a turning table in about
-    # 0.75 s here, so a loaded machine still gets its 6 cuts in a turn.
+    # 0.75 s on 2 cores, so a loaded machine still gets its 6 cuts in a turn.
     distance = CUBE.surface_distance(xyz(read_ply(result.path))) * 1000
     assert np.sqrt(np.mean(distance**2)) < 0.1 and np.mean(distance > 0.5) < 0.02, (
         np.sqrt(np.mean(distance**2)),

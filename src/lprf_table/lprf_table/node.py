@@ -165,6 +165,13 @@ class TableNode(Node):
         return int(round(angle * self.counts_per_rev / (2 * math.pi)))
 
     def _poll_loop(self):
+        try:
+            self._poll_on_schedule()
+        except RuntimeError:  # rclpy's RCLError once SIGINT/SIGTERM has shut the context down (as the camera)
+            if self.context.ok():
+                raise
+
+    def _poll_on_schedule(self):
         period = 1.0 / self.rate
         next_time = time.monotonic()
         while not self._stopping.wait(max(0.0, next_time - time.monotonic())):
