@@ -36,8 +36,10 @@ nodes:
   reconstruction:
     module: lprf_reconstruction.node
     set: {{calibration_file: "{calibration}", scan.output_dir: "${{output_dir}}", scan.settle_s: 0.2,
-           scan.volume_radius_mm: 130.0, scan.volume_height_mm: 120.0}}
+           scan.volume_radius_mm: 130.0, scan.volume_height_mm: 120.0, scan.line_timeout_s: 60.0}}
 """
+# The line timeout: two rigs' sim cameras render every frame of a turning table anew (0.75 s each on 2
+# cores); beside two CPU hogs a step's line took over the default 10 s. The test is about names, not speed.
 
 
 @pytest.fixture(scope="module")
