@@ -5,6 +5,7 @@ cannot make a node read or overwrite files of its user elsewhere (docs/security.
 from __future__ import annotations
 
 import os
+from collections.abc import Iterable
 from pathlib import Path
 
 from .errors import LprfError
@@ -19,7 +20,7 @@ def resolved(path: str | Path) -> Path:
     return Path(os.path.realpath(os.fspath(path)))
 
 
-def check_within(path: str | Path, roots, what: str) -> Path:
+def check_within(path: str | Path, roots: Iterable[str | Path], what: str) -> Path:
     """`path` resolved, when it lies under one of `roots` (folders; a root need not exist yet); otherwise an
     LprfError that names the path, where it leads and the roots, and how to widen them. `what` names the
     request field for the message."""
