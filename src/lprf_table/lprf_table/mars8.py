@@ -164,7 +164,9 @@ class Mars8Backend(TableBackend):
             self._serial.write(command.encode("ascii") + b"\n")
         except (serial.SerialException, OSError) as exc:
             self.connected = False
-            raise TableError(f"writing to {self.port} failed: {exc}", FAULT_DISCONNECTED) from None
+            # The fault's text names what its code says: the poll thread and a motion race to see a pulled
+            # cable, and either may end the goal with this message.
+            raise TableError(f"{self.port} disconnected (writing failed: {exc})", FAULT_DISCONNECTED) from None
 
     def _next_line(self, deadline: float) -> str | None:
         while True:

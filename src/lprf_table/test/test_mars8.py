@@ -103,6 +103,18 @@ def test_unplug_mid_move_and_replug(sim, table):
     assert table.position() > 0
 
 
+def test_every_fault_of_a_pulled_cable_says_disconnected(sim, table):
+    """Reading (the wait above) and writing see a pulled cable; a goal ends with either one's text, so both
+    name it (a fresh clone's run ended a goal with the write's bare "Input/output error")."""
+    table.move_by(20000)
+    sim.inject("unplug")
+    for command in (lambda: table.wait_motion(2), table.position):
+        with pytest.raises(TableError) as err:
+            command()
+        assert err.value.code == FAULT_DISCONNECTED and "disconnected" in str(err.value), err.value
+        table.connected = True  # as if this thread had not heard yet: it writes to the port that is gone
+
+
 def test_a_port_that_is_not_a_mars8(tmp_path):
     master, slave = os.openpty()
     try:
