@@ -56,8 +56,13 @@ class Manifest:
         return path
 
 
+def leads_out(name: str) -> bool:
+    """Whether a manifest's file name leaves its folder: absolute, or climbing by `..`."""
+    return Path(name).is_absolute() or ".." in Path(name).parts
+
+
 def read_manifest(folder: str | Path) -> Manifest:
-    """Reads and checks `folder/manifest.yaml`: every named file must exist."""
+    """Reads and checks `folder/manifest.yaml`: every named file must exist, in the folder."""
     folder = Path(folder)
     path = folder / MANIFEST_NAME
     try:
@@ -92,6 +97,13 @@ def read_manifest(folder: str | Path) -> Manifest:
         wrong = [key for key, name in names.items() if name is not None and not (isinstance(name, str) and name)]
         if wrong:
             raise ManifestError(f"{path}: frame {i}: {', '.join(wrong)} must name a file (a non-empty text)")
+        outside = [name for name in names.values() if name is not None and leads_out(name)]
+        if outside:
+            # The folder is what a node's allowed roots checked (lprf.allowed_paths): its files stay in it.
+            raise ManifestError(
+                f"{path}: frame {i} names {', '.join(outside)}, outside the folder; a manifest names files in "
+                "its own folder (relative names without '..'): copy or link the files into it"
+            )
         for name in names.values():
             if name is not None and not (folder / name).is_file():
                 missing.append(name)
