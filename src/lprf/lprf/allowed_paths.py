@@ -12,6 +12,7 @@ from .errors import LprfError
 
 PARAMETER = "allowed_roots"
 NAME_MAX = 255  # bytes of one file name on Linux, macOS and Windows file systems
+PATH_MAX = 4096  # bytes of a whole path on Linux (macOS: 1024, where the kernel's own error then says so)
 
 
 def resolved(path: str | Path) -> Path:
@@ -33,6 +34,8 @@ def check_within(path: str | Path, roots: Iterable[str | Path], what: str) -> Pa
     target = resolved(text)
     if any(len(os.fsencode(part)) > NAME_MAX for part in target.parts):
         raise LprfError(f"{what}: a name in '{text}' is longer than {NAME_MAX} bytes, more than a file system takes")
+    if len(os.fsencode(str(target))) >= PATH_MAX:
+        raise LprfError(f"{what}: the path leads to one of over {PATH_MAX} bytes, more than the system takes")
     if any(target == folder or target.is_relative_to(folder) for folder in folders):
         return target
     leads = f" (it leads to {target})" if target != Path(os.path.abspath(text)) else ""

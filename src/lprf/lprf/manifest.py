@@ -105,8 +105,11 @@ def read_manifest(folder: str | Path) -> Manifest:
                 "its own folder (relative names without '..'): copy or link the files into it"
             )
         for name in names.values():
-            if name is not None and not (folder / name).is_file():
-                missing.append(name)
+            try:
+                if name is not None and not (folder / name).is_file():
+                    missing.append(name)
+            except OSError as exc:  # e.g. a name too long for the file system (is_file passes that on)
+                raise ManifestError(f"{path}: frame {i}: {name[:80]!r} cannot be read ({exc.strerror})") from None
         frames.append(frame)
     if missing:
         shown = ", ".join(missing[:5]) + (f" and {len(missing) - 5} more" if len(missing) > 5 else "")

@@ -59,7 +59,7 @@ def start_virtual_lprf(processes, folder, calibration=None, reconstruction=(), c
         "-p",
         f"scan.output_dir:={folder / 'scans'}",
         "-p",
-        f"allowed_roots:=[{folder}]",
+        f"allowed_roots:={json.dumps([str(folder)])}",
         "-p",
         "scan.settle_s:=0.2",
     ]

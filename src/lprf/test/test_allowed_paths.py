@@ -1,6 +1,5 @@
 """lprf.allowed_paths: a request's path is taken only under an allowed root, after `..` and symlinks."""
 
-import os
 from pathlib import Path
 
 import pytest
@@ -24,31 +23,44 @@ def tree(tmp_path):
 
 
 @pytest.mark.parametrize(
-    "path, inside",
+    "path, leads_to",  # where the path leads, under tmp_path; None: refused
     [
-        ("root/scan.ply", True),  # need not exist
-        ("root/new/folder/scan.ply", True),
-        ("root", True),
-        ("root/sub/../scan.ply", True),
-        ("root/in/scan.ply", True),  # a symlink that stays within
-        ("outside/back/scan.ply", True),  # named outside, but it leads in: what is written is inside
-        ("root/../outside/scan.ply", False),
-        ("root/sub/../../scan.ply", False),
-        ("root/out/scan.ply", False),  # a symlink that leads out
-        ("root/out/../scan.ply", False),  # `..` after a symlink climbs from its target, as the kernel does
-        ("root2/scan.ply", False),  # a sibling whose name begins with the root's
-        ("outside", False),
-        ("/etc/passwd", False),
+        ("root/scan.ply", "root/scan.ply"),  # need not exist
+        ("root/new/folder/scan.ply", "root/new/folder/scan.ply"),
+        ("root", "root"),
+        ("root/sub/../scan.ply", "root/scan.ply"),
+        ("root/in/scan.ply", "root/sub/scan.ply"),  # a symlink that stays within
+        ("outside/back/scan.ply", "root/sub/scan.ply"),  # named outside, but it leads in: what is written is inside
+        ("root/../outside/scan.ply", None),
+        ("root/sub/../../scan.ply", None),
+        ("root/out/scan.ply", None),  # a symlink that leads out
+        ("root/out/../scan.ply", None),  # `..` after a symlink climbs from its target, as the kernel does
+        ("root2/scan.ply", None),  # a sibling whose name begins with the root's
+        ("outside", None),
+        ("/etc/passwd", None),
     ],
 )
-def test_paths_are_judged_by_where_they_lead(tree, path, inside):
+def test_paths_are_judged_by_where_they_lead(tree, path, leads_to):
     target = tree / path if not path.startswith("/") else path
-    if inside:
-        taken = check_within(target, [tree / "root"], "path")
-        assert taken == Path(os.path.realpath(target)) and taken.is_relative_to((tree / "root").resolve())
+    if leads_to:
+        assert check_within(target, [tree / "root"], "path") == tree.resolve() / leads_to
     else:
         with pytest.raises(LprfError, match="outside the folders this node may read and write"):
             check_within(target, [tree / "root"], "path")
+
+
+def test_a_symlink_loop_is_judged_where_it_is_written_and_a_path_too_long_is_refused(tree):
+    (tree / "root" / "loop").symlink_to(tree / "root" / "loop")
+    # The kernel cannot follow the loop, and a swap of it for a link out later would lead the request's text
+    # elsewhere: the node writes the path returned, where realpath's `..` took it, inside.
+    assert (
+        check_within(tree / "root" / "loop" / ".." / "a.ply", [tree / "root"], "path") == tree.resolve() / "root/a.ply"
+    )
+    with pytest.raises(LprfError, match="outside the folders"):
+        check_within(tree / "root" / "loop" / ".." / ".." / "outside" / "a.ply", [tree / "root"], "path")
+    deep = Path(tree / "root", *["d" * 250] * 17, "a.ply")  # every name allowed, the whole over 4096 bytes
+    with pytest.raises(LprfError, match="over 4096 bytes"):
+        check_within(deep, [tree / "root"], "path")
 
 
 def test_the_refusal_says_where_the_path_leads_and_how_to_allow_it(tree):

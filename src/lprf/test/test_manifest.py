@@ -30,3 +30,9 @@ def test_names_in_subfolders_and_symlinks_inside_are_read(tmp_path):
     (folder / "b.png").symlink_to(tmp_path / "shared.png")  # a link the folder's owner put there is followed
     Manifest(frames=[ManifestFrame(image="views/a.png"), ManifestFrame(image="b.png")]).write(folder)
     assert [f.image for f in read_manifest(folder).frames] == ["views/a.png", "b.png"]
+
+
+def test_a_name_too_long_for_the_file_system_is_an_error_not_a_traceback(tmp_path):
+    Manifest(frames=[ManifestFrame(image="n" * 300 + ".png")]).write(tmp_path)
+    with pytest.raises(ManifestError, match=r"frame 0: 'n+' cannot be read \(File name too long\)"):
+        read_manifest(tmp_path)

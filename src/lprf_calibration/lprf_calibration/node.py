@@ -238,7 +238,7 @@ class CalibrationNode(Node):
         try:
             folder = self._folder(request, "camera")
             result = camera_step.calibrate_camera(board_views.load_views(folder, self._board(request, folder)))
-        except LprfError as exc:
+        except (LprfError, OSError) as exc:  # OSError: an unreadable folder or file
             response.success, response.message = False, str(exc)
             return response
         calibration = Calibration(result.camera_model())
@@ -270,7 +270,7 @@ class CalibrationNode(Node):
             result = laser_plane.calibrate_laser_plane(
                 views, calibration.camera_matrix, calibration.distortion, intrinsic_cov=calibration.intrinsic_cov
             )
-        except LprfError as exc:
+        except (LprfError, OSError) as exc:
             response.success, response.message = False, str(exc)
             return response
         calibration.update("laser_plane", laser_plane.laser_section(result))
@@ -295,7 +295,7 @@ class CalibrationNode(Node):
             result = table_step.calibrate_table_axis(
                 views, calibration.camera_matrix, calibration.distortion, calibration.intrinsic_cov
             )
-        except LprfError as exc:
+        except (LprfError, OSError) as exc:
             response.success, response.message = False, str(exc)
             return response
         calibration.update("table_axis", table_step.table_section(result))
@@ -348,7 +348,7 @@ class CalibrationNode(Node):
         try:
             self._apply(read_calibration(self.paths.check(request.path, "path")))
             self.step_results = {}  # a loaded calibration's views are not this session's
-        except LprfError as exc:
+        except (LprfError, OSError) as exc:
             response.success, response.message = False, str(exc)
             return response
         response.success, response.message = True, f"loaded {request.path}; {self._push_camera_info()}"

@@ -241,7 +241,7 @@ def checks_summary(checks: dict) -> str:
 
 
 def evaluate_scan(
-    kind: str, scan_path: str | Path, out_dir: str | Path, artifact_yaml: str = "", calibration_path: str = ""
+    kind: str, scan_path: str | Path, out_dir: str | Path, artifact_yaml: str = "", calibration_path: str | Path = ""
 ) -> tuple:
     """Reads the scan, evaluates it as `kind` with the artifact's parameters (YAML: threshold_mm; plane:
     patch_mm; cube: frustum: {...} or planes: [...]; ballbar: distance_mm, radius_mm; limits: {...}),

@@ -42,15 +42,14 @@ class InspectionNode(Node):
 
     def _evaluate(self, request, response):
         try:
-            check_kind(request.kind)  # before a last scan is saved for nothing
-            for given, field in ((request.output_dir, "output_dir"), (request.calibration_path, "calibration_path")):
-                if given:
-                    self.paths.check(given, field)
+            check_kind(request.kind)  # the request's own paths too, before a last scan is saved for nothing
+            out = request.output_dir and self.paths.check(request.output_dir, "output_dir")
+            calibration = request.calibration_path and self.paths.check(request.calibration_path, "calibration_path")
             path = self.paths.check(request.scan_path or self._last_scan(), "scan_path")
-            out = self.paths.check(request.output_dir or default_report_dir(path, request.kind), "output_dir")
-            calibration = request.calibration_path or scan_calibration(path)
-            if calibration:  # also the one a scan's metadata names: the request chose the scan
-                self.paths.check(calibration, "calibration_path")
+            out = out or self.paths.check(default_report_dir(path, request.kind), "output_dir")
+            named = "" if calibration else scan_calibration(path)
+            if named:  # the one a scan's metadata names is checked too: the request chose the scan
+                calibration = self.paths.check(named, "calibration_path")
             report, figures, checks = evaluate_scan(request.kind, path, out, request.artifact_yaml, calibration)
         except (LprfError, OSError) as exc:
             response.message = str(exc)

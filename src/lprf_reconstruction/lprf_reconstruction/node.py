@@ -294,7 +294,7 @@ class ReconstructionNode(Node):
         goal, result = handle.request, Scan.Result()
         with self._scan_start_lock:
             try:
-                model, filters = self._check_scan_goal(goal)
+                model, filters, output_path = self._check_scan_goal(goal)
             except (ReconstructionError, LprfError) as exc:
                 result.message = str(exc)
                 self.get_logger().warn(f"scan refused: {exc}")
@@ -302,15 +302,15 @@ class ReconstructionNode(Node):
                 return result
             self._scan_running = True
         try:
-            end = self._run_scan(handle, goal, model, filters, result)
+            end = self._run_scan(handle, goal, model, filters, output_path, result)
         finally:
             self._scan_running = False
         end()  # the goal's end is told once the next scan may start: a client may start it at once
         return result
 
-    def _run_scan(self, handle, goal, model, filters, result):
-        """Runs the scan and saves it, filling `result`; returns the handle's method that ends the goal
-        (succeed, canceled or abort)."""
+    def _run_scan(self, handle, goal, model, filters, output_path, result):
+        """Runs the scan and saves it (at `output_path`, resolved; empty: the default path), filling `result`;
+        returns the handle's method that ends the goal (succeed, canceled or abort)."""
         settings = {
             "mode": "step" if goal.mode == Scan.Goal.STEP else "continuous",
             "start_deg": math.degrees(goal.start_angle),
@@ -341,7 +341,7 @@ class ReconstructionNode(Node):
                 lambda: self.get_clock().now().nanoseconds * 1e-9,
                 lambda: handle.is_cancel_requested,
                 lambda text: self.get_logger().warn(text),
-                goal.output_path,
+                output_path,
             )
         except (LprfError, OSError) as exc:  # the journal cannot be opened: nothing has moved yet
             result.message = f"scan refused: its journal cannot be written in {self._output_dir()} ({exc})"
@@ -364,7 +364,9 @@ class ReconstructionNode(Node):
         if record.interruptions:
             message = "; ".join(filter(None, [message, "interrupted: " + "; ".join(record.interruptions)]))
         try:
-            path, records, merged = session.finish(goal.output_path)
+            # Checked again when it is written: the folders may have changed in the minutes of a scan.
+            target = str(self.paths.check(output_path, "output_path")) if output_path else ""
+            path, records, merged = session.finish(target)
             self.scan_pub.publish(cloud_msg(records, self.get_clock().now().to_msg(), self.table_frame))
             result.path, result.point_count = str(path), len(records)
             result.message = (f"{message}; " if message else "") + (
@@ -403,15 +405,14 @@ class ReconstructionNode(Node):
             raise ReconstructionError(f"mode {goal.mode}: use STEP (0) or CONTINUOUS (1)")
         if goal.output_path and not goal.output_path.endswith(".ply"):
             raise ReconstructionError(f"output_path '{goal.output_path}' must end in .ply")
-        if goal.output_path:
-            self.paths.check(goal.output_path, "output_path")
+        output_path = str(self.paths.check(goal.output_path, "output_path")) if goal.output_path else ""
         filters = self._filters()
         if not self.rotate.wait_for_server(timeout_sec=DISCOVERY_S):
             raise ReconstructionError(
                 f"the table node's {self.resolve_topic_name(names.TABLE_ROTATE)} action is not "
                 "available; start lprf_table"
             )
-        return model, filters
+        return model, filters, output_path
 
     def _switch_laser_on(self):
         """The camera node's laser switch (a calibration capture may have left it off). Another camera
@@ -501,9 +502,8 @@ class ReconstructionNode(Node):
             return response
         partial = self.scan.partial or self.scan.turning
         try:
-            if request.path:
-                self.paths.check(request.path, "path")
-            path, records, _ = self.scan.write(request.path, partial)
+            target = str(self.paths.check(request.path, "path")) if request.path else ""
+            path, records, _ = self.scan.write(target, partial)
         except (LprfError, OSError) as exc:
             response.message = f"could not save to {request.path or 'the output folder'}: {exc}"
             return response
