@@ -35,7 +35,7 @@ def check_within(path: str | Path, roots: Iterable[str | Path], what: str) -> Pa
     if any(len(os.fsencode(part)) > NAME_MAX for part in target.parts):
         raise LprfError(f"{what}: a name in '{text}' is longer than {NAME_MAX} bytes, more than a file system takes")
     if len(os.fsencode(str(target))) >= PATH_MAX:
-        raise LprfError(f"{what}: the path leads to one of over {PATH_MAX} bytes, more than the system takes")
+        raise LprfError(f"{what}: the path leads to one of {PATH_MAX} bytes or more, more than the system takes")
     if any(target == folder or target.is_relative_to(folder) for folder in folders):
         return target
     leads = f" (it leads to {target})" if target != Path(os.path.abspath(text)) else ""

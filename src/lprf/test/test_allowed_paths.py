@@ -59,7 +59,7 @@ def test_a_symlink_loop_is_judged_where_it_is_written_and_a_path_too_long_is_ref
     with pytest.raises(LprfError, match="outside the folders"):
         check_within(tree / "root" / "loop" / ".." / ".." / "outside" / "a.ply", [tree / "root"], "path")
     deep = Path(tree / "root", *["d" * 250] * 17, "a.ply")  # every name allowed, the whole over 4096 bytes
-    with pytest.raises(LprfError, match="over 4096 bytes"):
+    with pytest.raises(LprfError, match="4096 bytes or more"):
         check_within(deep, [tree / "root"], "path")
 
 

@@ -34,5 +34,6 @@ def test_names_in_subfolders_and_symlinks_inside_are_read(tmp_path):
 
 def test_a_name_too_long_for_the_file_system_is_an_error_not_a_traceback(tmp_path):
     Manifest(frames=[ManifestFrame(image="n" * 300 + ".png")]).write(tmp_path)
-    with pytest.raises(ManifestError, match=r"frame 0: 'n+' cannot be read \(File name too long\)"):
+    # Python 3.11's is_file passes ENAMETOOLONG on; later ones answer False, and the name is then missing.
+    with pytest.raises(ManifestError, match=r"n{80}.*(cannot be read \(File name too long\)|missing)"):
         read_manifest(tmp_path)

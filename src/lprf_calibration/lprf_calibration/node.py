@@ -341,7 +341,7 @@ class CalibrationNode(Node):
         except (LprfError, OSError) as exc:
             response.success, response.message = False, str(exc)
             return response
-        response.success, response.path, response.message = True, request.path, f"wrote {request.path}"
+        response.success, response.path, response.message = True, str(path), f"wrote {path}"
         return response
 
     def _load(self, request, response):

@@ -365,7 +365,7 @@ class ReconstructionNode(Node):
             message = "; ".join(filter(None, [message, "interrupted: " + "; ".join(record.interruptions)]))
         try:
             # Checked again when it is written: the folders may have changed in the minutes of a scan.
-            target = str(self.paths.check(output_path, "output_path")) if output_path else ""
+            target = self._ply_path(output_path, "output_path") if output_path else ""
             path, records, merged = session.finish(target)
             self.scan_pub.publish(cloud_msg(records, self.get_clock().now().to_msg(), self.table_frame))
             result.path, result.point_count = str(path), len(records)
@@ -405,7 +405,7 @@ class ReconstructionNode(Node):
             raise ReconstructionError(f"mode {goal.mode}: use STEP (0) or CONTINUOUS (1)")
         if goal.output_path and not goal.output_path.endswith(".ply"):
             raise ReconstructionError(f"output_path '{goal.output_path}' must end in .ply")
-        output_path = str(self.paths.check(goal.output_path, "output_path")) if goal.output_path else ""
+        output_path = self._ply_path(goal.output_path, "output_path") if goal.output_path else ""
         filters = self._filters()
         if not self.rotate.wait_for_server(timeout_sec=DISCOVERY_S):
             raise ReconstructionError(
@@ -479,18 +479,32 @@ class ReconstructionNode(Node):
             )
         return outcome.result.final_angle
 
+    def _ply_path(self, text: str, what: str) -> str:
+        """A request's scan path as it will be written: within the allowed roots and, symlinks followed, a PLY
+        (a link named .ply must not lead the write onto another kind of file)."""
+        path = self.paths.check(text, what)
+        if not path.name.endswith(".ply"):
+            raise ReconstructionError(f"{what} '{text}' leads to {path}, not a .ply file: give the PLY's own path")
+        return str(path)
+
     def _output_dir(self) -> Path:
         return Path(self.get_parameter("scan.output_dir").value)
 
     def _recover_interrupted_scans(self):
         """Journals left by a killed node: saved as interrupted, partial scans; the last becomes the last scan."""
-        for recovery in recover_interrupted_scans(self._output_dir(), self.get_parameter("scan.merge_mm").value):
+        recoveries = recover_interrupted_scans(
+            self._output_dir(),
+            self.get_parameter("scan.merge_mm").value,
+            lambda text: self.paths.check(text, "the interrupted scan's output_path"),
+        )
+        for recovery in recoveries:
             self.scan = recovery.record or self.scan
             if recovery.error is not None:
                 self.get_logger().error(f"could not recover the interrupted scan {recovery.journal}: {recovery.error}")
             else:
                 self.get_logger().warn(
                     f"recovered an interrupted scan: {recovery.record.cloud.cuts} cuts saved to {recovery.path}"
+                    + (f", beside its journal: {recovery.refused}" if recovery.refused else "")
                 )
 
     def _save_scan(self, request, response):
@@ -502,7 +516,7 @@ class ReconstructionNode(Node):
             return response
         partial = self.scan.partial or self.scan.turning
         try:
-            target = str(self.paths.check(request.path, "path")) if request.path else ""
+            target = self._ply_path(request.path, "path") if request.path else ""
             path, records, _ = self.scan.write(target, partial)
         except (LprfError, OSError) as exc:
             response.message = f"could not save to {request.path or 'the output folder'}: {exc}"

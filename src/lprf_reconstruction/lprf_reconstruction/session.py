@@ -324,19 +324,24 @@ class ScanSession:
 @dataclass
 class Recovery:
     """One interrupted scan's journal and what became of it: its record (None when the journal could not be
-    read), the path it was saved to, or why it was not saved."""
+    read), the path it was saved to, or why it was not saved; `refused`: why it was not saved where the scan
+    was going (its output_path refused by the node's allowed roots now), when it was saved beside its journal."""
 
     journal: Path
     record: ScanRecord | None = None
     path: Path | None = None
     error: Exception | None = None
+    refused: str = ""
 
 
-def recover_interrupted_scans(output_dir: Path, merge_mm: float) -> list[Recovery]:
+def recover_interrupted_scans(
+    output_dir: Path, merge_mm: float, check_path: Callable[[str], Path] = Path
+) -> list[Recovery]:
     """Scans whose process was killed left their journal: their complete cuts are saved as an interrupted,
-    partial scan beside where they were going, merged at the scan's own merge_mm (`merge_mm` for a journal
-    that has none). Returns one Recovery per journal, oldest first: the last record read is the node's last
-    scan, which SaveScan can then save elsewhere."""
+    partial scan beside where they were going (as `check_path` takes it: a node's allowed roots; beside the
+    journal when it refuses), merged at the scan's own merge_mm (`merge_mm` for a journal that has none).
+    Returns one Recovery per journal, oldest first: the last record read is the node's last scan, which
+    SaveScan can then save elsewhere."""
     recoveries = []
     for journal in sorted(Path(output_dir).glob(f"*{JOURNAL_SUFFIX}")):
         recovery = Recovery(journal)
@@ -345,7 +350,11 @@ def recover_interrupted_scans(output_dir: Path, merge_mm: float) -> list[Recover
             output_path = settings.pop("output_path", "")
             if not isinstance(output_path, str):
                 raise ReconstructionError(f"its output_path is {output_path!r}, not a path")
-            target = Path(output_path or journal.with_suffix(".ply"))
+            target = journal.with_suffix(".ply")
+            try:
+                target = check_path(output_path) if output_path else target
+            except LprfError as exc:
+                recovery.refused = str(exc)
             settings.pop("frame_id", None)
             settings.pop("started", None)
             scan_merge_mm = settings.get("merge_mm", merge_mm)

@@ -174,10 +174,15 @@ def test_cancel_and_table_fault_keep_the_partial_scan(calibration, processes, ro
 
 
 def test_scans_without_calibration_or_with_bad_goals_are_refused(calibration, processes, ros_node, tmp_path):
-    """Also paths outside the allowed roots (tmp_path here): by `..`, or by a symlink that leads out."""
+    """Also paths outside the allowed roots (tmp_path here): by `..`, or by a symlink that leads out; and a
+    link named .ply that leads to another kind of file. A link to a PLY is saved where it leads."""
     outside = tmp_path.parent / f"{tmp_path.name}_outside"
     outside.mkdir()
     (tmp_path / "link").symlink_to(outside)
+    notes = tmp_path / "notes.txt"
+    notes.write_text("mine")
+    (tmp_path / "notes.ply").symlink_to(notes)
+    (tmp_path / "alias.ply").symlink_to(tmp_path / "real.ply")
     start_virtual_lprf(processes, tmp_path)
     saved = call(ros_node, SaveScan, "/lprf/save_scan", SaveScan.Request(path=str(tmp_path / "x.ply")))
     assert not saved.success and "no scan yet" in saved.message
@@ -196,6 +201,7 @@ def test_scans_without_calibration_or_with_bad_goals_are_refused(calibration, pr
         (step_goal(output_path=str(tmp_path / "scan.txt")), "must end in .ply"),
         (step_goal(output_path=str(tmp_path / ".." / "out.ply")), "outside the folders"),
         (step_goal(output_path=str(tmp_path / "link" / "out.ply")), "leads to"),
+        (step_goal(output_path=str(tmp_path / "notes.ply")), "not a .ply file"),
     ):
         result = scans.result(scans.send(goal))
         assert not result.success and words in result.message, result.message
@@ -203,5 +209,10 @@ def test_scans_without_calibration_or_with_bad_goals_are_refused(calibration, pr
     assert result.success and result.cut_count == 3, result.message
     saved = call(ros_node, SaveScan, "/lprf/save_scan", SaveScan.Request(path=str(tmp_path / "link" / "x.ply")))
     assert not saved.success and "allowed_roots" in saved.message, saved.message
-    assert not list(tmp_path.glob("*.txt"))
+    saved = call(ros_node, SaveScan, "/lprf/save_scan", SaveScan.Request(path=str(tmp_path / "notes.ply")))
+    assert not saved.success and "not a .ply file" in saved.message and notes.read_text() == "mine", saved.message
+    saved = call(ros_node, SaveScan, "/lprf/save_scan", SaveScan.Request(path=str(tmp_path / "alias.ply")))
+    assert saved.success and saved.path == str(tmp_path / "real.ply"), saved.message
+    assert (tmp_path / "alias.ply").is_symlink() and (tmp_path / "real.ply").is_file()  # the link is kept
+    assert list(tmp_path.glob("*.txt")) == [notes]
     assert not list(outside.iterdir()) and not (tmp_path.parent / "out.ply").exists()

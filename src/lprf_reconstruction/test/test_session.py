@@ -9,6 +9,7 @@ import time
 import numpy as np
 import pytest
 
+from lprf.allowed_paths import check_within
 from lprf.camera_model import CameraModel
 from lprf.errors import LprfError
 from lprf_reconstruction.core import Model, table_to_camera
@@ -230,6 +231,14 @@ def test_the_newest_journal_is_the_last_scan_even_when_it_cannot_be_saved(tmp_pa
     assert len(list(tmp_path.glob(f"*{JOURNAL_SUFFIX}"))) == 1  # kept for another try
     newer.record.write(str(tmp_path / "saved_elsewhere.ply"))  # what SaveScan does with another path
     assert not list(tmp_path.glob(f"*{JOURNAL_SUFFIX}"))  # saved: not recovered again at the next start
+
+
+def test_a_journal_going_outside_the_allowed_roots_is_saved_beside_it_with_the_reason(tmp_path):
+    outside = tmp_path.parent / f"{tmp_path.name}_outside" / "scan.ply"  # allowed when the scan began, not now
+    killed_scan(tmp_path, output_path=str(outside))
+    (recovery,) = recover_interrupted_scans(tmp_path, 0.0, lambda text: check_within(text, [tmp_path], "output_path"))
+    assert recovery.error is None and recovery.path.parent == tmp_path and recovery.path.exists()
+    assert "outside the folders" in recovery.refused and not outside.parent.exists()
 
 
 def test_a_journal_whose_header_cannot_be_written_is_not_left_behind(tmp_path):
