@@ -38,6 +38,9 @@ FIRST_BACKOFF_S = 1.0
 MAX_BACKOFF_S = 30.0
 HEALTHY_AFTER_S = 30.0  # a process that ran this long starts again from the first back-off
 READY_TIMEOUT_S = 20.0
+# What Fast DDS prints when a (re)started participant cannot open its shared-memory listening port, which
+# leaves it deaf while the others write into that port (lprf_bringup.dds_shm; Fast-DDS issues #5469, #6117).
+DEAF_PORT_LINE = "open_and_lock_file failed"
 STOP_TIMEOUT_S = 10.0
 CONFIGURATION_ERROR = 2  # what every lprf node exits with on bad parameters (lprf.node_main)
 
@@ -260,35 +263,37 @@ class Supervised:
         self.backoff = FIRST_BACKOFF_S
         self.next_start = 0.0
         self.ready = threading.Event()
+        self.deaf = ""  # Fast DDS's line when this run of it could not open its shared-memory port
         self.last_exit = None
 
     def start(self):
         log = open(self.log_path, "a", buffering=1)
         log.write(f"---- {time.strftime('%Y-%m-%d %H:%M:%S')} start {' '.join(self.spec.argv)}\n")
         self.ready.clear()
+        self.deaf = ""
         self.proc = subprocess.Popen(
             # Through lprf.lifetime: the child ends with the supervisor, even one killed by SIGKILL.
             [sys.executable, "-m", "lprf.lifetime", str(os.getpid()), *self.spec.argv],
             env=self.env,
             stdin=subprocess.DEVNULL,
-            stdout=subprocess.PIPE if self.spec.ready else log,
+            stdout=subprocess.PIPE,  # copied to the log by a thread that watches for the ready and deaf lines
             stderr=subprocess.STDOUT,
             text=True,
             start_new_session=True,
         )
         self.started_at = time.monotonic()
-        if self.spec.ready:
-            threading.Thread(target=self._copy_output, args=(self.proc, log), daemon=True).start()
-        else:
-            log.close()
+        if not self.spec.ready:
             self.ready.set()
+        threading.Thread(target=self._copy_output, args=(self.proc, log), daemon=True).start()
 
     def _copy_output(self, proc, log):
         with log:
             for line in proc.stdout:
                 log.write(line)
-                if line.startswith(self.spec.ready):
+                if self.spec.ready and line.startswith(self.spec.ready):
                     self.ready.set()
+                if DEAF_PORT_LINE in line and not self.deaf:
+                    self.deaf = line.strip()
 
     @property
     def running(self) -> bool:
@@ -310,6 +315,10 @@ class Supervised:
         except OSError:
             return ""
         return "\n".join(lines[-count:])
+
+
+def _without_colours(text: str) -> str:
+    return re.sub(r"\x1b\[[0-9;]*m", "", text)
 
 
 def exit_reason(code: int) -> str:
@@ -401,6 +410,14 @@ class Supervisor:
             p.next_start = now + p.backoff
             self.say(f"{p.spec.name} stopped ({p.last_exit}); starting it again in {p.backoff:g} s")
             p.backoff = min(p.backoff * 2, MAX_BACKOFF_S)
+            return True
+        if p.deaf and p.running:
+            self.say(
+                f"{p.spec.name}: Fast DDS could not open its shared-memory port, so the process would hear "
+                f"nothing ({_without_colours(p.deaf)}); ending it to start it again"
+            )
+            p.deaf = ""
+            p.proc.kill()  # the next look sees it stopped, and restarts it with the dead ports removed
             return True
         if p.next_start and now >= p.next_start:
             p.next_start = 0.0

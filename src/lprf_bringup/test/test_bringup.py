@@ -345,6 +345,36 @@ def test_a_supervisor_killed_during_a_scan_leaves_no_process_behind(ros_env, ros
         up.stop()
 
 
+def test_a_process_that_fast_dds_left_deaf_is_started_again(ros_env, tmp_path):
+    """A restarted participant that cannot open its shared-memory port hears nothing while the others write
+    into that port (seen once in the killed-node test beside two CPU hogs). The process here prints Fast
+    DDS's line, coloured as Fast DDS prints it, on its first run only: the supervisor ends it, says why,
+    and starts it again."""
+    (tmp_path / "deaf_once.py").write_text(
+        "import pathlib, time\n"
+        "mark = pathlib.Path(__file__).with_suffix('.started')\n"
+        "first = not mark.exists()\n"
+        "mark.touch()\n"
+        "print('\\x1b[37;1m[RTPS_TRANSPORT_SHM Error] \\x1b[37mFailed init_port fastrtps_port7411: "
+        "open_and_lock_file failed\\x1b[m' if first else 'listening', flush=True)\n"
+        "time.sleep(600)\n"
+    )
+    (tmp_path / "p.yaml").write_text("nodes:\n  deaf: {module: deaf_once}\n")
+    env = {**ros_env, "PYTHONPATH": f"{tmp_path}{os.pathsep}{ros_env.get('PYTHONPATH', '')}"}
+    up = UpProcess(str(tmp_path / "p.yaml"), tmp_path / "run", tmp_path / "out", env)
+    try:
+        said = up.expect(r"deaf: Fast DDS could not open its shared-memory port", timeout=60)
+        assert "Failed init_port fastrtps_port7411" in said and "\x1b" not in said, said
+        up.expect(r"deaf restarted \(pid \d+, restart 1\)", timeout=30)
+        log = tmp_path / "run" / "logs" / "deaf.log"
+        deadline = time.monotonic() + 30
+        while "listening" not in log.read_text() and time.monotonic() < deadline:
+            time.sleep(0.05)  # the restarted process's first line, copied to its log: no event to await
+        assert log.read_text().count("open_and_lock_file failed") == 1 and "listening" in log.read_text()
+    finally:
+        assert up.stop() == 0
+
+
 def test_shared_memory_of_dead_participants_is_removed_and_live_ones_kept(tmp_path):
     """The rule of `fastdds shm clean`: a port or segment none of whose lock files is held has no owner."""
     import fcntl
