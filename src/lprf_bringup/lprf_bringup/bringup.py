@@ -17,6 +17,7 @@ reads the same profile through `load_profile` and `node_arguments`."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -41,6 +42,8 @@ READY_TIMEOUT_S = 20.0
 # What Fast DDS prints when a (re)started participant cannot open its shared-memory listening port, which
 # leaves it deaf while the others write into that port (lprf_bringup.dds_shm; Fast-DDS issues #5469, #6117).
 DEAF_PORT_LINE = "open_and_lock_file failed"
+DEAF_WINDOW_S = 60.0  # a participant's ports are opened as its process starts, even on a loaded machine
+OUTPUT_DRAIN_S = 2.0
 STOP_TIMEOUT_S = 10.0
 CONFIGURATION_ERROR = 2  # what every lprf node exits with on bad parameters (lprf.node_main)
 
@@ -264,13 +267,15 @@ class Supervised:
         self.next_start = 0.0
         self.ready = threading.Event()
         self.deaf = ""  # Fast DDS's line when this run of it could not open its shared-memory port
+        self.ended_because = ""  # why lprf up ended this run itself
+        self.copier: threading.Thread | None = None
         self.last_exit = None
 
     def start(self):
         log = open(self.log_path, "a", buffering=1)
         log.write(f"---- {time.strftime('%Y-%m-%d %H:%M:%S')} start {' '.join(self.spec.argv)}\n")
         self.ready.clear()
-        self.deaf = ""
+        self.deaf, self.ended_because = "", ""
         self.proc = subprocess.Popen(
             # Through lprf.lifetime: the child ends with the supervisor, even one killed by SIGKILL.
             [sys.executable, "-m", "lprf.lifetime", str(os.getpid()), *self.spec.argv],
@@ -278,22 +283,32 @@ class Supervised:
             stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE,  # copied to the log by a thread that watches for the ready and deaf lines
             stderr=subprocess.STDOUT,
-            text=True,
+            encoding="utf-8",
+            errors="backslashreplace",  # a device SDK's bytes must not end the reading, or the node blocks
             start_new_session=True,
         )
         self.started_at = time.monotonic()
         if not self.spec.ready:
             self.ready.set()
-        threading.Thread(target=self._copy_output, args=(self.proc, log), daemon=True).start()
+        self.copier = threading.Thread(target=self._copy_output, args=(self.proc, log), daemon=True)
+        self.copier.start()
 
     def _copy_output(self, proc, log):
         with log:
             for line in proc.stdout:
-                log.write(line)
+                with contextlib.suppress(OSError):  # a full disk loses log lines; the pipe is still read
+                    log.write(line)
                 if self.spec.ready and line.startswith(self.spec.ready):
                     self.ready.set()
-                if DEAF_PORT_LINE in line and not self.deaf:
+                # Fast DDS opens a participant's ports as the process starts; a later run's line is its own.
+                starting = time.monotonic() - self.started_at < DEAF_WINDOW_S
+                if DEAF_PORT_LINE in line and proc is self.proc and starting and not self.deaf:
                     self.deaf = line.strip()
+
+    def wait_for_output(self):
+        """Until an ended run's last lines, which may still be in the pipe, are in its log."""
+        if self.copier is not None:
+            self.copier.join(OUTPUT_DRAIN_S)
 
     @property
     def running(self) -> bool:
@@ -308,6 +323,7 @@ class Supervised:
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()
+        self.wait_for_output()
 
     def last_lines(self, count=5) -> str:
         try:
@@ -398,8 +414,9 @@ class Supervisor:
         now = time.monotonic()
         if p.proc is not None and p.proc.poll() is not None and p.next_start == 0.0:
             code = p.proc.returncode
-            p.last_exit = exit_reason(code)
+            p.last_exit = p.ended_because or exit_reason(code)
             if code == CONFIGURATION_ERROR and not p.spec.helper:
+                p.wait_for_output()
                 self.failure = (
                     f"{p.spec.name} stopped with a configuration error (restarting cannot help):\n"
                     f"{p.last_lines()}\n(log: {p.log_path})"
@@ -411,12 +428,12 @@ class Supervisor:
             self.say(f"{p.spec.name} stopped ({p.last_exit}); starting it again in {p.backoff:g} s")
             p.backoff = min(p.backoff * 2, MAX_BACKOFF_S)
             return True
-        if p.deaf and p.running:
+        if p.deaf and p.running and not p.ended_because:
             self.say(
                 f"{p.spec.name}: Fast DDS could not open its shared-memory port, so the process would hear "
                 f"nothing ({_without_colours(p.deaf)}); ending it to start it again"
             )
-            p.deaf = ""
+            p.ended_because = "ended by lprf up: deaf to DDS"
             p.proc.kill()  # the next look sees it stopped, and restarts it with the dead ports removed
             return True
         if p.next_start and now >= p.next_start:

@@ -355,8 +355,9 @@ def test_a_process_that_fast_dds_left_deaf_is_started_again(ros_env, tmp_path):
         "mark = pathlib.Path(__file__).with_suffix('.started')\n"
         "first = not mark.exists()\n"
         "mark.touch()\n"
-        "print('\\x1b[37;1m[RTPS_TRANSPORT_SHM Error] \\x1b[37mFailed init_port fastrtps_port7411: "
-        "open_and_lock_file failed\\x1b[m' if first else 'listening', flush=True)\n"
+        "line = '\\x1b[37;1m[RTPS_TRANSPORT_SHM Error] \\x1b[37mFailed init_port fastrtps_port7411: "
+        "open_and_lock_file failed\\x1b[m'\n"
+        "print('\\n'.join([line] * 3) if first else 'listening', flush=True)  # Fast DDS tries again, and says so\n"
         "time.sleep(600)\n"
     )
     (tmp_path / "p.yaml").write_text("nodes:\n  deaf: {module: deaf_once}\n")
@@ -370,9 +371,13 @@ def test_a_process_that_fast_dds_left_deaf_is_started_again(ros_env, tmp_path):
         deadline = time.monotonic() + 30
         while "listening" not in log.read_text() and time.monotonic() < deadline:
             time.sleep(0.05)  # the restarted process's first line, copied to its log: no event to await
-        assert log.read_text().count("open_and_lock_file failed") == 1 and "listening" in log.read_text()
+        assert log.read_text().count("open_and_lock_file failed") == 3 and "listening" in log.read_text()
+        status = up.status()["deaf"]
+        assert status["restarts"] == 1 and status["last_exit"] == "ended by lprf up: deaf to DDS", status
     finally:
         assert up.stop() == 0
+    up.expect("lprf up: stopped", timeout=10)  # every line said is seen by now
+    assert sum("ending it to start it again" in line for line in up.output.seen) == 1, up.output.seen
 
 
 def test_shared_memory_of_dead_participants_is_removed_and_live_ones_kept(tmp_path):
