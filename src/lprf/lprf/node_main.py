@@ -42,6 +42,10 @@ def run_nodes(make_nodes, name: str, threads: int = 3, args=None) -> int:
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except rclpy_implementation.RCLError:
+        if rclpy.ok():
+            raise
+        # SIGINT shut the context down while the executor made its next wait set: the same clean end.
     finally:
         for node in nodes:
             node.destroy_node()

@@ -5,12 +5,13 @@ the three calibration steps on the stored session against the simulator's truth 
 expectations. The node's own board parameters name another board: each frame says which board it shows."""
 
 import json
-import signal
+import subprocess
 import threading
 import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 import yaml
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.serialization import deserialize_message
@@ -63,7 +64,7 @@ def test_replayed_calibration_session_calibrates_within_expectations(processes, 
     )
     assert matched.wait(60), "the calibration node's /lprf/calibration/collected never matched"
     recorded = tmp_path / "recorded"
-    recorder = start_recording(recorded, [FRAMES], processes.env, timeout=60)
+    recorder = start_recording(recorded, [FRAMES], processes.env, timeout=60, max_messages=len(played_steps))
     processes.running.append(recorder)
     # The node's publisher must know the recorder before the first frame, or that frame misses it: the node
     # logs its matched subscribers (this test's and the recorder's).
@@ -88,8 +89,10 @@ def test_replayed_calibration_session_calibrates_within_expectations(processes, 
     with arrived:
         assert arrived.wait_for(lambda: len(stored) >= len(played_steps), 60), f"{len(stored)} of {len(played_steps)}"
     assert stored == played_steps  # every frame stored, in order
-    recorder.send_signal(signal.SIGINT)
-    assert recorder.wait(30) == 0
+    try:  # it ends by itself after the last frame: beside CPU hogs it lags this test's subscriber
+        assert recorder.wait(120) == 0
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"the recorder did not get all {len(played_steps)} frames within 120 s")
     assert compare(recorded, BAG) == {FRAMES: (len(played_steps), len(played_steps), True)}  # the live recording
 
     camera = call(ros_node, CalibrateCamera, "/lprf/calibration/calibrate_camera", CalibrateCamera.Request(), 300)

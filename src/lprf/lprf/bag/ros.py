@@ -226,17 +226,30 @@ def record(
     return writer
 
 
-def start_recording(bag: str | Path, topics: list, env: dict | None = None, timeout: float = 30.0) -> subprocess.Popen:
+def start_recording(
+    bag: str | Path, topics: list, env: dict | None = None, timeout: float = 30.0, max_messages: int = 0
+) -> subprocess.Popen:
     """`lprf bag record` in a process of its own, returned once its subscription to every topic has matched
     a publisher (it logs "recording TOPIC" then; the publishers' side may match a moment later); stop it
-    with SIGINT."""
+    with SIGINT, or, with `max_messages`, await its end after that many (on a loaded machine the recorder
+    may lag a subscriber that has them all, and a SIGINT then would cut its last ones)."""
     import re
     import sys
 
     from lprf.process_output import OutputLines
 
     proc = subprocess.Popen(
-        [sys.executable, "-m", "lprf.cli", "bag", "record", "-o", str(bag), *topics],
+        [
+            sys.executable,
+            "-m",
+            "lprf.cli",
+            "bag",
+            "record",
+            "-o",
+            str(bag),
+            *(["--max-messages", str(max_messages)] if max_messages else []),
+            *topics,
+        ],
         env=env,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
