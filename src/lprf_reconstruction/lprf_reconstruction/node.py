@@ -403,8 +403,6 @@ class ReconstructionNode(Node):
             check_continuous(goal.start_angle, goal.end_angle, goal.speed)
         else:
             raise ReconstructionError(f"mode {goal.mode}: use STEP (0) or CONTINUOUS (1)")
-        if goal.output_path and not goal.output_path.endswith(".ply"):
-            raise ReconstructionError(f"output_path '{goal.output_path}' must end in .ply")
         output_path = self._ply_path(goal.output_path, "output_path") if goal.output_path else ""
         filters = self._filters()
         if not self.rotate.wait_for_server(timeout_sec=DISCOVERY_S):
@@ -482,6 +480,8 @@ class ReconstructionNode(Node):
     def _ply_path(self, text: str, what: str) -> str:
         """A request's scan path as it will be written: within the allowed roots and, symlinks followed, a PLY
         (a link named .ply must not lead the write onto another kind of file)."""
+        if not text.endswith(".ply"):
+            raise ReconstructionError(f"{what} '{text}' must end in .ply")
         path = self.paths.check(text, what)
         if not path.name.endswith(".ply"):
             raise ReconstructionError(f"{what} '{text}' leads to {path}, not a .ply file: give the PLY's own path")
@@ -510,9 +510,6 @@ class ReconstructionNode(Node):
     def _save_scan(self, request, response):
         if self.scan is None:
             response.message = f"there is no scan yet: run the {self.resolve_topic_name(names.SCAN)} action first"
-            return response
-        if request.path and not request.path.endswith(".ply"):
-            response.message = f"path '{request.path}' must end in .ply"
             return response
         partial = self.scan.partial or self.scan.turning
         try:
