@@ -20,6 +20,10 @@ export CMAKE_PREFIX_PATH="$_lprf_ifaces:$LPRF_VENV"
 export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
 # Fast DDS: shared memory large enough for 5 MP images, quick acknowledgements (see the file).
 export FASTRTPS_DEFAULT_PROFILES_FILE="${FASTRTPS_DEFAULT_PROFILES_FILE:-$LPRF_ROOT/src/lprf/lprf/fastdds_profiles.xml}"
+# One OpenBLAS thread a process unless the user chose: the node set's processes share few cores, and beside
+# busy ones OpenBLAS's threads wait for one another on every small matrix (a calibration test took 164 s
+# instead of 18 beside two busy loops; docs/environment.md).
+export OPENBLAS_NUM_THREADS="${OPENBLAS_NUM_THREADS:-1}"
 # DDS discovery stays on this machine unless the user widens it (SUBNET beside a robot; see docs/environment.md).
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 # The Python packages run from their sources; the interfaces from the colcon install space.

@@ -1,5 +1,7 @@
-"""The interfaces import and carry their fields; the bag commands answer bad input with one clear line."""
+"""The interfaces import and carry their fields; the bag commands answer bad input with one clear line; the
+project environment is what its processes need."""
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -72,3 +74,45 @@ def test_nothing_in_the_repository_refers_to_a_file_outside_it():
         if "../shared" in text or "/work/" in text:
             outside.append(name)
     assert not outside, f"these files name paths outside the repository: {outside}"
+
+
+# What OpenBLAS itself says of its threads, in every OpenBLAS library that numpy and scipy load (each wheel
+# carries its own; the symbols' prefixes differ by build).
+BLAS_THREADS_PROBE = """
+import ctypes, json
+import numpy, scipy.linalg
+counts = {}
+for line in open("/proc/self/maps"):
+    path = line.split()[-1]
+    if "openblas" in path.rsplit("/", 1)[-1].lower() and ".so" in path and path not in counts:
+        lib = ctypes.CDLL(path)
+        for symbol in (
+            "openblas_get_num_threads", "scipy_openblas_get_num_threads", "scipy_openblas_get_num_threads64_"
+        ):
+            if hasattr(lib, symbol):
+                counts[path] = getattr(lib, symbol)()
+print(json.dumps(counts))
+"""
+
+
+def test_the_project_environment_gives_each_process_one_blas_thread_unless_the_user_chose():
+    """OpenBLAS starts a thread a core; in the node set's many processes on few cores its threads wait for
+    one another on every small matrix, tenfold slower beside busy processes. tools/env.sh sets one thread,
+    and keeps a number the user set."""
+    import json
+
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    for chosen, expected in ((None, 1), ("2", 2)):
+        if chosen:
+            env["OPENBLAS_NUM_THREADS"] = chosen
+        result = subprocess.run(
+            ["bash", "-c", 'source tools/env.sh && python -c "$0"', BLAS_THREADS_PROBE],
+            cwd=ROOT,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert result.returncode == 0, result.stderr
+        counts = json.loads(result.stdout)
+        assert len(counts) >= 2 and set(counts.values()) == {expected}, counts
