@@ -76,21 +76,20 @@ def test_nothing_in_the_repository_refers_to_a_file_outside_it():
     assert not outside, f"these files name paths outside the repository: {outside}"
 
 
-# What OpenBLAS itself says of its threads, in every OpenBLAS library that numpy and scipy load (each wheel
-# carries its own; the symbols' prefixes differ by build).
+# What OpenBLAS itself says of its threads, in every OpenBLAS library that OpenCV, numpy and scipy load (each
+# wheel carries its own; the symbols' prefixes differ by build). None: a library without a known symbol.
 BLAS_THREADS_PROBE = """
 import ctypes, json
-import numpy, scipy.linalg
+import cv2, numpy, scipy.linalg
 counts = {}
 for line in open("/proc/self/maps"):
-    path = line.split()[-1]
+    fields = line.split(None, 5)
+    path = fields[5].strip() if len(fields) == 6 else ""
     if "openblas" in path.rsplit("/", 1)[-1].lower() and ".so" in path and path not in counts:
         lib = ctypes.CDLL(path)
-        for symbol in (
-            "openblas_get_num_threads", "scipy_openblas_get_num_threads", "scipy_openblas_get_num_threads64_"
-        ):
-            if hasattr(lib, symbol):
-                counts[path] = getattr(lib, symbol)()
+        symbols = ("openblas_get_num_threads", "scipy_openblas_get_num_threads", "scipy_openblas_get_num_threads64_")
+        found = [getattr(lib, s) for s in symbols if hasattr(lib, s)]
+        counts[path] = found[0]() if found else None
 print(json.dumps(counts))
 """
 
@@ -98,11 +97,13 @@ print(json.dumps(counts))
 def test_the_project_environment_gives_each_process_one_blas_thread_unless_the_user_chose():
     """OpenBLAS starts a thread a core; in the node set's many processes on few cores its threads wait for
     one another on every small matrix, tenfold slower beside busy processes. tools/env.sh sets one thread,
-    and keeps a number the user set."""
+    and keeps a number the user set (which OpenBLAS caps at the cores the process may use). On one core the
+    default is one thread anyway, and the first case cannot tell."""
     import json
 
-    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
-    for chosen, expected in ((None, 1), ("2", 2)):
+    blas_variables = ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS", "OMP_NUM_THREADS")  # OpenBLAS reads all three
+    env = {k: v for k, v in os.environ.items() if k not in blas_variables}
+    for chosen, expected in ((None, 1), ("2", min(2, len(os.sched_getaffinity(0))))):
         if chosen:
             env["OPENBLAS_NUM_THREADS"] = chosen
         result = subprocess.run(
@@ -115,4 +116,4 @@ def test_the_project_environment_gives_each_process_one_blas_thread_unless_the_u
         )
         assert result.returncode == 0, result.stderr
         counts = json.loads(result.stdout)
-        assert len(counts) >= 2 and set(counts.values()) == {expected}, counts
+        assert len(counts) >= 3 and set(counts.values()) == {expected}, counts
