@@ -25,7 +25,8 @@ the rig is rendered at (laser.sigma = sigma_px * Z / f_px at the look point).
 Rendering cost: `max_pixels` caps the rendered sensor. The drawn resolution (640x480 to 4096x3000) and
 pixel pitch are kept as the nominal sensor; the rendered one is binned from it (same optics and field of
 view, pitch / factor), and everything drawn in pixels (line sigma, blur, grain, board squares' minimum
-size) refers to the rendered pixels, which are what the tracker and the corner detector see."""
+size) refers to the rendered pixels, which are what the tracker and the corner detector see. The draw's
+checks judge every rig at one size (DRAW_CHECK_PIXELS), so a larger cap renders the same rigs larger."""
 
 from __future__ import annotations
 
@@ -593,6 +594,10 @@ def difference_noise_dn(rig: Rig, background_dn: float, line_dn: float) -> float
     return float(np.sqrt(variance(base) + variance(base + line_dn)))
 
 
+# The render size the draw's checks judge a rig at (the first campaign's cap): see draw_rig.
+DRAW_CHECK_PIXELS = 400_000
+
+
 def draw_rig(
     rng: np.random.Generator,
     max_pixels: int | None = None,
@@ -604,13 +609,18 @@ def draw_rig(
 ) -> DrawnRig:
     """A valid random rig: parameters drawn (draw_parameters), built and checked, drawn again when they do
     not make a usable rig, at most `tries` times. `rng`: a numpy Generator (the draw is deterministic for
-    its state). The returned rig's `derived['tries']` says how many draws it took."""
+    its state). The returned rig's `derived['tries']` says how many draws it took.
+
+    The checks judge the rig rendered at min(max_pixels, DRAW_CHECK_PIXELS): so every cap from
+    DRAW_CHECK_PIXELS up to the drawn resolution draws the same rigs under the same names, and a rig of the
+    0.4 MP campaign can be rendered larger for a figure that needs it."""
+    check_pixels = min(max_pixels or DRAW_CHECK_PIXELS, DRAW_CHECK_PIXELS)
     reasons = []
     for attempt in range(1, tries + 1):
         p = draw_parameters(rng)
         try:
+            check_rig(build_rig(p, check_pixels, name, cube_angles), quick_render, min_square_sigmas)
             drawn = build_rig(p, max_pixels, name, cube_angles)
-            check_rig(drawn, quick_render, min_square_sigmas)
         except InvalidRig as exc:
             reasons.append(str(exc))
             continue

@@ -126,6 +126,18 @@ def test_the_draw_is_deterministic_by_seed():
     json.dumps(first.to_dict())  # the campaign writes it
 
 
+def test_every_cap_from_the_campaigns_up_draws_the_same_rigs():
+    """The draw's checks judge a rig at one size, so the 0.4 MP campaign's rig_008 is the same rig when it
+    is rendered at 3 MP or at its drawn size (before, the checks ran at the cap, and the draws parted from
+    the ninth rig on)."""
+    at_cap = draw_rigs(12, seed=0, max_pixels=CAP, quick_render=False)
+    for larger in (3_000_000, None):
+        again = draw_rigs(12, seed=0, max_pixels=larger, quick_render=False)
+        assert [d.parameters for d in again] == [d.parameters for d in at_cap]
+    full = draw_rigs(12, seed=0, max_pixels=None, quick_render=False)
+    assert all((d.rig.width, d.rig.height) == (d.parameters["width"], d.parameters["height"]) for d in full)
+
+
 def test_the_render_cap_keeps_the_optics():
     p = dict(preset_parameters("wide_line"), width=4096, height=3000)
     full, capped = build_rig(p), build_rig(p, max_pixels=CAP)
