@@ -36,7 +36,12 @@ WARN_OUTLIER_FRACTION = 0.1
 # leaves a small fraction of it; residuals of the width itself mean the poses or the camera model are wrong.
 WARN_RMS_OF_LINE_SIGMA = 0.25
 REFUSE_RMS_OF_LINE_SIGMA = 1.0
-REFUSE_RMS_MM = 0.5  # and never a fit RMS of millimetres, whatever the line's width
+REFUSE_RMS_MM = 1.0  # and never a fit RMS of millimetres, whatever the line's width
+# Of a fit RMS over WARN_RMS_MM, the part the poses' lines leave off one plane (their trends: a wrong board
+# pose or camera model, which biases the plane) refuses it over REFUSE_TREND_MM; the lines' own scatter
+# (a wide or speckled line: noise, which the points average) warns, the plane's uncertainty carrying it.
+WARN_RMS_MM = 0.5
+REFUSE_TREND_MM = 0.5
 WARN_NORMAL_STD_DEG = 0.04  # the goal (0.1 deg) over 2.5: an error past the goal is then a 2.5-sigma event
 REFUSE_NORMAL_STD_DEG = 0.5  # five times the goal: no use to a scan
 MIN_SPREAD_OF_BOARD = 0.03  # the points' RMS spread across their main direction, of the board's shorter side
@@ -70,7 +75,8 @@ class PoseObservation:
     std_px: np.ndarray  # each point's position standard deviation across the line, px
     motion: np.ndarray  # how the 3D point moves per px across the line (m/px, camera frame)
     surface: np.ndarray  # 'white', 'black' or 'margin' per point
-    line_sigma_mm: float  # the line's Gaussian sigma on the board
+    line_sigma_mm: float  # the line's Gaussian sigma on the board ...
+    line_sigma_px: float  # ... and in the image, along the tracker's scan
     line_extent_mm: float  # how much of the line lies on the board (its longest chord through the points)
     rejected: dict = field(default_factory=dict)  # reason -> count
     note: str = ""  # why few points could be used, when the image says why (a dark board)
@@ -94,6 +100,7 @@ class LaserPlaneCalibration:
     rejected: dict = field(default_factory=dict)  # reason -> count, over all poses
     poses: list = field(default_factory=list)  # per pose: name, points, inliers, rms, mean residual
     line_sigma_mm: float = 0.0
+    line_sigma_px: float = 0.0  # the line's Gaussian sigma in the image (median over the poses)
     jackknife: dict = field(default_factory=dict)  # the spreads behind the uncertainty: poses left out in turn,
     # from_board_poses, from_camera_model
 
@@ -183,6 +190,7 @@ def observe_pose(
     px_mm = np.linalg.norm(moved - points, axis=1) * 1000.0
     sigma_mm = line.width * px_mm
     line_sigma_mm = float(np.nanmedian(sigma_mm)) if len(sigma_mm) else 0.0
+    line_sigma_px = float(np.nanmedian(line.width)) if len(line.width) else 0.0
     outline_clearance = EDGE_CLEARANCE_SIGMAS * np.maximum(sigma_mm, line_sigma_mm)
     # Normalised by the albedo, a square edge disturbs the profile only where the lens blurs it.
     clearance = outline_clearance if std_scale is None else EDGE_CLEARANCE_PX * px_mm
@@ -223,6 +231,7 @@ def observe_pose(
         (moved - points)[keep],
         surface[keep],
         line_sigma_mm,
+        line_sigma_px,
         extent,
         {k: v for k, v in rejected.items() if v},
         note,
@@ -574,6 +583,7 @@ def calibrate_laser_plane(
     # Weighted: the faint line on the black squares is noisier, and counts for less, as in the fit.
     fit_rms_mm = float(np.sqrt(np.sum(weights * residual**2) / np.sum(weights)) * 1000.0)
     line_sigma_mm = float(np.median([o.line_sigma_mm for o in observations]))
+    line_sigma_px = float(np.median([o.line_sigma_px for o in observations]))
     poses = []
     for k, obs in enumerate(observations):
         r = residual[kept_poses == k] * 1000.0
@@ -610,6 +620,7 @@ def calibrate_laser_plane(
         rejected,
         poses,
         line_sigma_mm,
+        line_sigma_px,
         jackknife,
     )
     try:
@@ -790,12 +801,21 @@ def _check_plane(cal: LaserPlaneCalibration, viewset, outliers, total):
             "lie apart"
         )
     limit = min(REFUSE_RMS_OF_LINE_SIGMA * cal.line_sigma_mm, REFUSE_RMS_MM)
-    if cal.fit_rms_mm > limit:
+    scatter_mm, trend_mm = _residual_split(cal)
+    if cal.fit_rms_mm > limit or (cal.fit_rms_mm > WARN_RMS_MM and trend_mm > REFUSE_TREND_MM):
+        why = f"limit {limit:.3f} mm" if cal.fit_rms_mm > limit else f"over {WARN_RMS_MM:g} mm, not the line's scatter"
         raise CalibrationError(
             f"the laser plane fit leaves {cal.fit_rms_mm:.3f} mm RMS, against a line {cal.line_sigma_mm:.3f} "
-            f"mm wide (sigma) on the board (limit {limit:.3f} mm): {_misfit_cause(cal)}"
+            f"mm wide (sigma) on the board ({why}): {_misfit_cause(cal)}"
         )
     warnings = cal.warnings
+    if cal.fit_rms_mm > WARN_RMS_MM:
+        warnings.append(
+            f"the laser plane fit leaves {cal.fit_rms_mm:.3f} mm RMS: the line's own scatter ({scatter_mm:.3f} "
+            f"mm about each pose's line; the poses' lines lie {trend_mm:.3f} mm off one plane), noise the "
+            "plane's stated uncertainty carries; a thinner or brighter line, or the camera closer, measures "
+            "better"
+        )
     if cal.fit_rms_mm > WARN_RMS_OF_LINE_SIGMA * cal.line_sigma_mm:
         warnings.append(
             f"the laser plane fit RMS {cal.fit_rms_mm:.4f} mm is {cal.fit_rms_mm / cal.line_sigma_mm:.0%} of the "
@@ -854,6 +874,7 @@ def laser_section(cal: LaserPlaneCalibration) -> dict:
         "normal_std_deg": cal.normal_std_deg,
         "distance_std_mm": cal.distance_std_mm,
         "line_sigma_mm": cal.line_sigma_mm,
+        "line_sigma_px": cal.line_sigma_px,
         "poses": {p["name"]: p for p in cal.poses},
         "rejected_points": cal.rejected,
         "images_skipped": cal.skipped,

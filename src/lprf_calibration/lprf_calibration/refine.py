@@ -14,7 +14,8 @@ cannot pull the solution; those left far off are counted as outliers. Parameter 
 from the covariance s^2 (J^T J)^-1 at the solution.
 
 The result is kept only where it is no worse than the step-wise one it started from: no kind of observation
-may fit more than WORSE_BY worse than at the start, and all within what sub-pixel measurements allow;
+may fit more than WORSE_BY worse than at the start, and all within what sub-pixel measurements allow (the
+laser points: within a share of the line's width, laser_rms_limit_px);
 otherwise the step-wise values stand and the reason is given."""
 
 from __future__ import annotations
@@ -48,7 +49,10 @@ HUBER_SCALE = 2.0  # normalised residuals beyond this count linearly, not quadra
 OUTLIER_SCALES = 5.0  # normalised residuals beyond this are reported as outliers
 WORSE_BY = 1.05  # a kind of observation fitting this much worse than at the start: not kept
 MAX_CORNER_RMS_PX = 1.0  # sub-pixel corners and lines leave far less; more means a wrong model or data
-MAX_LASER_RMS_PX = 1.0
+MAX_LASER_RMS_PX = 1.0  # a laser point's likewise, or LASER_RMS_OF_LINE_SIGMA of the line's sigma if larger:
+# speckle moves a wide line's centre by a fraction of its width (0.28 sigma on a rig of sigma 4.4 px and
+# speckle contrast 0.5, whose plane and axis were right); half the width off means a wrong model
+LASER_RMS_OF_LINE_SIGMA = 0.5
 INTRINSICS = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
 
 
@@ -75,6 +79,12 @@ class JointCalibration:
     kept: str = "joint"  # joint | stepwise: which values the calibration takes
     reason: str = ""
     warnings: list = None
+    laser_limit_px: float = MAX_LASER_RMS_PX  # the laser points' RMS that sub-pixel data stays within
+
+
+def laser_rms_limit_px(line_sigma_px: float) -> float:
+    """The laser points' RMS (px across the line) a calibration must fit within, for a line of this sigma."""
+    return max(MAX_LASER_RMS_PX, LASER_RMS_OF_LINE_SIGMA * line_sigma_px)
 
 
 def refine(camera: CameraCalibration, laser: LaserPlaneCalibration, table: TableAxisCalibration) -> JointCalibration:
@@ -142,6 +152,7 @@ def refine(camera: CameraCalibration, laser: LaserPlaneCalibration, table: Table
         fit["start_corner"],
         fit["start_laser"],
         fit["outliers"],
+        laser_limit_px=laser_rms_limit_px(laser.line_sigma_px),
     )
     _choose(joint)
     return joint
@@ -183,14 +194,15 @@ def _choose(joint: JointCalibration):
             + ", ".join(f"{v} {k}" for k, v in joint.outliers.items())
             + f" (more than {OUTLIER_SCALES:g} sigmas off)"
         )
-    start_ok = joint.start_rms_corner_px <= MAX_CORNER_RMS_PX and joint.start_rms_laser_px <= MAX_LASER_RMS_PX
-    joint_ok = joint.rms_corner_px <= MAX_CORNER_RMS_PX and joint.rms_laser_px <= MAX_LASER_RMS_PX
+    limit = joint.laser_limit_px
+    start_ok = joint.start_rms_corner_px <= MAX_CORNER_RMS_PX and joint.start_rms_laser_px <= limit
+    joint_ok = joint.rms_corner_px <= MAX_CORNER_RMS_PX and joint.rms_laser_px <= limit
     if not (start_ok or joint_ok):
         raise InconsistentCalibration(
             f"the calibration does not fit its own data: corners {joint.rms_corner_px:.2f} px, laser points "
             f"{joint.rms_laser_px:.2f} px RMS after the joint refinement ({joint.start_rms_corner_px:.2f} and "
-            f"{joint.start_rms_laser_px:.2f} px step-wise; sub-pixel data leaves under {MAX_CORNER_RMS_PX:g} px): a "
-            "board "
+            f"{joint.start_rms_laser_px:.2f} px step-wise; sub-pixel data leaves corners under "
+            f"{MAX_CORNER_RMS_PX:g} px and laser points under {limit:.2f} px, for this line): a board "
             "moved during a laser pair, a wrong board definition, or a table that slipped; check the step reports"
         )
     worse = [
@@ -206,7 +218,8 @@ def _choose(joint: JointCalibration):
             "stepwise",
             (
                 f"the joint solution leaves corners {joint.rms_corner_px:.2f} px and laser "
-                f"points {joint.rms_laser_px:.2f} px RMS, more than sub-pixel data allows"
+                f"points {joint.rms_laser_px:.2f} px RMS, more than sub-pixel data allows (corners "
+                f"{MAX_CORNER_RMS_PX:g} px, laser points {limit:.2f} px for this line)"
             ),
         )
     elif worse:

@@ -9,9 +9,12 @@ from hypothesis import given, settings, strategies as st
 
 from lprf import geometry as geo
 from lprf.geometry import fit_plane_weighted
+from lprf_calibration.board import CalibrationError
 from lprf_calibration.laser_plane import (
     BAND_DETECTION_SIGMAS,
     FULL_SCALE_DN,
+    LaserPlaneCalibration,
+    _check_plane,
     _residual_split,
     _undetermined_advice,
     plane_std_mm,
@@ -119,6 +122,49 @@ def test_a_misfit_is_split_into_the_lines_own_scatter_and_the_poses_disagreement
     fitted_noise = scatter_mm * np.sqrt(3 / 200)  # what a quadratic fit to 200 noisy points takes up
     assert abs(scatter - scatter_mm) < 0.1 * scatter_mm
     assert abs(trend - true_trend) < 0.1 * true_trend + 2 * fitted_noise, (trend, true_trend)
+
+
+def lines_on_a_plane(scatter_mm, tilt_deg, seed=4):
+    """Five poses' lines on the plane z = 0.5 m: each scattered across the plane by scatter_mm (the
+    tracker's noise on a wide, speckled line) and lifted off it by its board turned tilt_deg about a point
+    of the line (a wrong board pose)."""
+    rng = np.random.default_rng(seed)
+    normal, poses = np.array([0.0, 0.0, 1.0]), {}
+    for k in range(5):
+        along = np.linspace(-0.05, 0.05, 200)
+        lift = np.tan(np.radians(tilt_deg)) * (along - rng.uniform(-0.03, 0.03)) * rng.choice([-1, 1])
+        noise = rng.normal(0, scatter_mm / 1000, len(along))
+        line = along[:, None] * np.array([np.cos(k), np.sin(k), 0.0]) + np.array([0, 0, 0.5])
+        poses[f"pose{k}"] = line + (lift + noise)[:, None] * normal
+    points = np.vstack(list(poses.values()))
+    residual_mm = (points @ normal - 0.5) * 1000
+    return LaserPlaneCalibration(
+        normal, -0.5, float(np.sqrt(np.mean(residual_mm**2))), 0.02, 0.02, points,
+        np.repeat(np.arange(5), 200), [], poses, [], [], line_sigma_mm=2.9,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "scatter_mm, tilt_deg, refused",
+    [
+        (0.7, 0.0, None),  # a wide speckled line's noise, 0.7 mm RMS: warned, the points average it
+        (0.3, 1.1, "not the line's scatter"),  # the poses' lines 0.7 mm off one plane: wrong board poses
+        (1.3, 0.0, "limit 1.000 mm"),  # millimetres, whatever the line's width
+    ],
+)
+def test_a_fit_over_half_a_millimetre_is_refused_unless_the_lines_own_scatter_explains_it(
+    scatter_mm, tilt_deg, refused
+):
+    cal = lines_on_a_plane(scatter_mm, tilt_deg)
+    viewset = SimpleNamespace(board=SimpleNamespace(cols=10, rows=7, square_mm=20.0))
+    assert cal.fit_rms_mm > 0.5
+    if refused:
+        with pytest.raises(CalibrationError, match=refused) as exc:
+            _check_plane(cal, viewset, 0, len(cal.points))
+        assert ("board poses or the camera model are wrong" in str(exc.value)) == (tilt_deg > 0)
+        return
+    _check_plane(cal, viewset, 0, len(cal.points))
+    assert any("the line's own scatter" in w for w in cal.warnings)
 
 
 @pytest.mark.slow

@@ -721,6 +721,15 @@ PRESETS = {
     },
     # A wide line: sigma 4 px.
     "wide_line": {"sigma_px": 4.0, "optics_blur_px": 1.2, "seed": 1503},
+    # A wide line with coarse speckle (as campaign rig_008): its centre scatters 0.5 mm on the board, noise
+    # that the points average, not a misfit.
+    "speckled_wide_line": {
+        "sigma_px": 4.4,
+        "speckle_contrast": 0.55,
+        "speckle_grain_px": 2.0,
+        "optics_blur_px": 1.6,
+        "seed": 1507,
+    },
     # The table axis leans 30 degrees toward the camera (the camera sees the table top steeply).
     "axis_toward_camera": {"axis_tilt_toward_deg": 30.0, "elevation_deg": 50.0, "seed": 1504},
     # A wide-angle lens (the camera 320 mm from the axis) with strong barrel distortion (-20 % at the corner).
