@@ -746,26 +746,33 @@ def _undetermined_advice(cal: LaserPlaneCalibration) -> str:
 
 
 def _residual_split(cal: LaserPlaneCalibration) -> tuple:
-    """The fit's residuals (mm RMS, unweighted) split in two: each pose's scatter about a quadratic trend
-    along its own line (how well the line's centre is found in the image) and those trends (how far the
-    poses' lines sit off one plane, tilted or bent: wrong board poses, or a camera model whose distortion
-    is wrong)."""
-    scatter, trend = [], []
-    for pts in cal.pose_points.values():
+    """The fit's residuals (mm RMS) split in two: each pose's scatter about a quadratic trend along its own
+    line (how well the line's centre is found in the image) and those trends (how far the poses' lines sit
+    off one plane, tilted or bent: wrong board poses, or a camera model whose distortion is wrong). Weighted
+    by the points' own standard deviations as the fit is, when the calibration has them (else unweighted):
+    unweighted, the noisiest points (the faint line on the black squares) set both figures."""
+    std = getattr(cal, "point_std_mm", None)
+    scatter, trend, weights = [], [], []
+    for k, pts in enumerate(cal.pose_points.values()):
+        w = np.ones(len(pts)) if std is None else 1.0 / np.asarray(std)[cal.pose_of_point == k] ** 2
         residual = pts @ cal.normal + cal.d
         centred = pts - pts.mean(axis=0)
         along = centred @ np.linalg.svd(centred, full_matrices=False)[2][0]
-        fitted = np.polyval(np.polyfit(along, residual, 2), along)
+        fitted = np.polyval(np.polyfit(along, residual, 2, w=np.sqrt(w)), along)
         scatter.append(residual - fitted)
         trend.append(fitted)
-    return tuple(float(np.sqrt(np.mean(np.concatenate(part) ** 2)) * 1000.0) for part in (scatter, trend))
+        weights.append(w)
+    w = np.concatenate(weights)
+    return tuple(
+        float(np.sqrt(np.sum(w * np.concatenate(part) ** 2) / np.sum(w)) * 1000.0) for part in (scatter, trend)
+    )
 
 
 def _misfit_cause(cal: LaserPlaneCalibration) -> str:
     scatter_mm, trend_mm = _residual_split(cal)
     split = (
         f"the points scatter {scatter_mm:.3f} mm RMS about each pose's own line, and the poses' lines lie "
-        f"{trend_mm:.3f} mm RMS off one plane (unweighted): "
+        f"{trend_mm:.3f} mm RMS off one plane: "
     )
     if scatter_mm >= trend_mm:
         return split + (

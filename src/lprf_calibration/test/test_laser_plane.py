@@ -124,6 +124,32 @@ def test_a_misfit_is_split_into_the_lines_own_scatter_and_the_poses_disagreement
     assert abs(trend - true_trend) < 0.1 * true_trend + 2 * fitted_noise, (trend, true_trend)
 
 
+def test_the_misfit_split_weighs_the_points_as_the_fit_does():
+    """Every other point ten times noisier (the faint line on a black square) with its standard deviation
+    known: weighted, the split gives the quiet points' scatter and no trend that the noisy ones fake
+    (campaign rig_005 at 2 MP: 3.9 mm scatter and 0.56 mm trend unweighted, 0.84 and 0.32 mm weighted)."""
+    rng = np.random.default_rng(5)
+    normal, poses, std = np.array([0.0, 0.0, 1.0]), {}, []
+    for k in range(5):
+        along = np.linspace(-0.05, 0.05, 300)
+        sigma_mm = np.where(np.arange(300) % 2, 3.0, 0.3)
+        line = along[:, None] * np.array([np.cos(k), np.sin(k), 0.0]) + np.array([0, 0, 0.5])
+        poses[f"pose{k}"] = line + (rng.normal(0, sigma_mm) / 1000)[:, None] * normal
+        std.append(sigma_mm)
+    cal = SimpleNamespace(
+        pose_points=poses,
+        normal=normal,
+        d=-0.5,
+        point_std_mm=np.concatenate(std),
+        pose_of_point=np.repeat(np.arange(5), 300),
+    )
+    scatter, trend = _residual_split(cal)
+    assert abs(scatter - 0.3 * np.sqrt(2)) < 0.05  # the weighted RMS of 0.3 and 3 mm points, weights 1/sigma^2
+    assert trend < 0.1
+    unweighted, unweighted_trend = _residual_split(SimpleNamespace(pose_points=poses, normal=normal, d=-0.5))
+    assert unweighted > 2.0 and unweighted_trend > trend
+
+
 def lines_on_a_plane(scatter_mm, tilt_deg, seed=4):
     """Five poses' lines on the plane z = 0.5 m: each scattered across the plane by scatter_mm (the
     tracker's noise on a wide, speckled line) and lifted off it by its board turned tilt_deg about a point
