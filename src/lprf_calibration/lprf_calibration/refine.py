@@ -15,7 +15,7 @@ from the covariance s^2 (J^T J)^-1 at the solution.
 
 The result is kept only where it is no worse than the step-wise one it started from: no kind of observation
 may fit more than WORSE_BY worse than at the start, and all within what sub-pixel measurements allow (the
-laser points: within a share of the line's width, laser_rms_limit_px);
+laser points: within the line's width, laser_rms_limit_px);
 otherwise the step-wise values stand and the reason is given."""
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ from lprf import geometry as geo
 
 from .board import CalibrationError
 from .joint_model import JointLayout, JointResiduals, jacobian_sparsity
+from .laser_plane import REFUSE_RMS_OF_LINE_SIGMA
 from .table_step import axis_at_table_top, board_x_at_zero
 
 if TYPE_CHECKING:
@@ -49,10 +50,10 @@ HUBER_SCALE = 2.0  # normalised residuals beyond this count linearly, not quadra
 OUTLIER_SCALES = 5.0  # normalised residuals beyond this are reported as outliers
 WORSE_BY = 1.05  # a kind of observation fitting this much worse than at the start: not kept
 MAX_CORNER_RMS_PX = 1.0  # sub-pixel corners and lines leave far less; more means a wrong model or data
-MAX_LASER_RMS_PX = 1.0  # a laser point's likewise, or LASER_RMS_OF_LINE_SIGMA of the line's sigma if larger:
-# speckle moves a wide line's centre by a fraction of its width (0.28 sigma on a rig of sigma 4.4 px and
-# speckle contrast 0.5, whose plane and axis were right); half the width off means a wrong model
-LASER_RMS_OF_LINE_SIGMA = 0.5
+MAX_LASER_RMS_PX = 1.0  # a laser point's likewise, or the line's sigma in the image if larger, as the laser
+# step judges its fit (REFUSE_RMS_OF_LINE_SIGMA): speckle moves a wide line's centre by a fraction of its
+# width (0.28 sigma on a rig of sigma 4.4 px and speckle 0.5, whose plane and axis were right); residuals of
+# the width itself mean a wrong model
 INTRINSICS = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
 
 
@@ -84,7 +85,7 @@ class JointCalibration:
 
 def laser_rms_limit_px(line_sigma_px: float) -> float:
     """The laser points' RMS (px across the line) a calibration must fit within, for a line of this sigma."""
-    return max(MAX_LASER_RMS_PX, LASER_RMS_OF_LINE_SIGMA * line_sigma_px)
+    return max(MAX_LASER_RMS_PX, REFUSE_RMS_OF_LINE_SIGMA * line_sigma_px)
 
 
 def refine(camera: CameraCalibration, laser: LaserPlaneCalibration, table: TableAxisCalibration) -> JointCalibration:

@@ -155,14 +155,15 @@ def test_the_joint_result_is_not_kept_when_it_fits_worse():
 def test_the_laser_points_limit_follows_the_lines_width():
     """The campaign's rig_008 at its drawn 2 MP (line sigma 4.39 px, speckle 0.51): laser points 1.24 px RMS
     after the joint refinement, 1.28 step-wise, with the plane within 0.09 deg and the axis within 0.016 deg
-    of the truth; a fixed 1 px limit refused it. A quarter of its width is speckle, half is a wrong model."""
+    of the truth; a fixed 1 px limit refused it. A quarter of its width is speckle; the width itself, as the
+    laser step judges its fit, a wrong model."""
     wide = joint_fit(0.09, 1.24, 0.15, 1.28, line_sigma_px=4.39)
     refine._choose(wide)
     assert wide.kept == "joint"
     with pytest.raises(refine.InconsistentCalibration, match="laser points under 1.00 px"):
-        refine._choose(joint_fit(0.09, 1.24, 0.15, 1.28, line_sigma_px=1.5))
-    with pytest.raises(refine.InconsistentCalibration, match="laser points under 2.19 px"):
-        refine._choose(joint_fit(0.09, 2.4, 0.15, 2.5, line_sigma_px=4.39))
+        refine._choose(joint_fit(0.09, 1.24, 0.15, 1.28, line_sigma_px=0.9))
+    with pytest.raises(refine.InconsistentCalibration, match="laser points under 4.39 px"):
+        refine._choose(joint_fit(0.09, 4.6, 0.15, 4.8, line_sigma_px=4.39))
 
 
 def test_a_dark_board_is_flagged_with_the_remedy(tmp_path):
