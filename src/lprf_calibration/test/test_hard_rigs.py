@@ -153,7 +153,7 @@ def test_the_joint_result_is_not_kept_when_it_fits_worse():
 
 
 def test_the_laser_points_limit_follows_the_lines_width():
-    """The campaign's rig_008 at its drawn 2 MP (line sigma 4.39 px, speckle 0.51): laser points 1.24 px RMS
+    """The campaign's rig_007 at its drawn 2.2 MP (line sigma 4.39 px, speckle 0.51): laser points 1.24 px RMS
     after the joint refinement, 1.28 step-wise, with the plane within 0.09 deg and the axis within 0.016 deg
     of the truth; a fixed 1 px limit refused it. A quarter of its width is speckle; the width itself, as the
     laser step judges its fit, a wrong model."""

@@ -127,7 +127,7 @@ def test_a_misfit_is_split_into_the_lines_own_scatter_and_the_poses_disagreement
 def test_the_misfit_split_weighs_the_points_as_the_fit_does():
     """Every other point ten times noisier (the faint line on a black square) with its standard deviation
     known: weighted, the split gives the quiet points' scatter and no trend that the noisy ones fake
-    (campaign rig_005 at 2 MP: 3.9 mm scatter and 0.56 mm trend unweighted, 0.84 and 0.32 mm weighted)."""
+    (campaign rig_005 at its drawn 0.35 MP: 3.9 mm scatter and 0.56 mm trend unweighted, 0.84 and 0.32 mm weighted)."""
     rng = np.random.default_rng(5)
     normal, poses, std = np.array([0.0, 0.0, 1.0]), {}, []
     for k in range(5):

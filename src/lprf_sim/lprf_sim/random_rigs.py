@@ -721,7 +721,7 @@ PRESETS = {
     },
     # A wide line: sigma 4 px.
     "wide_line": {"sigma_px": 4.0, "optics_blur_px": 1.2, "seed": 1503},
-    # A wide line with coarse speckle (as campaign rig_008): its centre scatters 0.5 mm on the board, noise
+    # A wide line with coarse speckle (as campaign rig_007): its centre scatters 0.5 mm on the board, noise
     # that the points average, not a misfit.
     "speckled_wide_line": {
         "sigma_px": 4.4,
