@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import os
 import sys
+from contextlib import contextmanager
 
 import rclpy
+from rclpy._rclpy_pybind11 import InvalidHandle, RCLError
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 
 from lprf.errors import LprfError
@@ -24,12 +26,10 @@ def run_nodes(make_nodes, name: str, threads: int = 3, args=None) -> int:
     """Several nodes in one process (composition): `make_nodes()` builds them once rclpy is up. One thread
     spins them with rclpy's single-threaded executor; more, with its multi-threaded one (for nodes whose
     callbacks wait on other callbacks, e.g. a service that calls a service)."""
-    from rclpy.impl.implementation_singleton import rclpy_implementation
-
     rclpy.init(args=args)
     try:
         nodes = make_nodes()
-    except (LprfError, rclpy_implementation.RCLError) as exc:
+    except (LprfError, RCLError) as exc:
         # RCLError: the middleware refused the node, e.g. DDS-Security asked of a Fast DDS built without it.
         text = str(exc) if isinstance(exc, LprfError) else cannot_create_node(str(exc), os.environ)
         print(f"{name}: error: {text}", file=sys.stderr)  # where ROS nodes log, and lprf up reads
@@ -39,18 +39,28 @@ def run_nodes(make_nodes, name: str, threads: int = 3, args=None) -> int:
     for node in nodes:
         executor.add_node(node)
     try:
-        executor.spin()
+        with quiet_after_shutdown():
+            executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except rclpy_implementation.RCLError:
-        if rclpy.ok():
-            raise
-        # SIGINT shut the context down while the executor made its next wait set: the same clean end.
     finally:
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+@contextmanager
+def quiet_after_shutdown(context=None):
+    """Ends the block quietly on rclpy's RCLError (or InvalidHandle: an entity destroyed on the way out) once
+    `context` (default: rclpy's global one) is shut down: SIGINT/SIGTERM shut it while a call was under way
+    (the executor making its next wait set, a publish), the clean end it looks like. While the context is
+    valid, the error is raised."""
+    try:
+        yield
+    except (RCLError, InvalidHandle):
+        if context.ok() if context is not None else rclpy.ok():
+            raise
 
 
 def cannot_create_node(reason: str, environ) -> str:

@@ -24,7 +24,7 @@ from lprf import names
 from lprf.actions import serve
 from lprf.camera_model import CameraModel
 from lprf.errors import LprfError
-from lprf.node_main import run_node
+from lprf.node_main import quiet_after_shutdown, run_node
 from lprf.outage import OutageLog
 from lprf.ros_convert import ENCODINGS, image_msg, stamp_from_seconds
 
@@ -221,11 +221,8 @@ class CameraNode(Node):
 
     # ---- grabbing ---------------------------------------------------------------------------------
     def _grab_loop(self):
-        try:
+        with quiet_after_shutdown(self.context):
             self._grab_frames()
-        except RuntimeError:  # rclpy's RCLError once SIGINT/SIGTERM has shut the context down
-            if self.context.ok():
-                raise
 
     def _grab_frames(self):
         period = self.get_parameter("reconnect_period_s").value

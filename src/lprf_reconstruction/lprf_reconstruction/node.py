@@ -38,7 +38,7 @@ from lprf.actions import (
     wait_for_future,
 )
 from lprf.errors import LprfError
-from lprf.node_main import DISCOVERY_S, run_node
+from lprf.node_main import DISCOVERY_S, quiet_after_shutdown, run_node
 from lprf.request_paths import RequestPaths
 from lprf.ros_convert import seconds_from_stamp
 from lprf_calibration.calibration_file import read_calibration
@@ -207,12 +207,10 @@ class ReconstructionNode(Node):
 
     def _spin_stream(self):
         try:
-            self._stream_executor.spin()
+            with quiet_after_shutdown(self.context):  # a cloud published as SIGINT/SIGTERM shut it down
+                self._stream_executor.spin()
         except ExternalShutdownException:
             pass
-        except RuntimeError:  # rclpy's RCLError: a cloud published as SIGINT/SIGTERM shut the context down
-            if self.context.ok():
-                raise
 
     def destroy_node(self):
         # rclpy's shutdown() does not wait for a running callback: the join does, before anything is destroyed.

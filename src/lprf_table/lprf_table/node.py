@@ -22,7 +22,7 @@ from std_srvs.srv import Trigger
 
 from lprf import names
 from lprf.actions import ReliableActionServer, serve
-from lprf.node_main import run_node
+from lprf.node_main import quiet_after_shutdown, run_node
 from lprf.outage import OutageLog
 
 from .backend import FAULT_DISCONNECTED, FAULT_NONE, FAULT_PROTOCOL, FAULT_STALL, FAULT_TIMEOUT, TableError
@@ -165,11 +165,8 @@ class TableNode(Node):
         return int(round(angle * self.counts_per_rev / (2 * math.pi)))
 
     def _poll_loop(self):
-        try:
+        with quiet_after_shutdown(self.context):
             self._poll_on_schedule()
-        except RuntimeError:  # rclpy's RCLError once SIGINT/SIGTERM has shut the context down (as the camera)
-            if self.context.ok():
-                raise
 
     def _poll_on_schedule(self):
         period = 1.0 / self.rate

@@ -16,6 +16,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from lprf.errors import LprfError
+from lprf.node_main import quiet_after_shutdown
 
 from .msgdef import fields_of, schema_text, split_type
 from .storage import BagReader, BagWriter, TopicInfo
@@ -166,16 +167,13 @@ class Player(Node):
             rclpy.spin_once(self, timeout_sec=0.05)
 
     def play(self) -> None:
-        try:
+        with quiet_after_shutdown(self.context):
             self._await_subscribers()
             while self._play_once() and self.loop:
                 pass
             # Exiting with samples still in flight would lose them: wait until every subscriber has them.
             for p in self.publishers_.values():
                 p.wait_for_all_acked(Duration(seconds=30))
-        except RuntimeError:  # rclpy's RCLError: the context was shut down by SIGINT/SIGTERM mid-call
-            if self.context.ok():
-                raise
 
     def _play_once(self) -> bool:
         """Plays the bag once; False when interrupted by a shutdown."""
