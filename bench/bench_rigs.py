@@ -91,7 +91,7 @@ from lprf_reconstruction.core import Model, in_table_frame_of
 from lprf_reconstruction.ply import read_ply
 from lprf_sim import Renderer, scene as scenes
 from lprf_sim.calibration_set import render_calibration_set
-from lprf_sim.random_rigs import PRESETS, draw_rigs, preset
+from lprf_sim.random_rigs import DRAW_CHECK_PIXELS, PRESETS, draw_rigs, preset
 
 GOALS = {"normal_deg": 0.1, "offset_mm": 0.1, "axis_deg": 0.05, "axis_mm": 0.1, "scan_ratio": 2.5}
 GOAL_STEPS = {
@@ -1093,7 +1093,13 @@ def main(argv=None):
         print(progress_line(result, len(results), len(rigs)), flush=True)
         write_json(
             path,
-            {"arguments": vars(args), "goals": GOALS, "results": results, "elapsed_s": time.perf_counter() - started},
+            {
+                "arguments": vars(args),
+                "draw_check_pixels": DRAW_CHECK_PIXELS,
+                "goals": GOALS,
+                "results": results,
+                "elapsed_s": time.perf_counter() - started,
+            },
         )
 
     if args.jobs > 1:
@@ -1114,7 +1120,14 @@ def report_files(paths) -> int:
         try:
             saved = json.loads(path.read_text())
             args, results = argparse.Namespace(**saved["arguments"]), saved["results"]
-            this_draw = (args.seed, args.max_pixels, args.cube_angles, getattr(args, "min_square_sigmas", 0.0))
+            # Before the draw's checks ran at one size (DRAW_CHECK_PIXELS), files carry none: another draw.
+            this_draw = (
+                args.seed,
+                args.max_pixels,
+                args.cube_angles,
+                getattr(args, "min_square_sigmas", 0.0),
+                saved.get("draw_check_pixels"),
+            )
             names = [r["name"] for r in results]
         except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
             print(
@@ -1125,9 +1138,9 @@ def report_files(paths) -> int:
             return 2
         if draw is not None and this_draw != draw:
             print(
-                f"bench_rigs: {path} is of another draw (seed, max pixels, cube angles, min square sigmas {this_draw}, "
-                f"not {draw}): "
-                "its rigs are other rigs under the same names",
+                f"bench_rigs: {path} is of another draw or render size (seed, max pixels, cube angles, min square "
+                f"sigmas, draw check pixels {this_draw}, not {draw}): its figures are of other rigs under the same "
+                "names, or of the same rigs rendered at another size",
                 file=sys.stderr,
             )
             return 2

@@ -5,10 +5,13 @@ from __future__ import annotations
 
 import os
 import sys
+from collections.abc import Iterator
 from contextlib import contextmanager
 
 import rclpy
-from rclpy._rclpy_pybind11 import InvalidHandle, RCLError
+from rclpy._rclpy_pybind11 import RCLError
+from rclpy.context import Context
+from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 
 from lprf.errors import LprfError
@@ -51,7 +54,7 @@ def run_nodes(make_nodes, name: str, threads: int = 3, args=None) -> int:
 
 
 @contextmanager
-def quiet_after_shutdown(context=None):
+def quiet_after_shutdown(context: Context | None = None) -> Iterator[None]:
     """Ends the block quietly on rclpy's RCLError (or InvalidHandle: an entity destroyed on the way out) once
     `context` (default: rclpy's global one) is shut down: SIGINT/SIGTERM shut it while a call was under way
     (the executor making its next wait set, a publish), the clean end it looks like. While the context is

@@ -768,27 +768,31 @@ def _residual_split(cal: LaserPlaneCalibration) -> tuple:
     )
 
 
-def _misfit_cause(cal: LaserPlaneCalibration) -> str:
-    scatter_mm, trend_mm = _residual_split(cal)
+LINE_NOISE_ADVICE = (
+    "the line's centre is found poorly (a faint, wide or speckled line, saturation, or reflections); raise the "
+    "laser's power or the exposure if the line is faint, lower them if it saturates, focus the laser to a "
+    "thinner line, or bring the camera closer"
+)
+POSES_ADVICE = (
+    "the board poses or the camera model are wrong; re-run the camera step, and check that the board did not "
+    "move between the laser-off and laser-on frames"
+)
+
+
+def _misfit_cause(scatter_mm: float, trend_mm: float, poses_blamed: bool) -> str:
+    """The split of a misfit and its remedy: the poses' when `poses_blamed` (or their trends exceed the
+    scatter), else the line's."""
     split = (
         f"the points scatter {scatter_mm:.3f} mm RMS about each pose's own line, and the poses' lines lie "
         f"{trend_mm:.3f} mm RMS off one plane: "
     )
-    if scatter_mm >= trend_mm:
-        return split + (
-            "the line's centre is found poorly (a faint, wide or speckled line, saturation, or "
-            "reflections); raise the laser's power or the exposure if the line is faint, lower them if it "
-            "saturates, focus the laser to a thinner line, or bring the camera closer"
-        )
-    return split + (
-        "the board poses or the camera model are wrong; re-run the camera step, and check that the board "
-        "did not move between the laser-off and laser-on frames"
-    )
+    return split + (POSES_ADVICE if poses_blamed or trend_mm > scatter_mm else LINE_NOISE_ADVICE)
 
 
 def _check_plane(cal: LaserPlaneCalibration, viewset, outliers, total):
-    """Refuses a fit whose residuals are of the order of the line's width (or millimetres), and warns when the
-    plane's spread, uncertainty or outliers say it is weakly determined."""
+    """Refuses a fit whose residuals are of the order of the line's width (or millimetres), or over WARN_RMS_MM
+    with the poses' lines over REFUSE_TREND_MM off one plane (wrong poses or camera model), and warns when
+    the plane's spread, uncertainty or outliers say it is weakly determined."""
     line_dirs = [np.linalg.svd(p - p.mean(axis=0), full_matrices=False)[2][0] for p in cal.pose_points.values()]
     max_angle = max(geo.angle_between_deg(a, b) for a, b in itertools.combinations(line_dirs, 2))
     if max_angle < MIN_LINE_ANGLE_DEG:
@@ -809,19 +813,23 @@ def _check_plane(cal: LaserPlaneCalibration, viewset, outliers, total):
         )
     limit = min(REFUSE_RMS_OF_LINE_SIGMA * cal.line_sigma_mm, REFUSE_RMS_MM)
     scatter_mm, trend_mm = _residual_split(cal)
-    if cal.fit_rms_mm > limit or (cal.fit_rms_mm > WARN_RMS_MM and trend_mm > REFUSE_TREND_MM):
-        why = f"limit {limit:.3f} mm" if cal.fit_rms_mm > limit else f"over {WARN_RMS_MM:g} mm, not the line's scatter"
+    off_plane = cal.fit_rms_mm > WARN_RMS_MM and trend_mm > REFUSE_TREND_MM
+    if cal.fit_rms_mm > limit or off_plane:
+        why = (
+            f"limit {limit:.3f} mm"
+            if cal.fit_rms_mm > limit
+            else f"over {WARN_RMS_MM:g} mm, with the poses' lines over {REFUSE_TREND_MM:g} mm off one plane"
+        )
         raise CalibrationError(
             f"the laser plane fit leaves {cal.fit_rms_mm:.3f} mm RMS, against a line {cal.line_sigma_mm:.3f} "
-            f"mm wide (sigma) on the board ({why}): {_misfit_cause(cal)}"
+            f"mm wide (sigma) on the board ({why}): {_misfit_cause(scatter_mm, trend_mm, off_plane)}"
         )
     warnings = cal.warnings
     if cal.fit_rms_mm > WARN_RMS_MM:
         warnings.append(
-            f"the laser plane fit leaves {cal.fit_rms_mm:.3f} mm RMS: the line's own scatter ({scatter_mm:.3f} "
-            f"mm about each pose's line; the poses' lines lie {trend_mm:.3f} mm off one plane), noise the "
-            "plane's stated uncertainty carries; a thinner or brighter line, or the camera closer, measures "
-            "better"
+            f"the laser plane fit leaves {cal.fit_rms_mm:.3f} mm RMS, over {WARN_RMS_MM:g} mm: "
+            f"{_misfit_cause(scatter_mm, trend_mm, False)}; the plane's stated uncertainty carries what the "
+            "points' noise leaves"
         )
     if cal.fit_rms_mm > WARN_RMS_OF_LINE_SIGMA * cal.line_sigma_mm:
         warnings.append(

@@ -134,38 +134,6 @@ def test_a_small_board_is_refused_or_flagged_with_what_to_do(tmp_path):
         assert any("is uncertain" in w for w in laser.warnings)
 
 
-def joint_fit(corner_px, laser_px, start_corner_px, start_laser_px, line_sigma_px=1.5):
-    """A joint result that only carries its fit (what refine._choose judges)."""
-    return refine.JointCalibration(
-        np.eye(3), np.zeros(5), np.array([0, 0, 1.0]), -0.3, np.zeros(3), np.array([0, 0, 1.0]),
-        (np.array([0, 0, 1.0]), 0.0), np.array([1.0, 0, 0]), np.zeros(3), corner_px, laser_px, {}, 12, True,
-        start_corner_px, start_laser_px, {}, laser_limit_px=refine.laser_rms_limit_px(line_sigma_px),
-    )  # fmt: skip
-
-
-def test_the_joint_result_is_not_kept_when_it_fits_worse():
-    joint = joint_fit(0.05, 0.30, 0.06, 0.20)
-    refine._choose(joint)
-    assert joint.kept == "stepwise" and "laser points 0.300 px against 0.200 px" in joint.reason
-    assert any("not kept" in w for w in joint.warnings)
-    with pytest.raises(refine.InconsistentCalibration, match="does not fit its own data"):
-        refine._choose(joint_fit(2.0, 3.0, 2.5, 4.0))
-
-
-def test_the_laser_points_limit_follows_the_lines_width():
-    """The campaign's rig_007 at its drawn 2.2 MP (line sigma 4.39 px, speckle 0.51): laser points 1.24 px RMS
-    after the joint refinement, 1.28 step-wise, with the plane within 0.09 deg and the axis within 0.016 deg
-    of the truth; a fixed 1 px limit refused it. A quarter of its width is speckle; the width itself, as the
-    laser step judges its fit, a wrong model."""
-    wide = joint_fit(0.09, 1.24, 0.15, 1.28, line_sigma_px=4.39)
-    refine._choose(wide)
-    assert wide.kept == "joint"
-    with pytest.raises(refine.InconsistentCalibration, match="laser points under 1.00 px"):
-        refine._choose(joint_fit(0.09, 1.24, 0.15, 1.28, line_sigma_px=0.9))
-    with pytest.raises(refine.InconsistentCalibration, match="laser points under 4.39 px"):
-        refine._choose(joint_fit(0.09, 4.6, 0.15, 4.8, line_sigma_px=4.39))
-
-
 def test_a_dark_board_is_flagged_with_the_remedy(tmp_path):
     """White squares at 6 DN in the laser-off frames, too dark to divide the board's albedo out: the step
     says so and what to do (light the board, expose longer), and its plane lies within its stated

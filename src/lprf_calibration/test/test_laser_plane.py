@@ -170,16 +170,21 @@ def lines_on_a_plane(scatter_mm, tilt_deg, seed=4):
     )  # fmt: skip
 
 
+LINE_ADVICE, POSES_ADVICE = "the line's centre is found poorly", "the board poses or the camera model are wrong"
+
+
 @pytest.mark.parametrize(
-    "scatter_mm, tilt_deg, refused",
+    "scatter_mm, tilt_deg, refused, advice",
     [
-        (0.7, 0.0, None),  # a wide speckled line's noise, 0.7 mm RMS: warned, the points average it
-        (0.3, 1.1, "not the line's scatter"),  # the poses' lines 0.7 mm off one plane: wrong board poses
-        (1.3, 0.0, "limit 1.000 mm"),  # millimetres, whatever the line's width
+        (0.7, 0.0, None, LINE_ADVICE),  # a wide speckled line's noise, 0.7 mm RMS: warned, the points average it
+        (0.2, 0.75, None, POSES_ADVICE),  # 0.52 mm, mostly the poses' 0.48 mm trends: warned, the poses named
+        (0.3, 1.1, "poses' lines over 0.5 mm off one plane", POSES_ADVICE),  # 0.7 mm trends: wrong board poses
+        (0.75, 0.85, "poses' lines over 0.5 mm off one plane", POSES_ADVICE),  # 0.54 mm trends under more scatter
+        (1.3, 0.0, "limit 1.000 mm", LINE_ADVICE),  # millimetres, whatever the line's width
     ],
 )
 def test_a_fit_over_half_a_millimetre_is_refused_unless_the_lines_own_scatter_explains_it(
-    scatter_mm, tilt_deg, refused
+    scatter_mm, tilt_deg, refused, advice
 ):
     cal = lines_on_a_plane(scatter_mm, tilt_deg)
     viewset = SimpleNamespace(board=SimpleNamespace(cols=10, rows=7, square_mm=20.0))
@@ -187,10 +192,10 @@ def test_a_fit_over_half_a_millimetre_is_refused_unless_the_lines_own_scatter_ex
     if refused:
         with pytest.raises(CalibrationError, match=refused) as exc:
             _check_plane(cal, viewset, 0, len(cal.points))
-        assert ("board poses or the camera model are wrong" in str(exc.value)) == (tilt_deg > 0)
+        assert advice in str(exc.value)
         return
     _check_plane(cal, viewset, 0, len(cal.points))
-    assert any("the line's own scatter" in w for w in cal.warnings)
+    assert any("over 0.5 mm" in w and advice in w for w in cal.warnings), cal.warnings
 
 
 @pytest.mark.slow

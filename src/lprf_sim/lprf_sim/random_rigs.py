@@ -26,7 +26,8 @@ Rendering cost: `max_pixels` caps the rendered sensor. The drawn resolution (640
 pixel pitch are kept as the nominal sensor; the rendered one is binned from it (same optics and field of
 view, pitch / factor), and everything drawn in pixels (line sigma, blur, grain, board squares' minimum
 size) refers to the rendered pixels, which are what the tracker and the corner detector see. The draw's
-checks judge every rig at one size (DRAW_CHECK_PIXELS), so a larger cap renders the same rigs larger."""
+checks judge every rig at one size (DRAW_CHECK_PIXELS, or the cap if smaller), so a larger cap renders the
+same rigs larger."""
 
 from __future__ import annotations
 
@@ -613,17 +614,23 @@ def draw_rig(
 
     The checks judge the rig rendered at min(max_pixels, DRAW_CHECK_PIXELS): so every cap from
     DRAW_CHECK_PIXELS up to the drawn resolution draws the same rigs under the same names, and a rig of the
-    0.4 MP campaign can be rendered larger for a figure that needs it."""
+    0.4 MP campaign can be rendered larger for a figure that needs it. A rig valid at that size that cannot
+    be built at `max_pixels` is an error, not drawn again (that would part the draws)."""
     check_pixels = min(max_pixels or DRAW_CHECK_PIXELS, DRAW_CHECK_PIXELS)
     reasons = []
     for attempt in range(1, tries + 1):
         p = draw_parameters(rng)
         try:
             check_rig(build_rig(p, check_pixels, name, cube_angles), quick_render, min_square_sigmas)
-            drawn = build_rig(p, max_pixels, name, cube_angles)
         except InvalidRig as exc:
             reasons.append(str(exc))
             continue
+        try:
+            drawn = build_rig(p, max_pixels, name, cube_angles)
+        except InvalidRig as exc:
+            raise InvalidRig(
+                f"{name}, valid at {check_pixels} px, cannot be built at {max_pixels or 'its drawn'} px: {exc}"
+            ) from None
         drawn.derived["tries"] = attempt
         drawn.derived["rejected"] = reasons
         return drawn

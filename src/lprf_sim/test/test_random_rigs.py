@@ -127,15 +127,14 @@ def test_the_draw_is_deterministic_by_seed():
 
 
 def test_every_cap_from_the_campaigns_up_draws_the_same_rigs():
-    """The draw's checks judge a rig at one size, so the 0.4 MP campaign's rig_008 is the same rig when it
-    is rendered at 3 MP or at its drawn size (before, the checks ran at the cap, and the draws parted from
-    the ninth rig on)."""
+    """The draw's checks judge a rig at one size, so a rig of the 0.4 MP campaign is the same rig when it
+    is rendered at 3 MP or at its drawn size (before, the checks ran at the cap: these draws, without the
+    cube's quick render, parted from the ninth rig on; the campaign's, with it, from the sixth)."""
     at_cap = draw_rigs(12, seed=0, max_pixels=CAP, quick_render=False)
     for larger in (3_000_000, None):
         again = draw_rigs(12, seed=0, max_pixels=larger, quick_render=False)
         assert [d.parameters for d in again] == [d.parameters for d in at_cap]
-    full = draw_rigs(12, seed=0, max_pixels=None, quick_render=False)
-    assert all((d.rig.width, d.rig.height) == (d.parameters["width"], d.parameters["height"]) for d in full)
+    assert all((d.rig.width, d.rig.height) == (d.parameters["width"], d.parameters["height"]) for d in again)
 
 
 def test_the_render_cap_keeps_the_optics():
