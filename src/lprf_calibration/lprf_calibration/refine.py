@@ -30,7 +30,7 @@ from lprf import geometry as geo
 
 from .board import CalibrationError
 from .joint_model import JointLayout, JointResiduals, jacobian_sparsity
-from .laser_plane import REFUSE_RMS_MM, REFUSE_RMS_OF_LINE_SIGMA
+from .laser_plane import REFUSE_RMS_OF_LINE_SIGMA
 from .table_step import axis_at_table_top, board_x_at_zero
 
 if TYPE_CHECKING:
@@ -50,10 +50,11 @@ HUBER_SCALE = 2.0  # normalised residuals beyond this count linearly, not quadra
 OUTLIER_SCALES = 5.0  # normalised residuals beyond this are reported as outliers
 WORSE_BY = 1.05  # a kind of observation fitting this much worse than at the start: not kept
 MAX_CORNER_RMS_PX = 1.0  # sub-pixel corners and lines leave far less; more means a wrong model or data
-MAX_LASER_RMS_PX = 1.0  # a laser point's likewise, or the laser step's own limit in px if larger (the line's
-# sigma, at most REFUSE_RMS_MM on the board): speckle moves a wide line's centre by a fraction of its width
-# (0.28 sigma on a rig of sigma 4.4 px and speckle 0.5, whose plane and axis were right); residuals of the
-# width itself mean a wrong model
+MAX_LASER_RMS_PX = 1.0  # a laser point's likewise, or the line's sigma in the image if larger (the laser step's
+# rule, REFUSE_RMS_OF_LINE_SIGMA; its millimetre cap it applied to the step-wise fit, which px across the line
+# do not measure alike): speckle moves a wide line's centre by a fraction of its width (0.28 sigma on a rig of
+# sigma 4.4 px and speckle 0.5, whose plane and axis were right); residuals of the width itself mean a wrong
+# model
 INTRINSICS = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
 
 
@@ -83,14 +84,10 @@ class JointCalibration:
     laser_limit_px: float = MAX_LASER_RMS_PX  # the laser points' RMS that sub-pixel data stays within
 
 
-def laser_rms_limit_px(line_sigma_px: float, line_sigma_mm: float) -> float:
+def laser_rms_limit_px(line_sigma_px: float) -> float:
     """The laser points' RMS (px across the line) a calibration must fit within, for a line of this sigma in
-    the image and on the board: the laser step's limit on its fit (laser_plane: the line's sigma, at most
-    REFUSE_RMS_MM) in pixels, and at least MAX_LASER_RMS_PX."""
-    on_board_px = REFUSE_RMS_OF_LINE_SIGMA * line_sigma_px
-    if line_sigma_mm > 0:
-        on_board_px = min(on_board_px, REFUSE_RMS_MM * line_sigma_px / line_sigma_mm)
-    return max(MAX_LASER_RMS_PX, on_board_px)
+    the image: the laser step's rule on its fit (the line's sigma), and at least MAX_LASER_RMS_PX."""
+    return max(MAX_LASER_RMS_PX, REFUSE_RMS_OF_LINE_SIGMA * line_sigma_px)
 
 
 def refine(camera: CameraCalibration, laser: LaserPlaneCalibration, table: TableAxisCalibration) -> JointCalibration:
@@ -158,7 +155,7 @@ def refine(camera: CameraCalibration, laser: LaserPlaneCalibration, table: Table
         fit["start_corner"],
         fit["start_laser"],
         fit["outliers"],
-        laser_limit_px=laser_rms_limit_px(laser.line_sigma_px, laser.line_sigma_mm),
+        laser_limit_px=laser_rms_limit_px(laser.line_sigma_px),
     )
     _choose(joint)
     return joint

@@ -7,12 +7,12 @@ import pytest
 from lprf_calibration import refine
 
 
-def joint_fit(corner_px, laser_px, start_corner_px, start_laser_px, line_sigma_px=1.5, line_sigma_mm=0.4):
+def joint_fit(corner_px, laser_px, start_corner_px, start_laser_px, line_sigma_px=1.5):
     """A joint result that only carries its fit (what refine._choose judges)."""
     return refine.JointCalibration(
         np.eye(3), np.zeros(5), np.array([0, 0, 1.0]), -0.3, np.zeros(3), np.array([0, 0, 1.0]),
         (np.array([0, 0, 1.0]), 0.0), np.array([1.0, 0, 0]), np.zeros(3), corner_px, laser_px, {}, 12, True,
-        start_corner_px, start_laser_px, {}, laser_limit_px=refine.laser_rms_limit_px(line_sigma_px, line_sigma_mm),
+        start_corner_px, start_laser_px, {}, laser_limit_px=refine.laser_rms_limit_px(line_sigma_px),
     )  # fmt: skip
 
 
@@ -26,15 +26,14 @@ def test_the_joint_result_is_not_kept_when_it_fits_worse():
 
 
 def test_the_laser_points_limit_follows_the_lines_width():
-    """The campaign's rig_007 at its drawn 2.2 MP (a line of sigma 4.39 px as drawn, 1.34 mm; speckle 0.51):
-    laser points 1.24 px RMS after the joint refinement, 1.28 step-wise, with the plane within 0.09 deg and
-    the axis within 0.016 deg of the truth; a fixed 1 px limit refused it. A quarter of its width is speckle;
-    the laser step's own limit (the line's sigma, at most 1 mm on the board), a wrong model."""
-    wide = joint_fit(0.09, 1.24, 0.15, 1.28, line_sigma_px=4.39, line_sigma_mm=1.34)
+    """The campaign's rig_007 at its drawn 2.2 MP (a line of sigma 4.39 px as drawn; speckle 0.51): laser
+    points 1.24 px RMS after the joint refinement, 1.28 step-wise, with the plane within 0.09 deg and the axis
+    within 0.016 deg of the truth; a fixed 1 px limit refused it. A quarter of its width is speckle; the
+    width itself, the laser step's rule for its fit, a wrong model."""
+    wide = joint_fit(0.09, 1.24, 0.15, 1.28, line_sigma_px=4.39)
     refine._choose(wide)
-    assert wide.kept == "joint"
+    assert wide.kept == "joint" and wide.laser_limit_px == pytest.approx(4.39)
     with pytest.raises(refine.InconsistentCalibration, match="laser points under 1.00 px"):
-        refine._choose(joint_fit(0.09, 1.24, 0.15, 1.28, line_sigma_px=0.9, line_sigma_mm=0.3))
-    with pytest.raises(refine.InconsistentCalibration, match="laser points under 3.28 px"):  # 1 mm on the board
-        refine._choose(joint_fit(0.09, 3.4, 0.15, 3.5, line_sigma_px=4.39, line_sigma_mm=1.34))
-    assert refine.laser_rms_limit_px(4.39, 0.8) == pytest.approx(4.39)  # under 1 mm: the line's sigma
+        refine._choose(joint_fit(0.09, 1.24, 0.15, 1.28, line_sigma_px=0.9))
+    with pytest.raises(refine.InconsistentCalibration, match="laser points under 4.39 px"):
+        refine._choose(joint_fit(0.09, 4.6, 0.15, 4.8, line_sigma_px=4.39))
