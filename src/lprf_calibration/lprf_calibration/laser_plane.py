@@ -751,10 +751,10 @@ def _residual_split(cal: LaserPlaneCalibration) -> tuple:
     off one plane, tilted or bent: wrong board poses, or a camera model whose distortion is wrong). Weighted
     by the points' own standard deviations as the fit is, when the calibration has them (else unweighted):
     unweighted, the noisiest points (the faint line on the black squares) set both figures."""
-    std = getattr(cal, "point_std_mm", None)
+    std = cal.point_std_mm
     scatter, trend, weights = [], [], []
     for k, pts in enumerate(cal.pose_points.values()):
-        w = np.ones(len(pts)) if std is None else 1.0 / np.asarray(std)[cal.pose_of_point == k] ** 2
+        w = np.ones(len(pts)) if std is None else 1.0 / std[cal.pose_of_point == k] ** 2
         residual = pts @ cal.normal + cal.d
         centred = pts - pts.mean(axis=0)
         along = centred @ np.linalg.svd(centred, full_matrices=False)[2][0]

@@ -117,7 +117,7 @@ def test_a_misfit_is_split_into_the_lines_own_scatter_and_the_poses_disagreement
         noise = rng.normal(0, scatter_mm / 1000, len(along))
         poses[f"pose{k}"] = along[:, None] * direction + np.array([0, 0, 0.5]) + (lift + noise)[:, None] * normal
         lifts.append(lift)
-    scatter, trend = _residual_split(SimpleNamespace(pose_points=poses, normal=normal, d=d))
+    scatter, trend = _residual_split(SimpleNamespace(pose_points=poses, normal=normal, d=d, point_std_mm=None))
     true_trend = np.sqrt(np.mean(np.concatenate(lifts) ** 2)) * 1000
     fitted_noise = scatter_mm * np.sqrt(3 / 200)  # what a quadratic fit to 200 noisy points takes up
     assert abs(scatter - scatter_mm) < 0.1 * scatter_mm
@@ -146,7 +146,9 @@ def test_the_misfit_split_weighs_the_points_as_the_fit_does():
     scatter, trend = _residual_split(cal)
     assert abs(scatter - 0.3 * np.sqrt(2)) < 0.05  # the weighted RMS of 0.3 and 3 mm points, weights 1/sigma^2
     assert trend < 0.1
-    unweighted, unweighted_trend = _residual_split(SimpleNamespace(pose_points=poses, normal=normal, d=-0.5))
+    unweighted, unweighted_trend = _residual_split(
+        SimpleNamespace(pose_points=poses, normal=normal, d=-0.5, point_std_mm=None)
+    )
     assert unweighted > 2.0 and unweighted_trend > trend
 
 
