@@ -13,7 +13,9 @@ Unless configured, what the fit needs is measured on the frame (the result's `tu
 - the line width: first from the full width at half maximum on a sample of rows, which sets the window
   (6 sigma: both flanks reach 3 sigma, 1 % of the peak; a saturated plateau and its flanks where wider); then
   the median width of the first step's fits, which holds the second step's widths (a weak prior);
-- the read noise: differences of neighbouring pixels away from the line;
+- the read noise: differences of neighbouring pixels away from the line (on a laser-off-subtracted frame,
+  clipped at 0, the positive half of the zero-mean difference), and each row's own, beside its window, which
+  sets where a line is too faint to tell from the noise (`row_noise`);
 - the shot noise (variance per DN of signal): the first step's residuals against the fitted signal, each
   residual's expected variance taken through the fit (`_estimate_shot_noise`)."""
 
@@ -55,6 +57,7 @@ MAX_PLATEAU = 64  # px searched for the end of a saturated plateau ...
 PLATEAU_CHUNK = 8  # ... this many at a time
 PLATEAU_CENTRE_STD = np.sqrt(1.0 / 24.0)  # px: each end of a plateau is known within a pixel; the centre is their mean
 REFLECTION_REFERENCE_ROWS = 61  # rows of the running median a second peak is judged against
+NOISE_FLANK = 24  # px beyond each side of a row's window its own noise is measured on
 REFLECTION_SEPARATION = 8  # px: with reflections='consistent', a second peak lies at least this far away
 
 
@@ -199,10 +202,31 @@ def to_intensity(image: np.ndarray, channel: str = "auto", laser_off: np.ndarray
     return plane
 
 
-def background_noise(data: np.ndarray, peak_col: np.ndarray, line_half_width: int) -> tuple[float, float]:
+def noise_sigma(samples: np.ndarray, clipped: bool) -> np.ndarray:
+    """The noise sigma, DN, of each row of `samples`, a sample of the background.
+    - A plain frame: `samples` are differences of neighbouring pixels, which a smooth background cancels.
+      Sigma is their RMS within 4 robust sigmas (the median absolute difference alone moves in whole-DN steps
+      at low noise), over sqrt 2.
+    - A laser-off-subtracted frame is clipped at 0: its background is the positive half of zero-mean noise,
+      whose spread, and its differences', is sqrt 0.34 of the noise's. `samples` are pixels; sigma is the
+      root of twice their mean square, the clipped pixels included, within 4 robust sigmas (the 75th
+      percentile over 0.674, the normal's quantile)."""
+    samples = np.atleast_2d(samples).astype(np.float32)
+    size = np.abs(samples)
+    q, robust_of, moment = (0.75, 1.0 / 0.6745, 2.0) if clipped else (0.5, 1.4826, 0.5)
+    k = math.ceil(q * (samples.shape[1] - 1))
+    robust = robust_of * np.partition(size, k, axis=1)[:, k : k + 1]
+    inlier = size <= np.maximum(4.0 * robust, 1.0)
+    mean_square = np.einsum("ij,ij->i", samples * inlier, samples) / np.maximum(inlier.sum(1), 1)
+    return np.sqrt(moment * mean_square)
+
+
+def background_noise(
+    data: np.ndarray, peak_col: np.ndarray, line_half_width: int, clipped: bool = False
+) -> tuple[float, float]:
     """(noise sigma, level) of the background, DN, from a sparse sample of neighbouring-pixel pairs (about
-    1,600 at 5 MP) farther than `line_half_width` from their row's peak: the RMS of their differences within
-    4 robust sigmas (the median absolute difference alone moves in whole-DN steps at low noise), over sqrt 2."""
+    1,600 at 5 MP) farther than `line_half_width` from their row's peak (`noise_sigma`; `clipped`: the frame
+    is laser-off-subtracted)."""
     step_r = max(1, data.shape[0] // 40)
     step_c = max(2, data.shape[1] // 40) | 1
     sample = data[::step_r]
@@ -211,11 +235,30 @@ def background_noise(data: np.ndarray, peak_col: np.ndarray, line_half_width: in
     if away.sum() < 10:  # a narrow image: the line's neighbourhood is all there is
         away[:] = True
     level = sample[:, left][away]
-    diff = sample[:, left + 1][away].astype(np.float32) - level
-    size = np.abs(diff)
-    robust = 1.4826 * _median(size)
-    inliers = diff[size <= max(4.0 * robust, 1.0)]
-    return max(float(np.sqrt(np.dot(inliers, inliers) / (2.0 * inliers.size))), 0.3), _median(level)
+    samples = level if clipped else sample[:, left + 1][away].astype(np.float32) - level
+    return max(float(noise_sigma(samples, clipped)[0]), 0.3), _median(level)
+
+
+def row_noise(data: np.ndarray, centre: np.ndarray, half: int, clipped: bool) -> np.ndarray:
+    """Each row's own background noise, DN (`noise_sigma`), on NOISE_FLANK pixels beyond each side of its
+    window (centred on `centre`, `half` px each way), or, where one side meets the image's edge, on twice as
+    many beyond the other. A bright part of the scene has more shot noise than the frame's background as a
+    whole: the brightest noise pixel of a row without a line stands that much higher. 0 where the image is too
+    narrow for the flanks."""
+    n_rows, n_cols = data.shape
+    if n_cols < 2 * half + 1 + 2 * NOISE_FLANK:
+        return np.zeros(n_rows, np.float32)
+    left, right = centre - half - NOISE_FLANK, centre + half + 1
+    left, right = (
+        np.where(left < 0, right + NOISE_FLANK, left),
+        np.where(right > n_cols - NOISE_FLANK, left - NOISE_FLANK, right),
+    )
+    flanks = np.lib.stride_tricks.sliding_window_view(data, NOISE_FLANK, axis=1)
+    rows = np.arange(n_rows)
+    sides = [flanks[rows, np.clip(start, 0, n_cols - NOISE_FLANK)].astype(np.float32) for start in (left, right)]
+    if clipped:
+        return noise_sigma(np.concatenate(sides, axis=1), True)
+    return noise_sigma(np.concatenate([np.diff(side, axis=1) for side in sides], axis=1), False)
 
 
 def parabola_vertex(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -653,7 +696,8 @@ def detect(image: np.ndarray, config: TrackerConfig | None = None, laser_off: np
     data = np.ascontiguousarray(plane[first : last + 1])
     peak_col, peak_val, plateau, plateau_centre = _peaks(data, config.saturation)
 
-    noise, level = background_noise(data, peak_col, AUTO_WINDOW_RANGE[1] // 2)
+    clipped = laser_off is not None
+    noise, level = background_noise(data, peak_col, AUTO_WINDOW_RANGE[1] // 2, clipped)
     if config.read_noise == AUTO_READ_NOISE:
         read_noise, read_noise_from = noise, "measured: differences of background pixels"
     else:
@@ -670,6 +714,8 @@ def detect(image: np.ndarray, config: TrackerConfig | None = None, laser_off: np
     rough_sigma = _rough_line_sigma(data, window_col, line_rows, config.saturation)
     window, window_from = _choose_window(config, rough_sigma, plateau[line_rows], n_cols)
     half = window // 2
+    local_noise = np.maximum(row_noise(data, window_col, half, clipped), read_noise)
+    line_rows &= peak_val - level >= config.min_snr * local_noise
     win = _Window.around(data, window_col, half, config.saturation)
     estimate = config.shot_noise == AUTO_SHOT_NOISE
     # Without a line to measure, the window says what width to start from.
@@ -696,11 +742,11 @@ def detect(image: np.ndarray, config: TrackerConfig | None = None, laser_off: np
     background = np.where(np.isfinite(profiles.background), profiles.background, level)
     height = peak_val - background
     saturated = plateau > 0
-    valid = (height >= config.min_peak) & (height >= config.min_snr * read_noise) & (fitted | saturated)
+    valid = (height >= config.min_peak) & (height >= config.min_snr * local_noise) & (fitted | saturated)
     # Where the whole top is saturated and the flanks cannot carry a fit, the plateau's centre stands.
     position = np.where(fitted, position, plateau_centre)
     position_std = np.where(valid, np.where(fitted, position_std, PLATEAU_CENTRE_STD), np.inf)
-    quality = np.clip(height / (height + 10.0 * read_noise), 0, 1) * np.where(saturated, 0.5, 1.0) * fitted
+    quality = np.clip(height / (height + 10.0 * local_noise), 0, 1) * np.where(saturated, 0.5, 1.0) * fitted
     tuning = Tuning(window, fit.line_sigma, read_noise, shot_noise, window_from, read_noise_from, shot_noise_from)
     u, v = position.astype(np.float64), rows.astype(np.float64)
     if config.scan == "columns":

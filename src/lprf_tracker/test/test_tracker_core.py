@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from lprf_tracker import TrackerConfig, TrackerError, detect
-from lprf_tracker.core import AUTO_WINDOW_RANGE, running_median_of_rows
+from lprf_tracker.core import AUTO_WINDOW_RANGE, noise_sigma, running_median_of_rows
 from lprf_tracker.synthetic import crlb_position, line_frame
 
 BACKGROUND = 12.0  # DN: read noise up to 4 DN stays clear of the clip at 0
@@ -223,6 +223,36 @@ def test_colour_bayer_and_laser_off():
     bayer[0::2, 0::2] = red[0::2, 0::2]
     r = detect(bayer, TrackerConfig(channel="bayer_rggb"))
     assert np.median(np.abs(r.u[r.valid] - centres[r.valid])) < 0.6
+
+
+def test_no_line_in_the_shot_noise_of_a_lit_background():
+    """A rig's lit table: a laser-off-subtracted frame (clipped at 0) whose background is dark on one side and
+    bright on the other, where its shot noise stands higher than the frame's noise as a whole. Rows without a
+    line find none; rows with a faint line on the bright side find it."""
+    rows, width, electrons_per_dn, read_noise = 600, 1200, 13.6, 2.7
+    ambient = np.where(np.arange(width) < 300, 5.0, 70.0)[None, :]
+    lit = np.arange(rows) < 200
+    centres = np.where(lit, 700.0 + np.linspace(0.0, 1.0, rows), -1e4)
+    on = line_frame(rows, width, centres, 2.0, 50.0, ambient, read_noise, 1, electrons_per_dn)  # 10 sigmas
+    off = line_frame(rows, width, centres, 2.0, 0.0, ambient, read_noise, 2, electrons_per_dn)
+    found = detect(on, laser_off=off)
+    assert found.valid[~lit].sum() <= 2, f"{found.valid[~lit].sum()} points in {np.sum(~lit)} rows without a line"
+    assert found.valid[lit].mean() >= 0.99
+    assert np.max(np.abs(found.u - centres)[lit & found.valid]) < 0.5
+
+
+@pytest.mark.parametrize("sigma", [0.8, 2.0, 6.0])
+def test_noise_sigma_of_plain_and_clipped_backgrounds(sigma):
+    """The noise's sigma from a plain background (neighbours' differences) and from a laser-off-subtracted one
+    (zero-mean noise clipped at 0), whole DN both, with a few bright outliers (a reflection) among them."""
+    rng = np.random.default_rng(3)
+    noise = rng.normal(0.0, sigma, (50, 400))
+    noise[:, :8] += 80.0
+    plain = np.rint(noise + 30.0)
+    clipped = np.clip(np.rint(noise), 0, None)
+    quantised = np.hypot(sigma, np.sqrt(1 / 12))
+    assert np.median(noise_sigma(np.diff(plain, axis=1), False)) == pytest.approx(quantised, rel=0.06)
+    assert np.median(noise_sigma(clipped, True)) == pytest.approx(quantised, rel=0.06)
 
 
 @pytest.mark.parametrize(
