@@ -207,6 +207,39 @@ def jacobian_sparsity(layout: JointLayout, residuals: JointResiduals) -> lil_mat
     return sparsity
 
 
+class GroupedJacobian:
+    """The residuals' Jacobian by forward differences, dense (for a dense trust-region solve), perturbing at
+    once every group of unknowns that share no residual (jacobian_sparsity's structure, grouped greedily:
+    Curtis, Powell and Reid): the views' poses, and the table's angles, each take one evaluation for all views
+    instead of one each."""
+
+    def __init__(self, structure: np.ndarray) -> None:
+        self.structure = np.asarray(structure, bool)
+        self.groups: list[list[int]] = []
+        rows_taken: list[np.ndarray] = []
+        for column in range(self.structure.shape[1]):
+            rows = self.structure[:, column]
+            free = next((g for g, taken in enumerate(rows_taken) if not (taken & rows).any()), None)
+            if free is None:
+                self.groups.append([column])
+                rows_taken.append(rows.copy())
+            else:
+                self.groups[free].append(column)
+                rows_taken[free] |= rows
+
+    def __call__(self, fun, x: np.ndarray, f0: np.ndarray) -> np.ndarray:
+        jac = np.zeros((f0.size, x.size))
+        step = np.sqrt(np.finfo(float).eps) * np.maximum(1.0, np.abs(x))
+        for group in self.groups:
+            moved = x.copy()
+            moved[group] += step[group]
+            change = fun(moved) - f0
+            for column in group:
+                rows = self.structure[:, column]
+                jac[rows, column] = change[rows] / (moved[column] - x[column])
+        return jac
+
+
 def robust_sigma(values: np.ndarray) -> float:
     """1.4826 x the median absolute deviation: the sigma of the inliers, whatever the outliers."""
     return float(max(1.4826 * np.median(np.abs(values - np.median(values))), 1e-6))

@@ -29,7 +29,7 @@ from scipy.optimize import least_squares
 from lprf import geometry as geo
 
 from .board import CalibrationError
-from .joint_model import JointLayout, JointResiduals, jacobian_sparsity
+from .joint_model import GroupedJacobian, JointLayout, JointResiduals, jacobian_sparsity
 from .laser_plane import REFUSE_RMS_OF_LINE_SIGMA
 from .table_step import axis_at_table_top, board_x_at_zero
 
@@ -44,7 +44,9 @@ class InconsistentCalibration(CalibrationError):
     """Neither the step-wise nor the joint solution fits the data: the calibration must be refused."""
 
 
-MAX_EVALUATIONS = 30
+MAX_EVALUATIONS = 30  # a round's (dense trust-region steps reach the optimum in a few)
+IRLS_ROUNDS = 5  # Huber's weights recomputed at most this many times ...
+WEIGHTS_SETTLED = 0.02  # ... until none moves more than this
 VERBOSE = 0
 HUBER_SCALE = 2.0  # normalised residuals beyond this count linearly, not quadratically
 OUTLIER_SCALES = 5.0  # normalised residuals beyond this are reported as outliers
@@ -102,24 +104,12 @@ def refine(camera: CameraCalibration, laser: LaserPlaneCalibration, table: Table
     residuals = JointResiduals(
         layout, x0, cam_views, laser_views, table_views, (camera.board, laser.board, table.board)
     )
-    sparsity = jacobian_sparsity(layout, residuals)
     start = residuals(x0)
-    solution = least_squares(
-        residuals,
-        x0,
-        jac_sparsity=sparsity,
-        method="trf",
-        x_scale="jac",
-        max_nfev=MAX_EVALUATIONS,
-        xtol=1e-10,
-        ftol=1e-5,
-        loss="huber",
-        f_scale=HUBER_SCALE,
-        verbose=VERBOSE,
-    )
+    jacobian = GroupedJacobian(jacobian_sparsity(layout, residuals).toarray())
+    solution, evaluations, converged = _huber_solve(residuals, jacobian, x0, start)
     state = layout.unpack(solution.x)
     (n, d), (a, p), table_poses = state.plane, state.axis, state.table_poses
-    res = solution.fun
+    res = residuals(solution.x)
     inlier = np.abs(res) <= OUTLIER_SCALES
     dof = max(int(inlier.sum()) - len(x0), 1)
     sigma2 = float(res[inlier] @ res[inlier]) / dof
@@ -150,8 +140,8 @@ def refine(camera: CameraCalibration, laser: LaserPlaneCalibration, table: Table
         fit["corner"],
         fit["laser"],
         std,
-        int(solution.nfev),
-        solution.status > 0,
+        evaluations,
+        converged,
         fit["start_corner"],
         fit["start_laser"],
         fit["outliers"],
@@ -159,6 +149,43 @@ def refine(camera: CameraCalibration, laser: LaserPlaneCalibration, table: Table
     )
     _choose(joint)
     return joint
+
+
+def _huber_solve(residuals, jacobian: GroupedJacobian, x0: np.ndarray, start: np.ndarray):
+    """(least_squares' result of the last round, evaluations in all, converged): Huber's loss by iteratively
+    reweighted least squares. Each round solves the residuals weighted by Huber's weights,
+    min(1, HUBER_SCALE / |r|), of the round before's residuals (the first: the step-wise start's), by dense
+    trust-region steps, until the weights settle (within WEIGHTS_SETTLED) or IRLS_ROUNDS are done. (scipy's own
+    Huber loss and its sparse solver's inexact steps both left the intrinsics where they started, 4 digits
+    unchanged, on campaign rigs whose step-wise focal length was 0.35 % off; this reaches the optimum in a few
+    evaluations a round.)"""
+    weights = _huber_weights(start)
+    x, settled, evaluations = x0, False, 0
+    for _ in range(IRLS_ROUNDS):
+        root = np.sqrt(weights)
+        solution = least_squares(
+            lambda v, root=root: residuals(v) * root,
+            x,
+            jac=lambda v, root=root: root[:, None] * jacobian(residuals, v, residuals(v)),
+            method="trf",
+            tr_solver="exact",
+            x_scale="jac",
+            max_nfev=MAX_EVALUATIONS,
+            xtol=1e-10,
+            ftol=1e-8,
+            verbose=VERBOSE,
+        )
+        x, previous, evaluations = solution.x, weights, evaluations + solution.nfev
+        weights = _huber_weights(residuals(x))
+        settled = float(np.max(np.abs(weights - previous))) <= WEIGHTS_SETTLED
+        if settled:
+            break
+    return solution, evaluations, settled and solution.status > 0
+
+
+def _huber_weights(normalised: np.ndarray) -> np.ndarray:
+    """Huber's IRLS weights: 1 within HUBER_SCALE, HUBER_SCALE / |r| beyond."""
+    return np.minimum(1.0, HUBER_SCALE / np.maximum(np.abs(normalised), 1e-12))
 
 
 def _fit_quality(res, start, n_corner_rows, sigma_corner, sigma_laser, laser_weights) -> dict:

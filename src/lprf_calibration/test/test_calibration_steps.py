@@ -436,6 +436,35 @@ def test_joint_refinement_within_the_targets_with_consistent_uncertainties(sessi
     assert joint.rms_corner_px < 0.1 and joint.rms_laser_px < 0.5
 
 
+def test_the_joint_refinement_reaches_the_truth_from_a_camera_off_by_half_a_percent(session):
+    """The intrinsics move as far as all views say: from a camera 0.5 % off in focal length and 3-4 px in its
+    principal point (the board poses, plane and axis solved with it, as a weak camera step leaves them), the
+    joint refinement comes back to the truth. (With scipy's Huber loss and sparse solver it stalled there.)"""
+    import dataclasses
+
+    from lprf_calibration.refine import refine
+
+    camera = camera_step.calibrate_camera(board_views.load_views(session / "camera"))
+    k = camera.camera_matrix * np.array([[1.005, 1, 1], [1, 1.005, 1], [1, 1, 1]]) + [
+        [0, 0, 4.0],
+        [0, 0, -3.0],
+        [0, 0, 0],
+    ]
+    for view in camera.views:
+        board_views.solve_pose(view, camera.board, k, camera.distortion)
+    camera = dataclasses.replace(camera, camera_matrix=k)
+    laser = laser_plane.calibrate_laser_plane(board_views.load_views(session / "laser"), k, camera.distortion)
+    table = table_step.calibrate_table_axis(
+        board_views.load_views(session / "table", need_angles=True), k, camera.distortion
+    )
+    joint = refine(camera, laser, table)
+    k_true = np.array(truth(session / "camera")["camera"]["camera_matrix"])
+    assert joint.kept == "joint" and joint.converged, joint.reason
+    assert abs(joint.camera_matrix[0, 0] / k_true[0, 0] - 1) < 0.0005
+    assert np.max(np.abs(joint.camera_matrix[:2, 2] - k_true[:2, 2])) < 1.0
+    assert geo.angle_between_deg(np.array(truth(session / "laser")["laser_plane"]["normal"]), joint.plane_normal) < 0.05
+
+
 def test_cli_all_steps_and_the_joint_refinement(session, tmp_path, capsys):
     out = tmp_path / "all.yaml"
     assert (
