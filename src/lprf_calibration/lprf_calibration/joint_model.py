@@ -4,6 +4,7 @@ residual depends on (jacobian_sparsity), so that finite differences perturb many
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -227,7 +228,7 @@ class GroupedJacobian:
                 self.groups[free].append(column)
                 rows_taken[free] |= rows
 
-    def __call__(self, fun, x: np.ndarray, f0: np.ndarray) -> np.ndarray:
+    def __call__(self, fun: Callable[[np.ndarray], np.ndarray], x: np.ndarray, f0: np.ndarray) -> np.ndarray:
         jac = np.zeros((f0.size, x.size))
         step = np.sqrt(np.finfo(float).eps) * np.maximum(1.0, np.abs(x))
         for group in self.groups:
