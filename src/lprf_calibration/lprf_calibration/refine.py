@@ -11,7 +11,7 @@ estimates:
 Each residual is normalised by its own noise (the corners by their robust spread, each laser point by the
 tracker's standard deviation of its position) and the loss is Huber's, so that a few wrong observations
 cannot pull the solution; those left far off are counted as outliers. Parameter standard deviations come
-from the covariance s^2 (J^T J)^-1 at the solution.
+from the covariance s^2 (J^T W J)^-1 at the solution (W: Huber's weights).
 
 The result is kept only where it is no worse than the step-wise one it started from: no kind of observation
 may fit more than WORSE_BY worse than at the start, and all within what sub-pixel measurements allow (the
@@ -76,7 +76,7 @@ class JointCalibration:
     std: dict  # one-sigma uncertainties: fx..k3 (px / unitless), plane normal (deg), plane d (mm),
     # axis direction (deg), axis position (mm)
     evaluations: int
-    converged: bool  # False: stopped at MAX_EVALUATIONS (the estimate is still the best found)
+    converged: bool  # False: a round stopped at MAX_EVALUATIONS, or the weights still moved after IRLS_ROUNDS
     start_rms_corner_px: float = 0.0  # the same residuals at the step-wise start
     start_rms_laser_px: float = 0.0
     outliers: dict = None  # kind -> count of observations beyond OUTLIER_SCALES
@@ -262,7 +262,11 @@ def _choose(joint: JointCalibration):
         )
         joint.kept, joint.reason = (
             "joint",
-            (fits if joint.converged else f"stopped after {joint.evaluations} evaluations before converging; {fits}"),
+            (
+                fits
+                if joint.converged
+                else f"stopped after {joint.evaluations} evaluations before its fit or Huber's weights settled; {fits}"
+            ),
         )
     if joint.kept == "stepwise":
         joint.warnings.append(f"the joint refinement was not kept ({joint.reason}); the step-wise values stand")

@@ -58,6 +58,8 @@ PLATEAU_CHUNK = 8  # ... this many at a time
 PLATEAU_CENTRE_STD = np.sqrt(1.0 / 24.0)  # px: each end of a plateau is known within a pixel; the centre is their mean
 REFLECTION_REFERENCE_ROWS = 61  # rows of the running median a second peak is judged against
 NOISE_FLANK = 24  # px beyond each side of a row's window its own noise is measured on
+SUPPORT_ROWS = 2  # a line point needs another within this many rows ...
+SUPPORT_SLOPE = 2.0  # ... at most this many px a row apart, plus the window's half
 REFLECTION_SEPARATION = 8  # px: with reflections='consistent', a second peak lies at least this far away
 
 
@@ -209,9 +211,13 @@ def noise_sigma(samples: np.ndarray, clipped: bool) -> np.ndarray:
       at low noise), over sqrt 2.
     - A laser-off-subtracted frame is clipped at 0: its background is the positive half of zero-mean noise,
       whose spread, and its differences', is sqrt 0.34 of the noise's. `samples` are pixels; sigma is the
-      root of twice their mean square, the clipped pixels included, within 4 robust sigmas (the 75th
-      percentile over 0.674, the normal's quantile)."""
+      root of twice the mean square of their excess over their median (0, unless the light changed between
+      the frames or the line's skirt reaches them, which would otherwise count as noise), the pixels under it
+      included, within 4 robust sigmas (the excess's 75th percentile over 0.674, the normal's quantile)."""
     samples = np.atleast_2d(samples).astype(np.float32)
+    if clipped:
+        middle = math.ceil(0.5 * (samples.shape[1] - 1))
+        samples = np.maximum(samples - np.partition(samples, middle, axis=1)[:, middle : middle + 1], 0.0)
     size = np.abs(samples)
     q, robust_of, moment = (0.75, 1.0 / 0.6745, 2.0) if clipped else (0.5, 1.4826, 0.5)
     k = math.ceil(q * (samples.shape[1] - 1))
@@ -259,6 +265,20 @@ def row_noise(data: np.ndarray, centre: np.ndarray, half: int, clipped: bool) ->
     if clipped:
         return noise_sigma(np.concatenate(sides, axis=1), True)
     return noise_sigma(np.concatenate([np.diff(side, axis=1) for side in sides], axis=1), False)
+
+
+def supported(position: np.ndarray, valid: np.ndarray, half: int) -> np.ndarray:
+    """Where a valid row's point has another within SUPPORT_ROWS rows, at most SUPPORT_SLOPE px a row (plus
+    the window's half) apart. A line runs on from row to row; the brightest noise pixel of a row without one
+    stands at a column of its own. Even at 5 noise sigmas a lit table's rows of 1,000 pixels give such a peak
+    every few hundred rows, since a row's own noise is known only within 15 % from its flanks."""
+    near = np.zeros_like(valid)
+    for k in range(1, SUPPORT_ROWS + 1):
+        with np.errstate(invalid="ignore"):
+            pair = valid[k:] & valid[:-k] & (np.abs(position[k:] - position[:-k]) <= k * SUPPORT_SLOPE + half)
+        near[k:] |= pair
+        near[:-k] |= pair
+    return valid & near
 
 
 def parabola_vertex(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -714,7 +734,12 @@ def detect(image: np.ndarray, config: TrackerConfig | None = None, laser_off: np
     rough_sigma = _rough_line_sigma(data, window_col, line_rows, config.saturation)
     window, window_from = _choose_window(config, rough_sigma, plateau[line_rows], n_cols)
     half = window // 2
-    local_noise = np.maximum(row_noise(data, window_col, half, clipped), read_noise)
+    # A configured noise stands alone (an image the caller prepared may have no background beside the line).
+    local_noise = (
+        np.maximum(row_noise(data, window_col, half, clipped), read_noise)
+        if config.read_noise == AUTO_READ_NOISE
+        else np.full(data.shape[0], read_noise)
+    )
     line_rows &= peak_val - level >= config.min_snr * local_noise
     win = _Window.around(data, window_col, half, config.saturation)
     estimate = config.shot_noise == AUTO_SHOT_NOISE
@@ -745,6 +770,7 @@ def detect(image: np.ndarray, config: TrackerConfig | None = None, laser_off: np
     valid = (height >= config.min_peak) & (height >= config.min_snr * local_noise) & (fitted | saturated)
     # Where the whole top is saturated and the flanks cannot carry a fit, the plateau's centre stands.
     position = np.where(fitted, position, plateau_centre)
+    valid = supported(position, valid, half)
     position_std = np.where(valid, np.where(fitted, position_std, PLATEAU_CENTRE_STD), np.inf)
     quality = np.clip(height / (height + 10.0 * local_noise), 0, 1) * np.where(saturated, 0.5, 1.0) * fitted
     tuning = Tuning(window, fit.line_sigma, read_noise, shot_noise, window_from, read_noise_from, shot_noise_from)

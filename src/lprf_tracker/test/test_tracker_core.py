@@ -244,7 +244,7 @@ def test_no_line_in_the_shot_noise_of_a_lit_background():
 @pytest.mark.parametrize("sigma", [0.8, 2.0, 6.0])
 def test_noise_sigma_of_plain_and_clipped_backgrounds(sigma):
     """The noise's sigma from a plain background (neighbours' differences) and from a laser-off-subtracted one
-    (zero-mean noise clipped at 0), whole DN both, with a few bright outliers (a reflection) among them."""
+    (noise clipped at 0), whole DN both, with a few bright outliers (a reflection) among them."""
     rng = np.random.default_rng(3)
     noise = rng.normal(0.0, sigma, (50, 400))
     noise[:, :8] += 80.0
@@ -253,6 +253,9 @@ def test_noise_sigma_of_plain_and_clipped_backgrounds(sigma):
     quantised = np.hypot(sigma, np.sqrt(1 / 12))
     assert np.median(noise_sigma(np.diff(plain, axis=1), False)) == pytest.approx(quantised, rel=0.06)
     assert np.median(noise_sigma(clipped, True)) == pytest.approx(quantised, rel=0.06)
+    # Light that changed between the laser-on and laser-off frames shifts the difference; it is no noise.
+    brighter = np.clip(np.rint(noise + 2.0), 0, None)
+    assert np.median(noise_sigma(brighter, True)) == pytest.approx(quantised, rel=0.06)
 
 
 @pytest.mark.parametrize(
