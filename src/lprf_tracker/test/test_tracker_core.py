@@ -241,6 +241,20 @@ def test_no_line_in_the_shot_noise_of_a_lit_background():
     assert np.max(np.abs(found.u - centres)[lit & found.valid]) < 0.5
 
 
+def test_a_peak_without_a_line_in_the_rows_beside_it_is_no_line_point():
+    """Line-shaped peaks, one row each, scattered over rows without a line (the brightest noise pixel of a
+    row stands at a column of its own): none is taken; the line's rows all are, its ends included."""
+    rows, width = 300, 600
+    rng = np.random.default_rng(5)
+    lit = np.arange(rows) < 150
+    spikes = ~lit & (np.arange(rows) % 3 == 0)
+    centres = np.where(lit, 200.0 + 0.5 * np.arange(rows), np.where(spikes, rng.uniform(40, 560, rows), -1e4))
+    image = line_frame(rows, width, centres, 1.5, 80.0, BACKGROUND, 1.0, 5)
+    found = detect(image)
+    assert found.valid[lit].all()
+    assert not found.valid[~lit].any(), f"{found.valid[~lit].sum()} of {spikes.sum()} lone peaks taken"
+
+
 @pytest.mark.parametrize("sigma", [0.8, 2.0, 6.0])
 def test_noise_sigma_of_plain_and_clipped_backgrounds(sigma):
     """The noise's sigma from a plain background (neighbours' differences) and from a laser-off-subtracted one
