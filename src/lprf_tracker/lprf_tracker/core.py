@@ -57,7 +57,8 @@ MAX_PLATEAU = 64  # px searched for the end of a saturated plateau ...
 PLATEAU_CHUNK = 8  # ... this many at a time
 PLATEAU_CENTRE_STD = np.sqrt(1.0 / 24.0)  # px: each end of a plateau is known within a pixel; the centre is their mean
 REFLECTION_REFERENCE_ROWS = 61  # rows of the running median a second peak is judged against
-NOISE_FLANK = 24  # px beyond each side of a row's window its own noise is measured on
+NOISE_FLANK = 24  # px beyond each side of a row's window its own noise is measured on, ...
+LOCAL_NOISE_BELOW = 25.0  # ... where its peak is under this many of the frame's noise sigmas
 SUPPORT_ROWS = 2  # a line point needs another within this many rows ...
 SUPPORT_SLOPE = 2.0  # ... at most this many px a row apart, plus the window's half
 REFLECTION_SEPARATION = 8  # px: with reflections='consistent', a second peak lies at least this far away
@@ -245,22 +246,21 @@ def background_noise(
     return max(float(noise_sigma(samples, clipped)[0]), 0.3), _median(level)
 
 
-def row_noise(data: np.ndarray, centre: np.ndarray, half: int, clipped: bool) -> np.ndarray:
-    """Each row's own background noise, DN (`noise_sigma`), on NOISE_FLANK pixels beyond each side of its
-    window (centred on `centre`, `half` px each way), or, where one side meets the image's edge, on twice as
-    many beyond the other. A bright part of the scene has more shot noise than the frame's background as a
+def row_noise(data: np.ndarray, rows: np.ndarray, centre: np.ndarray, half: int, clipped: bool) -> np.ndarray:
+    """The background noise of each of `rows`, DN (`noise_sigma`), on NOISE_FLANK pixels beyond each side of
+    its window (centred on `centre`, `half` px each way), or, where one side meets the image's edge, on twice
+    as many beyond the other. A bright part of the scene has more shot noise than the frame's background as a
     whole: the brightest noise pixel of a row without a line stands that much higher. 0 where the image is too
     narrow for the flanks."""
-    n_rows, n_cols = data.shape
+    n_cols = data.shape[1]
     if n_cols < 2 * half + 1 + 2 * NOISE_FLANK:
-        return np.zeros(n_rows, np.float32)
+        return np.zeros(rows.size, np.float32)
     left, right = centre - half - NOISE_FLANK, centre + half + 1
     left, right = (
         np.where(left < 0, right + NOISE_FLANK, left),
         np.where(right > n_cols - NOISE_FLANK, left - NOISE_FLANK, right),
     )
     flanks = np.lib.stride_tricks.sliding_window_view(data, NOISE_FLANK, axis=1)
-    rows = np.arange(n_rows)
     sides = [flanks[rows, np.clip(start, 0, n_cols - NOISE_FLANK)].astype(np.float32) for start in (left, right)]
     if clipped:
         return noise_sigma(np.concatenate(sides, axis=1), True)
@@ -735,11 +735,13 @@ def detect(image: np.ndarray, config: TrackerConfig | None = None, laser_off: np
     window, window_from = _choose_window(config, rough_sigma, plateau[line_rows], n_cols)
     half = window // 2
     # A configured noise stands alone (an image the caller prepared may have no background beside the line).
-    local_noise = (
-        np.maximum(row_noise(data, window_col, half, clipped), read_noise)
-        if config.read_noise == AUTO_READ_NOISE
-        else np.full(data.shape[0], read_noise)
-    )
+    local_noise = np.full(data.shape[0], read_noise)
+    if config.read_noise == AUTO_READ_NOISE:
+        # Only rows a brighter background's noise could reach are measured (measuring every row cost a third
+        # of the tracker's time): 25 of the frame's sigmas is a row's brightest noise pixel (about 4 sigmas)
+        # where the noise is 6 times the frame's.
+        weak = np.nonzero(peak_val - level < LOCAL_NOISE_BELOW * read_noise)[0]
+        local_noise[weak] = np.maximum(row_noise(data, weak, window_col[weak], half, clipped), read_noise)
     line_rows &= peak_val - level >= config.min_snr * local_noise
     win = _Window.around(data, window_col, half, config.saturation)
     estimate = config.shot_noise == AUTO_SHOT_NOISE
