@@ -57,8 +57,7 @@ MAX_PLATEAU = 64  # px searched for the end of a saturated plateau ...
 PLATEAU_CHUNK = 8  # ... this many at a time
 PLATEAU_CENTRE_STD = np.sqrt(1.0 / 24.0)  # px: each end of a plateau is known within a pixel; the centre is their mean
 REFLECTION_REFERENCE_ROWS = 61  # rows of the running median a second peak is judged against
-NOISE_FLANK = 24  # px beyond each side of a row's window its own noise is measured on, ...
-LOCAL_NOISE_BELOW = 25.0  # ... where its peak is under this many of the frame's noise sigmas
+NOISE_FLANK = 24  # px beyond each side of a row's window its own noise is measured on
 SUPPORT_ROWS = 2  # a line point needs another within this many rows ...
 SUPPORT_SLOPE = 2.0  # ... at most this many px a row apart, plus the window's half
 REFLECTION_SEPARATION = 8  # px: with reflections='consistent', a second peak lies at least this far away
@@ -719,7 +718,10 @@ def detect(image: np.ndarray, config: TrackerConfig | None = None, laser_off: np
     clipped = laser_off is not None
     noise, level = background_noise(data, peak_col, AUTO_WINDOW_RANGE[1] // 2, clipped)
     if config.read_noise == AUTO_READ_NOISE:
-        read_noise, read_noise_from = noise, "measured: differences of background pixels"
+        read_noise_from = "measured: " + (
+            "background pixels' excess over their median" if clipped else "differences of background pixels"
+        )
+        read_noise = noise
     else:
         read_noise, read_noise_from = float(config.read_noise), "configured"
     read_var = read_noise * read_noise
@@ -735,13 +737,11 @@ def detect(image: np.ndarray, config: TrackerConfig | None = None, laser_off: np
     window, window_from = _choose_window(config, rough_sigma, plateau[line_rows], n_cols)
     half = window // 2
     # A configured noise stands alone (an image the caller prepared may have no background beside the line).
-    local_noise = np.full(data.shape[0], read_noise)
-    if config.read_noise == AUTO_READ_NOISE:
-        # Only rows a brighter background's noise could reach are measured (measuring every row cost a third
-        # of the tracker's time): 25 of the frame's sigmas is a row's brightest noise pixel (about 4 sigmas)
-        # where the noise is 6 times the frame's.
-        weak = np.nonzero(peak_val - level < LOCAL_NOISE_BELOW * read_noise)[0]
-        local_noise[weak] = np.maximum(row_noise(data, weak, window_col[weak], half, clipped), read_noise)
+    local_noise = (
+        np.maximum(row_noise(data, np.arange(data.shape[0]), window_col, half, clipped), read_noise)
+        if config.read_noise == AUTO_READ_NOISE
+        else np.full(data.shape[0], read_noise)
+    )
     line_rows &= peak_val - level >= config.min_snr * local_noise
     win = _Window.around(data, window_col, half, config.saturation)
     estimate = config.shot_noise == AUTO_SHOT_NOISE

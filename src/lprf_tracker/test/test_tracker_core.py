@@ -241,6 +241,24 @@ def test_no_line_in_the_shot_noise_of_a_lit_background():
     assert np.max(np.abs(found.u - centres)[lit & found.valid]) < 0.5
 
 
+@pytest.mark.parametrize("ambient, electrons_per_dn", [(150.0, 6.0), (80.0, 3.0)])
+def test_no_line_in_a_narrow_lit_patch_of_a_dark_frame(ambient, electrons_per_dn):
+    """The frame's noise is the black background's, and a narrow lit patch (a sixth of the width) is 5-7 times
+    noisier: each row is judged by its own noise, and rows without a line give under 1 in 100 points (252 in
+    1,900 rows when the frame's noise judged rows whose peak stood over 25 of its sigmas). Those left lie at
+    the patch's edge, where a flank reaches the black side; the max of the two flanks' noise would remove
+    them, and lose 2 % of a faint line's rows elsewhere. The line stays whole."""
+    rows, width = 2000, 1200
+    ambient_dn = np.where(np.arange(width) >= 1000, ambient, 0.0)[None, :]
+    lit = np.arange(rows) < 100
+    centres = np.where(lit, 500.0 + np.linspace(0.0, 1.0, rows), -1e4)
+    on = line_frame(rows, width, centres, 2.0, 60.0, ambient_dn, 0.7, 1, electrons_per_dn)
+    off = line_frame(rows, width, centres, 2.0, 0.0, ambient_dn, 0.7, 2, electrons_per_dn)
+    found = detect(on, laser_off=off)
+    assert found.valid[~lit].sum() < np.sum(~lit) / 100, f"{found.valid[~lit].sum()} points in rows without a line"
+    assert found.valid[lit].all()
+
+
 def test_a_peak_without_a_line_in_the_rows_beside_it_is_no_line_point():
     """Line-shaped peaks, one row each, scattered over rows without a line (the brightest noise pixel of a
     row stands at a column of its own): none is taken; the line's rows all are, its ends included."""
