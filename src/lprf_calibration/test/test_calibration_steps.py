@@ -461,6 +461,7 @@ def test_the_joint_refinement_reaches_the_truth_from_a_camera_off_by_half_a_perc
     k_true = np.array(truth(session / "camera")["camera"]["camera_matrix"])
     assert joint.kept == "joint" and joint.converged, joint.reason
     assert abs(joint.camera_matrix[0, 0] / k_true[0, 0] - 1) < 0.0005
+    assert abs(joint.camera_matrix[1, 1] / k_true[1, 1] - 1) < 0.0005
     assert np.max(np.abs(joint.camera_matrix[:2, 2] - k_true[:2, 2])) < 1.0
     assert geo.angle_between_deg(np.array(truth(session / "laser")["laser_plane"]["normal"]), joint.plane_normal) < 0.05
 
