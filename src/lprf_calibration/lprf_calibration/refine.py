@@ -106,10 +106,9 @@ def refine(camera: CameraCalibration, laser: LaserPlaneCalibration, table: Table
     )
     start = residuals(x0)
     jacobian = GroupedJacobian(jacobian_sparsity(layout, residuals).toarray())
-    solution, evaluations, converged = _huber_solve(residuals, jacobian, x0, start)
+    solution, res, evaluations, converged = _huber_solve(residuals, jacobian, x0, start)
     state = layout.unpack(solution.x)
     (n, d), (a, p), table_poses = state.plane, state.axis, state.table_poses
-    res = residuals(solution.x)
     inlier = np.abs(res) <= OUTLIER_SCALES
     dof = max(int(inlier.sum()) - len(x0), 1)
     sigma2 = float(res[inlier] @ res[inlier]) / dof
@@ -152,8 +151,8 @@ def refine(camera: CameraCalibration, laser: LaserPlaneCalibration, table: Table
 
 
 def _huber_solve(residuals, jacobian: GroupedJacobian, x0: np.ndarray, start: np.ndarray):
-    """(least_squares' result of the last round, evaluations in all, converged): Huber's loss by iteratively
-    reweighted least squares. Each round solves the residuals weighted by Huber's weights,
+    """(least_squares' result of the last round, its residuals, evaluations in all, converged): Huber's loss by
+    iteratively reweighted least squares. Each round solves the residuals weighted by Huber's weights,
     min(1, HUBER_SCALE / |r|), of the round before's residuals (the first: the step-wise start's), by dense
     trust-region steps, until the weights settle (within WEIGHTS_SETTLED) or IRLS_ROUNDS are done. (scipy's own
     Huber loss and its sparse solver's inexact steps both left the intrinsics where they started, 4 digits
@@ -161,12 +160,19 @@ def _huber_solve(residuals, jacobian: GroupedJacobian, x0: np.ndarray, start: np
     evaluations a round.)"""
     weights = _huber_weights(start)
     x, settled, evaluations = x0, False, 0
+    last = {"x": x0, "residuals": start}  # least_squares asks for the Jacobian where it has just evaluated
+
+    def evaluated(v: np.ndarray) -> np.ndarray:
+        if not np.array_equal(v, last["x"]):
+            last["x"], last["residuals"] = v.copy(), residuals(v)
+        return last["residuals"]
+
     for _ in range(IRLS_ROUNDS):
         root = np.sqrt(weights)
         solution = least_squares(
-            lambda v, root=root: residuals(v) * root,
+            lambda v, root=root: evaluated(v) * root,
             x,
-            jac=lambda v, root=root: root[:, None] * jacobian(residuals, v, residuals(v)),
+            jac=lambda v, root=root: root[:, None] * jacobian(residuals, v, evaluated(v)),
             method="trf",
             tr_solver="exact",
             x_scale="jac",
@@ -176,11 +182,11 @@ def _huber_solve(residuals, jacobian: GroupedJacobian, x0: np.ndarray, start: np
             verbose=VERBOSE,
         )
         x, previous, evaluations = solution.x, weights, evaluations + solution.nfev
-        weights = _huber_weights(residuals(x))
+        weights = _huber_weights(evaluated(x))
         settled = float(np.max(np.abs(weights - previous))) <= WEIGHTS_SETTLED
         if settled:
             break
-    return solution, evaluations, settled and solution.status > 0
+    return solution, evaluated(x), evaluations, settled and solution.status > 0
 
 
 def _huber_weights(normalised: np.ndarray) -> np.ndarray:

@@ -245,21 +245,22 @@ def background_noise(
     return max(float(noise_sigma(samples, clipped)[0]), 0.3), _median(level)
 
 
-def row_noise(data: np.ndarray, rows: np.ndarray, centre: np.ndarray, half: int, clipped: bool) -> np.ndarray:
-    """The background noise of each of `rows`, DN (`noise_sigma`), on NOISE_FLANK pixels beyond each side of
+def row_noise(data: np.ndarray, centre: np.ndarray, half: int, clipped: bool) -> np.ndarray:
+    """The background noise of each row, DN (`noise_sigma`), on NOISE_FLANK pixels beyond each side of
     its window (centred on `centre`, `half` px each way), or, where one side meets the image's edge, on twice
     as many beyond the other. A bright part of the scene has more shot noise than the frame's background as a
     whole: the brightest noise pixel of a row without a line stands that much higher. 0 where the image is too
     narrow for the flanks."""
-    n_cols = data.shape[1]
+    n_rows, n_cols = data.shape
     if n_cols < 2 * half + 1 + 2 * NOISE_FLANK:
-        return np.zeros(rows.size, np.float32)
+        return np.zeros(n_rows, np.float32)
     left, right = centre - half - NOISE_FLANK, centre + half + 1
     left, right = (
         np.where(left < 0, right + NOISE_FLANK, left),
         np.where(right > n_cols - NOISE_FLANK, left - NOISE_FLANK, right),
     )
     flanks = np.lib.stride_tricks.sliding_window_view(data, NOISE_FLANK, axis=1)
+    rows = np.arange(n_rows)
     sides = [flanks[rows, np.clip(start, 0, n_cols - NOISE_FLANK)].astype(np.float32) for start in (left, right)]
     if clipped:
         return noise_sigma(np.concatenate(sides, axis=1), True)
@@ -738,7 +739,7 @@ def detect(image: np.ndarray, config: TrackerConfig | None = None, laser_off: np
     half = window // 2
     # A configured noise stands alone (an image the caller prepared may have no background beside the line).
     local_noise = (
-        np.maximum(row_noise(data, np.arange(data.shape[0]), window_col, half, clipped), read_noise)
+        np.maximum(row_noise(data, window_col, half, clipped), read_noise)
         if config.read_noise == AUTO_READ_NOISE
         else np.full(data.shape[0], read_noise)
     )
