@@ -59,6 +59,7 @@ from .calibration_file import Calibration, read_calibration
 from .messages import board_message, board_of_message
 
 STEP_FOLDERS = ("camera", "laser", "table")
+CALIBRATION_ENCODINGS = ("mono8", "rgb8", "bgr8")
 SETTLE_ATTEMPTS = 5
 SETTLED_DEG = 0.05  # a captured frame's table angle within this of where the table stopped
 
@@ -444,6 +445,12 @@ class CalibrationNode(Node):
         node's parameters; a frame that shows another (a capture: the parameters name another) is refused."""
         from lprf.fileio import write_png
 
+        if reply.image.encoding not in CALIBRATION_ENCODINGS:
+            raise LprfError(
+                f"a {reply.image.encoding} frame: the calibration reads {', '.join(CALIBRATION_ENCODINGS)} "
+                "(a Bayer mosaic's corners and laser line are not whole-pixel images): set the camera's "
+                "pixel_format to mono8 or rgb8"
+            )
         folder = folder or Path(self.get_parameter("session_dir").value) / step
         shown = board or self._parameter_board()
         manifest = read_manifest(folder) if (folder / MANIFEST_NAME).exists() else Manifest(board=shown.to_dict())

@@ -166,6 +166,7 @@ def test_bad_frames_on_the_topic_are_refused_with_the_reason(processes, ros_node
         CalibrationFrame(step="laser", image=image),
         CalibrationFrame(step="table", image=image),
         CalibrationFrame(step="camera", image=Image(width=8, height=6, encoding="mono8", step=8, data=bytes(7))),
+        CalibrationFrame(step="camera", image=Image(width=8, height=6, encoding="bayer_rggb8", step=8, data=bytes(48))),
     ):
         publisher.publish(bad)
     publisher.publish(CalibrationFrame(step="camera", image=image))  # in order after them, from this writer
@@ -179,7 +180,7 @@ def test_bad_frames_on_the_topic_are_refused_with_the_reason(processes, ros_node
     assert stored[0].board.cols == 8 and stored[1].board.cols == 5  # the session's board, each step's own
     # Each refusal is logged as it happens; the log is awaited rather than taken as written at once.
     deadline = time.monotonic() + 60
-    while processes.log(node).count("not stored") < 5 and time.monotonic() < deadline:
+    while processes.log(node).count("not stored") < 6 and time.monotonic() < deadline:
         time.sleep(0.1)  # the log file is the only trace of a refusal
     node.terminate()
     node.wait(30)
@@ -189,6 +190,7 @@ def test_bad_frames_on_the_topic_are_refused_with_the_reason(processes, ros_node
         "needs its laser-off frame",
         "needs its table angle",
         "the frame shows a board of 5x4 squares of 40 mm",
+        "a bayer_rggb8 frame: the calibration reads mono8, rgb8, bgr8",
     ):
         assert reason in log, log
-    assert log.count("not stored") == 5 and "Traceback" not in log, log
+    assert log.count("not stored") == 6 and "Traceback" not in log, log

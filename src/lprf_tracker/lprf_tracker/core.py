@@ -148,7 +148,8 @@ def roi_from_region(region: dict, scan: str) -> tuple:
 
 @dataclass
 class LinePoints:
-    """One entry per searched row (or column); `valid` says where a line was found."""
+    """One entry per searched row (or column; of a Bayer mosaic, per row of red sites); `valid` says where a
+    line was found."""
 
     u: np.ndarray  # column, px (sub-pixel)
     v: np.ndarray  # row, px
@@ -179,7 +180,8 @@ class LinePoints:
 
 def to_intensity(image: np.ndarray, channel: str = "auto", laser_off: np.ndarray | None = None) -> np.ndarray:
     """The laser's intensity plane: grey as it is, the red channel of RGB, the red plane of a Bayer RGGB
-    mosaic (upsampled to full size by repetition); minus a laser-off frame when one is given."""
+    mosaic (repeated to full size, for looking values up at the frame's pixels: `detect` itself fits a
+    mosaic on its red sites alone); minus a laser-off frame when one is given."""
     if not isinstance(image, np.ndarray) or image.size == 0:
         raise TrackerError("the image is empty")
     if image.dtype != np.uint8:
@@ -704,6 +706,8 @@ def _rough_line_sigma(data, window_col, line_rows, saturation) -> float:
 def detect(image: np.ndarray, config: TrackerConfig | None = None, laser_off: np.ndarray | None = None) -> LinePoints:
     """The laser line's sub-pixel points in `image` (uint8 mono, RGB or Bayer), per row or column."""
     config = config or TrackerConfig()
+    if config.channel == "bayer_rggb" and isinstance(image, np.ndarray) and image.ndim == 2:
+        return _detect_on_red_sites(image, config, laser_off)
     plane = to_intensity(image, config.channel, laser_off)
     config.validate(plane.shape)
     if config.scan == "columns":
@@ -792,6 +796,38 @@ def detect(image: np.ndarray, config: TrackerConfig | None = None, laser_off: np
         image.shape[:2],
         tuning,
     )
+
+
+def _detect_on_red_sites(image: np.ndarray, config: TrackerConfig, laser_off: np.ndarray | None) -> LinePoints:
+    """An RGGB mosaic's line, found on its red sites alone (every second row and column, from the first) and
+    put back in the frame's pixels: a red site (i, j) is the frame's pixel (2i, 2j). Repeated to full size,
+    each red value would stand twice in its row and its column: half the neighbours' differences would be 0
+    (the noise read as none), a noise peak would find its copy in the next row (`supported`), and every
+    point would lie half a pixel off. A configured window and ROI are the frame's pixels; the tuning is the
+    red plane's."""
+    red_config = replace(
+        config,
+        channel="gray",
+        window=config.window if config.window == AUTO_WINDOW else max(MIN_FIT_PIXELS, (config.window // 2) | 1),
+        roi=(math.ceil(config.roi[0] / 2), math.floor(config.roi[1] / 2)) if config.roi else (),
+    )
+    off = None if laser_off is None else _red_sites(laser_off, image.shape)
+    points = detect(_red_sites(image, image.shape), red_config, off)
+    return replace(
+        points,
+        u=2.0 * points.u,
+        v=2.0 * points.v,
+        width=2.0 * points.width,
+        position_std=2.0 * points.position_std,
+        shape=image.shape[:2],
+    )
+
+
+def _red_sites(mosaic: np.ndarray, shape: tuple) -> np.ndarray:
+    if not isinstance(mosaic, np.ndarray) or mosaic.ndim != 2 or mosaic.shape != shape:
+        got = getattr(mosaic, "shape", type(mosaic).__name__)
+        raise TrackerError(f"a Bayer frame and its laser-off frame must be one mosaic each of {shape}, not {got}")
+    return np.ascontiguousarray(mosaic[0::2, 0::2])
 
 
 def _choose_window(config: TrackerConfig, rough_sigma: float, plateau: np.ndarray, across: int) -> tuple[int, str]:

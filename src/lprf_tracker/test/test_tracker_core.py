@@ -7,7 +7,7 @@ from hypothesis import given, settings, strategies as st
 
 from lprf_tracker import TrackerConfig, TrackerError, detect
 from lprf_tracker.core import AUTO_WINDOW_RANGE, noise_sigma, running_median_of_rows
-from lprf_tracker.synthetic import crlb_position, line_frame
+from lprf_tracker.synthetic import crlb_position, gaussian_profile, line_frame
 
 BACKGROUND = 12.0  # DN: read noise up to 4 DN stays clear of the clip at 0
 PHASES = np.linspace(0.0, 1.0, 21)
@@ -219,10 +219,55 @@ def test_colour_bayer_and_laser_off():
     with_ambient = np.clip(red.astype(int) + 60, 0, 255).astype(np.uint8)
     r = detect(with_ambient, laser_off=ambient)
     assert np.max(np.abs(r.u - centres)) < 0.05
-    bayer = np.zeros_like(red)
-    bayer[0::2, 0::2] = red[0::2, 0::2]
-    r = detect(bayer, TrackerConfig(channel="bayer_rggb"))
-    assert np.median(np.abs(r.u[r.valid] - centres[r.valid])) < 0.6
+
+
+def red_sites_bound(sigma, amplitude, read_noise, electrons_per_dn, background, centre):
+    """The Cramer-Rao bound (frame px) of a line's centre from the red sites of its row (the even columns)."""
+    x = np.arange(int(centre) - 40, int(centre) + 42, 2, dtype=np.float64)
+    s = np.sqrt(2.0) * sigma
+    derivative = amplitude * (np.exp(-(((x - 0.5 - centre) / s) ** 2)) - np.exp(-(((x + 0.5 - centre) / s) ** 2)))
+    variance = (
+        read_noise**2 + 1.0 / 12.0 + (background + gaussian_profile(x, centre, sigma, amplitude)) / electrons_per_dn
+    )
+    return 1.0 / np.sqrt(np.sum(derivative**2 / variance))
+
+
+@pytest.mark.parametrize("scan", ["rows", "columns"])
+def test_a_bayer_mosaic_is_tracked_on_its_red_sites(scan):
+    """An RGGB mosaic on a lit background (shot noise), the line on a third of its rows: the red sites' own
+    noise is measured, rows without the line give no points, and the points lie at the frame's pixels, at the
+    bound the red sites allow. (Repeated to full size, the red plane read its noise as the 0.3 DN floor, let 28
+    of 400 line-less rows through and put every point half a pixel off.)"""
+    rows, width, read_noise, electrons_per_dn, ambient = 600, 1200, 2.7, 13.6, 70.0
+    lit = np.arange(rows) < 200
+    rng = np.random.default_rng(5)
+    centres = np.where(lit, 700.0 + rng.uniform(0.0, 1.0, rows) + np.linspace(0.0, 3.0, rows), -1e4)
+    planes = [
+        line_frame(rows, width, centres, 2.0, 60.0 * (k == 0), ambient / (k + 1), read_noise, k + 1, electrons_per_dn)
+        for k in range(3)
+    ]
+    mosaic = planes[1].copy()
+    mosaic[0::2, 0::2], mosaic[1::2, 1::2] = planes[0][0::2, 0::2], planes[2][1::2, 1::2]
+    config = TrackerConfig(channel="bayer_rggb", scan=scan)
+    found = detect(mosaic if scan == "rows" else mosaic.T.copy(), config)
+    row = (found.v if scan == "rows" else found.u).astype(int)
+    position = found.u if scan == "rows" else found.v
+    assert np.all(row % 2 == 0) and found.shape == (mosaic.shape if scan == "rows" else mosaic.T.shape)
+    on_line = lit[row]
+    assert found.valid[~on_line].sum() <= 2, f"{found.valid[~on_line].sum()} points in {np.sum(~on_line)} rows"
+    assert found.valid[on_line].mean() >= 0.99
+    expected_noise = np.sqrt(read_noise**2 + ambient / electrons_per_dn + 1.0 / 12.0)
+    assert found.tuning.read_noise_dn == pytest.approx(expected_noise, rel=0.15)
+    use = on_line & found.valid
+    error = position[use] - centres[row[use]]
+    bound = np.array([red_sites_bound(2.0, 60.0, read_noise, electrons_per_dn, ambient, c) for c in centres[row[use]]])
+    assert abs(error.mean()) < 3.0 * error.std() / np.sqrt(error.size) + 0.01
+    assert np.sqrt(np.mean((error / bound) ** 2)) < 1.3
+    roi = detect(
+        mosaic if scan == "rows" else mosaic.T.copy(), TrackerConfig(channel="bayer_rggb", scan=scan, roi=(101, 300))
+    )
+    roi_rows = roi.v if scan == "rows" else roi.u
+    assert roi_rows.min() == 102 and roi_rows.max() == 300
 
 
 def test_no_line_in_the_shot_noise_of_a_lit_background():
