@@ -75,7 +75,7 @@ class JointCalibration:
     rms_laser_px: float
     std: dict  # one-sigma uncertainties: fx..k3 (px / unitless), plane normal (deg), plane d (mm),
     # axis direction (deg), axis position (mm)
-    evaluations: int
+    evaluations: int  # of the residuals in all, the Jacobian's differences included
     converged: bool  # False: a round stopped at MAX_EVALUATIONS, or the weights still moved after IRLS_ROUNDS
     start_rms_corner_px: float = 0.0  # the same residuals at the step-wise start
     start_rms_laser_px: float = 0.0
@@ -151,7 +151,8 @@ def refine(camera: CameraCalibration, laser: LaserPlaneCalibration, table: Table
 
 
 def _huber_solve(residuals, jacobian: GroupedJacobian, x0: np.ndarray, start: np.ndarray):
-    """(least_squares' result of the last round, its residuals, evaluations in all, converged): Huber's loss by
+    """(least_squares' result of the last round, its residuals, evaluations of the residuals in all (the
+    Jacobian's differences included), converged): Huber's loss by
     iteratively reweighted least squares. Each round solves the residuals weighted by Huber's weights,
     min(1, HUBER_SCALE / |r|), of the round before's residuals (the first: the step-wise start's), by dense
     trust-region steps, until the weights settle (within WEIGHTS_SETTLED) or IRLS_ROUNDS are done. (scipy's own
@@ -159,12 +160,17 @@ def _huber_solve(residuals, jacobian: GroupedJacobian, x0: np.ndarray, start: np
     unchanged, on campaign rigs whose step-wise focal length was 0.35 % off; this reaches the optimum in a few
     evaluations a round.)"""
     weights = _huber_weights(start)
-    x, settled, evaluations = x0, False, 0
-    last = {"x": x0, "residuals": start}  # least_squares asks for the Jacobian where it has just evaluated
+    x, settled = x0, False
+    last = {"x": x0, "residuals": start, "evaluations": 0}  # least_squares asks for the Jacobian where it has
+    # just evaluated
+
+    def counted(v: np.ndarray) -> np.ndarray:
+        last["evaluations"] += 1
+        return residuals(v)
 
     def evaluated(v: np.ndarray) -> np.ndarray:
         if not np.array_equal(v, last["x"]):
-            last["x"], last["residuals"] = v.copy(), residuals(v)
+            last["x"], last["residuals"] = v.copy(), counted(v)
         return last["residuals"]
 
     for _ in range(IRLS_ROUNDS):
@@ -172,7 +178,7 @@ def _huber_solve(residuals, jacobian: GroupedJacobian, x0: np.ndarray, start: np
         solution = least_squares(
             lambda v, root=root: evaluated(v) * root,
             x,
-            jac=lambda v, root=root: root[:, None] * jacobian(residuals, v, evaluated(v)),
+            jac=lambda v, root=root: root[:, None] * jacobian(counted, v, evaluated(v)),
             method="trf",
             tr_solver="exact",
             x_scale="jac",
@@ -181,12 +187,12 @@ def _huber_solve(residuals, jacobian: GroupedJacobian, x0: np.ndarray, start: np
             ftol=1e-8,
             verbose=VERBOSE,
         )
-        x, previous, evaluations = solution.x, weights, evaluations + solution.nfev
+        x, previous = solution.x, weights
         weights = _huber_weights(evaluated(x))
         settled = float(np.max(np.abs(weights - previous))) <= WEIGHTS_SETTLED
         if settled:
             break
-    return solution, evaluated(x), evaluations, settled and solution.status > 0
+    return solution, evaluated(x), last["evaluations"], settled and solution.status > 0
 
 
 def _huber_weights(normalised: np.ndarray) -> np.ndarray:

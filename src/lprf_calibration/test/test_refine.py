@@ -37,3 +37,27 @@ def test_the_laser_points_limit_follows_the_lines_width():
         refine._choose(joint_fit(0.09, 1.24, 0.15, 1.28, line_sigma_px=0.9))
     with pytest.raises(refine.InconsistentCalibration, match="laser points under 4.39 px"):
         refine._choose(joint_fit(0.09, 4.6, 0.15, 4.8, line_sigma_px=4.39))
+
+
+def test_the_huber_solve_counts_every_evaluation_and_reaches_the_optimum():
+    """A line fitted to points with one gross outlier: Huber's reweighting leaves the outlier's pull bounded,
+    and the evaluations reported are every call of the residuals, the Jacobian's differences included (the
+    solver's own count leaves them out)."""
+    from lprf_calibration.joint_model import GroupedJacobian
+
+    x = np.linspace(-1.0, 1.0, 41)
+    y = 0.5 + 2.0 * x
+    y[7] += 6.0  # 60 noise sigmas
+    calls = []
+
+    def residuals(p):
+        calls.append(1)
+        return (p[0] + p[1] * x - y) / 0.1
+
+    start = residuals(np.zeros(2))
+    calls.clear()
+    jacobian = GroupedJacobian(np.ones((x.size, 2), bool))
+    solution, last, evaluations, converged = refine._huber_solve(residuals, jacobian, np.zeros(2), start)
+    assert converged and evaluations == len(calls) and evaluations > solution.nfev
+    assert np.abs(solution.x - [0.5, 2.0]).max() < 0.02  # least squares: 0.15 off in the offset, 0.27 in the slope
+    assert np.array_equal(last, residuals(solution.x))
