@@ -182,6 +182,10 @@ def timing(repeats, block=4):
     frames = {
         "unsaturated": line_frame(h, w, centres, 2.0, 150.0, background=BACKGROUND, noise=2.0, electrons_per_dn=10.0),
         "saturated": line_frame(h, w, centres, 2.0, 400.0, background=BACKGROUND, noise=2.0, electrons_per_dn=10.0),
+        # A narrow saturated line: the pixel-integrated refit of its rows runs (under 1.8 px only).
+        "saturated 1 px": line_frame(
+            h, w, centres, 1.0, 400.0, background=BACKGROUND, noise=2.0, electrons_per_dn=10.0
+        ),
     }
     times = {(f, m): [] for f in frames for m in SPEED}
     for rounds, methods in (
@@ -281,11 +285,14 @@ def main():
     parser.add_argument("--plot", default="out/pixel_locking.png")
     args = parser.parse_args()
 
-    print("Speed, ms per 2592x1944 frame on one core (sigma 2 px; saturated: 400 DN, clipped over ~4 px)")
-    print(f"{'method':26s} {'frame':12s} {'min':>7s} {'median':>7s}")
+    print(
+        "Speed, ms per 2592x1944 frame on one core (sigma 2 px; saturated: 400 DN, clipped over ~4 px; saturated 1 px:"
+        " sigma 1 px, 400 DN, clipped over ~2 px)"
+    )
+    print(f"{'method':26s} {'frame':15s} {'min':>7s} {'median':>7s}")
     frames, times = timing(args.repeats)
     for (f, m), t in times.items():
-        print(f"{m:26s} {f:12s} {min(t):7.2f} {np.median(t):7.2f}")
+        print(f"{m:26s} {f:15s} {min(t):7.2f} {np.median(t):7.2f}")
     tuning = {f: detect(img).tuning for f, img in frames.items()}
     for f, t in tuning.items():
         print(f"  auto-tuned on the {f} frame: window {t.window} px ({t.window_from})")
@@ -326,7 +333,7 @@ def main():
         " RMS / the CRLB of its unclipped pixels"
     )
     print(f"{'sigma':>5s} {'peak':>5s} {'clipped px':>10s}" + "".join(f" | {name:^30s}" for name in list(METHODS)[:2]))
-    for sigma in (0.8, 1.5, 2.0, 2.5, 3.5, 5.0):
+    for sigma in (0.8, 1.0, 1.5, 2.0, 2.5, 3.5, 5.0):
         for amplitude in (400.0, 600.0, 1000.0):
             img, centres = frame(sigma, amplitude, 1.0, 10.0, args.rows // 2)
             whole = row_bounds(sigma, amplitude, 1.0, 10.0, centres)

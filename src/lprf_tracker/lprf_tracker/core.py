@@ -17,7 +17,10 @@ Unless configured, what the fit needs is measured on the frame (the result's `tu
   clipped at 0, the positive half of the zero-mean difference), and each row's own, beside its window, which
   sets where a line is too faint to tell from the noise (`row_noise`);
 - the shot noise (variance per DN of signal): the first step's residuals against the fitted signal, each
-  residual's expected variance taken through the fit (`_estimate_shot_noise`)."""
+  residual's expected variance taken through the fit (`_estimate_shot_noise`).
+
+On a narrow line the saturated rows are fitted once more with the pixel-integrated Gaussian itself, whose flanks,
+all such a fit sees, the log-parabola of the pixels' centres matches least (`_refit_saturated`)."""
 
 from __future__ import annotations
 
@@ -49,6 +52,10 @@ WIDTH_ROWS = 64  # rows a first line width is measured on
 SAMPLE_ROWS = 128  # rows the shot noise is estimated on
 WIDTH_PRIOR = 0.25  # relative spread of a row's width about the frame's line width (the prior) ...
 WIDTH_PRIOR_SATURATED = 0.05  # ... and of a saturated row's
+SATURATED_STEPS = 1  # Gauss-Newton steps of a saturated row's pixel-integrated fit (from the log-parabola's
+# fit, a second changed the RMS by under 2 %) ...
+INTEGRATED_BELOW_SIGMA = 1.8  # ... made on lines narrower than this, px (at 2 px it gained nothing)
+MIN_INTEGRATED_SIGMA = 0.3  # px: the narrowest pixel-integrated Gaussian a saturated row starts from
 MIN_WIDTH_ROWS = 10  # unsaturated rows enough to measure the line's width on
 MAX_STEP_SIGMAS = 0.5  # a fit step moves the line by at most this many line sigmas ...
 MAX_WIDTH_STEP = 1.2  # ... and changes its width by at most this factor
@@ -557,6 +564,7 @@ class _Fit:
     line_sigma: float  # median fitted sigma of the rows with a line after the first step, px
     shot_noise: float  # the shot noise of the second step
     shot_noise_rows: int = 0  # rows it was estimated on
+    width_from_whole_rows: bool = False  # line_sigma from unsaturated rows (else from saturated ones)
 
 
 def _fit(
@@ -581,7 +589,8 @@ def _fit(
         return _Fit(p, float("nan"), shot_noise or 0.0)
     saturated = plateau > 0
     whole = converged & ~saturated
-    measured = _spread(np.nonzero(whole if whole.sum() >= MIN_WIDTH_ROWS else converged)[0], 4 * SAMPLE_ROWS)
+    from_whole = bool(whole.sum() >= MIN_WIDTH_ROWS)
+    measured = _spread(np.nonzero(whole if from_whole else converged)[0], 4 * SAMPLE_ROWS)
     line_sigma = win.half * np.sqrt(-0.5 / _median(p.a[measured]))  # sigma is monotonic in a: the same median
     shot_noise_rows = 0
     if shot_noise is None:  # on rows whose background is fitted, as _estimate_shot_noise assumes
@@ -595,7 +604,119 @@ def _fit(
         line_sigma,
         shot_noise,
         shot_noise_rows,
+        from_whole,
     )
+
+
+def _erf(x: np.ndarray, exp_minus_x2: np.ndarray) -> np.ndarray:
+    """erf(x) within 1.5e-7 (Abramowitz and Stegun 7.1.26) from exp(-x^2), which the caller has: scipy's erf
+    costs five times the whole of this on a frame's windows."""
+    c = np.array([0.3275911, 0.254829592, -0.284496736, 1.421413741, -1.453152027, 1.061405429], x.dtype)
+    t = 1.0 / (1.0 + c[0] * np.abs(x))
+    poly = t * (c[1] + t * (c[2] + t * (c[3] + t * (c[4] + t * c[5]))))
+    return np.copysign(1.0 - poly * exp_minus_x2, x)
+
+
+def _integrated_gaussian(half: int, centre: np.ndarray, sigma: np.ndarray):
+    """(g, dg / d centre, dg / d sigma), per row and pixel of a window of 2 half + 1 pixels, of the
+    unit-amplitude Gaussian averaged over each pixel [x - 0.5, x + 0.5] (its centre and sigma per row, px):
+    g = sqrt(pi / 2) sigma (erf(u+) - erf(u-)), u+- = (x +- 0.5 - centre) / (sqrt 2 sigma), from the erf and
+    the exp at the pixels' edges, which neighbours share."""
+    scale = np.float32(np.sqrt(2.0)) * sigma[:, None]
+    u = (np.arange(-half - 0.5, half + 1.0, dtype=np.float32) - centre[:, None]) / scale
+    at = np.exp(-u * u)
+    erf_u, u_at = _erf(u, at), u * at
+    spread = erf_u[:, 1:] - erf_u[:, :-1]
+    half_pi, root2 = np.float32(np.sqrt(np.pi / 2.0)), np.float32(np.sqrt(2.0))
+    return (
+        half_pi * sigma[:, None] * spread,
+        at[:, :-1] - at[:, 1:],
+        half_pi * spread - root2 * (u_at[:, 1:] - u_at[:, :-1]),
+    )
+
+
+def _refit_saturated(
+    win: _Window,
+    p: _Profiles,
+    centre: np.ndarray,
+    sigma: float,
+    read_var: float,
+    shot_noise: float,
+    prior: float | None,
+):
+    """Saturated rows fitted again with the pixel-integrated Gaussian itself: the fit sees only their flanks,
+    where the log-parabola of a Gaussian sampled at the pixels' centres departs from it most (at sigma 0.8 px
+    and 600 DN, 2.5 times the unclipped line's bound, against 1.6). Per row (background, amplitude, centre,
+    sigma) by SATURATED_STEPS Gauss-Newton steps on the unsaturated pixels, weighted as `_gauss_newton_step`
+    weighs them, the background eliminated as there, each step limited as `_step_scale` limits it; from the
+    log-parabola's fit (`centre`: px from the window's centre) and the frame's `sigma`, the width held there
+    within `prior` (relative; None: free). Returns (centre px from the window's centre, sigma px, the centre's
+    variance), NaN where unsolved."""
+    with np.errstate(all="ignore"):
+        apex = p.theta[0] - p.theta[1] ** 2 / (4.0 * p.theta[2])  # the log-parabola's top, ln DN
+        amplitude = np.where(np.isfinite(apex), np.exp(np.minimum(apex, 12.0)), 2.0 * win.saturation)
+    background, width, centre = p.background.astype(np.float64), np.full(centre.shape, float(sigma)), centre.copy()
+    held = 0.0 if prior is None else 1.0 / (prior * sigma) ** 2
+    variance, ones = np.full(centre.shape, np.nan), np.ones(win.pixels.shape[1], np.float32)
+    # Per pixel in float32, per row in float64 (as in _gauss_newton_step); the columns of the Jacobian for
+    # (amplitude, centre, sigma) are (g, A dg/dc, A dg/ds): A scales their sums, not every pixel.
+    for _ in range(SATURATED_STEPS):
+        columns = np.stack(_integrated_gaussian(win.half, centre.astype(np.float32), width.astype(np.float32)))
+        model = amplitude.astype(np.float32)[:, None] * columns[0]
+        weight = win.mask / (read_var + shot_noise * np.maximum(model, 0.0))
+        residual = win.pixels - background.astype(np.float32)[:, None] - model
+        weighted = weight * columns
+        scales = np.stack([np.ones_like(amplitude), amplitude, amplitude])
+        w_sum, wr_sum = (weight @ ones).astype(np.float64), ((weight * residual) @ ones).astype(np.float64)
+        u = (weighted @ ones).astype(np.float64) * scales
+        share = win.free_background / w_sum
+        normal = ((weighted[_ROW] * columns[_COLUMN]) @ ones).astype(np.float64) * scales[_ROW] * scales[_COLUMN]
+        normal -= u[_ROW] * u[_COLUMN] * share
+        rhs = ((weighted * residual) @ ones).astype(np.float64) * scales - u * (wr_sum * share)
+        normal[5] += held
+        rhs[2] += held * (sigma - width)
+        with np.errstate(all="ignore"):
+            step, inverse = _solve_symmetric_3x3(normal, rhs)
+            d_background = (wr_sum - np.einsum("ij,ij->j", u, step)) * share
+            widen = np.where(step[2] > 0, MAX_WIDTH_STEP - 1.0, 1.0 - 1.0 / MAX_WIDTH_STEP) * width
+            scale = np.minimum(1.0, np.minimum(MAX_STEP_SIGMAS * width / np.abs(step[1]), widen / np.abs(step[2])))
+        background = background + scale * d_background
+        amplitude, centre, width = amplitude + scale * step[0], centre + scale * step[1], width + scale * step[2]
+        variance = inverse[3]
+    with np.errstate(invalid="ignore"):
+        solved = (width > 0) & (amplitude > 0) & (variance > 0) & (np.abs(centre) <= win.half)
+    return np.where(solved, centre, np.nan), np.where(solved, width, np.nan), np.where(solved, variance, np.nan)
+
+
+def _saturated_profiles(win, p, position, fit, redo, read_var, shot_noise):
+    """(position px, width px, position variance px^2) of the saturated rows `redo` (indices into `win`) by
+    `_refit_saturated`, NaN where unsolved. The width it holds each row near is the frame's: the unsaturated
+    rows' (their log-parabola's width is the pixel-integrated Gaussian's with the pixel's own 1/12 px^2
+    added), or where those are too few, the median of the saturated rows' own free fits."""
+    rows = win.rows(redo)
+    profiles = _Profiles(p.background[redo], p.theta[:, redo])
+    start = position[redo] - rows.centre
+    if fit.width_from_whole_rows:
+        sigma = math.sqrt(max(fit.line_sigma**2 - 1.0 / 12.0, MIN_INTEGRATED_SIGMA**2))
+    else:
+        sample = _spread(np.arange(redo.size), SAMPLE_ROWS)
+        free = _refit_saturated(
+            rows.rows(sample),
+            _Profiles(profiles.background[sample], profiles.theta[:, sample]),
+            start[sample],
+            math.sqrt(max(fit.line_sigma**2 - 1.0 / 12.0, MIN_INTEGRATED_SIGMA**2)),
+            read_var,
+            shot_noise,
+            None,
+        )[1]
+        free = free[np.isfinite(free)]
+        if free.size == 0:
+            return np.full(redo.size, np.nan), np.full(redo.size, np.nan), np.full(redo.size, np.nan)
+        sigma = max(_median(free), MIN_INTEGRATED_SIGMA)
+    centre, width, variance = _refit_saturated(
+        rows, profiles, start, sigma, read_var, shot_noise, WIDTH_PRIOR_SATURATED
+    )
+    return rows.centre + centre, np.hypot(width, math.sqrt(1.0 / 12.0)), variance
 
 
 def _profile_position(win: _Window, p: _Profiles, peak_position: np.ndarray, line_sigma: float):
@@ -770,6 +891,15 @@ def detect(image: np.ndarray, config: TrackerConfig | None = None, laser_off: np
     else:
         shot_noise_from = "default: no line to estimate it from"
     position, width, position_std, fitted = _profile_position(win, profiles, plateau_centre, fit.line_sigma)
+    redo = np.nonzero((plateau > 0) & fitted)[0] if fit.line_sigma < INTEGRATED_BELOW_SIGMA else np.zeros(0, int)
+    if redo.size:
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # rows without unsaturated pixels: NaN
+            again, again_width, again_var = _saturated_profiles(
+                win, profiles, position, fit, redo, read_var, shot_noise
+            )
+            solved = np.isfinite(again) & (np.abs(again - plateau_centre[redo]) <= max(MAX_OFF_PEAK, fit.line_sigma))
+        position[redo[solved]], width[redo[solved]] = again[solved], again_width[solved]
+        position_std[redo[solved]] = np.sqrt(again_var[solved])
 
     background = np.where(np.isfinite(profiles.background), profiles.background, level)
     height = peak_val - background

@@ -135,15 +135,22 @@ def test_position_std_is_the_spread_of_the_errors():
     assert found.tuning is r.tuning
 
 
-@pytest.mark.parametrize("sigma", [1.5, 2.0, 3.5])
-def test_saturated_line_within_twice_the_unsaturated_bound(sigma):
-    """A line at 400 DN clips at 255 over its top: the flanks carry the fit, to within 2 x the bound of the
-    same line unclipped."""
-    img, centres = noisy_line(sigma, 400.0, 1.0, 10.0, seed=5)
-    assert (img == 255).sum(1).mean() >= 2
+@pytest.mark.parametrize(
+    "sigma, peak", [(0.8, 400.0), (0.8, 600.0), (1.0, 1000.0), (1.5, 400.0), (2.0, 400.0), (3.5, 400.0)]
+)
+def test_saturated_line_within_twice_the_unsaturated_bound(sigma, peak):
+    """A line over 255 DN clips over its top: the flanks carry the fit, to within 2 x the bound of the same
+    line unclipped, and its stated deviation is its error's. On narrow lines (sigma 0.8 px at 600 DN, 1 px at
+    1000 DN) the log-parabola of the pixels' centres reached 2.5 and 5.1 x the bound: the flanks are where it
+    departs from the pixel-integrated profile most."""
+    img, centres = noisy_line(sigma, peak, 1.0, 10.0, seed=5)
+    assert (img == 255).sum(1).mean() >= 1.5
     r = detect(img)
     assert r.valid.all()
-    assert rms_over_bound(r, centres, bound_per_row(sigma, 400.0, 1.0, 10.0, centres)) <= 2.0
+    assert rms_over_bound(r, centres, bound_per_row(sigma, peak, 1.0, 10.0, centres)) <= 2.0
+    # The width is held within 5 % of the frame's (a line's width varies along it); this one's does not, and
+    # the deviation stated for its narrowest, most clipped rows is up to a fifth too large.
+    assert 0.8 <= np.sqrt(np.mean(((r.u - centres) / r.position_std) ** 2)) <= 1.15
 
 
 def test_saturated_line_uses_the_flanks():
