@@ -105,6 +105,8 @@ METRICS = [  # key, label, goal key
     ("normal_deg", "laser normal (deg)", "normal_deg"),
     ("offset_mm", "laser offset |d| (mm)", "offset_mm"),
     ("plane_at_table_mm", "laser plane at the table (mm)", None),
+    ("plane_tilt_deg", "laser plane's tilt to the axis (deg)", None),
+    ("plane_axis_mm", "laser plane's offset from the axis (mm)", None),
     ("axis_deg", "axis direction (deg)", "axis_deg"),
     ("axis_mm", "axis position (mm)", "axis_mm"),
     ("fx_pct", "focal length |fx| (%)", None),
@@ -215,7 +217,15 @@ def calibration_errors(normal, d, point, direction, k, truth) -> dict:
     # the measured volume; d is taken at the camera's origin, where a tilt about the volume moves it by the
     # working distance times the angle (0.26 mm for 0.05 deg at 0.3 m).
     centre = p_true - (n_true @ p_true + d_true) * n_true
+    # The plane against the axis, what a scan's shape depends on: a rigid motion of the camera frame (a
+    # principal point off, say) moves plane and axis alike and cancels here. The offset is taken at the
+    # estimated axis's point at the height of the true table's centre (the axis point of a calibration is
+    # the board's top, BOARD_THICKNESS_MM above the table).
+    point, direction = np.asarray(point, float), np.asarray(direction, float) / np.linalg.norm(direction)
+    level = point + ((p_true - point) @ direction) * direction
     return {
+        "plane_tilt_deg": abs(geo.angle_between_deg(direction, normal) - geo.angle_between_deg(a_true, n_true)),
+        "plane_axis_mm": float(abs(abs(normal @ level + d) - abs(n_true @ p_true + d_true)) * 1000.0),
         "normal_deg": geo.angle_between_deg(n_true, normal),
         "offset_mm": abs(abs(d) - abs(d_true)) * 1000.0,
         "offset_signed_mm": (abs(d) - abs(d_true)) * 1000.0,
