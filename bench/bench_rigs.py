@@ -476,6 +476,7 @@ def true_camera_pipeline(drawn, folder, truth, scene, result):
     Calibration(exact.camera, {}).write(camera)
     figures = {"warnings": []}
     t = time.perf_counter()
+    plane = axis = None
     for step, section in (("laser", "laser_plane"), ("table", "table_axis")):
         out = work / f"{step}_on_exact_camera.yaml"
         code, stdout, err = run_lprf(
@@ -487,14 +488,17 @@ def true_camera_pipeline(drawn, folder, truth, scene, result):
         calibration = read_calibration(out)
         figures["warnings"] += [f"{section}: {w}" for w in (calibration.lprf.get(section) or {}).get("warnings", [])]
         if step == "laser":
-            n, d = calibration.laser_plane
+            plane = n, d = calibration.laser_plane
             errors = calibration_errors(n, d, [0, 0, 0], [0, 0, 1], exact.camera_matrix.tolist(), truth)
             figures.update({k: errors[k] for k in ("normal_deg", "offset_mm", "plane_at_table_mm")})
         else:
-            p, a = calibration.table_axis
+            axis = p, a = calibration.table_axis
             errors = calibration_errors([0, 0, 1], 0.0, p, a, exact.camera_matrix.tolist(), truth)
             figures.update({k: errors[k] for k in ("axis_deg", "axis_mm")})
         figures.update(stated_z(calibration.lprf, figures))
+    if plane is not None and axis is not None:
+        errors = calibration_errors(*plane, *axis, exact.camera_matrix.tolist(), truth)
+        figures.update({k: errors[k] for k in ("plane_tilt_deg", "plane_axis_mm")})
     result["times"]["true_camera_steps"] = time.perf_counter() - t
     result["true_camera"] = figures
 
@@ -867,8 +871,18 @@ def report(results, args, elapsed):
         )
     fl = values(results, "floor", "scan_table_mm")
     print(f"{'floor: exact calibration (mm)':34s} {stats(fl):>36s}")
+    against_axis = [
+        f"{side} tilt {np.mean(values(results, side, 'plane_tilt_deg') <= GOALS['normal_deg']):.0%}, offset "
+        f"{np.mean(values(results, side, 'plane_axis_mm') <= GOALS['offset_mm']):.0%}"
+        for side in ("lprf", "baseline", "true_camera")
+        if np.isfinite(values(results, side, "plane_tilt_deg")).any()  # results files before 0dc4249: none
+    ]
+    print(
+        "the plane against the axis, within the normal's and the offset's goals (not goals: those are in the "
+        "camera frame): " + (", ".join(against_axis) or "not in these results")
+    )
     print("\nlprf's laser and table steps on the exact camera model (what the camera step's error costs):")
-    for key, label, goal in METRICS[:5]:
+    for key, label, goal in METRICS[:7]:
         a = values(results, "true_camera", key)
         print(
             f"{label:34s} {stats(a):>36s}"
