@@ -221,11 +221,20 @@ def calibration_errors(normal, d, point, direction, k, truth) -> dict:
     # principal point off, say) moves plane and axis alike and cancels here. The offset is taken at the
     # estimated axis's point at the height of the true table's centre (the axis point of a calibration is
     # the board's top, BOARD_THICKNESS_MM above the table).
+    # Signed, each side turned to the truth's: the sheet often holds the axis, where unsigned angles and
+    # distances fold.
+    side = np.sign(normal @ n_true) or 1.0
+    signed_n, signed_d = side * normal / np.linalg.norm(normal), side * d
     point, direction = np.asarray(point, float), np.asarray(direction, float) / np.linalg.norm(direction)
+    direction = direction * (np.sign(direction @ a_true) or 1.0)
     level = point + ((p_true - point) @ direction) * direction
     return {
-        "plane_tilt_deg": abs(geo.angle_between_deg(direction, normal) - geo.angle_between_deg(a_true, n_true)),
-        "plane_axis_mm": float(abs(abs(normal @ level + d) - abs(n_true @ p_true + d_true)) * 1000.0),
+        "plane_tilt_deg": float(
+            abs(
+                np.degrees(np.arcsin(np.clip(direction @ signed_n, -1, 1)) - np.arcsin(np.clip(a_true @ n_true, -1, 1)))
+            )
+        ),
+        "plane_axis_mm": float(abs((signed_n @ level + signed_d) - (n_true @ p_true + d_true)) * 1000.0),
         "normal_deg": geo.angle_between_deg(n_true, normal),
         "offset_mm": abs(abs(d) - abs(d_true)) * 1000.0,
         "offset_signed_mm": (abs(d) - abs(d_true)) * 1000.0,

@@ -445,12 +445,14 @@ class CalibrationNode(Node):
         node's parameters; a frame that shows another (a capture: the parameters name another) is refused."""
         from lprf.fileio import write_png
 
-        if reply.image.encoding not in CALIBRATION_ENCODINGS:
-            raise LprfError(
-                f"a {reply.image.encoding} frame: the calibration reads {', '.join(CALIBRATION_ENCODINGS)} "
-                "(a Bayer mosaic's corners and laser line are not whole-pixel images): set the camera's "
-                "pixel_format to mono8 or rgb8"
-            )
+        encodings = [reply.image.encoding] + ([reply.laser_off_image.encoding] if step == "laser" else [])
+        for encoding in encodings:
+            if encoding not in CALIBRATION_ENCODINGS:
+                raise LprfError(
+                    f"a {encoding} frame: the calibration reads {', '.join(CALIBRATION_ENCODINGS)} (a Bayer "
+                    "mosaic's corners and laser line are not whole-pixel images): set the camera's pixel_format "
+                    "to mono8 or rgb8"
+                )
         folder = folder or Path(self.get_parameter("session_dir").value) / step
         shown = board or self._parameter_board()
         manifest = read_manifest(folder) if (folder / MANIFEST_NAME).exists() else Manifest(board=shown.to_dict())

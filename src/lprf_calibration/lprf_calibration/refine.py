@@ -139,7 +139,7 @@ def refine(camera: CameraCalibration, laser: LaserPlaneCalibration, table: Table
         fit["corner"],
         fit["laser"],
         std,
-        evaluations,
+        evaluations + 1,  # and the start's
         converged,
         fit["start_corner"],
         fit["start_laser"],
@@ -151,8 +151,8 @@ def refine(camera: CameraCalibration, laser: LaserPlaneCalibration, table: Table
 
 
 def _huber_solve(residuals, jacobian: GroupedJacobian, x0: np.ndarray, start: np.ndarray):
-    """(least_squares' result of the last round, its residuals, evaluations of the residuals in all (the
-    Jacobian's differences included), converged): Huber's loss by
+    """(least_squares' result of the last round, its residuals, evaluations of the residuals after the start's
+    (the Jacobian's differences included), converged): Huber's loss by
     iteratively reweighted least squares. Each round solves the residuals weighted by Huber's weights,
     min(1, HUBER_SCALE / |r|), of the round before's residuals (the first: the step-wise start's), by dense
     trust-region steps, until the weights settle (within WEIGHTS_SETTLED) or IRLS_ROUNDS are done. (scipy's own

@@ -52,10 +52,13 @@ WIDTH_ROWS = 64  # rows a first line width is measured on
 SAMPLE_ROWS = 128  # rows the shot noise is estimated on
 WIDTH_PRIOR = 0.25  # relative spread of a row's width about the frame's line width (the prior) ...
 WIDTH_PRIOR_SATURATED = 0.05  # ... and of a saturated row's
-SATURATED_STEPS = 1  # Gauss-Newton steps of a saturated row's pixel-integrated fit (from the log-parabola's
-# fit, a second changed the RMS by under 2 %) ...
-INTEGRATED_BELOW_SIGMA = 1.8  # ... made on lines narrower than this, px (at 2 px it gained nothing)
+INTEGRATED_BELOW_SIGMA = 1.8  # px: on lines narrower than this saturated rows are refitted, pixel-integrated
+# (at 2 px it gained nothing), by this many Gauss-Newton steps from the log-parabola's fit (a second step
+# changed the RMS by under 2 %) ...
+SATURATED_STEPS = 1
+FREE_WIDTH_STEPS = 3  # ... and with their width free, to measure it (a step changes it by 1.2 x at most)
 MIN_INTEGRATED_SIGMA = 0.3  # px: the narrowest pixel-integrated Gaussian a saturated row starts from
+PIXEL_VARIANCE = 1.0 / 12.0  # px^2: a pixel's own, averaging the profile over its width
 MIN_WIDTH_ROWS = 10  # unsaturated rows enough to measure the line's width on
 MAX_STEP_SIGMAS = 0.5  # a fit step moves the line by at most this many line sigmas ...
 MAX_WIDTH_STEP = 1.2  # ... and changes its width by at most this factor
@@ -107,6 +110,19 @@ class TrackerConfig:
                 f"shot_noise {self.shot_noise!r}: use a variance per DN >= 0 (1 / electrons per "
                 f"DN; 0: read noise only), or {AUTO_SHOT_NOISE:g} to estimate it from the frame"
             )
+        if self.roi:
+            span = shape[0] if self.scan == "rows" else shape[1]
+            if (
+                len(self.roi) != 2
+                or not all(_is_number(v) for v in self.roi)
+                or not self.roi[0] <= self.roi[1]
+                or self.roi[1] < 0
+                or self.roi[0] > span - 1
+            ):
+                raise TrackerError(
+                    f"roi {tuple(self.roi)!r}: give (first, last) {self.scan} with first <= last, overlapping the "
+                    f"image's 0..{span - 1}"
+                )
         if self.reflections not in ("strongest", "consistent"):
             raise TrackerError(f"reflections '{self.reflections}': use strongest or consistent")
         if not _is_number(self.min_peak) or not _is_number(self.min_snr) or self.min_peak < 0 or self.min_snr < 0:
@@ -155,8 +171,8 @@ def roi_from_region(region: dict, scan: str) -> tuple:
 
 @dataclass
 class LinePoints:
-    """One entry per searched row (or column; of a Bayer mosaic, per row of red sites); `valid` says where a
-    line was found."""
+    """One entry per searched row (or column; of a Bayer mosaic, per row or column of red sites); `valid` says
+    where a line was found."""
 
     u: np.ndarray  # column, px (sub-pixel)
     v: np.ndarray  # row, px
@@ -194,13 +210,14 @@ def to_intensity(image: np.ndarray, channel: str = "auto", laser_off: np.ndarray
     if image.dtype != np.uint8:
         raise TrackerError(f"images must be 8-bit (uint8), not {image.dtype}")
     if image.ndim == 3:
+        if channel == "bayer_rggb":
+            raise TrackerError(f"channel bayer_rggb reads a mosaic of one plane, not a {image.shape} colour image")
         if image.shape[2] != 3:
             raise TrackerError(f"a colour image needs 3 channels, not {image.shape[2]}")
         plane = image[..., 0] if channel in ("auto", "red") else image.mean(axis=2).astype(np.uint8)
     elif image.ndim == 2:
         if channel == "bayer_rggb":
-            red = image[0::2, 0::2]
-            plane = np.repeat(np.repeat(red, 2, axis=0), 2, axis=1)[: image.shape[0], : image.shape[1]]
+            plane = np.repeat(np.repeat(_red_sites(image), 2, axis=0), 2, axis=1)[: image.shape[0], : image.shape[1]]
         else:
             plane = image
     else:
@@ -564,7 +581,7 @@ class _Fit:
     line_sigma: float  # median fitted sigma of the rows with a line after the first step, px
     shot_noise: float  # the shot noise of the second step
     shot_noise_rows: int = 0  # rows it was estimated on
-    width_from_whole_rows: bool = False  # line_sigma from unsaturated rows (else from saturated ones)
+    width_from_whole_rows: bool = False  # line_sigma from unsaturated rows (else from every converged row)
 
 
 def _fit(
@@ -643,11 +660,12 @@ def _refit_saturated(
     read_var: float,
     shot_noise: float,
     prior: float | None,
+    steps: int,
 ):
     """Saturated rows fitted again with the pixel-integrated Gaussian itself: the fit sees only their flanks,
     where the log-parabola of a Gaussian sampled at the pixels' centres departs from it most (at sigma 0.8 px
     and 600 DN, 2.5 times the unclipped line's bound, against 1.6). Per row (background, amplitude, centre,
-    sigma) by SATURATED_STEPS Gauss-Newton steps on the unsaturated pixels, weighted as `_gauss_newton_step`
+    sigma) by `steps` Gauss-Newton steps on the unsaturated pixels, weighted as `_gauss_newton_step`
     weighs them, the background eliminated as there, each step limited as `_step_scale` limits it; from the
     log-parabola's fit (`centre`: px from the window's centre) and the frame's `sigma`, the width held there
     within `prior` (relative; None: free). Returns (centre px from the window's centre, sigma px, the centre's
@@ -660,7 +678,7 @@ def _refit_saturated(
     variance, ones = np.full(centre.shape, np.nan), np.ones(win.pixels.shape[1], np.float32)
     # Per pixel in float32, per row in float64 (as in _gauss_newton_step); the columns of the Jacobian for
     # (amplitude, centre, sigma) are (g, A dg/dc, A dg/ds): A scales their sums, not every pixel.
-    for _ in range(SATURATED_STEPS):
+    for _ in range(steps):
         columns = np.stack(_integrated_gaussian(win.half, centre.astype(np.float32), width.astype(np.float32)))
         model = amplitude.astype(np.float32)[:, None] * columns[0]
         weight = win.mask / (read_var + shot_noise * np.maximum(model, 0.0))
@@ -691,32 +709,37 @@ def _refit_saturated(
 def _saturated_profiles(win, p, position, fit, redo, read_var, shot_noise):
     """(position px, width px, position variance px^2) of the saturated rows `redo` (indices into `win`) by
     `_refit_saturated`, NaN where unsolved. The width it holds each row near is the frame's: the unsaturated
-    rows' (their log-parabola's width is the pixel-integrated Gaussian's with the pixel's own 1/12 px^2
-    added), or where those are too few, the median of the saturated rows' own free fits."""
+    rows', or where those are too few, the median of the free fits of up to SAMPLE_ROWS saturated rows."""
     rows = win.rows(redo)
     profiles = _Profiles(p.background[redo], p.theta[:, redo])
     start = position[redo] - rows.centre
-    if fit.width_from_whole_rows:
-        sigma = math.sqrt(max(fit.line_sigma**2 - 1.0 / 12.0, MIN_INTEGRATED_SIGMA**2))
-    else:
+    # The log-parabola's width is the pixel-integrated Gaussian's with the pixel's own variance added.
+    sigma = math.sqrt(max(fit.line_sigma**2 - PIXEL_VARIANCE, MIN_INTEGRATED_SIGMA**2))
+    if not fit.width_from_whole_rows:
         sample = _spread(np.arange(redo.size), SAMPLE_ROWS)
         free = _refit_saturated(
             rows.rows(sample),
             _Profiles(profiles.background[sample], profiles.theta[:, sample]),
             start[sample],
-            math.sqrt(max(fit.line_sigma**2 - 1.0 / 12.0, MIN_INTEGRATED_SIGMA**2)),
+            sigma,
             read_var,
             shot_noise,
             None,
+            FREE_WIDTH_STEPS,
         )[1]
         free = free[np.isfinite(free)]
         if free.size == 0:
             return np.full(redo.size, np.nan), np.full(redo.size, np.nan), np.full(redo.size, np.nan)
         sigma = max(_median(free), MIN_INTEGRATED_SIGMA)
     centre, width, variance = _refit_saturated(
-        rows, profiles, start, sigma, read_var, shot_noise, WIDTH_PRIOR_SATURATED
+        rows, profiles, start, sigma, read_var, shot_noise, WIDTH_PRIOR_SATURATED, SATURATED_STEPS
     )
-    return rows.centre + centre, np.hypot(width, math.sqrt(1.0 / 12.0)), variance
+    return rows.centre + centre, np.sqrt(width * width + PIXEL_VARIANCE), variance
+
+
+def _off_peak(line_sigma: float) -> float:
+    """px: how far a fitted top may lie from its row's peak (MAX_OFF_PEAK, or a line sigma if wider)."""
+    return max(MAX_OFF_PEAK, line_sigma) if np.isfinite(line_sigma) else MAX_OFF_PEAK
 
 
 def _profile_position(win: _Window, p: _Profiles, peak_position: np.ndarray, line_sigma: float):
@@ -726,7 +749,7 @@ def _profile_position(win: _Window, p: _Profiles, peak_position: np.ndarray, lin
     half = win.half
     x0 = parabola_vertex(p.a, p.b)
     position = win.centre + half * x0
-    off_peak = max(MAX_OFF_PEAK, line_sigma) if np.isfinite(line_sigma) else MAX_OFF_PEAK
+    off_peak = _off_peak(line_sigma)
     with np.errstate(invalid="ignore", divide="ignore"):
         width = half * np.sqrt(-0.5 / p.a)
         var = _vertex_variance(p.a, p.b, p.cov[3], p.cov[4], p.cov[5])
@@ -831,6 +854,13 @@ def detect(image: np.ndarray, config: TrackerConfig | None = None, laser_off: np
         return _detect_on_red_sites(image, config, laser_off)
     plane = to_intensity(image, config.channel, laser_off)
     config.validate(plane.shape)
+    return _detect_plane(plane, config, laser_off is not None, image.shape[:2], refit_saturated=True)
+
+
+def _detect_plane(plane: np.ndarray, config: TrackerConfig, clipped: bool, shape: tuple, refit_saturated: bool):
+    """`detect` on an intensity plane (`clipped`: laser-off-subtracted) of a frame of `shape`, `config`
+    validated; `refit_saturated`: the plane's samples each cover one pixel of its own grid (the pixel-integrated
+    refit's model)."""
     if config.scan == "columns":
         plane = plane.T
     n_rows, n_cols = plane.shape
@@ -841,7 +871,6 @@ def detect(image: np.ndarray, config: TrackerConfig | None = None, laser_off: np
     data = np.ascontiguousarray(plane[first : last + 1])
     peak_col, peak_val, plateau, plateau_centre = _peaks(data, config.saturation)
 
-    clipped = laser_off is not None
     noise, level = background_noise(data, peak_col, AUTO_WINDOW_RANGE[1] // 2, clipped)
     if config.read_noise == AUTO_READ_NOISE:
         read_noise_from = "measured: " + (
@@ -891,13 +920,14 @@ def detect(image: np.ndarray, config: TrackerConfig | None = None, laser_off: np
     else:
         shot_noise_from = "default: no line to estimate it from"
     position, width, position_std, fitted = _profile_position(win, profiles, plateau_centre, fit.line_sigma)
-    redo = np.nonzero((plateau > 0) & fitted)[0] if fit.line_sigma < INTEGRATED_BELOW_SIGMA else np.zeros(0, int)
+    narrow = refit_saturated and fit.line_sigma < INTEGRATED_BELOW_SIGMA
+    redo = np.nonzero((plateau > 0) & fitted)[0] if narrow else np.zeros(0, int)
     if redo.size:
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # rows without unsaturated pixels: NaN
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # a step's singular rows: NaN
             again, again_width, again_var = _saturated_profiles(
                 win, profiles, position, fit, redo, read_var, shot_noise
             )
-            solved = np.isfinite(again) & (np.abs(again - plateau_centre[redo]) <= max(MAX_OFF_PEAK, fit.line_sigma))
+            solved = np.isfinite(again) & (np.abs(again - plateau_centre[redo]) <= _off_peak(fit.line_sigma))
         position[redo[solved]], width[redo[solved]] = again[solved], again_width[solved]
         position_std[redo[solved]] = np.sqrt(again_var[solved])
 
@@ -923,7 +953,7 @@ def detect(image: np.ndarray, config: TrackerConfig | None = None, laser_off: np
         valid,
         position_std,
         config.scan,
-        image.shape[:2],
+        shape,
         tuning,
     )
 
@@ -934,29 +964,40 @@ def _detect_on_red_sites(image: np.ndarray, config: TrackerConfig, laser_off: np
     each red value would stand twice in its row and its column: half the neighbours' differences would be 0
     (the noise read as none), a noise peak would find its copy in the next row (`supported`), and every
     point would lie half a pixel off. A configured window and ROI are the frame's pixels; the tuning is the
-    red plane's."""
-    red_config = replace(
-        config,
-        channel="gray",
-        window=config.window if config.window == AUTO_WINDOW else max(MIN_FIT_PIXELS, (config.window // 2) | 1),
-        roi=(math.ceil(config.roi[0] / 2), math.floor(config.roi[1] / 2)) if config.roi else (),
-    )
-    off = None if laser_off is None else _red_sites(laser_off, image.shape)
-    points = detect(_red_sites(image, image.shape), red_config, off)
+    red sites'. A red site covers half its pitch, so the saturated rows' pixel-integrated refit, whose model
+    is a sample covering its whole pitch, is not made."""
+    config.validate(image.shape)
+    red = _red_sites(image)
+    if laser_off is not None:
+        if not isinstance(laser_off, np.ndarray) or laser_off.shape != image.shape:
+            got = getattr(laser_off, "shape", type(laser_off).__name__)
+            raise TrackerError(f"the laser-off frame is {got}, the frame {image.shape}: give the same camera's mosaic")
+        red = np.clip(red.astype(np.int16) - _red_sites(laser_off), 0, 255).astype(np.uint8)
+    across = red.shape[1] if config.scan == "rows" else red.shape[0]
+    if across < MIN_FIT_PIXELS:
+        raise TrackerError(
+            f"the Bayer frame has {across} red sites across the line (every second pixel); the fit needs "
+            f"{MIN_FIT_PIXELS}"
+        )
+    roi = (math.ceil(config.roi[0] / 2), math.floor(config.roi[1] / 2)) if config.roi else ()
+    if roi and roi[0] > roi[1]:
+        raise TrackerError(f"roi {tuple(config.roi)} holds no row of red sites (the frame's even rows): widen it")
+    window = config.window if config.window == AUTO_WINDOW else max(MIN_FIT_PIXELS, (config.window // 2) | 1)
+    red_config = replace(config, channel="gray", window=min(window, _widest_window(across)), roi=roi)
+    points = _detect_plane(red, red_config, laser_off is not None, image.shape[:2], refit_saturated=False)
+    tuning = points.tuning
     return replace(
         points,
         u=2.0 * points.u,
         v=2.0 * points.v,
         width=2.0 * points.width,
         position_std=2.0 * points.position_std,
-        shape=image.shape[:2],
+        tuning=replace(tuning, window_from=f"{tuning.window_from}; in red sites (every second pixel)"),
     )
 
 
-def _red_sites(mosaic: np.ndarray, shape: tuple) -> np.ndarray:
-    if not isinstance(mosaic, np.ndarray) or mosaic.ndim != 2 or mosaic.shape != shape:
-        got = getattr(mosaic, "shape", type(mosaic).__name__)
-        raise TrackerError(f"a Bayer frame and its laser-off frame must be one mosaic each of {shape}, not {got}")
+def _red_sites(mosaic: np.ndarray) -> np.ndarray:
+    """The red sites of an RGGB mosaic: its even rows and columns."""
     return np.ascontiguousarray(mosaic[0::2, 0::2])
 
 
