@@ -58,7 +58,7 @@ INTEGRATED_BELOW_SIGMA = 1.8  # px: on lines narrower than this saturated rows a
 SATURATED_STEPS = 1
 FREE_WIDTH_STEPS = 3  # ... and with their width free, to measure it (a step changes it by 1.2 x at most)
 MIN_INTEGRATED_SIGMA = 0.3  # px: the narrowest pixel-integrated Gaussian a saturated row starts from
-PIXEL_VARIANCE = 1.0 / 12.0  # px^2: a pixel's own, averaging the profile over its width
+APERTURE_VARIANCE = 1.0 / 12.0  # a sample's own variance, averaging the profile over its aperture, per aperture^2
 MIN_WIDTH_ROWS = 10  # unsaturated rows enough to measure the line's width on
 MAX_STEP_SIGMAS = 0.5  # a fit step moves the line by at most this many line sigmas ...
 MAX_WIDTH_STEP = 1.2  # ... and changes its width by at most this factor
@@ -634,21 +634,29 @@ def _erf(x: np.ndarray, exp_minus_x2: np.ndarray) -> np.ndarray:
     return np.copysign(1.0 - poly * exp_minus_x2, x)
 
 
-def _integrated_gaussian(half: int, centre: np.ndarray, sigma: np.ndarray):
-    """(g, dg / d centre, dg / d sigma), per row and pixel of a window of 2 half + 1 pixels, of the
-    unit-amplitude Gaussian averaged over each pixel [x - 0.5, x + 0.5] (its centre and sigma per row, px):
-    g = sqrt(pi / 2) sigma (erf(u+) - erf(u-)), u+- = (x +- 0.5 - centre) / (sqrt 2 sigma), from the erf and
-    the exp at the pixels' edges, which neighbours share."""
+def _integrated_gaussian(half: int, centre: np.ndarray, sigma: np.ndarray, aperture: float):
+    """(g, dg / d centre, dg / d sigma), per row and sample of a window of 2 half + 1 samples, of the
+    unit-amplitude Gaussian averaged over each sample's aperture [x - a / 2, x + a / 2] (its centre and sigma per
+    row, in samples; a = 1: a pixel of a full frame, 0.5: a Bayer mosaic's red site):
+    g = sqrt(pi / 2) sigma (erf(u+) - erf(u-)) / a, u+- = (x +- a / 2 - centre) / (sqrt 2 sigma), from the erf
+    and the exp at the apertures' edges (neighbours share them where a = 1)."""
     scale = np.float32(np.sqrt(2.0)) * sigma[:, None]
-    u = (np.arange(-half - 0.5, half + 1.0, dtype=np.float32) - centre[:, None]) / scale
+    if aperture == 1.0:
+        u = (np.arange(-half - 0.5, half + 1.0, dtype=np.float32) - centre[:, None]) / scale
+        lower, upper = np.s_[:, :-1], np.s_[:, 1:]
+    else:
+        x = np.arange(-half, half + 1, dtype=np.float32)
+        edges = np.concatenate([x - np.float32(aperture / 2), x + np.float32(aperture / 2)])
+        u = (edges - centre[:, None]) / scale
+        lower, upper = np.s_[:, : x.size], np.s_[:, x.size :]
     at = np.exp(-u * u)
     erf_u, u_at = _erf(u, at), u * at
-    spread = erf_u[:, 1:] - erf_u[:, :-1]
-    half_pi, root2 = np.float32(np.sqrt(np.pi / 2.0)), np.float32(np.sqrt(2.0))
+    spread = (erf_u[upper] - erf_u[lower]) / np.float32(aperture)
+    half_pi, root2 = np.float32(np.sqrt(np.pi / 2.0)), np.float32(np.sqrt(2.0) / aperture)
     return (
         half_pi * sigma[:, None] * spread,
-        at[:, :-1] - at[:, 1:],
-        half_pi * spread - root2 * (u_at[:, 1:] - u_at[:, :-1]),
+        (at[lower] - at[upper]) / np.float32(aperture),
+        half_pi * spread - root2 * (u_at[upper] - u_at[lower]),
     )
 
 
@@ -661,6 +669,7 @@ def _refit_saturated(
     shot_noise: float,
     prior: float | None,
     steps: int,
+    aperture: float,
 ):
     """Saturated rows fitted again with the pixel-integrated Gaussian itself: the fit sees only their flanks,
     where the log-parabola of a Gaussian sampled at the pixels' centres departs from it most (at sigma 0.8 px
@@ -679,7 +688,9 @@ def _refit_saturated(
     # Per pixel in float32, per row in float64 (as in _gauss_newton_step); the columns of the Jacobian for
     # (amplitude, centre, sigma) are (g, A dg/dc, A dg/ds): A scales their sums, not every pixel.
     for _ in range(steps):
-        columns = np.stack(_integrated_gaussian(win.half, centre.astype(np.float32), width.astype(np.float32)))
+        columns = np.stack(
+            _integrated_gaussian(win.half, centre.astype(np.float32), width.astype(np.float32), aperture)
+        )
         model = amplitude.astype(np.float32)[:, None] * columns[0]
         weight = win.mask / (read_var + shot_noise * np.maximum(model, 0.0))
         residual = win.pixels - background.astype(np.float32)[:, None] - model
@@ -706,7 +717,7 @@ def _refit_saturated(
     return np.where(solved, centre, np.nan), np.where(solved, width, np.nan), np.where(solved, variance, np.nan)
 
 
-def _saturated_profiles(win, p, position, fit, redo, read_var, shot_noise):
+def _saturated_profiles(win, p, position, fit, redo, read_var, shot_noise, aperture):
     """(position px, width px, position variance px^2) of the saturated rows `redo` (indices into `win`) by
     `_refit_saturated`, NaN where unsolved. The width it holds each row near is the frame's: the unsaturated
     rows', or where those are too few, the median of the free fits of up to SAMPLE_ROWS saturated rows."""
@@ -714,7 +725,8 @@ def _saturated_profiles(win, p, position, fit, redo, read_var, shot_noise):
     profiles = _Profiles(p.background[redo], p.theta[:, redo])
     start = position[redo] - rows.centre
     # The log-parabola's width is the pixel-integrated Gaussian's with the pixel's own variance added.
-    sigma = math.sqrt(max(fit.line_sigma**2 - PIXEL_VARIANCE, MIN_INTEGRATED_SIGMA**2))
+    own = aperture * aperture * APERTURE_VARIANCE
+    sigma = math.sqrt(max(fit.line_sigma**2 - own, MIN_INTEGRATED_SIGMA**2))
     if not fit.width_from_whole_rows:
         sample = _spread(np.arange(redo.size), SAMPLE_ROWS)
         free = _refit_saturated(
@@ -726,15 +738,16 @@ def _saturated_profiles(win, p, position, fit, redo, read_var, shot_noise):
             shot_noise,
             None,
             FREE_WIDTH_STEPS,
+            aperture,
         )[1]
         free = free[np.isfinite(free)]
         if free.size == 0:
             return np.full(redo.size, np.nan), np.full(redo.size, np.nan), np.full(redo.size, np.nan)
         sigma = max(_median(free), MIN_INTEGRATED_SIGMA)
     centre, width, variance = _refit_saturated(
-        rows, profiles, start, sigma, read_var, shot_noise, WIDTH_PRIOR_SATURATED, SATURATED_STEPS
+        rows, profiles, start, sigma, read_var, shot_noise, WIDTH_PRIOR_SATURATED, SATURATED_STEPS, aperture
     )
-    return rows.centre + centre, np.sqrt(width * width + PIXEL_VARIANCE), variance
+    return rows.centre + centre, np.sqrt(width * width + own), variance
 
 
 def _off_peak(line_sigma: float) -> float:
@@ -854,13 +867,12 @@ def detect(image: np.ndarray, config: TrackerConfig | None = None, laser_off: np
         return _detect_on_red_sites(image, config, laser_off)
     plane = to_intensity(image, config.channel, laser_off)
     config.validate(plane.shape)
-    return _detect_plane(plane, config, laser_off is not None, image.shape[:2], refit_saturated=True)
+    return _detect_plane(plane, config, laser_off is not None, image.shape[:2], aperture=1.0)
 
 
-def _detect_plane(plane: np.ndarray, config: TrackerConfig, clipped: bool, shape: tuple, refit_saturated: bool):
+def _detect_plane(plane: np.ndarray, config: TrackerConfig, clipped: bool, shape: tuple, aperture: float):
     """`detect` on an intensity plane (`clipped`: laser-off-subtracted) of a frame of `shape`, `config`
-    validated; `refit_saturated`: the plane's samples each cover one pixel of its own grid (the pixel-integrated
-    refit's model)."""
+    validated; `aperture`: the fraction of the plane's pitch a sample covers (the saturated rows' refit)."""
     if config.scan == "columns":
         plane = plane.T
     n_rows, n_cols = plane.shape
@@ -920,12 +932,12 @@ def _detect_plane(plane: np.ndarray, config: TrackerConfig, clipped: bool, shape
     else:
         shot_noise_from = "default: no line to estimate it from"
     position, width, position_std, fitted = _profile_position(win, profiles, plateau_centre, fit.line_sigma)
-    narrow = refit_saturated and fit.line_sigma < INTEGRATED_BELOW_SIGMA
+    narrow = fit.line_sigma < INTEGRATED_BELOW_SIGMA
     redo = np.nonzero((plateau > 0) & fitted)[0] if narrow else np.zeros(0, int)
     if redo.size:
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # a step's singular rows: NaN
             again, again_width, again_var = _saturated_profiles(
-                win, profiles, position, fit, redo, read_var, shot_noise
+                win, profiles, position, fit, redo, read_var, shot_noise, aperture
             )
             solved = np.isfinite(again) & (np.abs(again - plateau_centre[redo]) <= _off_peak(fit.line_sigma))
         position[redo[solved]], width[redo[solved]] = again[solved], again_width[solved]
@@ -964,8 +976,7 @@ def _detect_on_red_sites(image: np.ndarray, config: TrackerConfig, laser_off: np
     each red value would stand twice in its row and its column: half the neighbours' differences would be 0
     (the noise read as none), a noise peak would find its copy in the next row (`supported`), and every
     point would lie half a pixel off. A configured window and ROI are the frame's pixels; the tuning is the
-    red sites'. A red site covers half its pitch, so the saturated rows' pixel-integrated refit, whose model
-    is a sample covering its whole pitch, is not made."""
+    red sites'. A red site covers half its pitch: the saturated rows' refit averages over half a red site."""
     config.validate(image.shape)
     red = _red_sites(image)
     if laser_off is not None:
@@ -984,7 +995,7 @@ def _detect_on_red_sites(image: np.ndarray, config: TrackerConfig, laser_off: np
         raise TrackerError(f"roi {tuple(config.roi)} holds no row of red sites (the frame's even rows): widen it")
     window = config.window if config.window == AUTO_WINDOW else max(MIN_FIT_PIXELS, (config.window // 2) | 1)
     red_config = replace(config, channel="gray", window=min(window, _widest_window(across)), roi=roi)
-    points = _detect_plane(red, red_config, laser_off is not None, image.shape[:2], refit_saturated=False)
+    points = _detect_plane(red, red_config, laser_off is not None, image.shape[:2], aperture=0.5)
     tuning = points.tuning
     return replace(
         points,

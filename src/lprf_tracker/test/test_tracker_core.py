@@ -279,6 +279,25 @@ def test_a_bayer_mosaic_is_tracked_on_its_red_sites(scan):
     assert roi_rows.min() == 102 and roi_rows.max() == 300
 
 
+def test_a_saturated_bayer_mosaic_is_refitted_on_its_red_sites():
+    """A line of sigma 2 px at 1000 DN on a mosaic: on the red sites it is 1 site wide and clipped over about
+    3 of them, where the log-parabola gave 3.1 x the red sites' bound of the line unclipped, its stated deviation
+    half the errors' spread. Refitted with each red site's aperture (half its pitch): 2.0-2.3 over eight seeds,
+    the stated deviation within 0.74-1.19 of the spread."""
+    rows, width, sigma, peak = 1000, 400, 2.0, 1000.0
+    rng = np.random.default_rng(3)
+    centres = width / 2 + rng.uniform(-0.5, 0.5, rows) + np.linspace(-10.0, 10.0, rows)
+    red = line_frame(rows, width, centres, sigma, peak, BACKGROUND, 1.0, 3, 10.0)
+    mosaic = line_frame(rows, width, centres, sigma, 0.0, BACKGROUND, 1.0, 103, 10.0)
+    mosaic[0::2, 0::2] = red[0::2, 0::2]
+    found = detect(mosaic, TrackerConfig(channel="bayer_rggb"))
+    assert found.valid.all()
+    error = found.u - centres[found.v.astype(int)]
+    bound = np.array([red_sites_bound(sigma, peak, 1.0, 10.0, BACKGROUND, c) for c in centres[found.v.astype(int)]])
+    assert np.sqrt(np.mean((error / bound) ** 2)) <= 2.5
+    assert 0.7 <= np.sqrt(np.mean((error / found.position_std) ** 2)) <= 1.4
+
+
 def test_a_bayer_mosaic_with_its_laser_off_frame_and_bad_input():
     """A mosaic of odd size with its laser-off mosaic (ambient 60 DN on every site): the line found on the red
     sites of the difference. A mosaic read as colour, an ROI without a row of red sites, a window no grey
