@@ -52,12 +52,12 @@ WIDTH_ROWS = 64  # rows a first line width is measured on
 SAMPLE_ROWS = 128  # rows the shot noise is estimated on
 WIDTH_PRIOR = 0.25  # relative spread of a row's width about the frame's line width (the prior) ...
 WIDTH_PRIOR_SATURATED = 0.05  # ... and of a saturated row's
-INTEGRATED_BELOW_SIGMA = 1.8  # px: on lines narrower than this saturated rows are refitted, pixel-integrated
-# (at 2 px it gained nothing), by this many Gauss-Newton steps from the log-parabola's fit (a second step
-# changed the RMS by under 2 %) ...
+INTEGRATED_BELOW_SIGMA = 1.8  # samples (px; a mosaic's red sites): saturated rows of lines narrower than this
+# are refitted, averaged over each sample's aperture (at 2 px it gained nothing), by this many Gauss-Newton
+# steps from the log-parabola's fit (a second step changed the RMS by under 2 %) ...
 SATURATED_STEPS = 1
 FREE_WIDTH_STEPS = 3  # ... and with their width free, to measure it (a step changes it by 1.2 x at most)
-MIN_INTEGRATED_SIGMA = 0.3  # px: the narrowest pixel-integrated Gaussian a saturated row starts from
+MIN_INTEGRATED_SIGMA = 0.3  # samples: the narrowest averaged Gaussian a saturated row starts from
 APERTURE_VARIANCE = 1.0 / 12.0  # a sample's own variance, averaging the profile over its aperture, per aperture^2
 MIN_WIDTH_ROWS = 10  # unsaturated rows enough to measure the line's width on
 MAX_STEP_SIGMAS = 0.5  # a fit step moves the line by at most this many line sigmas ...
@@ -671,14 +671,14 @@ def _refit_saturated(
     steps: int,
     aperture: float,
 ):
-    """Saturated rows fitted again with the pixel-integrated Gaussian itself: the fit sees only their flanks,
-    where the log-parabola of a Gaussian sampled at the pixels' centres departs from it most (at sigma 0.8 px
-    and 600 DN, 2.5 times the unclipped line's bound, against 1.6). Per row (background, amplitude, centre,
-    sigma) by `steps` Gauss-Newton steps on the unsaturated pixels, weighted as `_gauss_newton_step`
-    weighs them, the background eliminated as there, each step limited as `_step_scale` limits it; from the
-    log-parabola's fit (`centre`: px from the window's centre) and the frame's `sigma`, the width held there
-    within `prior` (relative; None: free). Returns (centre px from the window's centre, sigma px, the centre's
-    variance), NaN where unsolved."""
+    """Saturated rows fitted again with the Gaussian averaged over each sample's `aperture`
+    (`_integrated_gaussian`): the fit sees only their flanks, where the log-parabola of a Gaussian sampled at
+    the samples' centres departs from it most (at sigma 0.8 px and 600 DN, 2.5 times the unclipped line's
+    bound, against 1.6). Per row (background, amplitude, centre, sigma; in samples) by `steps` Gauss-Newton
+    steps on the unsaturated samples, weighted as `_gauss_newton_step` weighs them, the background eliminated
+    as there, each step limited as `_step_scale` limits it; from the log-parabola's fit (`centre`: samples
+    from the window's centre) and the frame's `sigma`, the width held there within `prior` (relative; None:
+    free). Returns (centre from the window's centre, sigma, the centre's variance), NaN where unsolved."""
     with np.errstate(all="ignore"):
         apex = p.theta[0] - p.theta[1] ** 2 / (4.0 * p.theta[2])  # the log-parabola's top, ln DN
         amplitude = np.where(np.isfinite(apex), np.exp(np.minimum(apex, 12.0)), 2.0 * win.saturation)
@@ -724,7 +724,7 @@ def _saturated_profiles(win, p, position, fit, redo, read_var, shot_noise, apert
     rows = win.rows(redo)
     profiles = _Profiles(p.background[redo], p.theta[:, redo])
     start = position[redo] - rows.centre
-    # The log-parabola's width is the pixel-integrated Gaussian's with the pixel's own variance added.
+    # The log-parabola's width is the averaged Gaussian's with the sample's own variance, aperture^2 / 12, added.
     own = aperture * aperture * APERTURE_VARIANCE
     sigma = math.sqrt(max(fit.line_sigma**2 - own, MIN_INTEGRATED_SIGMA**2))
     if not fit.width_from_whole_rows:

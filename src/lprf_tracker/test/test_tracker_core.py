@@ -279,21 +279,23 @@ def test_a_bayer_mosaic_is_tracked_on_its_red_sites(scan):
     assert roi_rows.min() == 102 and roi_rows.max() == 300
 
 
-def test_a_saturated_bayer_mosaic_is_refitted_on_its_red_sites():
+@pytest.mark.parametrize("scan", ["rows", "columns"])
+def test_a_saturated_bayer_mosaic_is_refitted_on_its_red_sites(scan):
     """A line of sigma 2 px at 1000 DN on a mosaic: on the red sites it is 1 site wide and clipped over about
-    3 of them, where the log-parabola gave 3.1 x the red sites' bound of the line unclipped, its stated deviation
-    half the errors' spread. Refitted with each red site's aperture (half its pitch): 2.0-2.3 over eight seeds,
-    the stated deviation within 0.74-1.19 of the spread."""
+    3 of them. The log-parabola gave 2.5-4.2 x the red sites' bound of the line unclipped, its errors 1.2-2.8
+    times its stated deviation (seeds 0-11); refitted with each red site's aperture (half its pitch),
+    2.0-2.3 x and 0.74-1.19. The limits are margins about those ranges at this seed (before: 3.07 and 1.84)."""
     rows, width, sigma, peak = 1000, 400, 2.0, 1000.0
     rng = np.random.default_rng(3)
     centres = width / 2 + rng.uniform(-0.5, 0.5, rows) + np.linspace(-10.0, 10.0, rows)
     red = line_frame(rows, width, centres, sigma, peak, BACKGROUND, 1.0, 3, 10.0)
     mosaic = line_frame(rows, width, centres, sigma, 0.0, BACKGROUND, 1.0, 103, 10.0)
     mosaic[0::2, 0::2] = red[0::2, 0::2]
-    found = detect(mosaic, TrackerConfig(channel="bayer_rggb"))
+    found = detect(mosaic if scan == "rows" else mosaic.T.copy(), TrackerConfig(channel="bayer_rggb", scan=scan))
+    row, position = (found.v, found.u) if scan == "rows" else (found.u, found.v)
     assert found.valid.all()
-    error = found.u - centres[found.v.astype(int)]
-    bound = np.array([red_sites_bound(sigma, peak, 1.0, 10.0, BACKGROUND, c) for c in centres[found.v.astype(int)]])
+    error = position - centres[row.astype(int)]
+    bound = np.array([red_sites_bound(sigma, peak, 1.0, 10.0, BACKGROUND, c) for c in centres[row.astype(int)]])
     assert np.sqrt(np.mean((error / bound) ** 2)) <= 2.5
     assert 0.7 <= np.sqrt(np.mean((error / found.position_std) ** 2)) <= 1.4
 
