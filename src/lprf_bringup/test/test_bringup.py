@@ -298,8 +298,10 @@ def test_nodes_killed_during_scans_are_restarted_and_nothing_saved_is_lost(ros_e
             scans.result(handle, timeout=120)
         up.expect(r"reconstruction restarted \(pid \d+, restart 1\)", timeout=30)
         # The dead node's service lingers in the graph until its lease ends, and a request can go to it: asked
-        # again (saving is idempotent) until the restarted node answers.
-        for attempt in range(4):
+        # again (saving is idempotent) until the restarted node answers, for up to two minutes (a loaded
+        # machine's restart and discovery took over a minute once).
+        deadline = time.monotonic() + 120.0
+        while True:
             try:
                 again = call(
                     ros_node,
@@ -310,7 +312,7 @@ def test_nodes_killed_during_scans_are_restarted_and_nothing_saved_is_lost(ros_e
                 )
                 break
             except LprfError:
-                if attempt == 3:
+                if time.monotonic() > deadline:
                     raise
         assert again.success and again.partial, again.message
         recovered = json.loads((tmp_path / "out" / "own_interrupted.ply.json").read_text())
