@@ -226,8 +226,13 @@ def to_intensity(image: np.ndarray, channel: str = "auto", laser_off: np.ndarray
         off = to_intensity(laser_off, channel)
         if off.shape != plane.shape:
             raise TrackerError(f"the laser-off frame is {off.shape}, the frame {plane.shape}")
-        plane = np.clip(plane.astype(np.int16) - off, 0, 255).astype(np.uint8)
+        plane = _minus_laser_off(plane, off)
     return plane
+
+
+def _minus_laser_off(plane: np.ndarray, off: np.ndarray) -> np.ndarray:
+    """The laser-on plane less its laser-off plane, clipped at 0 (8 bit)."""
+    return np.clip(plane.astype(np.int16) - off, 0, 255).astype(np.uint8)
 
 
 def noise_sigma(samples: np.ndarray, clipped: bool) -> np.ndarray:
@@ -405,6 +410,10 @@ class _Profiles:
     background: np.ndarray  # (rows,)
     theta: np.ndarray  # (3, rows)
     cov: np.ndarray | None = None  # (6, rows)
+
+    def rows(self, index) -> "_Profiles":
+        """These rows' profiles, without the covariance."""
+        return _Profiles(self.background[index], self.theta[:, index])
 
     @property
     def b(self):
@@ -722,7 +731,7 @@ def _saturated_profiles(win, p, position, fit, redo, read_var, shot_noise, apert
     `_refit_saturated`, NaN where unsolved. The width it holds each row near is the frame's: the unsaturated
     rows', or where those are too few, the median of the free fits of up to SAMPLE_ROWS saturated rows."""
     rows = win.rows(redo)
-    profiles = _Profiles(p.background[redo], p.theta[:, redo])
+    profiles = p.rows(redo)
     start = position[redo] - rows.centre
     # The log-parabola's width is the averaged Gaussian's with the sample's own variance, aperture^2 / 12, added.
     own = aperture * aperture * APERTURE_VARIANCE
@@ -731,7 +740,7 @@ def _saturated_profiles(win, p, position, fit, redo, read_var, shot_noise, apert
         sample = _spread(np.arange(redo.size), SAMPLE_ROWS)
         free = _refit_saturated(
             rows.rows(sample),
-            _Profiles(profiles.background[sample], profiles.theta[:, sample]),
+            profiles.rows(sample),
             start[sample],
             sigma,
             read_var,
@@ -983,7 +992,7 @@ def _detect_on_red_sites(image: np.ndarray, config: TrackerConfig, laser_off: np
         if not isinstance(laser_off, np.ndarray) or laser_off.shape != image.shape:
             got = getattr(laser_off, "shape", type(laser_off).__name__)
             raise TrackerError(f"the laser-off frame is {got}, the frame {image.shape}: give the same camera's mosaic")
-        red = np.clip(red.astype(np.int16) - _red_sites(laser_off), 0, 255).astype(np.uint8)
+        red = _minus_laser_off(red, _red_sites(laser_off))
     across = red.shape[1] if config.scan == "rows" else red.shape[0]
     if across < MIN_FIT_PIXELS:
         raise TrackerError(

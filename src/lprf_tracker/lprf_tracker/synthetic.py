@@ -47,11 +47,13 @@ def crlb_position(
     half_width: int = 20,
     electrons_per_dn: float = np.inf,
     background: float = 0.0,
+    stride: int = 1,
 ) -> float:
     """Cramer-Rao lower bound (standard deviation, px) of the centre of a pixel-integrated Gaussian profile,
     1 / sqrt(sum_k (d f_k / d mu)^2 / var_k), with per-pixel variance var_k = noise^2 + (background + f_k) /
-    electrons_per_dn (read noise plus shot noise; infinite electrons per DN: read noise alone)."""
-    x = np.arange(-half_width, half_width + 1, dtype=np.float64)
+    electrons_per_dn (read noise plus shot noise; infinite electrons per DN: read noise alone), from every
+    `stride`-th pixel (2: a Bayer mosaic's red sites), `phase` px from one of them."""
+    x = stride * np.arange(-half_width, half_width + 1, dtype=np.float64)
     s = np.sqrt(2.0) * sigma
     # d/dmu of the pixel mean: amplitude * (g(x - 0.5 - mu) - g(x + 0.5 - mu)), g the unit-peak Gaussian.
     g = lambda t: np.exp(-((t / s) ** 2))  # noqa: E731

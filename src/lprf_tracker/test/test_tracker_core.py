@@ -7,7 +7,7 @@ from hypothesis import given, settings, strategies as st
 
 from lprf_tracker import TrackerConfig, TrackerError, detect
 from lprf_tracker.core import AUTO_WINDOW_RANGE, noise_sigma, running_median_of_rows
-from lprf_tracker.synthetic import crlb_position, gaussian_profile, line_frame
+from lprf_tracker.synthetic import crlb_position, line_frame
 
 BACKGROUND = 12.0  # DN: read noise up to 4 DN stays clear of the clip at 0
 PHASES = np.linspace(0.0, 1.0, 21)
@@ -232,13 +232,8 @@ def test_colour_bayer_and_laser_off():
 
 def red_sites_bound(sigma, amplitude, read_noise, electrons_per_dn, background, centre):
     """The Cramer-Rao bound (frame px) of a line's centre from the red sites of its row (the even columns)."""
-    x = np.arange(2 * (int(centre) // 2) - 40, int(centre) + 42, 2, dtype=np.float64)
-    s = np.sqrt(2.0) * sigma
-    derivative = amplitude * (np.exp(-(((x - 0.5 - centre) / s) ** 2)) - np.exp(-(((x + 0.5 - centre) / s) ** 2)))
-    variance = (
-        read_noise**2 + 1.0 / 12.0 + (background + gaussian_profile(x, centre, sigma, amplitude)) / electrons_per_dn
-    )
-    return 1.0 / np.sqrt(np.sum(derivative**2 / variance))
+    noise = np.hypot(read_noise, 1 / np.sqrt(12))
+    return crlb_position(sigma, amplitude, noise, centre % 2.0, 20, electrons_per_dn, background, stride=2)
 
 
 @pytest.mark.parametrize("scan", ["rows", "columns"])
